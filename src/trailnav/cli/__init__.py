@@ -1,0 +1,30 @@
+"""The ``trailnav`` command: a thin typer app (parse, call, print). Commands live in sibling modules."""
+
+from __future__ import annotations
+
+import importlib
+import os
+import pkgutil
+import sys
+
+from ..errors import TrailnavError
+from ._app import app
+
+# Headless rendering by default (MuJoCo needs a GL platform; EGL works without a display).
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
+
+for _mod in sorted(m.name for m in pkgutil.iter_modules(__path__)):
+    if not _mod.startswith("_"):
+        importlib.import_module(f"{__name__}.{_mod}")
+
+
+def main() -> None:
+    try:
+        app()
+    except TrailnavError as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(1)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        sys.exit(130)

@@ -1,0 +1,9 @@
+"""User-facing errors: one clear line, no traceback, at the CLI boundary."""
+
+
+class TrailnavError(Exception):
+    """An error whose message is meant for the user as-is (the CLI prints it on one line and exits 1)."""
+
+
+class BadInputError(TrailnavError):
+    """A file or message that cannot be used: corrupt image, truncated checkpoint, malformed folder."""

@@ -1,0 +1,50 @@
+"""A run is a folder: config, seed, code version and what the run wrote, so a report can be regenerated."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import platform
+import subprocess
+from pathlib import Path
+from typing import Any
+
+from . import __version__
+
+
+def code_version() -> str:
+    """The package version plus the git commit (and '+dirty') when run from a checkout."""
+    here = Path(__file__).resolve().parent
+    try:
+        sha = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=here, capture_output=True, text=True,
+                             timeout=5).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=here,
+                               capture_output=True, text=True, timeout=5).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        sha, dirty = "", ""
+    return f"{__version__}+{sha}{'.dirty' if dirty else ''}" if sha else __version__
+
+
+def start_run(out: str | Path, kind: str, config: dict[str, Any], seed: int | None = None) -> Path:
+    """Create (or reuse) the run folder and write ``run.json`` describing it."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    meta = {
+        "kind": kind,
+        "config": config,
+        "seed": seed,
+        "code_version": code_version(),
+        "started": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "machine": {"python": platform.python_version(), "platform": platform.platform(),
+                    "processor": platform.processor() or platform.machine()},
+    }
+    (out / "run.json").write_text(json.dumps(meta, indent=2, default=str) + "\n")
+    return out
+
+
+def write_json(path: str | Path, data: Any) -> None:
+    """Write JSON atomically (temp file + rename), so a kill never leaves half a file."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2, default=str) + "\n")
+    tmp.replace(path)
