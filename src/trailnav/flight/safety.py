@@ -1,0 +1,207 @@
+"""The virtual safety pilot and the autonomy metric (the paper's Table I: % of flight time without an override).
+
+In the paper a human watched every flight and took over "to prevent collision with trees/bushes on either side
+of the trail". In simulation this module plays that human: it knows the ground truth (where the trail centre is,
+how far the nearest obstacle is), takes over when the vehicle leaves the trail corridor or is about to hit
+something, flies it back to the trail centre and hands control back. Every override is recorded with its
+start, end and reason; autonomy = 100 * (1 - overridden time / flight time).
+
+It acts like the human in redtail: through the teleop channel (a ``TeleopCommand`` whose non-zero sticks take
+precedence over the network in the pilot), so the pilot's arbitration is exercised. A direct ``Setpoint`` with
+the same intent is offered too, for vehicles flown without the pilot.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..messages import Setpoint, TeleopCommand, VehicleState
+
+
+def wrap_angle(a: float) -> float:
+    """Wrap to (-pi, pi]."""
+    a = math.fmod(a + math.pi, 2.0 * math.pi)
+    if a <= 0.0:
+        a += 2.0 * math.pi
+    return a - math.pi
+
+
+@dataclass
+class SafetyConfig:
+    corridor_margin_m: float = 0.25  # take over once |lateral offset| > trail half-width + this margin
+    max_lateral_m: float | None = None  # fixed corridor half-width instead (when set, or when width is unknown)
+    default_half_width_m: float = 0.75  # used when the trail width is unknown and max_lateral_m is None
+    min_clearance_m: float = 0.5  # take over when an obstacle is closer than this (vehicle centre to surface)
+    ttc_s: float = 1.0  # ... or would be reached in less than this at the current closing speed
+    ttc_range_m: float = 2.5  # time-to-collision is only considered for obstacles nearer than this
+    hand_back_lateral_m: float = 0.3  # hand back once within this of the centre line ...
+    hand_back_yaw_deg: float = 15.0  # ... heading within this of the trail direction ...
+    settle_s: float = 0.5  # ... for this long ...
+    min_override_s: float = 1.0  # ... and the override has lasted at least this long
+    lookahead_m: float = 2.0  # steer to the centre-line point this far ahead along the trail
+    max_turn_deg: float = 60.0  # largest turn commanded in one step
+    obstacle_slowdown: float = 0.5  # stick scale while an obstacle is what triggered the override
+    enabled: bool = True
+
+
+@dataclass(frozen=True)
+class Situation:
+    """What the safety pilot sees at one instant: ground truth about the vehicle relative to the trail."""
+
+    t: float
+    lateral_offset: float  # m, > 0: left of the centre line (ENU, looking along the trail)
+    yaw_error: float  # rad, vehicle yaw minus trail tangent yaw, > 0: aimed left
+    centre_ahead: np.ndarray  # (2,) or (3,) ENU: the centre-line point lookahead_m further along the trail
+    trail_width: float | None = None  # m
+    obstacle_distance: float = math.inf  # m, nearest obstacle surface
+
+
+@dataclass
+class Override:
+    start_t: float
+    reason: str
+    end_t: float | None = None
+    max_abs_lateral_m: float = 0.0
+
+    @property
+    def duration_s(self) -> float:
+        return 0.0 if self.end_t is None else self.end_t - self.start_t
+
+    def to_dict(self) -> dict:
+        return {"start_t": round(self.start_t, 4), "end_t": None if self.end_t is None else round(self.end_t, 4),
+                "duration_s": round(self.duration_s, 4), "reason": self.reason,
+                "max_abs_lateral_m": round(self.max_abs_lateral_m, 4)}
+
+
+@dataclass(frozen=True)
+class SafetyAction:
+    """The safety pilot's command while it has control."""
+
+    teleop: TeleopCommand
+    setpoint: Setpoint
+    reason: str
+
+
+@dataclass
+class SafetyPilot:
+    config: SafetyConfig = field(default_factory=SafetyConfig)
+
+    def __post_init__(self) -> None:
+        self.overrides: list[Override] = []
+        self._active: Override | None = None
+        self._settled_since: float | None = None
+        self._last_obstacle: tuple[float, float] | None = None
+        self._closing_mps = 0.0
+        self._last_t: float | None = None
+
+    @property
+    def active(self) -> bool:
+        return self._active is not None
+
+    def corridor_half_width(self, trail_width: float | None) -> float:
+        c = self.config
+        if c.max_lateral_m is not None:
+            return c.max_lateral_m
+        half = trail_width / 2.0 if trail_width else c.default_half_width_m
+        return half + c.corridor_margin_m
+
+    def time_to_collision(self) -> float:
+        return math.inf if self._closing_mps <= 0.05 or self._last_obstacle is None \
+            else self._last_obstacle[1] / self._closing_mps
+
+    def _trigger(self, s: Situation) -> str | None:
+        c = self.config
+        if abs(s.lateral_offset) > self.corridor_half_width(s.trail_width):
+            return "left corridor"
+        d = s.obstacle_distance
+        if d < c.min_clearance_m:
+            return "obstacle close"
+        if d < c.ttc_range_m and self.time_to_collision() < c.ttc_s:
+            return "collision imminent"
+        return None
+
+    def _update_closing_speed(self, s: Situation) -> None:
+        d = s.obstacle_distance
+        if self._last_obstacle is not None and math.isfinite(d) and math.isfinite(self._last_obstacle[1]):
+            dt = s.t - self._last_obstacle[0]
+            if dt > 1e-6:
+                rate = (self._last_obstacle[1] - d) / dt
+                self._closing_mps = 0.5 * self._closing_mps + 0.5 * rate
+        else:
+            self._closing_mps = 0.0
+        self._last_obstacle = (s.t, d)
+
+    def update(self, state: VehicleState, s: Situation, altitude: float) -> SafetyAction | None:
+        """One look at the situation (call at the pilot's rate). Returns the override command while overriding."""
+        self._last_t = s.t
+        if not self.config.enabled:
+            return None
+        self._update_closing_speed(s)
+        reason = self._trigger(s)
+        if self._active is None:
+            if reason is None:
+                return None
+            self._active = Override(start_t=s.t, reason=reason)
+            self.overrides.append(self._active)
+            self._settled_since = None
+        ov = self._active
+        ov.max_abs_lateral_m = max(ov.max_abs_lateral_m, abs(s.lateral_offset))
+        if self._may_hand_back(s, reason):
+            ov.end_t = s.t
+            self._active = None
+            return None
+        return self._command(state, s, altitude, ov.reason)
+
+    def _may_hand_back(self, s: Situation, reason: str | None) -> bool:
+        c = self.config
+        settled = (reason is None and abs(s.lateral_offset) <= c.hand_back_lateral_m
+                   and abs(s.yaw_error) <= math.radians(c.hand_back_yaw_deg))
+        if not settled:
+            self._settled_since = None
+            return False
+        if self._settled_since is None:
+            self._settled_since = s.t
+        return (s.t - self._settled_since >= c.settle_s - 1e-9
+                and s.t - self._active.start_t >= c.min_override_s - 1e-9)
+
+    def _command(self, state: VehicleState, s: Situation, altitude: float, reason: str) -> SafetyAction:
+        c = self.config
+        pos = np.asarray(state.position, dtype=np.float64)
+        target = np.asarray(s.centre_ahead, dtype=np.float64)[:2]
+        heading = math.atan2(target[1] - pos[1], target[0] - pos[0])
+        turn = wrap_angle(heading - state.yaw)
+        lim = math.radians(c.max_turn_deg)
+        turn = max(-lim, min(lim, turn))
+        scale = c.obstacle_slowdown if reason != "left corridor" else 1.0
+        teleop = TeleopCommand(t=s.t, linear=scale * math.cos(turn), angular=scale * math.sin(turn))
+        yaw = wrap_angle(state.yaw + turn)
+        dist = c.lookahead_m * scale
+        sp = Setpoint(t=s.t, position=np.array([pos[0] + dist * math.cos(yaw), pos[1] + dist * math.sin(yaw),
+                                                altitude]), yaw=yaw, source="teleop", reason=f"safety: {reason}")
+        return SafetyAction(teleop=teleop, setpoint=sp, reason=reason)
+
+    def finish(self, t: float) -> None:
+        """Close an override still running when the flight ends."""
+        if self._active is not None:
+            self._active.end_t = t
+            self._active = None
+
+
+def overridden_time(overrides: list[Override], t0: float, t1: float) -> float:
+    """Seconds within [t0, t1] covered by the overrides (open ones run to t1)."""
+    total = 0.0
+    for ov in overrides:
+        a = max(t0, ov.start_t)
+        b = min(t1, ov.end_t if ov.end_t is not None else t1)
+        total += max(0.0, b - a)
+    return total
+
+
+def autonomy_pct(overrides: list[Override], t0: float, t1: float) -> float:
+    """The paper's autonomy: percentage of the flight time [t0, t1] without an override."""
+    if t1 <= t0:
+        return 100.0 if not overrides else 0.0
+    return 100.0 * (1.0 - overridden_time(overrides, t0, t1) / (t1 - t0))
