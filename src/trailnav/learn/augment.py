@@ -68,6 +68,7 @@ class AugmentParams:
     blur: torch.Tensor  # bool
     factors: dict[str, torch.Tensor]  # enhancer name -> factor
     order: tuple[str, ...]  # enhancer order for the whole batch (as redtail: shuffled once per batch)
+    blur_sigma: float = 1.0
 
 
 def sample_params(n: int, cfg: AugmentConfig, generator: torch.Generator | None = None) -> AugmentParams:
@@ -93,7 +94,7 @@ def sample_params(n: int, cfg: AugmentConfig, generator: torch.Generator | None 
     blur = torch.rand(n, generator=g) < cfg.blur_prob
     factors = {name: uniform(1.0 - getattr(cfg, name), 1.0 + getattr(cfg, name)) for name in ENHANCERS}
     perm = torch.randperm(len(ENHANCERS), generator=g).tolist()
-    return AugmentParams(scale, offset, angle, flip, blur, factors, tuple(ENHANCERS[i] for i in perm))
+    return AugmentParams(scale, offset, angle, flip, blur, factors, tuple(ENHANCERS[i] for i in perm), cfg.blur_sigma)
 
 
 def swap_sides(labels: torch.Tensor) -> torch.Tensor:
@@ -111,9 +112,9 @@ def apply(images: torch.Tensor, vo: torch.Tensor, lo: torch.Tensor, p: AugmentPa
         x = torch.where(flip[:, None, None, None], x.flip(-1), x)
         vo = torch.where(flip.to(vo.device), swap_sides(vo), vo)
         lo = torch.where(flip.to(lo.device), swap_sides(lo), lo)
-    blur = p.blur.to(dev)
-    if bool(blur.any()):
-        x = torch.where(blur[:, None, None, None], gaussian_blur(x, 1.0), x)
+    if bool(p.blur.any()):
+        idx = p.blur.nonzero().squeeze(1).to(dev)
+        x = x.index_copy(0, idx, gaussian_blur(x.index_select(0, idx), p.blur_sigma))
     for name in p.order:
         f = p.factors[name].to(dev)
         if bool((f != 1.0).any()):
@@ -150,14 +151,15 @@ def _affine(x: torch.Tensor, scale: torch.Tensor, offset: torch.Tensor, angle_de
 
 
 def gaussian_blur(x: torch.Tensor, sigma: float) -> torch.Tensor:
+    """Separable Gaussian (radius 2 sigma, replicated border) as shifted sums: depthwise conv2d is slow on CPU."""
     radius = max(1, int(math.ceil(2 * sigma)))
-    t = torch.arange(-radius, radius + 1, device=x.device, dtype=x.dtype)
+    t = torch.arange(-radius, radius + 1, dtype=torch.float64)
     k = torch.exp(-(t**2) / (2 * sigma**2))
-    k = k / k.sum()
-    c = x.shape[1]
+    k = (k / k.sum()).tolist()
     pad = F.pad(x, (radius, radius, radius, radius), mode="replicate")
-    y = F.conv2d(pad, k.view(1, 1, 1, -1).repeat(c, 1, 1, 1), groups=c)
-    return F.conv2d(y, k.view(1, 1, -1, 1).repeat(c, 1, 1, 1), groups=c)
+    h, w = x.shape[-2:]
+    y = sum(k[i] * pad[..., :, i:i + w] for i in range(len(k)))
+    return sum(k[i] * y[..., i:i + h, :] for i in range(len(k)))
 
 
 # --- PIL ImageEnhance semantics: out = degenerate + f * (img - degenerate), clipped to 0..255 --------------
@@ -188,12 +190,12 @@ def brightness(x: torch.Tensor, f: torch.Tensor) -> torch.Tensor:
 
 
 def sharpness(x: torch.Tensor, f: torch.Tensor) -> torch.Tensor:
-    # PIL's SMOOTH kernel [[1,1,1],[1,5,1],[1,1,1]]/13; the one-pixel border keeps the original values.
-    k = torch.ones(3, 3, device=x.device, dtype=x.dtype)
-    k[1, 1] = 5.0
-    k = (k / 13.0).view(1, 1, 3, 3).repeat(x.shape[1], 1, 1, 1)
+    # PIL's SMOOTH kernel [[1,1,1],[1,5,1],[1,1,1]]/13 = (3x3 box sum + 4 * centre) / 13; the one-pixel
+    # border keeps the original values (as PIL). Shifted sums, not conv2d, for CPU speed.
+    rows = x[..., :, :-2] + x[..., :, 1:-1] + x[..., :, 2:]
+    box = rows[..., :-2, :] + rows[..., 1:-1, :] + rows[..., 2:, :]
     smooth = x.clone()
-    smooth[:, :, 1:-1, 1:-1] = F.conv2d(x, k, groups=x.shape[1])
+    smooth[..., 1:-1, 1:-1] = (box + 4.0 * x[..., 1:-1, 1:-1]) / 13.0
     return _blend(smooth, x, f)
 
 
