@@ -1,0 +1,93 @@
+"""The onboard video: camera frames with TrailNet's predictions and the steering drawn on them (H.264 mp4)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import cv2
+import imageio_ffmpeg
+import numpy as np
+
+from ..errors import TrailnavError
+from ..messages import TrailEstimate
+
+_HEAD_COLOURS = ((60, 170, 255), (230, 230, 230), (255, 140, 60))  # RGB bars for left, centre, right
+
+
+def draw_overlay(frame_rgb: np.ndarray, est: TrailEstimate | None, *, turn_rad: float | None = None,
+                 overriding: bool = False, text: str = "") -> np.ndarray:
+    """A copy of the frame with both heads' probabilities as bars, the turn as an arrow, and a status line."""
+    img = np.ascontiguousarray(frame_rgb[..., :3]).copy()
+    h, w = img.shape[:2]
+    u = max(1, round(w / 320))  # scale line widths and text with the frame size
+    bar_w, bar_h, gap = 12 * u, 30 * u, 3 * u
+    if est is not None:
+        heads = [("vo", est.vo)] + ([("lo", est.lo)] if est.has_lateral else [])
+        for row, (name, probs) in enumerate(heads):
+            y0 = 4 * u + row * (bar_h + 10 * u)
+            cv2.putText(img, name, (4 * u, y0 + bar_h), cv2.FONT_HERSHEY_SIMPLEX, 0.35 * u, (255, 255, 255), u,
+                        cv2.LINE_AA)
+            for i, p in enumerate(probs):
+                x0 = 22 * u + i * (bar_w + gap)
+                cv2.rectangle(img, (x0, y0), (x0 + bar_w, y0 + bar_h), (40, 40, 40), -1)
+                top = y0 + bar_h - int(round(max(0.0, min(1.0, p)) * bar_h))
+                cv2.rectangle(img, (x0, top), (x0 + bar_w, y0 + bar_h), _HEAD_COLOURS[i], -1)
+    if turn_rad is not None and math.isfinite(turn_rad):
+        cx, cy, r = w // 2, h - 8 * u, 40 * u
+        tip = (int(cx - r * math.sin(turn_rad)), int(cy - r * math.cos(turn_rad)))  # CCW positive = left
+        cv2.arrowedLine(img, (cx, cy), tip, (255, 255, 0), 2 * u, cv2.LINE_AA, tipLength=0.25)
+    if overriding:
+        cv2.rectangle(img, (0, 0), (w - 1, h - 1), (255, 40, 40), 3 * u)
+        cv2.putText(img, "SAFETY PILOT", (w - 110 * u, 14 * u), cv2.FONT_HERSHEY_SIMPLEX, 0.45 * u,
+                    (255, 60, 60), u, cv2.LINE_AA)
+    if text:
+        cv2.putText(img, text, (4 * u, h - 4 * u), cv2.FONT_HERSHEY_SIMPLEX, 0.32 * u, (255, 255, 255), u,
+                    cv2.LINE_AA)
+    return img
+
+
+class OnboardVideo:
+    """Writes RGB frames to an H.264 mp4 through imageio-ffmpeg. Frames smaller than ``min_width`` are
+    enlarged (so the overlay text is readable); sizes are rounded to even numbers for yuv420p."""
+
+    def __init__(self, path, fps: float, *, min_width: int = 640, quality: int = 6) -> None:
+        self.path = Path(path)
+        self.fps = fps
+        self.min_width = min_width
+        self.quality = quality
+        self._gen = None
+        self._size: tuple[int, int] | None = None
+        self.frames = 0
+
+    def _open(self, w: int, h: int) -> None:
+        scale = max(1, math.ceil(self.min_width / w))
+        self._size = ((w * scale) // 2 * 2, (h * scale) // 2 * 2)
+        self._gen = imageio_ffmpeg.write_frames(
+            str(self.path), self._size, fps=self.fps, codec="libx264", macro_block_size=1, quality=self.quality,
+            ffmpeg_log_level="error", output_params=["-preset", "veryfast"])
+        self._gen.send(None)
+
+    def add(self, frame_rgb: np.ndarray) -> None:
+        if self._gen is None:
+            self._open(frame_rgb.shape[1], frame_rgb.shape[0])
+        if (frame_rgb.shape[1], frame_rgb.shape[0]) != self._size:
+            frame_rgb = cv2.resize(frame_rgb, self._size, interpolation=cv2.INTER_LINEAR)
+        try:
+            self._gen.send(np.ascontiguousarray(frame_rgb[..., :3]))
+        except (OSError, StopIteration, RuntimeError) as e:
+            raise TrailnavError(f"{self.path}: the video encoder failed ({e})") from None
+        self.frames += 1
+
+    def close(self) -> None:
+        if self._gen is not None:
+            self._gen.close()
+            self._gen = None
+
+
+def read_video_frames(path) -> tuple[int, tuple[int, int]]:
+    """Decode a video to count its frames (used to check what we wrote): (frames, (width, height))."""
+    gen = imageio_ffmpeg.read_frames(str(path))
+    meta = gen.__next__()
+    n = sum(1 for _ in gen)
+    return n, tuple(meta["size"])
