@@ -1,0 +1,139 @@
+"""The one place where trailnav's frames meet PX4's.
+
+Inside trailnav: world ENU (x east, y north, z up), body FLU (x forward, y left, z up).
+PX4 / MAVLink:   local NED (x north, y east, z down), body FRD (x forward, y right, z down).
+
+As MAVROS does it (mavlink/mavros #216): ENU -> NED is (x, y, z) -> (y, x, -z); FLU -> FRD is (x, -y, -z);
+attitudes get the matching static rotations on both sides; yaw_ned = pi/2 - yaw_enu.
+Quaternions are (w, x, y, z) and rotate body vectors into the world frame.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+_S = math.sqrt(0.5)
+# Static rotations (both are 180-degree turns, so each is its own inverse up to sign).
+_Q_NED_ENU = np.array([0.0, _S, _S, 0.0])  # rotates ENU vectors into NED: swap x/y, flip z
+_Q_FLU_FRD = np.array([0.0, 1.0, 0.0, 0.0])  # rotates FRD vectors into FLU: flip y and z
+
+
+def wrap_angle(a: float) -> float:
+    """Wrap to (-pi, pi]."""
+    a = math.fmod(float(a) + math.pi, 2.0 * math.pi)
+    if a <= 0.0:
+        a += 2.0 * math.pi
+    return a - math.pi
+
+
+# ---------------------------------------------------------------- quaternion helpers (w, x, y, z)
+
+def quat_multiply(a, b) -> np.ndarray:
+    aw, ax, ay, az = (float(v) for v in a)
+    bw, bx, by, bz = (float(v) for v in b)
+    return np.array([
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    ])
+
+
+def quat_normalize(q) -> np.ndarray:
+    q = np.asarray(q, dtype=np.float64)
+    n = float(np.linalg.norm(q))
+    if not math.isfinite(n) or n < 1e-12:
+        raise ValueError(f"quaternion {q.tolist()} cannot be normalised")
+    q = q / n
+    return -q if q[0] < 0.0 else q  # canonical sign (w >= 0) so equal rotations compare equal
+
+
+def quat_to_matrix(q) -> np.ndarray:
+    w, x, y, z = quat_normalize(q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def quat_rotate(q, v) -> np.ndarray:
+    """Rotate vector ``v`` by quaternion ``q`` (body -> world)."""
+    return quat_to_matrix(q) @ np.asarray(v, dtype=np.float64)
+
+
+def quat_from_yaw(yaw: float) -> np.ndarray:
+    return np.array([math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0)])
+
+
+def yaw_from_quat(q) -> float:
+    w, x, y, z = (float(v) for v in q)
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def quat_from_euler(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """Z-Y-X (yaw, then pitch, then roll) Euler angles, as MAVLink's ATTITUDE message uses them."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return np.array([
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    ])
+
+
+def euler_from_quat(q) -> tuple[float, float, float]:
+    """(roll, pitch, yaw), Z-Y-X."""
+    w, x, y, z = quat_normalize(q)
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+# ---------------------------------------------------------------- vectors
+
+def enu_to_ned(v) -> np.ndarray:
+    """World position or velocity: ENU (x, y, z) -> NED (y, x, -z)."""
+    x, y, z = np.asarray(v, dtype=np.float64)
+    return np.array([y, x, -z])
+
+
+def ned_to_enu(v) -> np.ndarray:
+    """World position or velocity: NED (x, y, z) -> ENU (y, x, -z) (the same swap; it is an involution)."""
+    x, y, z = np.asarray(v, dtype=np.float64)
+    return np.array([y, x, -z])
+
+
+def flu_to_frd(v) -> np.ndarray:
+    x, y, z = np.asarray(v, dtype=np.float64)
+    return np.array([x, -y, -z])
+
+
+def frd_to_flu(v) -> np.ndarray:
+    x, y, z = np.asarray(v, dtype=np.float64)
+    return np.array([x, -y, -z])
+
+
+# ---------------------------------------------------------------- attitudes
+
+def quat_enu_flu_to_ned_frd(q) -> np.ndarray:
+    """Attitude body-FLU->world-ENU  ->  body-FRD->world-NED."""
+    return quat_normalize(quat_multiply(quat_multiply(_Q_NED_ENU, q), _Q_FLU_FRD))
+
+
+def quat_ned_frd_to_enu_flu(q) -> np.ndarray:
+    """Attitude body-FRD->world-NED  ->  body-FLU->world-ENU."""
+    return quat_normalize(quat_multiply(quat_multiply(_Q_NED_ENU, q), _Q_FLU_FRD))
+
+
+def yaw_enu_to_ned(yaw: float) -> float:
+    return wrap_angle(math.pi / 2.0 - yaw)
+
+
+def yaw_ned_to_enu(yaw: float) -> float:
+    return wrap_angle(math.pi / 2.0 - yaw)

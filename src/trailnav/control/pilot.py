@@ -1,0 +1,377 @@
+"""The pilot: a 20 Hz state machine with fixed command precedence (redtail px4_controller, spec 5.3-5.9).
+
+Modes: idle -> arming (offboard + arm) -> takeoff -> navigate <-> hover -> land -> landed.
+
+Each ``step`` in navigate/hover picks one command, in this order:
+  1. teleoperation (any non-zero stick, or LB/RB debug turns; A/B switch the network on/off),
+  2. object stop: a detected person/animal whose box is taller than a set fraction of the frame -> hover
+     (latched until A is pressed again, as redtail; configurable),
+  3. obstacle stop: an obstacle in the flight corridor closer than a set distance -> hover (with hysteresis),
+  4. TrailNet steering (the turn angle of ``steering``).
+Stale or broken input is a fault with a stated reason (``pilot.fault``) and makes the vehicle hover: no trail
+estimate for over 0.5 s, no (or an old) vehicle state, a NaN in any input.
+
+The pilot only computes setpoints. What it needs from the autopilot (OFFBOARD, arming, landing) it states in
+``pilot.request``; ``trailnav.control.loop.PilotLoop`` forwards that to a Vehicle.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..messages import Detections, Obstacles, Setpoint, TeleopCommand, TrailEstimate, VehicleState
+from .frames import wrap_angle
+from .steering import AngleFilter, SteeringConfig, body_command, turn_angle, waypoint_from_command
+
+IDLE, ARMING, TAKEOFF, NAVIGATE, HOVER, LAND, LANDED = "idle", "arming", "takeoff", "navigate", "hover", "land", \
+    "landed"
+OFFBOARD = "OFFBOARD"
+
+# redtail's LB / RB debug buttons simulate these network outputs (spec 5.8)
+DEBUG_LEFT_PROBS = (0.0, 0.0, 1.0, 0.0, 1.0, 0.0)
+DEBUG_RIGHT_PROBS = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0)
+
+# VOC / COCO-style names of people and animals (the paper stops for "people, cars, animals").
+DEFAULT_STOP_CLASSES = ("person", "dog", "cat", "horse", "cow", "sheep", "bird")
+
+
+@dataclass(frozen=True)
+class PilotConfig:
+    rate_hz: float = 20.0  # redtail spin_rate
+    steering: SteeringConfig = field(default_factory=SteeringConfig)
+    takeoff_altitude_m: float = 1.5  # climb above the start point (redtail altitude_gain in the drone launches)
+    position_tolerance_m: float = 0.3  # takeoff is done within this 3D distance (redtail)
+    arm_timeout_s: float = 30.0  # redtail wait_for_arming_sec
+    dnn_enabled_at_start: bool = True  # redtail waits for the A button; autonomous runs start with it on
+    # stale input
+    trail_timeout_s: float = 0.5
+    state_timeout_s: float = 0.5
+    # teleop (redtail constants)
+    joy_altitude_step_m: float = 0.03
+    joy_yaw_gain: float = 0.3
+    yaw_lookahead_m: float = 10.0
+    # object stop (spec 5.9, with configurable classes; 0.25 = redtail's effective h/180 > 0.5 on a 360 px frame)
+    object_stop: bool = True
+    object_stop_classes: tuple[str, ...] = DEFAULT_STOP_CLASSES
+    object_stop_min_prob: float = 0.2
+    object_stop_height_fraction: float = 0.25
+    object_stop_latch: bool = True  # redtail: the network stays off until A is pressed
+    detections_max_age_s: float = 2.0  # the detector runs at ~1 Hz
+    # obstacle stop
+    obstacle_stop: bool = True
+    obstacle_stop_m: float = 1.5
+    obstacle_resume_m: float = 2.0
+    obstacles_max_age_s: float = 1.0
+    # landing
+    land_descent_mps: float = 0.5
+
+    def __post_init__(self):
+        if self.rate_hz <= 0:
+            raise ValueError("rate_hz must be > 0")
+        if self.obstacle_resume_m < self.obstacle_stop_m:
+            raise ValueError("obstacle_resume_m must be >= obstacle_stop_m")
+
+
+def _finite(*arrays) -> bool:
+    return all(bool(np.all(np.isfinite(np.asarray(a, dtype=np.float64)))) for a in arrays)
+
+
+class Pilot:
+    def __init__(self, config: PilotConfig | None = None):
+        self.config = config or PilotConfig()
+        self.mode = IDLE
+        self.fault: str | None = None  # stale/broken input, the reason in words
+        self.reason = ""  # why the current setpoint is what it is (stop, fault, teleop...)
+        self.request: str | None = None  # what the autopilot must do now: "offboard", "arm", "land" or None
+        self.dnn_enabled = self.config.dnn_enabled_at_start
+        self.filter = AngleFilter(self.config.steering.filter_innov_coeff)
+        self.turn_angle = 0.0  # last filtered turn angle (rad)
+        self.altitude: float | None = None  # held altitude (ENU z) while navigating
+        self.counters = {"dnn_commands": 0, "joy_commands": 0, "steps": 0}
+        self._goto_pos: np.ndarray | None = None
+        self._goto_yaw = 0.0
+        self._moving = False
+        self._state: VehicleState | None = None  # last good vehicle state
+        self._trail: TrailEstimate | None = None
+        self._trail_t_used: float | None = None
+        self._teleop_t: float | None = None
+        self._detections: Detections | None = None
+        self._obstacles: Obstacles | None = None
+        self._object_latched = False
+        self._obstacle_hold = False
+        self._arming_since: float | None = None
+        self._takeoff_target: np.ndarray | None = None
+        self._land_xy: np.ndarray | None = None
+
+    # ------------------------------------------------------------------ commands from the operator / runner
+    def start(self) -> None:
+        """Begin the flight: stream setpoints, then ask for OFFBOARD and arming, then take off."""
+        if self.mode in (IDLE, LANDED):
+            self.mode = ARMING
+            self._arming_since = None
+
+    def land(self) -> None:
+        if self.mode not in (IDLE, LANDED):
+            self.mode = LAND
+            self._land_xy = None
+
+    @property
+    def ai_score(self) -> float:
+        """redtail's autonomy measure: dnn / (dnn + joystick) commands."""
+        d, j = self.counters["dnn_commands"], self.counters["joy_commands"]
+        return d / (d + j) if d + j else 0.0
+
+    # ------------------------------------------------------------------ one 20 Hz iteration
+    def step(self, t: float, state: VehicleState | None, trail: TrailEstimate | None = None,
+             detections: Detections | None = None, obstacles: Obstacles | None = None,
+             teleop: TeleopCommand | None = None) -> Setpoint | None:
+        """One loop iteration. Returns the setpoint to send (None only before any vehicle state was ever seen)."""
+        self.counters["steps"] += 1
+        self.fault = None
+        self.reason = ""
+        self.request = None
+        faults: list[str] = []
+
+        state = self._check_state(t, state, faults)
+        trail = self._take(trail, lambda m: m.is_finite(), "trail estimate", faults)
+        if trail is not None and (self._trail is None or trail.t >= self._trail.t):
+            self._trail = trail
+        detections = self._take(detections, lambda m: all(_finite([b.prob, b.x, b.y, b.w, b.h])
+                                                          for b in m.boxes), "detections", faults)
+        if detections is not None:
+            self._detections = detections
+        obstacles = self._take(obstacles, lambda m: not math.isnan(m.nearest_m), "obstacles", faults)
+        if obstacles is not None:
+            self._obstacles = obstacles
+        teleop = self._take(teleop, lambda m: _finite([m.linear, m.angular, m.altitude, m.yaw]), "teleop",
+                            faults)
+        if teleop is not None and self._teleop_t is not None and teleop.t <= self._teleop_t:
+            teleop = None  # one command per message
+        if teleop is not None:
+            self._teleop_t = teleop.t
+
+        if state is None:  # nothing trustworthy about where we are: hold the last setpoint
+            self.fault = faults[0]
+            if self._state is None:
+                return None
+            if self._goto_pos is None:
+                self._hover_here(self._state)
+            if self.mode == NAVIGATE:
+                self.mode = HOVER
+            self._moving = False
+            return self._setpoint(t, "hover", self.fault)
+
+        handler = {IDLE: self._idle, ARMING: self._arming, TAKEOFF: self._takeoff, NAVIGATE: self._navigate,
+                   HOVER: self._navigate, LAND: self._land, LANDED: self._idle}[self.mode]
+        return handler(t, state, teleop, faults)
+
+    # ------------------------------------------------------------------ input checks
+    def _check_state(self, t, state, faults) -> VehicleState | None:
+        if state is None:
+            faults.append("no vehicle state")
+        elif not _finite(state.position, state.velocity, state.attitude, [state.t]):
+            faults.append("NaN in vehicle state")
+        elif not state.connected:
+            faults.append("vehicle link lost")
+        elif t - state.t > self.config.state_timeout_s:
+            faults.append(f"no vehicle state for {t - state.t:.2f} s")
+        else:
+            self._state = state
+            return state
+        return None
+
+    @staticmethod
+    def _take(msg, ok, what, faults):
+        if msg is None:
+            return None
+        try:
+            good = ok(msg)
+        except (TypeError, ValueError):
+            good = False
+        if not good:
+            faults.append(f"NaN in {what}")
+            return None
+        return msg
+
+    # ------------------------------------------------------------------ helpers
+    def _setpoint(self, t: float, source: str, reason: str = "") -> Setpoint:
+        self.reason = reason
+        return Setpoint(t=t, position=self._goto_pos.copy(), yaw=self._goto_yaw, source=source, reason=reason)
+
+    def _mirror(self, t, state: VehicleState, source: str, reason: str = "") -> Setpoint:
+        """Setpoint = the current pose (stops a fly-off when OFFBOARD (re)starts, redtail 5.3/5.5)."""
+        self._goto_pos = np.asarray(state.position, dtype=np.float64).copy()
+        self._goto_yaw = state.yaw
+        return self._setpoint(t, source, reason)
+
+    def _hover_here(self, state: VehicleState) -> None:
+        z = self.altitude if self.altitude is not None else float(state.position[2])
+        self._goto_pos = np.array([state.position[0], state.position[1], z], dtype=np.float64)
+        self._goto_yaw = state.yaw
+
+    def _in_offboard(self, state: VehicleState) -> bool:
+        return state.mode == OFFBOARD and state.armed
+
+    # ------------------------------------------------------------------ modes
+    def _idle(self, t, state, teleop, faults):
+        self.fault = faults[0] if faults else None
+        return self._mirror(t, state, "idle")
+
+    def _arming(self, t, state, teleop, faults):
+        self.fault = faults[0] if faults else None
+        if self._arming_since is None:
+            self._arming_since = t
+        if self._in_offboard(state):
+            self.mode = TAKEOFF
+            self._takeoff_target = np.asarray(state.position, dtype=np.float64) + \
+                np.array([0.0, 0.0, self.config.takeoff_altitude_m])
+            self._goto_pos, self._goto_yaw = self._takeoff_target.copy(), state.yaw
+            return self._setpoint(t, "takeoff")
+        if t - self._arming_since > self.config.arm_timeout_s:
+            self.mode = IDLE
+            self.fault = f"could not enter OFFBOARD and arm in {self.config.arm_timeout_s:.0f} s"
+            return self._mirror(t, state, "idle", self.fault)
+        self.request = "offboard" if state.mode != OFFBOARD else "arm"
+        return self._mirror(t, state, "idle", f"waiting for {self.request}")
+
+    def _takeoff(self, t, state, teleop, faults):
+        self.fault = faults[0] if faults else None
+        if not self._in_offboard(state):
+            return self._mirror(t, state, "mirror", f"vehicle in {state.mode}{'' if state.armed else ', disarmed'}")
+        self._goto_pos, self._goto_yaw = self._takeoff_target.copy(), self._goto_yaw
+        err = float(np.linalg.norm(np.asarray(state.position) - self._takeoff_target))
+        if err <= self.config.position_tolerance_m:
+            self.mode = NAVIGATE
+            self._moving = True
+            self.altitude = float(state.position[2])
+        return self._setpoint(t, "takeoff")
+
+    def _land(self, t, state, teleop, faults):
+        self.fault = faults[0] if faults else None
+        if self._land_xy is None:
+            self._land_xy = np.asarray(state.position[:2], dtype=np.float64).copy()
+            self._goto_yaw = state.yaw
+        if state.landed or not state.armed:
+            self.mode = LANDED
+            return self._mirror(t, state, "land", "landed")
+        self.request = "land"
+        z = float(state.position[2]) - self.config.land_descent_mps  # one second below: a steady descent
+        self._goto_pos = np.array([self._land_xy[0], self._land_xy[1], z])
+        return self._setpoint(t, "land")
+
+    def _navigate(self, t, state, teleop, faults):
+        cfg = self.config
+        if not self._in_offboard(state):
+            # The operator (or a failsafe) took the vehicle out of OFFBOARD: follow it, do not fight it.
+            self.fault = faults[0] if faults else None
+            self._moving = True  # re-latch the hover point when control comes back
+            return self._mirror(t, state, "mirror", f"vehicle in {state.mode}{'' if state.armed else ', disarmed'}")
+        if self.altitude is None:
+            self.altitude = float(state.position[2])
+
+        lin = ang = yaw = alt = 0.0
+        source, reason = "", ""
+        if teleop is not None:
+            if teleop.enable_dnn:  # A: network on, filter state reset (redtail initAutopilot)
+                self.dnn_enabled = True
+                self._object_latched = False
+                self.filter.reset()
+            if teleop.disable_dnn:
+                self.dnn_enabled = False
+            if teleop.debug_left or teleop.debug_right:
+                probs = DEBUG_LEFT_PROBS if teleop.debug_left else DEBUG_RIGHT_PROBS
+                a = self.filter.update(turn_angle(TrailEstimate.from_raw(t, probs), cfg.steering))
+                lin, ang = body_command(a)
+                source, reason = "teleop", "debug turn"
+            elif teleop.moves:
+                lin, ang, alt, yaw = teleop.linear, teleop.angular, teleop.altitude, teleop.yaw
+                source, reason = "teleop", "operator override"
+            if source:
+                self.counters["joy_commands"] += 1
+
+        if not source:
+            stop = self._object_stop(t)
+            if stop:
+                source, reason = "hover", stop
+            elif self._obstacle_stop(t):
+                source, reason = "hover", self._obstacle_reason
+            elif faults:
+                source, reason = "hover", faults[0]
+            elif not self.dnn_enabled:
+                source, reason = "hover", "network off"
+            else:
+                age = math.inf if self._trail is None else max(0.0, t - self._trail.t)
+                if age > cfg.trail_timeout_s:
+                    faults.append("no trail estimate yet" if self._trail is None
+                                  else f"no trail estimate for {age:.2f} s")
+                    source, reason = "hover", faults[-1]
+                else:
+                    if self._trail.t != self._trail_t_used:  # filter once per new estimate
+                        try:
+                            self.turn_angle = self.filter.update(turn_angle(self._trail, cfg.steering))
+                        except ValueError:
+                            faults.append("trail estimate cannot be normalised")
+                            source, reason = "hover", faults[-1]
+                        self._trail_t_used = self._trail.t
+                    if not source:
+                        self.counters["dnn_commands"] += 1
+                        lin, ang = body_command(self.turn_angle)
+                        source = "trail"
+        self.fault = faults[0] if faults else None
+
+        if alt != 0.0:
+            self.altitude += cfg.joy_altitude_step_m * alt
+            if self._goto_pos is not None:
+                self._goto_pos[2] = self.altitude
+        if yaw != 0.0:  # rotate in place: face a point 10 m away, position unchanged
+            a = cfg.joy_yaw_gain * yaw
+            _, self._goto_yaw = waypoint_from_command(state, math.sqrt(1.0 - a * a), a, cfg.yaw_lookahead_m,
+                                                      self.altitude)
+            if self._goto_pos is None:
+                self._hover_here(state)
+        elif lin == 0.0 and ang == 0.0:
+            if self._moving or self._goto_pos is None:
+                self._hover_here(state)
+                self._moving = False
+            source = source or "hover"
+        else:
+            self._moving = True
+            wp, wp_yaw = waypoint_from_command(state, lin, ang, cfg.steering.waypoint_distance_m, self.altitude)
+            self._goto_pos = wp
+            if lin > 0.0:
+                self._goto_yaw = wp_yaw
+        self.mode = NAVIGATE if self._moving else HOVER
+        self._goto_yaw = wrap_angle(self._goto_yaw)
+        return self._setpoint(t, source or "hover", reason)
+
+    # ------------------------------------------------------------------ stops
+    def _object_stop(self, t) -> str:
+        cfg = self.config
+        if self._object_latched:
+            return "object stop (press A to resume)"
+        det = self._detections
+        if not cfg.object_stop or det is None or t - det.t > cfg.detections_max_age_s or det.image_height <= 0:
+            return ""
+        for b in det.boxes:
+            frac = b.h / det.image_height
+            if b.name in cfg.object_stop_classes and b.prob >= cfg.object_stop_min_prob and \
+                    frac > cfg.object_stop_height_fraction:
+                if cfg.object_stop_latch:
+                    self._object_latched = True
+                    self.dnn_enabled = False
+                return f"{b.name} ahead (box {frac:.2f} of frame height)"
+        return ""
+
+    def _obstacle_stop(self, t) -> bool:
+        cfg = self.config
+        obs = self._obstacles
+        if not cfg.obstacle_stop or obs is None or t - obs.t > cfg.obstacles_max_age_s:
+            self._obstacle_hold = False
+            return False
+        limit = cfg.obstacle_resume_m if self._obstacle_hold else cfg.obstacle_stop_m
+        self._obstacle_hold = obs.nearest_m < limit
+        self._obstacle_reason = f"obstacle at {obs.nearest_m:.2f} m"
+        return self._obstacle_hold

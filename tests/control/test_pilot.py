@@ -1,0 +1,285 @@
+"""Every transition, arbitration case and stale-input fault of the pilot."""
+
+import math
+
+import numpy as np
+import pytest
+
+from trailnav.control.frames import quat_from_yaw
+from trailnav.control.pilot import (ARMING, HOVER, IDLE, LAND, LANDED, NAVIGATE, TAKEOFF, Pilot, PilotConfig)
+from trailnav.messages import Detection, Detections, Obstacles, TeleopCommand, TrailEstimate, VehicleState
+
+ROT_L = [0.932, 0.060, 0.006, 0.080, 0.848, 0.071]
+STRAIGHT = [0.0, 1.0, 0.0, 0.0, 1.0, 0.0]
+
+
+def S(t, pos=(0.0, 0.0, 1.5), yaw=0.0, mode="OFFBOARD", armed=True, landed=False, connected=True):
+    return VehicleState(t=t, position=np.array(pos, float), velocity=np.zeros(3), attitude=quat_from_yaw(yaw),
+                        armed=armed, mode=mode, landed=landed, connected=connected)
+
+
+def trail(t, p=ROT_L):
+    return TrailEstimate.from_raw(t, p)
+
+
+def person(t, h, prob=0.6, name="person", H=360):
+    return Detections(t=t, boxes=(Detection(14, name, prob, 300, 100, 40, h),), image_width=640, image_height=H)
+
+
+def flying(cfg=None, pos=(0.0, 0.0, 1.5), yaw=0.0):
+    """A pilot already navigating at `pos` (altitude latched there)."""
+    p = Pilot(cfg or PilotConfig())
+    p.start()
+    p.step(0.0, S(0.0, pos=(pos[0], pos[1], pos[2] - 1.5), yaw=yaw))
+    p.step(0.05, S(0.05, pos=pos, yaw=yaw))
+    assert p.mode == NAVIGATE and p.altitude == pytest.approx(pos[2])
+    return p
+
+
+# ---------------------------------------------------------------- start-up sequence
+
+def test_idle_mirrors_pose_and_requests_nothing():
+    p = Pilot()
+    sp = p.step(0.0, S(0.0, pos=(1, 2, 0), yaw=0.4, mode="AUTO.LOITER", armed=False, landed=True))
+    assert p.mode == IDLE and p.request is None
+    assert sp.position == pytest.approx([1, 2, 0]) and sp.yaw == pytest.approx(0.4) and sp.source == "idle"
+
+
+def test_no_state_ever_gives_no_setpoint():
+    p = Pilot()
+    assert p.step(0.0, None) is None
+    assert p.fault == "no vehicle state"
+
+
+def test_offboard_then_arm_then_takeoff_then_navigate():
+    p = Pilot(PilotConfig(takeoff_altitude_m=1.5))
+    p.start()
+    ground = dict(pos=(3, 4, 0), yaw=1.0, landed=True)
+    sp = p.step(0.0, S(0.0, mode="AUTO.LOITER", armed=False, **ground))
+    assert p.mode == ARMING and p.request == "offboard"
+    assert sp.position == pytest.approx([3, 4, 0])  # stream the current pose before OFFBOARD
+    p.step(0.05, S(0.05, mode="OFFBOARD", armed=False, **ground))
+    assert p.request == "arm"
+    sp = p.step(0.1, S(0.1, mode="OFFBOARD", armed=True, **ground))
+    assert p.mode == TAKEOFF and p.request is None
+    assert sp.position == pytest.approx([3, 4, 1.5]) and sp.source == "takeoff" and sp.yaw == pytest.approx(1.0)
+    p.step(0.15, S(0.15, pos=(3, 4, 1.19)))  # 0.31 m short: not yet
+    assert p.mode == TAKEOFF
+    sp = p.step(0.2, S(0.2, pos=(3, 4, 1.21)))
+    assert p.mode == NAVIGATE and p.altitude == pytest.approx(1.21)  # latched at the switch
+    assert sp.position == pytest.approx([3, 4, 1.5])
+
+
+def test_arming_timeout():
+    p = Pilot(PilotConfig(arm_timeout_s=2.0))
+    p.start()
+    p.step(0.0, S(0.0, mode="POSCTL", armed=False))
+    p.step(1.9, S(1.9, mode="POSCTL", armed=False))
+    assert p.mode == ARMING
+    p.step(2.1, S(2.1, mode="POSCTL", armed=False))
+    assert p.mode == IDLE and "could not enter OFFBOARD" in p.fault
+
+
+# ---------------------------------------------------------------- steering
+
+def test_navigate_follows_trailnet():
+    p = flying(pos=(10, 0, 1.5), yaw=math.pi / 2)
+    sp = p.step(0.1, S(0.1, pos=(10, 0, 1.7), yaw=math.pi / 2), trail(0.09))
+    a = math.radians(-9.3686) + math.pi / 2
+    assert sp.source == "trail" and p.fault is None and p.mode == NAVIGATE
+    assert sp.position == pytest.approx([10 + 2 * math.cos(a), 2 * math.sin(a), 1.5], abs=1e-3)  # held altitude
+    assert sp.yaw == pytest.approx(a, abs=1e-4)
+    assert sp.position[0] > 10  # rot_l: turn right (north-facing -> towards east)
+
+
+def test_filter_updates_once_per_estimate():
+    cfg = PilotConfig()
+    cfg = PilotConfig(steering=type(cfg.steering)(filter_innov_coeff=0.5))
+    p = flying(cfg)
+    lb = TrailEstimate.from_raw(0.1, [0, 0, 1, 0, 1, 0])
+    p.step(0.1, S(0.1), lb)
+    assert math.degrees(p.turn_angle) == pytest.approx(5.0)
+    p.step(0.15, S(0.15), lb)  # the same estimate again: no second filter update
+    assert math.degrees(p.turn_angle) == pytest.approx(5.0)
+    p.step(0.2, S(0.2), TrailEstimate.from_raw(0.2, [0, 0, 1, 0, 1, 0]))
+    assert math.degrees(p.turn_angle) == pytest.approx(7.5)
+
+
+# ---------------------------------------------------------------- stale-input faults
+
+def test_trail_timeout():
+    p = flying()
+    p.step(0.1, S(0.1), trail(0.1, STRAIGHT))
+    sp = p.step(0.6, S(0.6, pos=(0.5, 0, 1.5)))  # 0.5 s old: still fine
+    assert p.fault is None and sp.source == "trail"
+    sp = p.step(0.65, S(0.65, pos=(0.6, 0.1, 1.5)))
+    assert p.fault == "no trail estimate for 0.55 s" and p.mode == HOVER and sp.source == "hover"
+    assert sp.position == pytest.approx([0.6, 0.1, 1.5])
+    sp = p.step(0.7, S(0.7, pos=(0.7, 0.1, 1.5)))
+    assert sp.position == pytest.approx([0.6, 0.1, 1.5])  # the hover point is latched, not re-planned
+    sp = p.step(0.75, S(0.75, pos=(0.7, 0.1, 1.5)), trail(0.75, STRAIGHT))
+    assert p.fault is None and p.mode == NAVIGATE  # recovers
+
+
+def test_no_trail_yet():
+    p = flying()
+    p.step(0.1, S(0.1))
+    assert p.fault == "no trail estimate yet" and p.mode == HOVER
+
+
+@pytest.mark.parametrize("bad,expect", [
+    (None, "no vehicle state"),
+    (S(0.0), "no vehicle state for 0.60 s"),
+    (S(0.6, connected=False), "vehicle link lost"),
+    (VehicleState(0.6, np.array([np.nan, 0, 1.5]), np.zeros(3), np.array([1.0, 0, 0, 0]), True, "OFFBOARD"),
+     "NaN in vehicle state"),
+])
+def test_vehicle_state_faults_hover_at_last_setpoint(bad, expect):
+    p = flying()
+    good = p.step(0.55, S(0.55), trail(0.55, STRAIGHT))
+    sp = p.step(0.6, bad, trail(0.6, STRAIGHT))
+    assert p.fault == expect and sp.source == "hover" and p.mode == HOVER
+    assert sp.position == pytest.approx(good.position)
+
+
+@pytest.mark.parametrize("kw,what", [
+    ({"trail": TrailEstimate.from_raw(0.1, [np.nan, 0.5, 0.5, 0, 1, 0])}, "trail estimate"),
+    ({"detections": Detections(0.1, (Detection(14, "person", np.nan, 0, 0, 1, 1),), 640, 360)}, "detections"),
+    ({"obstacles": Obstacles(0.1, nearest_m=np.nan)}, "obstacles"),
+    ({"teleop": TeleopCommand(0.1, linear=np.nan)}, "teleop"),
+])
+def test_nan_anywhere_hovers(kw, what):
+    p = flying()
+    p.step(0.05, S(0.05), trail(0.05, STRAIGHT))
+    args = {"trail": trail(0.1, STRAIGHT), **kw}
+    sp = p.step(0.1, S(0.1, pos=(0.2, 0, 1.5)), **args)
+    assert p.fault == f"NaN in {what}" and sp.source == "hover" and p.mode == HOVER
+
+
+# ---------------------------------------------------------------- arbitration
+
+def test_teleop_overrides_everything():
+    p = flying()
+    sp = p.step(0.1, S(0.1), trail(0.1), person(0.1, 200), Obstacles(0.1, 0.5),
+                TeleopCommand(0.1, linear=1.0, angular=0.5))
+    assert sp.source == "teleop"
+    assert sp.position == pytest.approx([2.0, 1.0, 1.5])  # (lin, ang) * 2 m, raw stick values
+    assert p.counters["joy_commands"] == 1 and p.counters["dnn_commands"] == 0
+
+
+def test_all_zero_teleop_does_not_override():
+    p = flying()
+    sp = p.step(0.1, S(0.1), trail(0.1), teleop=TeleopCommand(0.1))
+    assert sp.source == "trail"
+
+
+def test_teleop_message_used_once():
+    p = flying()
+    cmd = TeleopCommand(0.1, altitude=1.0)
+    p.step(0.1, S(0.1), trail(0.1), teleop=cmd)
+    p.step(0.15, S(0.15), trail(0.15), teleop=cmd)  # the same message again
+    assert p.altitude == pytest.approx(1.53)
+
+
+def test_object_stop_beats_obstacle_stop_and_latches():
+    p = flying()
+    sp = p.step(0.1, S(0.1, pos=(0.3, 0, 1.5)), trail(0.1), person(0.1, 100), Obstacles(0.1, 0.5))
+    assert sp.source == "hover" and sp.reason.startswith("person ahead") and p.mode == HOVER
+    assert sp.position == pytest.approx([0.3, 0, 1.5]) and not p.dnn_enabled
+    sp = p.step(3.0, S(3.0), trail(3.0))  # the person is gone: still latched (redtail)
+    assert sp.source == "hover" and "press A" in sp.reason
+    sp = p.step(3.05, S(3.05), trail(3.05), teleop=TeleopCommand(3.05, enable_dnn=True))
+    assert sp.source == "trail" and p.dnn_enabled
+
+
+@pytest.mark.parametrize("det,stops", [
+    (person(0.1, 95, H=360), True),  # 95/360 > 0.25 (redtail's h/180 > 0.5 on a 360 px frame)
+    (person(0.1, 90, H=360), False),  # exactly the fraction: not greater
+    (person(0.1, 200, prob=0.1), False),  # probability too low
+    (person(0.1, 300, name="car"), False),  # not a person or an animal
+    (person(0.1, 300, name="dog"), True),
+    (person(-2.5, 300), False),  # older than 2 s: ignored
+])
+def test_object_stop_rule(det, stops):
+    p = flying()
+    sp = p.step(0.1, S(0.1), trail(0.1), det)
+    assert (sp.source == "hover") == stops
+
+
+def test_object_stop_classes_configurable_and_unlatched():
+    p = flying(PilotConfig(object_stop_classes=("car",), object_stop_latch=False))
+    assert p.step(0.1, S(0.1), trail(0.1), person(0.1, 300)).source == "trail"
+    assert p.step(0.15, S(0.15), trail(0.15), person(0.15, 300, name="car")).source == "hover"
+    assert p.step(2.5, S(2.5), trail(2.5)).source == "trail"  # detection aged out, no latch
+
+
+def test_obstacle_stop_with_hysteresis():
+    p = flying(PilotConfig(obstacle_stop_m=1.5, obstacle_resume_m=2.0))
+    assert p.step(0.1, S(0.1), trail(0.1), obstacles=Obstacles(0.1, 1.6)).source == "trail"
+    sp = p.step(0.15, S(0.15), trail(0.15), obstacles=Obstacles(0.15, 1.4))
+    assert sp.source == "hover" and sp.reason == "obstacle at 1.40 m" and p.mode == HOVER
+    assert p.step(0.2, S(0.2), trail(0.2), obstacles=Obstacles(0.2, 1.8)).source == "hover"
+    assert p.step(0.25, S(0.25), trail(0.25), obstacles=Obstacles(0.25, 2.1)).source == "trail"
+    assert p.step(0.3, S(0.3), trail(0.3), obstacles=Obstacles(0.3, math.inf)).source == "trail"
+
+
+def test_b_disables_a_enables():
+    p = flying()
+    sp = p.step(0.1, S(0.1), trail(0.1), teleop=TeleopCommand(0.1, disable_dnn=True))
+    assert sp.source == "hover" and sp.reason == "network off" and not p.dnn_enabled
+    sp = p.step(0.15, S(0.15), trail(0.15), teleop=TeleopCommand(0.15, linear=0.5))  # sticks still work
+    assert sp.source == "teleop"
+    sp = p.step(0.2, S(0.2), trail(0.2), teleop=TeleopCommand(0.2, enable_dnn=True))
+    assert sp.source == "trail"
+
+
+def test_debug_buttons_turn_by_beta1():
+    p = flying()
+    sp = p.step(0.1, S(0.1), trail(0.1), teleop=TeleopCommand(0.1, debug_left=True))
+    assert sp.source == "teleop" and sp.yaw == pytest.approx(math.radians(10.0))
+    assert sp.position[:2] == pytest.approx([1.9696, 0.3473], abs=1e-4)
+    sp = p.step(0.15, S(0.15), trail(0.15), teleop=TeleopCommand(0.15, debug_right=True))
+    assert sp.yaw == pytest.approx(math.radians(-10.0))
+
+
+def test_altitude_and_yaw_sticks():
+    p = flying()
+    p.step(0.1, S(0.1), trail(0.1), teleop=TeleopCommand(0.1, altitude=1.0))
+    assert p.altitude == pytest.approx(1.53)
+    before = p.step(0.15, S(0.15, pos=(1, 1, 1.5)), teleop=TeleopCommand(0.15, linear=-0.5)).position
+    sp = p.step(0.2, S(0.2, pos=(1.2, 1, 1.5), yaw=0.2), teleop=TeleopCommand(0.2, yaw=1.0))
+    assert sp.yaw == pytest.approx(0.2 + math.asin(0.3), abs=1e-9)  # +17.46 deg from the current heading
+    assert sp.position == pytest.approx(before)  # position unchanged
+
+
+def test_backwards_stick_keeps_orientation():
+    p = flying(yaw=0.3)
+    sp = p.step(0.1, S(0.1, yaw=0.3), teleop=TeleopCommand(0.1, linear=-1.0))
+    assert sp.yaw == pytest.approx(0.3)
+    assert sp.position[0] < 0
+
+
+def test_leaving_offboard_mirrors_pose_and_resumes():
+    p = flying()
+    sp = p.step(0.1, S(0.1, pos=(5, 5, 3), mode="POSCTL"), trail(0.1))
+    assert sp.source == "mirror" and sp.position == pytest.approx([5, 5, 3]) and "POSCTL" in sp.reason
+    sp = p.step(0.15, S(0.15, pos=(5, 5, 3)), trail(0.15))
+    assert sp.source == "trail"
+
+
+def test_land():
+    p = flying()
+    p.land()
+    sp = p.step(0.1, S(0.1, pos=(2, 3, 1.5)), trail(0.1))
+    assert p.mode == LAND and p.request == "land" and sp.source == "land"
+    assert sp.position[:2] == pytest.approx([2, 3]) and sp.position[2] < 1.5
+    p.step(0.2, S(0.2, pos=(2.1, 3, 0.05), landed=True))
+    assert p.mode == LANDED and p.request is None
+
+
+def test_ai_score():
+    p = flying()
+    for i in range(3):
+        p.step(0.1 + i * 0.05, S(0.1 + i * 0.05), trail(0.1 + i * 0.05))
+    p.step(0.3, S(0.3), trail(0.3), teleop=TeleopCommand(0.3, linear=1.0))
+    assert p.ai_score == pytest.approx(0.75)

@@ -1,0 +1,104 @@
+"""redtail's joystick mapping and the two teleop backends (a recorded js_event stream stands in for a gamepad)."""
+
+import io
+import os
+
+import pytest
+
+from trailnav.control.teleop import (JS_EVENT_AXIS, JS_EVENT_BUTTON, JS_EVENT_INIT, JoystickTeleop,
+                                     ScriptedTeleop, dead_zone, decode_js_events, encode_js_event, map_joy)
+from trailnav.errors import BadInputError
+
+
+def test_dead_zone():
+    assert dead_zone(0.29) == 0.0
+    assert dead_zone(0.31) == 0.31  # not rescaled
+    assert dead_zone(-0.31) == -0.31
+    assert dead_zone(0.3) == 0.0
+
+
+@pytest.mark.parametrize("joy_type,lin,ang", [("shield", 3, 2), ("xbox_wireless", 3, 2), ("xbox_wired", 4, 3),
+                                              ("shield_2017", 5, 2)])
+def test_axis_mapping(joy_type, lin, ang):
+    axes = [0.0] * 8
+    axes[lin], axes[ang], axes[1], axes[0] = 0.9, -0.5, 0.4, -0.7
+    cmd = map_joy(1.0, axes, [0] * 8, joy_type)
+    assert (cmd.linear, cmd.angular, cmd.altitude, cmd.yaw) == (0.9, -0.5, 0.4, -0.7)
+    assert cmd.moves
+
+
+def test_buttons():
+    cmd = map_joy(0.0, [0.0] * 6, [1, 0, 0, 0, 1, 0])
+    assert cmd.enable_dnn and not cmd.disable_dnn and cmd.debug_left and not cmd.debug_right
+    assert not cmd.moves
+    cmd = map_joy(0.0, [0.0] * 6, [0, 1, 0, 0, 0, 1])
+    assert cmd.disable_dnn and cmd.debug_right
+
+
+def test_unknown_joy_type():
+    with pytest.raises(BadInputError):
+        map_joy(0.0, [], [], "ps5")
+
+
+def test_scripted():
+    s = ScriptedTeleop([(1.0, 2.0, {"linear": 1.0}), (1.5, 1.6, {"enable_dnn": True})])
+    assert s.poll(0.5) is None
+    c = s.poll(1.0)
+    assert c.linear == 1.0 and c.t == 1.0 and not c.enable_dnn
+    assert s.poll(1.55).enable_dnn
+    assert not s.poll(1.58).enable_dnn  # buttons fire once
+    assert s.poll(2.0) is None
+    with pytest.raises(BadInputError):
+        ScriptedTeleop([(0.0, 1.0, {"throttle": 1.0})])
+
+
+def recording():
+    ev = [encode_js_event(0, 0, JS_EVENT_AXIS | JS_EVENT_INIT, i) for i in range(6)]
+    ev += [encode_js_event(0, 0, JS_EVENT_BUTTON | JS_EVENT_INIT, i) for i in range(8)]
+    ev += [encode_js_event(100, -32767, JS_EVENT_AXIS, 3),  # right stick pushed fully up = forward
+           encode_js_event(110, 16000, JS_EVENT_AXIS, 2),  # right stick right a bit (0.488 -> turn right)
+           encode_js_event(120, 1, JS_EVENT_BUTTON, 0)]  # A pressed
+    return b"".join(ev)
+
+
+def test_js_event_codec():
+    data = recording()
+    evs = decode_js_events(data + b"\x01\x02")  # a partial record is dropped
+    assert len(evs) == 17
+    assert evs[-3] == (100, -32767, JS_EVENT_AXIS, 3)
+
+
+def test_joystick_from_recorded_stream():
+    js = JoystickTeleop(io.BytesIO(recording()), joy_type="shield")
+    assert js.wait_events(17)
+    cmd = js.poll(5.0)
+    assert cmd.linear == pytest.approx(1.0)
+    assert cmd.angular == pytest.approx(-16000 / 32767)
+    assert cmd.enable_dnn  # the press
+    again = js.poll(5.05)
+    assert again is not None and again.linear == pytest.approx(1.0)  # stick held: repeats
+    assert not again.enable_dnn  # the button fired once
+    js.close()
+
+
+def test_joystick_through_a_pipe_like_a_device():
+    r, w = os.pipe()
+    js = JoystickTeleop(os.fdopen(r, "rb", buffering=0))
+    os.write(w, encode_js_event(1, 20000, JS_EVENT_AXIS, 1))  # altitude stick down (kernel + = down)
+    assert js.wait_events(1)
+    cmd = js.poll(0.0)
+    assert cmd.altitude == pytest.approx(-20000 / 32767)
+    os.write(w, encode_js_event(2, 5000, JS_EVENT_AXIS, 1))  # inside the dead zone
+    assert js.wait_events(2)
+    cmd = js.poll(0.1)
+    assert cmd is not None and not cmd.moves  # a change to all-zero is reported but does not override
+    assert js.poll(0.2) is None
+    os.close(w)
+    js._thread.join(2)
+    assert js.error == "joystick stream ended"
+    js.close()
+
+
+def test_missing_device():
+    with pytest.raises(BadInputError, match="cannot open joystick"):
+        JoystickTeleop("/dev/input/js_does_not_exist")
