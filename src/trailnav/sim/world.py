@@ -1,0 +1,489 @@
+"""Procedural forest-trail worlds, reproducible from (seed, config).
+
+A World is plain data: the trail, the terrain, the objects (each a list of primitives with colours) and the
+look (surface, lighting, sky, fog). Turning it into a MuJoCo scene is ``trailnav.sim.scene``'s job; the
+quadrotor uses only the objects' collision primitives. Objects are only placed within ``band_m`` of the trail
+so scenes stay small and fast to render.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import BadInputError
+from .terrain import Terrain
+from .trail import SAMPLE_M, TRAIL_KINDS, Trail, centreline_xy, curvature_profile, widths_profile
+
+SURFACES = ("dirt", "gravel", "stones", "grass", "leaves")
+# Object classes; the segmentation class id is the index (0 = sky / nothing, 1 = ground).
+CLASSES = ("none", "ground", "trail", "tree", "foliage", "undergrowth", "rock", "branch", "obstacle", "person",
+           "animal", "vehicle", "quadrotor")
+CLASS_ID = {c: i for i, c in enumerate(CLASSES)}
+# Classes the renderer may merge into one mesh per chunk (segmented per class, not per object).
+MERGEABLE = ("tree", "foliage", "undergrowth", "rock", "branch")
+# Classes that count as obstacles for ground truth and collisions.
+OBSTACLE_CLASSES = ("tree", "rock", "obstacle", "person", "animal", "vehicle")
+
+PRESETS = ("default", "tiny", "paper250", "hilly1km", "straight", "zigzag")
+
+
+@dataclass
+class WorldConfig:
+    """How a world is generated. Defaults: a 120 m mixed trail in a dense Pacific-Northwest-like forest."""
+
+    length_m: float = 120.0
+    trail_kind: str = "mixed"  # straight | gentle | zigzag | mixed
+    turns: int | None = None  # sharp turns (zigzag/mixed); None = about one per 35-60 m
+    width_min_m: float = 1.2
+    width_max_m: float = 2.5
+    hill_amplitude_m: float = 0.0  # 0 = flat-ish ground (small bumps only)
+    band_m: float = 20.0  # objects are placed up to this distance from the centreline
+    tree_density: float = 0.07  # trees per m^2 outside the trail
+    undergrowth_density: float = 0.9  # fern/bush clumps per m^2 near the trail edge, thinning with distance
+    rock_density: float = 0.02
+    branch_density: float = 0.03  # fallen branches per m^2
+    surface: str = "random"  # one of SURFACES or random
+    people: int = 0
+    animals: int = 0
+    vehicles: int = 0
+    low_branches: int = 0  # obstacles across the trail at 1-2 m
+    fog: bool = True
+    randomize_look: bool = True  # randomise colours, sun, sky and fog (domain randomisation)
+
+    @classmethod
+    def preset(cls, name: str, **overrides) -> "WorldConfig":
+        if name not in PRESETS:
+            raise BadInputError(f"world preset {name!r} is not one of {', '.join(PRESETS)}")
+        base = {
+            "default": {},
+            "tiny": dict(length_m=30.0, band_m=8.0, tree_density=0.05, undergrowth_density=0.3),
+            "paper250": dict(length_m=250.0, trail_kind="zigzag", turns=6),
+            "hilly1km": dict(length_m=1000.0, trail_kind="mixed", turns=12, hill_amplitude_m=6.0),
+            "straight": dict(trail_kind="straight"),
+            "zigzag": dict(trail_kind="zigzag"),
+        }[name]
+        return dataclasses.replace(cls(), **{**base, **overrides})
+
+    def validate(self) -> "WorldConfig":
+        if self.trail_kind not in TRAIL_KINDS:
+            raise BadInputError(f"trail_kind {self.trail_kind!r} is not one of {', '.join(TRAIL_KINDS)}")
+        if not 5.0 <= self.length_m <= 20000.0:
+            raise BadInputError(f"length_m {self.length_m} must be between 5 and 20000")
+        if not 0.3 <= self.width_min_m <= self.width_max_m <= 10.0:
+            raise BadInputError("need 0.3 <= width_min_m <= width_max_m <= 10")
+        if self.surface != "random" and self.surface not in SURFACES:
+            raise BadInputError(f"surface {self.surface!r} is not one of random, {', '.join(SURFACES)}")
+        if self.band_m < 2.0:
+            raise BadInputError("band_m must be at least 2 m")
+        return self
+
+
+@dataclass
+class Prim:
+    """One MuJoCo primitive: kind in sphere|ellipsoid|cylinder|capsule|box|cone; size in MuJoCo's meaning
+    (cone: radius, half-height); quat wxyz; rgba 0..1."""
+
+    kind: str
+    pos: np.ndarray
+    size: np.ndarray
+    rgba: np.ndarray
+    quat: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
+
+
+@dataclass
+class WorldObject:
+    id: int
+    cls: str
+    position: np.ndarray  # base point on the ground, ENU
+    radius: float  # horizontal extent (for culling and obstacle distance)
+    prims: list[Prim]
+    collide: bool = False
+    name: str = ""
+
+
+@dataclass
+class Look:
+    """Appearance parameters: ground surface, sun, ambient light, sky and fog."""
+
+    surface: str
+    sun_dir: np.ndarray
+    sun_rgb: np.ndarray
+    ambient_rgb: np.ndarray
+    sky_top: np.ndarray
+    sky_horizon: np.ndarray
+    fog_rgb: np.ndarray
+    fog_start_m: float
+    fog_end_m: float
+    fog: bool
+    dirt_rgb: np.ndarray
+    litter_rgb: np.ndarray
+    green_rgb: np.ndarray
+    bark_rgb: np.ndarray
+    sunfleck: float  # strength of dappled-light patches baked into the ground
+
+
+@dataclass
+class World:
+    seed: int
+    config: WorldConfig
+    trail: Trail
+    terrain: Terrain
+    objects: list[WorldObject]
+    look: Look
+
+    @property
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(min xy, max xy) of the area that holds the trail and its forest band."""
+        p = self.trail.points[:, :2]
+        pad = self.config.band_m + 2.0
+        return p.min(axis=0) - pad, p.max(axis=0) + pad
+
+    def objects_of(self, *classes: str) -> list[WorldObject]:
+        return [o for o in self.objects if o.cls in classes]
+
+    def obstacle_points(self) -> tuple[np.ndarray, np.ndarray]:
+        """(Nx3 centres, N radii) of obstacle objects, for nearest-obstacle ground truth."""
+        obs = [o for o in self.objects if o.cls in OBSTACLE_CLASSES]
+        if not obs:
+            return np.zeros((0, 3)), np.zeros(0)
+        return np.array([o.position for o in obs]), np.array([o.radius for o in obs])
+
+
+def _jitter(rng, rgb, amount=0.08):
+    """Colour variation; keeps an alpha channel if there is one."""
+    c = np.asarray(rgb, dtype=float)
+    out = np.clip(c[:3] * (1.0 + rng.uniform(-amount, amount, 3)) + rng.uniform(-0.02, 0.02), 0, 1)
+    return np.append(out, c[3:])
+
+
+def _make_look(rng: np.random.Generator, cfg: WorldConfig) -> Look:
+    r = rng if cfg.randomize_look else np.random.default_rng(0)
+    surface = cfg.surface if cfg.surface != "random" else str(r.choice(SURFACES, p=[0.45, 0.15, 0.08, 0.12, 0.2]))
+    elev = math.radians(r.uniform(25, 70))
+    az = r.uniform(0, 2 * math.pi)
+    sun_dir = -np.array([math.cos(elev) * math.cos(az), math.cos(elev) * math.sin(az), math.sin(elev)])
+    overcast = r.uniform(0, 1)  # 0 = sunny, 1 = overcast (the real photos are mostly overcast)
+    sun = (0.55 + 0.35 * (1 - overcast)) * _jitter(r, [1.0, 0.96, 0.88], 0.05)
+    ambient = (0.28 + 0.2 * overcast) * _jitter(r, [0.92, 0.97, 1.0], 0.05)
+    sky_top = _jitter(r, [0.55, 0.68, 0.85] if overcast < 0.5 else [0.80, 0.83, 0.86], 0.08)
+    sky_hor = np.clip(sky_top * 0.5 + 0.5 * np.array([0.93, 0.94, 0.95]), 0, 1)
+    fog_rgb = np.clip(0.55 * sky_hor + 0.45 * _jitter(r, [0.62, 0.68, 0.62], 0.1), 0, 1)
+    dirt = _jitter(r, [0.42, 0.31, 0.23], 0.18)
+    litter = _jitter(r, [0.36, 0.29, 0.20], 0.2)
+    green = _jitter(r, [0.22, 0.38, 0.14], 0.25)
+    bark = _jitter(r, [0.30, 0.26, 0.22], 0.2)
+    return Look(surface, sun_dir, sun, ambient, sky_top, sky_hor, fog_rgb,
+                fog_start_m=r.uniform(4.0, 12.0), fog_end_m=r.uniform(35.0, 70.0), fog=cfg.fog,
+                dirt_rgb=dirt, litter_rgb=litter, green_rgb=green, bark_rgb=bark,
+                sunfleck=float(r.uniform(0.0, 0.35) * (1 - overcast)))
+
+
+def _build_trail(rng, cfg: WorldConfig) -> tuple[Trail, Terrain]:
+    kappa = curvature_profile(cfg.trail_kind, cfg.length_m, rng, cfg.turns)
+    xy = centreline_xy(kappa, start_yaw=rng.uniform(-math.pi, math.pi))
+    widths = widths_profile(cfg.length_m, cfg.width_min_m, cfg.width_max_m, rng)
+    terrain = Terrain(rng, cfg.hill_amplitude_m)
+    z = terrain.height(xy[:, 0], xy[:, 1])
+    return Trail(np.column_stack([xy, z]), widths[:len(xy)]), terrain
+
+
+def _quat_z(yaw: float) -> np.ndarray:
+    return np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+
+
+def _quat_axis(axis, angle) -> np.ndarray:
+    axis = np.asarray(axis, dtype=float)
+    axis = axis / (np.linalg.norm(axis) + 1e-12)
+    return np.concatenate([[math.cos(angle / 2)], math.sin(angle / 2) * axis])
+
+
+def _quat_mul(a, b) -> np.ndarray:
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+
+
+def _scatter(rng, trail: Trail, cfg: WorldConfig, density: float, dmin_extra: float, dmax: float,
+             near_bias: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Random xy points whose distance to the trail edge lies in [dmin_extra, dmax]; returns (xy, dist, s).
+
+    ``near_bias`` > 0 thins points with distance (undergrowth is lush at the trail edge)."""
+    lo, hi = trail.points[:, :2].min(0) - dmax - 1, trail.points[:, :2].max(0) + dmax + 1
+    area_band = trail.length * 2 * dmax
+    n = int(rng.poisson(max(density * area_band * 1.0, 0.0)))
+    # Sample along the trail (not in the bounding box: a winding 1 km trail has a huge box).
+    s = rng.uniform(0, trail.length, n * 2)
+    side = rng.choice([-1.0, 1.0], n * 2)
+    off = rng.uniform(0, dmax + 2.5, n * 2)
+    idx = np.clip((s / SAMPLE_M).astype(int), 0, len(trail.points) - 1)
+    yaw = trail.yaw[idx]
+    normal = np.stack([-np.sin(yaw), np.cos(yaw)], axis=1)
+    xy = trail.points[idx, :2] + normal * (side * off)[:, None] + rng.normal(0, 0.4, (n * 2, 2))
+    d, s_near = trail.distance_field(xy)
+    half = np.interp(s_near, trail.s, trail.widths) / 2
+    edge = d - half
+    keep = (edge >= dmin_extra) & (d <= dmax)
+    if near_bias > 0:
+        keep &= rng.random(len(d)) < np.exp(-np.maximum(edge, 0) * near_bias)
+    xy, d, s_near = xy[keep], d[keep], s_near[keep]
+    return xy[:n], d[:n], s_near[:n]
+
+
+class _Builder:
+    def __init__(self, rng, world_look: Look, terrain: Terrain):
+        self.rng, self.look, self.terrain = rng, world_look, terrain
+        self.objects: list[WorldObject] = []
+
+    def add(self, cls, pos, radius, prims, collide=False, name=""):
+        self.objects.append(WorldObject(len(self.objects) + 1, cls, np.asarray(pos, float), float(radius), prims,
+                                        collide, name or f"{cls}{len(self.objects) + 1}"))
+
+    def ground(self, x, y):
+        return self.terrain.height_at(x, y)
+
+    def green(self, amount=0.2):
+        g = self.look.green_rgb * self.rng.uniform(0.6, 1.25) + self.rng.uniform(-0.03, 0.03, 3)
+        return np.clip(np.append(_jitter(self.rng, g, amount), 1.0), 0, 1)
+
+    def tree(self, x, y):
+        r = self.rng
+        z = self.ground(x, y) - 0.1
+        species = r.choice(["conifer", "conifer", "broadleaf", "snag", "sapling", "alder"], p=[.3, .2, .15, .08, .15, .12])
+        bark = np.append(_jitter(r, self.look.bark_rgb * r.uniform(0.6, 1.4), 0.12), 1.0)
+        prims = []
+        if species == "sapling":
+            rad, h = r.uniform(0.03, 0.07), r.uniform(2.5, 6.0)
+        elif species == "alder":  # pale, thin, tall, leaning slightly
+            rad, h = r.uniform(0.08, 0.18), r.uniform(10.0, 20.0)
+            bark = np.append(np.clip(np.array([0.55, 0.55, 0.50]) * r.uniform(0.7, 1.15) + r.uniform(-.05, .05, 3), 0, 1), 1)
+        else:
+            rad, h = r.uniform(0.12, 0.5), r.uniform(14.0, 32.0)
+        lean = _quat_mul(_quat_z(r.uniform(0, 2 * np.pi)), _quat_axis([1, 0, 0], r.normal(0, 0.03)))
+        prims.append(Prim("cylinder", np.array([x, y, z + h / 2]), np.array([rad, h / 2, 0]), bark, lean))
+        if species == "conifer":
+            base = r.uniform(4.0, 10.0)
+            n = r.integers(3, 6)
+            crown_r = r.uniform(1.5, 3.2)
+            for k in range(n):
+                frac = k / n
+                zc = z + base + frac * (h - base)
+                cr = crown_r * (1 - 0.75 * frac)
+                ch = (h - base) / n * 1.6
+                g = self.green(0.15) * np.array([0.7, 0.85, 0.8, 1.0])
+                prims.append(Prim("cone", np.array([x, y, zc + ch / 2]), np.array([cr, ch / 2, 0]), g))
+        elif species in ("broadleaf", "sapling", "alder"):
+            n = r.integers(2, 5)
+            top = h
+            for _ in range(n):
+                cr = r.uniform(0.6, 2.2) * (0.5 if species == "sapling" else 1.0)
+                zc = top - r.uniform(0.5, 0.35 * h)
+                dx, dy = r.normal(0, 0.6 * cr, 2)
+                prims.append(Prim("ellipsoid", np.array([x + dx, y + dy, max(zc, z + 1.2 + cr * 0.6)]),
+                                  np.array([cr, cr * r.uniform(0.7, 1.1), cr * r.uniform(0.5, 0.8)]),
+                                  self.green(0.25)))
+            if species != "sapling" and r.random() < 0.6:  # a few low dead branches: the thin sticks of the photos
+                for _ in range(r.integers(1, 4)):
+                    L = r.uniform(0.5, 1.8)
+                    yaw = r.uniform(0, 2 * np.pi)
+                    zb = z + r.uniform(1.5, 4.0)
+                    q = _quat_mul(_quat_z(yaw), _quat_axis([0, 1, 0], math.radians(r.uniform(50, 80))))
+                    c = np.array([x + math.cos(yaw) * L / 2, y + math.sin(yaw) * L / 2, zb])
+                    prims.append(Prim("cylinder", c, np.array([0.015, L / 2, 0]), bark, q))
+        # Tree objects: the trunk collides; crowns are high and soft.
+        self.add("tree", [x, y, z + 0.1], rad, prims, collide=True, name=f"{species}{len(self.objects) + 1}")
+
+    def undergrowth(self, x, y, edge):
+        r = self.rng
+        z = self.ground(x, y)
+        kind = r.choice(["fern", "bush", "grass", "salal"], p=[0.45, 0.2, 0.15, 0.2])
+        prims = []
+        if kind == "fern":  # fronds: flat thin ellipsoids radiating and arching out from a centre
+            n = r.integers(5, 10)
+            L = r.uniform(0.35, 0.9)
+            g = self.green(0.2)
+            for k in range(n):
+                yaw = 2 * np.pi * k / n + r.normal(0, 0.3)
+                tilt = math.radians(r.uniform(20, 55))
+                q = _quat_mul(_quat_z(yaw), _quat_axis([0, 1, 0], -tilt))
+                c = np.array([x + math.cos(yaw) * L * 0.45, y + math.sin(yaw) * L * 0.45, z + L * 0.45 * math.sin(tilt) + 0.05])
+                prims.append(Prim("ellipsoid", c, np.array([L / 2, L * 0.12, 0.012]), _jitter(r, g, 0.1), q))
+            rad = L
+        elif kind == "salal":  # low leafy shrub: a cluster of small leaf blobs
+            n = r.integers(4, 9)
+            rad = r.uniform(0.3, 0.8)
+            for _ in range(n):
+                dx, dy = r.normal(0, rad * 0.5, 2)
+                s = r.uniform(0.12, 0.3)
+                prims.append(Prim("ellipsoid", np.array([x + dx, y + dy, z + r.uniform(0.1, 0.6)]),
+                                  np.array([s, s * 0.8, s * 0.45]), self.green(0.25)))
+        elif kind == "bush":
+            n = r.integers(2, 5)
+            rad = r.uniform(0.4, 1.2)
+            for _ in range(n):
+                dx, dy = r.normal(0, rad * 0.4, 2)
+                s = rad * r.uniform(0.4, 0.8)
+                prims.append(Prim("ellipsoid", np.array([x + dx, y + dy, z + s * 0.6]),
+                                  np.array([s, s * r.uniform(0.7, 1.0), s * r.uniform(0.5, 0.9)]), self.green(0.3)))
+        else:  # grass tuft: thin upright blades
+            n = r.integers(4, 8)
+            rad = 0.2
+            g = self.green(0.2) * np.array([1.1, 1.05, 0.8, 1.0])
+            for _ in range(n):
+                q = _quat_mul(_quat_z(r.uniform(0, 2 * np.pi)), _quat_axis([1, 0, 0], r.normal(0, 0.35)))
+                hgt = r.uniform(0.15, 0.45)
+                prims.append(Prim("ellipsoid", np.array([x + r.normal(0, .08), y + r.normal(0, .08), z + hgt / 2]),
+                                  np.array([0.015, 0.006, hgt / 2]), np.clip(g, 0, 1), q))
+        self.add("undergrowth", [x, y, z], rad, prims)
+
+    def rock(self, x, y, size=None):
+        r = self.rng
+        s = size or r.uniform(0.08, 0.6)
+        z = self.ground(x, y)
+        grey = np.append(np.clip(np.array([0.45, 0.44, 0.40]) * r.uniform(0.6, 1.2) + r.uniform(-.04, .04, 3), 0, 1), 1)
+        mossy = r.random() < 0.5
+        col = grey if not mossy else np.clip(0.5 * grey + 0.5 * self.green(0.1), 0, 1)
+        q = _quat_mul(_quat_z(r.uniform(0, 2 * np.pi)), _quat_axis([1, 0, 0], r.normal(0, 0.2)))
+        prims = [Prim("ellipsoid", np.array([x, y, z + s * 0.15]), np.array([s, s * r.uniform(0.6, 1), s * r.uniform(0.35, 0.7)]), col, q)]
+        self.add("rock", [x, y, z], s, prims, collide=s > 0.25)
+
+    def fallen_branch(self, x, y):
+        r = self.rng
+        z = self.ground(x, y)
+        L = r.uniform(0.6, 4.0)
+        rad = r.uniform(0.02, 0.12) * (L / 2.5) ** 0.5
+        yaw = r.uniform(0, 2 * np.pi)
+        q = _quat_mul(_quat_z(yaw), _quat_axis([0, 1, 0], math.pi / 2 + r.normal(0, 0.05)))
+        col = np.append(_jitter(r, self.look.bark_rgb * r.uniform(0.7, 1.3), 0.1), 1)
+        prims = [Prim("cylinder", np.array([x, y, z + rad * 0.8]), np.array([rad, L / 2, 0]), col, q)]
+        self.add("branch", [x, y, z], L / 2, prims)
+
+    def low_branch(self, trail: Trail, s):
+        """An obstacle across the trail: a branch at 1-2 m spanning the trail, from a trunk at one side."""
+        r = self.rng
+        p, yaw = trail.pose_at(s)
+        w = trail.width_at(s)
+        h = r.uniform(1.0, 2.0)
+        L = w + r.uniform(1.5, 3.0)
+        col = np.append(_jitter(r, self.look.bark_rgb, 0.1), 1)
+        q = _quat_mul(_quat_z(yaw + math.pi / 2 + r.normal(0, 0.2)), _quat_axis([0, 1, 0], math.pi / 2 + r.normal(0, 0.1)))
+        prims = [Prim("capsule", np.array([p[0], p[1], p[2] + h]), np.array([r.uniform(0.04, 0.09), L / 2, 0]), col, q)]
+        leaves = self.green(0.2)
+        for _ in range(r.integers(2, 5)):
+            off = r.uniform(-L / 2, L / 2)
+            c = np.array([p[0] - math.sin(yaw) * off, p[1] + math.cos(yaw) * off, p[2] + h + r.uniform(-0.1, 0.2)])
+            prims.append(Prim("ellipsoid", c, np.array([0.25, 0.25, 0.12]) * r.uniform(0.7, 1.5), leaves))
+        self.add("obstacle", [p[0], p[1], p[2] + h], w / 2 + 0.3, prims, collide=True, name=f"low_branch{len(self.objects) + 1}")
+
+    def person(self, x, y, yaw):
+        r = self.rng
+        z = self.ground(x, y)
+        hgt = r.uniform(1.55, 1.9)
+        shirt = np.append(r.uniform(0.05, 0.9, 3), 1)
+        pants = np.append(r.uniform(0.05, 0.4, 3), 1)
+        skin = np.append(np.array([0.85, 0.65, 0.5]) * r.uniform(0.45, 1.1), 1)
+        fwd = np.array([math.cos(yaw), math.sin(yaw)])
+        side = np.array([-fwd[1], fwd[0]])
+        leg = 0.47 * hgt
+        stride = r.uniform(-0.25, 0.25)
+        prims = []
+        for sgn in (-1, 1):  # legs, slightly apart, in mid-stride
+            base = np.array([x, y]) + side * 0.1 * sgn
+            tilt = _quat_mul(_quat_z(yaw), _quat_axis([0, 1, 0], sgn * stride))
+            prims.append(Prim("capsule", np.array([*base, z + leg / 2 + 0.03]), np.array([0.07, leg / 2 - 0.05, 0]), pants, tilt))
+        torso_z = z + leg + 0.15 * hgt
+        prims.append(Prim("capsule", np.array([x, y, torso_z]), np.array([0.16, 0.12 * hgt, 0]), shirt, _quat_z(yaw)))
+        for sgn in (-1, 1):  # arms
+            base = np.array([x, y]) + side * 0.22 * sgn
+            tilt = _quat_mul(_quat_z(yaw), _quat_axis([0, 1, 0], -sgn * stride))
+            prims.append(Prim("capsule", np.array([*base, torso_z - 0.02]), np.array([0.05, 0.25, 0]), shirt, tilt))
+        prims.append(Prim("sphere", np.array([x, y, z + hgt - 0.11]), np.array([0.11, 0, 0]), skin))
+        if r.random() < 0.5:  # backpack
+            c = np.array([x, y]) - fwd * 0.2
+            prims.append(Prim("box", np.array([*c, torso_z + 0.05]), np.array([0.08, 0.16, 0.22]),
+                              np.append(r.uniform(0.1, 0.7, 3), 1), _quat_z(yaw)))
+        self.add("person", [x, y, z], 0.35, prims, collide=True)
+
+    def animal(self, x, y, yaw):
+        """A deer- or dog-like quadruped: body capsule, four legs, neck and head."""
+        r = self.rng
+        z = self.ground(x, y)
+        big = r.random() < 0.5
+        L, leg = (1.3, 0.8) if big else (0.7, 0.4)
+        L, leg = L * r.uniform(0.85, 1.15), leg * r.uniform(0.85, 1.15)
+        col = np.append(np.array([0.5, 0.36, 0.22]) * r.uniform(0.5, 1.3), 1)
+        fwd = np.array([math.cos(yaw), math.sin(yaw)])
+        side = np.array([-fwd[1], fwd[0]])
+        body_q = _quat_mul(_quat_z(yaw), _quat_axis([0, 1, 0], math.pi / 2))
+        prims = [Prim("capsule", np.array([x, y, z + leg + 0.1]), np.array([0.18 * L, 0.3 * L, 0]), col, body_q)]
+        for a in (-1, 1):
+            for b in (-1, 1):
+                c = np.array([x, y]) + fwd * a * 0.35 * L + side * b * 0.1 * L
+                prims.append(Prim("capsule", np.array([*c, z + leg / 2]), np.array([0.04 * L, leg / 2, 0]), col))
+        head = np.array([x, y]) + fwd * 0.62 * L
+        neck_q = _quat_mul(_quat_z(yaw), _quat_axis([0, 1, 0], math.radians(35)))
+        prims.append(Prim("capsule", np.array([*(np.array([x, y]) + fwd * 0.5 * L), z + leg + 0.25 * L]),
+                          np.array([0.07 * L, 0.16 * L, 0]), col, neck_q))
+        prims.append(Prim("ellipsoid", np.array([*head, z + leg + 0.42 * L]), np.array([0.16, 0.08, 0.08]) * L * 1.2, col, _quat_z(yaw)))
+        self.add("animal", [x, y, z], 0.5 * L, prims, collide=True, name=("deer" if big else "dog") + str(len(self.objects) + 1))
+
+    def vehicle(self, x, y, yaw):
+        """A quad bike / small utility vehicle: body box, cabin, four wheels."""
+        r = self.rng
+        z = self.ground(x, y)
+        col = np.append(r.uniform(0.1, 0.9, 3), 1)
+        dark = np.array([0.08, 0.08, 0.08, 1])
+        Lh, Wh = r.uniform(1.0, 1.8), r.uniform(0.55, 0.8)
+        q = _quat_z(yaw)
+        fwd = np.array([math.cos(yaw), math.sin(yaw)])
+        side = np.array([-fwd[1], fwd[0]])
+        prims = [Prim("box", np.array([x, y, z + 0.65]), np.array([Lh, Wh, 0.3]), col, q),
+                 Prim("box", np.array([*(np.array([x, y]) - fwd * 0.2 * Lh), z + 1.2]), np.array([0.5 * Lh, Wh * 0.9, 0.3]),
+                      np.append(col[:3] * 0.7, 1), q)]
+        wq = _quat_mul(q, _quat_axis([1, 0, 0], math.pi / 2))
+        for a in (-1, 1):
+            for b in (-1, 1):
+                c = np.array([x, y]) + fwd * a * 0.7 * Lh + side * b * Wh
+                prims.append(Prim("cylinder", np.array([*c, z + 0.35]), np.array([0.35, 0.12, 0]), dark, wq))
+        self.add("vehicle", [x, y, z], Lh + 0.3, prims, collide=True)
+
+
+def generate_world(seed: int, config: WorldConfig | None = None) -> World:
+    """A forest trail world, the same for the same (seed, config)."""
+    cfg = (config or WorldConfig()).validate()
+    if not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise BadInputError(f"seed must be a non-negative integer, got {seed!r}")
+    root = np.random.SeedSequence(int(seed))
+    s_trail, s_look, s_obj = (np.random.default_rng(s) for s in root.spawn(3))
+    trail, terrain = _build_trail(s_trail, cfg)
+    look = _make_look(s_look, cfg)
+    b = _Builder(s_obj, look, terrain)
+    r = s_obj
+    band = cfg.band_m
+    for (x, y), d, s in zip(*_scatter(r, trail, cfg, cfg.tree_density, 0.4, band)):
+        b.tree(x, y)
+    # Dense undergrowth hugging the trail edge, thinning into the forest.
+    for (x, y), d, s in zip(*_scatter(r, trail, cfg, cfg.undergrowth_density, -0.15, min(band, 12.0), near_bias=0.35)):
+        b.undergrowth(x, y, d)
+    for (x, y), d, s in zip(*_scatter(r, trail, cfg, cfg.rock_density, -0.4, band)):
+        b.rock(x, y)
+    for (x, y), d, s in zip(*_scatter(r, trail, cfg, cfg.branch_density, -0.6, band)):
+        b.fallen_branch(x, y)
+    lo_s = min(8.0, trail.length * 0.3)
+    for _ in range(cfg.low_branches):
+        b.low_branch(trail, r.uniform(lo_s, trail.length - 2))
+    for cls_name, count in (("person", cfg.people), ("animal", cfg.animals), ("vehicle", cfg.vehicles)):
+        for _ in range(count):
+            s = r.uniform(lo_s, trail.length - 2)
+            p, yaw = trail.pose_at(s)
+            w = trail.width_at(s)
+            on_trail = r.random() < (0.6 if cls_name != "vehicle" else 0.3)
+            off = r.uniform(-w / 3, w / 3) if on_trail else r.choice([-1, 1]) * r.uniform(w / 2 + 0.8, w / 2 + 4.0)
+            x, y = p[0] - math.sin(yaw) * off, p[1] + math.cos(yaw) * off
+            heading = yaw + (r.choice([0.0, math.pi]) if on_trail else r.uniform(-math.pi, math.pi)) + r.normal(0, 0.3)
+            getattr(b, cls_name)(x, y, heading)
+    return World(int(seed), cfg, trail, terrain, b.objects, look)
