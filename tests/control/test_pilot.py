@@ -56,16 +56,18 @@ def test_offboard_then_arm_then_takeoff_then_navigate():
     p.start()
     ground = dict(pos=(3, 4, 0), yaw=1.0, landed=True)
     sp = p.step(0.0, S(0.0, mode="AUTO.LOITER", armed=False, **ground))
-    assert p.mode == ARMING and p.request == "offboard"
-    assert sp.position == pytest.approx([3, 4, 0])  # stream the current pose before OFFBOARD
-    p.step(0.05, S(0.05, mode="OFFBOARD", armed=False, **ground))
+    assert p.mode == ARMING and p.request is None  # first stream setpoints (PX4 needs > 2 Hz before OFFBOARD)
+    assert sp.position == pytest.approx([3, 4, 0])  # the current pose, so nothing flies off
+    sp = p.step(1.0, S(1.0, mode="AUTO.LOITER", armed=False, **ground))
+    assert p.request == "offboard" and sp.position == pytest.approx([3, 4, 0])
+    p.step(1.05, S(1.05, mode="OFFBOARD", armed=False, **ground))
     assert p.request == "arm"
-    sp = p.step(0.1, S(0.1, mode="OFFBOARD", armed=True, **ground))
+    sp = p.step(1.1, S(1.1, mode="OFFBOARD", armed=True, **ground))
     assert p.mode == TAKEOFF and p.request is None
     assert sp.position == pytest.approx([3, 4, 1.5]) and sp.source == "takeoff" and sp.yaw == pytest.approx(1.0)
-    p.step(0.15, S(0.15, pos=(3, 4, 1.19)))  # 0.31 m short: not yet
+    p.step(1.15, S(1.15, pos=(3, 4, 1.19)))  # 0.31 m short: not yet
     assert p.mode == TAKEOFF
-    sp = p.step(0.2, S(0.2, pos=(3, 4, 1.21)))
+    sp = p.step(1.2, S(1.2, pos=(3, 4, 1.21)))
     assert p.mode == NAVIGATE and p.altitude == pytest.approx(1.21)  # latched at the switch
     assert sp.position == pytest.approx([3, 4, 1.5])
 
@@ -283,3 +285,17 @@ def test_ai_score():
         p.step(0.1 + i * 0.05, S(0.1 + i * 0.05), trail(0.1 + i * 0.05))
     p.step(0.3, S(0.3), trail(0.3), teleop=TeleopCommand(0.3, linear=1.0))
     assert p.ai_score == pytest.approx(0.75)
+
+
+def test_reclaims_offboard_only_after_a_link_loss():
+    p = flying()
+    p.step(0.1, S(0.1), trail(0.1))
+    sp = p.step(0.15, S(0.15, connected=False), trail(0.15))
+    assert p.fault == "vehicle link lost" and sp.source == "hover"
+    p.step(1.5, S(1.5, pos=(1, 0, 1.5), mode="AUTO.LOITER"), trail(1.5))  # PX4's failsafe held position
+    assert p.request == "offboard"
+    p.step(1.55, S(1.55, pos=(1, 0, 1.5), mode="POSCTL"), trail(1.55))  # the operator took over: leave it
+    assert p.request is None
+    assert p.step(1.6, S(1.6, pos=(1, 0, 1.5)), trail(1.6)).source == "trail"
+    p.step(1.65, S(1.65, pos=(1, 0, 1.5), mode="AUTO.LOITER"), trail(1.65))  # a switch without a link loss
+    assert p.request is None

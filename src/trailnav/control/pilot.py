@@ -67,6 +67,11 @@ class PilotConfig:
     obstacles_max_age_s: float = 1.0
     # landing
     land_descent_mps: float = 0.5
+    # after a link loss the autopilot's failsafe holds position; ask for OFFBOARD again once the link is back
+    # (never after an operator's switch to another mode, which is not preceded by a link loss)
+    reclaim_offboard_after_link_loss: bool = True
+    reclaim_window_s: float = 60.0
+    offboard_warmup_s: float = 1.0  # stream setpoints this long before the first OFFBOARD request
 
     def __post_init__(self):
         if self.rate_hz <= 0:
@@ -105,6 +110,7 @@ class Pilot:
         self._arming_since: float | None = None
         self._takeoff_target: np.ndarray | None = None
         self._land_xy: np.ndarray | None = None
+        self._link_lost_at: float | None = None
 
     # ------------------------------------------------------------------ commands from the operator / runner
     def start(self) -> None:
@@ -176,6 +182,8 @@ class Pilot:
             faults.append("NaN in vehicle state")
         elif not state.connected:
             faults.append("vehicle link lost")
+            if self.mode in (TAKEOFF, NAVIGATE, HOVER):
+                self._link_lost_at = t
         elif t - state.t > self.config.state_timeout_s:
             faults.append(f"no vehicle state for {t - state.t:.2f} s")
         else:
@@ -234,6 +242,8 @@ class Pilot:
             self.mode = IDLE
             self.fault = f"could not enter OFFBOARD and arm in {self.config.arm_timeout_s:.0f} s"
             return self._mirror(t, state, "idle", self.fault)
+        if t - self._arming_since < self.config.offboard_warmup_s:
+            return self._mirror(t, state, "idle", "streaming setpoints before OFFBOARD")
         self.request = "offboard" if state.mode != OFFBOARD else "arm"
         return self._mirror(t, state, "idle", f"waiting for {self.request}")
 
@@ -265,10 +275,16 @@ class Pilot:
     def _navigate(self, t, state, teleop, faults):
         cfg = self.config
         if not self._in_offboard(state):
-            # The operator (or a failsafe) took the vehicle out of OFFBOARD: follow it, do not fight it.
+            # The operator (or a failsafe) took the vehicle out of OFFBOARD: follow it, do not fight it,
+            # except to take control back after the autopilot's own link-loss failsafe.
             self.fault = faults[0] if faults else None
             self._moving = True  # re-latch the hover point when control comes back
+            if (cfg.reclaim_offboard_after_link_loss and self._link_lost_at is not None and state.armed
+                    and not state.landed and state.mode == "AUTO.LOITER"
+                    and t - self._link_lost_at <= cfg.reclaim_window_s):
+                self.request = "offboard"
             return self._mirror(t, state, "mirror", f"vehicle in {state.mode}{'' if state.armed else ', disarmed'}")
+        self._link_lost_at = None
         if self.altitude is None:
             self.altitude = float(state.position[2])
 

@@ -1,0 +1,323 @@
+"""The simulated quadrotor as a PX4 stand-in on MAVLink (``trailnav sim serve``).
+
+Like PX4's software-in-the-loop build it runs the vehicle in real time, sends its telemetry to one given UDP
+address (PX4 SITL's offboard link: 127.0.0.1:14540) and answers whoever talks to it, so ``trailnav fly
+--connect udp:127.0.0.1:14540`` or a ground station can connect. The commander rules (modes, arming,
+offboard entry and loss) are ``trailnav.vehicles.autopilot``; this module is the wire:
+
+- telemetry at PX4's usual rates: HEARTBEAT 1 Hz (MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_PX4, custom_mode in PX4's
+  encoding), ATTITUDE 50 Hz, LOCAL_POSITION_NED 30 Hz, EXTENDED_SYS_STATE 5 Hz, SYS_STATUS 1 Hz, STATUSTEXT;
+- COMMAND_LONG: COMPONENT_ARM_DISARM, DO_SET_MODE, NAV_LAND, NAV_TAKEOFF, REQUEST_AUTOPILOT_CAPABILITIES
+  (others: UNSUPPORTED), each answered with COMMAND_ACK; SET_MODE; SET_POSITION_TARGET_LOCAL_NED
+  (LOCAL_NED and BODY_NED frames, position / velocity / yaw / yaw-rate fields per type_mask);
+- anything else, garbage and messages for other system ids are ignored.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import select
+import socket
+import threading
+import time
+from dataclasses import dataclass, field
+
+os.environ.setdefault("MAVLINK20", "1")
+
+import numpy as np  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+
+from ..control.frames import (enu_to_ned, euler_from_quat, ned_to_enu, quat_enu_flu_to_ned_frd,  # noqa: E402
+                              yaw_enu_to_ned, yaw_ned_to_enu)
+from ..errors import BadInputError  # noqa: E402
+from ..vehicles.autopilot import (MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED,  # noqa: E402
+                                  AutopilotConfig, AutopilotEmulator, FORCE_DISARM_MAGIC)
+from ..vehicles.px4_modes import base_mode, custom_mode, decode_custom_mode, mode_name  # noqa: E402
+
+log = logging.getLogger("trailnav.sim.mavlink")
+
+PEER_TIMEOUT_S = 5.0
+
+
+def parse_address(address: str) -> tuple[str, int]:
+    """``udp:HOST:PORT`` (or ``udpout:``, or plain ``HOST:PORT``) -> (host, port)."""
+    a = address.strip()
+    for prefix in ("udpout:", "udp:"):
+        if a.startswith(prefix):
+            a = a[len(prefix):]
+            break
+    host, _, port = a.rpartition(":")
+    if not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise BadInputError(f"--mavlink {address!r}: expected udp:HOST:PORT, e.g. udp:127.0.0.1:14540")
+    return host, int(port)
+
+
+@dataclass(frozen=True)
+class ServerConfig:
+    target: str = "udp:127.0.0.1:14540"  # where telemetry goes (PX4 SITL's offboard peer)
+    bind_host: str = "0.0.0.0"
+    bind_port: int = 0  # 0 = any free port (PX4 SITL uses 14580)
+    system_id: int = 1
+    component_id: int = 1
+    rates_hz: dict = field(default_factory=lambda: {"HEARTBEAT": 1.0, "ATTITUDE": 50.0, "LOCAL_POSITION_NED": 30.0,
+                                                    "EXTENDED_SYS_STATE": 5.0, "SYS_STATUS": 1.0})
+    tick_hz: float = 200.0  # physics/scheduler rate of the real-time loop
+    autopilot: AutopilotConfig = field(default_factory=AutopilotConfig)
+
+
+class _Wire:
+    """The file pymavlink's encoder writes to: one datagram to the target and to every live peer."""
+
+    def __init__(self, sock: socket.socket, target: tuple[str, int]):
+        self.sock, self.target = sock, target
+        self.peers: dict[tuple[str, int], float] = {}
+        self.enabled = True
+        self.sent = 0
+
+    def write(self, buf: bytes) -> None:
+        if not self.enabled:
+            return
+        now = time.monotonic()
+        for addr in {self.target, *[a for a, t in self.peers.items() if now - t < PEER_TIMEOUT_S]}:
+            try:
+                self.sock.sendto(buf, addr)
+                self.sent += 1
+            except OSError:  # nobody listening (ICMP unreachable) is normal for UDP
+                pass
+
+
+class MavlinkServer:
+    def __init__(self, sim, config: ServerConfig | None = None):
+        self.config = cfg = config or ServerConfig()
+        self.sim = sim
+        self.autopilot = AutopilotEmulator(sim, cfg.autopilot)
+        self.target = parse_address(cfg.target)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sock.bind((cfg.bind_host, cfg.bind_port))
+        except OSError as e:
+            raise BadInputError(f"cannot bind UDP {cfg.bind_host}:{cfg.bind_port}: {e.strerror}") from None
+        self.sock.setblocking(False)
+        self.wire = _Wire(self.sock, self.target)
+        self.mav = mavlink.MAVLink(self.wire, srcSystem=cfg.system_id, srcComponent=cfg.component_id)
+        self.mav.robust_parsing = True
+        self.parsers: dict[tuple[str, int], mavlink.MAVLink] = {}  # one parser per peer: streams never mix
+        self.counters = {"received": 0, "bad_data": 0, "wrong_system": 0, "setpoints": 0, "commands": 0,
+                         "errors": 0}
+        self._next_due = {name: 0.0 for name in cfg.rates_hz}
+        self._t0 = time.monotonic()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._lock = threading.Lock()  # the loop vs. test/CLI calls (pause_link)
+        self.last_setpoint = None  # the last SET_POSITION_TARGET_LOCAL_NED, as received
+
+    @property
+    def port(self) -> int:
+        return self.sock.getsockname()[1]
+
+    # ------------------------------------------------------------------ lifecycle
+    def start(self) -> "MavlinkServer":
+        self._thread = threading.Thread(target=self.run, name="sim-serve", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=3.0)
+        self.sock.close()
+
+    def set_link(self, enabled: bool) -> None:
+        """Cut or restore the radio: nothing in, nothing out (for link-loss tests and demos)."""
+        self.wire.enabled = enabled
+
+    def run(self, duration: float | None = None, on_tick=None) -> None:
+        """The real-time loop: receive, step the simulated vehicle by the wall time elapsed, send telemetry."""
+        period = 1.0 / self.config.tick_hz
+        start = last = time.monotonic()
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if duration is not None and now - start >= duration:
+                break
+            self._receive(timeout=max(0.0, period - (now - last)))
+            now = time.monotonic()
+            dt = min(now - last, 0.05)  # a stalled process must not make the physics jump
+            if dt >= period * 0.5:
+                last = now
+                try:
+                    with self._lock:
+                        self.autopilot.step(dt)
+                except Exception as e:  # the physics must not take the server down
+                    self.counters["errors"] += 1
+                    log.warning("simulation step failed: %s", e)
+                self._telemetry(now)
+                if on_tick is not None:
+                    on_tick(self)
+
+    # ------------------------------------------------------------------ input
+    def _receive(self, timeout: float) -> None:
+        try:
+            ready, _, _ = select.select([self.sock], [], [], timeout)
+        except (OSError, ValueError):
+            return
+        if not ready:
+            return
+        for _ in range(256):
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:  # ICMP port unreachable from an earlier send, etc.
+                continue
+            if not self.wire.enabled:
+                continue
+            parser = self.parsers.get(addr)
+            if parser is None:
+                parser = mavlink.MAVLink(None, srcSystem=self.config.system_id)
+                parser.robust_parsing = True
+                self.parsers[addr] = parser
+            try:
+                msgs = parser.parse_buffer(data) or []
+            except Exception:
+                self.counters["bad_data"] += 1
+                parser.buf = bytearray()
+                parser.buf_index = 0
+                continue
+            for m in msgs:
+                try:
+                    self._handle(m, addr)
+                except Exception as e:  # a malformed field must never stop the vehicle
+                    self.counters["errors"] += 1
+                    log.debug("message %r ignored: %s", m, e)
+
+    def _for_us(self, target_system: int) -> bool:
+        if target_system in (0, self.config.system_id):
+            return True
+        self.counters["wrong_system"] += 1
+        return False
+
+    def _handle(self, m, addr) -> None:
+        mtype = m.get_type()
+        if mtype == "BAD_DATA":
+            self.counters["bad_data"] += 1
+            return
+        self.counters["received"] += 1
+        self.wire.peers[addr] = time.monotonic()
+        with self._lock:
+            if mtype == "SET_POSITION_TARGET_LOCAL_NED":
+                if self._for_us(m.target_system):
+                    self._setpoint(m)
+            elif mtype == "COMMAND_LONG":
+                if self._for_us(m.target_system):
+                    self._command(m)
+            elif mtype == "SET_MODE":
+                if self._for_us(m.target_system):
+                    result, text = self.autopilot.command_mode(decode_custom_mode(m.custom_mode))
+                    self._ack(mavlink.MAV_CMD_DO_SET_MODE, result, m)
+
+    def _setpoint(self, m) -> None:
+        mask = int(m.type_mask)
+        frame = int(m.coordinate_frame)
+        if frame not in (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_NED):
+            return
+        state = self.sim.true_state()
+        pos = vel = yaw = yaw_rate = None
+        if mask & 0b111 != 0b111:
+            pos = ned_to_enu((m.x, m.y, m.z))
+        if mask & 0b111000 != 0b111000:
+            v = np.array([m.vx, m.vy, m.vz], dtype=np.float64)
+            if frame == mavlink.MAV_FRAME_BODY_NED:  # FRD velocity, rotated by the heading only
+                c, s = math.cos(yaw_enu_to_ned(state.yaw)), math.sin(yaw_enu_to_ned(state.yaw))
+                v = np.array([c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]])
+            vel = ned_to_enu(v)
+        if not mask & 1024:
+            yaw = yaw_ned_to_enu(m.yaw)
+        if not mask & 2048:
+            yaw_rate = -float(m.yaw_rate)
+        self.counters["setpoints"] += 1
+        self.last_setpoint = m
+        self.autopilot.setpoint(position=pos, yaw=yaw, velocity=vel, yaw_rate=yaw_rate)
+
+    def _command(self, m) -> None:
+        self.counters["commands"] += 1
+        cmd = int(m.command)
+        ap = self.autopilot
+        if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            result, _ = ap.command_arm(m.param1 >= 0.5, force=int(round(m.param2)) == FORCE_DISARM_MAGIC)
+        elif cmd == mavlink.MAV_CMD_DO_SET_MODE:
+            if int(m.param1) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+                result, _ = ap.command_mode(mode_name(int(m.param2), int(m.param3)))
+            else:
+                result = MAV_RESULT_DENIED
+        elif cmd == mavlink.MAV_CMD_NAV_LAND:
+            result, _ = ap.command_mode("AUTO.LAND")
+        elif cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
+            result, _ = ap.command_mode("AUTO.TAKEOFF")
+        elif cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            self._autopilot_version()
+            result = MAV_RESULT_ACCEPTED
+        else:
+            result = MAV_RESULT_UNSUPPORTED
+        self._ack(cmd, result, m)
+
+    def _ack(self, cmd: int, result: int, m) -> None:
+        self.mav.command_ack_send(cmd, result, 0, 0, m.get_srcSystem(), m.get_srcComponent())
+
+    def _autopilot_version(self) -> None:
+        caps = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT)
+        self.mav.autopilot_version_send(caps, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0)
+
+    # ------------------------------------------------------------------ output
+    def _ms(self) -> int:
+        return int((time.monotonic() - self._t0) * 1000) & 0xFFFFFFFF
+
+    def _telemetry(self, now: float) -> None:
+        for severity, text in self._drain_messages():
+            self.mav.statustext_send(severity, text.encode()[:50])
+        for name, hz in self.config.rates_hz.items():
+            if now < self._next_due[name]:
+                continue
+            self._next_due[name] = max(self._next_due[name] + 1.0 / hz, now)
+            try:
+                self._send_one(name)
+            except Exception as e:
+                self.counters["errors"] += 1
+                log.debug("telemetry %s failed: %s", name, e)
+
+    def _drain_messages(self):
+        out = []
+        q = self.autopilot.messages
+        while q:
+            out.append(q.popleft())
+        return out
+
+    def _send_one(self, name: str) -> None:
+        ap = self.autopilot
+        if name == "HEARTBEAT":
+            armed = ap.armed
+            status = mavlink.MAV_STATE_ACTIVE if armed else mavlink.MAV_STATE_STANDBY
+            self.mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
+                                    base_mode(ap.mode, armed), custom_mode(ap.mode), status)
+            return
+        s = ap.state(odometry=True)
+        if name == "ATTITUDE":
+            roll, pitch, yaw = euler_from_quat(quat_enu_flu_to_ned_frd(s.attitude))
+            self.mav.attitude_send(self._ms(), roll, pitch, yaw, 0.0, 0.0, 0.0)
+        elif name == "LOCAL_POSITION_NED":
+            x, y, z = enu_to_ned(s.position)
+            vx, vy, vz = enu_to_ned(s.velocity)
+            self.mav.local_position_ned_send(self._ms(), x, y, z, vx, vy, vz)
+        elif name == "EXTENDED_SYS_STATE":
+            if s.landed:
+                landed = mavlink.MAV_LANDED_STATE_ON_GROUND
+            elif ap.mode == "AUTO.LAND":
+                landed = mavlink.MAV_LANDED_STATE_LANDING
+            else:
+                landed = mavlink.MAV_LANDED_STATE_IN_AIR
+            self.mav.extended_sys_state_send(mavlink.MAV_VTOL_STATE_UNDEFINED, landed)
+        elif name == "SYS_STATUS":
+            sensors = 0x3FFF
+            self.mav.sys_status_send(sensors, sensors, sensors, 100, 12600, -1, 100, 0, 0, 0, 0, 0, 0)

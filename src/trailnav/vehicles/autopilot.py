@@ -1,0 +1,223 @@
+"""PX4's commander rules on top of the simulated quadrotor: modes, arming, offboard, failsafes, landing.
+
+Used by both the in-process :class:`~trailnav.vehicles.sim.SimulatedVehicle` and the MAVLink stand-in
+(``trailnav sim serve``), so the two behave alike. Time is the simulator's clock (``sim.t``).
+
+Rules (PX4 docs, ../shared/reference/px4-offboard.md):
+- OFFBOARD is refused unless setpoints arrive faster than 2 Hz (at least 3 in the last second, the newest
+  under 0.5 s old); it is left for the failsafe (Hold, or Land) after 0.5 s without a setpoint.
+- Arming needs the vehicle on the ground and a mode that does not need RC sticks; a disarm in the air needs
+  the force code 21196; the vehicle auto-disarms 2 s after landing and 10 s after arming if it never took off.
+- Manual modes (POSCTL, ALTCTL, ...) are refused: there is no RC.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..messages import VehicleState
+from .px4_modes import MANUAL_MODES
+
+MAV_RESULT_ACCEPTED, MAV_RESULT_TEMPORARILY_REJECTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED, \
+    MAV_RESULT_FAILED = 0, 1, 2, 3, 4
+FORCE_DISARM_MAGIC = 21196
+SUPPORTED_MODES = {"OFFBOARD", "AUTO.LOITER", "AUTO.LAND", "AUTO.TAKEOFF", "AUTO.RTL"}
+
+
+@dataclass(frozen=True)
+class AutopilotConfig:
+    offboard_min_rate_hz: float = 2.0  # PX4: a stream faster than 2 Hz
+    offboard_loss_timeout_s: float = 0.5  # COM_OF_LOSS_T as in redtail's PX4 (redtail #130)
+    failsafe: str = "hold"  # what offboard loss does: "hold" (AUTO.LOITER) or "land" (AUTO.LAND)
+    land_speed_mps: float = 0.7  # MPC_LAND_SPEED
+    takeoff_altitude_m: float = 2.5  # MIS_TAKEOFF_ALT
+    disarm_after_land_s: float = 2.0  # COM_DISARM_LAND
+    preflight_disarm_s: float = 10.0  # COM_DISARM_PRFLT
+    initial_mode: str = "AUTO.LOITER"
+
+    def __post_init__(self):
+        if self.failsafe not in ("hold", "land"):
+            raise ValueError("failsafe must be 'hold' or 'land'")
+
+
+@dataclass
+class _Target:
+    t: float
+    position: np.ndarray | None  # ENU, None = not commanded
+    yaw: float | None
+    velocity: np.ndarray | None  # ENU
+    yaw_rate: float | None
+
+
+class AutopilotEmulator:
+    def __init__(self, sim, config: AutopilotConfig | None = None):
+        self.sim = sim
+        self.config = config or AutopilotConfig()
+        self.mode = self.config.initial_mode
+        self.messages: deque[tuple[int, str]] = deque(maxlen=100)  # (severity, text) like STATUSTEXT
+        self.events: list[tuple[float, str]] = []  # (t, what) for tests and logs
+        self._stamps: deque[float] = deque(maxlen=64)  # arrival times of offboard setpoints
+        self._target: _Target | None = None
+        self._hold: tuple[np.ndarray, float] | None = None
+        self._armed_at: float | None = None
+        self._landed_since: float | None = None
+        self._took_off = False
+        self._moving_target: np.ndarray | None = None
+        self._hold_here()
+
+    # ------------------------------------------------------------------ state
+    @property
+    def t(self) -> float:
+        return float(self.sim.t)
+
+    @property
+    def armed(self) -> bool:
+        return bool(self.sim.armed)
+
+    @property
+    def landed(self) -> bool:
+        return bool(self.sim.landed)
+
+    def state(self, odometry: bool = True) -> VehicleState:
+        s = self.sim.odometry() if odometry else self.sim.true_state()
+        return replace(s, armed=self.armed, mode=self.mode, landed=self.landed, connected=True)
+
+    def _say(self, text: str, severity: int = 6) -> None:
+        self.messages.append((severity, text))
+        self.events.append((self.t, text))
+
+    def offboard_stream_ok(self) -> bool:
+        now = self.t
+        recent = [s for s in self._stamps if now - s < 1.0]
+        need = int(math.floor(self.config.offboard_min_rate_hz)) + 1  # > 2 Hz: 3 in the last second
+        return len(recent) >= need and now - recent[-1] < self.config.offboard_loss_timeout_s if recent else False
+
+    # ------------------------------------------------------------------ inputs
+    def setpoint(self, position=None, yaw=None, velocity=None, yaw_rate=None) -> None:
+        """An offboard setpoint (ENU), as SET_POSITION_TARGET_LOCAL_NED after the frame conversion."""
+        vals = [v for v in (position, velocity) if v is not None] + [v for v in (yaw, yaw_rate) if v is not None]
+        if not all(np.all(np.isfinite(np.asarray(v, dtype=np.float64))) for v in vals):
+            self._say("offboard setpoint with NaN ignored", 4)
+            return
+        self._stamps.append(self.t)
+        self._target = _Target(self.t, None if position is None else np.asarray(position, float).copy(), yaw,
+                               None if velocity is None else np.asarray(velocity, float).copy(), yaw_rate)
+        if position is not None:
+            self._moving_target = None
+
+    def command_arm(self, arm: bool, force: bool = False) -> tuple[int, str]:
+        if arm:
+            if self.armed:
+                return MAV_RESULT_ACCEPTED, ""
+            if not self.landed:
+                return self._deny("Arming denied: not landed")
+            if self.mode in MANUAL_MODES:
+                return self._deny("Arming denied: no RC for a manual mode")
+            if self.mode == "OFFBOARD" and not self.offboard_stream_ok():
+                return self._deny("Arming denied: no offboard signal")
+            self.sim.arm()
+            self._armed_at, self._took_off, self._landed_since = self.t, False, None
+            if self.mode != "OFFBOARD":
+                self._hold_here()
+            self._say("Armed")
+            return MAV_RESULT_ACCEPTED, ""
+        if not self.armed:
+            return MAV_RESULT_ACCEPTED, ""
+        if not self.landed and not force:
+            return self._deny("Disarming denied: not landed")
+        self._disarm("Disarmed")
+        return MAV_RESULT_ACCEPTED, ""
+
+    def command_mode(self, name: str) -> tuple[int, str]:
+        name = name.upper()
+        if name == self.mode:
+            return MAV_RESULT_ACCEPTED, ""
+        if name in MANUAL_MODES:
+            return self._deny(f"Switching to {name} is currently not available: no RC")
+        if name not in SUPPORTED_MODES:
+            return MAV_RESULT_UNSUPPORTED, f"{name} is not supported by this simulator"
+        if name == "OFFBOARD" and not self.offboard_stream_ok():
+            return self._deny("Switching to Offboard is currently not available: no setpoint stream", 1)
+        if name == "AUTO.TAKEOFF" and not self.armed:
+            return self._deny("Takeoff denied: disarmed")
+        self._set_mode(name)
+        return MAV_RESULT_ACCEPTED, ""
+
+    def _deny(self, text: str, result: int = MAV_RESULT_DENIED) -> tuple[int, str]:
+        self._say(text, 4)
+        return result, text
+
+    def _set_mode(self, name: str) -> None:
+        self.mode = name
+        self._say(f"mode {name}")
+        if name.startswith("AUTO."):
+            self._hold_here()
+            if name == "AUTO.TAKEOFF":
+                p, yaw = self._hold
+                self._hold = (p + np.array([0.0, 0.0, self.config.takeoff_altitude_m]), yaw)
+        if name == "OFFBOARD":
+            self._moving_target = None
+
+    def _disarm(self, why: str) -> None:
+        self.sim.disarm()
+        self._armed_at = None
+        self._say(why)
+
+    def _hold_here(self) -> None:
+        s = self.sim.true_state()
+        self._hold = (np.asarray(s.position, float).copy(), s.yaw)
+
+    # ------------------------------------------------------------------ time
+    def step(self, dt: float) -> None:
+        self.update()
+        self.sim.step(dt)
+
+    def update(self) -> None:
+        """Apply the mode's rules and hand the flight controller its setpoint for the next physics step."""
+        now, cfg = self.t, self.config
+        if self.mode == "OFFBOARD" and (self._target is None or now - self._target.t > cfg.offboard_loss_timeout_s):
+            self._say("Failsafe: offboard signal lost", 3)
+            self._set_mode("AUTO.LAND" if cfg.failsafe == "land" and not self.landed else "AUTO.LOITER")
+        s = self.sim.true_state()
+        if not self.armed:
+            return
+        if not self.landed:
+            self._took_off = True
+        if self.landed and self._took_off:
+            self._landed_since = now if self._landed_since is None else self._landed_since
+            if now - self._landed_since >= cfg.disarm_after_land_s:
+                self._took_off = False
+                self._disarm("Disarmed by auto disarm on land")
+                return
+        else:
+            self._landed_since = None
+        if not self._took_off and self._armed_at is not None and now - self._armed_at > cfg.preflight_disarm_s:
+            self._disarm("Disarmed by auto preflight disarming")
+            return
+
+        if self.mode == "OFFBOARD":
+            tgt = self._target
+            pos = tgt.position
+            if pos is None and tgt.velocity is not None:  # velocity control: a carrot moving with v
+                base = self._moving_target if self._moving_target is not None else np.asarray(s.position, float)
+                self._moving_target = base + tgt.velocity * 0.02
+                pos = self._moving_target
+            if pos is None:
+                pos = np.asarray(s.position, float)
+            yaw = tgt.yaw if tgt.yaw is not None else s.yaw + (tgt.yaw_rate or 0.0) * 0.1
+            self.sim.set_setpoint(pos, yaw)
+        elif self.mode in ("AUTO.LAND", "AUTO.RTL"):
+            self.sim.set_setpoint(np.array([s.position[0], s.position[1], s.position[2] - cfg.land_speed_mps]),
+                                  self._hold[1] if self._hold else s.yaw)
+        elif self.mode == "AUTO.TAKEOFF":
+            p, yaw = self._hold
+            self.sim.set_setpoint(p, yaw)
+            if abs(float(s.position[2]) - p[2]) < 0.2:
+                self._set_mode("AUTO.LOITER")
+        else:  # AUTO.LOITER and anything else: hold the point where the mode began
+            p, yaw = self._hold
+            self.sim.set_setpoint(p, yaw)
