@@ -66,6 +66,7 @@ class AutopilotEmulator:
         self._armed_at: float | None = None
         self._landed_since: float | None = None
         self._took_off = False
+        self._armed_z = 0.0
         self._moving_target: np.ndarray | None = None
         self._hold_here()
 
@@ -121,6 +122,7 @@ class AutopilotEmulator:
                 return self._deny("Arming denied: no offboard signal")
             self.sim.arm()
             self._armed_at, self._took_off, self._landed_since = self.t, False, None
+            self._armed_z = float(self.sim.true_state().position[2])
             if self.mode != "OFFBOARD":
                 self._hold_here()
             self._say("Armed")
@@ -175,17 +177,23 @@ class AutopilotEmulator:
     def step(self, dt: float) -> None:
         self.update()
         self.sim.step(dt)
+        self._check_offboard_loss()
+
+    def _check_offboard_loss(self) -> None:
+        cfg = self.config
+        if self.mode == "OFFBOARD" and (self._target is None or
+                                        self.t - self._target.t > cfg.offboard_loss_timeout_s):
+            self._say("Failsafe: offboard signal lost", 3)
+            self._set_mode("AUTO.LAND" if cfg.failsafe == "land" and not self.landed else "AUTO.LOITER")
 
     def update(self) -> None:
         """Apply the mode's rules and hand the flight controller its setpoint for the next physics step."""
         now, cfg = self.t, self.config
-        if self.mode == "OFFBOARD" and (self._target is None or now - self._target.t > cfg.offboard_loss_timeout_s):
-            self._say("Failsafe: offboard signal lost", 3)
-            self._set_mode("AUTO.LAND" if cfg.failsafe == "land" and not self.landed else "AUTO.LOITER")
+        self._check_offboard_loss()
         s = self.sim.true_state()
         if not self.armed:
             return
-        if not self.landed:
+        if not self.landed and s.position[2] > self._armed_z + 0.2:
             self._took_off = True
         if self.landed and self._took_off:
             self._landed_since = now if self._landed_since is None else self._landed_since
@@ -218,6 +226,8 @@ class AutopilotEmulator:
             self.sim.set_setpoint(p, yaw)
             if abs(float(s.position[2]) - p[2]) < 0.2:
                 self._set_mode("AUTO.LOITER")
+        elif not self._took_off and self.mode == "AUTO.LOITER":  # armed on the ground in Hold: stay there
+            self.sim.set_setpoint(np.array([s.position[0], s.position[1], self._armed_z - 1.0]), self._hold[1])
         else:  # AUTO.LOITER and anything else: hold the point where the mode began
             p, yaw = self._hold
             self.sim.set_setpoint(p, yaw)

@@ -1,0 +1,198 @@
+"""PX4Vehicle against `sim serve`'s MAVLink server (the real QuadrotorSim) on loopback UDP, in real time."""
+
+import os
+import socket
+import time
+
+import numpy as np
+import pytest
+
+from conftest import free_udp_port
+from trailnav.control.loop import PilotLoop, RateTimer
+from trailnav.control.pilot import NAVIGATE, Pilot, PilotConfig
+from trailnav.messages import Setpoint, TrailEstimate
+from trailnav.sim.mavlink_server import MavlinkServer, ServerConfig
+from trailnav.sim.quadrotor import QuadrotorSim
+from trailnav.vehicles.px4 import PX4Vehicle, TYPE_MASK_POSITION_YAW, parse_connection
+from pymavlink.dialects.v20 import common as mavlink
+
+STRAIGHT = [0, 1, 0, 0, 1, 0]
+
+
+@pytest.fixture
+def link():
+    port = free_udp_port()
+    sim = QuadrotorSim(world=None, seed=0)
+    server = MavlinkServer(sim, ServerConfig(target=f"udp:127.0.0.1:{port}", bind_host="127.0.0.1")).start()
+    vehicle = PX4Vehicle(f"udp:127.0.0.1:{port}")
+    assert vehicle.wait_connected(5.0), "no telemetry from sim serve"
+    yield server, vehicle, port
+    vehicle.close()
+    server.stop()
+
+
+def run(loop, seconds, until=None, trail=True):
+    timer = RateTimer(20)
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        t = timer.wait()
+        loop.tick(t, trail=TrailEstimate.from_raw(t, STRAIGHT) if trail else None)
+        if until is not None and until():
+            return True
+    return until is None
+
+
+def navigating(server, vehicle):
+    pilot = Pilot(PilotConfig(takeoff_altitude_m=1.0))
+    pilot.start()
+    loop = PilotLoop(pilot, vehicle)
+    assert run(loop, 15.0, until=lambda: pilot.mode == NAVIGATE), (pilot.mode, pilot.reason, list(vehicle.events))
+    return pilot, loop
+
+
+def test_parse_connection():
+    assert parse_connection("udp:127.0.0.1:14540") == ("udpin:127.0.0.1:14540", {})
+    assert parse_connection("udp::14540") == ("udpin:0.0.0.0:14540", {})
+    assert parse_connection("udpout:10.0.0.2:14557") == ("udpout:10.0.0.2:14557", {})
+    assert parse_connection("/dev/ttyTHS1:921600") == ("/dev/ttyTHS1", {"baud": 921600})
+    assert parse_connection("/dev/ttyUSB0", baud=57600) == ("/dev/ttyUSB0", {"baud": 57600})
+    from trailnav.errors import BadInputError
+    for bad in ("udp:host", "bluetooth:1", "/dev/ttyS0:fast"):
+        with pytest.raises(BadInputError):
+            parse_connection(bad)
+
+
+def test_offboard_entry_sequence(link):
+    server, vehicle, _ = link
+    s = vehicle.state()
+    assert s.mode == "AUTO.LOITER" and not s.armed and vehicle.target_system == 1
+    pilot, loop = navigating(server, vehicle)
+    reqs = [r for _, r, _ in loop.requests]
+    assert reqs[0] == "offboard" and "arm" in reqs
+    # setpoints flowed before OFFBOARD was asked for, as PX4 requires: it was never refused
+    ap_events = [e for _, e in server.autopilot.events]
+    assert ap_events.index("mode OFFBOARD") < ap_events.index("Armed")
+    assert not any("not available" in e for e in ap_events)
+    m = server.last_setpoint
+    assert m.coordinate_frame == mavlink.MAV_FRAME_LOCAL_NED and m.type_mask == TYPE_MASK_POSITION_YAW == 2552
+    assert m.z < -0.5  # NED: up is negative
+    st = vehicle.state()
+    assert st.mode == "OFFBOARD" and st.armed and not st.landed
+    assert st.position[2] > 0.6  # ENU again on our side
+    assert vehicle.acks[mavlink.MAV_CMD_DO_SET_MODE].accepted
+    assert vehicle.acks[mavlink.MAV_CMD_COMPONENT_ARM_DISARM].accepted
+
+
+def test_refusal_without_setpoints(link):
+    server, vehicle, _ = link
+    assert vehicle.set_offboard(wait_s=2.0) is False
+    ack = vehicle.acks[mavlink.MAV_CMD_DO_SET_MODE]
+    assert ack.name == "TEMPORARILY_REJECTED"
+    time.sleep(1.2)  # a heartbeat later
+    assert vehicle.state().mode == "AUTO.LOITER"
+    assert any("Offboard is currently not available" in text for _, _, text in vehicle.statustext)
+
+
+def test_failsafe_on_silence(link):
+    server, vehicle, _ = link
+    navigating(server, vehicle)
+    before = vehicle.state().position.copy()
+    t_stop = time.monotonic()
+    while server.autopilot.mode == "OFFBOARD" and time.monotonic() - t_stop < 3.0:
+        time.sleep(0.01)
+    waited = time.monotonic() - t_stop
+    assert server.autopilot.mode == "AUTO.LOITER" and 0.45 <= waited <= 1.0, waited
+    deadline = time.monotonic() + 2.5
+    while vehicle.state().mode != "AUTO.LOITER" and time.monotonic() < deadline:
+        time.sleep(0.05)
+    st = vehicle.state()
+    assert st.mode == "AUTO.LOITER" and st.armed and not st.landed
+    assert np.linalg.norm(st.position - before) < 1.5  # held near where the stream stopped
+    assert any("offboard signal lost" in text for _, _, text in vehicle.statustext)
+
+
+def test_link_loss_noticed_and_survived(link):
+    server, vehicle, _ = link
+    pilot, loop = navigating(server, vehicle)
+    server.set_link(False)  # the radio goes quiet both ways
+    t_cut = time.monotonic()
+    assert run(loop, 3.0, until=lambda: not vehicle.connected)
+    noticed = time.monotonic() - t_cut
+    assert noticed <= 1.0, noticed
+    assert any(e.startswith("link lost") for _, e in vehicle.events)
+    run(loop, 0.3)
+    assert pilot.fault == "vehicle link lost"
+    time.sleep(0.5)  # PX4's failsafe takes over (no setpoints arrive)
+    server.set_link(True)
+    assert run(loop, 3.0, until=lambda: vehicle.connected)
+    # the pilot takes OFFBOARD back from the link-loss failsafe and flies on
+    assert run(loop, 6.0, until=lambda: pilot.mode == NAVIGATE and vehicle.state().mode == "OFFBOARD"
+               and pilot.fault is None)
+    assert [r for _, r, _ in loop.requests].count("offboard") >= 2
+    assert vehicle.counters["link_losses"] == 1
+
+
+def test_reconnects_to_a_restarted_autopilot(link):
+    server, vehicle, port = link
+    server.stop()
+    deadline = time.monotonic() + 2.0
+    while vehicle.connected and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not vehicle.connected
+    # a fresh autopilot (new process, new source port, its clock restarted at 0)
+    server2 = MavlinkServer(QuadrotorSim(world=None, seed=1),
+                            ServerConfig(target=f"udp:127.0.0.1:{port}", bind_host="127.0.0.1")).start()
+    try:
+        server2.sim.reset(np.array([5.0, 0.0, 0.0]))
+        assert vehicle.wait_connected(3.0)
+        time.sleep(0.3)
+        assert vehicle.state().position[0] == pytest.approx(5.0, abs=0.3)  # new data despite older timestamps
+        vehicle.send(Setpoint(0.0, np.array([5.0, 0.0, 1.0]), 0.0))
+        time.sleep(0.2)
+        assert server2.counters["setpoints"] >= 1  # our packets reach the new peer
+    finally:
+        server2.stop()
+
+
+def hostile_socket():
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    return s
+
+
+def test_garbage_wrong_system_and_out_of_order_never_crash(link):
+    server, vehicle, port = link
+    pilot, loop = navigating(server, vehicle)
+    rng = np.random.default_rng(0)
+    evil = hostile_socket()
+    impostor = mavlink.MAVLink(None, srcSystem=42, srcComponent=1)
+    old_clock = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)  # spoofs the autopilot with old timestamps
+
+    def attack():
+        evil.sendto(rng.integers(0, 256, 300, dtype=np.uint8).tobytes(), ("127.0.0.1", port))
+        evil.sendto(b"\xfd" + rng.integers(0, 256, 40, dtype=np.uint8).tobytes(), ("127.0.0.1", port))
+        evil.sendto(impostor.local_position_ned_encode(server._ms() + 10, 99, 99, -50, 0, 0, 0).pack(impostor),
+                    ("127.0.0.1", port))
+        evil.sendto(impostor.heartbeat_encode(2, 12, 129, 0, 4).pack(impostor), ("127.0.0.1", port))
+        evil.sendto(old_clock.local_position_ned_encode(max(0, server._ms() - 2000), -77, -77, -30, 0, 0, 0)
+                    .pack(old_clock), ("127.0.0.1", port))
+        # and at the autopilot: garbage and commands for another system
+        evil.sendto(rng.integers(0, 256, 200, dtype=np.uint8).tobytes(), ("127.0.0.1", server.port))
+        evil.sendto(impostor.command_long_encode(7, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 21196, 0, 0, 0,
+                                                 0, 0).pack(impostor), ("127.0.0.1", server.port))
+
+    timer = RateTimer(20)
+    end = time.monotonic() + 3.0
+    while time.monotonic() < end:
+        t = timer.wait()
+        attack()
+        loop.tick(t, trail=TrailEstimate.from_raw(t, STRAIGHT))
+        st = vehicle.state()
+        assert abs(st.position[0]) < 30 and st.position[2] < 10  # never the impostor's or the stale numbers
+    evil.close()
+    assert vehicle.counters["wrong_system"] > 0 and vehicle.counters["out_of_order"] > 0
+    assert vehicle.counters["bad_data"] > 0
+    assert server.counters["wrong_system"] > 0 and server.counters["bad_data"] > 0
+    assert server.autopilot.armed  # the disarm for system 7 was not obeyed
+    assert pilot.mode == NAVIGATE and pilot.fault is None and vehicle.connected
+    assert vehicle._thread.is_alive() and server._thread.is_alive()
