@@ -1,0 +1,28 @@
+"""`trailnav bench pilot`: the 20 Hz loop's period jitter while TrailNet runs in the same process."""
+
+from __future__ import annotations
+
+import json
+
+import typer
+
+from ._app import bench_app
+
+
+@bench_app.command("pilot")
+def bench_pilot(
+    backend: str = typer.Option("openvino-bf16", help="Inference backend running beside the loop."),
+    seconds: float = typer.Option(20.0, help="How long to measure."),
+    vehicle: str = typer.Option("serve", help="serve: PX4Vehicle against a `trailnav sim serve` subprocess "
+                                              "over loopback UDP; null: no vehicle I/O."),
+    no_trailnet: bool = typer.Option(False, help="Measure the loop alone (baseline)."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON line only."),
+):
+    """Loop period p50/p99 and jitter (|period - 50 ms|) of the pilot loop, TrailNet inference latency."""
+    from ..control.bench import bench_pilot as run
+
+    result = run(backend=None if no_trailnet else backend, seconds=seconds, vehicle=vehicle)
+    if as_json:
+        print(json.dumps(result))
+    else:
+        print(json.dumps(result, indent=2))

@@ -1,0 +1,102 @@
+"""`trailnav fly`: fly TrailNet on a real PX4 over MAVLink (`--connect`), from a camera or a video file.
+
+The simulated flight (no --connect) belongs to the flight area; `fly_connected` is the --connect path and
+can be called from there.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from ._app import app
+
+
+def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", model: Optional[Path] = None,
+                  altitude: float = 1.5, duration: float = 60.0, joystick: Optional[str] = None,
+                  joy_type: str = "shield", settings: Optional[list[str]] = None, baud: int = 921600,
+                  out: Optional[Path] = None, land: bool = True) -> dict:
+    """Connect to PX4, take off to ``altitude``, follow the trail for ``duration`` s, land. Returns a summary."""
+    from .. import config as cfgmod
+    from ..control.live import CameraSource, fly_live, make_backend
+    from ..control.pilot import PilotConfig
+    from ..control.teleop import JoystickTeleop
+    from ..errors import TrailnavError
+    from ..runs import start_run, write_json
+    from ..vehicles.px4 import PX4Vehicle
+
+    pilot_cfg = cfgmod.override(PilotConfig(takeoff_altitude_m=altitude), settings or [])
+    out = out or Path("runs") / time.strftime("fly-%Y%m%d-%H%M%S")
+    start_run(out, "fly", {"connect": connect, "camera": camera, "backend": backend,
+                           "model": str(model) if model else None, "pilot": cfgmod.to_dict(pilot_cfg),
+                           "duration_s": duration})
+    net = make_backend(backend, model)
+    frames = CameraSource(camera)
+    teleop = JoystickTeleop(joystick, joy_type) if joystick else None
+    vehicle = PX4Vehicle(connect, baud=baud)
+    try:
+        print(f"waiting for PX4 on {connect} ...", flush=True)
+        if not vehicle.wait_connected(10.0):
+            raise TrailnavError(f"no PX4 telemetry on {connect} within 10 s (check the link and the port)")
+        st = vehicle.state()
+        print(f"connected to system {vehicle.target_system}: {st.mode}, {'armed' if st.armed else 'disarmed'}",
+              flush=True)
+        stop = threading.Event()
+
+        def status(pilot, s, worker):
+            est = worker.latest
+            turn = f"{pilot.turn_angle * 57.2958:+5.1f} deg" if est is not None else "  -  "
+            pos = "-" if s is None else f"({s.position[0]:.1f}, {s.position[1]:.1f}, {s.position[2]:.1f})"
+            print(f"{pilot.mode:<9} {'' if s is None else s.mode:<12} turn {turn} pos {pos} "
+                  f"{pilot.fault or pilot.reason}", flush=True)
+
+        try:
+            result = fly_live(vehicle, frames, net, pilot_config=pilot_cfg, duration_s=duration, teleop=teleop,
+                              land_at_end=land, log_path=out / "flight.jsonl", on_status=status, stop=stop)
+        except KeyboardInterrupt:
+            raise TrailnavError("interrupted: the vehicle was left to PX4's offboard-loss failsafe") from None
+        summary = {"seconds": round(result.seconds, 1), "final_mode": result.final_mode, "loop": result.loop,
+                   "inference_ms_p50": result.inference_ms_p50, "estimates": result.estimates,
+                   "requests": result.requests, "link_events": result.events, "counters": vehicle.counters,
+                   "log": result.log_path}
+        write_json(out / "summary.json", summary)
+        return summary
+    finally:
+        vehicle.close()
+        frames.close()
+        if teleop is not None:
+            teleop.close()
+
+
+@app.command("fly")
+def fly(
+    connect: Optional[str] = typer.Option(None, help="PX4 link: udp:HOST:PORT (listen; PX4 SITL sends to 14540), "
+                                                     "udpout:HOST:PORT, tcp:HOST:PORT or a serial device "
+                                                     "/dev/ttyTHS1[:BAUD]."),
+    camera: str = typer.Option("0", help="Camera: an OpenCV device index / /dev/videoN, or a video file."),
+    backend: str = typer.Option("openvino-bf16", help="Inference backend for TrailNet."),
+    model: Optional[Path] = typer.Option(None, help="TrailNet weights (default: the shipped model)."),
+    altitude: float = typer.Option(1.5, help="Take-off climb in metres above the start point."),
+    duration: float = typer.Option(60.0, help="Seconds of trail following before landing."),
+    joystick: Optional[str] = typer.Option(None, help="Gamepad for teleoperation, e.g. /dev/input/js0."),
+    joy_type: str = typer.Option("shield", help="shield, xbox_wireless, xbox_wired or shield_2017."),
+    baud: int = typer.Option(921600, help="Serial baud rate (redtail's TX1 link: 921600)."),
+    set_: list[str] = typer.Option([], "--set", help="Pilot setting KEY=VALUE (e.g. steering.beta1_deg=15)."),
+    out: Optional[Path] = typer.Option(None, help="Run folder (default runs/fly-<time>)."),
+    no_land: bool = typer.Option(False, help="Do not land at the end (leave the vehicle to PX4's failsafe)."),
+):
+    """Fly TrailNet on a PX4 vehicle: stream setpoints, enter OFFBOARD, arm, take off, follow the trail at
+    20 Hz (teleop > object stop > obstacle stop > TrailNet), land."""
+    from ..errors import TrailnavError
+
+    if connect is None:
+        raise TrailnavError("simulated flight is not available yet; to fly a PX4 use --connect "
+                            "(try `trailnav sim serve` and `trailnav fly --connect udp:127.0.0.1:14540`)")
+    summary = fly_connected(connect, camera, backend, model, altitude, duration, joystick, joy_type, set_, baud,
+                            out, land=not no_land)
+    print(json.dumps(summary, indent=2, default=str))

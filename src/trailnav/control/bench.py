@@ -1,0 +1,122 @@
+"""The pilot-loop benchmark: 20 Hz period jitter with TrailNet inference in the same process.
+
+The loop is what ``trailnav fly --connect`` runs: PX4Vehicle over loopback UDP to a ``trailnav sim serve``
+subprocess (so the simulator's physics do not share our interpreter), a 30 Hz synthetic camera, TrailNet in
+a worker thread, and the pilot on an absolute 20 Hz schedule.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from ..errors import TrailnavError
+from ..messages import VehicleState
+from .live import SyntheticFrames, TrailWorker, make_timing_backend
+from .loop import PilotLoop, RateTimer
+from .pilot import Pilot, PilotConfig
+
+
+class NullVehicle:
+    """Always airborne in OFFBOARD; ignores setpoints (measures the pilot and the scheduler alone)."""
+
+    def state(self):
+        return VehicleState(t=time.monotonic(), position=np.array([0.0, 0.0, 1.5]), velocity=np.zeros(3),
+                            attitude=np.array([1.0, 0.0, 0.0, 0.0]), armed=True, mode="OFFBOARD", landed=False)
+
+    def send(self, sp):
+        pass
+
+    def set_offboard(self):
+        return True
+
+    def arm(self):
+        return True
+
+    def land(self):
+        return True
+
+    def close(self):
+        pass
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def bench_pilot(backend: str | None = "openvino-bf16", seconds: float = 20.0, vehicle: str = "serve",
+                seed: int = 0) -> dict:
+    proc = None
+    worker = None
+    if vehicle == "serve":
+        from ..vehicles.px4 import PX4Vehicle
+
+        port = _free_port()
+        proc = subprocess.Popen([sys.executable, "-m", "trailnav", "sim", "serve", "--mavlink",
+                                 f"udp:127.0.0.1:{port}", "--bind-host", "127.0.0.1", "--quiet",
+                                 "--duration", str(seconds + 60)], stdout=subprocess.DEVNULL,
+                                stderr=subprocess.PIPE)
+        veh = PX4Vehicle(f"udp:127.0.0.1:{port}")
+        if not veh.wait_connected(30.0):
+            proc.kill()
+            raise TrailnavError("sim serve did not come up: " + proc.stderr.read().decode()[-500:])
+    elif vehicle == "null":
+        veh = NullVehicle()
+    else:
+        raise TrailnavError("--vehicle must be serve or null")
+    try:
+        label = None
+        if backend is not None:
+            net, label = make_timing_backend(backend)
+            image = np.random.default_rng(seed).integers(0, 256, (360, 640, 3), dtype=np.uint8)
+            net.predict(image)  # warm-up (first-call compilation) outside the measurement
+            worker = TrailWorker(net, SyntheticFrames(image, 30.0))
+        pilot = Pilot(PilotConfig(takeoff_altitude_m=1.0, trail_timeout_s=0.5))
+        pilot.start()
+        loop = PilotLoop(pilot, veh)
+        timer = RateTimer(pilot.config.rate_hz)
+        step_ms = []
+        end = time.monotonic() + seconds
+        modes = {}
+        while time.monotonic() < end:
+            t = timer.wait()
+            t0 = time.perf_counter()
+            trail = worker.latest if worker is not None else None
+            if trail is None and worker is None:
+                from ..messages import TrailEstimate
+                trail = TrailEstimate.from_raw(t, [0, 1, 0, 0, 1, 0])
+            loop.tick(t, trail=trail)
+            step_ms.append((time.perf_counter() - t0) * 1000.0)
+            modes[pilot.mode] = modes.get(pilot.mode, 0) + 1
+        stats = timer.stats()
+        lat = worker.latencies_ms if worker is not None else []
+        return {
+            "bench": "pilot", "seconds": seconds, "vehicle": vehicle, "backend": backend, "model": label,
+            **{k: (round(v, 3) if isinstance(v, float) else v) for k, v in stats.items()},
+            "tick_work_p50_ms": round(float(np.percentile(step_ms, 50)), 3),
+            "tick_work_p99_ms": round(float(np.percentile(step_ms, 99)), 3),
+            "inference_p50_ms": round(float(np.percentile(lat, 50)), 2) if lat else None,
+            "inference_p99_ms": round(float(np.percentile(lat, 99)), 2) if lat else None,
+            "estimates_per_s": round(len(lat) / seconds, 1) if lat else None,
+            "modes": modes, "pilot_fault_at_end": pilot.fault,
+            "machine": {"cpus": os.cpu_count(), "processor": platform.processor() or platform.machine(),
+                        "python": platform.python_version()},
+        }
+    finally:
+        if worker is not None:
+            worker.close()
+        veh.close()
+        if proc is not None:
+            proc.terminate()
+            try:
+                proc.wait(5)
+            except subprocess.TimeoutExpired:
+                proc.kill()

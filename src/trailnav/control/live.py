@@ -1,0 +1,237 @@
+"""Flying on the wall clock: a camera, TrailNet in a worker thread, the 20 Hz pilot loop and a real vehicle.
+
+This is what ``trailnav fly --connect`` runs (and ``trailnav bench pilot`` measures). Threads:
+- camera: OpenCV ``VideoCapture`` on a device index or a video file (played at its own frame rate, looping,
+  like redtail's image_pub); keeps only the newest frame;
+- trail: runs the inference backend on each new frame and publishes the newest TrailEstimate (stamped with the
+  frame's capture time, so the pilot's 0.5 s staleness check covers capture plus inference);
+- main: the pilot loop at 20 Hz on an absolute schedule (``RateTimer``).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import tempfile
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import BadInputError, TrailnavError
+from ..messages import CameraFrame, TrailEstimate
+from .loop import PilotLoop, RateTimer
+from .pilot import LANDED, Pilot, PilotConfig
+
+log = logging.getLogger("trailnav.live")
+
+
+class CameraSource:
+    """The newest frame from a camera device (``"0"``, ``0``, ``/dev/video0``) or a video file."""
+
+    def __init__(self, source: str | int, loop_video: bool = True):
+        import cv2
+
+        self._cv2 = cv2
+        src = int(source) if isinstance(source, str) and source.isdigit() else source
+        self.is_file = isinstance(src, str) and Path(src).is_file()
+        if isinstance(src, str) and not self.is_file and not src.startswith("/dev/"):
+            raise BadInputError(f"camera {source!r}: no such video file or device")
+        self.cap = cv2.VideoCapture(src)
+        if not self.cap.isOpened():
+            raise BadInputError(f"camera {source!r}: OpenCV cannot open it")
+        fps = self.cap.get(cv2.CAP_PROP_FPS) if self.is_file else 0.0
+        self.period = 1.0 / fps if fps and 1.0 <= fps <= 240.0 else (1.0 / 30.0 if self.is_file else 0.0)
+        self.loop_video = loop_video
+        self._frame: CameraFrame | None = None
+        self._cond = threading.Condition()
+        self._stop = threading.Event()
+        self.frames = 0
+        self.error: str | None = None
+        self._thread = threading.Thread(target=self._run, name="camera", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        cv2 = self._cv2
+        next_t = time.monotonic()
+        while not self._stop.is_set():
+            ok, bgr = self.cap.read()
+            if not ok:
+                if self.is_file and self.loop_video:
+                    self.cap.set(cv2.CAP_PROP_POS_FRAMES, 0)
+                    ok, bgr = self.cap.read()
+                if not ok:
+                    self.error = "camera stream ended"
+                    return
+            t = time.monotonic()
+            self.frames += 1
+            with self._cond:
+                self._frame = CameraFrame(t=t, image=bgr, encoding="bgr8", seq=self.frames)
+                self._cond.notify_all()
+            if self.period:
+                next_t += self.period
+                delay = next_t - time.monotonic()
+                if delay > 0:
+                    self._stop.wait(delay)
+                else:
+                    next_t = time.monotonic()
+
+    def wait_newer(self, seq: int, timeout: float = 0.5) -> CameraFrame | None:
+        with self._cond:
+            self._cond.wait_for(lambda: self._frame is not None and self._frame.seq > seq or self._stop.is_set(),
+                                timeout)
+            f = self._frame
+        return f if f is not None and f.seq > seq else None
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        self.cap.release()
+
+
+class TrailWorker:
+    """Runs ``backend.predict`` on every new frame of ``frames`` (anything with ``wait_newer``)."""
+
+    def __init__(self, backend, frames):
+        self.backend, self.frames = backend, frames
+        self.latest: TrailEstimate | None = None
+        self.latencies_ms: list[float] = []
+        self.error: str | None = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="trailnet", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        seq = 0
+        while not self._stop.is_set():
+            f = self.frames.wait_newer(seq)
+            if f is None:
+                continue
+            seq = f.seq
+            t0 = time.monotonic()
+            try:
+                est = self.backend.predict(f.image, encoding=f.encoding, t=f.t)
+            except Exception as e:  # a broken frame must not end the flight; the pilot sees the staleness
+                self.error = f"inference failed: {e}"
+                log.warning(self.error)
+                continue
+            dt = time.monotonic() - t0
+            self.latencies_ms.append(dt * 1000.0)
+            # stamped with the capture time: the pilot's staleness check covers capture + inference
+            self.latest = TrailEstimate(t=f.t, vo=est.vo, lo=est.lo, has_lateral=est.has_lateral, frame_t=f.t,
+                                        latency_s=dt)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+
+
+class SyntheticFrames:
+    """A fixed image as a 30 Hz camera (for the benchmark and for tests without a camera)."""
+
+    def __init__(self, image: np.ndarray, rate_hz: float = 30.0):
+        self.image, self.period = image, 1.0 / rate_hz
+        self._t0 = time.monotonic()
+
+    def wait_newer(self, seq: int, timeout: float = 0.5) -> CameraFrame | None:
+        due = self._t0 + (seq + 1) * self.period
+        now = time.monotonic()
+        if due > now:
+            time.sleep(min(due - now, timeout))
+        now = time.monotonic()
+        seq_now = int((now - self._t0) / self.period)
+        if seq_now <= seq:
+            return None
+        return CameraFrame(t=now, image=self.image, encoding="rgb8", seq=seq_now)
+
+
+def make_backend(name: str, model_path: str | Path | None = None):
+    """``trailnav.deploy.backends.create_backend`` with a clear error if the inference layer is missing."""
+    try:
+        from ..deploy.backends import create_backend
+    except ImportError as e:
+        raise TrailnavError(f"the inference backends are not available ({e})") from None
+    return create_backend(name, model_path=model_path)
+
+
+def make_timing_backend(name: str, model_path: str | Path | None = None):
+    """For benchmarks: the shipped model if present, else a randomly initialised TrailNet (same cost)."""
+    try:
+        return make_backend(name, model_path), "shipped model" if model_path is None else str(model_path)
+    except TrailnavError as e:
+        if "backends are not available" in str(e):
+            raise
+        from ..deploy.weights import save_weights
+        from ..nets import build
+
+        tmp = Path(tempfile.mkdtemp(prefix="trailnav-bench-")) / "trailnet-random.safetensors"
+        save_weights(tmp, build("trailnet", seed=0), "trailnet", provenance={"note": "random init, timing only"})
+        return make_backend(name, tmp), "random-init trailnet (no shipped model)"
+
+
+@dataclass
+class FlightResult:
+    seconds: float
+    final_mode: str
+    loop: dict
+    inference_ms_p50: float | None
+    estimates: int
+    requests: list
+    events: list
+    log_path: str | None
+
+
+def fly_live(vehicle, frames, backend, *, pilot_config: PilotConfig | None = None, duration_s: float = 60.0,
+             teleop=None, land_at_end: bool = True, log_path: str | Path | None = None, on_status=None,
+             stop: threading.Event | None = None) -> FlightResult:
+    """Take off, follow the trail for ``duration_s`` seconds (or until ``stop`` is set), then land."""
+    pilot = Pilot(pilot_config or PilotConfig())
+    loop = PilotLoop(pilot, vehicle)
+    worker = TrailWorker(backend, frames)
+    timer = RateTimer(pilot.config.rate_hz)
+    stop = stop or threading.Event()
+    logf = open(log_path, "w") if log_path else None
+    t_start = time.monotonic()
+    last_status = 0.0
+    landing_since = None
+    try:
+        pilot.start()
+        while True:
+            t = timer.wait()
+            elapsed = t - t_start
+            if landing_since is None and (elapsed >= duration_s or stop.is_set()):
+                if not land_at_end:
+                    break
+                pilot.land()
+                landing_since = t
+            cmd = teleop.poll(t) if teleop is not None else None
+            sp = loop.tick(t, trail=worker.latest, teleop=cmd)
+            st = vehicle.state()
+            if logf is not None:
+                logf.write(json.dumps({
+                    "t": round(elapsed, 3), "mode": pilot.mode, "fault": pilot.fault, "reason": pilot.reason,
+                    "sp": None if sp is None else [round(float(v), 3) for v in sp.position] + [round(sp.yaw, 3)],
+                    "source": None if sp is None else sp.source,
+                    "pos": None if st is None else [round(float(v), 3) for v in st.position],
+                    "vehicle_mode": None if st is None else st.mode,
+                    "trail": None if worker.latest is None else [round(v, 4) for v in worker.latest.raw]}) + "\n")
+            if on_status is not None and t - last_status >= 1.0:
+                last_status = t
+                on_status(pilot, st, worker)
+            if pilot.mode == LANDED and landing_since is not None:
+                break
+            if landing_since is not None and t - landing_since > 60.0:
+                log.warning("not landed 60 s after the land command; giving up")
+                break
+    finally:
+        worker.close()
+        if logf is not None:
+            logf.close()
+    lat = worker.latencies_ms
+    return FlightResult(seconds=time.monotonic() - t_start, final_mode=pilot.mode, loop=timer.stats(),
+                        inference_ms_p50=float(np.median(lat)) if lat else None, estimates=len(lat),
+                        requests=[(round(t - t_start, 2), r, res) for t, r, res in loop.requests],
+                        events=[e for _, e in getattr(vehicle, "events", [])],
+                        log_path=str(log_path) if log_path else None)
