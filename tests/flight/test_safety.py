@@ -37,7 +37,7 @@ def test_no_override_on_the_centre_line():
 
 
 def test_two_excursions_are_two_overrides_with_their_durations():
-    # corridor half-width = 0.75 + 0.25 = 1.0 m; excursions to 1.4 m at t in [3, 5) and [10, 14)
+    # corridor half-width = 0.75 m (the trail edge); excursions to 1.4 m at t in [3, 5) and [10, 14)
     def lat(t):
         if 3.0 <= t < 5.0 or 10.0 <= t < 14.0:
             return 1.4
@@ -93,6 +93,16 @@ def test_obstacle_close_and_time_to_collision():
     p2 = SafetyPilot()
     fly_scripted(p2, lambda t: 0.0, duration=1.0, obstacle_of_t=lambda t: 0.3)
     assert p2.overrides[0].reason == "obstacle close" and p2.overrides[0].start_t == 0.0
+
+
+def test_geometric_time_to_collision_is_used_when_given():
+    p = SafetyPilot()
+    s = Situation(t=0.0, lateral_offset=0.0, yaw_error=0.0, centre_ahead=np.array([2.0, 0.0]), trail_width=1.5,
+                  obstacle_distance=1.0, time_to_collision=math.inf)  # passing by a tree 1 m away: no override
+    assert p.update(state(0.0), s, altitude=2.0) is None
+    s = Situation(t=0.05, lateral_offset=0.0, yaw_error=0.0, centre_ahead=np.array([2.0, 0.0]), trail_width=1.5,
+                  obstacle_distance=1.0, time_to_collision=0.6)
+    assert p.update(state(0.05), s, altitude=2.0).reason == "collision imminent"
 
 
 def test_open_override_is_closed_at_the_end_and_disabled_pilot_never_acts():

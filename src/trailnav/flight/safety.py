@@ -31,12 +31,12 @@ def wrap_angle(a: float) -> float:
 
 @dataclass
 class SafetyConfig:
-    corridor_margin_m: float = 0.25  # take over once |lateral offset| > trail half-width + this margin
+    corridor_margin_m: float = 0.0  # take over once |lateral offset| > trail half-width + this (off the trail)
     max_lateral_m: float | None = None  # fixed corridor half-width instead (when set, or when width is unknown)
     default_half_width_m: float = 0.75  # used when the trail width is unknown and max_lateral_m is None
-    min_clearance_m: float = 0.5  # take over when an obstacle is closer than this (vehicle centre to surface)
-    ttc_s: float = 1.0  # ... or would be reached in less than this at the current closing speed
-    ttc_range_m: float = 2.5  # time-to-collision is only considered for obstacles nearer than this
+    min_clearance_m: float = 0.45  # take over when an obstacle is closer than this (vehicle centre to surface)
+    ttc_s: float = 1.0  # ... or the vehicle would hit one within this time on its current velocity
+    ttc_range_m: float = 2.5  # (without a geometric time to collision: closing speed of obstacles this near)
     hand_back_lateral_m: float = 0.3  # hand back once within this of the centre line ...
     hand_back_yaw_deg: float = 15.0  # ... heading within this of the trail direction ...
     settle_s: float = 0.5  # ... for this long ...
@@ -57,6 +57,7 @@ class Situation:
     centre_ahead: np.ndarray  # (2,) or (3,) ENU: the centre-line point lookahead_m further along the trail
     trail_width: float | None = None  # m
     obstacle_distance: float = math.inf  # m, nearest obstacle surface
+    time_to_collision: float | None = None  # s, on the current velocity (None: estimate from the distance)
 
 
 @dataclass
@@ -119,7 +120,10 @@ class SafetyPilot:
         d = s.obstacle_distance
         if d < c.min_clearance_m:
             return "obstacle close"
-        if d < c.ttc_range_m and self.time_to_collision() < c.ttc_s:
+        if s.time_to_collision is not None:
+            if s.time_to_collision < c.ttc_s:
+                return "collision imminent"
+        elif d < c.ttc_range_m and self.time_to_collision() < c.ttc_s:
             return "collision imminent"
         return None
 

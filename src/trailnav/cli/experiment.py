@@ -1,0 +1,87 @@
+"""`trailnav experiment ...`: the paper's experiments (disturbance recovery, Table I, the 1 km flight)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from ._app import experiment_app
+
+
+def _print_json(data) -> None:
+    print(json.dumps(data, indent=2, default=str))
+
+
+def _parse_contender(text: str):
+    """LABEL=PATH[:3class] -> a Contender (a 3-class network steers with its orientation head only)."""
+    from ..errors import BadInputError
+    from ..flight.experiments import Contender
+
+    if "=" not in text:
+        raise BadInputError(f"--net {text!r}: expected LABEL=PATH")
+    label, path = text.split("=", 1)
+    return Contender(label.strip(), model=path.strip())
+
+
+@experiment_app.command("disturbance")
+def disturbance(
+    out: Path = typer.Option(Path("runs/disturbance"), help="Output folder (plot + JSON table)."),
+    model: Optional[Path] = typer.Option(None, help="TrailNet weights (default: the shipped model)."),
+    backend: str = typer.Option("openvino-bf16", help="Inference backend."),
+    net: list[str] = typer.Option([], help="Another network to compare, LABEL=PATH (repeatable), "
+                                           "e.g. 'Giusti 3-class=models/giusti.safetensors'."),
+    seed: int = typer.Option(900_500, help="World seed (held out from training)."),
+    length: float = typer.Option(100.0, help="Trail length in metres."),
+    no_oracle: bool = typer.Option(False, help="Leave out the ground-truth reference controllers."),
+):
+    """A straight 2 m wide trail at 2 m/s and 2 m altitude; a 2 s rotation injected left or right at three
+    points; 6-class TrailNet against 3-class (orientation-only) control. Writes disturbance.png and
+    disturbance.json (recovery time and largest deviation per disturbance)."""
+    from ..flight.experiments import DisturbanceConfig, default_contenders, run_disturbance
+    from ..flight.progress import flight_progress
+
+    contenders = default_contenders(str(model) if model else None, backend, [_parse_contender(n) for n in net])
+    if no_oracle:
+        contenders = [c for c in contenders if not c.backend.startswith("oracle")]
+    cfg = DisturbanceConfig(seed=seed, length_m=length, contenders=contenders)
+    table = run_disturbance(cfg, out, progress_ctx=lambda label, goal: flight_progress(label[:28], goal))
+    for r in table["results"]:
+        rec = ", ".join("-" if d["recovery_s"] is None else f"{d['recovery_s']:.1f}s" for d in r["disturbances"])
+        print(f"{r['label']:<55} recovery {rec:<22} max deviation {r['max_deviation_m']} m")
+    print(f"wrote {out / 'disturbance.png'} and {out / 'disturbance.json'}")
+
+
+@experiment_app.command("long")
+def long_flight(
+    out: Path = typer.Option(Path("runs/long"), help="Run folder."),
+    seed: int = typer.Option(900_900, help="World seed (held out from training)."),
+    distance: float = typer.Option(1000.0, help="Trail length in metres."),
+    model: Optional[Path] = typer.Option(None, help="TrailNet weights (default: the shipped model)."),
+    backend: str = typer.Option("openvino-bf16", help="Inference backend."),
+    video: bool = typer.Option(True, help="Write the onboard video."),
+    json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
+):
+    """The paper's longest flight: a 1 km zigzag over hilly terrain."""
+    from ..flight.progress import flight_progress
+    from ..flight.simflight import FlightConfig, SimFlight
+
+    cfg = FlightConfig(seed=seed, trail="long", distance_m=distance, backend=backend,
+                       model=str(model) if model else None, video=video)
+    with flight_progress("1 km trail", distance, enabled=not json_out) as cb:
+        summary = SimFlight(cfg, out, progress=cb).run()
+    _report(summary, out, json_out)
+
+
+def _report(summary: dict, out: Path, json_out: bool) -> None:
+    if json_out:
+        _print_json({k: v for k, v in summary.items() if k not in ("modules", "override_events",
+                                                                    "collision_events")})
+        return
+    keys = ("distance_m", "mean_speed_mps", "autonomy_pct", "overrides", "mean_abs_lateral_m",
+            "max_abs_lateral_m", "collisions", "realtime_factor", "end_reason")
+    for k in keys:
+        print(f"{k:>20}: {summary.get(k)}")
+    print(f"run folder: {out}")

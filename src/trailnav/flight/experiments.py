@@ -1,0 +1,142 @@
+"""The paper's experiments: disturbance recovery (Fig. 7), the long flight, and Table I (see ``table1``).
+
+Each writes its plot and a JSON table into an output folder (a run folder with run.json).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..errors import BadInputError
+from ..runs import start_run, write_json
+from .plots import plot_disturbance
+from .safety import SafetyConfig
+from .simflight import HELD_OUT_SEED_BASE, FlightConfig, SimFlight
+
+
+# ---------------------------------------------------------------------- disturbance recovery (Fig. 7)
+@dataclass
+class Contender:
+    """One network in the comparison: a label, a backend (or oracle) and weights; ``use_lateral`` False steers
+    with the orientation head only (a 3-class controller)."""
+
+    label: str
+    backend: str = "openvino-bf16"
+    model: str | None = None
+    use_lateral: bool = True
+
+
+@dataclass
+class DisturbanceConfig:
+    seed: int = HELD_OUT_SEED_BASE + 500
+    length_m: float = 100.0
+    trail_width_m: float = 2.0  # the paper: a 2 m wide trail
+    altitude_m: float = 2.0  # at 2 m altitude
+    waypoint_distance_m: float = 4.0  # 2 m/s: MPC_XY_P 0.5 x 4 m, at MPC_XY_VEL_MAX 2.0
+    marks: tuple = ((20.0, "left"), (50.0, "right"), (80.0, "left"))  # three points, as the paper's figure
+    duration_s: float = 2.0  # a 2 s rotation
+    rate_dps: float = 15.0
+    recover_lateral_m: float = 0.3  # recovered: back within this of the centre ...
+    recover_yaw_deg: float = 10.0  # ... heading within this of the trail ...
+    recover_hold_s: float = 1.0  # ... for this long
+    camera_width: int = 320
+    camera_height: int = 180
+    contenders: list[Contender] = field(default_factory=list)
+
+
+def disturbance_metrics(arrays: dict, disturbances: list[dict], *, recover_lateral_m: float = 0.3,
+                        recover_yaw_deg: float = 10.0, recover_hold_s: float = 1.0) -> list[dict]:
+    """Per disturbance: largest |lateral| from its start to the next one's start, and the recovery time (from the
+    end of the injected rotation until back on the centre line and aligned, held for ``recover_hold_s``)."""
+    t, lat, yerr = arrays["t"], arrays["lateral"], arrays["yaw_error"]
+    rows = []
+    for i, d in enumerate(disturbances):
+        t0, t1 = d["t0"], d.get("t1", d["t0"])
+        t_next = disturbances[i + 1]["t0"] if i + 1 < len(disturbances) else (t[-1] if len(t) else t1)
+        win = (t >= t0) & (t <= t_next)
+        max_dev = float(np.max(np.abs(lat[win]))) if win.any() else math.nan
+        ok = (np.abs(lat) <= recover_lateral_m) & (np.abs(yerr) <= math.radians(recover_yaw_deg))
+        recovery = None
+        after = np.nonzero((t >= t1) & (t <= t_next))[0]
+        run_start = None
+        for j in after:
+            if ok[j]:
+                if run_start is None:
+                    run_start = t[j]
+                if t[j] - run_start >= recover_hold_s - 1e-9:
+                    recovery = float(run_start - t1)
+                    break
+            else:
+                run_start = None
+        rows.append({"side": d["side"], "s_m": round(float(d["s"]), 2), "t_start": round(float(t0), 3),
+                     "t_end": round(float(t1), 3), "max_deviation_m": round(max_dev, 3),
+                     "recovery_s": None if recovery is None else round(recovery, 3)})
+    return rows
+
+
+def default_contenders(model: str | None = None, backend: str = "openvino-bf16",
+                       extra: list[Contender] | None = None) -> list[Contender]:
+    """The shipped 6-class TrailNet, the same net steering with its orientation head only (3-class control),
+    any 3-class networks given, and the ground-truth oracle for reference."""
+    out = [Contender("TrailNet 6-class", backend, model, True),
+           Contender("TrailNet, orientation head only (3-class control)", backend, model, False)]
+    out += list(extra or [])
+    out += [Contender("oracle 6-class (ground truth)", "oracle", None, True),
+            Contender("oracle 3-class (ground truth)", "oracle-3class", None, False)]
+    return out
+
+
+def run_disturbance(cfg: DisturbanceConfig, out: str | Path, progress_ctx: Callable | None = None) -> dict:
+    """Fly every contender over the same world with the same disturbances. ``progress_ctx(label, goal_m)``
+    returns a context manager yielding a progress callback (see ``trailnav.flight.progress``)."""
+    out = Path(out)
+    contenders = cfg.contenders or default_contenders()
+    start_run(out, "experiment-disturbance", {"experiment": dataclasses.asdict(cfg)}, seed=cfg.seed)
+    results, panels = [], []
+    for c in contenders:
+        fc = FlightConfig(seed=cfg.seed, trail="straight", distance_m=cfg.length_m, trail_width_m=cfg.trail_width_m,
+                          takeoff_altitude_m=cfg.altitude_m, waypoint_distance_m=cfg.waypoint_distance_m,
+                          backend=c.backend, model=c.model, beta2_deg=10.0 if c.use_lateral else 0.0,
+                          safety=SafetyConfig(enabled=False), video=False, mcap=False,
+                          camera_width=cfg.camera_width, camera_height=cfg.camera_height,
+                          disturbances=tuple(cfg.marks), disturbance_duration_s=cfg.duration_s,
+                          disturbance_rate_dps=cfg.rate_dps, render=c.backend not in ("oracle", "oracle-3class"))
+        ctx = progress_ctx(c.label, cfg.length_m) if progress_ctx else contextlib.nullcontext(None)
+        with ctx as cb:
+            flight = SimFlight(fc, None, progress=cb)
+            summary = flight.run()
+        arrays = flight.trace.arrays()
+        rows = disturbance_metrics(arrays, flight.disturbance_log, recover_lateral_m=cfg.recover_lateral_m,
+                                   recover_yaw_deg=cfg.recover_yaw_deg, recover_hold_s=cfg.recover_hold_s)
+        rec = [r["recovery_s"] for r in rows]
+        results.append({
+            "label": c.label, "backend": c.backend, "model": summary.get("model"), "steering_heads":
+                "vo+lo" if c.use_lateral else "vo", "disturbances": rows,
+            "mean_recovery_s": round(float(np.mean(rec)), 3) if rec and all(r is not None for r in rec) else None,
+            "recovered": sum(r is not None for r in rec), "max_deviation_m": max((r["max_deviation_m"] for r in rows),
+                                                                                  default=None),
+            "collisions": summary["collisions"], "end_reason": summary["end_reason"],
+            "mean_speed_mps": summary["mean_speed_mps"], "distance_m": summary["distance_m"]})
+        panels.append({"label": f"{c.label}: recovery "
+                                + ", ".join("-" if r is None else f"{r:.1f}s" for r in rec), "s": arrays["s"],
+                       "lateral": arrays["lateral"]})
+    table = {"experiment": "disturbance", "config": dataclasses.asdict(cfg), "results": results}
+    write_json(out / "disturbance.json", table)
+    plot_disturbance(out / "disturbance.png", panels, trail_width=cfg.trail_width_m,
+                     marks=list(cfg.marks),
+                     title="2 s rotation injected at three points (straight 2 m trail, 2 m altitude, ~2 m/s)")
+    return table
+
+
+# ---------------------------------------------------------------------- several held-out flights
+def held_out_seeds(n: int, base: int = HELD_OUT_SEED_BASE + 1) -> list[int]:
+    if n < 1:
+        raise BadInputError("need at least one seed")
+    return [base + i for i in range(n)]

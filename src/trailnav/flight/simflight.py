@@ -1,0 +1,414 @@
+"""One closed-loop flight in the simulator: TrailNet flies the quadrotor along a generated forest trail.
+
+The modules run on the runner at their own rates, in simulated time (lockstep):
+
+    physics (advanced to every tick)
+    camera    30 Hz  render the onboard camera                       -> /camera/image     CameraFrame
+    trailnet  30 Hz  the inference backend on the newest frame       -> /trail/estimate   TrailEstimate
+    safety    20 Hz  the virtual safety pilot looks at ground truth  -> /teleop           TeleopCommand
+    pilot     20 Hz  trailnav.control.pilot.Pilot: state -> setpoint -> /pilot/setpoint   Setpoint
+    recorder  20 Hz  ground-truth trace, end conditions, progress
+    video     15 Hz  onboard video with the predictions drawn
+
+Every message on the bus goes to the MCAP log. The run folder gets summary.json, topdown.png, onboard.mp4,
+flight.mcap, trace.csv and run.json.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .. import config as config_io
+from ..errors import BadInputError, TrailnavError
+from ..messages import CameraFrame, TeleopCommand, TrailEstimate, VehicleState
+from ..runs import start_run, write_json
+from .bus import Bus
+from .mcaplog import McapLog
+from .oracle import OracleConfig, oracle_estimate
+from .plots import plot_top_down
+from .runner import Runner, Task
+from .safety import SafetyConfig, SafetyPilot, Situation, wrap_angle
+from .trace import FlightTrace, summarize
+from .video import OnboardVideo, draw_overlay
+
+TRAILS = ("straight", "zigzag", "long")
+DEFAULT_DISTANCE = {"straight": 100.0, "zigzag": 250.0, "long": 1000.0}
+ORACLE_BACKENDS = ("oracle", "oracle-3class")
+# Flights use world seeds from here on; training data must stay below (see docs/flight.md).
+HELD_OUT_SEED_BASE = 900_000
+
+
+@dataclass
+class FlightConfig:
+    seed: int = HELD_OUT_SEED_BASE + 1
+    trail: str = "zigzag"  # straight | zigzag | long (1 km over hills)
+    distance_m: float | None = None  # default: straight 100, zigzag 250, long 1000
+    trail_width_m: float | None = None  # a fixed width (the disturbance experiment's 2 m); None: the world's
+    takeoff_altitude_m: float = 1.5  # climb above the start (redtail's altitude_gain in the drone launches)
+    waypoint_distance_m: float = 2.0  # carrot distance: sets the speed (redtail linear_speed)
+    beta1_deg: float = 10.0
+    beta2_deg: float = 10.0
+    backend: str = "openvino-bf16"  # a trailnav.deploy backend, or oracle / oracle-3class (ground truth)
+    model: str | None = None  # weights; None = the shipped model
+    camera_width: int = 320
+    camera_height: int = 180
+    camera_hz: float = 30.0
+    trailnet_hz: float = 30.0
+    pilot_hz: float = 20.0
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    video: bool = True
+    video_fps: float = 15.0
+    mcap: bool = True
+    mcap_image_every: int = 3  # log every n-th camera frame (10 Hz at 30 Hz)
+    max_time_s: float | None = None  # default: distance at 0.4 m/s plus a minute
+    stuck_s: float = 30.0  # end the flight after this long without 1 m of progress along the trail
+    start_s: float = 2.0  # start this far along the trail
+    end_margin_m: float = 20.0  # trail generated beyond the goal, so the camera sees trail at the end
+    # injected disturbances (the paper's Fig. 7): ((s along the trail in m, "left" | "right"), ...)
+    disturbances: tuple = ()
+    disturbance_duration_s: float = 2.0
+    disturbance_rate_dps: float = 15.0  # yaw rate of the injected rotation (deg/s)
+    # The simulated PX4's parameters (ControllerConfig fields): the paper's Iris+ (redtail
+    # tools/platforms/iris/px4settings.params: MPC_XY_P 0.5, MPC_XY_VEL_MAX 2.0), so a 2 m carrot flies ~1 m/s.
+    px4: dict = field(default_factory=lambda: {"pos_p_xy": 0.5, "vel_max_xy": 2.0})
+    render: bool | None = None  # None: render only when the backend, video or log needs frames
+    world_overrides: dict = field(default_factory=dict)  # extra WorldConfig fields
+
+    def resolved_distance(self) -> float:
+        return float(self.distance_m if self.distance_m is not None else DEFAULT_DISTANCE[self.trail])
+
+    def validate(self) -> None:
+        if self.trail not in TRAILS:
+            raise BadInputError(f"--trail must be one of {', '.join(TRAILS)}, got {self.trail!r}")
+        if not self.resolved_distance() > 0:
+            raise BadInputError(f"--distance must be > 0 m, got {self.distance_m}")
+        if self.camera_width < 16 or self.camera_height < 16:
+            raise BadInputError(f"camera size {self.camera_width}x{self.camera_height} is too small")
+        for s, side in self.disturbances:
+            if side not in ("left", "right"):
+                raise BadInputError(f"a disturbance turns 'left' or 'right', got {side!r}")
+
+
+def make_estimator(cfg: FlightConfig) -> tuple[Callable | None, dict]:
+    """The trail module: a callable (frame) -> TrailEstimate for a real backend, or None for the oracle."""
+    if cfg.backend in ORACLE_BACKENDS:
+        return None, {"backend": cfg.backend, "model": "ground truth (no network)"}
+    from ..deploy.backends import create_backend
+
+    model_path = cfg.model
+    if model_path is None:
+        from ..deploy.weights import default_model_path
+
+        model_path = default_model_path()  # raises a clear TrailnavError when the shipped model is absent
+    model_path = Path(model_path)
+    if not model_path.exists():
+        raise BadInputError(f"{model_path}: no such model file")
+    backend = create_backend(cfg.backend, model_path)
+    info = {"backend": cfg.backend, "model": str(model_path)}
+    meta = getattr(backend, "meta", None)
+    if isinstance(meta, dict):
+        info["model_meta"] = {k: meta[k] for k in ("arch", "provenance") if k in meta}
+
+    def estimate(frame: CameraFrame, t: float) -> TrailEstimate:
+        c0 = time.perf_counter()
+        est = backend.predict(frame.image, frame.encoding, t=t)
+        return dataclasses.replace(est, t=t, frame_t=frame.t, latency_s=time.perf_counter() - c0)
+
+    return estimate, info
+
+
+class SimFlight:
+    """Builds the world, vehicle, pilot and modules for one flight; ``run()`` flies it and writes the reports."""
+
+    def __init__(self, cfg: FlightConfig, out: str | Path | None = None,
+                 progress: Callable[[dict], None] | None = None, estimator=None, estimator_info=None) -> None:
+        from . import simlink
+
+        cfg.validate()
+        self.cfg = cfg
+        self.out = Path(out) if out is not None else None
+        self.progress = progress
+        self.distance = cfg.resolved_distance()
+        if estimator is None and estimator_info is None:
+            estimator, estimator_info = make_estimator(cfg)
+        self.estimator, self.estimator_info = estimator, estimator_info or {}
+        self.oracle_cfg = OracleConfig(lateral=cfg.backend != "oracle-3class")
+        needs_frames = self.estimator is not None or (self.out is not None and (cfg.video or cfg.mcap))
+        self.render = needs_frames if cfg.render is None else cfg.render
+        if self.estimator is not None and not self.render:
+            raise BadInputError("a network backend needs camera frames (render=False)")
+
+        self.world = simlink.make_world(cfg.seed, cfg.trail, cfg.start_s + self.distance + cfg.end_margin_m,
+                                        width_m=cfg.trail_width_m, overrides=cfg.world_overrides)
+        self.trail = self.world.trail
+        self.link = simlink.SimLink(self.world, seed=cfg.seed, camera_size=(cfg.camera_width, cfg.camera_height),
+                                    with_camera=self.render, px4=cfg.px4)
+        start_xyz, start_yaw = self.trail.pose_at(cfg.start_s)
+        self.link.reset(start_xyz, start_yaw)
+        self.s_goal = cfg.start_s + self.distance
+        self.pilot = simlink.make_pilot(cfg)
+        self.pilot_loop = _RecordingPilotLoop(self.pilot, self.link)
+        self.safety = SafetyPilot(cfg.safety)
+        self.bus = Bus()
+        self.trace = FlightTrace()
+        self.events: list[dict] = []
+        self.nav_t0: float | None = None
+        self.end_t: float | None = None
+        self.end_reason = ""
+        self._last_progress = (0.0, cfg.start_s)
+        self._best_s = cfg.start_s
+        self._last_frame: CameraFrame | None = None
+        self._turn_deg = math.nan
+        self._disturb: dict | None = None
+        self._pending_disturbances = sorted(cfg.disturbances)
+        self.disturbance_log: list[dict] = []
+        self._teleop_msg: TeleopCommand | None = None
+        self.max_time = cfg.max_time_s if cfg.max_time_s is not None else self.distance / 0.4 + 60.0
+        self.mcap: McapLog | None = None
+        self.video: OnboardVideo | None = None
+
+    # ------------------------------------------------------------------ ground truth
+    def situation(self, t: float, state: VehicleState) -> tuple[Situation, object]:
+        tp = self.trail.nearest(state.position[:2])
+        ahead, _ = self.trail.pose_at(tp.s + self.cfg.safety.lookahead_m)
+        obstacle = self.link.obstacle_distance(state)
+        return Situation(t=t, lateral_offset=tp.lateral_offset, yaw_error=wrap_angle(state.yaw - tp.tangent_yaw),
+                         centre_ahead=np.asarray(ahead[:2]), trail_width=tp.width,
+                         obstacle_distance=obstacle, time_to_collision=self.link.time_to_collision(state)), tp
+
+    # ------------------------------------------------------------------ modules
+    def _camera(self, t: float) -> None:
+        frame = self.link.render(t)
+        self._last_frame = frame
+        self.bus.publish("/camera/image", frame)
+
+    def _trailnet(self, t: float) -> None:
+        if self.estimator is not None:
+            if self._last_frame is None:
+                return
+            est = self.estimator(self._last_frame, t)
+        else:
+            truth = self.link.true_state()
+            tp = self.trail.nearest(truth.position[:2])
+            est = oracle_estimate(t, wrap_angle(truth.yaw - tp.tangent_yaw), tp.lateral_offset, self.oracle_cfg)
+        self.bus.publish("/trail/estimate", est)
+
+    def _safety(self, t: float) -> None:
+        if self.pilot.mode not in ("navigate", "hover"):
+            return
+        truth = self.link.true_state()
+        sit, tp = self.situation(t, truth)
+        was_active = self.safety.active
+        action = self.safety.update(truth, sit, altitude=self._altitude())
+        if action is not None and not was_active:
+            self._event(t, "override_start", reason=action.reason, lateral_m=round(sit.lateral_offset, 3))
+        elif action is None and was_active:
+            self._event(t, "override_end", duration_s=round(self.safety.overrides[-1].duration_s, 3))
+        teleop = action.teleop if action is not None else self._disturbance(t, truth, tp)
+        if teleop is not None:
+            self._teleop_msg = teleop
+            self.bus.publish("/teleop", teleop)
+
+    def _disturbance(self, t: float, truth: VehicleState, tp) -> TeleopCommand | None:
+        """The experimenter's injected rotation: for ``disturbance_duration_s`` the teleop sticks turn the vehicle
+        at ``disturbance_rate_dps``, through the pilot's teleop precedence (so the network is overruled)."""
+        cfg = self.cfg
+        if self._disturb is None and self._pending_disturbances and tp.s >= self._pending_disturbances[0][0]:
+            s_mark, side = self._pending_disturbances.pop(0)
+            self._disturb = {"t0": t, "s": tp.s, "side": side, "yaw0": truth.yaw, "s_mark": s_mark}
+            self._event(t, "disturbance_start", side=side, s=round(tp.s, 3))
+        d = self._disturb
+        if d is None:
+            return None
+        elapsed = t - d["t0"]
+        if elapsed >= cfg.disturbance_duration_s - 1e-9:
+            d["t1"] = t
+            self.disturbance_log.append(d)
+            self._disturb = None
+            self._event(t, "disturbance_end", side=d["side"])
+            return None
+        sign = 1.0 if d["side"] == "left" else -1.0
+        target = d["yaw0"] + sign * math.radians(cfg.disturbance_rate_dps) * (elapsed + 1.0 / cfg.pilot_hz)
+        a = max(-math.pi / 3, min(math.pi / 3, wrap_angle(target - truth.yaw)))
+        return TeleopCommand(t=t, linear=math.cos(a), angular=math.sin(a))
+
+    def _pilot(self, t: float) -> None:
+        sp = self.pilot_loop.tick(t, trail=self.bus.latest("/trail/estimate"), teleop=self._teleop_msg)
+        self.bus.publish("/vehicle/state", self.pilot_loop.last_state)
+        self._teleop_msg = None
+        if sp is not None:
+            self.bus.publish("/pilot/setpoint", sp)
+        self._turn_deg = math.degrees(getattr(self.pilot, "turn_angle", math.nan))
+        if self.nav_t0 is None and self.pilot.mode == "navigate":
+            self.nav_t0 = t
+            self._last_progress = (t, self._best_s)
+            self._event(t, "navigate")
+
+    def _recorder(self, t: float) -> None:
+        truth = self.link.true_state()
+        tp = self.trail.nearest(truth.position[:2])
+        if self.nav_t0 is None:
+            if t > 60.0:
+                self._end(t, "did not take off within 60 s")
+            return
+        self._best_s = max(self._best_s, tp.s)
+        self.trace.add(t, truth.position, truth.yaw, tp.s, tp.lateral_offset, wrap_angle(truth.yaw - tp.tangent_yaw),
+                       self.safety.active, self._turn_deg)
+        if self._best_s >= self._last_progress[1] + 1.0:
+            self._last_progress = (t, self._best_s)
+        if self._best_s >= self.s_goal:
+            self._end(t, "reached the end of the trail")
+        elif t - self.nav_t0 > self.max_time:
+            self._end(t, f"time limit ({self.max_time:.0f} s)")
+        elif t - self._last_progress[0] > self.cfg.stuck_s:
+            self._end(t, f"no progress for {self.cfg.stuck_s:.0f} s")
+        elif self.link.crashed(self.nav_t0):
+            self._end(t, "crashed")
+        if self.progress is not None and len(self.trace) % 10 == 0:
+            self.progress(self._progress_info(t))
+
+    def _video(self, t: float) -> None:
+        if self.video is None or self._last_frame is None:
+            return
+        est = self.bus.latest("/trail/estimate")
+        s = self._best_s - self.cfg.start_s
+        lat = self.trace.rows[-1][6] if self.trace.rows else 0.0
+        self.video.add(draw_overlay(self._last_frame.image, est, turn_rad=math.radians(self._turn_deg)
+                                    if math.isfinite(self._turn_deg) else None, overriding=self.safety.active,
+                                    text=f"t {t:5.1f}s  {s:6.1f}/{self.distance:.0f} m  lat {lat:+.2f} m  "
+                                         f"{self.pilot.mode}"))
+
+    # ------------------------------------------------------------------ helpers
+    def _altitude(self) -> float:
+        alt = getattr(self.pilot, "altitude", None)
+        return float(alt) if alt is not None else float(self.link.true_state().position[2])
+
+    def _event(self, t: float, kind: str, **detail) -> None:
+        ev = {"t": round(t, 4), "kind": kind, **detail}
+        self.events.append(ev)
+        self.bus.publish("/events", ev)
+
+    def _end(self, t: float, reason: str) -> None:
+        if self.end_t is None:
+            self.end_t, self.end_reason = t, reason
+
+    def _progress_info(self, t: float) -> dict:
+        t0 = self.nav_t0 if self.nav_t0 is not None else t
+        return {"t": t, "distance_m": self._best_s - self.cfg.start_s, "goal_m": self.distance,
+                "overrides": len(self.safety.overrides),
+                "autonomy_pct": 100.0 * (1 - sum(o.duration_s if o.end_t else t - o.start_t
+                                                 for o in self.safety.overrides) / max(t - t0, 1e-9)),
+                "mode": self.pilot.mode, "wall_s": time.perf_counter() - self._wall0}
+
+    def tasks(self) -> list[Task]:
+        c = self.cfg
+        tasks = []
+        if self.render:
+            tasks.append(Task("camera", c.camera_hz, self._camera, priority=0))
+        tasks += [Task("trailnet", c.trailnet_hz, self._trailnet, priority=1),
+                  Task("safety", c.pilot_hz, self._safety, priority=2),
+                  Task("pilot", c.pilot_hz, self._pilot, priority=3),
+                  Task("recorder", c.pilot_hz, self._recorder, priority=4)]
+        if self.video is not None:
+            tasks.append(Task("video", c.video_fps, self._video, priority=5))
+        return tasks
+
+    # ------------------------------------------------------------------ the flight
+    def run(self) -> dict:
+        cfg = self.cfg
+        if self.out is not None:
+            start_run(self.out, "flight", {"flight": config_io.to_dict(cfg), **self.estimator_info}, seed=cfg.seed)
+            if cfg.mcap:
+                self.mcap = McapLog(self.out / "flight.mcap", image_every=cfg.mcap_image_every)
+                self.bus.subscribe(self.mcap.log)
+                self.mcap.log_path("/trail/centreline", 0.0, self.trail.points[::4])
+            if cfg.video and self.render:
+                self.video = OnboardVideo(self.out / "onboard.mp4", fps=cfg.video_fps)
+        self._wall0 = time.perf_counter()
+        self.pilot.start()
+        runner = Runner(self.tasks(), advance=self.link.advance, keep_latencies=True)
+        try:
+            stats = runner.run(stop=lambda: self.end_t is not None)
+        finally:
+            if self.mcap is not None:
+                self.mcap.close()
+            if self.video is not None:
+                self.video.close()
+        t_end = self.end_t if self.end_t is not None else runner.t
+        self.safety.finish(t_end)
+        t0 = self.nav_t0 if self.nav_t0 is not None else t_end
+        summary = summarize(self.trace, self.safety.overrides, t0, t_end, collisions=self.link.collision_count(t0),
+                            realtime_factor=stats.realtime_factor, s_start=cfg.start_s)
+        summary.update({
+            "end_reason": self.end_reason or stats.stopped_by, "completed": self._best_s >= self.s_goal,
+            "goal_m": self.distance, "trail": cfg.trail, "seed": cfg.seed,
+            "trail_width_m": round(float(np.mean(self.trail.widths)), 3), **self.estimator_info,
+            "sim_time_s": round(t_end, 3), "wall_s": round(stats.wall_s, 3),
+            "override_events": [o.to_dict() for o in self.safety.overrides],
+            "modules": {k: v for k, v in stats.summary()["modules"].items()},
+            "collision_events": self.link.collisions(),
+            "camera": f"{cfg.camera_width}x{cfg.camera_height}" if self.render else "off",
+        })
+        self.summary = summary
+        if self.out is not None:
+            self.write_reports(summary)
+        return summary
+
+    def write_reports(self, summary: dict) -> None:
+        out = self.out
+        write_json(out / "summary.json", summary)
+        write_json(out / "events.json", self.events)
+        self.trace.save_csv(out / "trace.csv")
+        title = (f"{self.cfg.trail} trail, seed {self.cfg.seed}: {summary['distance_m']:.0f} m, autonomy "
+                 f"{summary['autonomy_pct']:.1f}%, {summary['overrides']} overrides ({self.estimator_info.get('backend')})")
+        plot_top_down(out / "topdown.png", self.trail.points, self.trail.widths, self.trace.arrays(), title=title,
+                      trees=self.link.trees_xyr())
+
+
+class _RecordingPilotLoop:
+    """The pilot's PilotLoop (state -> pilot -> setpoint -> vehicle, requests forwarded), keeping the state the
+    pilot saw so it can be published."""
+
+    def __init__(self, pilot, vehicle) -> None:
+        from ..control.loop import PilotLoop
+
+        self._vehicle = vehicle
+        self.last_state: VehicleState | None = None
+        outer = self
+
+        class _Seen:
+            def state(self_inner):
+                outer.last_state = vehicle.state()
+                return outer.last_state
+
+            def __getattr__(self_inner, name):
+                return getattr(vehicle, name)
+
+        self._loop = PilotLoop(pilot, _Seen(), request_interval_s=0.25)
+
+    def tick(self, t: float, **inputs):
+        return self._loop.tick(t, **inputs)
+
+
+def fly(cfg: FlightConfig, out: str | Path | None = None, progress=None) -> dict:
+    """Fly once in the simulator; with ``out``, write the run folder. Returns the summary."""
+    return SimFlight(cfg, out, progress=progress).run()
+
+
+def ensure_model_available(cfg: FlightConfig) -> None:
+    """Raise a clear error early when a network backend has no weights to load."""
+    if cfg.backend in ORACLE_BACKENDS or cfg.model is not None:
+        return
+    try:
+        from ..deploy.weights import default_model_path
+
+        default_model_path()
+    except ImportError as e:
+        raise TrailnavError(f"the inference backends are not available ({e})") from None

@@ -1,0 +1,203 @@
+"""The flight's link to the simulator: world generation for a trail kind, the quadrotor behind the Vehicle
+interface, and the ground truth the safety pilot and the reports need.
+
+This is the one place that knows the simulator's API, so the rest of ``trailnav.flight`` stays generic.
+
+Terrain following: over hills PX4 holds height above ground (MPC_ALT_MODE 1 with the Lidar-Lite, as the paper's
+vehicle does). When the world has hills the link plays that autopilot role: the pilot sees and commands
+heights relative to the take-off ground level, and the link adds the terrain height under the vehicle.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from ..errors import BadInputError
+from ..messages import CameraFrame, Setpoint, VehicleState
+
+
+def make_world(seed: int, trail: str, length_m: float, *, width_m: float | None = None,
+               overrides: dict | None = None):
+    """A held-out world for a flight: straight, a zigzag with the paper's turn density (6 turns in 250 m), or
+    the long one (1 km-class zigzag over hills)."""
+    from ..sim.world import WorldConfig, generate_world
+
+    if trail == "straight":
+        cfg = WorldConfig.preset("straight", length_m=length_m)
+    elif trail == "zigzag":
+        cfg = WorldConfig.preset("paper250", length_m=length_m, turns=max(1, round(6 * length_m / 250.0)))
+    elif trail == "long":
+        cfg = WorldConfig.preset("hilly1km", length_m=length_m, trail_kind="zigzag",
+                                 turns=max(1, round(12 * length_m / 1000.0)))
+    else:
+        raise BadInputError(f"unknown trail kind {trail!r}")
+    if width_m is not None:
+        cfg = dataclasses.replace(cfg, width_min_m=width_m, width_max_m=width_m)
+    if overrides:
+        cfg = dataclasses.replace(cfg, **overrides)
+    return generate_world(int(seed), cfg.validate())
+
+
+def make_pilot(cfg):
+    from ..control.pilot import Pilot, PilotConfig
+    from ..control.steering import SteeringConfig
+
+    steering = SteeringConfig(beta1_deg=cfg.beta1_deg, beta2_deg=cfg.beta2_deg,
+                              waypoint_distance_m=cfg.waypoint_distance_m, use_lateral=cfg.beta2_deg > 0)
+    return Pilot(PilotConfig(rate_hz=cfg.pilot_hz, steering=steering, takeoff_altitude_m=cfg.takeoff_altitude_m))
+
+
+class SimLink:
+    """The quadrotor in the world, stepped by the runner in simulated time."""
+
+    def __init__(self, world, *, seed: int, camera_size: tuple[int, int] = (320, 180), with_camera: bool = True,
+                 terrain_following: bool | None = None, px4: dict | None = None) -> None:
+        from ..sim.camera import CameraConfig
+        from ..sim.controller import ControllerConfig
+        from ..sim.quadrotor import QuadrotorConfig, QuadrotorSim
+
+        self.world = world
+        w, h = camera_size
+        try:
+            qcfg = QuadrotorConfig(controller=ControllerConfig(**(px4 or {})))
+        except TypeError as e:
+            raise BadInputError(f"unknown simulated PX4 parameter: {e}") from None
+        self.sim = QuadrotorSim(world=world, config=qcfg, seed=seed, camera=CameraConfig(width=int(w), height=int(h)))
+        self.with_camera = with_camera
+        hills = float(getattr(world.config, "hill_amplitude_m", 0.0) or 0.0)
+        self.terrain_following = hills > 0 if terrain_following is None else terrain_following
+        self._ground0 = 0.0
+        self._timestep = float(self.sim.cfg.timestep_s)
+        self._obstacles = None
+        self._tree_cache = None
+        self.vehicle_radius = float(self.sim.cfg.arm_m) + 0.12  # arms plus propeller
+
+    # ------------------------------------------------------------------ vehicle (the Vehicle interface)
+    def reset(self, position, yaw: float) -> None:
+        from ..vehicles.sim import SimulatedVehicle
+
+        p = np.asarray(position, dtype=np.float64).copy()
+        self.sim.reset(p, yaw)
+        self.vehicle = SimulatedVehicle(self.sim)  # PX4's commander rules: offboard stream, arming, failsafes
+        self._ground0 = self.sim.ground_height(p[0], p[1])
+
+    def advance(self, t: float) -> None:
+        """Move the physics to run-clock time ``t`` (whole physics steps; never backwards)."""
+        dt = t - self.sim.t
+        if dt >= 0.5 * self._timestep:
+            self.vehicle.step(dt)
+
+    def _terrain_offset(self, x: float, y: float) -> float:
+        return self.sim.ground_height(x, y) - self._ground0 if self.terrain_following else 0.0
+
+    def _as_pilot_sees(self, s: VehicleState) -> VehicleState:
+        if not self.terrain_following:
+            return s
+        p = s.position.copy()
+        p[2] -= self._terrain_offset(p[0], p[1])
+        return dataclasses.replace(s, position=p)
+
+    def state(self) -> VehicleState:
+        """What the pilot gets: the noisy odometry (PX4FLOW + EKF role) with PX4's mode and arming state."""
+        return self._as_pilot_sees(self.vehicle.state())
+
+    def true_state(self) -> VehicleState:
+        return self.sim.true_state()
+
+    def send(self, sp: Setpoint | None) -> None:
+        if sp is None:
+            return
+        if self.terrain_following:
+            p = np.asarray(sp.position, dtype=np.float64).copy()
+            p[2] += self._terrain_offset(p[0], p[1])
+            sp = dataclasses.replace(sp, position=p)
+        self.vehicle.send(sp)
+
+    def arm(self):
+        return self.vehicle.arm()
+
+    def set_offboard(self):
+        return self.vehicle.set_offboard()
+
+    def land(self):
+        return self.vehicle.land()
+
+    # ------------------------------------------------------------------ camera and ground truth
+    def render(self, t: float) -> CameraFrame:
+        frame = self.sim.render_camera()
+        return dataclasses.replace(frame, t=t) if abs(frame.t - t) > 1e-9 else frame
+
+    def obstacle_distance(self, state: VehicleState) -> float:
+        """Distance from the vehicle centre to the nearest obstacle surface at flight height (trunks, people,
+        obstacles; low rocks the vehicle flies over are ignored)."""
+        if self._obstacles is None:
+            objs = [o for o in self.world.objects if o.cls in ("tree", "obstacle", "person", "animal", "vehicle")]
+            if objs:
+                xy = np.array([o.position[:2] for o in objs], dtype=np.float64)
+                r = np.array([_trunk_radius(o) for o in objs], dtype=np.float64)
+            else:
+                xy, r = np.zeros((0, 2)), np.zeros(0)
+            self._obstacles = (xy, r)
+        xy, r = self._obstacles
+        if not len(r):
+            return math.inf
+        d = np.hypot(xy[:, 0] - state.position[0], xy[:, 1] - state.position[1]) - r
+        return float(d.min())
+
+    def time_to_collision(self, state: VehicleState, horizon_s: float = 3.0) -> float:
+        """Seconds until the vehicle (radius ``vehicle_radius``) would touch an obstacle flying on at its current
+        horizontal velocity; inf when it passes everything within ``horizon_s``."""
+        self.obstacle_distance(state)  # builds the cache
+        xy, r = self._obstacles
+        v = np.asarray(state.velocity[:2], dtype=np.float64)
+        speed2 = float(v @ v)
+        if not len(r) or speed2 < 1e-4:
+            return math.inf
+        rel = xy - np.asarray(state.position[:2], dtype=np.float64)
+        near = np.hypot(rel[:, 0], rel[:, 1]) < math.sqrt(speed2) * horizon_s + r + self.vehicle_radius
+        if not near.any():
+            return math.inf
+        rel, rad = rel[near], r[near] + self.vehicle_radius
+        # |rel - v t| = rad  ->  speed2 t^2 - 2 (rel.v) t + |rel|^2 - rad^2 = 0; first root
+        b = rel @ v
+        c = np.einsum("ij,ij->i", rel, rel) - rad ** 2
+        disc = b * b - speed2 * c
+        hit = disc >= 0
+        if not hit.any():
+            return math.inf
+        t_hit = (b[hit] - np.sqrt(disc[hit])) / speed2
+        t_hit = np.where(c[hit] <= 0, 0.0, t_hit)  # already touching
+        t_hit = t_hit[t_hit >= 0]
+        return float(t_hit.min()) if len(t_hit) else math.inf
+
+    def trees_xyr(self) -> np.ndarray:
+        if self._tree_cache is None:
+            trees = [o for o in self.world.objects if o.cls == "tree"]
+            self._tree_cache = np.array([[o.position[0], o.position[1], _trunk_radius(o)] for o in trees]) \
+                if trees else np.zeros((0, 3))
+        return self._tree_cache
+
+    def collision_count(self, since_t: float = -math.inf) -> int:
+        return sum(c.t >= since_t for c in self.sim.collisions)
+
+    def collisions(self) -> list[dict]:
+        return [{"t": round(c.t, 3), "what": c.what, "class": c.cls, "speed_mps": round(c.speed, 2)}
+                for c in self.sim.collisions]
+
+    def crashed(self, since_t: float) -> bool:
+        """Hit the ground, or sitting on it while armed, after ``since_t`` (the flight cannot go on)."""
+        return any(c.cls == "ground" and c.t >= since_t for c in self.sim.collisions) or \
+            (self.sim.armed and self.sim.landed)
+
+
+def _trunk_radius(obj) -> float:
+    """The radius that matters at flight height: the widest vertical primitive's radius (a tree's trunk), else
+    the object's horizontal extent."""
+    best = 0.0
+    for p in getattr(obj, "prims", []):
+        if p.kind in ("cylinder", "capsule") and len(p.size) >= 1:
+            best = max(best, float(p.size[0]))
+    return best if best > 0 else float(obj.radius)
