@@ -1,0 +1,53 @@
+"""`trailnav sim serve` as a subprocess: PX4's telemetry rates and mode encoding, seen by a plain pymavlink
+ground client, and the clear error for a bad address."""
+
+import os
+import subprocess
+import sys
+import time
+
+import pytest
+from pymavlink import mavutil
+
+from conftest import free_udp_port
+
+
+def test_serve_speaks_px4_at_px4_rates():
+    port = free_udp_port()
+    env = {**os.environ, "MAVLINK20": "1"}
+    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255)
+    proc = subprocess.Popen([sys.executable, "-m", "trailnav", "sim", "serve", "--mavlink", f"udp:127.0.0.1:{port}",
+                             "--bind-host", "127.0.0.1", "--duration", "30", "--quiet"], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        hb = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=30)
+        assert hb is not None, proc.stderr.read() if proc.poll() is not None else "no heartbeat"
+        assert hb.autopilot == mavutil.mavlink.MAV_AUTOPILOT_PX4 and hb.type == mavutil.mavlink.MAV_TYPE_QUADROTOR
+        assert hb.base_mode & mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        assert (hb.custom_mode >> 16) & 0xFF == 4 and (hb.custom_mode >> 24) == 3  # AUTO.LOITER (Hold)
+        assert gcs.flightmode == "LOITER"  # pymavlink's own PX4 decoding agrees
+        counts = {"HEARTBEAT": 0, "ATTITUDE": 0, "LOCAL_POSITION_NED": 0}
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 3.0:
+            m = gcs.recv_match(blocking=True, timeout=0.2)
+            if m is not None and m.get_type() in counts:
+                counts[m.get_type()] += 1
+        rates = {k: v / 3.0 for k, v in counts.items()}
+        assert 0.6 <= rates["HEARTBEAT"] <= 1.4
+        assert 35 <= rates["ATTITUDE"] <= 55
+        assert 22 <= rates["LOCAL_POSITION_NED"] <= 33
+        # a ground tool's arming request is answered (on the ground in Hold: allowed)
+        gcs.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        ack = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=3)
+        assert ack is not None and ack.command == 400 and ack.result == 0
+    finally:
+        proc.terminate()
+        proc.wait(10)
+        gcs.close()
+
+
+def test_serve_bad_address():
+    r = subprocess.run([sys.executable, "-m", "trailnav", "sim", "serve", "--mavlink", "udp:nowhere",
+                        "--duration", "1"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 1
+    assert r.stderr.strip().splitlines()[-1].startswith("error: --mavlink 'udp:nowhere'")
