@@ -84,8 +84,9 @@ class WorldConfig:
 
 @dataclass
 class Prim:
-    """One MuJoCo primitive: kind in sphere|ellipsoid|cylinder|capsule|box|cone; size in MuJoCo's meaning
-    (cone: radius, half-height); quat wxyz; rgba 0..1."""
+    """One primitive: kind in sphere|ellipsoid|cylinder|capsule|box (MuJoCo's size meaning) or the mesh-only
+    cone (radius, half-height), frond (half-length, half-width, thickness) and blade; quat wxyz; rgba 0..1.
+    Mesh-only kinds appear only in classes the renderer merges (world.MERGEABLE)."""
 
     kind: str
     pos: np.ndarray
@@ -172,10 +173,11 @@ def _make_look(rng: np.random.Generator, cfg: WorldConfig) -> Look:
     sky_top = _jitter(r, [0.55, 0.68, 0.85] if overcast < 0.5 else [0.80, 0.83, 0.86], 0.08)
     sky_hor = np.clip(sky_top * 0.5 + 0.5 * np.array([0.93, 0.94, 0.95]), 0, 1)
     fog_rgb = np.clip(0.55 * sky_hor + 0.45 * _jitter(r, [0.62, 0.68, 0.62], 0.1), 0, 1)
-    dirt = _jitter(r, [0.42, 0.31, 0.23], 0.18)
-    litter = _jitter(r, [0.36, 0.29, 0.20], 0.2)
-    green = _jitter(r, [0.22, 0.38, 0.14], 0.25)
-    bark = _jitter(r, [0.30, 0.26, 0.22], 0.2)
+    # Trail dirt is lighter and redder than the dark, mossy litter beside it (as in the real photos).
+    dirt = _jitter(r, [0.47, 0.34, 0.26], 0.15)
+    litter = _jitter(r, [0.25, 0.20, 0.14], 0.2)
+    green = _jitter(r, [0.17, 0.30, 0.10], 0.25)
+    bark = _jitter(r, [0.27, 0.23, 0.20], 0.2)
     return Look(surface, sun_dir, sun, ambient, sky_top, sky_hor, fog_rgb,
                 fog_start_m=r.uniform(4.0, 12.0), fog_end_m=r.uniform(35.0, 70.0), fog=cfg.fog,
                 dirt_rgb=dirt, litter_rgb=litter, green_rgb=green, bark_rgb=bark,
@@ -311,7 +313,7 @@ class _Builder:
                 tilt = math.radians(r.uniform(20, 55))
                 q = _quat_mul(_quat_z(yaw), _quat_axis([0, 1, 0], -tilt))
                 c = np.array([x + math.cos(yaw) * L * 0.45, y + math.sin(yaw) * L * 0.45, z + L * 0.45 * math.sin(tilt) + 0.05])
-                prims.append(Prim("ellipsoid", c, np.array([L / 2, L * 0.12, 0.012]), _jitter(r, g, 0.1), q))
+                prims.append(Prim("frond", c, np.array([L / 2, L * 0.14, 0.01]), _jitter(r, g, 0.1), q))
             rad = L
         elif kind == "salal":  # low leafy shrub: a cluster of small leaf blobs
             n = r.integers(4, 9)
@@ -336,8 +338,8 @@ class _Builder:
             for _ in range(n):
                 q = _quat_mul(_quat_z(r.uniform(0, 2 * np.pi)), _quat_axis([1, 0, 0], r.normal(0, 0.35)))
                 hgt = r.uniform(0.15, 0.45)
-                prims.append(Prim("ellipsoid", np.array([x + r.normal(0, .08), y + r.normal(0, .08), z + hgt / 2]),
-                                  np.array([0.015, 0.006, hgt / 2]), np.clip(g, 0, 1), q))
+                prims.append(Prim("blade", np.array([x + r.normal(0, .08), y + r.normal(0, .08), z + hgt / 2]),
+                                  np.array([0.015, 0.004, hgt / 2]), np.clip(g, 0, 1), q))
         self.add("undergrowth", [x, y, z], rad, prims)
 
     def rock(self, x, y, size=None):

@@ -1,0 +1,167 @@
+"""Triangle meshes of MuJoCo primitives, so thousands of plants can be merged into one mesh (one draw call).
+
+MuJoCo's renderer pays a fixed cost per geom (about 12 us on llvmpipe); a forest of several thousand
+primitives would cost more than the whole frame budget, while the same triangles in one mesh cost little.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+from .controller import quat_to_rot
+
+
+@lru_cache(maxsize=None)
+def _icosphere(sub: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    t = (1 + 5 ** 0.5) / 2
+    v = [[-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0], [0, -1, t], [0, 1, t], [0, -1, -t], [0, 1, -t],
+         [t, 0, -1], [t, 0, 1], [-t, 0, -1], [-t, 0, 1]]
+    f = [[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4], [11, 10, 2], [10, 7, 6],
+         [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9], [4, 9, 5], [2, 4, 11], [6, 2, 10],
+         [8, 6, 7], [9, 8, 1]]
+    verts = [np.array(p, float) / np.linalg.norm(p) for p in v]
+    faces = f
+    for _ in range(sub):
+        cache: dict[tuple[int, int], int] = {}
+
+        def mid(a, b):
+            key = (min(a, b), max(a, b))
+            if key not in cache:
+                m = verts[a] + verts[b]
+                verts.append(m / np.linalg.norm(m))
+                cache[key] = len(verts) - 1
+            return cache[key]
+
+        nf = []
+        for a, b, c in faces:
+            ab, bc, ca = mid(a, b), mid(b, c), mid(c, a)
+            nf += [[a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca]]
+        faces = nf
+    v = np.array(verts)
+    return v, outward_faces(v, np.array(faces, dtype=np.int64))
+
+
+@lru_cache(maxsize=None)
+def _cylinder(n: int = 8, cone: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Unit cylinder (radius 1, z in [-1, 1]) or cone (apex at z=+1), sides and bottom cap."""
+    a = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    ring = np.column_stack([np.cos(a), np.sin(a)])
+    bot = np.column_stack([ring, -np.ones(n)])
+    top = np.array([[0.0, 0.0, 1.0]]) if cone else np.column_stack([ring, np.ones(n)])
+    verts = [bot, top, np.array([[0.0, 0.0, -1.0]])]
+    faces = []
+    for i in range(n):
+        j = (i + 1) % n
+        if cone:
+            faces.append([i, j, n])
+        else:
+            faces += [[i, j, n + j], [i, n + j, n + i]]
+    centre = n + (1 if cone else n)
+    faces += [[centre, (i + 1) % n, i] for i in range(n)]  # bottom cap, facing down
+    v = np.concatenate(verts)
+    return v, outward_faces(v, np.array(faces, dtype=np.int64))
+
+
+@lru_cache(maxsize=None)
+def _box() -> tuple[np.ndarray, np.ndarray]:
+    v = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+    f = [[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1], [2, 3, 7], [2, 7, 6], [0, 2, 6],
+         [0, 6, 4], [1, 5, 7], [1, 7, 3]]
+    return v, np.array(f, dtype=np.int64)
+
+
+@lru_cache(maxsize=None)
+def _frond() -> tuple[np.ndarray, np.ndarray]:
+    """A leaf/frond: a thin double-sided diamond in the xy plane (x in [-1, 1], y in [-1, 1])."""
+    v = np.array([[-1, 0, 0], [0, -1, 0], [1, 0, 0], [0, 1, 0], [0, 0, 0.5], [0, 0, -0.5]], float)
+    f = np.array([[0, 1, 4], [1, 2, 4], [2, 3, 4], [3, 0, 4], [1, 0, 5], [2, 1, 5], [3, 2, 5], [0, 3, 5]])
+    return v, f
+
+
+@lru_cache(maxsize=None)
+def _blade() -> tuple[np.ndarray, np.ndarray]:
+    """A grass blade: a thin upright triangle prism, base at z=-1, tip at z=+1."""
+    v = np.array([[-1, 0, -1], [1, 0, -1], [0, 0, 1], [0, 1, -1]], float)
+    f = np.array([[0, 1, 2], [1, 3, 2], [3, 0, 2], [0, 3, 1]])
+    return v, f
+
+
+def prim_mesh(kind: str, size, detail: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (local frame, MuJoCo size semantics) and faces of one primitive (faces point outwards)."""
+    size = np.asarray(size, float)
+    if kind == "frond":
+        v, f = _frond()
+        return v * size[:3], f
+    if kind == "blade":
+        v, f = _blade()
+        return v * size[:3], f
+    if kind in ("sphere", "ellipsoid"):
+        v, f = _icosphere(detail)
+        r = size[:3] if kind == "ellipsoid" else np.full(3, size[0])
+        return v * r, f
+    if kind in ("cylinder", "capsule"):
+        v, f = _cylinder(5 if size[0] < 0.08 else 8)
+        half = size[1] + (size[0] if kind == "capsule" else 0.0)
+        return v * np.array([size[0], size[0], half]), f
+    if kind == "cone":
+        v, f = _cylinder(9, cone=True)
+        return v * np.array([size[0], size[0], size[1]]), f
+    if kind == "box":
+        v, f = _box()
+        return v * size[:3], f
+    raise ValueError(f"no mesh for primitive {kind!r}")
+
+
+def outward_faces(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Orient every face so its normal points away from the mesh centroid (all our shapes are star-shaped)."""
+    c = v.mean(axis=0)
+    a, b, d = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    n = np.cross(b - a, d - a)
+    flip = np.einsum("ij,ij->i", n, (a + b + d) / 3 - c) < 0
+    f = f.copy()
+    f[flip] = f[flip][:, [0, 2, 1]]
+    return f
+
+
+class MeshMerger:
+    """Accumulates transformed primitives into one vertex/face/texcoord list."""
+
+    def __init__(self):
+        self.verts: list[np.ndarray] = []
+        self.faces: list[np.ndarray] = []
+        self.uvs: list[np.ndarray] = []
+        self.n = 0
+
+    def add(self, kind, pos, size, quat, uv, detail: int = 1):
+        v, f = prim_mesh(kind, size, detail)
+        R = quat_to_rot(quat)
+        self.verts.append(v @ R.T + np.asarray(pos, float))
+        self.faces.append(f + self.n)
+        self.uvs.append(np.tile(np.asarray(uv, np.float32), (len(v), 1)))
+        self.n += len(v)
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if not self.verts:
+            return np.zeros((0, 3)), np.zeros((0, 3), np.int64), np.zeros((0, 2), np.float32)
+        return np.concatenate(self.verts), np.concatenate(self.faces), np.concatenate(self.uvs)
+
+
+def grid_mesh(x0: float, y0: float, size: float, n: int, height_fn) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A terrain tile: (n+1)^2 vertices on the terrain, texture (0,0) at the (x0, y0+size) corner."""
+    xs = np.linspace(x0, x0 + size, n + 1)
+    ys = np.linspace(y0, y0 + size, n + 1)
+    X, Y = np.meshgrid(xs, ys)
+    Z = height_fn(X, Y)
+    v = np.column_stack([X.ravel(), Y.ravel(), Z.ravel()])
+    uv = np.column_stack([(X.ravel() - x0) / size, 1.0 - (Y.ravel() - y0) / size]).astype(np.float32)
+    idx = np.arange((n + 1) * (n + 1)).reshape(n + 1, n + 1)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
+    f = np.concatenate([np.column_stack([a, b, d]), np.column_stack([a, d, c])])
+    return v, f, uv
+
+
+def mesh_extent_ok(v: np.ndarray) -> bool:
+    return len(v) >= 4 and float(np.ptp(v, axis=0).max()) > 1e-6
+

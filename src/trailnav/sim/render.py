@@ -1,0 +1,153 @@
+"""Rendering a world from any camera pose: RGB, metric depth and per-object segmentation.
+
+``WorldRenderer`` builds scene chunks lazily (``trailnav.sim.scene``) around the camera's nearest trail
+point and keeps the two most recent, so a 1 km trail costs no more per frame than a 100 m one.
+"""
+
+from __future__ import annotations
+
+import math
+
+
+
+import mujoco
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .camera import CameraConfig
+from .controller import rot_to_quat
+from .scene import CAMERA_BODY, ChunkScene, SceneOptions, TileCache, build_scene
+from .world import World
+
+SKY_OBJECT = 0
+
+
+class WorldRenderer:
+    def __init__(self, world: World | None, camera: CameraConfig | None = None, chunk_m: float = 50.0,
+                 options: SceneOptions | None = None, max_chunks: int = 2):
+        self.world = world
+        self.camera = (camera or CameraConfig()).validate()
+        self.chunk_m = float(chunk_m)
+        self.opts = options or SceneOptions()
+        self.max_chunks = max_chunks
+        self._chunks: dict[int, tuple[ChunkScene, mujoco.MjData, dict]] = {}
+        self._tiles = TileCache(world, self.opts) if world is not None else None
+        self._otree = None
+        if world is not None and world.objects:
+            self._otree = cKDTree(np.array([o.position[:2] for o in world.objects]))
+        self.chunk_builds = 0
+
+    # ------------------------------------------------------------------ chunks
+    def _chunk_index(self, pos) -> int:
+        if self.world is None or self.world.trail.length <= 2 * self.chunk_m:
+            return 0
+        s = self.world.trail.nearest(pos[:2]).s
+        return int(min(s, self.world.trail.length - 1e-6) // self.chunk_m)
+
+    def _s_range(self, c: int) -> tuple[float, float] | None:
+        if self.world is None or self.world.trail.length <= 2 * self.chunk_m:
+            return None
+        ahead = max(45.0, self.world.look.fog_end_m + 10.0) if self.world.look.fog else 80.0
+        return (c * self.chunk_m - 25.0, (c + 1) * self.chunk_m + ahead)
+
+    def chunk(self, pos) -> tuple[ChunkScene, mujoco.MjData, dict]:
+        c = self._chunk_index(pos)
+        if c not in self._chunks:
+            while len(self._chunks) >= self.max_chunks:
+                old = next(iter(self._chunks))
+                for r in self._chunks[old][2].values():
+                    r.close()
+                del self._chunks[old]
+            scene = build_scene(self.world, self._s_range(c), self.opts, self._tiles, self._otree)
+            self.chunk_builds += 1
+            scene.model.vis.global_.offwidth = max(scene.model.vis.global_.offwidth, 1280)
+            scene.model.vis.global_.offheight = max(scene.model.vis.global_.offheight, 1280)
+            self._chunks[c] = (scene, mujoco.MjData(scene.model), {})
+        return self._chunks[c]
+
+    # ------------------------------------------------------------------ rendering
+    def _renderer(self, scene, renderers: dict, cam: CameraConfig) -> mujoco.Renderer:
+        key = (cam.width, cam.height)
+        if key not in renderers:
+            renderers[key] = mujoco.Renderer(scene.model, cam.height, cam.width)
+        return renderers[key]
+
+    def render(self, position, R_wc: np.ndarray, depth: bool = False, segmentation: bool = False,
+               camera: CameraConfig | None = None) -> dict:
+        """Render from a camera at ``position`` with world-from-camera rotation ``R_wc`` (columns: right, up,
+        backward). Returns {"rgb": HxWx3 uint8, "depth": HxW float32 metres (inf = sky), "seg_class": HxW uint8,
+        "seg_object": HxW int32}; depth/seg only when asked."""
+        cam = camera or self.camera
+        position = np.asarray(position, dtype=float)
+        scene, data, renderers = self.chunk(position)
+        m = scene.model
+        bid = m.body(CAMERA_BODY).mocapid[0]
+        data.mocap_pos[bid] = position
+        data.mocap_quat[bid] = rot_to_quat(np.asarray(R_wc, dtype=float))
+        m.cam_fovy[0] = cam.vfov_deg
+        mujoco.mj_kinematics(m, data)
+        mujoco.mj_camlight(m, data)
+        self._cull(scene, position, np.asarray(R_wc, dtype=float), cam)
+        r = self._renderer(scene, renderers, cam)
+        out = {}
+        r.update_scene(data, camera="cam")
+        self._flags(r.scene, scene)
+        out["rgb"] = r.render()
+        if depth:
+            r.enable_depth_rendering()
+            r.update_scene(data, camera="cam")
+            self._flags(r.scene, scene)
+            d = r.render().astype(np.float32)
+            r.disable_depth_rendering()
+            d[d >= 0.98 * self.opts.far_m] = np.inf
+            out["depth"] = d
+        if segmentation:
+            r.enable_segmentation_rendering()
+            r.update_scene(data, camera="cam")
+            seg = r.render()
+            r.disable_segmentation_rendering()
+            gid = seg[..., 0]
+            is_geom = (seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)) & (gid >= 0)
+            safe = np.where(is_geom, gid, 0)
+            out["seg_class"] = np.where(is_geom, scene.geom_class[safe], 0).astype(np.uint8)
+            out["seg_object"] = np.where(is_geom, scene.geom_object[safe], SKY_OBJECT).astype(np.int32)
+        return out
+
+    def _cull(self, scene: ChunkScene, position, R_wc, cam: CameraConfig):
+        """Hide geoms (alpha 0: MuJoCo skips them) whose bounding sphere is outside the view or beyond fog."""
+        rel = scene.geom_centre - position
+        fwd = -R_wc[:, 2]
+        dist = np.linalg.norm(rel, axis=1)
+        far = self.opts.far_m
+        if scene.fog:
+            far = min(far, self.world.look.fog_end_m + 5.0) if self.world is not None else far
+        r = scene.geom_radius
+        half_diag = math.radians(max(cam.hfov_deg, cam.vfov_deg) / 2) * 1.25
+        cosang = np.einsum("ij,j->i", rel, fwd) / np.maximum(dist, 1e-9)
+        ang = np.arccos(np.clip(cosang, -1, 1))
+        slack = np.arcsin(np.clip(r / np.maximum(dist, 1e-9), 0, 1))
+        visible = (dist <= r) | ((dist - r <= far) & (ang <= half_diag + slack))
+        visible |= ~np.isfinite(r)
+        scene.model.geom_rgba[:, 3] = visible.astype(np.float32)
+
+    @staticmethod
+    def _flags(vscene, scene):
+        vscene.flags[mujoco.mjtRndFlag.mjRND_FOG] = scene.fog
+        vscene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
+        vscene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
+        vscene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = True
+
+    def close(self):
+        for _, _, rs in self._chunks.values():
+            for r in rs.values():
+                r.close()
+        self._chunks.clear()
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:
+            pass
+
+
+

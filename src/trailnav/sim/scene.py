@@ -1,0 +1,238 @@
+"""World -> MuJoCo visual scene (MjSpec), built per chunk of trail so long trails stay fast to render.
+
+What a chunk holds: the ground tiles (terrain meshes with world-space procedural textures) and the objects
+within ``band_m`` of its stretch of trail. Trees, foliage, undergrowth, rocks and fallen branches are merged
+into one mesh per class (one draw call each), coloured through a palette texture; people, animals, vehicles
+and obstacles stay separate geoms so segmentation tells them apart. Nothing in the scene collides: this
+model is for rendering only (the quadrotor has its own physics model).
+
+Fog distances are in metres: the model's statistical extent is fixed at 1 m, so MuJoCo's extent-relative
+fog and clip distances become absolute.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .meshes import MeshMerger, grid_mesh
+from .textures import GroundTexturer, palette_texture
+from .world import CLASS_ID, MERGEABLE, World
+
+TILE_M = 16.0
+NATIVE = {"sphere": mujoco.mjtGeom.mjGEOM_SPHERE, "ellipsoid": mujoco.mjtGeom.mjGEOM_ELLIPSOID,
+          "cylinder": mujoco.mjtGeom.mjGEOM_CYLINDER, "capsule": mujoco.mjtGeom.mjGEOM_CAPSULE,
+          "box": mujoco.mjtGeom.mjGEOM_BOX}
+CAMERA_BODY = "camrig"
+
+
+@dataclass
+class SceneOptions:
+    tile_m: float = TILE_M
+    tile_px: int = 512  # 3 cm per texel at 16 m tiles
+    tile_grid: int = 16  # terrain mesh cells per tile side
+    far_m: float = 90.0
+    foliage_detail: int = 1  # icosphere subdivisions for ellipsoids
+
+
+@dataclass
+class ChunkScene:
+    model: mujoco.MjModel
+    geom_class: np.ndarray  # (ngeom,) class id (world.CLASSES index)
+    geom_object: np.ndarray  # (ngeom,) object id, 0 for merged meshes and ground
+    s_range: tuple[float, float]
+    geom_centre: np.ndarray  # (ngeom, 3) bounding-sphere centre, for view culling
+    geom_radius: np.ndarray  # (ngeom,) bounding-sphere radius (inf = never culled)
+    fog: bool = False
+
+
+def _light_and_sky(spec: mujoco.MjSpec, world: World | None, opts: SceneOptions):
+    vis = spec.visual
+    vis.quality.offsamples = 0  # no MSAA: 2-3x faster on llvmpipe (ecosystem.md)
+    vis.quality.shadowsize = 0
+    spec.stat.extent = 1.0  # makes fog/znear/zfar absolute metres
+    spec.stat.center = [0, 0, 0]
+    vis.map.znear = 0.05
+    vis.map.zfar = opts.far_m
+    if world is None:
+        sky_top, sky_hor, fog_rgb = np.array([0.6, 0.7, 0.85]), np.array([0.85, 0.88, 0.9]), np.array([0.8, 0.83, 0.86])
+        sun_dir, sun, amb, fog, f0, f1 = np.array([-0.3, -0.2, -0.9]), np.array([0.8, 0.78, 0.72]), np.array([0.35] * 3), False, 30, 200
+    else:
+        L = world.look
+        sky_top, sky_hor, fog_rgb = L.sky_top, L.sky_horizon, L.fog_rgb
+        sun_dir, sun, amb, fog, f0, f1 = L.sun_dir, L.sun_rgb, L.ambient_rgb, L.fog, L.fog_start_m, L.fog_end_m
+    vis.map.fogstart = float(f0)
+    vis.map.fogend = float(f1)
+    vis.map.haze = 0.4
+    vis.rgba.fog = [*fog_rgb, 1.0]
+    vis.rgba.haze = [*sky_hor, 1.0]
+    vis.headlight.ambient = list(amb)
+    vis.headlight.diffuse = [0.12, 0.12, 0.12]
+    vis.headlight.specular = [0, 0, 0]
+    spec.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX, builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
+                     rgb1=list(sky_top), rgb2=list(sky_hor), width=64, height=64)
+    light = spec.worldbody.add_light(name="sun", type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, castshadow=False)
+    light.dir = list(sun_dir / np.linalg.norm(sun_dir))
+    light.diffuse = list(sun)
+    light.specular = [0.05, 0.05, 0.05]
+    light.ambient = [0, 0, 0]
+    return fog
+
+
+def _texture(spec, name, img: np.ndarray):
+    h, w = img.shape[:2]
+    tex = spec.add_texture(name=name, type=mujoco.mjtTexture.mjTEXTURE_2D, width=w, height=h, nchannel=3)
+    tex.data = np.ascontiguousarray(img).tobytes()
+
+
+def _material(spec, name, texture=None, rgba=(1, 1, 1, 1), specular=0.02):
+    m = spec.add_material(name=name, rgba=list(rgba), specular=specular, shininess=0.05, reflectance=0.0)
+    if texture is not None:
+        m.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = texture
+    return m
+
+
+def _add_mesh_geom(spec, name, v, f, uv, material, cls, classes, objects, bounds):
+    mesh = spec.add_mesh(name=name)
+    mesh.uservert = v.astype(np.float32).ravel().tolist()
+    mesh.userface = f.astype(np.int32).ravel().tolist()
+    mesh.usertexcoord = uv.astype(np.float32).ravel().tolist()
+    mesh.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
+    mesh.maxhullvert = 4
+    spec.worldbody.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_MESH, meshname=name, material=material,
+                            contype=0, conaffinity=0, group=0)
+    classes.append(CLASS_ID[cls])
+    objects.append(0)
+    c = (v.min(0) + v.max(0)) / 2
+    bounds.append((c, float(np.linalg.norm(v.max(0) - c))))
+
+
+class TileCache:
+    """Ground textures by tile index, kept so neighbouring chunks share work."""
+
+    def __init__(self, world: World, opts: SceneOptions):
+        self.world, self.opts = world, opts
+        self._tex: dict[tuple[int, int], np.ndarray] = {}
+        self._texturer: GroundTexturer | None = None
+
+    def texture(self, i: int, j: int) -> np.ndarray:
+        key = (i, j)
+        if key not in self._tex:
+            if self._texturer is None:
+                self._texturer = GroundTexturer(self.world.trail, self.world.look, self.opts.tile_m,
+                                                self.opts.tile_px, seed=(self.world.seed * 7919 + 17) % 100003)
+            self._tex[key] = self._texturer.tile(i, j)
+            if len(self._tex) > 160:  # bounded memory on long trails
+                self._tex.pop(next(iter(self._tex)))
+        return self._tex[key]
+
+
+def region_samples(world: World, s_range: tuple[float, float]) -> np.ndarray:
+    s0, s1 = max(0.0, s_range[0]), min(world.trail.length, s_range[1])
+    ss = np.arange(s0, s1 + 1e-9, 1.0)
+    return np.array([world.trail.pose_at(s)[0][:2] for s in ss]).reshape(-1, 2)
+
+
+def build_scene(world: World | None, s_range: tuple[float, float] | None = None, opts: SceneOptions | None = None,
+                tiles: TileCache | None = None, object_tree: cKDTree | None = None) -> ChunkScene:
+    """A render-only MjModel of the part of ``world`` near trail arc lengths ``s_range`` (all of it if None)."""
+    opts = opts or SceneOptions()
+    spec = mujoco.MjSpec()
+    spec.compiler.degree = False
+    fog = _light_and_sky(spec, world, opts)
+    classes: list[int] = []
+    objects: list[int] = []
+    bounds: list[tuple[np.ndarray, float]] = []
+    wb = spec.worldbody
+    if world is None:
+        yy, xx = np.mgrid[0:256, 0:256]
+        chk = (((xx // 32) + (yy // 32)) % 2).astype(np.float32)
+        noise = np.random.default_rng(0).random((256, 256)).astype(np.float32)
+        img = np.stack([0.30 + 0.08 * chk + 0.05 * noise, 0.36 + 0.08 * chk + 0.05 * noise, 0.22 + 0.04 * chk], -1)
+        _texture(spec, "ground_tex", (img * 255).astype(np.uint8))
+        m = _material(spec, "ground_mat", "ground_tex")
+        m.texrepeat = [0.25, 0.25]
+        m.texuniform = True
+        wb.add_geom(name="ground", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[300, 300, 1], material="ground_mat",
+                    contype=0, conaffinity=0)
+        classes.append(CLASS_ID["ground"])
+        objects.append(0)
+        bounds.append((np.zeros(3), np.inf))
+        s_range = (0.0, 0.0)
+    else:
+        s_range = s_range or (0.0, world.trail.length)
+        tiles = tiles or TileCache(world, opts)
+        pts = region_samples(world, s_range)
+        ptree = cKDTree(pts)
+        band = world.config.band_m
+        # Ground tiles near the stretch.
+        T = opts.tile_m
+        lo = np.floor((pts.min(0) - band - T) / T).astype(int)
+        hi = np.floor((pts.max(0) + band + T) / T).astype(int)
+        for i in range(lo[0], hi[0] + 1):
+            for j in range(lo[1], hi[1] + 1):
+                centre = np.array([(i + 0.5) * T, (j + 0.5) * T])
+                if ptree.query(centre)[0] > band + 0.71 * T + 4:
+                    continue
+                name = f"tile_{i}_{j}"
+                _texture(spec, name, tiles.texture(i, j))
+                _material(spec, name, name, specular=0.0)
+                v, f, uv = grid_mesh(i * T, j * T, T, opts.tile_grid, world.terrain.height)
+                _add_mesh_geom(spec, name, v, f, uv, name, "ground", classes, objects, bounds)
+        # Objects near the stretch.
+        positions = np.array([o.position[:2] for o in world.objects]).reshape(-1, 2)
+        otree = object_tree or (cKDTree(positions) if len(positions) else None)
+        chosen: set[int] = set()
+        if otree is not None:
+            for lst in otree.query_ball_point(pts, band + 3.0):
+                chosen.update(lst)
+        chosen_objs = [world.objects[k] for k in sorted(chosen)]
+        mergers: dict[str, MeshMerger] = {}
+        colours: dict[tuple[int, int, int], int] = {}
+        pending: list[tuple[str, object, tuple]] = []
+        for obj in chosen_objs:
+            if obj.cls in MERGEABLE:
+                for k, p in enumerate(obj.prims):
+                    cls = obj.cls
+                    if obj.cls == "tree" and k > 0 and p.kind in ("cone", "ellipsoid"):
+                        cls = "foliage"
+                    key = tuple(int(c) for c in np.round(np.asarray(p.rgba[:3]) * 63))
+                    if key not in colours:
+                        colours[key] = len(colours)
+                    cell = tuple(int(c) for c in np.floor(obj.position[:2] / opts.tile_m))
+                    pending.append((cls, p, key, cell))
+            else:
+                for k, p in enumerate(obj.prims):
+                    wb.add_geom(name=f"{obj.name}_{k}", type=NATIVE[p.kind], pos=list(p.pos), quat=list(p.quat),
+                                size=list(p.size), rgba=list(p.rgba), contype=0, conaffinity=0)
+                    classes.append(CLASS_ID[obj.cls])
+                    objects.append(obj.id)
+                    bounds.append((obj.position + [0, 0, 1.0], obj.radius + 2.0))
+        if pending:
+            pal = np.array(sorted(colours, key=colours.get), np.float32) / 63.0
+            tex, uvs = palette_texture(pal)
+            _texture(spec, "palette", tex)
+            _material(spec, "palette_mat", "palette", specular=0.03)
+            # One mesh per class per ground cell, so whole cells can be culled outside the view.
+            for cls, p, key, cell in pending:
+                detail = 0 if cls in ("foliage", "undergrowth") else 1
+                mergers.setdefault((cls, *cell), MeshMerger()).add(p.kind, p.pos, p.size, p.quat, uvs[colours[key]],
+                                                                   detail)
+            for (cls, ci, cj), mm in sorted(mergers.items()):
+                v, f, uv = mm.arrays()
+                if len(v) >= 4:
+                    _add_mesh_geom(spec, f"merged_{cls}_{ci}_{cj}", v, f, uv, "palette_mat", cls, classes, objects,
+                                   bounds)
+    cam = wb.add_body(name=CAMERA_BODY, mocap=True)
+    cam.add_camera(name="cam", fovy=45.0)
+    model = spec.compile()
+    model.vis.global_.fovy = 45.0
+    centres = np.array([b[0] for b in bounds]).reshape(-1, 3)
+    radii = np.array([b[1] for b in bounds])
+    return ChunkScene(model, np.array(classes, np.int32), np.array(objects, np.int32), tuple(s_range), centres, radii,
+                      bool(fog))
+

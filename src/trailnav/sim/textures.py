@@ -1,0 +1,176 @@
+"""Procedural textures (numpy): seamless world-space value noise and the forest-floor / trail ground tiles.
+
+Ground tiles are textured in world coordinates, so neighbouring tiles join without seams: every noise octave
+is a lattice whose values come from a hash of the integer world lattice coordinates.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .trail import Trail
+from .world import Look
+
+_M = np.uint64(0xFFFFFFFF)
+
+
+def _hash01(ix: np.ndarray, iy: np.ndarray, seed: int) -> np.ndarray:
+    """Deterministic pseudo-random values in [0, 1) for integer lattice coordinates."""
+    h = (ix.astype(np.int64) * 374761393 + iy.astype(np.int64) * 668265263 + seed * 2147483647) & 0xFFFFFFFF
+    h = h.astype(np.uint64)
+    h = ((h ^ (h >> np.uint64(13))) * np.uint64(1274126177)) & _M
+    h = (h ^ (h >> np.uint64(16))) & _M
+    return (h.astype(np.float64) / 4294967296.0).astype(np.float32)
+
+
+def value_noise(xs: np.ndarray, ys: np.ndarray, cell_m: float, seed: int, period: int = 0) -> np.ndarray:
+    """Smooth noise in [0, 1] on the evenly spaced grid xs (columns) x ys (rows), lattice spacing cell_m.
+
+    The lattice values are hashed from world lattice coordinates, then resampled onto the pixel grid with
+    one cubic affine warp (fast, and exact alignment, so tiles are seamless)."""
+    import cv2
+
+    pad = 2
+    gx0, gx1 = xs.min() / cell_m, xs.max() / cell_m
+    gy0, gy1 = ys.min() / cell_m, ys.max() / cell_m
+    bx, by = int(np.floor(gx0)) - pad, int(np.floor(gy0)) - pad
+    nx, ny = int(np.floor(gx1)) - bx + pad + 2, int(np.floor(gy1)) - by + pad + 2
+    LX, LY = np.meshgrid(np.arange(nx) + bx, np.arange(ny) + by)
+    if period:  # periodic lattice: the noise repeats every ``period`` cells (detail layers shared by tiles)
+        LX, LY = LX % period, LY % period
+    lat = _hash01(LX, LY, seed)
+    dx = (xs[-1] - xs[0]) / max(len(xs) - 1, 1) / cell_m
+    dy = (ys[-1] - ys[0]) / max(len(ys) - 1, 1) / cell_m
+    M = np.array([[dx, 0.0, xs[0] / cell_m - bx], [0.0, dy, ys[0] / cell_m - by]], np.float64)
+    out = cv2.warpAffine(lat, M, (len(xs), len(ys)), flags=cv2.INTER_CUBIC | cv2.WARP_INVERSE_MAP,
+                         borderMode=cv2.BORDER_REPLICATE)
+    return np.clip(out, 0.0, 1.0)
+
+
+def fbm(xs, ys, cell_m: float, seed: int, octaves: int = 4, gain: float = 0.5, period_m: float = 0.0) -> np.ndarray:
+    """Fractal noise, roughly zero-mean in [-1, 1] (periodic over period_m if given; cells must divide it)."""
+    total = np.zeros((len(ys), len(xs)), np.float32)
+    amp, norm = 1.0, 0.0
+    for o in range(octaves):
+        cell = cell_m / (2 ** o)
+        per = int(round(period_m / cell)) if period_m else 0
+        total += amp * (value_noise(xs, ys, cell, seed + 101 * o, per) - 0.5)
+        norm += amp * 0.5
+        amp *= gain
+    return total / norm
+
+
+def _smoothstep(e0, e1, x):
+    t = np.clip((x - e0) / (e1 - e0), 0.0, 1.0)
+    return t * t * (3 - 2 * t)
+
+
+class GroundTexturer:
+    """Forest-floor and trail textures for square ground tiles of one world.
+
+    Fine detail (grain, leaves, pebbles, edge raggedness) is computed once as layers periodic over one tile,
+    so every tile reuses them; only the large-scale layers and the trail mask are computed per tile.
+    """
+
+    def __init__(self, trail: Trail, look: Look, tile_m: float, px: int, seed: int):
+        self.trail, self.look, self.T, self.px, self.seed = trail, look, float(tile_m), int(px), int(seed)
+        step = self.T / px
+        xs = (np.arange(px) + 0.5) * step
+        ys = self.T - (np.arange(px) + 0.5) * step
+        per = self.T
+        self.fine = fbm(xs, ys, 0.25, seed + 1, octaves=3, period_m=per)[..., None]
+        self.edge_noise = fbm(xs, ys, 0.5, seed + 4, octaves=3, period_m=per)
+        self.speck = value_noise(xs, ys, 0.0625, seed + 5, period=int(round(per / 0.0625)))
+        self.cells = value_noise(xs, ys, 0.5, seed + 7, period=int(round(per / 0.5)))
+        self.mortar = np.abs(fbm(xs, ys, 0.5, seed + 8, octaves=1, period_m=per))
+
+    def _coarse(self, x0, y0, cell_m, seed, octaves=2, n=64):
+        """Low-frequency noise sampled on an n x n grid that includes the tile edges (shared with the
+        neighbours, so no seams), bilinearly resampled to the texture."""
+        import cv2
+
+        xs = x0 + np.arange(n) * self.T / (n - 1)
+        ys = y0 + self.T - np.arange(n) * self.T / (n - 1)
+        k = (n - 1) / self.px
+        M = np.array([[k, 0.0, 0.5 * k - 0.5 * 0], [0.0, k, 0.5 * k]], np.float64)
+        return cv2.warpAffine(fbm(xs, ys, cell_m, seed, octaves), M, (self.px, self.px),
+                              flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
+
+    def tile(self, i: int, j: int) -> np.ndarray:
+        """RGB uint8 texture of tile (i, j) = [i*T, (i+1)*T) x [j*T, (j+1)*T). Row 0 is the +y edge."""
+        import cv2
+
+        T, px, look, seed = self.T, self.px, self.look, self.seed
+        x0, y0 = i * T, j * T
+        n_c = 65
+        cxs = x0 + np.arange(n_c) * T / (n_c - 1)
+        cys = y0 + T - np.arange(n_c) * T / (n_c - 1)
+        CX, CY = np.meshgrid(cxs, cys)
+        d, s = self.trail.distance_field(np.column_stack([CX.ravel(), CY.ravel()]))
+        half = np.interp(s, self.trail.s, self.trail.widths).reshape(n_c, n_c) / 2
+        edge_c = (d.reshape(n_c, n_c) - half).astype(np.float32)  # < 0 on the trail
+        k = (n_c - 1) / px
+        edge = cv2.warpAffine(edge_c, np.array([[k, 0, 0.5 * k], [0, k, 0.5 * k]]), (px, px),
+                              flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
+        mid = self._coarse(x0, y0, 1.5, seed + 2, 3)
+        big = self._coarse(x0, y0, 7.0, seed + 3, 2, n=16)
+        needle = self._coarse(x0, y0, 2.5, seed + 6, 2, n=32)
+        fine, speck = self.fine, self.speck
+
+        # Forest floor: leaf litter with moss and needle patches.
+        litter = look.litter_rgb.astype(np.float32)
+        moss = look.green_rgb.astype(np.float32) * np.array([0.9, 0.85, 0.7], np.float32)
+        needles = np.array([0.45, 0.33, 0.22], np.float32) * float(litter.mean() / 0.28)
+        moss_w = _smoothstep(-0.1, 0.45, mid + 0.3 * big)[..., None]
+        needle_w = 0.4 * _smoothstep(0.2, 0.6, needle)[..., None]
+        floor = litter + (moss - litter) * moss_w
+        floor = floor + (needles - floor) * needle_w
+        floor = floor * (0.8 + 0.6 * fine + 0.2 * big[..., None])
+        leaf = (speck > 0.83)[..., None]
+        floor = np.where(leaf, floor * np.array([1.35, 1.15, 0.8], np.float32), floor)
+        floor = np.where((speck < 0.06)[..., None], floor * 0.55, floor)
+
+        surf = look.surface
+        dirt = look.dirt_rgb.astype(np.float32)
+        if surf == "gravel":
+            base = np.array([0.50, 0.47, 0.42], np.float32) * float(dirt.mean() / 0.32)
+            tex = base * (1.0 + 0.35 * fine) * np.where((speck > 0.6)[..., None], 1.25, 0.9)
+        elif surf == "stones":
+            mortar = (self.mortar < 0.06)[..., None]
+            base = np.array([0.48, 0.46, 0.43], np.float32) * (0.75 + 0.5 * self.cells[..., None])
+            tex = np.where(mortar, dirt * 0.6, base) * (1.0 + 0.15 * fine)
+        elif surf == "grass":
+            tex = (dirt * 0.6 + moss * 0.5) * (1.0 + 0.4 * fine)
+        elif surf == "leaves":
+            tex = (dirt * 0.5 + litter * 0.6 * np.array([1.2, 1.0, 0.8], np.float32)) * (1.0 + 0.5 * fine)
+            tex = np.where((speck > 0.7)[..., None], tex * np.array([1.3, 1.05, 0.7], np.float32), tex)
+        else:  # packed dirt with small pebbles
+            tex = dirt * (1.0 + 0.16 * fine + 0.1 * mid[..., None])
+            tex = np.where((speck > 0.9)[..., None], tex * 1.25, tex)
+            tex = np.where((speck < 0.04)[..., None], tex * 0.75, tex)
+        # Soft, ragged edge where litter and moss creep onto the path.
+        blend = _smoothstep(-0.25, 0.2, edge + 0.3 * self.edge_noise)[..., None]
+        img = tex + (floor - tex) * blend
+        if look.sunfleck > 0:  # dappled light: sun flecks through the canopy
+            fleck = _smoothstep(0.15, 0.35, self._coarse(x0, y0, 1.2, seed + 9, 2))[..., None]
+            img = img * (1.0 + 1.2 * look.sunfleck * fleck)
+        img = img * (0.92 + 0.16 * big[..., None])
+        return (np.clip(img, 0, 1) * 255).astype(np.uint8)
+
+
+def palette_texture(colours: np.ndarray, cell: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """A texture holding each colour as a cell x cell block, and the (u, v) centre of each colour's block.
+
+    Merged meshes colour their sub-objects by texture coordinates into this palette (MuJoCo meshes have no
+    vertex colours). Blocks of 4x4 texels keep the colours pure through two mipmap levels.
+    """
+    colours = np.asarray(colours, dtype=np.float32).reshape(-1, 3)
+    n = max(1, len(colours))
+    side = int(np.ceil(np.sqrt(n)))
+    tex = np.zeros((side * cell, side * cell, 3), np.uint8)
+    uv = np.zeros((n, 2), np.float32)
+    for i, c in enumerate(colours):
+        r, q = divmod(i, side)
+        tex[r * cell:(r + 1) * cell, q * cell:(q + 1) * cell] = np.clip(c * 255, 0, 255).astype(np.uint8)
+        uv[i] = ((q + 0.5) * cell / (side * cell), (r + 0.5) * cell / (side * cell))
+    return tex, uv
