@@ -1,1 +1,116 @@
-"""nets"""
+"""The networks of the paper's Table I, as pure nn.Modules (no file or camera I/O).
+
+Every network takes a float tensor (N, 3, 180, 320) in redtail's form (BGR, values 0..255), normalises it
+itself as its first op (x/256 - 0.5, like redtail's ``sub_mean``), and returns LOGITS (N, outputs):
+outputs = 6 (view orientation left/centre/right, then lateral offset left/centre/right) or 3 (orientation
+only). ``model.head_vo`` makes the 3 orientation logits, ``model.head_lo`` (6-output nets) the 3 lateral ones.
+``probabilities`` turns logits into redtail's output: one softmax per 3-way head.
+
+| arch | what | params | Table I |
+|---|---|---|---|
+| trailnet | redtail's deployed s-ResNet-18 (3x3/1 avg pool, 16384->3 heads) | 11,270,022 | 10M |
+| trailnet-gap | redtail's training template (global pool, 512->3 heads) | 11,174,790 | 10M |
+| giusti | Giusti et al. 2016, ReLU instead of tanh, 3 outputs | 922,019 | 0.6M |
+| resnet18 | standard ResNet-18 with batch norm and ReLU | 11,179,590 | 10M |
+| mini-alexnet | AlexNet without fc7, fc6 = 3072 | 27,521,414 | 28M |
+| squeezenet | SqueezeNet 1.0 | 738,502 | 1.2M |
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import torch
+from torch import nn
+
+from .alexnet import mini_alexnet
+from .giusti import giusti
+from .layers import SReLU, count_params
+from .resnet import resnet18, trailnet, trailnet_gap
+from .squeezenet import squeezenet
+
+INPUT_SHAPE = (3, 180, 320)
+
+_BUILDERS: dict[str, Callable[..., nn.Module]] = {
+    "trailnet": trailnet,
+    "trailnet-gap": trailnet_gap,
+    "giusti": giusti,
+    "resnet18": resnet18,
+    "mini-alexnet": mini_alexnet,
+    "squeezenet": squeezenet,
+}
+ARCHS: tuple[str, ...] = tuple(_BUILDERS)
+
+# Table I of the paper: (parameters as printed, outputs, layers, runtime on the TX1).
+PAPER_TABLE_I = {
+    "giusti": {"params": "0.6M", "outputs": 3, "layers": 6, "runtime": "2 ms"},
+    "resnet18": {"params": "10M", "outputs": 6, "layers": 18, "runtime": "19 ms (FP32)"},
+    "mini-alexnet": {"params": "28M", "outputs": 6, "layers": 7, "runtime": "8 ms"},
+    "squeezenet": {"params": "1.2M", "outputs": 6, "layers": 19, "runtime": "3 ms"},
+    "trailnet": {"params": "10M", "outputs": 6, "layers": 18, "runtime": "11 ms (FP16)"},
+    "trailnet-gap": {"params": "10M", "outputs": 6, "layers": 18, "runtime": "11 ms (FP16)"},
+}
+
+_DESCRIPTIONS = {
+    "trailnet": "redtail's deployed TrailNet s-ResNet-18: no BN, SReLU, 3x3/1 avg pool, two 16384->3 heads",
+    "trailnet-gap": "TrailNet training template: global avg pool, two 512->3 heads",
+    "giusti": "Giusti et al. 2016 (4 conv 4x4x32 + FC 200), ReLU instead of tanh, orientation only",
+    "resnet18": "standard ResNet-18 (batch norm, ReLU), two 512->3 heads",
+    "mini-alexnet": "AlexNet (grouped, LRN) without fc7, fc6 8192->3072, two 3-way heads",
+    "squeezenet": "SqueezeNet 1.0, two 3-way heads after global pooling",
+}
+
+
+def _check(arch: str) -> None:
+    if arch not in _BUILDERS:
+        from ..errors import BadInputError
+
+        raise BadInputError(f"unknown network {arch!r}; choose one of {', '.join(ARCHS)}")
+
+
+def build(arch: str, *, seed: int | None = None, **kw) -> nn.Module:
+    """A freshly initialised network (in eval mode). ``seed`` makes the initialisation reproducible;
+    other keywords go to the builder (e.g. ``outputs=3``)."""
+    _check(arch)
+    if seed is None:
+        model = _BUILDERS[arch](**kw)
+    else:
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            model = _BUILDERS[arch](**kw)
+    model.arch = arch
+    return model.eval()
+
+
+def arch_info(arch: str) -> dict:
+    """{"arch", "params", "outputs", "input": [3, 180, 320]} plus a description and the paper's Table I row."""
+    _check(arch)
+    with torch.device("meta"):  # shapes only, no memory or init cost
+        model = _BUILDERS[arch]()
+    return {"arch": arch, "params": count_params(model), "outputs": model.outputs, "input": list(INPUT_SHAPE),
+            "description": _DESCRIPTIONS[arch], "paper": PAPER_TABLE_I[arch]}
+
+
+def probabilities(logits: torch.Tensor) -> torch.Tensor:
+    """redtail's output: a softmax over each 3-way head (N, 3 or 6); each head sums to 1."""
+    n, k = logits.shape
+    if k % 3:
+        raise ValueError(f"logits must have 3 or 6 columns, got {k}")
+    return torch.softmax(logits.reshape(n, k // 3, 3).float(), dim=-1).reshape(n, k)
+
+
+class WithProbabilities(nn.Module):
+    """A network followed by the per-head softmax, like redtail's deploy net (its ONNX export form)."""
+
+    def __init__(self, model: nn.Module):
+        super().__init__()
+        self.model = model
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        logits = self.model(x)
+        n, k = logits.shape
+        return torch.softmax(logits.reshape(n, k // 3, 3), dim=-1).reshape(n, k)
+
+
+__all__ = ["ARCHS", "INPUT_SHAPE", "PAPER_TABLE_I", "SReLU", "WithProbabilities", "arch_info", "build",
+           "count_params", "probabilities"]

@@ -1,0 +1,196 @@
+"""Inference backends behind one interface: a frame in, redtail's TrailEstimate out.
+
+| name | what |
+|---|---|
+| torch-fp32 | PyTorch eager, float32 (the reference) |
+| torch-bf16 | PyTorch eager, weights and activations bfloat16, channels_last |
+| onnxruntime-fp32 | ONNX Runtime CPU on the single-file ONNX export |
+| openvino-bf16 | OpenVINO CPU, bf16 inference precision (AMX on this machine) |
+| openvino-int8 | OpenVINO CPU on an NNCF post-training int8 model, calibrated on a folder of frames |
+
+Converted models are cached by a hash of the weights (``trailnav.deploy.cache``), so only the first use of a
+model pays for the export (and calibration).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from .. import nets
+from ..errors import BadInputError
+from ..messages import TrailEstimate
+from ..perception.trail import estimate_from_probabilities, preprocess
+from . import cache, export
+from .weights import default_model_path, load_weights, model_digest
+
+BACKENDS = ("torch-fp32", "torch-bf16", "onnxruntime-fp32", "openvino-bf16", "openvino-int8")
+
+
+class Backend:
+    """Runs one network. ``infer`` takes preprocessed (N, 3, 180, 320) float32 frames and returns (N, outputs)
+    probabilities; ``predict`` does a whole raw frame."""
+
+    name = "?"
+
+    def __init__(self, model: nn.Module, meta: dict, threads: int | None):
+        self.meta = meta
+        self.arch = meta.get("arch", getattr(model, "arch", "?"))
+        self.outputs = int(getattr(model, "outputs", meta.get("outputs", 6)))
+        self.threads = threads
+
+    def infer(self, batch: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def predict(self, image: np.ndarray, encoding: str = "rgb8", t: float = 0.0) -> TrailEstimate:
+        start = time.perf_counter()
+        probs = self.infer(preprocess(image, encoding)[None])[0]
+        return estimate_from_probabilities(probs, t, latency_s=time.perf_counter() - start)
+
+    def __repr__(self) -> str:
+        return f"<{self.name} backend, {self.arch}>"
+
+
+class TorchFP32(Backend):
+    name = "torch-fp32"
+
+    def __init__(self, model, meta, threads=None, **_):
+        super().__init__(model, meta, threads)
+        if threads:
+            torch.set_num_threads(threads)
+        self.model = model.float().eval()
+
+    def infer(self, batch):
+        with torch.inference_mode():
+            return nets.probabilities(self.model(torch.from_numpy(np.asarray(batch, np.float32)))).numpy()
+
+
+class TorchBF16(Backend):
+    """bf16 weights and activations in channels_last: oneDNN's AMX kernels (2-3x over fp32 eager here).
+    ``compile=True`` adds torch.compile (faster still, but 10-30 s to warm up)."""
+
+    name = "torch-bf16"
+
+    def __init__(self, model, meta, threads=None, compile: bool = False, **_):
+        super().__init__(model, meta, threads)
+        if threads:
+            torch.set_num_threads(threads)
+        import copy
+
+        m = copy.deepcopy(model).eval().to(memory_format=torch.channels_last).to(torch.bfloat16)
+        if compile:
+            import torch._inductor.config as inductor_config
+
+            inductor_config.freezing = True
+            m = torch.compile(m)
+        self.model = m
+
+    def infer(self, batch):
+        x = torch.from_numpy(np.asarray(batch, np.float32)).to(torch.bfloat16)
+        x = x.contiguous(memory_format=torch.channels_last)
+        with torch.inference_mode():
+            return nets.probabilities(self.model(x)).numpy()
+
+
+def _onnx_file(model: nn.Module, digest: str, cache_dir) -> Path:
+    return cache.cached(digest, "onnx", "model.onnx", lambda d: export.export_onnx(model, d / "model.onnx"),
+                        root=cache_dir)
+
+
+class OnnxRuntimeFP32(Backend):
+    name = "onnxruntime-fp32"
+
+    def __init__(self, model, meta, threads=None, digest=None, cache_dir=None, **_):
+        super().__init__(model, meta, threads)
+        import onnxruntime as ort
+
+        self.path = _onnx_file(model, digest, cache_dir)
+        opts = ort.SessionOptions()
+        if threads:
+            opts.intra_op_num_threads = threads
+            opts.inter_op_num_threads = 1
+        opts.log_severity_level = 3
+        self.session = ort.InferenceSession(str(self.path), opts, providers=["CPUExecutionProvider"])
+
+    def infer(self, batch):
+        return self.session.run(None, {"data": np.ascontiguousarray(batch, np.float32)})[0]
+
+
+class _OpenVINO(Backend):
+    precision = "bf16"
+
+    def _compile(self, xml_or_onnx: Path, threads):
+        import openvino as ov
+
+        core = ov.Core()
+        m = core.read_model(str(xml_or_onnx))
+        m.reshape([1, *nets.INPUT_SHAPE])  # static batch 1: the latency case
+        config = {"PERFORMANCE_HINT": "LATENCY", "INFERENCE_PRECISION_HINT": self.precision}
+        if threads:
+            config["INFERENCE_NUM_THREADS"] = int(threads)
+        self.compiled = core.compile_model(m, "CPU", config)
+        self.request = self.compiled.create_infer_request()
+
+    def infer(self, batch):
+        batch = np.ascontiguousarray(batch, np.float32)
+        out = [self.request.infer({0: batch[i:i + 1]})[0].copy() for i in range(len(batch))]
+        return np.concatenate(out).astype(np.float32)
+
+
+class OpenVINOBF16(_OpenVINO):
+    name = "openvino-bf16"
+
+    def __init__(self, model, meta, threads=None, digest=None, cache_dir=None, **_):
+        super().__init__(model, meta, threads)
+        self.path = _onnx_file(model, digest, cache_dir)
+        self._compile(self.path, threads)
+
+
+class OpenVINOInt8(_OpenVINO):
+    """NNCF int8. Calibration frames come from ``calib`` (a folder of images) or ``calib_frames`` (an
+    (N, 3, 180, 320) array); without either, the newest cached int8 model of these weights is used."""
+
+    name = "openvino-int8"
+
+    def __init__(self, model, meta, threads=None, digest=None, cache_dir=None, calib=None, calib_frames=None,
+                 calib_limit: int = 300, **_):
+        super().__init__(model, meta, threads)
+        root = Path(cache_dir or cache.cache_root())
+        if calib is not None and calib_frames is None:
+            calib_frames = export.load_calibration_frames(calib, calib_limit)
+        if calib_frames is None:
+            previous = sorted((root / digest).glob("openvino-int8-*/model.xml"), key=lambda p: p.stat().st_mtime)
+            if not previous:
+                raise BadInputError("openvino-int8 needs calibration frames the first time for these weights: "
+                                    "pass a folder of frames (--calib DIR)")
+            self.path = previous[-1]
+        else:
+            frames = np.ascontiguousarray(calib_frames, np.float32)
+            calib_digest = __import__("hashlib").sha256(frames.tobytes()).hexdigest()[:12]
+            onnx_path = _onnx_file(model, digest, cache_dir)
+            self.path = cache.cached(
+                digest, f"openvino-int8-{calib_digest}", "model.xml",
+                lambda d: export.export_openvino(model, d / "model.xml", int8=True, calib_frames=frames,
+                                                 onnx_path=onnx_path), root=cache_dir)
+        self._compile(self.path, threads)
+
+
+_CLASSES = {c.name: c for c in (TorchFP32, TorchBF16, OnnxRuntimeFP32, OpenVINOBF16, OpenVINOInt8)}
+
+
+def create_backend(name: str, model_path=None, *, model: nn.Module | None = None, meta: dict | None = None,
+                   threads: int | None = None, cache_dir=None, **kw) -> Backend:
+    """A backend ``name`` for the weights at ``model_path`` (default: the shipped model), or for an in-memory
+    ``model``. ``threads``: intra-op threads (None = the runtime's default). Extra keywords go to the backend
+    (``calib=DIR`` / ``calib_frames`` for openvino-int8, ``compile=True`` for torch-bf16)."""
+    if name not in _CLASSES:
+        raise BadInputError(f"unknown backend {name!r}; choose one of {', '.join(BACKENDS)}")
+    if model is None:
+        model, meta = load_weights(model_path if model_path is not None else default_model_path())
+    meta = dict(meta or {"arch": getattr(model, "arch", "?"), "provenance": {"source": "in-memory model"}})
+    digest = model_digest(model)
+    return _CLASSES[name](model, meta, threads=threads, digest=digest, cache_dir=cache_dir, **kw)

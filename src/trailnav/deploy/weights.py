@@ -1,0 +1,164 @@
+"""Weights files: safetensors tensors plus a JSON description (arch, pooling, input, class order, provenance).
+
+Layout: a standard ``.safetensors`` file whose string metadata holds one key, ``trailnav``, with a JSON object:
+``{"format": "trailnav-weights", "version": 1, "arch", "outputs", "pooling", "input": [3, 180, 320],
+"input_format", "class_order", "params", "stored_dtype", "provenance": {...}, ...extra}``.
+Tensors are the model's ``state_dict`` (learnable weights and batch-norm statistics), stored as float32 or,
+to keep shipped models small, float16 / bfloat16; they are always loaded back as float32.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import struct
+from pathlib import Path
+
+import torch
+from safetensors import SafetensorError
+from safetensors.torch import load_file, save_file
+from torch import nn
+
+from .. import nets
+from ..errors import BadInputError, TrailnavError
+
+FORMAT = "trailnav-weights"
+VERSION = 1
+REPO_ROOT = Path(__file__).resolve().parents[3]
+SHIPPED_MODEL = REPO_ROOT / "models" / "trailnet.safetensors"
+_DTYPES = {"float32": torch.float32, "float16": torch.float16, "bfloat16": torch.bfloat16}
+
+
+def default_model_path() -> Path:
+    """The shipped model (``models/trailnet.safetensors`` at the repo root, or env TRAILNAV_MODEL)."""
+    env = os.environ.get("TRAILNAV_MODEL")
+    path = Path(env) if env else SHIPPED_MODEL
+    if not path.is_file():
+        where = f"TRAILNAV_MODEL={env}" if env else f"{path}"
+        raise TrailnavError(f"no trained model at {where}: pass --model PATH (a .safetensors file from training); "
+                            "the shipped model models/trailnet.safetensors does not exist yet")
+    return path
+
+
+def _pooling(model: nn.Module) -> str:
+    recipe = getattr(model, "recipe", None)
+    if recipe is not None:
+        return "avg 3x3/1" if recipe.pool == "3x3" else "global avg"
+    return "global avg" if getattr(model, "arch", "") in ("squeezenet",) else "none"
+
+
+def save_weights(path: str | Path, model: nn.Module, arch: str, *, provenance: dict,
+                 dtype: str = "float32", **extra_meta) -> Path:
+    """Write ``model``'s weights and their description. ``dtype`` float16/bfloat16 halves the file size."""
+    if arch not in nets.ARCHS:
+        raise BadInputError(f"unknown network {arch!r}; choose one of {', '.join(nets.ARCHS)}")
+    if dtype not in _DTYPES:
+        raise BadInputError(f"dtype must be one of {', '.join(_DTYPES)}, got {dtype!r}")
+    outputs = int(getattr(model, "outputs", 6))
+    meta = {
+        "format": FORMAT, "version": VERSION, "arch": arch, "outputs": outputs, "pooling": _pooling(model),
+        "input": list(nets.INPUT_SHAPE), "input_format": "BGR float 0..255 (the net applies x/256-0.5)",
+        "class_order": {"vo": ["left", "centre", "right"], **({"lo": ["left", "centre", "right"]}
+                                                                if outputs == 6 else {})},
+        "output_order": "vo left, centre, right" + (", lo left, centre, right" if outputs == 6 else ""),
+        "params": nets.count_params(model), "stored_dtype": dtype, "provenance": provenance, **extra_meta,
+    }
+    tensors = {}
+    for k, v in model.state_dict().items():
+        v = v.detach().cpu()
+        if v.is_floating_point():
+            v = v.to(_DTYPES[dtype])
+        tensors[k] = v.contiguous()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    save_file(tensors, str(tmp), metadata={"trailnav": json.dumps(meta, default=str)})
+    tmp.replace(path)
+    return path
+
+
+def read_header(path: str | Path) -> tuple[dict, dict]:
+    """Check a weights file's structure -> (tensor table, trailnav metadata), without loading tensors.
+
+    Raises BadInputError with the file name and the problem (missing, not safetensors, truncated, no metadata).
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise BadInputError(f"{p}: no such weights file" if not p.exists() else f"{p}: not a file")
+    size = p.stat().st_size
+    with open(p, "rb") as f:
+        head = f.read(8)
+        if len(head) < 8:
+            raise BadInputError(f"{p}: not a weights file ({size} bytes, too short for a safetensors header)")
+        (n,) = struct.unpack("<Q", head)
+        if n > min(size - 8, 100_000_000):
+            raise BadInputError(f"{p}: not a safetensors weights file (bad header length)")
+        raw = f.read(n)
+    try:
+        header = json.loads(raw)
+        if not isinstance(header, dict):
+            raise ValueError
+    except (ValueError, UnicodeDecodeError):
+        raise BadInputError(f"{p}: not a safetensors weights file (header is not JSON)") from None
+    table = {k: v for k, v in header.items() if k != "__metadata__"}
+    try:
+        end = max((int(v["data_offsets"][1]) for v in table.values()), default=0)
+    except (TypeError, KeyError, ValueError, IndexError):
+        raise BadInputError(f"{p}: not a safetensors weights file (malformed tensor table)") from None
+    if 8 + n + end > size:
+        raise BadInputError(f"{p}: truncated weights file ({size} bytes, the header promises {8 + n + end})")
+    try:
+        meta = json.loads((header.get("__metadata__") or {})["trailnav"])
+        if meta.get("format") != FORMAT:
+            raise ValueError
+    except (KeyError, TypeError, ValueError):
+        raise BadInputError(f"{p}: a safetensors file but not trailnav weights (no trailnav metadata)") from None
+    return table, meta
+
+
+def load_weights(path: str | Path, arch: str | None = None) -> tuple[nn.Module, dict]:
+    """Build the network a weights file describes and load it (float32, eval mode) -> (model, meta).
+
+    ``arch``: if given, a file holding another network is an error. Every problem raises BadInputError naming
+    the file: missing, not safetensors, truncated, not trailnav weights, other or unknown arch, tensors that do
+    not fit the arch.
+    """
+    p = Path(path)
+    _, meta = read_header(p)
+    file_arch = meta.get("arch")
+    if file_arch not in nets.ARCHS:
+        raise BadInputError(f"{p}: weights of an unknown network {file_arch!r}")
+    if arch is not None and file_arch != arch:
+        raise BadInputError(f"{p}: holds {file_arch} weights, expected {arch}")
+    if int(meta.get("version", 0)) > VERSION:
+        raise BadInputError(f"{p}: weights format version {meta['version']} is newer than this trailnav")
+    try:
+        state = load_file(str(p))
+    except (SafetensorError, OSError, ValueError) as e:
+        raise BadInputError(f"{p}: cannot read tensors ({str(e).splitlines()[0]})") from None
+    model = nets.build(file_arch, outputs=int(meta.get("outputs", nets.arch_info(file_arch)["outputs"])))
+    expected = model.state_dict()
+    missing = sorted(set(expected) - set(state))
+    unexpected = sorted(set(state) - set(expected))
+    wrong = sorted(k for k in set(expected) & set(state) if expected[k].shape != state[k].shape)
+    if missing or unexpected or wrong:
+        detail = "; ".join(s for s in (
+            f"missing {', '.join(missing[:3])}" + (" ..." if len(missing) > 3 else "") if missing else "",
+            f"unexpected {', '.join(unexpected[:3])}" + (" ..." if len(unexpected) > 3 else "") if unexpected else "",
+            f"wrong shape {', '.join(wrong[:3])}" if wrong else "") if s)
+        raise BadInputError(f"{p}: tensors do not fit a {file_arch} network ({detail})")
+    state = {k: (v.float() if v.is_floating_point() else v) for k, v in state.items()}
+    model.load_state_dict(state)
+    return model.eval(), meta
+
+
+def model_digest(model: nn.Module) -> str:
+    """A short hash of the weights (names, dtypes, values): keys caches of converted models."""
+    h = hashlib.sha256()
+    for k, v in model.state_dict().items():
+        t = v.detach().cpu().contiguous()
+        h.update(k.encode())
+        h.update(str(t.dtype).encode())
+        h.update(t.float().numpy().tobytes() if t.dtype == torch.bfloat16 else t.numpy().tobytes())
+    return h.hexdigest()[:16]

@@ -1,0 +1,43 @@
+"""Reading image files into uint8 RGB arrays, with one clear error per bad file."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .errors import BadInputError
+
+
+def read_image(path: str | Path) -> np.ndarray:
+    """An image file -> uint8 HxWx3 RGB. Decodes like redtail's tests (``cv::imread``, colour, 8 bit).
+
+    Raises BadInputError naming the file for a missing, unreadable, empty, truncated or undecodable file.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise BadInputError(f"{p}: no such file")
+    if p.is_dir():
+        raise BadInputError(f"{p}: is a directory, not an image")
+    try:
+        data = p.read_bytes()
+    except OSError as e:
+        raise BadInputError(f"{p}: cannot read ({e.strerror or e})") from None
+    if not data:
+        raise BadInputError(f"{p}: empty file")
+    if data[:2] == b"\xff\xd8" and b"\xff\xd9" not in data[-1024:]:
+        # OpenCV decodes a truncated JPEG with a grey bottom and only a warning; refuse it instead.
+        raise BadInputError(f"{p}: truncated JPEG (no end-of-image marker)")
+    bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise BadInputError(f"{p}: not an image OpenCV can decode (corrupt or unknown format)")
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+
+def write_image(path: str | Path, rgb: np.ndarray) -> None:
+    """Write a uint8 HxWx3 RGB array (format from the suffix)."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(p), cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR)):
+        raise BadInputError(f"{p}: cannot write image")

@@ -1,0 +1,55 @@
+"""TrailNet's perception step: a camera frame in, a TrailEstimate out, with redtail's exact preprocessing.
+
+redtail's caffe_ros node (``tensor_net.cpp`` ``preprocessImage``, redtail-spec section 4.2) does, in order:
+accept rgb8 / bgr8 / bgra8 only; convert to BGR; convert to float32 (values stay 0..255); ``cv::resize`` the
+whole frame to 320x180 with INTER_CUBIC (a = -0.75, replicated border, no antialias, may overshoot 0..255);
+HWC -> CHW. The network then applies x/256 - 0.5 itself.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from ..errors import BadInputError
+from ..messages import CameraFrame, TrailEstimate
+
+NET_W, NET_H = 320, 180
+ENCODINGS = {"rgb8": (3, cv2.COLOR_RGB2BGR), "bgr8": (3, None), "bgra8": (4, cv2.COLOR_BGRA2BGR)}
+
+
+def preprocess(image: np.ndarray, encoding: str = "rgb8") -> np.ndarray:
+    """A uint8 HxWx3 (HxWx4 for bgra8) frame of any size -> float32 (3, 180, 320), BGR, 0..255 (plus overshoot)."""
+    if encoding not in ENCODINGS:
+        raise BadInputError(f"unsupported image encoding {encoding!r}; redtail accepts {', '.join(ENCODINGS)}")
+    channels, conversion = ENCODINGS[encoding]
+    if not isinstance(image, np.ndarray) or image.dtype != np.uint8:
+        raise BadInputError(f"a {encoding} frame must be a uint8 array, got "
+                            f"{getattr(image, 'dtype', type(image).__name__)}")
+    if image.ndim != 3 or image.shape[2] != channels or image.shape[0] < 1 or image.shape[1] < 1:
+        raise BadInputError(f"a {encoding} frame must be HxWx{channels}, got shape {image.shape}")
+    bgr = image if conversion is None else cv2.cvtColor(image, conversion)
+    resized = cv2.resize(bgr.astype(np.float32), (NET_W, NET_H), interpolation=cv2.INTER_CUBIC)
+    return np.ascontiguousarray(resized.transpose(2, 0, 1))
+
+
+def preprocess_batch(images, encoding: str = "rgb8") -> np.ndarray:
+    """Several frames -> float32 (N, 3, 180, 320)."""
+    return np.stack([preprocess(im, encoding) for im in images])
+
+
+def estimate_from_probabilities(probs, t: float = 0.0, *, frame_t: float | None = None,
+                                latency_s: float = 0.0) -> TrailEstimate:
+    """redtail's 3- or 6-vector of probabilities -> the typed TrailEstimate."""
+    return TrailEstimate.from_raw(t, probs, frame_t=frame_t, latency_s=latency_s)
+
+
+class TrailPerception:
+    """The trail module: runs an inference backend on camera frames and publishes TrailEstimate messages."""
+
+    def __init__(self, backend):
+        self.backend = backend
+
+    def __call__(self, frame: CameraFrame, t: float | None = None) -> TrailEstimate:
+        est = self.backend.predict(frame.image, frame.encoding, t=frame.t if t is None else t)
+        return TrailEstimate(est.t, est.vo, est.lo, est.has_lateral, frame_t=frame.t, latency_s=est.latency_s)

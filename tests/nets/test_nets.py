@@ -1,0 +1,119 @@
+"""The networks: exact parameter counts, redtail's shapes, SReLU, heads, init."""
+
+import math
+
+import pytest
+import torch
+
+from trailnav import nets
+from trailnav.errors import BadInputError
+from trailnav.nets.layers import InputNorm, SReLU, count_params
+
+# redtail-spec section 1.7 (derived from the prototxts) and our documented baselines.
+EXPECTED_PARAMS = {
+    "trailnet": 11_270_022,
+    "trailnet-gap": 11_174_790,
+    "giusti": 922_019,
+    "resnet18": 11_179_590,
+    "mini-alexnet": 27_521_414,
+    "squeezenet": 738_502,
+}
+
+
+@pytest.mark.parametrize("arch", nets.ARCHS)
+def test_parameter_counts_and_info(arch):
+    info = nets.arch_info(arch)
+    assert info["params"] == EXPECTED_PARAMS[arch]
+    assert count_params(nets.build(arch)) == EXPECTED_PARAMS[arch]
+    assert info["input"] == [3, 180, 320]
+    assert info["outputs"] == (3 if arch == "giusti" else 6)
+
+
+def test_trailnet_stage1_and_conv_counts():
+    # srelu-resnet-18 (stage 1, one 512->3 head) and the conv-only count of the spec.
+    assert count_params(nets.build("trailnet-gap", outputs=3)) == 11_173_251
+    m = nets.build("trailnet")
+    convs = sum(p.numel() for n, mod in m.named_modules() if isinstance(mod, torch.nn.Conv2d)
+                for p in mod.parameters())
+    assert convs == 11_171_712
+    assert not any(isinstance(mod, torch.nn.BatchNorm2d) for mod in m.modules())
+    assert all(mod.bias is not None for mod in m.modules() if isinstance(mod, torch.nn.Conv2d))
+
+
+def test_trailnet_feature_map_sizes():
+    m = nets.build("trailnet", seed=0)
+    with torch.no_grad():
+        maps = m.feature_maps(torch.full((1, 3, 180, 320), 128.0))
+    shapes = {k: tuple(v.shape[1:]) for k, v in maps.items()}
+    assert shapes == {"conv1": (64, 87, 157), "pool1": (64, 43, 78), "res1": (64, 43, 78),
+                      "res2": (128, 22, 39), "res3": (256, 11, 20), "res4": (512, 6, 10), "pool_avg": (512, 4, 8)}
+    assert m.head_vo.in_features == m.head_lo.in_features == 16384
+
+
+def test_trailnet_downsampling_block_strides_second_conv():
+    block = nets.build("trailnet").layer2[0]
+    assert block.conv1.stride == (1, 1) and block.conv2.stride == (2, 2)
+    assert block.downsample[0].kernel_size == (1, 1) and block.downsample[0].stride == (2, 2)
+    assert block.downsample[0].bias is not None
+    std = nets.build("resnet18").layer2[0]
+    assert std.conv1.stride == (2, 2) and std.conv2.stride == (1, 1)
+
+
+def test_srelu_and_input_norm():
+    x = torch.tensor([-3.0, -1.0, -0.5, 0.0, 2.0])
+    assert SReLU()(x).tolist() == [-1.0, -1.0, -0.5, 0.0, 2.0]
+    assert InputNorm()(torch.tensor([0.0, 128.0, 255.0])).tolist() == [-0.5, 0.0, 0.49609375]
+    m = nets.build("trailnet")
+    assert sum(isinstance(mod, SReLU) for mod in m.modules()) == 17  # as the spec counts
+    assert not any(isinstance(mod, torch.nn.ReLU) for mod in m.modules())
+
+
+def test_srelu_gradient_passes_below_zero():
+    x = torch.tensor([-0.5, -2.0], requires_grad=True)
+    SReLU()(x).sum().backward()
+    assert x.grad.tolist() == [1.0, 0.0]
+
+
+@pytest.mark.parametrize("arch", nets.ARCHS)
+def test_heads_sum_to_one(arch):
+    m = nets.build(arch, seed=1)
+    x = torch.rand(2, 3, 180, 320) * 255
+    with torch.no_grad():
+        logits = m(x)
+        probs = nets.probabilities(logits)
+    assert logits.shape == probs.shape == (2, m.outputs)
+    assert torch.allclose(probs.reshape(2, -1, 3).sum(-1), torch.ones(2, m.outputs // 3), atol=1e-6)
+    with torch.no_grad():  # the first head alone is the orientation softmax
+        vo = torch.softmax(m.head_vo(_feat(m, x)), -1)
+    assert torch.allclose(vo, probs[:, :3], atol=1e-6)
+
+
+def _feat(m, x):
+    # The vector the heads read, for the non-ResNet nets: capture it with a hook on head_vo.
+    seen = {}
+    h = m.head_vo.register_forward_hook(lambda mod, inp, out: seen.setdefault("f", inp[0]))
+    m(x)
+    h.remove()
+    return seen["f"]
+
+
+def test_caffe_xavier_init_bounds():
+    m = nets.build("trailnet", seed=0)
+    for mod in (m.conv1, m.layer4[1].conv2, m.head_lo):
+        fan_in = mod.weight[0].numel()
+        a = math.sqrt(3.0 / fan_in)
+        w = mod.weight.detach()
+        assert w.abs().max() <= a and w.abs().max() > 0.95 * a  # uniform on (-a, a)
+        assert abs(w.std().item() - a / math.sqrt(3)) < 0.05 * a
+        assert torch.count_nonzero(mod.bias) == 0
+
+
+def test_seed_reproducible():
+    a, b, c = (nets.build("giusti", seed=s) for s in (3, 3, 4))
+    assert torch.equal(a.head_vo.weight, b.head_vo.weight)
+    assert not torch.equal(a.head_vo.weight, c.head_vo.weight)
+
+
+def test_unknown_arch_is_a_clear_error():
+    with pytest.raises(BadInputError, match="unknown network 'vgg'"):
+        nets.build("vgg")
