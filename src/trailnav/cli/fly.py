@@ -28,15 +28,20 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
     from ..control.teleop import JoystickTeleop
     from ..errors import TrailnavError
     from ..runs import start_run, write_json
-    from ..vehicles.px4 import PX4Vehicle
+    from ..vehicles.px4 import PX4Vehicle, parse_connection
 
+    parse_connection(connect, baud)  # a bad link string fails before anything heavy is loaded
     pilot_cfg = cfgmod.override(PilotConfig(takeoff_altitude_m=altitude), settings or [])
     out = out or Path("runs") / time.strftime("fly-%Y%m%d-%H%M%S")
     start_run(out, "fly", {"connect": connect, "camera": camera, "backend": backend,
                            "model": str(model) if model else None, "pilot": cfgmod.to_dict(pilot_cfg),
                            "duration_s": duration})
-    net = make_backend(backend, model)
     frames = CameraSource(camera)
+    try:
+        net = make_backend(backend, model)
+    except BaseException:
+        frames.close()
+        raise
     teleop = JoystickTeleop(joystick, joy_type) if joystick else None
     vehicle = PX4Vehicle(connect, baud=baud)
     try:

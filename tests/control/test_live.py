@@ -1,0 +1,130 @@
+"""Wall-clock flight: a video file as the camera, TrailNet (torch-fp32, random weights) in a worker thread,
+the pilot at 20 Hz, PX4Vehicle against sim serve's MAVLink server on loopback, and `trailnav fly --connect`."""
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+
+import cv2
+import numpy as np
+import pytest
+
+from trailnav.control.live import CameraSource, fly_live, make_backend
+from trailnav.control.pilot import LANDED, PilotConfig
+from trailnav.errors import BadInputError
+
+
+def free_port():
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def video(tmp_path_factory):
+    path = tmp_path_factory.mktemp("cam") / "trail.avi"
+    w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (320, 180))
+    assert w.isOpened()
+    rng = np.random.default_rng(0)
+    for i in range(15):
+        img = np.full((180, 320, 3), 60, np.uint8)
+        img[:, 140 + i:180 + i] = (120, 160, 170)  # a light trail band
+        img += rng.integers(0, 20, img.shape, dtype=np.uint8)
+        w.write(img)
+    w.release()
+    return path
+
+
+@pytest.fixture(scope="module")
+def model_file(tmp_path_factory):
+    from trailnav.deploy.weights import save_weights
+    from trailnav.nets import build
+
+    path = tmp_path_factory.mktemp("model") / "trailnet.safetensors"
+    save_weights(path, build("trailnet", seed=0), "trailnet", provenance={"note": "random init for tests"})
+    return path
+
+
+def test_camera_source_plays_a_video_at_its_rate_and_loops(video):
+    cam = CameraSource(str(video))
+    try:
+        f = cam.wait_newer(0, timeout=2.0)
+        assert f is not None and f.image.shape == (180, 320, 3) and f.encoding == "bgr8"
+        time.sleep(1.0)
+        assert 20 <= cam.frames <= 40  # 30 fps, and 15 frames only: it looped
+        assert cam.error is None
+    finally:
+        cam.close()
+
+
+def test_camera_source_errors(tmp_path):
+    with pytest.raises(BadInputError, match="no such video file"):
+        CameraSource(str(tmp_path / "missing.mp4"))
+    bad = tmp_path / "bad.mp4"
+    bad.write_bytes(b"not a video")
+    with pytest.raises(BadInputError):
+        CameraSource(str(bad))
+
+
+def test_fly_live_against_sim_serve(video, model_file, tmp_path):
+    from trailnav.sim.mavlink_server import MavlinkServer, ServerConfig
+    from trailnav.sim.quadrotor import QuadrotorSim
+    from trailnav.vehicles.px4 import PX4Vehicle
+
+    port = free_port()
+    server = MavlinkServer(QuadrotorSim(seed=0), ServerConfig(target=f"udp:127.0.0.1:{port}",
+                                                              bind_host="127.0.0.1")).start()
+    vehicle = PX4Vehicle(f"udp:127.0.0.1:{port}")
+    cam = CameraSource(str(video))
+    try:
+        assert vehicle.wait_connected(5.0)
+        net = make_backend("torch-fp32", model_file)
+        res = fly_live(vehicle, cam, net, pilot_config=PilotConfig(takeoff_altitude_m=1.0), duration_s=6.0,
+                       log_path=tmp_path / "flight.jsonl")
+    finally:
+        cam.close()
+        vehicle.close()
+        server.stop()
+    assert res.final_mode == LANDED
+    assert res.estimates > 20 and res.inference_ms_p50 is not None
+    rows = [json.loads(line) for line in (tmp_path / "flight.jsonl").read_text().splitlines()]
+    modes = [r["mode"] for r in rows]
+    assert "takeoff" in modes and "navigate" in modes and modes[-1] == "landed"
+    nav = [r for r in rows if r["source"] == "trail"]
+    assert nav and all(len(r["trail"]) == 6 for r in nav)
+    assert max(r["pos"][2] for r in rows) > 0.7  # it flew
+    assert [r for _, r, _ in res.requests][:2] == ["offboard", "arm"] and "land" in [r for _, r, _ in res.requests]
+    assert res.loop["jitter_p50_ms"] < 10.0
+
+
+def test_fly_connect_cli_end_to_end(video, model_file, tmp_path):
+    port = free_port()
+    env = {**os.environ, "MAVLINK20": "1"}
+    serve = subprocess.Popen([sys.executable, "-m", "trailnav", "sim", "serve", "--mavlink", f"udp:127.0.0.1:{port}",
+                              "--bind-host", "127.0.0.1", "--duration", "90", "--quiet"], env=env,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        r = subprocess.run([sys.executable, "-m", "trailnav", "fly", "--connect", f"udp:127.0.0.1:{port}",
+                            "--camera", str(video), "--backend", "torch-fp32", "--model", str(model_file),
+                            "--altitude", "1.0", "--duration", "4", "--out", str(tmp_path / "run"),
+                            "--set", "steering.beta1_deg=12"],
+                           capture_output=True, text=True, timeout=120, env=env)
+    finally:
+        serve.terminate()
+        serve.wait(10)
+    assert r.returncode == 0, r.stderr[-2000:]
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["final_mode"] == "landed" and summary["counters"]["setpoints_sent"] > 80
+    run = json.loads((tmp_path / "run" / "run.json").read_text())
+    assert run["config"]["pilot"]["steering"]["beta1_deg"] == 12
+    assert "connected to system 1: AUTO.LOITER" in r.stdout
+
+
+def test_fly_connect_bad_link():
+    r = subprocess.run([sys.executable, "-m", "trailnav", "fly", "--connect", "bluetooth:drone"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1
+    assert r.stderr.strip().splitlines()[-1].startswith("error: connection 'bluetooth:drone'")
