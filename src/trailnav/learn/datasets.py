@@ -327,6 +327,37 @@ def collate(items: list[dict]) -> dict:
     }
 
 
+class ResumableSampler(torch.utils.data.Sampler):
+    """A shuffling sampler whose order is a function of (seed, epoch) and that can skip the batches of an
+    epoch already trained, so a run resumed from a mid-epoch checkpoint sees exactly the data it would have."""
+
+    def __init__(self, n: int, seed: int = 0, shuffle: bool = True):
+        self.n, self.seed, self.shuffle = n, seed, shuffle
+        self.epoch = 0
+        self._skip: tuple[int, int] | None = None  # (epoch, samples to skip)
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def skip(self, epoch: int, samples: int) -> None:
+        self._skip = (epoch, max(0, samples))
+
+    def order(self, epoch: int) -> list[int]:
+        if not self.shuffle:
+            return list(range(self.n))
+        return torch.randperm(self.n, generator=torch.Generator().manual_seed(self.seed * 7919 + epoch)).tolist()
+
+    def __iter__(self):
+        idx = self.order(self.epoch)
+        if self._skip is not None and self._skip[0] == self.epoch:
+            idx = idx[self._skip[1]:]
+            self._skip = None
+        return iter(idx)
+
+    def __len__(self) -> int:
+        return self.n
+
+
 def resolve_split(split: str | None, part: str) -> tuple[str, ...] | None:
     """``paper`` / ``redtail`` (with ``part`` train or test) -> trail names; None -> all trails."""
     if split is None:

@@ -1,0 +1,55 @@
+"""`trailnav eval`: accuracy, confusion and confidence per head on a labelled folder (logic in trailnav.learn)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from ._app import app
+
+
+@app.command("eval")
+def eval_cmd(
+    data: list[str] = typer.Option(..., "--data", help="labelled folder(s): IDSIA layout, lateral rig, nine views"),
+    model: Optional[Path] = typer.Option(None, "--model", help="weights (.safetensors); default: the shipped model"),
+    as_json: bool = typer.Option(False, "--json", help="print one JSON line"),
+    plot: Optional[Path] = typer.Option(None, "--plot", help="calibration plot PNG (default: next to the model, "
+                                                             "or ./calibration.png)"),
+    split: Optional[str] = typer.Option(None, help="evaluate only this preset's test trails (paper | redtail)"),
+    filelist: Optional[Path] = typer.Option(None, help="IDSIA '<path> <label>' list for paths without lc/sc/rc"),
+    max_per_class: Optional[int] = typer.Option(None, help="evaluate at most N frames per class (quicker)"),
+    batch_size: int = typer.Option(32),
+    workers: int = typer.Option(2),
+    precision: str = typer.Option("32", help="32 | bf16 (faster on CPUs with AMX)"),
+):
+    """Evaluate a model: one JSON line {"vo": {...}, "lo": {...}} and a reliability (calibration) plot."""
+    from ..deploy.weights import default_model_path, load_weights
+    from ..learn import datasets as D
+    from ..learn.evaluate import calibration_plot, evaluate_model
+
+    path = model or default_model_path()
+    net, meta = load_weights(path)
+    paths = [p for v in data for p in v.split(",") if p]
+    result = evaluate_model(net, paths, trails=D.resolve_split(split, "test"),
+                            filelist=D.read_filelist(filelist) if filelist else None, batch_size=batch_size,
+                            workers=workers, precision=precision, max_per_class=max_per_class,
+                            progress=not as_json)
+    out_plot = plot or Path("calibration.png")
+    calibration_plot(result, out_plot, title=f"{path.name} on {', '.join(paths)}")
+    if as_json:
+        slim = {k: ({kk: vv for kk, vv in v.items() if kk != "reliability"} if isinstance(v, dict) else v)
+                for k, v in result.items()}
+        slim["plot"] = str(out_plot)
+        typer.echo(json.dumps(slim))
+    else:
+        for head in ("vo", "lo"):
+            if head in result:
+                r = result[head]
+                typer.echo(f"{head}: accuracy {r['accuracy']:.4f}  mean winning prob {r['mean_max_prob']:.3f}  "
+                           f"ECE {r['ece']:.3f}  n {r['n']}  confusion {r['confusion']}")
+        if result.get("bad_images"):
+            typer.echo(f"skipped {result['bad_images']} unreadable images")
+        typer.echo(f"calibration plot: {out_plot}")

@@ -1,0 +1,185 @@
+"""The Lightning module: one network, one training stage of the paper's two-stage transfer learning.
+
+Stages (paper section IV-A; redtail spec 2.1):
+
+* ``vo``: trunk + orientation head (``head_vo``) on orientation data; ``head_lo`` stays as it is.
+* ``lo``: everything frozen except the lateral-offset head (``head_lo``), trained on lateral-rig data. The
+  frozen weights are excluded from the optimiser and kept in eval mode, so they stay bit-identical.
+* ``joint``: everything trainable, both heads' losses (optional final fine-tuning; the paper skipped it).
+
+Augmentation runs on the batch inside the step (on whatever device the model is on), seeded by the run
+seed and the global step, so a resumed run draws what the uninterrupted run would have drawn.
+"""
+
+from __future__ import annotations
+
+import math
+
+import lightning as L
+import torch
+from torch import nn
+
+from .. import nets
+from ..errors import BadInputError
+from .augment import augment, augment_preset
+from .loss import loss_preset, trailnet_loss
+
+STAGES = ("vo", "lo", "joint")
+STAGE_HEADS = {"vo": ("vo",), "lo": ("lo",), "joint": ("vo", "lo")}
+
+
+def trainable_names(model: nn.Module, stage: str) -> set[str]:
+    """Names of the parameters a stage trains."""
+    names = {n for n, _ in model.named_parameters()}
+    if stage == "lo":
+        return {n for n in names if n.startswith("head_lo.")}
+    if stage == "vo":
+        return {n for n in names if not n.startswith("head_lo.")}
+    return names
+
+
+class TrailNetTask(L.LightningModule):
+    def __init__(self, arch: str = "trailnet", stage: str = "vo", lr: float = 3e-4, weight_decay: float = 1e-4,
+                 optimizer: str = "adamw", momentum: float = 0.9, warmup_steps: int = 100,
+                 min_lr_ratio: float = 0.05, loss: str = "paper", augment: str = "paper", seed: int = 0,
+                 channels_last: bool = True, init: str | None = None):
+        super().__init__()
+        if stage not in STAGES:
+            raise BadInputError(f"unknown stage {stage!r}; choose one of {', '.join(STAGES)}")
+        if optimizer not in ("adamw", "sgd"):
+            raise BadInputError(f"unknown optimizer {optimizer!r}; choose adamw or sgd")
+        self.save_hyperparameters()
+        self.model = nets.build(arch, seed=seed).train()  # build() returns eval mode
+        self.arch = arch
+        if stage in ("lo", "joint") and getattr(self.model, "outputs", 6) != 6:
+            raise BadInputError(f"stage {stage} needs a 6-output network; {arch} has only the orientation head")
+        if init:
+            from ..deploy.weights import load_weights
+
+            src, meta = load_weights(init)
+            if meta.get("arch") != arch:
+                raise BadInputError(f"{init}: holds {meta.get('arch')} weights, but --arch is {arch}")
+            self.model.load_state_dict(src.state_dict())
+        self.loss_cfg = loss_preset(loss)
+        self.aug_cfg = augment_preset(augment)
+        self.heads = STAGE_HEADS[stage]
+        keep = trainable_names(self.model, stage)
+        for n, p in self.model.named_parameters():
+            p.requires_grad_(n in keep)
+        if channels_last:
+            self.model = self.model.to(memory_format=torch.channels_last)
+        self.bad_images = 0  # corrupt/unreadable images skipped so far (this process)
+        self.bad_indices: set[int] = set()
+        self.train_sampler = None  # set by trailnav.learn.train: a ResumableSampler
+        self._epoch_start_step = 0
+        self._batch_size = 1
+
+    # -- modes ------------------------------------------------------------------------------------------
+    def train(self, mode: bool = True):
+        super().train(mode)
+        if mode and self.hparams.stage == "lo":
+            # the frozen trunk keeps eval behaviour (batch-norm statistics of e.g. resnet18 stay fixed)
+            self.model.eval()
+            self.model.head_lo.train()
+        return self
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.hparams.channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
+        return self.model(x)
+
+    # -- mid-epoch resume: the sampler skips what this epoch already trained ----------------------------------
+    def on_train_epoch_start(self) -> None:
+        self._epoch_start_step = int(self.global_step) - getattr(self, "_resumed_batches", 0)
+        self._resumed_batches = 0
+
+    def on_save_checkpoint(self, checkpoint: dict) -> None:
+        checkpoint["trailnav"] = {"epoch": int(self.current_epoch),
+                                  "batches_done": int(self.global_step) - self._epoch_start_step,
+                                  "batch_size": self._batch_size, "bad_images": self.bad_images}
+
+    def on_load_checkpoint(self, checkpoint: dict) -> None:
+        state = checkpoint.get("trailnav")
+        if not state:
+            return
+        self.bad_images = int(state.get("bad_images", 0))
+        self._resumed_batches = int(state["batches_done"])
+        if self.train_sampler is not None:
+            self.train_sampler.skip(int(state["epoch"]), int(state["batches_done"]) * int(state["batch_size"]))
+
+    # -- steps ------------------------------------------------------------------------------------------
+    def _count_bad(self, batch) -> None:
+        bad = batch.get("bad")
+        if bad is not None and bad.numel():
+            new = set(bad.tolist()) - self.bad_indices
+            self.bad_indices |= new
+            self.bad_images += bad.numel()
+
+    def training_step(self, batch, batch_idx):
+        self._count_bad(batch)
+        x, vo, lo = batch["image"], batch["vo"], batch["lo"]
+        if x.shape[0] == 0:
+            return None  # every image of this batch was unreadable; Lightning skips the step
+        g = torch.Generator().manual_seed(int(self.hparams.seed) * 1_000_003 + int(self.global_step))
+        x, vo, lo = augment(x, vo, lo, self.aug_cfg, g)
+        logits = self(x)
+        out = trailnet_loss(logits, vo, lo, self.loss_cfg, self.heads)
+        n = x.shape[0]
+        self.log("train/loss", out["loss"], prog_bar=True, batch_size=n)
+        for head in self.heads:
+            self.log(f"train/loss_{head}", out[f"loss_{head}"], batch_size=n)
+            acc, k = _accuracy(logits, vo if head == "vo" else lo, head)
+            if k:
+                self.log(f"train/acc_{head}", acc, prog_bar=True, batch_size=k)
+        self.log("train/bad_images", float(self.bad_images), batch_size=n)
+        return out["loss"]
+
+    def validation_step(self, batch, batch_idx):
+        x, vo, lo = batch["image"], batch["vo"], batch["lo"]
+        if x.shape[0] == 0:
+            return None
+        logits = self(x)
+        out = trailnet_loss(logits, vo, lo, self.loss_cfg, self.heads)
+        self.log("val/loss", out["loss"], prog_bar=True, batch_size=x.shape[0])
+        for head in self.heads:
+            labels = vo if head == "vo" else lo
+            acc, k = _accuracy(logits, labels, head)
+            if k:
+                probs = nets.probabilities(logits.float())
+                sl = slice(0, 3) if head == "vo" else slice(3, 6)
+                self.log(f"val/acc_{head}", acc, prog_bar=True, batch_size=k)
+                self.log(f"val/mean_max_prob_{head}", probs[labels >= 0, sl].max(1).values.mean(), batch_size=k)
+
+    # -- optimiser --------------------------------------------------------------------------------------
+    def configure_optimizers(self):
+        hp = self.hparams
+        decay, no_decay = [], []
+        for n, p in self.model.named_parameters():
+            if p.requires_grad:
+                (no_decay if p.ndim <= 1 else decay).append(p)  # biases: no decay (redtail: decay_mult 0)
+        groups = [{"params": decay, "weight_decay": hp.weight_decay}, {"params": no_decay, "weight_decay": 0.0}]
+        if hp.optimizer == "sgd":
+            opt = torch.optim.SGD(groups, lr=hp.lr, momentum=hp.momentum)
+        else:
+            opt = torch.optim.AdamW(groups, lr=hp.lr)
+        total = max(1, int(self.trainer.estimated_stepping_batches))
+        warm = min(hp.warmup_steps, max(1, total // 10))
+
+        def schedule(step: int) -> float:  # linear warm-up, then cosine down to min_lr_ratio
+            if step < warm:
+                return (step + 1) / warm
+            t = min(1.0, (step - warm) / max(1, total - warm))
+            return hp.min_lr_ratio + (1 - hp.min_lr_ratio) * 0.5 * (1 + math.cos(math.pi * t))
+
+        sched = torch.optim.lr_scheduler.LambdaLR(opt, schedule)
+        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
+
+
+def _accuracy(logits: torch.Tensor, labels: torch.Tensor, head: str) -> tuple[torch.Tensor, int]:
+    keep = labels >= 0
+    k = int(keep.sum())
+    if not k:
+        return torch.tensor(0.0), 0
+    sl = slice(0, 3) if head == "vo" else slice(3, 6)
+    pred = logits[keep, sl].argmax(1)
+    return (pred == labels[keep]).float().mean(), k

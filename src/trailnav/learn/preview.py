@@ -1,0 +1,62 @@
+"""A picture of what augmentation does: rows of frames, each original followed by augmented copies."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+from ..errors import BadInputError
+from . import augment as A
+from . import datasets as D
+
+NAMES = ("L", "C", "R")
+
+
+def _label(vo: int, lo: int) -> str:
+    parts = []
+    if vo >= 0:
+        parts.append(f"vo {NAMES[vo]}")
+    if lo >= 0:
+        parts.append(f"lo {NAMES[lo]}")
+    return " ".join(parts)
+
+
+def augment_preview(data: str | Path, out: str | Path, n: int = 6, per_image: int = 5, preset: str = "paper",
+                    seed: int = 0) -> Path:
+    samples = D.scan(data)
+    rng = np.random.default_rng(seed)
+    pick = [samples[i] for i in sorted(rng.choice(len(samples), size=min(n, len(samples)), replace=False))]
+    cfg = A.augment_preset(preset)
+    g = torch.Generator().manual_seed(seed)
+    rows = []
+    for s in pick:
+        x = D.load_network_input(s.path)
+        if x is None:
+            raise BadInputError(f"{s.path}: cannot read image")
+        base = torch.from_numpy(x)[None].repeat(per_image, 1, 1, 1)
+        vo = torch.full((per_image,), s.vo)
+        lo = torch.full((per_image,), s.lo)
+        p = A.sample_params(per_image, cfg, g)
+        aug, vo2, lo2 = A.apply(base, vo, lo, p)
+        tiles = [_tile(x, "original " + _label(s.vo, s.lo))]
+        for j in range(per_image):
+            cap = (f"{_label(int(vo2[j]), int(lo2[j]))} s{p.scale[j]:.2f} r{p.angle_deg[j]:+.0f}"
+                   f"{' flip' if p.flip[j] else ''}{' blur' if p.blur[j] else ''}")
+            tiles.append(_tile(aug[j].numpy(), cap))
+        rows.append(np.concatenate(tiles, axis=1))
+    grid = np.concatenate(rows, axis=0)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(out), grid):
+        raise BadInputError(f"{out}: cannot write image")
+    return out
+
+
+def _tile(chw: np.ndarray, caption: str) -> np.ndarray:
+    img = np.clip(chw.transpose(1, 2, 0), 0, 255).astype(np.uint8).copy()  # BGR, as OpenCV writes
+    img = cv2.copyMakeBorder(img, 0, 18, 1, 1, cv2.BORDER_CONSTANT, value=(255, 255, 255))
+    cv2.putText(img, caption, (3, img.shape[0] - 5), cv2.FONT_HERSHEY_SIMPLEX, 0.36, (0, 0, 0), 1, cv2.LINE_AA)
+    return img

@@ -1,0 +1,266 @@
+"""``trailnav train``: one stage of the two-stage recipe, as a self-describing run folder.
+
+RUN_DIR/
+  run.json              config, seed, code version, machine (trailnav.runs.start_run)
+  data.json             what was found and used: counts per trail / rig / class, balancing, bad images
+  checkpoints/          last.ckpt (every ``checkpoint_every_steps`` steps and every epoch) + epoch*.ckpt
+  metrics.csv           Lightning CSV logger (appended across resumes)
+  tb/                   TensorBoard events
+  model.safetensors     the latest weights (trailnav.deploy.weights format), rewritten every epoch
+  bad_images.txt        paths of images that could not be read (skipped, never fatal)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+
+from .. import config as cfglib
+from ..errors import BadInputError
+from ..runs import start_run, write_json
+from . import datasets as D
+from .module import STAGE_HEADS, STAGES, TrailNetTask
+
+STAGE_RIGS = {"vo": ("idsia", "nine"), "lo": ("lateral", "nine"), "joint": ("idsia", "lateral", "nine")}
+
+
+@dataclass
+class TrainConfig:
+    stage: str = "vo"
+    data: tuple[str, ...] = ()
+    val_data: tuple[str, ...] = ()
+    out: str = "runs/train"
+    arch: str = "trailnet"
+    init: str | None = None  # weights (.safetensors) to start from, e.g. the stage-vo model for stage lo
+    epochs: int = 10
+    batch_size: int = 32
+    lr: float = 3e-4
+    weight_decay: float = 1e-4
+    optimizer: str = "adamw"
+    warmup_steps: int = 100
+    loss: str = "paper"  # loss preset: paper | redtail
+    augment: str = "paper"  # augmentation preset: paper | redtail | none
+    balance: str = "undersample"  # paper: under- and oversampling to balance trails and classes
+    max_items: int | None = None
+    split: str | None = None  # paper | redtail: use that preset's train trails (and test trails for val)
+    filelist: str | None = None  # labels for IDSIA paths without a class folder (trail 013)
+    precision: str = "bf16-mixed"
+    accelerator: str = "auto"
+    devices: str = "auto"
+    num_nodes: int = 1
+    strategy: str = "auto"
+    workers: int = 2
+    max_steps: int = -1
+    limit_train_batches: float = 1.0
+    limit_val_batches: float = 1.0
+    checkpoint_every_steps: int = 100
+    log_every_steps: int = 10
+    keep_epoch_checkpoints: bool = False
+    channels_last: bool = True
+    seed: int = 0
+    resume: bool = False
+    threads: int | None = None  # torch intra-op threads (None: torch's default)
+
+
+def _loader(samples, cfg: TrainConfig, shuffle: bool, seed: int):
+    ds = D.FrameDataset(samples)
+    sampler = D.ResumableSampler(len(ds), seed=seed, shuffle=shuffle)
+    return torch.utils.data.DataLoader(
+        ds, batch_size=cfg.batch_size, sampler=sampler, num_workers=cfg.workers, collate_fn=D.collate,
+        persistent_workers=cfg.workers > 0, drop_last=False, pin_memory=torch.cuda.is_available())
+
+
+def prepare_data(cfg: TrainConfig) -> tuple[list, list, dict]:
+    """Scan, check and balance the data -- every folder problem is an error here, before any training."""
+    if not cfg.data:
+        raise BadInputError("no training data: pass --data DIR (one or more)")
+    heads = STAGE_HEADS[cfg.stage]
+    filelist = D.read_filelist(cfg.filelist) if cfg.filelist else None
+    rigs = STAGE_RIGS[cfg.stage]
+    train_trails = D.resolve_split(cfg.split, "train")
+    found = D.scan_many(cfg.data, trails=train_trails, rigs=rigs, filelist=filelist)
+    D.check_for_stage(found, heads, where=", ".join(cfg.data))
+    train = D.balance(found, cfg.balance, cfg.max_items)
+    if not train:
+        raise BadInputError(f"{', '.join(cfg.data)}: nothing left after {cfg.balance} balancing")
+    val: list = []
+    if cfg.val_data:
+        val_trails = D.resolve_split(cfg.split, "test")
+        val = D.scan_many(cfg.val_data, trails=val_trails, rigs=rigs, filelist=filelist)
+        D.check_for_stage(val, heads, where=", ".join(cfg.val_data))
+    info = {"found": D.summary(found), "train": D.summary(train), "val": D.summary(val) if val else None,
+            "balance": cfg.balance, "max_items": cfg.max_items}
+    return train, val, info
+
+
+def _devices(value: str):
+    try:
+        return int(value)
+    except (TypeError, ValueError):
+        return value
+
+
+def train(cfg: TrainConfig, progress: bool = True) -> Path:
+    """Run one stage; returns the run folder. ``cfg.resume`` continues from RUN_DIR/checkpoints/last.ckpt."""
+    import lightning as L
+    from lightning.pytorch.callbacks import ModelCheckpoint, TQDMProgressBar
+    from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
+
+    if cfg.stage not in STAGES:
+        raise BadInputError(f"unknown stage {cfg.stage!r}; choose one of {', '.join(STAGES)}")
+    out = Path(cfg.out)
+    ckpt_dir = out / "checkpoints"
+    last = ckpt_dir / "last.ckpt"
+    if cfg.resume and not last.is_file():
+        raise BadInputError(f"{out}: nothing to resume (no checkpoints/last.ckpt)")
+    if not cfg.resume and last.is_file():
+        raise BadInputError(f"{out}: already holds a run; pass --resume to continue it or choose another --out")
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    train_samples, val_samples, info = prepare_data(cfg)
+
+    if cfg.resume:
+        prev = json.loads((out / "run.json").read_text()) if (out / "run.json").is_file() else {}
+        (out / f"run.resume-{int(time.time())}.json").write_text(json.dumps(prev, indent=2) + "\n")
+    start_run(out, "train", cfglib.to_dict(cfg), seed=cfg.seed)
+    write_json(out / "data.json", info)
+    L.seed_everything(cfg.seed, workers=True, verbose=False)
+
+    task = TrailNetTask(arch=cfg.arch, stage=cfg.stage, lr=cfg.lr, weight_decay=cfg.weight_decay,
+                        optimizer=cfg.optimizer, warmup_steps=cfg.warmup_steps, loss=cfg.loss, augment=cfg.augment,
+                        seed=cfg.seed, channels_last=cfg.channels_last,
+                        init=None if cfg.resume else cfg.init)
+    # Both write last.ckpt (no "-v1" copies): every N steps and at every epoch end, so a kill loses little.
+    every_steps = ModelCheckpoint(dirpath=ckpt_dir, filename="step{step:07d}", save_last=True, save_top_k=1,
+                                  every_n_train_steps=cfg.checkpoint_every_steps, auto_insert_metric_name=False,
+                                  enable_version_counter=False)
+    every_epoch = ModelCheckpoint(dirpath=ckpt_dir, filename="epoch{epoch:03d}", every_n_epochs=1, save_last=True,
+                                  save_top_k=-1 if cfg.keep_epoch_checkpoints else 1, auto_insert_metric_name=False,
+                                  save_on_train_epoch_end=True, enable_version_counter=False)
+    callbacks = [every_steps, every_epoch, ExportWeights(out, cfg, train_samples)]
+    if progress:
+        callbacks.append(TQDMProgressBar(refresh_rate=10 if os.isatty(1) else 50))
+    # One CSV per session (Lightning's CSV logger rewrites its file on resume), merged into metrics.csv.
+    session = len(list((out / "logs").glob("session*"))) if (out / "logs").is_dir() else 0
+    loggers = [CSVLogger(save_dir=str(out), name="logs", version=f"session{session}"),
+               TensorBoardLogger(save_dir=str(out), name="tb", version="", default_hp_metric=False)]
+    trainer = L.Trainer(
+        max_epochs=cfg.epochs, max_steps=cfg.max_steps, precision=cfg.precision, accelerator=cfg.accelerator,
+        devices=_devices(cfg.devices), num_nodes=cfg.num_nodes, strategy=cfg.strategy, callbacks=callbacks,
+        logger=loggers, default_root_dir=str(out), limit_train_batches=cfg.limit_train_batches,
+        limit_val_batches=cfg.limit_val_batches, log_every_n_steps=cfg.log_every_steps, enable_progress_bar=progress,
+        enable_model_summary=False, num_sanity_val_steps=0, deterministic=False)
+    train_loader = _loader(train_samples, cfg, shuffle=True, seed=cfg.seed)
+    task.train_sampler = train_loader.sampler
+    task._batch_size = cfg.batch_size
+    val_loader = _loader(val_samples, cfg, shuffle=False, seed=cfg.seed) if val_samples else None
+    t0 = time.time()
+    # The ResumableSampler makes mid-epoch resume exact, which Lightning cannot see from the DataLoader.
+    warnings.filterwarnings("ignore", message=".*your dataloader is not resumable.*")
+    warnings.filterwarnings("ignore", message=".*litlogger.*")
+    trainer.fit(task, train_loader, val_loader, ckpt_path=str(last) if cfg.resume else None)
+    _write_summary(out, task, trainer, time.time() - t0, train_samples)
+    merge_metrics(out)
+    return out
+
+
+def merge_metrics(out: Path) -> Path | None:
+    """RUN_DIR/logs/session*/metrics.csv -> RUN_DIR/metrics.csv (rows in session order, union of columns)."""
+    import csv
+
+    rows, keys = [], []
+    for f in sorted((out / "logs").glob("session*/metrics.csv"), key=lambda p: int(p.parent.name[7:] or 0)):
+        with open(f, newline="") as fh:
+            for r in csv.DictReader(fh):
+                rows.append(r)
+                keys.extend(k for k in r if k not in keys)
+    if not rows:
+        return None
+    dest = out / "metrics.csv"
+    with open(dest, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=keys)
+        w.writeheader()
+        w.writerows(rows)
+    return dest
+
+
+def _write_summary(out: Path, task, trainer, seconds: float, samples) -> None:
+    metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
+    summary = {"global_step": int(trainer.global_step), "epoch": int(trainer.current_epoch),
+               "seconds_this_session": round(seconds, 1), "bad_images": task.bad_images,
+               "device": _device_name(trainer), "metrics": metrics}
+    write_json(out / "summary.json", summary)
+
+
+def _device_name(trainer) -> str:
+    root = trainer.strategy.root_device
+    if root.type == "cuda":
+        return f"{torch.cuda.get_device_name(root)} x{trainer.num_devices} x{trainer.num_nodes} nodes"
+    import platform
+
+    return f"cpu ({platform.processor() or platform.machine()}, {torch.get_num_threads()} threads)"
+
+
+try:
+    from lightning.pytorch.callbacks import Callback as _Callback
+except ImportError:  # pragma: no cover
+    _Callback = object
+
+
+class ExportWeights(_Callback):
+    """At every epoch end and at the end of training: RUN_DIR/model.safetensors and bad_images.txt."""
+
+    def __init__(self, out: Path, cfg: TrainConfig, samples):
+        self.out, self.cfg, self.samples = out, cfg, samples
+
+    def _export(self, trainer, task) -> None:
+        if trainer.global_rank != 0:
+            return
+        from ..deploy.weights import save_weights
+
+        model = task.model.to(memory_format=torch.contiguous_format)
+        prov = {"trained_by": "trailnav train", "stage": self.cfg.stage, "data": list(self.cfg.data),
+                "init": self.cfg.init, "global_step": int(trainer.global_step), "epoch": int(trainer.current_epoch),
+                "seed": self.cfg.seed, "run": str(self.out)}
+        save_weights(self.out / "model.safetensors", model, task.arch, provenance=prov)
+        if self.cfg.channels_last:
+            task.model.to(memory_format=torch.channels_last)
+        if task.bad_indices:
+            paths = sorted(str(self.samples[i].path) for i in task.bad_indices if i < len(self.samples))
+            (self.out / "bad_images.txt").write_text("\n".join(paths) + "\n")
+
+    def on_train_epoch_end(self, trainer, task) -> None:
+        self._export(trainer, task)
+        if trainer.global_rank == 0:
+            for lg in trainer.loggers:
+                lg.save()
+            merge_metrics(self.out)
+        if task.bad_images:
+            print(f"[trailnav] skipped {task.bad_images} unreadable images so far (see {self.out / 'bad_images.txt'})")
+
+    def on_train_end(self, trainer, task) -> None:
+        self._export(trainer, task)
+
+    def on_exception(self, trainer, task, exception) -> None:
+        # SIGTERM (kill PID): Lightning stops after the current batch, a clean point, so save everything now.
+        # A hard kill (-9) or Ctrl-C loses at most the steps since the last periodic checkpoint.
+        from lightning.pytorch.utilities.exceptions import SIGTERMException
+
+        if isinstance(exception, SIGTERMException) and trainer.global_step > 0:
+            trainer.save_checkpoint(str(self.out / "checkpoints" / "last.ckpt"))
+            print(f"[trailnav] SIGTERM: saved {self.out / 'checkpoints' / 'last.ckpt'}; continue with --resume")
+
+
+def config_from_args(**kw) -> TrainConfig:
+    names = {f.name for f in dataclasses.fields(TrainConfig)}
+    return TrainConfig(**{k: v for k, v in kw.items() if k in names and v is not None})
+
+
+__all__ = ["TrainConfig", "train", "prepare_data", "config_from_args", "field"]
