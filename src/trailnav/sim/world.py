@@ -42,7 +42,7 @@ class WorldConfig:
     width_max_m: float = 2.5
     hill_amplitude_m: float = 0.0  # 0 = flat-ish ground (small bumps only)
     band_m: float = 20.0  # objects are placed up to this distance from the centreline
-    tree_density: float = 0.07  # trees per m^2 outside the trail
+    tree_density: float = 0.09  # trees per m^2 outside the trail
     undergrowth_density: float = 0.9  # fern/bush clumps per m^2 near the trail edge, thinning with distance
     rock_density: float = 0.02
     branch_density: float = 0.03  # fallen branches per m^2
@@ -171,8 +171,8 @@ def _make_look(rng: np.random.Generator, cfg: WorldConfig) -> Look:
     sun = (0.55 + 0.35 * (1 - overcast)) * _jitter(r, [1.0, 0.96, 0.88], 0.05)
     ambient = (0.28 + 0.2 * overcast) * _jitter(r, [0.92, 0.97, 1.0], 0.05)
     sky_top = _jitter(r, [0.55, 0.68, 0.85] if overcast < 0.5 else [0.80, 0.83, 0.86], 0.08)
-    sky_hor = np.clip(sky_top * 0.5 + 0.5 * np.array([0.93, 0.94, 0.95]), 0, 1)
-    fog_rgb = np.clip(0.55 * sky_hor + 0.45 * _jitter(r, [0.62, 0.68, 0.62], 0.1), 0, 1)
+    fog_rgb = np.clip(0.6 * (sky_top * 0.5 + 0.5 * np.array([0.93, 0.94, 0.95])) + 0.4 * _jitter(r, [0.62, 0.68, 0.62], 0.1), 0, 1)
+    sky_hor = fog_rgb  # the fogged ground meets the sky without a visible horizon line
     # Trail dirt is lighter and redder than the dark, mossy litter beside it (as in the real photos).
     dirt = _jitter(r, [0.47, 0.34, 0.26], 0.15)
     litter = _jitter(r, [0.25, 0.20, 0.14], 0.2)
@@ -249,14 +249,16 @@ class _Builder:
         return self.terrain.height_at(x, y)
 
     def green(self, amount=0.2):
-        g = self.look.green_rgb * self.rng.uniform(0.6, 1.25) + self.rng.uniform(-0.03, 0.03, 3)
+        g = self.look.green_rgb * self.rng.uniform(0.55, 1.2) + self.rng.uniform(-0.03, 0.03, 3)
+        g = 0.8 * g + 0.2 * g.mean()  # a little desaturated: real foliage is olive more than emerald
         return np.clip(np.append(_jitter(self.rng, g, amount), 1.0), 0, 1)
 
     def tree(self, x, y):
         r = self.rng
         z = self.ground(x, y) - 0.1
         species = r.choice(["conifer", "conifer", "broadleaf", "snag", "sapling", "alder"], p=[.3, .2, .15, .08, .15, .12])
-        bark = np.append(_jitter(r, self.look.bark_rgb * r.uniform(0.6, 1.4), 0.12), 1.0)
+        grey = float(np.mean(self.look.bark_rgb))
+        bark = np.append(_jitter(r, (0.6 * self.look.bark_rgb + 0.4 * grey) * r.uniform(0.55, 1.35), 0.08), 1.0)
         prims = []
         if species == "sapling":
             rad, h = r.uniform(0.03, 0.07), r.uniform(2.5, 6.0)
@@ -264,7 +266,11 @@ class _Builder:
             rad, h = r.uniform(0.08, 0.18), r.uniform(10.0, 20.0)
             bark = np.append(np.clip(np.array([0.55, 0.55, 0.50]) * r.uniform(0.7, 1.15) + r.uniform(-.05, .05, 3), 0, 1), 1)
         else:
-            rad, h = r.uniform(0.12, 0.5), r.uniform(14.0, 32.0)
+            rad, h = r.uniform(0.1, 0.45) * (1.0 if r.random() < 0.7 else 0.5), r.uniform(14.0, 32.0)
+        if species in ("conifer", "snag") and r.random() < 0.5:
+            bark[:3] = bark[:3] * np.array([1.0, 0.9, 0.82])  # browner fir bark
+        if r.random() < 0.3:
+            bark[:3] = 0.8 * bark[:3] + 0.2 * self.look.green_rgb  # moss on the trunk
         lean = _quat_mul(_quat_z(r.uniform(0, 2 * np.pi)), _quat_axis([1, 0, 0], r.normal(0, 0.03)))
         prims.append(Prim("cylinder", np.array([x, y, z + h / 2]), np.array([rad, h / 2, 0]), bark, lean))
         if species == "conifer":
@@ -300,13 +306,16 @@ class _Builder:
         self.add("tree", [x, y, z + 0.1], rad, prims, collide=True, name=f"{species}{len(self.objects) + 1}")
 
     def undergrowth(self, x, y, edge):
+        """A clump of undergrowth whose centre is ``edge`` metres outside the trail edge."""
         r = self.rng
         z = self.ground(x, y)
-        kind = r.choice(["fern", "bush", "grass", "salal"], p=[0.45, 0.2, 0.15, 0.2])
+        kind = r.choice(["fern", "bush", "grass", "salal"], p=[0.5, 0.12, 0.13, 0.25])
+        if kind in ("bush", "salal") and edge < 0.5:
+            kind = "fern" if r.random() < 0.7 else "grass"  # the trail stays clear: only low plants at its edge
         prims = []
         if kind == "fern":  # fronds: flat thin ellipsoids radiating and arching out from a centre
-            n = r.integers(5, 10)
-            L = r.uniform(0.35, 0.9)
+            n = r.integers(7, 13)
+            L = r.uniform(0.4, 1.0)
             g = self.green(0.2)
             for k in range(n):
                 yaw = 2 * np.pi * k / n + r.normal(0, 0.3)
@@ -315,22 +324,34 @@ class _Builder:
                 c = np.array([x + math.cos(yaw) * L * 0.45, y + math.sin(yaw) * L * 0.45, z + L * 0.45 * math.sin(tilt) + 0.05])
                 prims.append(Prim("frond", c, np.array([L / 2, L * 0.14, 0.01]), _jitter(r, g, 0.1), q))
             rad = L
-        elif kind == "salal":  # low leafy shrub: a cluster of small leaf blobs
-            n = r.integers(4, 9)
-            rad = r.uniform(0.3, 0.8)
-            for _ in range(n):
-                dx, dy = r.normal(0, rad * 0.5, 2)
-                s = r.uniform(0.12, 0.3)
-                prims.append(Prim("ellipsoid", np.array([x + dx, y + dy, z + r.uniform(0.1, 0.6)]),
-                                  np.array([s, s * 0.8, s * 0.45]), self.green(0.25)))
-        elif kind == "bush":
-            n = r.integers(2, 5)
-            rad = r.uniform(0.4, 1.2)
+        elif kind == "salal":  # low leafy shrub: a dark core with leaves sticking out
+            rad = r.uniform(0.3, 0.7)
+            g = self.green(0.2)
+            prims.append(Prim("ellipsoid", np.array([x, y, z + rad * 0.25]), np.array([rad * 0.55, rad * 0.5, rad * 0.3]),
+                              np.append(g[:3] * 0.6, 1)))
+            for _ in range(r.integers(8, 16)):
+                yaw, tilt = r.uniform(0, 2 * np.pi), r.uniform(-0.6, 0.9)
+                q = _quat_mul(_quat_z(yaw), _quat_axis([0, 1, 0], -tilt))
+                dx, dy = r.normal(0, rad * 0.45, 2)
+                sz = r.uniform(0.06, 0.12)
+                prims.append(Prim("frond", np.array([x + dx, y + dy, z + r.uniform(0.1, 0.75 * rad + 0.2)]),
+                                  np.array([sz, sz * 0.55, 0.01]), _jitter(r, g, 0.2), q))
+        elif kind == "bush":  # taller shrub (huckleberry, vine maple): a few leafy blobs and leaf sprays
+            n = r.integers(1, 3)
+            rad = r.uniform(0.4, 1.0)
+            g = self.green(0.3)
             for _ in range(n):
                 dx, dy = r.normal(0, rad * 0.4, 2)
-                s = rad * r.uniform(0.4, 0.8)
-                prims.append(Prim("ellipsoid", np.array([x + dx, y + dy, z + s * 0.6]),
-                                  np.array([s, s * r.uniform(0.7, 1.0), s * r.uniform(0.5, 0.9)]), self.green(0.3)))
+                sz = rad * r.uniform(0.35, 0.6)
+                zc = z + sz * 0.6 + r.uniform(0, 0.6)
+                prims.append(Prim("ellipsoid", np.array([x + dx, y + dy, zc]),
+                                  np.array([sz, sz * r.uniform(0.7, 1.0), sz * r.uniform(0.5, 0.9)]), _jitter(r, g, 0.15)))
+                for _ in range(8):
+                    yaw = r.uniform(0, 2 * np.pi)
+                    q = _quat_mul(_quat_z(yaw), _quat_axis([0, 1, 0], r.uniform(-0.8, 0.8)))
+                    c = np.array([x + dx + math.cos(yaw) * sz, y + dy + math.sin(yaw) * sz, zc + r.uniform(-0.5, 0.5) * sz])
+                    prims.append(Prim("frond", c, np.array([0.12, 0.07, 0.01]) * r.uniform(0.8, 1.5), _jitter(r, g, 0.2), q))
+            prims.append(Prim("cylinder", np.array([x, y, z + 0.3]), np.array([0.015, 0.3, 0]), np.array([0.25, 0.2, 0.15, 1.0])))
         else:  # grass tuft: thin upright blades
             n = r.integers(4, 8)
             rad = 0.2

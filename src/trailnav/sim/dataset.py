@@ -1,0 +1,252 @@
+"""Writing rig datasets: one world per trail, rendered by a pool of processes, resumable after a kill.
+
+Layout under DIR (see docs/simulator.md):
+  DIR/dataset.json                                  config, seed, world seeds, counts
+  DIR/NNN/videos/{lc,sc,rc}/<name>.frames/frame<k>.jpg            rig idsia
+  DIR/NNN/lateral/{left,centre,right}/<name>.frames/frame<k>.jpg  rig lateral
+  DIR/NNN/nine/<pos>_<view>/<name>.frames/frame<k>.jpg            rig nine
+  DIR/NNN/labels.csv                                one row per image (continuous labels)
+  DIR/NNN/.done                                     written last: the trail is complete
+
+Seeds: trail i (1-based, folder NNN = i) of a dataset with seed S uses world seed
+``trail_world_seed(S, i) = SeedSequence([S, i]).generate_state(1)[0]``, so trail i is the same world whatever
+N or the worker count, and a held-out set is just another S.
+
+Crash safety: every file is written to a temporary name and renamed into place; a trail's labels.csv and .done
+marker are written only after all its images. A rerun skips trails with .done and redoes any other trail from
+scratch (same names, so nothing is duplicated), after removing its stray temporary files.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..config import to_dict
+from ..errors import BadInputError, TrailnavError
+from .camera import CameraConfig, camera_rotation
+from .labels import ground_truth
+from .rigs import RIGS, camera_pose, rig_cameras, rig_poses
+from .world import WorldConfig, generate_world
+
+LABEL_COLUMNS = ("path", "rig", "camera", "yaw_error_rad", "lateral_offset_m", "x", "y", "z", "yaw",
+                 "pitch", "roll", "s_m", "vo", "lo", "obstacle_m")
+DONE = ".done"
+
+
+@dataclass
+class DatasetConfig:
+    rig: str = "idsia"
+    trails: int = 1
+    seed: int = 0
+    frames_per_trail: int = 300  # rig poses per trail; each gives one image per rig camera
+    width: int = 320
+    height: int = 180
+    hfov_deg: float = 60.0
+    spacing_m: float = 0.4  # distance between rig poses along the trail
+    jpeg_quality: int = 92
+    world_preset: str = "default"
+    randomize_trail: bool = True  # vary kind, turns, width, hills and density per trail
+
+    def validate(self) -> "DatasetConfig":
+        if self.rig not in RIGS:
+            raise BadInputError(f"rig {self.rig!r} is not one of {', '.join(RIGS)}")
+        if self.trails < 1 or self.trails > 999:
+            raise BadInputError("trails must be 1..999 (folders are NNN)")
+        if self.frames_per_trail < 1:
+            raise BadInputError("frames_per_trail must be at least 1")
+        if self.seed < 0:
+            raise BadInputError("seed must be non-negative")
+        CameraConfig(self.width, self.height, self.hfov_deg).validate()
+        return self
+
+
+def trail_world_seed(seed: int, i: int) -> int:
+    """The world seed of trail i (1-based) in a dataset with seed ``seed``."""
+    return int(np.random.SeedSequence([int(seed), int(i)]).generate_state(1)[0])
+
+
+def trail_world_config(cfg: DatasetConfig, world_seed: int) -> WorldConfig:
+    """The world of one trail: long enough for the rig walk, with per-trail variety."""
+    length = max(30.0, cfg.frames_per_trail * cfg.spacing_m + 12.0)
+    wc = WorldConfig.preset(cfg.world_preset, length_m=length)
+    if not cfg.randomize_trail:
+        return wc
+    r = np.random.default_rng([world_seed, 99])
+    lo = float(r.uniform(1.2, 2.0))
+    return dataclasses.replace(
+        wc, trail_kind=str(r.choice(["mixed", "gentle", "zigzag", "straight"], p=[0.4, 0.25, 0.25, 0.1])),
+        width_min_m=lo, width_max_m=float(min(2.5, lo + r.uniform(0.2, 0.8))),
+        hill_amplitude_m=float(r.choice([0.0, r.uniform(1.0, 5.0)])),
+        tree_density=float(r.uniform(0.06, 0.12)), undergrowth_density=float(r.uniform(0.6, 1.2)),
+        branch_density=float(r.uniform(0.01, 0.05)), rock_density=float(r.uniform(0.005, 0.04)))
+
+
+def _atomic_write(path: Path, data: bytes):
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    with open(tmp, "wb") as f:
+        f.write(data)
+    os.replace(tmp, path)
+
+
+def _encode_jpeg(rgb: np.ndarray, quality: int) -> bytes:
+    import cv2
+
+    ok, buf = cv2.imencode(".jpg", rgb[..., ::-1], [int(cv2.IMWRITE_JPEG_QUALITY), int(quality)])
+    if not ok:
+        raise TrailnavError("JPEG encoding failed")
+    return buf.tobytes()
+
+
+def images_per_pose(rig: str) -> int:
+    return len(rig_cameras(rig))
+
+
+def render_trail(out: Path, cfg: DatasetConfig, i: int, progress=None) -> int:
+    """Render trail i into out/NNN; returns the number of images. Idempotent: redoes an unfinished trail."""
+    from .render import WorldRenderer
+
+    tdir = out / f"{i:03d}"
+    if (tdir / DONE).exists():
+        return 0
+    tdir.mkdir(parents=True, exist_ok=True)
+    for stray in tdir.rglob(".*.tmp*"):
+        stray.unlink(missing_ok=True)
+    wseed = trail_world_seed(cfg.seed, i)
+    world = generate_world(wseed, trail_world_config(cfg, wseed))
+    cam_cfg = CameraConfig(cfg.width, cfg.height, cfg.hfov_deg)
+    renderer = WorldRenderer(world, cam_cfg)
+    rng = np.random.default_rng([wseed, 7])
+    poses = rig_poses(world.trail, cfg.frames_per_trail, rng, cfg.spacing_m)
+    cams = rig_cameras(cfg.rig)
+    name = f"sim{wseed:010d}"
+    for c in cams:
+        (tdir / c.folder / f"{name}.frames").mkdir(parents=True, exist_ok=True)
+    rows = []
+    n = 0
+    try:
+        for k, pose in enumerate(poses):
+            for c in cams:
+                pos, yaw = camera_pose(pose, c)
+                R = camera_rotation(yaw, pose.pitch, pose.roll)
+                rgb = renderer.render(pos, R)["rgb"]
+                rel = f"{i:03d}/{c.folder}/{name}.frames/frame{k}.jpg"
+                _atomic_write(out / rel, _encode_jpeg(rgb, cfg.jpeg_quality))
+                gt = ground_truth(world, pos, yaw)
+                rows.append((rel, cfg.rig, c.name, f"{gt.yaw_error:.6f}", f"{gt.lateral_offset:.4f}",
+                             f"{pos[0]:.4f}", f"{pos[1]:.4f}", f"{pos[2]:.4f}", f"{yaw:.6f}", f"{pose.pitch:.5f}",
+                             f"{pose.roll:.5f}", f"{gt.s:.3f}", c.vo, c.lo, f"{min(gt.obstacle_distance, 999):.3f}"))
+                n += 1
+            if progress is not None:
+                progress(len(cams))
+    finally:
+        renderer.close()
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(LABEL_COLUMNS)
+    w.writerows(rows)
+    _atomic_write(tdir / "labels.csv", buf.getvalue().encode())
+    _atomic_write(tdir / DONE, json.dumps({"images": n, "world_seed": wseed}).encode())
+    return n
+
+
+# ---------------------------------------------------------------------- process pool
+_queue = None
+
+
+def _init_worker(queue, single_thread: bool):
+    global _queue
+    _queue = queue
+    if single_thread:  # one llvmpipe thread per process: the pool already uses every core
+        os.environ["LP_NUM_THREADS"] = "1"
+    os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+def _worker(args):
+    out, cfg_dict, i = args
+    cfg = DatasetConfig(**cfg_dict)
+    return i, render_trail(Path(out), cfg, i, progress=lambda k: _queue.put(k))
+
+
+def _check_existing(out: Path, cfg: DatasetConfig):
+    meta = out / "dataset.json"
+    if not meta.exists():
+        return
+    try:
+        old = json.loads(meta.read_text())["config"]
+    except (OSError, ValueError, KeyError):
+        return  # a torn or foreign file: rewritten below
+    mine = to_dict(cfg)
+    keys = [k for k in mine if k != "trails"]
+    if any(old.get(k) != mine[k] for k in keys):
+        diff = [k for k in keys if old.get(k) != mine[k]]
+        raise BadInputError(f"{out} holds a dataset made with other settings ({', '.join(diff)}); "
+                            f"use another --out or the same settings to resume")
+
+
+def summarize(out: Path, cfg: DatasetConfig) -> dict:
+    done = sorted(p.parent.name for p in out.glob(f"[0-9][0-9][0-9]/{DONE}"))
+    counts = {}
+    for t in done:
+        try:
+            counts[t] = json.loads((out / t / DONE).read_text())["images"]
+        except (OSError, ValueError, KeyError):
+            counts[t] = None
+    return {"config": to_dict(cfg), "seed": cfg.seed, "rig": cfg.rig,
+            "cameras": [c.name for c in rig_cameras(cfg.rig)],
+            "world_seeds": {f"{i:03d}": trail_world_seed(cfg.seed, i) for i in range(1, cfg.trails + 1)},
+            "trails_done": len(done), "images": int(sum(v or 0 for v in counts.values())), "per_trail": counts,
+            "seed_rule": "trail i uses numpy SeedSequence([seed, i]).generate_state(1)[0]"}
+
+
+def write_dataset(out: str | Path, cfg: DatasetConfig, workers: int = 0, progress: bool = True) -> dict:
+    """Render (or finish) a dataset; returns the summary also written to DIR/dataset.json."""
+    import multiprocessing as mp
+
+    from tqdm import tqdm
+
+    cfg.validate()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    _check_existing(out, cfg)
+    from ..runs import write_json
+
+    write_json(out / "dataset.json", summarize(out, cfg))
+    todo = [i for i in range(1, cfg.trails + 1) if not (out / f"{i:03d}" / DONE).exists()]
+    per_trail = cfg.frames_per_trail * images_per_pose(cfg.rig)
+    workers = workers or (os.cpu_count() or 1)
+    workers = max(1, min(workers, len(todo) or 1))
+    t0 = time.perf_counter()
+    bar = tqdm(total=len(todo) * per_trail, unit="img", desc=f"sim dataset {cfg.rig}", disable=not progress)
+    try:
+        if workers == 1:
+            for i in todo:
+                render_trail(out, cfg, i, progress=bar.update)
+        else:
+            ctx = mp.get_context("spawn")
+            queue = ctx.Queue()
+            with ctx.Pool(workers, initializer=_init_worker, initargs=(queue, True)) as pool:
+                res = pool.map_async(_worker, [(str(out), to_dict(cfg), i) for i in todo], chunksize=1)
+                while not res.ready() or not queue.empty():
+                    try:
+                        bar.update(queue.get(timeout=0.2))
+                    except Exception:  # queue.Empty
+                        pass
+                res.get()
+    finally:
+        bar.close()
+    summary = summarize(out, cfg)
+    summary["last_run_s"] = round(time.perf_counter() - t0, 2)
+    write_json(out / "dataset.json", summary)
+    return summary
+
+
+

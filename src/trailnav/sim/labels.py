@@ -1,0 +1,68 @@
+"""Ground truth per frame: orientation to the trail, lateral offset, nearest trail point, nearest obstacle."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .trail import wrap_angle
+from .world import World
+
+
+@dataclass(frozen=True)
+class FrameLabels:
+    yaw_error: float  # camera yaw minus trail tangent yaw, (-pi, pi]; > 0 = camera aimed LEFT of the trail (CCW)
+    lateral_offset: float  # metres; > 0 = camera LEFT of the centre line (looking along the trail)
+    nearest_point: np.ndarray  # (3,) ENU centreline point nearest the camera
+    obstacle_distance: float  # metres from the camera to the nearest obstacle surface (inf if none)
+    s: float = 0.0  # arc length of the nearest trail point
+    trail_width: float = 0.0
+
+
+class _ObstacleIndex:
+    """Nearest-obstacle queries: trees are vertical trunks (horizontal distance), the rest spheres."""
+
+    def __init__(self, world: World):
+        from scipy.spatial import cKDTree
+
+        from .world import OBSTACLE_CLASSES
+
+        obs = [o for o in world.objects if o.cls in OBSTACLE_CLASSES]
+        self.pos = np.array([o.position for o in obs]).reshape(-1, 3)
+        self.radius = np.array([o.radius for o in obs])
+        self.is_trunk = np.array([o.cls == "tree" for o in obs], dtype=bool)
+        self.tree = cKDTree(self.pos[:, :2]) if len(obs) else None
+        self.max_r = float(self.radius.max()) if len(obs) else 0.0
+
+    def distance(self, p: np.ndarray) -> float:
+        if self.tree is None:
+            return float("inf")
+        k = min(len(self.pos), 16)
+        _, idx = self.tree.query(p[:2], k=k)
+        idx = np.atleast_1d(idx)
+        d_h = np.linalg.norm(self.pos[idx, :2] - p[:2], axis=1)
+        d_3 = np.linalg.norm(self.pos[idx] - p, axis=1)
+        d = np.where(self.is_trunk[idx], d_h, d_3) - self.radius[idx]
+        return float(max(d.min(), 0.0))
+
+
+def _index(world: World) -> _ObstacleIndex:
+    idx = getattr(world, "_obstacle_index", None)
+    if idx is None:
+        idx = _ObstacleIndex(world)
+        world._obstacle_index = idx
+    return idx
+
+
+def ground_truth(world: World, cam_position, cam_yaw: float) -> FrameLabels:
+    p = np.asarray(cam_position, dtype=float).reshape(3)
+    tp = world.trail.nearest(p[:2])
+    return FrameLabels(
+        yaw_error=float(wrap_angle(cam_yaw - tp.tangent_yaw)),
+        lateral_offset=tp.lateral_offset,
+        nearest_point=tp.point,
+        obstacle_distance=_index(world).distance(p),
+        s=tp.s,
+        trail_width=tp.width,
+    )
