@@ -102,7 +102,7 @@ def run_disturbance(cfg: DisturbanceConfig, out: str | Path, progress_ctx: Calla
     results, panels = [], []
     for c in contenders:
         fc = FlightConfig(seed=cfg.seed, trail="straight", distance_m=cfg.length_m, trail_width_m=cfg.trail_width_m,
-                          takeoff_altitude_m=cfg.altitude_m, waypoint_distance_m=cfg.waypoint_distance_m,
+                          altitude_m=cfg.altitude_m, waypoint_distance_m=cfg.waypoint_distance_m,
                           backend=c.backend, model=c.model, beta2_deg=10.0 if c.use_lateral else 0.0,
                           safety=SafetyConfig(enabled=False), video=False, mcap=False,
                           camera_width=cfg.camera_width, camera_height=cfg.camera_height,

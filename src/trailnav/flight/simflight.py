@@ -51,7 +51,7 @@ class FlightConfig:
     trail: str = "zigzag"  # straight | zigzag | long (1 km over hills)
     distance_m: float | None = None  # default: straight 100, zigzag 250, long 1000
     trail_width_m: float | None = None  # a fixed width (the disturbance experiment's 2 m); None: the world's
-    takeoff_altitude_m: float = 1.5  # climb above the start (redtail's altitude_gain in the drone launches)
+    altitude_m: float = 1.5  # flight height above the ground (redtail's drone launches climb 1.5 m)
     waypoint_distance_m: float = 2.0  # carrot distance: sets the speed (redtail linear_speed)
     beta1_deg: float = 10.0
     beta2_deg: float = 10.0
@@ -153,7 +153,9 @@ class SimFlight:
         start_xyz, start_yaw = self.trail.pose_at(cfg.start_s)
         self.link.reset(start_xyz, start_yaw)
         self.s_goal = cfg.start_s + self.distance
-        self.pilot = simlink.make_pilot(cfg)
+        # Let the vehicle settle on the ground (disarmed) so the climb is measured from where it really sits.
+        self.link.settle(1.0)
+        self.pilot = simlink.make_pilot(cfg, climb_m=max(0.3, cfg.altitude_m - self.link.height_above_ground()))
         self.pilot_loop = _RecordingPilotLoop(self.pilot, self.link)
         self.safety = SafetyPilot(cfg.safety)
         self.bus = Bus()
@@ -333,7 +335,7 @@ class SimFlight:
                 self.video = OnboardVideo(self.out / "onboard.mp4", fps=cfg.video_fps)
         self._wall0 = time.perf_counter()
         self.pilot.start()
-        runner = Runner(self.tasks(), advance=self.link.advance, keep_latencies=True)
+        runner = Runner(self.tasks(), advance=self.link.advance, keep_latencies=True, start_t=self.link.sim.t)
         try:
             stats = runner.run(stop=lambda: self.end_t is not None)
         finally:

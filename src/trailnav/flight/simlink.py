@@ -41,13 +41,13 @@ def make_world(seed: int, trail: str, length_m: float, *, width_m: float | None 
     return generate_world(int(seed), cfg.validate())
 
 
-def make_pilot(cfg):
+def make_pilot(cfg, climb_m: float | None = None):
     from ..control.pilot import Pilot, PilotConfig
     from ..control.steering import SteeringConfig
 
     steering = SteeringConfig(beta1_deg=cfg.beta1_deg, beta2_deg=cfg.beta2_deg,
                               waypoint_distance_m=cfg.waypoint_distance_m, use_lateral=cfg.beta2_deg > 0)
-    return Pilot(PilotConfig(rate_hz=cfg.pilot_hz, steering=steering, takeoff_altitude_m=cfg.takeoff_altitude_m))
+    return Pilot(PilotConfig(rate_hz=cfg.pilot_hz, steering=steering, takeoff_altitude_m=cfg.altitude_m if climb_m is None else climb_m))
 
 
 class SimLink:
@@ -66,6 +66,7 @@ class SimLink:
         except TypeError as e:
             raise BadInputError(f"unknown simulated PX4 parameter: {e}") from None
         self.sim = QuadrotorSim(world=world, config=qcfg, seed=seed, camera=CameraConfig(width=int(w), height=int(h)))
+        self.height_field_fixed = _fix_height_field(self.sim, world)
         self.with_camera = with_camera
         hills = float(getattr(world.config, "hill_amplitude_m", 0.0) or 0.0)
         self.terrain_following = hills > 0 if terrain_following is None else terrain_following
@@ -83,6 +84,14 @@ class SimLink:
         self.sim.reset(p, yaw)
         self.vehicle = SimulatedVehicle(self.sim)  # PX4's commander rules: offboard stream, arming, failsafes
         self._ground0 = self.sim.ground_height(p[0], p[1])
+
+    def settle(self, seconds: float) -> None:
+        """Step the disarmed vehicle so it rests on the ground before the flight starts."""
+        self.vehicle.step(seconds)
+
+    def height_above_ground(self) -> float:
+        p = self.sim.true_state().position
+        return float(p[2] - self.sim.ground_height(p[0], p[1]))
 
     def advance(self, t: float) -> None:
         """Move the physics to run-clock time ``t`` (whole physics steps; never backwards)."""
@@ -191,6 +200,30 @@ class SimLink:
         """Hit the ground, or sitting on it while armed, after ``since_t`` (the flight cannot go on)."""
         return any(c.cls == "ground" and c.t >= since_t for c in self.sim.collisions) or \
             (self.sim.armed and self.sim.landed)
+
+
+def _fix_height_field(sim, world) -> bool:
+    """Workaround for a simulator bug: MuJoCo rescales height-field data to [0, 1], so heights given already
+    normalised against a padded range come out stretched, and the collision ground lies up to ~1 m below the
+    visual terrain (the vehicle drops and can flip at reset). Rewrite the compiled height field from
+    ``world.terrain`` so that physics and rendering agree. Returns True if a fix was needed."""
+    import mujoco
+
+    m = sim.model
+    g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "ground")
+    if g < 0 or m.geom_type[g] != mujoco.mjtGeom.mjGEOM_HFIELD:
+        return False
+    h = int(m.geom_dataid[g])
+    nrow, ncol, adr = int(m.hfield_nrow[h]), int(m.hfield_ncol[h]), int(m.hfield_adr[h])
+    sx, sy, sz, _ = (float(v) for v in m.hfield_size[h])
+    px, py, pz = (float(v) for v in m.geom_pos[g])
+    X, Y = np.meshgrid(np.linspace(px - sx, px + sx, ncol), np.linspace(py - sy, py + sy, nrow))
+    want = np.clip((world.terrain.height(X, Y) - pz) / sz, 0.0, 1.0).ravel()
+    have = m.hfield_data[adr:adr + nrow * ncol]
+    if np.max(np.abs(have - want)) * sz < 0.02:
+        return False
+    m.hfield_data[adr:adr + nrow * ncol] = want
+    return True
 
 
 def _trunk_radius(obj) -> float:
