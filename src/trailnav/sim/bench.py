@@ -1,0 +1,67 @@
+"""Simulator speed: rendering frame rates along a trail and physics steps per second.
+
+Rendering uses llvmpipe (CPU OpenGL); ``threads`` sets LP_NUM_THREADS before the GL context exists, so the
+default of 1 measures "one core" as the issue's target states.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+
+import numpy as np
+
+
+def _fps(renderer, world, n: int, depth: bool) -> float:
+    from .camera import camera_rotation
+
+    poses = []
+    for k in range(n):
+        s = 5.0 + (k % 60) * 0.5
+        p, yaw = world.trail.pose_at(s)
+        poses.append((p + [0, 0, 1.5], camera_rotation(yaw + 0.3 * math.sin(k / 7), math.radians(10))))
+    renderer.render(*poses[0], depth=depth)  # warm-up: chunk build and GL upload are not frame costs
+    renderer.render(*poses[1], depth=depth)
+    t = time.perf_counter()
+    for pos, R in poses:
+        renderer.render(pos, R, depth=depth)
+    return n / (time.perf_counter() - t)
+
+
+def run_bench(seed: int = 0, frames: int = 60, threads: int | None = 1, physics_seconds: float = 4.0) -> dict:
+    if threads:
+        os.environ["LP_NUM_THREADS"] = str(threads)
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from .camera import CameraConfig
+    from .quadrotor import QuadrotorSim
+    from .render import WorldRenderer
+    from .world import WorldConfig, generate_world
+
+    world = generate_world(seed, WorldConfig(length_m=60.0))
+    small = WorldRenderer(world, CameraConfig(320, 180))
+    rgb_small = _fps(small, world, frames, False)
+    rgbd_small = _fps(small, world, frames, True)
+    small.close()
+    big = WorldRenderer(world, CameraConfig(640, 360))
+    rgb_big = _fps(big, world, frames, False)
+    big.close()
+
+    sim = QuadrotorSim(world=world, seed=seed)
+    p, yaw = world.trail.pose_at(5.0)
+    sim.reset(p, yaw)
+    sim.arm()
+    sim.set_setpoint(p + np.array([0, 0, 1.5]), yaw)
+    steps = int(physics_seconds / sim.cfg.timestep_s)
+    t = time.perf_counter()
+    sim.step(physics_seconds)
+    ctrl_rate = steps / (time.perf_counter() - t)
+    import mujoco
+
+    t = time.perf_counter()
+    for _ in range(steps):
+        mujoco.mj_step(sim.model, sim.data)
+    raw_rate = steps / (time.perf_counter() - t)
+    return {"rgb_320x180_fps": round(rgb_small, 1), "rgbd_320x180_fps": round(rgbd_small, 1),
+            "rgb_640x360_fps": round(rgb_big, 1), "physics_steps_per_s": round(ctrl_rate),
+            "mj_step_per_s": round(raw_rate), "lp_threads": threads or "default", "frames": frames, "seed": seed}
