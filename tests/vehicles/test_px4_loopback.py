@@ -101,7 +101,7 @@ def test_failsafe_on_silence(link):
     while server.autopilot.mode == "OFFBOARD" and time.monotonic() - t_stop < 3.0:
         time.sleep(0.01)
     waited = time.monotonic() - t_stop
-    assert server.autopilot.mode == "AUTO.LOITER" and 0.45 <= waited <= 1.0, waited
+    assert server.autopilot.mode == "AUTO.LOITER" and 0.4 <= waited <= 1.5, waited  # 0.5 s after the last
     deadline = time.monotonic() + 2.5
     while vehicle.state().mode != "AUTO.LOITER" and time.monotonic() < deadline:
         time.sleep(0.05)

@@ -117,6 +117,7 @@ class PX4Vehicle(Vehicle):
         self._armed, self._mode, self._landed_state = False, "UNKNOWN", 0
         self._last_rx: float | None = None  # last message from the autopilot
         self._connected = False
+        self._hb_fresh = False
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="px4-link", daemon=True)
         self._thread.start()
@@ -199,10 +200,14 @@ class PX4Vehicle(Vehicle):
 
     def _check_link(self, now: float) -> None:
         with self._state_lock:
-            alive = self._last_rx is not None and now - self._last_rx <= self.link_timeout_s
+            # up again only with a fresh HEARTBEAT: the mode and arming state from before the loss are stale
+            alive = self._last_rx is not None and now - self._last_rx <= self.link_timeout_s and self._hb_fresh
             if alive == self._connected:
                 return
             self._connected = alive
+            if not alive:
+                self._hb_fresh = False
+                self._mode = "UNKNOWN"
         if alive:
             self._event(f"link to system {self.target_system} up")
         else:
@@ -229,6 +234,7 @@ class PX4Vehicle(Vehicle):
         with self._state_lock:
             self._last_rx = now
             if mtype == "HEARTBEAT":
+                self._hb_fresh = True
                 self._armed = bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
                 if msg.base_mode & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and msg.autopilot == mavlink.MAV_AUTOPILOT_PX4:
                     self._mode = decode_custom_mode(msg.custom_mode)
