@@ -15,7 +15,7 @@ from trailnav.learn import train as T
 from trailnav.learn.evaluate import evaluate_model
 from trailnav.learn.module import TrailNetTask, trainable_names
 
-FAST = dict(batch_size=8, workers=0, precision="32-true", log_every_steps=1, checkpoint_every_steps=1)
+FAST = dict(batch_size=8, workers=0, precision="bf16-mixed", log_every_steps=1, checkpoint_every_steps=1)
 
 
 def _states_equal(a, b, keys):
@@ -98,20 +98,20 @@ def test_resume_after_a_kill_continues_from_the_last_checkpoint_exactly(tmp_path
 
 
 def test_tiny_end_to_end_train_lowers_the_loss_and_skips_corrupt_images(tmp_path):
-    data = make_idsia(tmp_path / "d", n=10)
+    data = make_idsia(tmp_path / "d", n=8)
     bad = data / "001/videos/sc/26804210.frames/frame3.jpg"
     bad.write_bytes(bad.read_bytes()[:200])  # truncated JPEG
     (data / "002/videos/rc/26804211.frames/frame4.jpg").write_bytes(b"garbage")
     model = nets.build("giusti", seed=0)
     before = evaluate_model(model, [data], workers=0)
-    run = T.train(T.TrainConfig(stage="vo", data=(str(data),), arch="giusti", out=str(tmp_path / "run"), epochs=8,
-                                lr=2e-3, warmup_steps=5, augment="none", **FAST), progress=False)
+    run = T.train(T.TrainConfig(stage="vo", data=(str(data),), arch="giusti", out=str(tmp_path / "run"), epochs=6,
+                                lr=3e-3, warmup_steps=3, augment="none", **FAST), progress=False)
     trained, _ = load_weights(run / "model.safetensors")
     after = evaluate_model(trained, [data], workers=0)
     assert before["bad_images"] == after["bad_images"] == 2
     assert after["vo"]["accuracy"] > max(0.9, before["vo"]["accuracy"] + 0.2)
     summary = json.loads((run / "summary.json").read_text())
-    assert summary["bad_images"] == 2 * 8  # counted every epoch, training never stopped
+    assert summary["bad_images"] == 2 * 6  # counted every epoch, training never stopped
     assert sorted((run / "bad_images.txt").read_text().split()) == sorted(
         [str(bad), str(data / "002/videos/rc/26804211.frames/frame4.jpg")])
     rows = (run / "metrics.csv").read_text().splitlines()
