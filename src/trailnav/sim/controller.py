@@ -122,10 +122,14 @@ class CascadedController:
         kd = np.array([c.vel_d_xy, c.vel_d_xy, c.vel_d_z])
         acc = kp * verr + self.vel_int + kd * d
         axy = math.hypot(acc[0], acc[1])
-        if axy > c.acc_max_xy:
+        saturated = axy > c.acc_max_xy
+        if saturated:
             acc[:2] *= c.acc_max_xy / axy
-        # Anti-windup: integrate only while not saturated (PX4 style), clamp.
-        self.vel_int = np.clip(self.vel_int + ki * verr * dt, -3.0, 3.0)
+        # Anti-windup (PX4 style): the horizontal integrator only runs while the acceleration is not saturated.
+        step = ki * verr * dt
+        if saturated:
+            step[:2] = 0.0
+        self.vel_int = np.clip(self.vel_int + step, -3.0, 3.0)
         f = self.mass * (acc + np.array([0.0, 0.0, self.g]))
         f[2] = max(f[2], 0.1 * self.mass * self.g)
         # Tilt limit.

@@ -1,0 +1,115 @@
+"""Datasets: layout (IDSIA path patterns), labels, the derived seeds, and resuming a killed run."""
+
+import csv
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import pytest
+
+from trailnav.sim.dataset import DatasetConfig, trail_world_seed, write_dataset
+
+IDSIA = re.compile(r"^\d{3}/videos/(lc|sc|rc)/[^/]+\.frames/frame\d+\.jpg$")
+LATERAL = re.compile(r"^\d{3}/lateral/(left|centre|right)/[^/]+\.frames/frame\d+\.jpg$")
+NINE = re.compile(r"^\d{3}/nine/(left|centre|right)_(lc|sc|rc)/[^/]+\.frames/frame\d+\.jpg$")
+
+
+def _small(rig, trails=1, k=4, **kw):
+    return DatasetConfig(rig=rig, trails=trails, frames_per_trail=k, width=64, height=36, seed=3,
+                         world_preset="tiny", **kw)
+
+
+def _images(root: Path):
+    return sorted(str(p.relative_to(root)) for p in root.rglob("*.jpg"))
+
+
+def _rows(root: Path):
+    rows = []
+    for f in sorted(root.glob("[0-9][0-9][0-9]/labels.csv")):
+        with open(f) as fh:
+            rows += list(csv.DictReader(fh))
+    return rows
+
+
+@pytest.mark.parametrize("rig,pattern,per_pose", [("idsia", IDSIA, 3), ("lateral", LATERAL, 3), ("nine", NINE, 9)])
+def test_layout_and_labels(tmp_path, rig, pattern, per_pose):
+    summary = write_dataset(tmp_path, _small(rig, k=3), workers=1, progress=False)
+    imgs = _images(tmp_path)
+    assert len(imgs) == 3 * per_pose == summary["images"]
+    assert all(pattern.match(p) for p in imgs), imgs[:3]
+    rows = _rows(tmp_path)
+    assert sorted(r["path"] for r in rows) == imgs
+    for r in rows:
+        yaw_err, lat = float(r["yaw_error_rad"]), float(r["lateral_offset_m"])
+        if r["vo"] == "0":
+            assert yaw_err > 0.3  # lc: aimed ~30 deg left (plus a few degrees of jitter)
+        elif r["vo"] == "2":
+            assert yaw_err < -0.3
+        if r["lo"] == "0":
+            assert lat > 0.15  # left camera: shifted ~0.5 m left of the centre
+        elif r["lo"] == "2":
+            assert lat < -0.15
+    img = cv2.imread(str(tmp_path / imgs[0]))
+    assert img.shape == (36, 64, 3)
+
+
+def test_loader_reads_the_simulated_dataset(tmp_path):
+    """The learn engineer's IDSIA/rig path parser reads our files with the same classes as our labels."""
+    datasets = pytest.importorskip("trailnav.learn.datasets")
+    write_dataset(tmp_path, _small("nine", k=2), workers=1, progress=False)
+    for r in _rows(tmp_path):
+        trail, rig, vo, lo, video, frame = datasets.parse_rig_path(r["path"])
+        assert (rig, vo, lo) == ("nine", int(r["vo"]), int(r["lo"]))
+
+
+def test_seeds_are_derived_per_trail():
+    assert trail_world_seed(3, 1) == trail_world_seed(3, 1)
+    assert len({trail_world_seed(3, i) for i in range(1, 50)}) == 49
+    assert trail_world_seed(3, 1) != trail_world_seed(4, 1)
+
+
+def test_existing_folder_with_other_settings_is_refused(tmp_path):
+    from trailnav.errors import BadInputError
+
+    write_dataset(tmp_path, _small("idsia", k=1), workers=1, progress=False)
+    with pytest.raises(BadInputError):
+        write_dataset(tmp_path, _small("lateral", k=1), workers=1, progress=False)
+
+
+def test_killed_run_resumes_without_duplicates(tmp_path):
+    out = tmp_path / "ds"
+    cmd = [sys.executable, "-m", "trailnav", "sim", "dataset", "--out", str(out), "--rig", "idsia", "--trails", "3",
+           "--seed", "3", "--frames-per-trail", "6", "--size", "64x36", "--preset", "tiny", "--workers", "1",
+           "--quiet"]
+    env = dict(os.environ, MUJOCO_GL="egl")
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline:  # kill once some images exist but the run is not finished
+            n = len(list(out.rglob("*.jpg"))) if out.exists() else 0
+            if n >= 4 or proc.poll() is not None:
+                break
+            time.sleep(0.05)
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    killed_done = len(list(out.glob("*/.done")))
+    assert killed_done < 3, "the run finished before it could be killed"
+    # Resume.
+    subprocess.run(cmd, env=env, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=300)
+    imgs = _images(out)
+    assert len(imgs) == 3 * 6 * 3 and len(set(imgs)) == len(imgs)
+    assert not list(out.rglob("*.tmp*"))
+    rows = _rows(out)
+    assert sorted(r["path"] for r in rows) == imgs  # one label row per image, none twice
+    for rel in imgs:
+        assert cv2.imread(str(out / rel)) is not None  # no torn JPEG
+    assert len(list(out.glob("*/.done"))) == 3

@@ -1,0 +1,26 @@
+import gymnasium as gym
+import numpy as np
+
+import trailnav.sim  # noqa: F401  (registers the environment id)
+from trailnav.sim import ENV_ID
+from trailnav.sim.camera import CameraConfig
+from trailnav.sim.world import WorldConfig
+
+
+def test_env_moves_along_the_trail_on_forward_setpoints():
+    env = gym.make(ENV_ID, world_config=WorldConfig.preset("tiny", length_m=40.0), world_seed=2,
+                   camera=CameraConfig(width=48, height=27), max_steps=25)
+    obs, info = env.reset(seed=0)
+    assert obs["frame"].shape == (27, 48, 3) and obs["frame"].dtype == np.uint8
+    assert obs["state"].shape == (10,) and env.observation_space.contains(obs)
+    s0 = info["s"]
+    total = 0.0
+    for _ in range(25):
+        obs, reward, terminated, truncated, info = env.step(np.array([2.0, 0.0, 0.0, 0.0], np.float32))
+        total += reward
+        if terminated or truncated:
+            break
+    assert truncated or terminated
+    assert info["s"] - s0 > 2.0 and total > 1.0  # progress is rewarded
+    assert abs(obs["state"][2] - 1.5) < 0.5  # still at flight altitude
+    env.close()

@@ -1,0 +1,111 @@
+"""The quadrotor: hover, a position step (settling time), yaw, collisions, landing, noisy odometry."""
+
+import math
+
+import numpy as np
+import pytest
+
+from trailnav.sim.quadrotor import QuadrotorConfig, QuadrotorSim
+from trailnav.sim.world import WorldConfig, generate_world
+
+# Stated settling time (5% band, 0.25 m) of a 5 m step with PX4's default gains (MPC_XY_P = 0.95) and
+# MPC_XY_VEL_MAX = 2.5 m/s; measured 4.2 s.
+SETTLE_S = 5.0
+
+
+def _tilt(q):
+    w, x, y, z = q
+    return math.degrees(math.acos(max(-1.0, min(1.0, 1 - 2 * (x * x + y * y)))))
+
+
+def test_hover_is_stable():
+    sim = QuadrotorSim(None, seed=1)
+    sim.reset(np.zeros(3))
+    assert sim.landed
+    sim.arm()
+    sim.set_setpoint(np.array([0, 0, 1.5]), 0.0)
+    sim.step(4.0)
+    zs, tilts = [], []
+    for _ in range(30):
+        sim.step(0.1)
+        s = sim.true_state()
+        zs.append(s.position[2])
+        tilts.append(_tilt(s.attitude))
+        assert np.linalg.norm(s.position[:2]) < 0.05
+    assert abs(np.mean(zs) - 1.5) < 0.05 and np.ptp(zs) < 0.03
+    assert max(tilts) < 1.0 and not sim.landed and not sim.collisions
+
+
+def test_position_step_settles_within_stated_time():
+    sim = QuadrotorSim(None, seed=2)
+    sim.reset(np.array([0, 0, 1.5]))
+    sim.arm()
+    sim.set_setpoint(np.array([0, 0, 1.5]), 0.0)
+    sim.step(2.0)
+    target = np.array([5.0, 0.0, 1.5])
+    sim.set_setpoint(target, 0.0)
+    t0 = sim.t
+    errs, speeds, xs_pos = [], [], []
+    while sim.t - t0 < 8.0:
+        sim.step(0.05)
+        s = sim.true_state()
+        xs_pos.append(s.position[0])
+        errs.append((sim.t - t0, np.linalg.norm(s.position - target)))
+        speeds.append(np.linalg.norm(s.velocity[:2]))
+    outside = [t for t, e in errs if e > 0.25]
+    assert outside and max(outside) < SETTLE_S
+    assert min(e for t, e in errs if t > 1.0) < 0.05  # it gets there
+    assert max(speeds) <= QuadrotorConfig().controller.vel_max_xy * 1.15  # MPC_XY_VEL_MAX-like limit
+    assert max(xs_pos) < 5.0 + 0.5  # overshoot under 10 %
+
+
+def test_yaw_setpoint_is_tracked():
+    sim = QuadrotorSim(None)
+    sim.reset(np.array([0, 0, 1.0]))
+    sim.arm()
+    sim.set_setpoint(np.array([0, 0, 1.0]), 1.2)
+    sim.step(4.0)
+    assert sim.true_state().yaw == pytest.approx(1.2, abs=0.05)
+
+
+def test_collision_with_a_tree_is_reported():
+    w = generate_world(3, WorldConfig.preset("tiny", undergrowth_density=0.0))
+    tree = min(w.objects_of("tree"), key=lambda o: o.radius * -1)
+    start = tree.position + np.array([-4.0, 0.0, 0.0])
+    sim = QuadrotorSim(w, seed=0)
+    sim.reset(start + [0, 0, 0.1], 0.0)
+    sim.arm()
+    sim.set_setpoint(start + [0, 0, 1.5], 0.0)
+    sim.step(3.0)
+    sim.set_setpoint(tree.position + np.array([4.0, 0.0, 1.5]), 0.0)  # straight through the trunk
+    sim.step(6.0)
+    assert sim.collisions, "flying through a trunk must be reported"
+    ev = sim.collisions[0]
+    assert ev.cls == "tree" and ev.what == tree.name and ev.t > 3.0
+
+
+def test_disarm_lands_and_odometry_is_noisy_but_close():
+    sim = QuadrotorSim(None, seed=4)
+    sim.reset(np.zeros(3))
+    sim.arm()
+    sim.set_setpoint(np.array([0, 0, 1.0]), 0.0)
+    sim.step(3.0)
+    odo, true = sim.odometry(), sim.true_state()
+    assert 0 < np.linalg.norm(odo.velocity - true.velocity) < 0.3
+    assert np.linalg.norm(odo.position - true.position) < 0.3
+    sim.set_setpoint(np.array([0, 0, 0.0]), 0.0)
+    sim.step(3.0)
+    sim.disarm()
+    sim.step(1.0)
+    assert sim.landed and not sim.collisions
+
+
+def test_render_camera_returns_frame_with_intrinsics_and_pose():
+    from trailnav.sim.camera import CameraConfig
+
+    sim = QuadrotorSim(None, camera=CameraConfig(width=64, height=36))
+    sim.reset(np.array([0, 0, 1.0]), 0.5)
+    f = sim.render_camera()
+    assert f.image.shape == (36, 64, 3) and f.encoding == "rgb8"
+    assert f.K[0, 2] == 32 and f.K[1, 2] == 18
+    assert np.linalg.norm(f.pose[0] - sim.true_state().position) < 0.2

@@ -1,0 +1,101 @@
+"""Rendering: determinism, camera geometry against the rendered image, metric depth, segmentation."""
+
+import math
+
+import numpy as np
+import pytest
+
+from trailnav.sim.camera import CameraConfig, camera_rotation, project
+from trailnav.sim.render import WorldRenderer
+from trailnav.sim.rigs import VIEW_YAW
+from trailnav.sim.world import CLASS_ID, WorldConfig, generate_world
+
+CAM = CameraConfig(width=160, height=90)
+
+
+def _pose(world, s, yaw_offset=0.0, lateral=0.0, height=1.5, pitch_deg=12.0):
+    p, yaw = world.trail.pose_at(s)
+    normal = np.array([-math.sin(yaw), math.cos(yaw), 0.0])
+    return p + lateral * normal + [0, 0, height], camera_rotation(yaw + yaw_offset, math.radians(pitch_deg))
+
+
+def _trail_pixel_columns(world, out, pos, R, cam=CAM):
+    """Columns of pixels whose back-projected ground point lies on the trail (from the rendered depth)."""
+    depth = out["depth"]
+    K = cam.K
+    v, u = np.mgrid[0:cam.height, 0:cam.width]
+    ok = np.isfinite(depth) & (out["seg_class"] == CLASS_ID["ground"])
+    x = (u[ok] + 0.5 - K[0, 2]) / K[0, 0] * depth[ok]
+    y = -(v[ok] + 0.5 - K[1, 2]) / K[1, 1] * depth[ok]
+    pts = pos + np.column_stack([x, y, -depth[ok]]) @ R.T
+    d, s = world.trail.distance_field(pts[:, :2])
+    half = np.interp(s, world.trail.s, world.trail.widths) / 2
+    on = d < half - 0.1
+    return u[ok][on]
+
+
+def test_same_seed_identical_frames(tiny_world):
+    w2 = generate_world(5, WorldConfig.preset("tiny", trail_kind="gentle"))
+    pos, R = _pose(tiny_world, 8.0)
+    a = WorldRenderer(tiny_world, CAM).render(pos, R)["rgb"]
+    b = WorldRenderer(w2, CAM).render(pos, R)["rgb"]
+    assert a.shape == (90, 160, 3) and a.dtype == np.uint8
+    assert np.array_equal(a, b)
+    assert a.std() > 10  # a real picture, not a blank frame
+
+
+def test_lc_sees_trail_right_and_rc_left(tiny_world):
+    r = WorldRenderer(tiny_world, CAM)
+    means = {}
+    for view in ("lc", "sc", "rc"):
+        pos, R = _pose(tiny_world, 8.0, VIEW_YAW[view])
+        out = r.render(pos, R, depth=True, segmentation=True)
+        cols = _trail_pixel_columns(tiny_world, out, pos, R)
+        assert len(cols) > 200
+        means[view] = cols.mean()
+        # The projected centre line 3-12 m ahead agrees with the rendered trail pixels.
+        s_ahead = np.arange(11.0, 20.0, 0.5)
+        pts = np.array([tiny_world.trail.pose_at(s)[0] for s in s_ahead])
+        uv, dep = project(CAM.K, R, pos, pts)
+        means[view + "_proj"] = uv[dep > 0, 0].mean()
+    assert means["lc"] > CAM.width / 2 + 10 and means["lc_proj"] > CAM.width / 2
+    assert means["rc"] < CAM.width / 2 - 10 and means["rc_proj"] < CAM.width / 2
+    assert means["rc"] < means["sc"] < means["lc"]
+
+
+def test_camera_shifted_left_sees_centre_line_to_its_right(tiny_world):
+    r = WorldRenderer(tiny_world, CAM)
+    pos, R = _pose(tiny_world, 8.0, lateral=1.2)
+    out = r.render(pos, R, depth=True, segmentation=True)
+    assert _trail_pixel_columns(tiny_world, out, pos, R).mean() > CAM.width / 2 + 5
+    pos, R = _pose(tiny_world, 8.0, lateral=-1.2)
+    out = r.render(pos, R, depth=True, segmentation=True)
+    assert _trail_pixel_columns(tiny_world, out, pos, R).mean() < CAM.width / 2 - 5
+
+
+def test_depth_is_metric_on_flat_ground():
+    r = WorldRenderer(None, CAM)
+    h, pitch = 2.0, math.radians(30)
+    out = r.render(np.array([0, 0, h]), camera_rotation(0.3, pitch), depth=True)
+    centre = out["depth"][CAM.height // 2 - 1:CAM.height // 2 + 1, CAM.width // 2 - 1:CAM.width // 2 + 1].mean()
+    assert centre == pytest.approx(h / math.sin(pitch), rel=0.02)
+    assert np.isfinite(out["depth"]).all()  # the whole view is ground
+    up = r.render(np.array([0, 0, h]), camera_rotation(0.3, math.radians(-10)), depth=True)["depth"]
+    assert np.isinf(up[0]).all() and np.isfinite(up[-1]).all()  # sky (inf) above the horizon, ground below
+
+
+def test_segmentation_separates_a_person():
+    w = generate_world(8, WorldConfig.preset("tiny", people=1, tree_density=0.0, undergrowth_density=0.0,
+                                             rock_density=0.0, branch_density=0.0))
+    person = w.objects_of("person")[0]
+    tp = w.trail.nearest(person.position[:2])
+    # Stand 5 m back along the trail and look at the person.
+    p, yaw = w.trail.pose_at(max(tp.s - 5.0, 0.0))
+    pos = p + [0, 0, 1.5]
+    d = person.position[:2] - pos[:2]
+    R = camera_rotation(math.atan2(d[1], d[0]), math.radians(10))
+    out = WorldRenderer(w, CAM).render(pos, R, segmentation=True)
+    mask = out["seg_object"] == person.id
+    assert mask.sum() > 30
+    assert (out["seg_class"][mask] == CLASS_ID["person"]).all()
+    assert (out["seg_class"] == CLASS_ID["ground"]).any()
