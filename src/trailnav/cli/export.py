@@ -1,0 +1,38 @@
+"""`trailnav export`: a weights file to ONNX or OpenVINO IR (optionally int8)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from ..errors import BadInputError
+from ._app import app
+
+
+@app.command("export")
+def export_cmd(
+    model: Path = typer.Option(None, "--model", "-m", help="Weights (.safetensors). Default: the shipped model."),
+    to: str = typer.Option(..., "--to", help="onnx or openvino."),
+    out: Path = typer.Option(..., "--out", "-o", help="Output file (.onnx, or .xml with its .bin beside it)."),
+    int8: bool = typer.Option(False, "--int8", help="OpenVINO only: NNCF post-training int8 quantization."),
+    calib: Path = typer.Option(None, "--calib", help="Folder of frames to calibrate int8 on."),
+    calib_limit: int = typer.Option(300, help="At most this many calibration frames (evenly spaced)."),
+):
+    """Export a network with its softmax (redtail's deploy form: input `data` BGR 0..255, output `out`)."""
+    from ..deploy import export
+    from ..deploy.weights import default_model_path, load_weights
+
+    if to not in ("onnx", "openvino"):
+        raise BadInputError(f"--to must be onnx or openvino, got {to!r}")
+    if int8 and to != "openvino":
+        raise BadInputError("--int8 needs --to openvino")
+    if int8 and calib is None:
+        raise BadInputError("--int8 needs --calib DIR (a folder of frames)")
+    net, meta = load_weights(model if model is not None else default_model_path())
+    if to == "onnx":
+        path = export.export_onnx(net, out)
+    else:
+        frames = export.load_calibration_frames(calib, calib_limit) if int8 else None
+        path = export.export_openvino(net, out, int8=int8, calib_frames=frames)
+    print(f"wrote {path} ({meta['arch']}{', int8' if int8 else ''})")

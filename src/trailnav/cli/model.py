@@ -1,0 +1,42 @@
+"""`trailnav model list` and `trailnav model info ARCH`."""
+
+from __future__ import annotations
+
+import json
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from ._app import model_app
+
+
+@model_app.command("list")
+def list_models(json_out: bool = typer.Option(False, "--json", help="One JSON object per line.")):
+    """The networks of the paper's Table I, with their parameter counts beside the paper's."""
+    from .. import nets
+
+    infos = [nets.arch_info(a) for a in nets.ARCHS]
+    if json_out:
+        for i in infos:
+            print(json.dumps(i))
+        return
+    t = Table("arch", "params", "paper (Table I)", "outputs", "description")
+    for i in infos:
+        t.add_row(i["arch"], f"{i['params']:,}", i["paper"]["params"], str(i["outputs"]), i["description"])
+    Console(width=max(Console().width, 150)).print(t)
+
+
+@model_app.command("info")
+def info(arch: str = typer.Argument(..., help="A network name (see `trailnav model list`)."),
+         json_out: bool = typer.Option(False, "--json", help='Print {"arch", "params", "outputs", "input"}.')):
+    """One network: parameters, outputs, input shape."""
+    from .. import nets
+
+    i = nets.arch_info(arch)
+    if json_out:
+        print(json.dumps({k: i[k] for k in ("arch", "params", "outputs", "input")}))
+        return
+    print(f"{i['arch']}: {i['description']}")
+    print(f"  parameters {i['params']:,} (paper, Table I: {i['paper']['params']}), outputs {i['outputs']}, "
+          f"input {'x'.join(map(str, i['input']))} BGR 0..255")

@@ -1,0 +1,136 @@
+"""Every backend agrees with torch-fp32 on the same frames (same winning class, probabilities within a stated
+tolerance), the export CLI writes loadable models, and converted models are cached."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import onnx
+import pytest
+import torch
+
+from trailnav import nets
+from trailnav.deploy.backends import BACKENDS, create_backend
+from trailnav.deploy.weights import save_weights
+from trailnav.errors import BadInputError
+
+# Max |p - p_fp32| per backend over all 6 probabilities. bf16 keeps 8 mantissa bits (relative error ~4e-3 per
+# op, ~20 layers deep); int8 has ~1% steps per tensor, amplified here by the 8x heads (redtail's own int8 test
+# allows 0.1 and its int8 outputs differ from fp32 by up to 0.25). ONNX Runtime computes the same fp32 graph.
+TOLERANCE = {"torch-fp32": 0.0, "torch-bf16": 0.06, "onnxruntime-fp32": 1e-5, "openvino-bf16": 0.06,
+             "openvino-int8": 0.15}
+REAL = Path(__file__).resolve().parents[3] / "shared" / "realdata" / "redtail_tests"
+
+
+def smooth_frames(seed, n, hw=(180, 320)):
+    """Low-frequency random colour fields (camera-like statistics, unlike white noise), uint8 RGB."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        small = rng.integers(0, 256, (5 + rng.integers(4), 8 + rng.integers(6), 3)).astype(np.float32)
+        out.append(np.clip(cv2.resize(small, hw[::-1], interpolation=cv2.INTER_CUBIC), 0, 255).astype(np.uint8))
+    return out
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    """A fixed-seed TrailNet with its heads scaled 8x, so outputs are decisive (not near-uniform) but not saturated."""
+    root = tmp_path_factory.mktemp("backends")
+    model = nets.build("trailnet", seed=0)
+    with torch.no_grad():
+        model.head_vo.weight *= 8
+        model.head_lo.weight *= 8
+    path = save_weights(root / "tn.safetensors", model, "trailnet", provenance={"source": "test, scaled heads"})
+    calib = root / "calib"
+    calib.mkdir()
+    for i, f in enumerate(smooth_frames(1, 8)):
+        cv2.imwrite(str(calib / f"frame{i}.png"), f[..., ::-1])
+    frames = smooth_frames(2, 6, (360, 640))
+    frames += [cv2.imread(str(p))[..., ::-1].copy() for p in sorted(REAL.glob("*.jpg"))]
+    small = save_weights(root / "giusti.safetensors", nets.build("giusti", seed=0), "giusti", provenance={})
+    return {"path": path, "small": small, "calib": calib, "frames": frames, "cache": root / "cache"}
+
+
+@pytest.fixture(scope="module")
+def reference(setup):
+    be = create_backend("torch-fp32", setup["path"])
+    return np.array([be.predict(f).raw for f in setup["frames"]])
+
+
+@pytest.mark.parametrize("name", BACKENDS[1:])
+def test_backend_agrees_with_torch_fp32(setup, reference, name):
+    be = create_backend(name, setup["path"], threads=2, cache_dir=setup["cache"], calib=setup["calib"])
+    got = np.array([be.predict(f).raw for f in setup["frames"]])
+    err = np.abs(got - reference).max()
+    assert err <= TOLERANCE[name], f"{name}: max prob error {err:.4f}"
+    for head in (slice(0, 3), slice(3, 6)):
+        ref, out = reference[:, head], got[:, head]
+        top2 = np.sort(ref, axis=1)[:, -2:]
+        decisive = top2[:, 1] - top2[:, 0] > 2 * TOLERANCE[name]  # a near-tie may flip within tolerance
+        assert decisive.sum() >= len(ref) // 3  # the test net is not near-uniform
+        assert (ref.argmax(1) == out.argmax(1))[decisive].all(), name
+    assert np.allclose(got.reshape(len(got), 2, 3).sum(-1), 1, atol=1e-3)
+
+
+def test_backend_batch_and_single_agree(setup):
+    be = create_backend("openvino-bf16", setup["path"], cache_dir=setup["cache"])
+    from trailnav.perception.trail import preprocess_batch
+
+    x = preprocess_batch(setup["frames"][:3])
+    assert np.allclose(be.infer(x), np.concatenate([be.infer(x[i:i + 1]) for i in range(3)]), atol=1e-6)
+
+
+def test_converted_models_are_cached_by_weights_hash(setup):
+    entries = sorted(p.name for p in next(setup["cache"].iterdir()).iterdir())
+    assert "onnx" in entries and any(e.startswith("openvino-int8-") for e in entries)
+    onnx_file = next(setup["cache"].glob("*/onnx/model.onnx"))
+    mtime = onnx_file.stat().st_mtime_ns
+    create_backend("onnxruntime-fp32", setup["path"], cache_dir=setup["cache"])
+    assert onnx_file.stat().st_mtime_ns == mtime  # reused, not re-exported
+    # int8 without --calib reuses the cached calibration of these weights
+    create_backend("openvino-int8", setup["path"], cache_dir=setup["cache"])
+
+
+def test_int8_without_calibration_is_a_clear_error(tmp_path):
+    with pytest.raises(BadInputError, match="needs calibration frames"):
+        create_backend("openvino-int8", model=nets.build("giusti", seed=0), cache_dir=tmp_path)
+    with pytest.raises(BadInputError, match="unknown backend"):
+        create_backend("tensorrt", model=nets.build("giusti", seed=0))
+
+
+def test_export_cli_onnx_has_softmax_and_one_file(setup, tmp_path):
+    out = tmp_path / "tn.onnx"
+    r = subprocess.run([sys.executable, "-m", "trailnav", "export", "--model", str(setup["small"]), "--to", "onnx",
+                        "--out", str(out)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["tn.onnx"]  # weights inside, no .data file
+    g = onnx.load(str(out))
+    assert [i.name for i in g.graph.input] == ["data"] and [o.name for o in g.graph.output] == ["out"]
+    assert "Softmax" in {n.op_type for n in g.graph.node}
+    import onnxruntime as ort
+
+    x = np.random.default_rng(0).uniform(0, 255, (2, 3, 180, 320)).astype(np.float32)
+    probs = ort.InferenceSession(str(out)).run(None, {"data": x})[0]
+    from trailnav.deploy.weights import load_weights
+
+    with torch.no_grad():
+        ref = nets.probabilities(load_weights(setup["small"])[0](torch.from_numpy(x))).numpy()
+    assert probs.shape == (2, 3) and np.abs(probs - ref).max() < 1e-5
+
+
+def test_export_cli_openvino_int8(setup, tmp_path):
+    out = tmp_path / "tn_int8.xml"
+    r = subprocess.run([sys.executable, "-m", "trailnav", "export", "--model", str(setup["small"]), "--to",
+                        "openvino", "--int8", "--calib", str(setup["calib"]), "--out", str(out)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert out.is_file() and out.with_suffix(".bin").is_file()
+    import openvino as ov
+
+    m = ov.Core().read_model(str(out))
+    assert any(op.get_type_name() == "FakeQuantize" for op in m.get_ops())  # it really is quantized
+    bad = subprocess.run([sys.executable, "-m", "trailnav", "export", "--model", str(setup["path"]), "--to",
+                          "onnx", "--int8", "--out", str(tmp_path / "x.onnx")], capture_output=True, text=True)
+    assert bad.returncode == 1 and "--int8 needs --to openvino" in bad.stderr

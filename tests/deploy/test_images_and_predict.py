@@ -1,0 +1,105 @@
+"""Reading images (one clear error per bad file) and `trailnav predict` on the real redtail photos."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from trailnav import nets
+from trailnav.deploy.weights import save_weights
+from trailnav.errors import BadInputError
+from trailnav.images import read_image
+
+REAL = Path(__file__).resolve().parents[3] / "shared" / "realdata" / "redtail_tests"
+PHOTOS = sorted(REAL.glob("*.jpg"))
+
+
+def test_read_image_is_rgb(tmp_path):
+    bgr = np.zeros((5, 7, 3), np.uint8)
+    bgr[..., 2] = 200  # red in OpenCV's BGR
+    cv2.imwrite(str(tmp_path / "r.png"), bgr)
+    rgb = read_image(tmp_path / "r.png")
+    assert rgb.shape == (5, 7, 3) and rgb.dtype == np.uint8
+    assert (rgb[..., 0] == 200).all() and (rgb[..., 1:] == 0).all()
+
+
+def test_read_image_converts_grey_and_alpha(tmp_path):
+    cv2.imwrite(str(tmp_path / "g.png"), np.full((4, 4), 9, np.uint8))
+    cv2.imwrite(str(tmp_path / "a.png"), np.full((4, 4, 4), 9, np.uint8))
+    assert read_image(tmp_path / "g.png").shape == (4, 4, 3)
+    assert read_image(tmp_path / "a.png").shape == (4, 4, 3)
+
+
+def _truncated_jpeg(tmp_path):
+    cv2.imwrite(str(tmp_path / "full.jpg"), np.random.default_rng(0).integers(0, 255, (64, 64, 3), np.uint8))
+    data = (tmp_path / "full.jpg").read_bytes()
+    (tmp_path / "cut.jpg").write_bytes(data[: len(data) // 2])
+    return tmp_path / "cut.jpg"
+
+
+def test_read_image_errors(tmp_path):
+    (tmp_path / "empty.jpg").write_bytes(b"")
+    (tmp_path / "junk.png").write_bytes(b"this is not an image")
+    cases = {tmp_path / "missing.jpg": "no such file", tmp_path: "is a directory",
+             tmp_path / "empty.jpg": "empty file", tmp_path / "junk.png": "OpenCV can.t decode|can decode",
+             _truncated_jpeg(tmp_path): "truncated JPEG"}
+    for path, msg in cases.items():
+        with pytest.raises(BadInputError, match=msg) as e:
+            read_image(path)
+        assert str(e.value).startswith(str(path))
+
+
+@pytest.fixture(scope="module")
+def model_file(tmp_path_factory):
+    path = tmp_path_factory.mktemp("m") / "tn.safetensors"
+    return save_weights(path, nets.build("trailnet", seed=0), "trailnet", provenance={"source": "random-init"},
+                        dtype="float16")
+
+
+def _predict(*args):
+    return subprocess.run([sys.executable, "-m", "trailnav", "predict", *map(str, args)],
+                          capture_output=True, text=True, timeout=120)
+
+
+@pytest.mark.skipif(not PHOTOS, reason="../shared/realdata/redtail_tests is not present")
+def test_predict_real_photos_json_and_per_file_errors(model_file, tmp_path):
+    bad = tmp_path / "corrupt.jpg"
+    bad.write_bytes(b"\xff\xd8\xff\xe0 not really a jpeg")
+    missing = tmp_path / "missing.png"
+    r = _predict(*PHOTOS[:2], bad, *PHOTOS[2:], missing, "--model", model_file, "--json")
+    assert r.returncode == 1
+    rows = [json.loads(line) for line in r.stdout.splitlines()]
+    assert [row["image"] for row in rows] == [str(p) for p in (*PHOTOS[:2], bad, *PHOTOS[2:], missing)]
+    good = [row for row in rows if "error" not in row]
+    assert len(good) == len(PHOTOS)
+    for row in good:  # values need redtail's trained weights: only check they are two distributions
+        for head in ("vo", "lo"):
+            assert len(row[head]) == 3 and abs(sum(row[head]) - 1) < 1e-4 and min(row[head]) >= 0
+    assert len({tuple(row["vo"]) for row in good}) == len(good)  # different photos, different outputs
+    assert f"{bad}:" in r.stderr and f"{missing}: no such file" in r.stderr
+
+
+@pytest.mark.skipif(not PHOTOS, reason="../shared/realdata/redtail_tests is not present")
+def test_predict_files_in_process_and_encodings(model_file):
+    from trailnav.deploy.backends import create_backend
+    from trailnav.deploy.predict import format_result, predict_files
+
+    be = create_backend("torch-fp32", model_file)
+    res = predict_files(be, [PHOTOS[0], PHOTOS[0].with_name("absent.jpg")])
+    assert res[0].error is None and "no such file" in res[1].error
+    assert format_result(res[0]).startswith(PHOTOS[0].name + ": orientation L ")
+    bgr = cv2.imread(str(PHOTOS[0]))  # the same photo as a bgr8 frame gives the same answer (as redtail's test)
+    assert np.allclose(be.predict(bgr, "bgr8").raw, res[0].estimate.raw, atol=1e-6)
+    bgra = cv2.cvtColor(bgr, cv2.COLOR_BGR2BGRA)
+    assert np.allclose(be.predict(bgra, "bgra8").raw, res[0].estimate.raw, atol=1e-6)
+
+
+def test_predict_without_a_model_is_a_clear_error(monkeypatch, tmp_path):
+    monkeypatch.setenv("TRAILNAV_MODEL", str(tmp_path / "none.safetensors"))
+    cv2.imwrite(str(tmp_path / "a.png"), np.zeros((8, 8, 3), np.uint8))
+    r = _predict(tmp_path / "a.png")
+    assert r.returncode == 1 and "no trained model" in r.stderr and "Traceback" not in r.stderr
