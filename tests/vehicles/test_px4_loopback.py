@@ -81,6 +81,8 @@ def test_offboard_entry_sequence(link):
     assert st.position[2] > 0.6  # ENU again on our side
     assert vehicle.acks[mavlink.MAV_CMD_DO_SET_MODE].accepted
     assert vehicle.acks[mavlink.MAV_CMD_COMPONENT_ARM_DISARM].accepted
+    assert vehicle.acks[mavlink.MAV_CMD_SET_MESSAGE_INTERVAL].accepted  # it asked for its telemetry rates
+    assert server.rates_hz["LOCAL_POSITION_NED"] == pytest.approx(30.0)
 
 
 def test_refusal_without_setpoints(link):

@@ -36,6 +36,16 @@ def test_serve_speaks_px4_at_px4_rates():
         assert 0.6 <= rates["HEARTBEAT"] <= 1.4
         assert 35 <= rates["ATTITUDE"] <= 55
         assert 22 <= rates["LOCAL_POSITION_NED"] <= 33
+        # a ground tool can change a stream's rate (MAV_CMD_SET_MESSAGE_INTERVAL, microseconds)
+        gcs.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                  mavutil.mavlink.MAVLINK_MSG_ID_ATTITUDE, 100000, 0, 0, 0, 0, 0)
+        ack = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=3)
+        assert ack is not None and ack.command == 511 and ack.result == 0
+        n, t0 = 0, time.monotonic()
+        while time.monotonic() - t0 < 2.0:
+            m = gcs.recv_match(type="ATTITUDE", blocking=True, timeout=0.2)
+            n += m is not None
+        assert 7 <= n / 2.0 <= 12
         # a ground tool's arming request is answered (on the ground in Hold: allowed)
         gcs.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
         ack = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=3)

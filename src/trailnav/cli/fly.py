@@ -64,8 +64,12 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
             result = fly_live(vehicle, frames, net, pilot_config=pilot_cfg, duration_s=duration, teleop=teleop,
                               land_at_end=land, log_path=out / "flight.jsonl", on_status=status, stop=stop)
         except KeyboardInterrupt:
-            raise TrailnavError("interrupted: the vehicle was left to PX4's offboard-loss failsafe") from None
-        summary = {"seconds": round(result.seconds, 1), "final_mode": result.final_mode, "loop": result.loop,
+            raise TrailnavError("aborted: the vehicle was left to PX4's offboard-loss failsafe") from None
+        if result.final_mode == "idle" and result.fault:
+            raise TrailnavError(f"{result.fault} (PX4 said: "
+                                f"{'; '.join(t for _, _, t in list(vehicle.statustext)[-3:]) or 'nothing'})")
+        summary = {"seconds": round(result.seconds, 1), "final_mode": result.final_mode, "fault": result.fault,
+                   "loop": result.loop,
                    "inference_ms_p50": result.inference_ms_p50, "estimates": result.estimates,
                    "requests": result.requests, "link_events": result.events, "counters": vehicle.counters,
                    "log": result.log_path}

@@ -23,7 +23,7 @@ import numpy as np
 from ..errors import BadInputError, TrailnavError
 from ..messages import CameraFrame, TrailEstimate
 from .loop import PilotLoop, RateTimer
-from .pilot import LANDED, Pilot, PilotConfig
+from .pilot import IDLE, LANDED, Pilot, PilotConfig
 
 log = logging.getLogger("trailnav.live")
 
@@ -175,6 +175,7 @@ def make_timing_backend(name: str, model_path: str | Path | None = None):
 class FlightResult:
     seconds: float
     final_mode: str
+    fault: str | None
     loop: dict
     inference_ms_p50: float | None
     estimates: int
@@ -196,11 +197,22 @@ def fly_live(vehicle, frames, backend, *, pilot_config: PilotConfig | None = Non
     t_start = time.monotonic()
     last_status = 0.0
     landing_since = None
+    interrupted = False
     try:
         pilot.start()
         while True:
-            t = timer.wait()
+            try:
+                t = timer.wait()
+            except KeyboardInterrupt:  # first Ctrl-C lands; a second one aborts (PX4's failsafe takes over)
+                if interrupted or landing_since is not None:
+                    raise
+                interrupted = True
+                stop.set()
+                log.warning("interrupted: landing (Ctrl-C again to abort)")
+                t = time.monotonic()
             elapsed = t - t_start
+            if pilot.mode == IDLE and pilot.fault:  # could not enter OFFBOARD and arm
+                break
             if landing_since is None and (elapsed >= duration_s or stop.is_set()):
                 if not land_at_end:
                     break
@@ -230,7 +242,8 @@ def fly_live(vehicle, frames, backend, *, pilot_config: PilotConfig | None = Non
         if logf is not None:
             logf.close()
     lat = worker.latencies_ms
-    return FlightResult(seconds=time.monotonic() - t_start, final_mode=pilot.mode, loop=timer.stats(),
+    return FlightResult(seconds=time.monotonic() - t_start, final_mode=pilot.mode, fault=pilot.fault,
+                        loop=timer.stats(),
                         inference_ms_p50=float(np.median(lat)) if lat else None, estimates=len(lat),
                         requests=[(round(t - t_start, 2), r, res) for t, r, res in loop.requests],
                         events=[e for _, e in getattr(vehicle, "events", [])],

@@ -106,6 +106,7 @@ class MavlinkServer:
         self.parsers: dict[tuple[str, int], mavlink.MAVLink] = {}  # one parser per peer: streams never mix
         self.counters = {"received": 0, "bad_data": 0, "wrong_system": 0, "setpoints": 0, "commands": 0,
                          "errors": 0}
+        self.rates_hz = dict(cfg.rates_hz)  # changed by MAV_CMD_SET_MESSAGE_INTERVAL
         self._next_due = {name: 0.0 for name in cfg.rates_hz}
         self._t0 = time.monotonic()
         self._stop = threading.Event()
@@ -255,12 +256,31 @@ class MavlinkServer:
             result, _ = ap.command_mode("AUTO.LAND")
         elif cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
             result, _ = ap.command_mode("AUTO.TAKEOFF")
+        elif cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            result = self._set_interval(int(m.param1), float(m.param2))
         elif cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             self._autopilot_version()
             result = MAV_RESULT_ACCEPTED
         else:
             result = MAV_RESULT_UNSUPPORTED
         self._ack(cmd, result, m)
+
+    def _set_interval(self, msg_id: int, interval_us: float) -> int:
+        """param2: microseconds between messages, -1 = stop, 0 = PX4's default rate."""
+        names = {mavlink.MAVLINK_MSG_ID_HEARTBEAT: "HEARTBEAT", mavlink.MAVLINK_MSG_ID_ATTITUDE: "ATTITUDE",
+                 mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: "LOCAL_POSITION_NED",
+                 mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: "EXTENDED_SYS_STATE",
+                 mavlink.MAVLINK_MSG_ID_SYS_STATUS: "SYS_STATUS"}
+        name = names.get(msg_id)
+        if name is None or not math.isfinite(interval_us):
+            return MAV_RESULT_DENIED
+        if interval_us == 0:
+            self.rates_hz[name] = self.config.rates_hz[name]
+        elif interval_us < 0:
+            self.rates_hz[name] = 0.0
+        else:
+            self.rates_hz[name] = min(1e6 / interval_us, self.config.tick_hz)
+        return MAV_RESULT_ACCEPTED
 
     def _ack(self, cmd: int, result: int, m) -> None:
         self.mav.command_ack_send(cmd, result, 0, 0, m.get_srcSystem(), m.get_srcComponent())
@@ -277,8 +297,8 @@ class MavlinkServer:
     def _telemetry(self, now: float) -> None:
         for severity, text in self._drain_messages():
             self.mav.statustext_send(severity, text.encode()[:50])
-        for name, hz in self.config.rates_hz.items():
-            if now < self._next_due[name]:
+        for name, hz in self.rates_hz.items():
+            if hz <= 0 or now < self._next_due[name]:
                 continue
             self._next_due[name] = max(self._next_due[name] + 1.0 / hz, now)
             try:

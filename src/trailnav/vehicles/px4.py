@@ -98,6 +98,9 @@ class PX4Vehicle(Vehicle):
         self.target_component = MAV_COMP_ID_AUTOPILOT1
         self.link_timeout_s = link_timeout_s
         self.heartbeat_period = 1.0 / heartbeat_hz
+        self.telemetry_rates_hz = {mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 30.0,
+                                   mavlink.MAVLINK_MSG_ID_ATTITUDE: 50.0,
+                                   mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0}
         self.events: deque[tuple[float, str]] = deque(maxlen=500)
         self.statustext: deque[tuple[float, int, str]] = deque(maxlen=200)
         self.acks: dict[int, Ack] = {}
@@ -225,6 +228,7 @@ class PX4Vehicle(Vehicle):
                     msg.type != mavlink.MAV_TYPE_GCS:
                 self.target_system, self.target_component = src, comp
                 self._event(f"found autopilot: system {src} component {comp}")
+                self._request_rates()
             else:
                 return
         if src != self.target_system or comp != self.target_component:
@@ -268,6 +272,11 @@ class PX4Vehicle(Vehicle):
             self.statustext.append((now, int(msg.severity), text.rstrip("\x00")))
         elif mtype == "COMMAND_ACK" and int(msg.result) != 0:
             self._event(f"command {int(msg.command)} {ACK_NAMES.get(int(msg.result), msg.result)}")
+
+    def _request_rates(self) -> None:
+        """Ask for the telemetry the pilot needs at PX4's onboard rates (a telemetry radio port may be slower)."""
+        for msg_id, hz in self.telemetry_rates_hz.items():
+            self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, float(msg_id), 1e6 / hz)
 
     @staticmethod
     def _is_stale(ms: int, last_ms: int) -> bool:
