@@ -27,6 +27,8 @@ class PilotLoop:
         state = self.vehicle.state()
         sp = self.pilot.step(t, state, trail, detections, obstacles, teleop)
         self.vehicle.send(sp)
+        if hasattr(self.vehicle, "send_command") and self.pilot.mode in ("navigate", "hover"):
+            self.vehicle.send_command(self.pilot.command, self.pilot.has_command)  # RC-override vehicles
         req = self.pilot.request
         if req is not None and t - self._last_request.get(req, -1e9) >= self.request_interval_s:
             self._last_request[req] = t

@@ -41,6 +41,7 @@ DEFAULT_STOP_CLASSES = ("person", "dog", "cat", "horse", "cow", "sheep", "bird")
 @dataclass(frozen=True)
 class PilotConfig:
     rate_hz: float = 20.0  # redtail spin_rate
+    control_mode: str = OFFBOARD  # the autopilot mode the pilot flies in (redtail: OFFBOARD; APM rover RC: MANUAL)
     steering: SteeringConfig = field(default_factory=SteeringConfig)
     takeoff_altitude_m: float = 1.5  # climb above the start point (redtail altitude_gain in the drone launches)
     position_tolerance_m: float = 0.3  # takeoff is done within this 3D distance (redtail)
@@ -96,6 +97,10 @@ class Pilot:
         self.turn_angle = 0.0  # last filtered turn angle (rad)
         self.altitude: float | None = None  # held altitude (ENU z) while navigating
         self.counters = {"dnn_commands": 0, "joy_commands": 0, "steps": 0}
+        # this step's body command (linear, angular) and whether there was one (redtail has_command); the
+        # rover RC drive (spec 5.10) sends it instead of the setpoint
+        self.command: tuple[float, float] = (0.0, 0.0)
+        self.has_command = False
         self._goto_pos: np.ndarray | None = None
         self._goto_yaw = 0.0
         self._moving = False
@@ -136,6 +141,7 @@ class Pilot:
              teleop: TeleopCommand | None = None) -> Setpoint | None:
         """One loop iteration. Returns the setpoint to send (None only before any vehicle state was ever seen)."""
         self.counters["steps"] += 1
+        self.command, self.has_command = (0.0, 0.0), False
         self.fault = None
         self.reason = ""
         self.request = None
@@ -221,7 +227,7 @@ class Pilot:
         self._goto_yaw = state.yaw
 
     def _in_offboard(self, state: VehicleState) -> bool:
-        return state.mode == OFFBOARD and state.armed
+        return state.mode == self.config.control_mode and state.armed
 
     # ------------------------------------------------------------------ modes
     def _idle(self, t, state, teleop, faults):
@@ -244,7 +250,7 @@ class Pilot:
             return self._mirror(t, state, "idle", self.fault)
         if t - self._arming_since < self.config.offboard_warmup_s:
             return self._mirror(t, state, "idle", "streaming setpoints before OFFBOARD")
-        self.request = "offboard" if state.mode != OFFBOARD else "arm"
+        self.request = "offboard" if state.mode != self.config.control_mode else "arm"
         return self._mirror(t, state, "idle", f"waiting for {self.request}")
 
     def _takeoff(self, t, state, teleop, faults):
@@ -337,6 +343,7 @@ class Pilot:
                         lin, ang = body_command(self.turn_angle)
                         source = "trail"
         self.fault = faults[0] if faults else None
+        self.command, self.has_command = (lin, ang), source in ("trail", "teleop")
 
         if alt != 0.0:
             self.altitude += cfg.joy_altitude_step_m * alt

@@ -104,6 +104,7 @@ class PX4Vehicle(Vehicle):
         self.events: deque[tuple[float, str]] = deque(maxlen=500)
         self.statustext: deque[tuple[float, int, str]] = deque(maxlen=200)
         self.acks: dict[int, Ack] = {}
+        self.params: dict[str, float] = {}  # PARAM_VALUEs seen
         self.counters = {"received": 0, "wrong_system": 0, "out_of_order": 0, "bad_data": 0, "invalid": 0,
                          "link_losses": 0, "reopens": 0, "setpoints_sent": 0}
         self._send_lock = threading.Lock()
@@ -228,7 +229,7 @@ class PX4Vehicle(Vehicle):
                     msg.type != mavlink.MAV_TYPE_GCS:
                 self.target_system, self.target_component = src, comp
                 self._event(f"found autopilot: system {src} component {comp}")
-                self._request_rates()
+                self._on_autopilot_found()
             else:
                 return
         if src != self.target_system or comp != self.target_component:
@@ -240,8 +241,9 @@ class PX4Vehicle(Vehicle):
             if mtype == "HEARTBEAT":
                 self._hb_fresh = True
                 self._armed = bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
-                if msg.base_mode & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and msg.autopilot == mavlink.MAV_AUTOPILOT_PX4:
-                    self._mode = decode_custom_mode(msg.custom_mode)
+                mode = self._decode_mode(msg)
+                if mode is not None:
+                    self._mode = mode
             elif mtype == "LOCAL_POSITION_NED":
                 vals = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
                 if not all(math.isfinite(v) for v in vals):
@@ -261,6 +263,10 @@ class PX4Vehicle(Vehicle):
                 else:
                     self._att_ms, self._att_t = msg.time_boot_ms, now
                     self._att = quat_ned_frd_to_enu_flu(quat_from_euler(*vals))
+            elif mtype == "PARAM_VALUE":
+                pid = msg.param_id if isinstance(msg.param_id, str) else bytes(msg.param_id).decode("ascii", "replace")
+                if math.isfinite(msg.param_value):
+                    self.params[pid.rstrip("\x00")] = float(msg.param_value)
             elif mtype == "EXTENDED_SYS_STATE":
                 self._landed_state = int(msg.landed_state)
             elif mtype == "COMMAND_ACK":
@@ -272,6 +278,15 @@ class PX4Vehicle(Vehicle):
             self.statustext.append((now, int(msg.severity), text.rstrip("\x00")))
         elif mtype == "COMMAND_ACK" and int(msg.result) != 0:
             self._event(f"command {int(msg.command)} {ACK_NAMES.get(int(msg.result), msg.result)}")
+
+    def _on_autopilot_found(self) -> None:
+        self._request_rates()
+
+    def _decode_mode(self, msg) -> str | None:
+        """HEARTBEAT -> mode name (PX4's custom-mode encoding); None keeps the previous name."""
+        if msg.base_mode & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and msg.autopilot == mavlink.MAV_AUTOPILOT_PX4:
+            return decode_custom_mode(msg.custom_mode)
+        return None
 
     def _request_rates(self) -> None:
         """Ask for the telemetry the pilot needs at PX4's onboard rates (a telemetry radio port may be slower)."""
