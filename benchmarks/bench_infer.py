@@ -1,0 +1,20 @@
+"""Inference latency of TrailNet on every backend; prints one JSON line (same as `trailnav bench infer --json`).
+
+Usage: python benchmarks/bench_infer.py [--model PATH] [--iters N] [--backends a,b]
+"""
+
+import argparse
+import json
+
+from trailnav.deploy.backends import BACKENDS
+from trailnav.deploy.bench import bench_infer
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--model", default=None)
+    ap.add_argument("--iters", type=int, default=60)
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--backends", default=",".join(BACKENDS))
+    a = ap.parse_args()
+    print(json.dumps(bench_infer(a.backends.split(","), a.model, iters=a.iters, rounds=a.rounds, threads=a.threads)))

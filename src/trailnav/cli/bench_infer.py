@@ -1,0 +1,41 @@
+"""`trailnav bench infer`: latency of each inference backend."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import typer
+
+from ._app import bench_app
+
+
+@bench_app.command("infer")
+def bench_infer_cmd(
+    backends: str = typer.Option("all", "--backends", help="Comma-separated backends, or 'all'."),
+    model: Path = typer.Option(None, "--model", "-m",
+                               help="Weights. Default: the shipped model, else a random-init TrailNet."),
+    iters: int = typer.Option(60, help="Timed calls per backend (over all rounds)."),
+    rounds: int = typer.Option(3, help="Interleaved rounds over the backends."),
+    threads: int = typer.Option(2, help="Intra-op threads for every runtime."),
+    calib: Path = typer.Option(None, "--calib", help="Frames for openvino-int8 (default: synthetic, latency only)."),
+    json_out: bool = typer.Option(False, "--json", help="Print the result as one JSON object."),
+    out: Path = typer.Option(None, "--out", help="Also write the JSON here."),
+):
+    """Median and p90 ms per frame at batch 1, and the speedup over torch-fp32 measured in the same run."""
+    from ..deploy.backends import BACKENDS
+    from ..deploy.bench import bench_infer
+
+    names = list(BACKENDS) if backends == "all" else [b.strip() for b in backends.split(",") if b.strip()]
+    result = bench_infer(names, model, iters=iters, rounds=rounds, threads=threads, calib=calib)
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(result, indent=2) + "\n")
+    if json_out:
+        print(json.dumps(result))
+        return
+    print(f"{result['model']} ({result['weights']}), batch 1, {threads} threads, {result['machine']['cpu']}, "
+          f"load {result['load_avg_before'][0]}")
+    for name, r in result["backends"].items():
+        print(f"  {name:18s} median {r['median_ms']:7.2f} ms  p90 {r['p90_ms']:7.2f} ms  x{r['speedup']:.2f}")
+    print(f"  (paper: TrailNet {result['paper']['trailnet_ms']} ms on a {result['paper']['where']})")
