@@ -57,6 +57,7 @@ class FlightConfig:
     beta2_deg: float = 10.0
     backend: str = "openvino-bf16"  # a trailnav.deploy backend, or oracle / oracle-3class (ground truth)
     model: str | None = None  # weights; None = the shipped model
+    threads: int | None = None  # inference threads (None: the runtime's default; 1 is best on a busy machine)
     camera_width: int = 320
     camera_height: int = 180
     camera_hz: float = 30.0
@@ -110,7 +111,7 @@ def make_estimator(cfg: FlightConfig) -> tuple[Callable | None, dict]:
     model_path = Path(model_path)
     if not model_path.exists():
         raise BadInputError(f"{model_path}: no such model file")
-    backend = create_backend(cfg.backend, model_path)
+    backend = create_backend(cfg.backend, model_path, threads=cfg.threads)
     info = {"backend": cfg.backend, "model": str(model_path)}
     meta = getattr(backend, "meta", None)
     if isinstance(meta, dict):
