@@ -107,3 +107,12 @@ def test_rover_rc_override_drive(rover):
     loop.tick(timer.wait(), trail=None)  # ...for over 0.5 s: fault, stop
     time.sleep(0.1)
     assert pilot.fault.startswith("no trail estimate") and fake.overrides[-1] == (1510, 65535, 1500)
+
+
+def test_rover_end_of_run_holds(rover):
+    vehicle, fake = rover
+    assert vehicle.wait_connected(5.0)
+    assert vehicle.state().landed  # always on the ground
+    vehicle.land(wait_s=2.0)
+    time.sleep(0.3)
+    assert fake.mode == 4  # HOLD

@@ -20,7 +20,8 @@ from ._app import app
 def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", model: Optional[Path] = None,
                   altitude: float = 1.5, duration: float = 60.0, joystick: Optional[str] = None,
                   joy_type: str = "shield", settings: Optional[list[str]] = None, baud: int = 921600,
-                  out: Optional[Path] = None, land: bool = True) -> dict:
+                  out: Optional[Path] = None, land: bool = True, vehicle_type: str = "drone",
+                  rover_preset: str = "nomad") -> dict:
     """Connect to PX4, take off to ``altitude``, follow the trail for ``duration`` s, land. Returns a summary."""
     from .. import config as cfgmod
     from ..control.live import CameraSource, fly_live, make_backend
@@ -31,7 +32,18 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
     from ..vehicles.px4 import PX4Vehicle, parse_connection
 
     parse_connection(connect, baud)  # a bad link string fails before anything heavy is loaded
-    pilot_cfg = cfgmod.override(PilotConfig(takeoff_altitude_m=altitude), settings or [])
+    if vehicle_type == "drone":
+        base = PilotConfig(takeoff_altitude_m=altitude)
+    elif vehicle_type == "apmroverrc":  # redtail's rover launches: MANUAL, no climb, beta1 = beta2 = 15
+        from ..control.rover import PRESETS
+        from ..control.steering import SteeringConfig
+        if rover_preset not in PRESETS:
+            raise TrailnavError(f"--rover-preset must be one of {sorted(PRESETS)}")
+        base = PilotConfig(control_mode="MANUAL", takeoff_altitude_m=0.0,
+                           steering=SteeringConfig(beta1_deg=15.0, beta2_deg=15.0))
+    else:
+        raise TrailnavError("--vehicle-type must be drone or apmroverrc")
+    pilot_cfg = cfgmod.override(base, settings or [])
     out = out or Path("runs") / time.strftime("fly-%Y%m%d-%H%M%S")
     start_run(out, "fly", {"connect": connect, "camera": camera, "backend": backend,
                            "model": str(model) if model else None, "pilot": cfgmod.to_dict(pilot_cfg),
@@ -43,7 +55,12 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
         frames.close()
         raise
     teleop = JoystickTeleop(joystick, joy_type) if joystick else None
-    vehicle = PX4Vehicle(connect, baud=baud)
+    if vehicle_type == "apmroverrc":
+        from ..control.rover import PRESETS
+        from ..vehicles.apm_rover import APMRoverRC
+        vehicle = APMRoverRC(connect, rc=PRESETS[rover_preset], baud=baud)
+    else:
+        vehicle = PX4Vehicle(connect, baud=baud)
     try:
         print(f"waiting for PX4 on {connect} ...", flush=True)
         if not vehicle.wait_connected(10.0):
@@ -98,6 +115,9 @@ def fly(
     set_: list[str] = typer.Option([], "--set", help="Pilot setting KEY=VALUE (e.g. steering.beta1_deg=15)."),
     out: Optional[Path] = typer.Option(None, help="Run folder (default runs/fly-<time>)."),
     no_land: bool = typer.Option(False, help="Do not land at the end (leave the vehicle to PX4's failsafe)."),
+    vehicle_type: str = typer.Option("drone", help="drone (PX4 OFFBOARD setpoints) or apmroverrc (ArduPilot "
+                                                   "Rover by RC override, redtail's rover)."),
+    rover_preset: str = typer.Option("nomad", help="Rover RC scales: nomad or aion (redtail's launch files)."),
 ):
     """Fly TrailNet on a PX4 vehicle: stream setpoints, enter OFFBOARD, arm, take off, follow the trail at
     20 Hz (teleop > object stop > obstacle stop > TrailNet), land."""
@@ -107,5 +127,5 @@ def fly(
         raise TrailnavError("simulated flight is not available yet; to fly a PX4 use --connect "
                             "(try `trailnav sim serve` and `trailnav fly --connect udp:127.0.0.1:14540`)")
     summary = fly_connected(connect, camera, backend, model, altitude, duration, joystick, joy_type, set_, baud,
-                            out, land=not no_land)
+                            out, land=not no_land, vehicle_type=vehicle_type, rover_preset=rover_preset)
     print(json.dumps(summary, indent=2, default=str))

@@ -49,6 +49,10 @@ class APMRoverRC(PX4Vehicle):
         got = {field: int(self.params[p]) for p, field in TRIM_PARAMS.items() if p in self.params}
         return replace(self.rc, **got) if got and self.read_trims else self.rc
 
+    def state(self):
+        s = super().state()
+        return None if s is None else replace(s, landed=True)  # a rover is always on the ground
+
     def send(self, setpoint) -> None:
         """Position setpoints mean nothing to a rover in MANUAL; the pilot loop calls ``send_command``."""
 
