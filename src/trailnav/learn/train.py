@@ -255,7 +255,27 @@ class ExportWeights(_Callback):
 
         if isinstance(exception, SIGTERMException) and trainer.global_step > 0:
             trainer.save_checkpoint(str(self.out / "checkpoints" / "last.ckpt"))
+            self._export(trainer, task)
             print(f"[trailnav] SIGTERM: saved {self.out / 'checkpoints' / 'last.ckpt'}; continue with --resume")
+
+
+def export_checkpoint(ckpt: str | Path, dest: str | Path, dtype: str = "float32", **provenance) -> Path:
+    """A Lightning checkpoint of this trainer -> a trailnav weights file (e.g. fp16 for shipping)."""
+    from .. import nets
+    from ..deploy.weights import save_weights
+
+    try:
+        state = torch.load(str(ckpt), map_location="cpu", weights_only=False)
+    except (OSError, RuntimeError, EOFError) as e:
+        raise BadInputError(f"{ckpt}: cannot read checkpoint ({e})") from None
+    hp = state.get("hyper_parameters", {})
+    arch = hp.get("arch", "trailnet")
+    model = nets.build(arch)
+    weights = {k[len("model."):]: v for k, v in state["state_dict"].items() if k.startswith("model.")}
+    model.load_state_dict(weights)
+    prov = {"checkpoint": str(ckpt), "stage": hp.get("stage"), "global_step": state.get("global_step"),
+            "epoch": state.get("epoch"), **provenance}
+    return save_weights(dest, model.eval(), arch, provenance=prov, dtype=dtype)
 
 
 def config_from_args(**kw) -> TrainConfig:
