@@ -198,3 +198,19 @@ def test_garbage_wrong_system_and_out_of_order_never_crash(link):
     assert server.autopilot.armed  # the disarm for system 7 was not obeyed
     assert pilot.mode == NAVIGATE and pilot.fault is None and vehicle.connected
     assert vehicle._thread.is_alive() and server._thread.is_alive()
+
+
+def test_parameters_for_ground_stations(link):
+    server, vehicle, _ = link
+    vehicle._send(lambda m: m.param_request_list_send(1, 1))
+    deadline = time.monotonic() + 2.0
+    while len(vehicle.params) < len(server.PARAMS) and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert vehicle.params["COM_OF_LOSS_T"] == pytest.approx(0.5) and vehicle.params["SYSID_THISMAV"] == 1
+    vehicle._send(lambda m: m.param_set_send(1, 1, b"COM_OF_LOSS_T", 1.0, mavlink.MAV_PARAM_TYPE_REAL32))
+    vehicle._send(lambda m: m.param_set_send(1, 1, b"COM_OBL_RC_ACT", 4, mavlink.MAV_PARAM_TYPE_INT32))
+    deadline = time.monotonic() + 2.0
+    while vehicle.params.get("COM_OF_LOSS_T") != 1.0 and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert server.autopilot.config.offboard_loss_timeout_s == 1.0 and server.autopilot.config.failsafe == "land"
+    assert vehicle.params["COM_OF_LOSS_T"] == 1.0

@@ -213,10 +213,61 @@ class MavlinkServer:
             elif mtype == "COMMAND_LONG":
                 if self._for_us(m.target_system):
                     self._command(m)
+            elif mtype in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
+                if self._for_us(m.target_system):
+                    self._param(m)
+            elif mtype == "MISSION_REQUEST_LIST":
+                if self._for_us(m.target_system):  # no mission: ground stations stop asking
+                    self.mav.mission_count_send(m.get_srcSystem(), m.get_srcComponent(), 0)
             elif mtype == "SET_MODE":
                 if self._for_us(m.target_system):
                     result, text = self.autopilot.command_mode(decode_custom_mode(m.custom_mode))
                     self._ack(mavlink.MAV_CMD_DO_SET_MODE, result, m)
+
+    # PX4 parameter name -> (AutopilotConfig field or None for read-only, MAVLink type, value converter)
+    PARAMS = {
+        "COM_OF_LOSS_T": ("offboard_loss_timeout_s", mavlink.MAV_PARAM_TYPE_REAL32),
+        "COM_OBL_RC_ACT": ("failsafe", mavlink.MAV_PARAM_TYPE_INT32),  # 4 = land, anything else = hold
+        "MPC_LAND_SPEED": ("land_speed_mps", mavlink.MAV_PARAM_TYPE_REAL32),
+        "MIS_TAKEOFF_ALT": ("takeoff_altitude_m", mavlink.MAV_PARAM_TYPE_REAL32),
+        "COM_DISARM_LAND": ("disarm_after_land_s", mavlink.MAV_PARAM_TYPE_REAL32),
+        "COM_DISARM_PRFLT": ("preflight_disarm_s", mavlink.MAV_PARAM_TYPE_REAL32),
+        "SYSID_THISMAV": (None, mavlink.MAV_PARAM_TYPE_INT32),
+    }
+
+    def _param_value(self, name: str) -> float:
+        field, _ = self.PARAMS[name]
+        if field is None:
+            return float(self.config.system_id)
+        v = getattr(self.autopilot.config, field)
+        return (4.0 if v == "land" else 5.0) if field == "failsafe" else float(v)
+
+    def _send_param(self, name: str) -> None:
+        names = list(self.PARAMS)
+        self.mav.param_value_send(name.encode(), self._param_value(name), self.PARAMS[name][1], len(names),
+                                  names.index(name))
+
+    def _param(self, m) -> None:
+        import dataclasses
+
+        mtype = m.get_type()
+        if mtype == "PARAM_REQUEST_LIST":
+            for name in self.PARAMS:
+                self._send_param(name)
+            return
+        pid = m.param_id if isinstance(m.param_id, str) else bytes(m.param_id).decode("ascii", "replace")
+        pid = pid.rstrip("\x00")
+        if mtype == "PARAM_REQUEST_READ" and pid not in self.PARAMS and 0 <= m.param_index < len(self.PARAMS):
+            pid = list(self.PARAMS)[m.param_index]
+        if pid not in self.PARAMS:
+            return
+        if mtype == "PARAM_SET":
+            field, _ = self.PARAMS[pid]
+            v = float(m.param_value)
+            if field is not None and math.isfinite(v) and (field == "failsafe" or v >= 0):
+                value = ("land" if int(v) == 4 else "hold") if field == "failsafe" else v
+                self.autopilot.config = dataclasses.replace(self.autopilot.config, **{field: value})
+        self._send_param(pid)  # PX4 answers a set with the (possibly unchanged) value
 
     def _setpoint(self, m) -> None:
         mask = int(m.type_mask)
