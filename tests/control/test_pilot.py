@@ -136,12 +136,23 @@ def test_no_trail_yet():
     (VehicleState(0.6, np.array([np.nan, 0, 1.5]), np.zeros(3), np.array([1.0, 0, 0, 0]), True, "OFFBOARD"),
      "NaN in vehicle state"),
 ])
-def test_vehicle_state_faults_hover_at_last_setpoint(bad, expect):
+def test_vehicle_state_faults_hover_at_last_known_position(bad, expect):
     p = flying()
-    good = p.step(0.55, S(0.55), trail(0.55, STRAIGHT))
+    carrot = p.step(0.55, S(0.55, pos=(0.4, 0.1, 1.6)), trail(0.55, STRAIGHT))
+    assert carrot.position[0] == pytest.approx(2.4)
     sp = p.step(0.6, bad, trail(0.6, STRAIGHT))
     assert p.fault == expect and sp.source == "hover" and p.mode == HOVER
-    assert sp.position == pytest.approx(good.position)
+    assert sp.position == pytest.approx([0.4, 0.1, 1.5])  # last known x, y at the held altitude
+    sp = p.step(0.65, bad, trail(0.65, STRAIGHT))
+    assert sp.position == pytest.approx([0.4, 0.1, 1.5])  # and it stays there
+
+
+def test_vehicle_state_fault_while_landing_keeps_descending():
+    p = flying()
+    p.land()
+    down = p.step(0.1, S(0.1, pos=(1, 1, 1.0)))
+    sp = p.step(0.15, None)
+    assert sp.position == pytest.approx(down.position) and p.mode == "land"
 
 
 @pytest.mark.parametrize("kw,what", [

@@ -165,15 +165,16 @@ class Pilot:
         if teleop is not None:
             self._teleop_t = teleop.t
 
-        if state is None:  # nothing trustworthy about where we are: hold the last setpoint
+        if state is None:  # nothing trustworthy about where we are now
             self.fault = faults[0]
             if self._state is None:
                 return None
-            if self._goto_pos is None:
+            if self._goto_pos is None or (self.mode == NAVIGATE and self._moving):
+                # stop at the last known position rather than fly on to a carrot planned 2 m ahead
                 self._hover_here(self._state)
             if self.mode == NAVIGATE:
                 self.mode = HOVER
-            self._moving = False
+                self._moving = False
             return self._setpoint(t, "hover", self.fault)
 
         handler = {IDLE: self._idle, ARMING: self._arming, TAKEOFF: self._takeoff, NAVIGATE: self._navigate,
