@@ -116,3 +116,19 @@ def test_rover_end_of_run_holds(rover):
     vehicle.land(wait_s=2.0)
     time.sleep(0.3)
     assert fake.mode == 4  # HOLD
+
+
+def test_rover_releases_the_sticks_when_the_mode_changes(rover):
+    vehicle, fake = rover
+    assert vehicle.wait_connected(5.0)
+    fake.mode = 0
+    time.sleep(0.5)
+    vehicle.send_command((1.0, 0.0), True)
+    time.sleep(0.1)
+    assert fake.overrides[-1] == (1510, 65535, 1770)  # straight: the trim only; throttle 1500 + 30 + 240
+    fake.mode = 4  # the operator switched to HOLD
+    time.sleep(0.5)
+    vehicle.send_command((1.0, 0.0), True)
+    vehicle.send_command((1.0, 0.0), True)
+    time.sleep(0.1)
+    assert fake.overrides[-1] == (0, 0, 0) and len([o for o in fake.overrides if o == (0, 0, 0)]) == 1

@@ -28,6 +28,7 @@ class APMRoverRC(PX4Vehicle):
         self.rc = rc or PRESETS["nomad"]
         self.read_trims = read_trims
         self.overrides_sent = 0
+        self._overriding = False
         super().__init__(connection, **kw)
 
     def _on_autopilot_found(self) -> None:
@@ -57,6 +58,14 @@ class APMRoverRC(PX4Vehicle):
         """Position setpoints mean nothing to a rover in MANUAL; the pilot loop calls ``send_command``."""
 
     def send_command(self, command: tuple[float, float], has_command: bool) -> None:
+        s = super().state()
+        if s is None or s.mode != "MANUAL":  # the operator (or a failsafe) took over: hand the sticks back
+            if self._overriding:
+                self._send(lambda m: m.rc_channels_override_send(self.target_system, self.target_component,
+                                                                 *([0] * 8)))  # 0 = release to RC
+                self._overriding = False
+            return
+        self._overriding = True
         lin, ang = command if has_command else (0.0, 0.0)
         ch = rc_channels(lin, ang, self.rc_config())
         if self.target_system is not None and self._send(
