@@ -82,3 +82,30 @@ def test_serial_link_loss_within_a_second(serial_link):
     assert vehicle.wait_connected(3.0)
     assert [e for _, e in vehicle.events if e.startswith("link")][-2:] == \
         ["link lost: nothing from system 1 for 0.7 s", "link to system 1 up"]
+
+
+def test_serial_device_unplugged():
+    """The port disappears (USB unplugged): noticed within 1 s, reported, the link thread keeps trying."""
+    master, slave = pty.openpty()
+    tty.setraw(slave)
+    ap = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    vehicle = PX4Vehicle(os.ttyname(slave))
+    try:
+        for ms in range(0, 400, 50):
+            os.write(master, ap.heartbeat_encode(2, 12, 1, 6 << 16, 4).pack(ap)
+                     + ap.local_position_ned_encode(ms, 0, 0, 0, 0, 0, 0).pack(ap)
+                     + ap.attitude_encode(ms, 0, 0, 0, 0, 0, 0).pack(ap))
+            time.sleep(0.05)
+        assert vehicle.connected
+        os.close(master)
+        os.close(slave)
+        t0 = time.monotonic()
+        while vehicle.connected and time.monotonic() - t0 < 3.0:
+            time.sleep(0.01)
+        assert not vehicle.connected and time.monotonic() - t0 <= 1.0
+        time.sleep(0.5)
+        assert vehicle._thread.is_alive()
+        assert any(e.startswith("link error") for _, e in vehicle.events)
+        assert vehicle.state() is not None and not vehicle.state().connected
+    finally:
+        vehicle.close()

@@ -151,7 +151,8 @@ class PX4Vehicle(Vehicle):
                 self._event("link reopened")
                 return
             except TrailnavError:
-                self._stop.wait(0.5)
+                self._check_link(time.monotonic())  # the loss is reported while we wait for the port
+                self._stop.wait(0.2)
 
     def _event(self, text: str) -> None:
         self.events.append((time.monotonic(), text))
@@ -184,6 +185,7 @@ class PX4Vehicle(Vehicle):
                 next_hb = now + self.heartbeat_period
             conn = self._conn
             if conn is None:
+                self._check_link(now)
                 self._stop.wait(0.1)
                 continue
             try:
