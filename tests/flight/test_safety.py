@@ -124,3 +124,17 @@ def test_wrap_angle():
     assert wrap_angle(math.pi) == pytest.approx(math.pi)
     assert wrap_angle(-math.pi) == pytest.approx(math.pi)
     assert wrap_angle(3 * math.pi / 2) == pytest.approx(-math.pi / 2)
+
+
+def test_override_flies_around_a_blocked_way_back():
+    # the way back to the centre (heading -90 deg, south) is blocked; only headings >= 40 deg off it are free
+    def clearance(heading):
+        off = abs(wrap_angle(heading - (-math.pi / 2)))
+        return 3.0 if off >= math.radians(39) else 0.2
+    p = SafetyPilot()
+    s = Situation(t=0.0, lateral_offset=1.5, yaw_error=0.0, centre_ahead=np.array([0.0, 0.0]), trail_width=1.5,
+                  clearance=clearance)
+    a = p.update(state(0.0, x=0.0, y=1.5, yaw=-math.pi / 2), s, altitude=2.0)
+    turn = math.atan2(a.teleop.angular, a.teleop.linear)
+    assert abs(abs(turn) - math.radians(40)) < 1e-6  # the nearest free heading
+    assert clearance(wrap_angle(-math.pi / 2 + turn)) == 3.0

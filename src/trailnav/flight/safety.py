@@ -41,7 +41,8 @@ class SafetyConfig:
     hand_back_yaw_deg: float = 15.0  # ... heading within this of the trail direction ...
     settle_s: float = 0.5  # ... for this long ...
     min_override_s: float = 1.0  # ... and the override has lasted at least this long
-    lookahead_m: float = 2.0  # steer to the centre-line point this far ahead along the trail
+    lookahead_m: float = 1.0  # steer to the centre-line point this far ahead of the nearest one (a short way back)
+    detour_deg: tuple = (20.0, 40.0, 60.0, 90.0)  # when that way is blocked, try headings turned this much
     max_turn_deg: float = 60.0  # largest turn commanded in one step
     obstacle_slowdown: float = 0.5  # stick scale while an obstacle is what triggered the override
     enabled: bool = True
@@ -58,6 +59,7 @@ class Situation:
     trail_width: float | None = None  # m
     obstacle_distance: float = math.inf  # m, nearest obstacle surface
     time_to_collision: float | None = None  # s, on the current velocity (None: estimate from the distance)
+    clearance: object = None  # callable(heading ENU rad) -> free distance in m, to steer around obstacles
 
 
 @dataclass
@@ -176,6 +178,7 @@ class SafetyPilot:
         pos = np.asarray(state.position, dtype=np.float64)
         target = np.asarray(s.centre_ahead, dtype=np.float64)[:2]
         heading = math.atan2(target[1] - pos[1], target[0] - pos[0])
+        heading = self._free_heading(s, heading, float(np.hypot(*(target - pos[:2]))))
         turn = wrap_angle(heading - state.yaw)
         lim = math.radians(c.max_turn_deg)
         turn = max(-lim, min(lim, turn))
@@ -186,6 +189,21 @@ class SafetyPilot:
         sp = Setpoint(t=s.t, position=np.array([pos[0] + dist * math.cos(yaw), pos[1] + dist * math.sin(yaw),
                                                 altitude]), yaw=yaw, source="teleop", reason=f"safety: {reason}")
         return SafetyAction(teleop=teleop, setpoint=sp, reason=reason)
+
+    def _free_heading(self, s: Situation, heading: float, needed_m: float) -> float:
+        """The heading nearest the wanted one whose way is free of obstacles (a human flies around a tree)."""
+        if s.clearance is None:
+            return heading
+        need = min(max(needed_m, 0.5), 1.5)
+        best, best_free = heading, -1.0
+        for d in (0.0, *self.config.detour_deg):
+            for cand in ((heading,) if d == 0 else (heading + math.radians(d), heading - math.radians(d))):
+                free = s.clearance(cand)
+                if free >= need:
+                    return cand
+                if free > best_free:
+                    best, best_free = cand, free
+        return best
 
     def finish(self, t: float) -> None:
         """Close an override still running when the flight ends."""

@@ -79,6 +79,9 @@ class FlightConfig:
     # The simulated PX4's parameters (ControllerConfig fields): the paper's Iris+ (redtail
     # tools/platforms/iris/px4settings.params: MPC_XY_P 0.5, MPC_XY_VEL_MAX 2.0), so a 2 m carrot flies ~1 m/s.
     px4: dict = field(default_factory=lambda: {"pos_p_xy": 0.5, "vel_max_xy": 2.0})
+    # Physics (and the rate/attitude loops) at 250 Hz instead of the simulator's 500 Hz: half the cost, same
+    # flight (PX4's rate loop ran at 250 Hz on the Pixhawk of the paper's time).
+    physics_timestep_s: float = 0.004
     render: bool | None = None  # None: render only when the backend, video or log needs frames
     world_overrides: dict = field(default_factory=dict)  # extra WorldConfig fields
 
@@ -150,7 +153,8 @@ class SimFlight:
                                         width_m=cfg.trail_width_m, overrides=cfg.world_overrides)
         self.trail = self.world.trail
         self.link = simlink.SimLink(self.world, seed=cfg.seed, camera_size=(cfg.camera_width, cfg.camera_height),
-                                    with_camera=self.render, px4=cfg.px4)
+                                    with_camera=self.render, px4=cfg.px4,
+                                    timestep_s=cfg.physics_timestep_s)
         start_xyz, start_yaw = self.trail.pose_at(cfg.start_s)
         self.link.reset(start_xyz, start_yaw)
         self.s_goal = cfg.start_s + self.distance
@@ -184,7 +188,8 @@ class SimFlight:
         obstacle = self.link.obstacle_distance(state)
         return Situation(t=t, lateral_offset=tp.lateral_offset, yaw_error=wrap_angle(state.yaw - tp.tangent_yaw),
                          centre_ahead=np.asarray(ahead[:2]), trail_width=tp.width,
-                         obstacle_distance=obstacle, time_to_collision=self.link.time_to_collision(state)), tp
+                         obstacle_distance=obstacle, time_to_collision=self.link.time_to_collision(state),
+                         clearance=lambda heading: self.link.clearance(state.position, heading)), tp
 
     # ------------------------------------------------------------------ modules
     def _camera(self, t: float) -> None:

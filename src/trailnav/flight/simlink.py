@@ -54,7 +54,8 @@ class SimLink:
     """The quadrotor in the world, stepped by the runner in simulated time."""
 
     def __init__(self, world, *, seed: int, camera_size: tuple[int, int] = (320, 180), with_camera: bool = True,
-                 terrain_following: bool | None = None, px4: dict | None = None) -> None:
+                 terrain_following: bool | None = None, px4: dict | None = None,
+                 timestep_s: float | None = None) -> None:
         from ..sim.camera import CameraConfig
         from ..sim.controller import ControllerConfig
         from ..sim.quadrotor import QuadrotorConfig, QuadrotorSim
@@ -63,6 +64,8 @@ class SimLink:
         w, h = camera_size
         try:
             qcfg = QuadrotorConfig(controller=ControllerConfig(**(px4 or {})))
+            if timestep_s is not None:
+                qcfg = dataclasses.replace(qcfg, timestep_s=float(timestep_s))
         except TypeError as e:
             raise BadInputError(f"unknown simulated PX4 parameter: {e}") from None
         self.sim = QuadrotorSim(world=world, config=qcfg, seed=seed, camera=CameraConfig(width=int(w), height=int(h)))
@@ -156,16 +159,17 @@ class SimLink:
         d = np.hypot(xy[:, 0] - state.position[0], xy[:, 1] - state.position[1]) - r
         return float(d.min())
 
-    def time_to_collision(self, state: VehicleState, horizon_s: float = 3.0) -> float:
-        """Seconds until the vehicle (radius ``vehicle_radius``) would touch an obstacle flying on at its current
-        horizontal velocity; inf when it passes everything within ``horizon_s``."""
-        self.obstacle_distance(state)  # builds the cache
+    def _first_hit(self, position, v: np.ndarray, horizon_s: float) -> float:
+        """Time until a disc of ``vehicle_radius`` at ``position`` moving at ``v`` (2D) touches an obstacle trunk;
+        inf if nothing within ``horizon_s``. Touching an obstacle counts only while moving towards it."""
+        if self._obstacles is None:
+            self.obstacle_distance(VehicleState(t=0.0, position=np.zeros(3), velocity=np.zeros(3),
+                                                attitude=np.array([1.0, 0, 0, 0])))
         xy, r = self._obstacles
-        v = np.asarray(state.velocity[:2], dtype=np.float64)
         speed2 = float(v @ v)
-        if not len(r) or speed2 < 1e-4:
+        if not len(r) or speed2 < 1e-6:
             return math.inf
-        rel = xy - np.asarray(state.position[:2], dtype=np.float64)
+        rel = xy - np.asarray(position[:2], dtype=np.float64)
         near = np.hypot(rel[:, 0], rel[:, 1]) < math.sqrt(speed2) * horizon_s + r + self.vehicle_radius
         if not near.any():
             return math.inf
@@ -174,13 +178,22 @@ class SimLink:
         b = rel @ v
         c = np.einsum("ij,ij->i", rel, rel) - rad ** 2
         disc = b * b - speed2 * c
-        hit = disc >= 0
-        if not hit.any():
-            return math.inf
-        t_hit = (b[hit] - np.sqrt(disc[hit])) / speed2
-        t_hit = np.where(c[hit] <= 0, 0.0, t_hit)  # already touching
-        t_hit = t_hit[t_hit >= 0]
-        return float(t_hit.min()) if len(t_hit) else math.inf
+        t_hit = np.full(len(b), math.inf)
+        ok = disc >= 0
+        t_hit[ok] = (b[ok] - np.sqrt(disc[ok])) / speed2
+        t_hit[(c <= 0) & (b > 0)] = 0.0  # touching and moving further in
+        t_hit[(c <= 0) & (b <= 0)] = math.inf  # touching but moving away
+        t_hit[t_hit < 0] = math.inf
+        t = float(t_hit.min())
+        return t if t <= horizon_s else math.inf
+
+    def time_to_collision(self, state: VehicleState, horizon_s: float = 3.0) -> float:
+        """Seconds until the vehicle would touch an obstacle flying on at its current horizontal velocity."""
+        return self._first_hit(state.position, np.asarray(state.velocity[:2], dtype=np.float64), horizon_s)
+
+    def clearance(self, position, heading: float, max_m: float = 3.0) -> float:
+        """Free distance (m) for the vehicle flying from ``position`` along ``heading`` (ENU yaw)."""
+        return min(max_m, self._first_hit(position, np.array([math.cos(heading), math.sin(heading)]), max_m))
 
     def trees_xyr(self) -> np.ndarray:
         if self._tree_cache is None:

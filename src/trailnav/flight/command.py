@@ -1,0 +1,80 @@
+"""What `trailnav fly` (without --connect) and `trailnav demo` run: one simulated flight with live progress and
+a short report. Kept here so the CLI files stay thin."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from ..errors import TrailnavError
+from .progress import flight_progress
+from .simflight import DEFAULT_DISTANCE, HELD_OUT_SEED_BASE, FlightConfig, SimFlight
+
+HEADLINE = ("distance_m", "mean_speed_mps", "autonomy_pct", "overrides", "mean_abs_lateral_m", "max_abs_lateral_m",
+            "collisions", "realtime_factor")
+
+
+def resolve_model(model: str | Path | None, backend: str) -> tuple[str | None, str]:
+    """The weights to fly: the given file, else the shipped model. Returns (path or None for an oracle, note)."""
+    if backend.startswith("oracle"):
+        return None, "ground truth (no network)"
+    if model is not None:
+        return str(model), "given"
+    from ..deploy.weights import default_model_path
+
+    try:
+        return str(default_model_path()), "shipped model"
+    except TrailnavError as e:
+        raise TrailnavError(f"{e} (or pass --model WEIGHTS, or --backend oracle to fly on ground truth)") from None
+
+
+def fly_simulated(*, seed: int = HELD_OUT_SEED_BASE + 1, trail: str = "zigzag", distance: float | None = None,
+                  out: Path | None = None, model: Path | None = None, backend: str = "openvino-bf16",
+                  video: bool = True, mcap: bool = True, camera: str = "320x180", threads: int | None = None,
+                  json_out: bool = False, settings: list[str] | None = None) -> dict:
+    """Fly the simulated quadrotor along a freshly generated held-out trail and write the run folder."""
+    from .. import config as config_io
+
+    w, h = _parse_size(camera)
+    model_path, note = resolve_model(model, backend)
+    cfg = FlightConfig(seed=seed, trail=trail, distance_m=distance, backend=backend, model=model_path, video=video,
+                       mcap=mcap, camera_width=w, camera_height=h, threads=threads)
+    if settings:
+        cfg = config_io.override(cfg, settings)
+    out = Path(out) if out is not None else Path("runs") / time.strftime(f"fly-{trail}-%Y%m%d-%H%M%S")
+    goal = cfg.resolved_distance()
+    label = f"{trail} {goal:.0f} m, seed {seed}"
+    with flight_progress(label, goal, enabled=not json_out) as cb:
+        summary = SimFlight(cfg, out, progress=cb).run()
+    summary["model_note"] = note
+    if json_out:
+        print(json.dumps({k: v for k, v in summary.items() if k not in ("modules", "override_events",
+                                                                          "collision_events")}, default=str))
+    else:
+        print_report(summary, out)
+    return summary
+
+
+def print_report(summary: dict, out: Path) -> None:
+    for k in HEADLINE:
+        print(f"{k:>20}: {summary.get(k)}")
+    print(f"{'end':>20}: {summary.get('end_reason')}")
+    print(f"{'model':>20}: {summary.get('model')} ({summary.get('backend')}, {summary.get('model_note', '')})")
+    mods = summary.get("modules", {})
+    rates = ", ".join(f"{n} {m['achieved_rate_hz']:.0f} Hz/{m['latency_ms']['p50']:.1f} ms" for n, m in mods.items())
+    print(f"{'modules':>20}: {rates}")
+    print(f"run folder: {out} (summary.json, topdown.png, onboard.mp4, flight.mcap, trace.csv)")
+
+
+def _parse_size(text: str) -> tuple[int, int]:
+    from ..errors import BadInputError
+
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise BadInputError(f"--camera {text!r}: expected WIDTHxHEIGHT, e.g. 320x180") from None
+    return w, h
+
+
+__all__ = ["fly_simulated", "print_report", "resolve_model", "DEFAULT_DISTANCE"]
