@@ -102,3 +102,27 @@ def test_joystick_through_a_pipe_like_a_device():
 def test_missing_device():
     with pytest.raises(BadInputError, match="cannot open joystick"):
         JoystickTeleop("/dev/input/js_does_not_exist")
+
+
+def test_joystick_check_command(tmp_path):
+    import subprocess
+    import sys
+    import threading
+
+    fifo = tmp_path / "js0"
+    os.mkfifo(fifo)
+
+    def gamepad():
+        with open(fifo, "wb", buffering=0) as f:
+            f.write(encode_js_event(1, -32767, JS_EVENT_AXIS, 3) + encode_js_event(2, 1, JS_EVENT_BUTTON, 0))
+            import time
+            time.sleep(0.5)
+
+    th = threading.Thread(target=gamepad, daemon=True)
+    th.start()
+    r = subprocess.run([sys.executable, "-m", "trailnav", "joystick", "--device", str(fifo), "--seconds", "3"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.splitlines()
+    assert any("linear +1.00" in line and "enable_dnn" in line for line in lines)
+    assert lines[-1] == "joystick stream ended"

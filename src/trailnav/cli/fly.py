@@ -129,3 +129,33 @@ def fly(
     summary = fly_connected(connect, camera, backend, model, altitude, duration, joystick, joy_type, set_, baud,
                             out, land=not no_land, vehicle_type=vehicle_type, rover_preset=rover_preset)
     print(json.dumps(summary, indent=2, default=str))
+
+
+@app.command("joystick")
+def joystick_check(
+    device: str = typer.Option("/dev/input/js0", help="Joystick device (Linux joystick API)."),
+    joy_type: str = typer.Option("shield", help="shield, xbox_wireless, xbox_wired or shield_2017."),
+    seconds: float = typer.Option(0.0, help="Stop after this many seconds (0 = until Ctrl-C)."),
+):
+    """Print what the pilot would get from a gamepad (redtail's mapping, dead zone 0.3), to check it before
+    a flight."""
+    from ..control.teleop import JoystickTeleop
+
+    js = JoystickTeleop(device, joy_type)
+    start = time.monotonic()
+    try:
+        while not seconds or time.monotonic() - start < seconds:
+            t = time.monotonic() - start
+            cmd = js.poll(t)
+            if cmd is not None:
+                flags = [n for n in ("enable_dnn", "disable_dnn", "debug_left", "debug_right") if getattr(cmd, n)]
+                print(f"t={t:6.2f} linear {cmd.linear:+.2f} angular {cmd.angular:+.2f} altitude {cmd.altitude:+.2f} "
+                      f"yaw {cmd.yaw:+.2f} {' '.join(flags)}", flush=True)
+            if js.error:
+                print(js.error)
+                break
+            time.sleep(0.05)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        js.close()
