@@ -310,3 +310,37 @@ def test_reclaims_offboard_only_after_a_link_loss():
     assert p.step(1.6, S(1.6, pos=(1, 0, 1.5)), trail(1.6)).source == "trail"
     p.step(1.65, S(1.65, pos=(1, 0, 1.5), mode="AUTO.LOITER"), trail(1.65))  # a switch without a link loss
     assert p.request is None
+
+
+def test_takeoff_interrupted_by_a_mode_switch_mirrors_then_resumes():
+    p = Pilot(PilotConfig(offboard_warmup_s=0.0))
+    p.start()
+    p.step(0.0, S(0.0, pos=(0, 0, 0), mode="OFFBOARD", armed=True))
+    assert p.mode == TAKEOFF
+    sp = p.step(0.05, S(0.05, pos=(0, 0, 0.5), mode="AUTO.LOITER"))
+    assert p.mode == TAKEOFF and sp.source == "mirror" and sp.position == pytest.approx([0, 0, 0.5])
+    sp = p.step(0.1, S(0.1, pos=(0, 0, 0.6)))
+    assert sp.source == "takeoff" and sp.position == pytest.approx([0, 0, 1.5])  # the original target
+
+
+def test_land_during_takeoff_and_fly_again():
+    p = Pilot(PilotConfig(offboard_warmup_s=0.0))
+    p.start()
+    p.step(0.0, S(0.0, pos=(0, 0, 0), mode="OFFBOARD", armed=True))
+    p.land()
+    assert p.mode == LAND
+    p.step(0.1, S(0.1, pos=(0, 0, 0.0), landed=True, armed=False))
+    assert p.mode == LANDED
+    p.start()
+    assert p.mode == ARMING
+    p.step(0.2, S(0.2, pos=(0, 0, 0), mode="OFFBOARD", armed=False, landed=True))
+    assert p.request == "arm"
+
+
+def test_land_and_start_ignored_when_they_make_no_sense():
+    p = Pilot()
+    p.land()  # not flying
+    assert p.mode == IDLE
+    p.start()
+    p.start()  # twice is once
+    assert p.mode == ARMING
