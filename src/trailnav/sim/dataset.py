@@ -86,7 +86,7 @@ def trail_world_config(cfg: DatasetConfig, world_seed: int) -> WorldConfig:
         wc, trail_kind=str(r.choice(["mixed", "gentle", "zigzag", "straight"], p=[0.4, 0.25, 0.25, 0.1])),
         width_min_m=lo, width_max_m=float(min(2.5, lo + r.uniform(0.2, 0.8))),
         hill_amplitude_m=float(r.choice([0.0, r.uniform(1.0, 5.0)])),
-        tree_density=float(r.uniform(0.06, 0.12)), undergrowth_density=float(r.uniform(0.6, 1.2)),
+        tree_density=float(r.uniform(0.06, 0.12)), undergrowth_density=float(r.uniform(1.0, 2.2)),
         branch_density=float(r.uniform(0.01, 0.05)), rock_density=float(r.uniform(0.005, 0.04)))
 
 

@@ -75,8 +75,10 @@ def _box() -> tuple[np.ndarray, np.ndarray]:
 @lru_cache(maxsize=None)
 def _frond() -> tuple[np.ndarray, np.ndarray]:
     """A leaf/frond: a thin double-sided diamond in the xy plane (x in [-1, 1], y in [-1, 1])."""
-    v = np.array([[-1, 0, 0], [0, -1, 0], [1, 0, 0], [0, 1, 0], [0, 0, 0.5], [0, 0, -0.5]], float)
-    f = np.array([[0, 1, 4], [1, 2, 4], [2, 3, 4], [3, 0, 4], [1, 0, 5], [2, 1, 5], [3, 2, 5], [0, 3, 5]])
+    # Top and bottom faces have their own vertices, so each side gets its own (flat) normal: 4 triangles.
+    v = np.array([[-1, 0, 0.5], [0, -1, 0.5], [1, 0, 0.5], [0, 1, 0.5],
+                  [-1, 0, -0.5], [0, -1, -0.5], [1, 0, -0.5], [0, 1, -0.5]], float)
+    f = np.array([[0, 1, 2], [0, 2, 3], [4, 6, 5], [4, 7, 6]])
     return v, f
 
 

@@ -178,6 +178,7 @@ class QuadrotorSim:
         self._pos_every = max(1, int(round(1.0 / (self.cfg.position_loop_hz * self.cfg.timestep_s))))
         self._odo_pos_err = np.zeros(3)
         self._odo_yaw_err = 0.0
+        self._odo_t = 0.0
         self._wind = np.array(self.cfg.wind_mean_mps, dtype=float)
         self._touching: set[int] = set()
         self.collisions: list[CollisionEvent] = []
@@ -233,15 +234,18 @@ class QuadrotorSim:
                 if self._steps % self._pos_every == 0:
                     c.update_position(h * self._pos_every, pos.copy(), vel.copy(), self._sp_pos, self._sp_yaw,
                                       self._vel_ff)
-                c.update_attitude(q.copy())
+                if self._steps % 2 == 0:  # attitude loop at 250 Hz, rate loop at 500 Hz (PX4: 250 Hz / 1 kHz)
+                    c.update_attitude(q.copy())
                 d.ctrl[:] = c.update_rates(h, omega.copy())
             else:
                 d.ctrl[:] = 0.0
             self._apply_wind(h)
             mujoco.mj_step(m, d)
             self._steps += 1
-            self._odometry_drift(h)
-            self._check_contacts()
+            if d.ncon or self._touching:
+                self._check_contacts()
+            else:
+                self._update_landed(False)
 
     def _apply_wind(self, h):
         cfg = self.cfg
@@ -252,11 +256,16 @@ class QuadrotorSim:
         air = self._wind - self.data.qvel[:3]
         self.data.xfrc_applied[self._quad_body, :3] = cfg.linear_drag * air
 
-    def _odometry_drift(self, h):
+    def _odometry_drift(self):
+        """Advance the estimate's random walks to now (one draw per query: the same distribution as per step)."""
         cfg = self.cfg
-        sq = math.sqrt(h)
+        dt = self.t - self._odo_t
+        if dt <= 0:
+            return
+        sq = math.sqrt(dt)
         self._odo_pos_err[:2] += cfg.pos_drift_mps * sq * self.rng.standard_normal(2)
         self._odo_yaw_err += cfg.yaw_drift_rad_per_s * sq * self.rng.standard_normal()
+        self._odo_t = self.t
 
     def _check_contacts(self):
         d, m = self.data, self.model
@@ -279,8 +288,14 @@ class QuadrotorSim:
                 continue  # a landing, not a crash
             self.collisions.append(CollisionEvent(self.t, obj, cls, d.qpos[:3].copy(), speed))
         self._touching = now
-        thrust = float(np.sum(d.ctrl)) if self._armed else 0.0
-        self._landed = on_ground and speed < 0.5 and thrust < 1.05 * self.cfg.mass_kg * 9.81
+        self._update_landed(on_ground, speed)
+
+    def _update_landed(self, on_ground: bool, speed: float = 0.0):
+        if not on_ground:
+            self._landed = False
+            return
+        thrust = float(np.sum(self.data.ctrl)) if self._armed else 0.0
+        self._landed = speed < 0.5 and thrust < 1.05 * self.cfg.mass_kg * 9.81
 
     # ------------------------------------------------------------------ sensors
     def true_state(self) -> VehicleState:
@@ -291,6 +306,7 @@ class QuadrotorSim:
 
     def odometry(self) -> VehicleState:
         """What PX4FLOW + the EKF would report: drifting horizontal position, noisy velocity and height."""
+        self._odometry_drift()
         d, cfg, r = self.data, self.cfg, self.rng
         pos = d.qpos[:3] + self._odo_pos_err
         pos = pos + np.array([0.0, 0.0, cfg.height_noise_m * r.standard_normal()])

@@ -126,7 +126,8 @@ class WorldRenderer:
         cosang = np.einsum("ij,j->i", rel, fwd) / np.maximum(dist, 1e-9)
         ang = np.arccos(np.clip(cosang, -1, 1))
         slack = np.arcsin(np.clip(r / np.maximum(dist, 1e-9), 0, 1))
-        visible = (dist <= r) | ((dist - r <= far) & (ang <= half_diag + slack))
+        limit = far if scene.geom_maxdist is None else np.minimum(far, scene.geom_maxdist)
+        visible = (dist <= r) | ((dist - r <= limit) & (ang <= half_diag + slack))
         visible |= ~np.isfinite(r)
         scene.model.geom_rgba[:, 3] = visible.astype(np.float32)
 

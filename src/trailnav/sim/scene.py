@@ -24,6 +24,9 @@ from .textures import GroundTexturer, palette_texture
 from .world import CLASS_ID, MERGEABLE, World
 
 TILE_M = 16.0
+MERGE_CELL_M = 8.0  # merged vegetation is split into cells this big, so distant cells can be hidden
+# Beyond these distances (m) a class's cells are not drawn: small plants there are a few pixels in the fog.
+CLASS_MAXDIST = {"undergrowth": 20.0, "branch": 20.0, "rock": 30.0}
 NATIVE = {"sphere": mujoco.mjtGeom.mjGEOM_SPHERE, "ellipsoid": mujoco.mjtGeom.mjGEOM_ELLIPSOID,
           "cylinder": mujoco.mjtGeom.mjGEOM_CYLINDER, "capsule": mujoco.mjtGeom.mjGEOM_CAPSULE,
           "box": mujoco.mjtGeom.mjGEOM_BOX}
@@ -48,6 +51,7 @@ class ChunkScene:
     geom_centre: np.ndarray  # (ngeom, 3) bounding-sphere centre, for view culling
     geom_radius: np.ndarray  # (ngeom,) bounding-sphere radius (inf = never culled)
     fog: bool = False
+    geom_maxdist: np.ndarray | None = None  # (ngeom,) hide beyond this distance (small things fade into fog)
 
 
 def _light_and_sky(spec: mujoco.MjSpec, world: World | None, opts: SceneOptions):
@@ -203,7 +207,7 @@ def build_scene(world: World | None, s_range: tuple[float, float] | None = None,
                     key = tuple(int(c) for c in np.round(np.asarray(p.rgba[:3]) * 63))
                     if key not in colours:
                         colours[key] = len(colours)
-                    cell = tuple(int(c) for c in np.floor(obj.position[:2] / opts.tile_m))
+                    cell = tuple(int(c) for c in np.floor(obj.position[:2] / MERGE_CELL_M))
                     pending.append((cls, p, key, cell))
             else:
                 for k, p in enumerate(obj.prims):
@@ -233,6 +237,9 @@ def build_scene(world: World | None, s_range: tuple[float, float] | None = None,
     model.vis.global_.fovy = 45.0
     centres = np.array([b[0] for b in bounds]).reshape(-1, 3)
     radii = np.array([b[1] for b in bounds])
+    from .world import CLASSES
+
+    maxdist = np.array([CLASS_MAXDIST.get(CLASSES[c], np.inf) for c in classes])
     return ChunkScene(model, np.array(classes, np.int32), np.array(objects, np.int32), tuple(s_range), centres, radii,
-                      bool(fog))
+                      bool(fog), maxdist)
 

@@ -43,7 +43,7 @@ class WorldConfig:
     hill_amplitude_m: float = 0.0  # 0 = flat-ish ground (small bumps only)
     band_m: float = 20.0  # objects are placed up to this distance from the centreline
     tree_density: float = 0.09  # trees per m^2 outside the trail
-    undergrowth_density: float = 0.9  # fern/bush clumps per m^2 near the trail edge, thinning with distance
+    undergrowth_density: float = 1.6  # fern/bush clumps per m^2 near the trail edge, thinning with distance
     rock_density: float = 0.02
     branch_density: float = 0.03  # fallen branches per m^2
     surface: str = "random"  # one of SURFACES or random
@@ -155,10 +155,11 @@ class World:
 
 
 def _jitter(rng, rgb, amount=0.08):
-    """Colour variation; keeps an alpha channel if there is one."""
+    """Colour variation, mostly in brightness with a little hue shift (independent per-channel noise would
+    turn browns purple or orange); keeps an alpha channel if there is one."""
     c = np.asarray(rgb, dtype=float)
-    out = np.clip(c[:3] * (1.0 + rng.uniform(-amount, amount, 3)) + rng.uniform(-0.02, 0.02), 0, 1)
-    return np.append(out, c[3:])
+    out = c[:3] * (1.0 + rng.uniform(-amount, amount)) * (1.0 + rng.uniform(-amount, amount, 3) * 0.3)
+    return np.append(np.clip(out, 0, 1), c[3:])
 
 
 def _make_look(rng: np.random.Generator, cfg: WorldConfig) -> Look:
@@ -169,7 +170,7 @@ def _make_look(rng: np.random.Generator, cfg: WorldConfig) -> Look:
     sun_dir = -np.array([math.cos(elev) * math.cos(az), math.cos(elev) * math.sin(az), math.sin(elev)])
     overcast = r.uniform(0, 1)  # 0 = sunny, 1 = overcast (the real photos are mostly overcast)
     sun = (0.55 + 0.35 * (1 - overcast)) * _jitter(r, [1.0, 0.96, 0.88], 0.05)
-    ambient = (0.28 + 0.2 * overcast) * _jitter(r, [0.92, 0.97, 1.0], 0.05)
+    ambient = (0.34 + 0.2 * overcast) * _jitter(r, [0.92, 0.97, 1.0], 0.05)
     sky_top = _jitter(r, [0.55, 0.68, 0.85] if overcast < 0.5 else [0.80, 0.83, 0.86], 0.08)
     fog_rgb = np.clip(0.6 * (sky_top * 0.5 + 0.5 * np.array([0.93, 0.94, 0.95])) + 0.4 * _jitter(r, [0.62, 0.68, 0.62], 0.1), 0, 1)
     sky_hor = fog_rgb  # the fogged ground meets the sky without a visible horizon line
@@ -315,7 +316,7 @@ class _Builder:
         prims = []
         if kind == "fern":  # fronds: flat thin ellipsoids radiating and arching out from a centre
             n = r.integers(7, 13)
-            L = r.uniform(0.4, 1.0)
+            L = r.uniform(0.3, 0.6 + min(max(edge, 0.0), 2.0) * 0.2)  # smaller at the trail edge
             g = self.green(0.2)
             for k in range(n):
                 yaw = 2 * np.pi * k / n + r.normal(0, 0.3)
@@ -329,7 +330,7 @@ class _Builder:
             g = self.green(0.2)
             prims.append(Prim("ellipsoid", np.array([x, y, z + rad * 0.25]), np.array([rad * 0.55, rad * 0.5, rad * 0.3]),
                               np.append(g[:3] * 0.6, 1)))
-            for _ in range(r.integers(8, 16)):
+            for _ in range(r.integers(6, 11)):
                 yaw, tilt = r.uniform(0, 2 * np.pi), r.uniform(-0.6, 0.9)
                 q = _quat_mul(_quat_z(yaw), _quat_axis([0, 1, 0], -tilt))
                 dx, dy = r.normal(0, rad * 0.45, 2)
@@ -374,10 +375,10 @@ class _Builder:
         prims = [Prim("ellipsoid", np.array([x, y, z + s * 0.15]), np.array([s, s * r.uniform(0.6, 1), s * r.uniform(0.35, 0.7)]), col, q)]
         self.add("rock", [x, y, z], s, prims, collide=s > 0.25)
 
-    def fallen_branch(self, x, y):
+    def fallen_branch(self, x, y, max_len=4.0):
         r = self.rng
         z = self.ground(x, y)
-        L = r.uniform(0.6, 4.0)
+        L = r.uniform(0.3, max_len) if max_len < 1 else r.uniform(0.6, max_len)
         rad = r.uniform(0.02, 0.12) * (L / 2.5) ** 0.5
         yaw = r.uniform(0, 2 * np.pi)
         q = _quat_mul(_quat_z(yaw), _quat_axis([0, 1, 0], math.pi / 2 + r.normal(0, 0.05)))
@@ -490,12 +491,14 @@ def generate_world(seed: int, config: WorldConfig | None = None) -> World:
     for (x, y), d, s in zip(*_scatter(r, trail, cfg, cfg.tree_density, 0.4, band)):
         b.tree(x, y)
     # Dense undergrowth hugging the trail edge, thinning into the forest.
-    for (x, y), d, s in zip(*_scatter(r, trail, cfg, cfg.undergrowth_density, -0.15, min(band, 12.0), near_bias=0.35)):
+    for (x, y), d, s in zip(*_scatter(r, trail, cfg, cfg.undergrowth_density, -0.15, min(band, 12.0), near_bias=0.3)):
         b.undergrowth(x, y, d)
     for (x, y), d, s in zip(*_scatter(r, trail, cfg, cfg.rock_density, -0.4, band)):
         b.rock(x, y)
-    for (x, y), d, s in zip(*_scatter(r, trail, cfg, cfg.branch_density, -0.6, band)):
+    for (x, y), d, s in zip(*_scatter(r, trail, cfg, cfg.branch_density, 0.3, band)):
         b.fallen_branch(x, y)
+    for (x, y), d, s in zip(*_scatter(r, trail, cfg, cfg.branch_density * 0.5, -2.0, 1.5)):
+        b.fallen_branch(x, y, max_len=0.5)  # twigs on and beside the path
     lo_s = min(8.0, trail.length * 0.3)
     for _ in range(cfg.low_branches):
         b.low_branch(trail, r.uniform(lo_s, trail.length - 2))
