@@ -344,3 +344,11 @@ def test_land_and_start_ignored_when_they_make_no_sense():
     p.start()
     p.start()  # twice is once
     assert p.mode == ARMING
+
+
+def test_landed_and_disarmed_by_someone_else_ends_the_flight():
+    p = flying()
+    p.step(0.1, S(0.1, pos=(1, 0, 0.8), mode="AUTO.LAND"))
+    assert p.mode == NAVIGATE  # still in the air: mirror and wait
+    sp = p.step(0.2, S(0.2, pos=(1, 0, 0.0), mode="AUTO.LAND", armed=False, landed=True))
+    assert p.mode == LANDED and "landed and disarmed in AUTO.LAND" in sp.reason

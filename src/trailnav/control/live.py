@@ -232,7 +232,7 @@ def fly_live(vehicle, frames, backend, *, pilot_config: PilotConfig | None = Non
             if on_status is not None and t - last_status >= 1.0:
                 last_status = t
                 on_status(pilot, st, worker)
-            if pilot.mode == LANDED and landing_since is not None:
+            if pilot.mode == LANDED:  # our landing, or a failsafe's / the operator's
                 break
             if landing_since is not None and t - landing_since > 60.0:
                 log.warning("not landed 60 s after the land command; giving up")

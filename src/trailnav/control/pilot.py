@@ -286,6 +286,9 @@ class Pilot:
             # except to take control back after the autopilot's own link-loss failsafe.
             self.fault = faults[0] if faults else None
             self._moving = True  # re-latch the hover point when control comes back
+            if not state.armed and state.landed:  # landed and disarmed under someone else's control
+                self.mode = LANDED
+                return self._mirror(t, state, "idle", f"landed and disarmed in {state.mode}")
             if (cfg.reclaim_offboard_after_link_loss and self._link_lost_at is not None and state.armed
                     and not state.landed and state.mode == "AUTO.LOITER"
                     and t - self._link_lost_at <= cfg.reclaim_window_s):
