@@ -144,10 +144,33 @@ class MeshMerger:
         self.uvs.append(np.tile(np.asarray(uv, np.float32), (len(v), 1)))
         self.n += len(v)
 
+    def add_raw(self, v: np.ndarray, f: np.ndarray, uv: np.ndarray):
+        self.verts.append(v)
+        self.faces.append(f + self.n)
+        self.uvs.append(uv.astype(np.float32))
+        self.n += len(v)
+
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if not self.verts:
             return np.zeros((0, 3)), np.zeros((0, 3), np.int64), np.zeros((0, 2), np.float32)
         return np.concatenate(self.verts), np.concatenate(self.faces), np.concatenate(self.uvs)
+
+
+def trunk_mesh(pos, radius: float, half_height: float, quat, sides: int = 8, v_period_m: float = 1.6):
+    """An open cylinder with bark texture coordinates: u around (seam vertices duplicated), v along the trunk."""
+    a = np.linspace(0, 2 * np.pi, sides + 1)
+    ring = np.column_stack([np.cos(a) * radius, np.sin(a) * radius])
+    bot = np.column_stack([ring, np.full(sides + 1, -half_height)])
+    top = np.column_stack([ring, np.full(sides + 1, half_height)])
+    v = np.concatenate([bot, top])
+    u_rep = max(1, int(round(radius * 2 * np.pi / 0.6)))  # about 0.6 m of bark per texture width
+    u = np.tile(np.linspace(0, u_rep, sides + 1), 2)
+    vv = np.concatenate([np.zeros(sides + 1), np.full(sides + 1, 2 * half_height / v_period_m)])
+    i = np.arange(sides)
+    n1 = sides + 1
+    f = np.concatenate([np.column_stack([i, i + 1, n1 + i + 1]), np.column_stack([i, n1 + i + 1, n1 + i])])
+    R = quat_to_rot(quat)
+    return v @ R.T + np.asarray(pos, float), f.astype(np.int64), np.column_stack([u, vv]).astype(np.float32)
 
 
 def grid_mesh(x0: float, y0: float, size: float, n: int, height_fn) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

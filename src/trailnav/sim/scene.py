@@ -19,8 +19,8 @@ import mujoco
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .meshes import MeshMerger, grid_mesh
-from .textures import GroundTexturer, palette_texture
+from .meshes import MeshMerger, grid_mesh, trunk_mesh
+from .textures import GroundTexturer, bark_texture, palette_texture
 from .world import CLASS_ID, MERGEABLE, World
 
 TILE_M = 16.0
@@ -198,10 +198,18 @@ def build_scene(world: World | None, s_range: tuple[float, float] | None = None,
         mergers: dict[str, MeshMerger] = {}
         colours: dict[tuple[int, int, int], int] = {}
         pending: list[tuple[str, object, tuple]] = []
+        trunks: dict[tuple, list] = {}  # (bark bin, cell) -> trunk prims, drawn with the bark texture
         for obj in chosen_objs:
             if obj.cls in MERGEABLE:
                 for k, p in enumerate(obj.prims):
                     cls = obj.cls
+                    if obj.cls == "tree" and k == 0 and p.kind == "cylinder" and p.size[0] >= 0.06:
+                        rgb = np.asarray(p.rgba[:3])
+                        lum = float(rgb.mean())
+                        key = (min(int(lum / 0.08), 5), int(rgb[1] > rgb[0]))  # brightness bin, mossy
+                        cell = tuple(int(c) for c in np.floor(obj.position[:2] / MERGE_CELL_M))
+                        trunks.setdefault((key, cell), []).append(p)
+                        continue
                     if obj.cls == "tree" and k > 0 and p.kind in ("cone", "ellipsoid"):
                         cls = "foliage"
                     key = tuple(int(c) for c in np.round(np.asarray(p.rgba[:3]) * 63))
@@ -216,6 +224,21 @@ def build_scene(world: World | None, s_range: tuple[float, float] | None = None,
                     classes.append(CLASS_ID[obj.cls])
                     objects.append(obj.id)
                     bounds.append((obj.position + [0, 0, 1.0], obj.radius + 2.0))
+        if trunks:
+            _texture(spec, "bark", bark_texture(world.seed % 100003))
+            tints: dict[tuple, np.ndarray] = {}
+            for (key, cell), prims in trunks.items():
+                tints.setdefault(key, []).extend(np.asarray(p.rgba[:3]) for p in prims)
+            for key, cols in tints.items():
+                tint = np.clip(np.mean(cols, axis=0) / 0.78, 0, 1)
+                _material(spec, f"bark_{key[0]}_{key[1]}", "bark", rgba=(*tint, 1.0), specular=0.02)
+            for (key, cell), prims in sorted(trunks.items()):
+                mm = MeshMerger()
+                for p in prims:
+                    mm.add_raw(*trunk_mesh(p.pos, p.size[0], p.size[1], p.quat))
+                v, f, uv = mm.arrays()
+                _add_mesh_geom(spec, f"trunks_{key[0]}_{key[1]}_{cell[0]}_{cell[1]}", v, f, uv,
+                               f"bark_{key[0]}_{key[1]}", "tree", classes, objects, bounds)
         if pending:
             pal = np.array(sorted(colours, key=colours.get), np.float32) / 63.0
             tex, uvs = palette_texture(pal)

@@ -136,7 +136,7 @@ class GroundTexturer:
             base = np.array([0.50, 0.47, 0.42], np.float32) * float(dirt.mean() / 0.32)
             tex = base * (1.0 + 0.35 * fine) * np.where((speck > 0.6)[..., None], 1.25, 0.9)
         elif surf == "stones":
-            mortar = (self.mortar < 0.06)[..., None]
+            mortar = (self.mortar < 0.03)[..., None]
             base = np.array([0.48, 0.46, 0.43], np.float32) * (0.75 + 0.5 * self.cells[..., None])
             tex = np.where(mortar, dirt * 0.6, base) * (1.0 + 0.15 * fine)
         elif surf == "grass":
@@ -156,6 +156,23 @@ class GroundTexturer:
             img = img * (1.0 + 1.2 * look.sunfleck * fleck)
         img = img * (0.92 + 0.16 * big[..., None])
         return (np.clip(img, 0, 1) * 255).astype(np.uint8)
+
+
+def bark_texture(seed: int, px: int = 128) -> np.ndarray:
+    """A neutral (grey, mean ~0.8) bark pattern: vertical ridges, dark fissures and pale lichen spots; tiles in
+    both directions. Trunk materials tint it with their colour."""
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    ridges = rng.random((8, 24)).astype(np.float32)  # coarse in v (rows), fine in u (columns)
+    ridges = cv2.resize(np.concatenate([ridges, ridges[:1]], 0), (px, px), interpolation=cv2.INTER_CUBIC)
+    fine = cv2.resize(rng.random((64, 96)).astype(np.float32), (px, px), interpolation=cv2.INTER_LINEAR)
+    fiss = (ridges < 0.25).astype(np.float32)
+    lichen = cv2.resize(rng.random((12, 12)).astype(np.float32), (px, px), interpolation=cv2.INTER_CUBIC) > 0.8
+    g = 0.78 + 0.25 * (ridges - 0.5) + 0.12 * (fine - 0.5) - 0.35 * fiss
+    img = np.repeat(g[..., None], 3, axis=2)
+    img = np.where(lichen[..., None], img * 0.5 + np.array([0.55, 0.6, 0.5], np.float32) * 0.5, img)
+    return (np.clip(img, 0, 1) * 255).astype(np.uint8)
 
 
 def palette_texture(colours: np.ndarray, cell: int = 4) -> tuple[np.ndarray, np.ndarray]:
