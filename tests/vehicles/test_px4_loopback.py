@@ -214,3 +214,13 @@ def test_parameters_for_ground_stations(link):
         time.sleep(0.02)
     assert server.autopilot.config.offboard_loss_timeout_s == 1.0 and server.autopilot.config.failsafe == "land"
     assert vehicle.params["COM_OF_LOSS_T"] == 1.0
+
+
+def test_ground_station_handshake(link):
+    server, vehicle, _ = link
+    t = vehicle.command(mavlink.MAV_CMD_REQUEST_MESSAGE, float(mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION))
+    assert vehicle.wait_ack(mavlink.MAV_CMD_REQUEST_MESSAGE, t, 2.0).accepted
+    t = vehicle.command(mavlink.MAV_CMD_REQUEST_MESSAGE, 9999.0)
+    assert vehicle.wait_ack(mavlink.MAV_CMD_REQUEST_MESSAGE, t, 2.0).name == "UNSUPPORTED"
+    t = vehicle.command(mavlink.MAV_CMD_DO_REPOSITION, 0.0)  # something PX4 does but the simulator does not
+    assert vehicle.wait_ack(mavlink.MAV_CMD_DO_REPOSITION, t, 2.0).name == "UNSUPPORTED"

@@ -309,20 +309,25 @@ class MavlinkServer:
             result, _ = ap.command_mode("AUTO.TAKEOFF")
         elif cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
             result = self._set_interval(int(m.param1), float(m.param2))
-        elif cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            self._autopilot_version()
+        elif cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES or (
+                cmd == mavlink.MAV_CMD_REQUEST_MESSAGE and int(m.param1) == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION):
+            self._autopilot_version()  # what ground stations ask for first
+            result = MAV_RESULT_ACCEPTED
+        elif cmd == mavlink.MAV_CMD_REQUEST_MESSAGE and int(m.param1) in self._STREAM_IDS:
+            self._send_one(self._STREAM_IDS[int(m.param1)])
             result = MAV_RESULT_ACCEPTED
         else:
             result = MAV_RESULT_UNSUPPORTED
         self._ack(cmd, result, m)
 
+    _STREAM_IDS = {mavlink.MAVLINK_MSG_ID_HEARTBEAT: "HEARTBEAT", mavlink.MAVLINK_MSG_ID_ATTITUDE: "ATTITUDE",
+                   mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: "LOCAL_POSITION_NED",
+                   mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: "EXTENDED_SYS_STATE",
+                   mavlink.MAVLINK_MSG_ID_SYS_STATUS: "SYS_STATUS"}
+
     def _set_interval(self, msg_id: int, interval_us: float) -> int:
         """param2: microseconds between messages, -1 = stop, 0 = PX4's default rate."""
-        names = {mavlink.MAVLINK_MSG_ID_HEARTBEAT: "HEARTBEAT", mavlink.MAVLINK_MSG_ID_ATTITUDE: "ATTITUDE",
-                 mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: "LOCAL_POSITION_NED",
-                 mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: "EXTENDED_SYS_STATE",
-                 mavlink.MAVLINK_MSG_ID_SYS_STATUS: "SYS_STATUS"}
-        name = names.get(msg_id)
+        name = self._STREAM_IDS.get(msg_id)
         if name is None or not math.isfinite(interval_us):
             return MAV_RESULT_DENIED
         if interval_us == 0:
