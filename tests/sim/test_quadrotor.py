@@ -109,3 +109,25 @@ def test_render_camera_returns_frame_with_intrinsics_and_pose():
     assert f.image.shape == (36, 64, 3) and f.encoding == "rgb8"
     assert f.K[0, 2] == 32 and f.K[1, 2] == 18
     assert np.linalg.norm(f.pose[0] - sim.true_state().position) < 0.2
+
+
+def test_physics_ground_matches_the_terrain():
+    """The collision height field lies where the rendered terrain is (rays from above hit the terrain)."""
+    import mujoco
+
+    w = generate_world(9, WorldConfig.preset("tiny", hill_amplitude_m=4.0, tree_density=0.0, undergrowth_density=0.0,
+                                             rock_density=0.0, branch_density=0.0))
+    sim = QuadrotorSim(w)
+    mujoco.mj_forward(sim.model, sim.data)
+    rng = np.random.default_rng(0)
+    geomid = np.zeros(1, np.int32)
+    for s in rng.uniform(0, w.trail.length, 10):
+        p, _ = w.trail.pose_at(s)
+        x, y = p[0] + rng.uniform(-3, 3), p[1] + rng.uniform(-3, 3)
+        dist = mujoco.mj_ray(sim.model, sim.data, np.array([x, y, 50.0]), np.array([0, 0, -1.0]), None, 1, -1, geomid)
+        assert dist > 0
+        assert 50.0 - dist == pytest.approx(w.terrain.height_at(x, y), abs=0.08)
+    ground = w.terrain.height_at(*w.trail.points[0][:2])
+    sim.reset(w.trail.points[0], 0.0)
+    sim.step(1.0)  # resting on the ground, not falling through or hovering above it
+    assert sim.true_state().position[2] == pytest.approx(ground, abs=0.15) and sim.landed

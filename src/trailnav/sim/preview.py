@@ -29,7 +29,8 @@ def _map_image(world: World, marks: list[tuple[np.ndarray, float]], size_px: int
         xy = np.array([o.position[:2] for o in objs])
         size = np.array([max(o.radius, 0.1) for o in objs])
         big = cls in ("obstacle", "person", "animal", "vehicle")
-        ax.scatter(xy[:, 0], xy[:, 1], s=(30 if big else 6) * (size if not big else 1), c=MAP_COLOURS[cls],
+        marker = 30.0 if big else (4.0 + 40.0 * size if cls == "tree" else 6.0 * size)
+        ax.scatter(xy[:, 0], xy[:, 1], s=marker, c=MAP_COLOURS[cls],
                    alpha=1.0 if big else 0.6, linewidths=0, label=cls if big or cls == "tree" else None, zorder=3 if big else 2)
     p = world.trail.points
     ax.plot(p[:, 0], p[:, 1], color="#c8a070", lw=2.5, zorder=1, label="trail")

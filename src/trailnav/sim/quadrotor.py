@@ -84,12 +84,18 @@ def build_physics_spec(world: World | None, cfg: QuadrotorConfig) -> tuple[mujoc
         xs, ys = np.linspace(lo[0], hi[0], nx), np.linspace(lo[1], hi[1], ny)
         X, Y = np.meshgrid(xs, ys)
         Z = world.terrain.height(X, Y)
-        zmin, zmax = float(Z.min()) - 1.0, float(Z.max()) + 0.01
+        # MuJoCo rescales height-field data to [0, 1]; give it exactly that range so that
+        # elevation = geom z + data * size_z reproduces the terrain.
+        zmin, zmax = float(Z.min()), float(Z.max())
+        if zmax - zmin < 1e-4:
+            zmax = zmin + 1e-4
+            Z = Z.copy()
+            Z.flat[0] = zmax
         hf = spec.add_hfield(name="terrain", nrow=ny, ncol=nx,
                              size=[(hi[0] - lo[0]) / 2, (hi[1] - lo[1]) / 2, zmax - zmin, 1.0])
         hf.userdata = ((Z - zmin) / (zmax - zmin)).ravel().tolist()
         wb.add_geom(name=GROUND_NAME, type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname="terrain",
-                    pos=[(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, zmin - 1.0 + 1.0])
+                    pos=[(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, zmin])
         geom_info[GROUND_NAME] = (GROUND_NAME, "ground")
         kinds = {"cylinder": mujoco.mjtGeom.mjGEOM_CYLINDER, "capsule": mujoco.mjtGeom.mjGEOM_CAPSULE,
                  "box": mujoco.mjtGeom.mjGEOM_BOX, "sphere": mujoco.mjtGeom.mjGEOM_SPHERE,
