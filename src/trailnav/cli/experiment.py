@@ -85,3 +85,44 @@ def _report(summary: dict, out: Path, json_out: bool) -> None:
     for k in keys:
         print(f"{k:>20}: {summary.get(k)}")
     print(f"run folder: {out}")
+
+
+@experiment_app.command("table1")
+def table1(
+    out: Path = typer.Option(Path("runs/table1"), help="Output folder (table1.json, table1.md); a rerun continues."),
+    budget: int = typer.Option(60, help="Training steps per stage and network (tiny on a laptop; thousands on a GPU)."),
+    arch: list[str] = typer.Option([], help="Networks (repeatable); default: giusti, resnet18, mini-alexnet, "
+                                            "squeezenet, trailnet."),
+    net: list[str] = typer.Option([], help="ARCH=WEIGHTS: use these weights instead of training (repeatable), "
+                                           "e.g. trailnet=models/trailnet.safetensors."),
+    data: list[Path] = typer.Option([], help="Training folders (IDSIA rig and lateral rig); default: generated."),
+    heldout: list[Path] = typer.Option([], help="Held-out folders; default: generated from held-out seeds."),
+    trails: int = typer.Option(4, help="Generated training trails per rig."),
+    frames: int = typer.Option(60, help="Rig poses per generated trail."),
+    distance: float = typer.Option(250.0, help="Length of the held-out zigzag for the autonomy flights."),
+    backend: list[str] = typer.Option([], help="Backends to time (default: all)."),
+    skip: list[str] = typer.Option([], help="Leave out: runtime, accuracy or autonomy (repeatable)."),
+    threads: Optional[int] = typer.Option(None, help="Threads for training and inference."),
+):
+    """The paper's Table I on this machine: parameters, run time per frame per backend, held-out accuracy and
+    autonomy on a held-out 250 m zigzag, for each network; --budget bounds training."""
+    from ..errors import BadInputError
+    from ..flight.progress import flight_progress
+    from ..flight.table1 import TABLE_I_ARCHS, Table1Config, run_table1
+
+    nets = {}
+    for n in net:
+        if "=" not in n:
+            raise BadInputError(f"--net {n!r}: expected ARCH=WEIGHTS")
+        a, p = n.split("=", 1)
+        nets[a.strip()] = p.strip()
+    cfg = Table1Config(archs=tuple(arch) or TABLE_I_ARCHS, budget_steps=budget, nets=nets,
+                       train_data=tuple(str(d) for d in data), heldout_data=tuple(str(d) for d in heldout),
+                       train_trails=trails, frames_per_trail=frames, flight_distance_m=distance,
+                       skip=tuple(skip), threads=threads)
+    if backend:
+        cfg.backends = tuple(backend)
+    result = run_table1(cfg, out, progress=lambda text: print(f"[table1] {text}", flush=True),
+                        progress_ctx=lambda label, goal: flight_progress(label[:28], goal))
+    print((out / "table1.md").read_text())
+    del result

@@ -1,0 +1,212 @@
+"""The paper's Table I on this machine: for each network, parameters, run time per frame (per backend),
+accuracy on held-out synthetic trails, and autonomy on a held-out 250 m zigzag.
+
+Steps (each cached in the output folder, so a killed run continues where it stopped):
+1. data: synthetic IDSIA-rig (orientation) and lateral-rig datasets from the simulator, plus held-out ones from
+   seeds never used for training (or folders you give);
+2. training: stage ``vo`` and, for 6-output networks, stage ``lo`` (the paper's two-stage transfer learning),
+   each bounded by ``budget_steps`` optimiser steps (``--budget``: tiny on a laptop, large on a GPU);
+   networks you pass with ``--net ARCH=WEIGHTS`` are not trained;
+3. run time: every inference backend on this machine (``trailnav.deploy.bench``; weights do not matter);
+4. accuracy: ``trailnav.learn.evaluate`` on the held-out data, per head;
+5. autonomy: one closed-loop flight per network on the same held-out zigzag, with the virtual safety pilot.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from ..errors import BadInputError
+from ..runs import start_run, write_json
+from .simflight import HELD_OUT_SEED_BASE, FlightConfig, SimFlight
+
+TABLE_I_ARCHS = ("giusti", "resnet18", "mini-alexnet", "squeezenet", "trailnet")
+
+
+@dataclass
+class Table1Config:
+    archs: tuple = TABLE_I_ARCHS
+    budget_steps: int = 60  # optimiser steps per training stage (the paper trained for hours on a GPU)
+    batch_size: int = 16
+    train_data: tuple = ()  # (idsia-rig dir, lateral-rig dir); generated when empty
+    heldout_data: tuple = ()  # held-out folders; generated when empty
+    train_trails: int = 4
+    heldout_trails: int = 2
+    frames_per_trail: int = 60
+    data_seed: int = 11
+    heldout_seed: int = HELD_OUT_SEED_BASE + 777
+    nets: dict = field(default_factory=dict)  # arch -> weights to use instead of training
+    backends: tuple = ("torch-fp32", "torch-bf16", "onnxruntime-fp32", "openvino-bf16", "openvino-int8")
+    runtime_iters: int = 30
+    flight_seed: int = HELD_OUT_SEED_BASE + 1
+    flight_distance_m: float = 250.0
+    flight_backend: str = "openvino-bf16"
+    threads: int | None = None
+    skip: tuple = ()  # any of "runtime", "accuracy", "autonomy"
+
+
+def _log(progress, text: str) -> None:
+    if progress is not None:
+        progress(text)
+
+
+def make_datasets(cfg: Table1Config, out: Path, progress=None) -> tuple[list[str], list[str]]:
+    """Training and held-out datasets (IDSIA rig for orientation, lateral rig for offset)."""
+    from ..sim.dataset import DatasetConfig, write_dataset
+
+    def gen(name, rig, trails, seed):
+        d = out / "data" / name
+        _log(progress, f"dataset {name}: {trails} trails x {cfg.frames_per_trail} poses ({rig} rig)")
+        write_dataset(d, DatasetConfig(rig=rig, trails=trails, seed=seed, frames_per_trail=cfg.frames_per_trail),
+                      progress=False)
+        return str(d)
+
+    train = list(cfg.train_data) or [gen("train-idsia", "idsia", cfg.train_trails, cfg.data_seed),
+                                     gen("train-lateral", "lateral", cfg.train_trails, cfg.data_seed + 1)]
+    held = list(cfg.heldout_data) or [gen("heldout-idsia", "idsia", cfg.heldout_trails, cfg.heldout_seed),
+                                      gen("heldout-lateral", "lateral", cfg.heldout_trails, cfg.heldout_seed + 1)]
+    return train, held
+
+
+def _split_by_rig(dirs: list[str]) -> tuple[list[str], list[str]]:
+    vo = [d for d in dirs if "lateral" not in Path(d).name]
+    lo = [d for d in dirs if "lateral" in Path(d).name] or vo
+    return vo or dirs, lo
+
+
+def train_arch(arch: str, cfg: Table1Config, train_dirs: list[str], out: Path, progress=None) -> tuple[str, float]:
+    """Two-stage training bounded by the budget; returns (weights path, training seconds)."""
+    import time
+
+    from .. import nets
+    from ..learn.train import TrainConfig, train
+
+    final = out / "models" / f"{arch}.safetensors"
+    if final.is_file():
+        meta = json.loads((out / "models" / f"{arch}.json").read_text()) if (out / "models" / f"{arch}.json").is_file() else {}
+        return str(final), float(meta.get("train_s", 0.0))
+    final.parent.mkdir(parents=True, exist_ok=True)
+    vo_dirs, lo_dirs = _split_by_rig(train_dirs)
+    outputs = nets.arch_info(arch)["outputs"]
+    t0 = time.time()
+    common = dict(arch=arch, max_steps=cfg.budget_steps, epochs=1000, batch_size=cfg.batch_size,
+                  checkpoint_every_steps=max(10, cfg.budget_steps), warmup_steps=min(20, cfg.budget_steps // 4),
+                  workers=1, threads=cfg.threads)
+    _log(progress, f"train {arch}: stage vo, {cfg.budget_steps} steps")
+    vo_run = out / "train" / f"{arch}-vo"
+    if not (vo_run / "model.safetensors").is_file():
+        train(TrainConfig(stage="vo", data=tuple(vo_dirs), out=str(vo_run), **common), progress=False)
+    weights = vo_run / "model.safetensors"
+    if outputs == 6:
+        _log(progress, f"train {arch}: stage lo, {cfg.budget_steps} steps")
+        lo_run = out / "train" / f"{arch}-lo"
+        if not (lo_run / "model.safetensors").is_file():
+            train(TrainConfig(stage="lo", data=tuple(lo_dirs), out=str(lo_run), init=str(weights), **common),
+                  progress=False)
+        weights = lo_run / "model.safetensors"
+    train_s = time.time() - t0
+    final.write_bytes(weights.read_bytes())
+    write_json(out / "models" / f"{arch}.json", {"train_s": round(train_s, 1), "budget_steps": cfg.budget_steps,
+                                                  "from": str(weights)})
+    return str(final), train_s
+
+
+def runtime_ms(arch: str, cfg: Table1Config) -> dict:
+    """Median ms per frame (preprocessing included) of each backend for this architecture."""
+    from .. import nets
+    from ..deploy.bench import bench_infer
+    from ..deploy.weights import save_weights
+
+    with tempfile.TemporaryDirectory() as tmp:
+        p = Path(tmp) / f"{arch}.safetensors"
+        save_weights(p, nets.build(arch, seed=0), arch, provenance={"source": "random init (timing only)"})
+        res = bench_infer(list(cfg.backends), p, iters=cfg.runtime_iters, rounds=2, threads=cfg.threads or 2)
+    return {name: r.get("median_ms") for name, r in res.get("backends", {}).items()}
+
+
+def accuracy(weights: str, heldout: list[str]) -> dict:
+    from ..deploy.weights import load_weights
+    from ..learn.evaluate import evaluate_model
+
+    model, _ = load_weights(weights)
+    r = evaluate_model(model, heldout, workers=1)
+    return {h: {"accuracy": round(r[h]["accuracy"], 4), "mean_max_prob": round(r[h]["mean_max_prob"], 4),
+                "n": r[h]["n"]} for h in ("vo", "lo") if h in r}
+
+
+def autonomy(weights: str, cfg: Table1Config, progress_ctx=None) -> dict:
+    import contextlib
+
+    fc = FlightConfig(seed=cfg.flight_seed, trail="zigzag", distance_m=cfg.flight_distance_m,
+                      backend=cfg.flight_backend, model=weights, threads=cfg.threads, video=False, mcap=False)
+    ctx = progress_ctx(Path(weights).stem, cfg.flight_distance_m) if progress_ctx else contextlib.nullcontext(None)
+    with ctx as cb:
+        s = SimFlight(fc, None, progress=cb).run()
+    return {k: s[k] for k in ("autonomy_pct", "overrides", "distance_m", "mean_abs_lateral_m", "collisions",
+                              "completed", "end_reason", "realtime_factor")}
+
+
+def run_table1(cfg: Table1Config, out: str | Path, progress: Callable[[str], None] | None = None,
+               progress_ctx=None) -> dict:
+    from .. import nets
+
+    out = Path(out)
+    unknown = [a for a in cfg.archs if a not in nets.ARCHS]
+    if unknown:
+        raise BadInputError(f"unknown network(s) {', '.join(unknown)}; choose from {', '.join(nets.ARCHS)}")
+    start_run(out, "experiment-table1", {"experiment": dataclasses.asdict(cfg)}, seed=cfg.data_seed)
+    table_path = out / "table1.json"
+    rows: dict = json.loads(table_path.read_text())["rows"] if table_path.is_file() else {}
+    need_data = ("accuracy" not in cfg.skip) or any(a not in cfg.nets for a in cfg.archs)
+    train_dirs, held = make_datasets(cfg, out, progress) if need_data else ([], [])
+    for arch in cfg.archs:
+        row = rows.setdefault(arch, {})
+        info = nets.arch_info(arch)
+        row.update({"arch": arch, "outputs": info["outputs"], "params": info["params"],
+                    "paper": nets.PAPER_TABLE_I.get(arch, {})})
+        if "weights" not in row:
+            if arch in cfg.nets:
+                row["weights"], row["train_s"] = str(cfg.nets[arch]), None
+            else:
+                row["weights"], row["train_s"] = train_arch(arch, cfg, train_dirs, out, progress)
+                row["train_s"] = round(row["train_s"], 1)
+                row["budget_steps"] = cfg.budget_steps
+        if "runtime" not in cfg.skip and "runtime_ms" not in row:
+            _log(progress, f"run time {arch}")
+            row["runtime_ms"] = runtime_ms(arch, cfg)
+        if "accuracy" not in cfg.skip and "accuracy" not in row:
+            _log(progress, f"held-out accuracy {arch}")
+            row["accuracy"] = accuracy(row["weights"], held)
+        if "autonomy" not in cfg.skip and "flight" not in row:
+            _log(progress, f"autonomy flight {arch}")
+            row["flight"] = autonomy(row["weights"], cfg, progress_ctx)
+        write_json(table_path, {"experiment": "table1", "config": dataclasses.asdict(cfg), "rows": rows})
+    (out / "table1.md").write_text(markdown(rows, cfg))
+    return {"experiment": "table1", "config": dataclasses.asdict(cfg), "rows": rows}
+
+
+def markdown(rows: dict, cfg: Table1Config) -> str:
+    head = ("| network | classes | params | train | " + " | ".join(f"{b} ms" for b in cfg.backends)
+            + " | held-out acc (vo / lo) | autonomy | paper: params, runtime, acc, autonomy |")
+    sep = "|" + "---|" * (7 + len(cfg.backends))
+    lines = [head, sep]
+    paper_acc = {"giusti": ("79 %", "80 %"), "resnet18": ("92 %", "88 %"), "mini-alexnet": ("81 %", "97 %"),
+                 "squeezenet": ("86 %", "98 %"), "trailnet": ("84 %", "100 %")}
+    for arch, r in rows.items():
+        rt = r.get("runtime_ms", {})
+        acc = r.get("accuracy", {})
+        fl = r.get("flight", {})
+        accs = " / ".join(f"{100 * acc[h]['accuracy']:.0f} %" for h in ("vo", "lo") if h in acc) or "-"
+        train = f"{r['train_s']:.0f} s ({r.get('budget_steps')} steps)" if r.get("train_s") else "given"
+        p = r.get("paper", {})
+        pa = paper_acc.get(arch, ("-", "-"))
+        lines.append(f"| {arch} | {r['outputs']} | {r['params'] / 1e6:.2f}M | {train} | "
+                     + " | ".join("-" if rt.get(b) is None else f"{rt[b]:.1f}" for b in cfg.backends)
+                     + f" | {accs} | {fl.get('autonomy_pct', '-')} % | {p.get('params', '-')}, "
+                       f"{p.get('runtime', '-')}, {pa[0]}, {pa[1]} |")
+    return "\n".join(lines) + "\n"
