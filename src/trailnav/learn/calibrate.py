@@ -1,0 +1,44 @@
+"""Post-hoc temperature scaling per head (Guo et al. 2017), folded into the head's weights.
+
+The paper tames over-confidence in the loss (label smoothing + entropy reward). When a trained model is still
+more (or less) confident than it is accurate on data it never trained on, one temperature per head, fitted
+on a separate calibration set (never the evaluation set), rescales its logits. Dividing the head's weight and
+bias by T changes no prediction (argmax is unchanged), only the probabilities, and adds no layer.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import nn
+
+from .loss import IGNORE
+
+
+def fit_temperature(probs: np.ndarray, labels: np.ndarray) -> float:
+    """The T minimising the NLL of softmax(log(probs) / T) on labelled rows (probs: (N, 3) of one head)."""
+    keep = labels != IGNORE
+    z = torch.log(torch.as_tensor(probs[keep], dtype=torch.float64).clamp_min(1e-12))
+    y = torch.as_tensor(labels[keep], dtype=torch.long)
+    if len(y) == 0:
+        raise ValueError("no labelled rows to fit a temperature on")
+    log_t = torch.zeros((), dtype=torch.float64, requires_grad=True)
+    opt = torch.optim.LBFGS([log_t], lr=0.5, max_iter=100)
+
+    def closure():
+        opt.zero_grad()
+        loss = nn.functional.cross_entropy(z / log_t.exp(), y)
+        loss.backward()
+        return loss
+    opt.step(closure)
+    return float(log_t.exp().clamp(0.05, 20.0))
+
+
+@torch.no_grad()
+def apply_temperature(model: nn.Module, temperatures: dict[str, float]) -> nn.Module:
+    """Divide ``head_vo`` / ``head_lo`` weight and bias by their temperature (in place); returns the model."""
+    for head, t in temperatures.items():
+        layer = getattr(model, f"head_{head}")
+        for p in layer.parameters():
+            p.div_(float(t))
+    return model
