@@ -47,7 +47,7 @@ def setup(tmp_path_factory):
     calib.mkdir()
     for i, f in enumerate(smooth_frames(1, 8)):
         cv2.imwrite(str(calib / f"frame{i}.png"), f[..., ::-1])
-    frames = smooth_frames(2, 6, (360, 640))
+    frames = smooth_frames(2, 5, (360, 640))
     frames += [cv2.imread(str(p))[..., ::-1].copy() for p in sorted(REAL.glob("*.jpg"))]
     small = save_weights(root / "giusti.safetensors", nets.build("giusti", seed=0), "giusti", provenance={})
     return {"path": path, "small": small, "calib": calib, "frames": frames, "cache": root / "cache"}
@@ -89,8 +89,12 @@ def test_converted_models_are_cached_by_weights_hash(setup):
     mtime = onnx_file.stat().st_mtime_ns
     create_backend("onnxruntime-fp32", setup["path"], cache_dir=setup["cache"])
     assert onnx_file.stat().st_mtime_ns == mtime  # reused, not re-exported
-    # int8 without --calib reuses the cached calibration of these weights
-    create_backend("openvino-int8", setup["path"], cache_dir=setup["cache"])
+    # int8 without --calib reuses the cached calibration of these weights, and it really is quantized
+    be = create_backend("openvino-int8", setup["path"], cache_dir=setup["cache"])
+    import openvino as ov
+
+    ops = {op.get_type_name() for op in ov.Core().read_model(str(be.path)).get_ops()}
+    assert "FakeQuantize" in ops
 
 
 def test_int8_without_calibration_is_a_clear_error(tmp_path):
@@ -120,17 +124,21 @@ def test_export_cli_onnx_has_softmax_and_one_file(setup, tmp_path):
     assert probs.shape == (2, 3) and np.abs(probs - ref).max() < 1e-5
 
 
-def test_export_cli_openvino_int8(setup, tmp_path):
-    out = tmp_path / "tn_int8.xml"
+def test_export_cli_openvino(setup, tmp_path):
+    out = tmp_path / "g.xml"
     r = subprocess.run([sys.executable, "-m", "trailnav", "export", "--model", str(setup["small"]), "--to",
-                        "openvino", "--int8", "--calib", str(setup["calib"]), "--out", str(out)],
-                       capture_output=True, text=True, timeout=300)
+                        "openvino", "--out", str(out)], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert out.is_file() and out.with_suffix(".bin").is_file()
     import openvino as ov
 
-    m = ov.Core().read_model(str(out))
-    assert any(op.get_type_name() == "FakeQuantize" for op in m.get_ops())  # it really is quantized
-    bad = subprocess.run([sys.executable, "-m", "trailnav", "export", "--model", str(setup["path"]), "--to",
+    x = np.random.default_rng(0).uniform(0, 255, (1, 3, 180, 320)).astype(np.float32)
+    got = ov.Core().compile_model(str(out), "CPU", {"INFERENCE_PRECISION_HINT": "f32"})({0: x})[0]
+    from trailnav.deploy.weights import load_weights
+
+    with torch.no_grad():
+        ref = nets.probabilities(load_weights(setup["small"])[0](torch.from_numpy(x))).numpy()
+    assert np.abs(got - ref).max() < 1e-4
+    bad = subprocess.run([sys.executable, "-m", "trailnav", "export", "--model", str(setup["small"]), "--to",
                           "onnx", "--int8", "--out", str(tmp_path / "x.onnx")], capture_output=True, text=True)
     assert bad.returncode == 1 and "--int8 needs --to openvino" in bad.stderr

@@ -40,10 +40,9 @@ def test_round_trip_other_archs_keeps_outputs_and_bn_stats(arch, tmp_path):
         if isinstance(m, torch.nn.BatchNorm2d):
             m.running_mean.uniform_(-1, 1)
     loaded, meta = load_weights(save_weights(tmp_path / "m.safetensors", model, arch, provenance={}))
-    x = torch.rand(1, 3, 180, 320) * 255
-    with torch.no_grad():
-        assert torch.equal(model(x), loaded(x))
-    assert meta["outputs"] == model.outputs
+    a, b = model.state_dict(), loaded.state_dict()
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    assert meta["outputs"] == model.outputs == loaded.outputs
 
 
 @pytest.mark.parametrize("dtype,tol", [("float16", 1e-3), ("bfloat16", 1e-2)])

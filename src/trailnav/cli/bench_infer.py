@@ -16,7 +16,7 @@ def bench_infer_cmd(
     model: Path = typer.Option(None, "--model", "-m",
                                help="Weights. Default: the shipped model, else a random-init TrailNet."),
     iters: int = typer.Option(60, help="Timed calls per backend (over all rounds)."),
-    rounds: int = typer.Option(3, help="Interleaved rounds over the backends."),
+    rounds: int = typer.Option(5, help="Interleaved rounds over the backends."),
     threads: int = typer.Option(2, help="Intra-op threads for every runtime."),
     calib: Path = typer.Option(None, "--calib", help="Frames for openvino-int8 (default: synthetic, latency only)."),
     json_out: bool = typer.Option(False, "--json", help="Print the result as one JSON object."),

@@ -53,7 +53,7 @@ def _flags() -> list[str]:
     return []
 
 
-def bench_infer(backends=BACKENDS, model_path=None, *, iters: int = 60, rounds: int = 3, warmup: int = 5,
+def bench_infer(backends=BACKENDS, model_path=None, *, iters: int = 60, rounds: int = 5, warmup: int = 3,
                 threads: int = 2, calib=None, cache_dir=None, progress=None) -> dict:
     """Time each backend; returns {"backends": {NAME: {"median_ms", "p90_ms", "speedup", ...}}, ...}."""
     import torch

@@ -1,0 +1,23 @@
+"""`trailnav bench infer`: the JSON schema, the speedup arithmetic and the random-init fallback."""
+
+import pytest
+
+from trailnav.deploy.bench import bench_infer
+from trailnav.errors import TrailnavError
+
+
+def test_bench_schema_and_speedups(monkeypatch, tmp_path):
+    monkeypatch.setenv("TRAILNAV_MODEL", str(tmp_path / "absent.safetensors"))
+    res = bench_infer(["openvino-bf16"], iters=4, rounds=2, warmup=1, cache_dir=tmp_path / "cache")
+    assert list(res["backends"]) == ["torch-fp32", "openvino-bf16"]  # the reference is always measured, first
+    assert res["weights"] == "random-init" and res["batch"] == 1 and res["threads"] == 2
+    fp32, ov = res["backends"]["torch-fp32"], res["backends"]["openvino-bf16"]
+    assert fp32["speedup"] == 1.0 and fp32["n"] == ov["n"] == 4
+    assert ov["speedup"] == pytest.approx(fp32["median_ms"] / ov["median_ms"], rel=0.01)
+    assert 0 < ov["median_ms"] <= ov["p90_ms"]
+    assert len(res["load_avg_before"]) == 3 and res["machine"]["cores"] >= 1
+
+
+def test_bench_unknown_backend():
+    with pytest.raises(TrailnavError, match="unknown backend"):
+        bench_infer(["tensorrt-fp16"])
