@@ -138,18 +138,25 @@ class MavlinkServer:
         """The real-time loop: receive, step the simulated vehicle by the wall time elapsed, send telemetry."""
         period = 1.0 / self.config.tick_hz
         start = last = time.monotonic()
+        sim0 = self.sim.t
         while not self._stop.is_set():
             now = time.monotonic()
             if duration is not None and now - start >= duration:
                 break
             self._receive(timeout=max(0.0, period - (now - last)))
             now = time.monotonic()
-            dt = min(now - last, 0.05)  # a stalled process must not make the physics jump
-            if dt >= period * 0.5:
+            # simulated time follows the wall clock (the physics steps in whole steps, so track the lag,
+            # not each tick's dt); after a stall it catches up by at most 50 ms, never jumps
+            lag = (now - start) - (self.sim.t - sim0)
+            if now - last >= period * 0.5:
                 last = now
+                if lag > 0.2:  # stalled for long: let the simulated clock slip rather than run fast
+                    sim0 += lag - 0.05
+                    lag = 0.05
                 try:
                     with self._lock:
-                        self.autopilot.step(dt)
+                        if lag > 0:
+                            self.autopilot.step(min(lag, 0.05))
                 except Exception as e:  # the physics must not take the server down
                     self.counters["errors"] += 1
                     log.warning("simulation step failed: %s", e)
