@@ -1,6 +1,5 @@
 """redtail's APM rover RC drive against an ArduPilot-speaking peer on loopback (real MAVLink on the wire)."""
 
-import math
 import socket
 import threading
 import time

@@ -1,6 +1,5 @@
 """PX4Vehicle against `sim serve`'s MAVLink server (the real QuadrotorSim) on loopback UDP, in real time."""
 
-import os
 import socket
 import time
 

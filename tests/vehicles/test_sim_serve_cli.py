@@ -6,7 +6,6 @@ import subprocess
 import sys
 import time
 
-import pytest
 from pymavlink import mavutil
 
 from conftest import free_udp_port
