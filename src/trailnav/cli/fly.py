@@ -118,14 +118,27 @@ def fly(
     vehicle_type: str = typer.Option("drone", help="drone (PX4 OFFBOARD setpoints) or apmroverrc (ArduPilot "
                                                    "Rover by RC override, redtail's rover)."),
     rover_preset: str = typer.Option("nomad", help="Rover RC scales: nomad or aion (redtail's launch files)."),
+    # simulated flight (no --connect): the flight area's options
+    seed: int = typer.Option(900_001, help="Simulation: world seed (held out from training)."),
+    trail: str = typer.Option("zigzag", help="Simulation: straight, zigzag (the paper's 250 m with turns) or "
+                                             "long (1 km over hills)."),
+    distance: Optional[float] = typer.Option(None, help="Simulation: metres to fly (default: straight 100, "
+                                                        "zigzag 250, long 1000)."),
+    video: bool = typer.Option(True, "--video/--no-video", help="Simulation: write the onboard video."),
+    sim_camera: str = typer.Option("320x180", "--sim-camera", help="Simulation: rendered camera size WxH."),
+    json_out: bool = typer.Option(False, "--json", help="Simulation: print the summary as one JSON line."),
 ):
-    """Fly TrailNet on a PX4 vehicle: stream setpoints, enter OFFBOARD, arm, take off, follow the trail at
-    20 Hz (teleop > object stop > obstacle stop > TrailNet), land."""
-    from ..errors import TrailnavError
-
+    """Fly TrailNet. Without --connect: the simulated quadrotor along a freshly generated held-out forest trail
+    (writes summary.json, topdown.png, onboard.mp4 and flight.mcap to the run folder). With --connect: a PX4
+    vehicle (stream setpoints, enter OFFBOARD, arm, take off, follow the trail at 20 Hz: teleop > object stop >
+    obstacle stop > TrailNet, land). --set takes pilot settings with --connect, flight settings in simulation
+    (e.g. beta1_deg=15, safety.corridor_margin_m=0.2)."""
     if connect is None:
-        raise TrailnavError("simulated flight is not available yet; to fly a PX4 use --connect "
-                            "(try `trailnav sim serve` and `trailnav fly --connect udp:127.0.0.1:14540`)")
+        from ..flight.command import fly_simulated
+
+        fly_simulated(seed=seed, trail=trail, distance=distance, out=out, model=model, backend=backend,
+                      video=video, camera=sim_camera, json_out=json_out, settings=set_, altitude=altitude)
+        return
     summary = fly_connected(connect, camera, backend, model, altitude, duration, joystick, joy_type, set_, baud,
                             out, land=not no_land, vehicle_type=vehicle_type, rover_preset=rover_preset)
     print(json.dumps(summary, indent=2, default=str))

@@ -14,16 +14,16 @@ def flight_progress(label: str, goal_m: float, console: Console | None = None, e
     if not enabled:
         yield None
         return
-    columns = (TextColumn("[bold]{task.description}"), BarColumn(),
-               TextColumn("{task.completed:6.1f}/{task.total:.0f} m"), TextColumn("{task.fields[status]}"),
+    columns = (TextColumn("[bold]{task.description}"), BarColumn(bar_width=16),
+               TextColumn("{task.completed:5.0f}/{task.total:.0f} m"), TextColumn("{task.fields[status]}"),
                TimeElapsedColumn())
     with Progress(*columns, console=console or Console(stderr=True), transient=False) as prog:
         task = prog.add_task(label, total=goal_m, status="taking off")
 
         def update(info: dict) -> None:
             rtf = info["t"] / info["wall_s"] if info.get("wall_s") else 0.0
-            status = (f"t {info['t']:6.1f} s  autonomy {info['autonomy_pct']:5.1f}%  overrides "
-                      f"{info['overrides']}  {info['mode']}  x{rtf:.2f} real time")
+            status = (f"{info['t']:5.0f} s  auto {info['autonomy_pct']:5.1f}%  ov {info['overrides']}  "
+                      f"x{rtf:.2f} RT")
             prog.update(task, completed=min(max(info["distance_m"], 0.0), goal_m), status=status)
 
         yield update

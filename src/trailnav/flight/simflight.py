@@ -339,6 +339,8 @@ class SimFlight:
                 self.mcap.log_path("/trail/centreline", 0.0, self.trail.points[::4])
             if cfg.video and self.render:
                 self.video = OnboardVideo(self.out / "onboard.mp4", fps=cfg.video_fps)
+        if self.render:
+            self.link.render(self.link.sim.t)  # build the renderer now, so the real-time factor is the flight's
         self._wall0 = time.perf_counter()
         self.pilot.start()
         runner = Runner(self.tasks(), advance=self.link.advance, keep_latencies=True, start_t=self.link.sim.t)
