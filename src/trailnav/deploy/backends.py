@@ -132,7 +132,12 @@ class _OpenVINO(Backend):
         config = {"PERFORMANCE_HINT": "LATENCY", "INFERENCE_PRECISION_HINT": self.precision}
         if threads:
             config["INFERENCE_NUM_THREADS"] = int(threads)
-        self.compiled = core.compile_model(m, "CPU", config)
+        try:
+            self.compiled = core.compile_model(m, "CPU", config)
+        except RuntimeError:  # a CPU without bf16 support: OpenVINO's f32 path rather than no backend at all
+            config["INFERENCE_PRECISION_HINT"] = "f32"
+            self.compiled = core.compile_model(m, "CPU", config)
+        self.precision_used = str(self.compiled.get_property("INFERENCE_PRECISION_HINT"))
         self.request = self.compiled.create_infer_request()
 
     def infer(self, batch):

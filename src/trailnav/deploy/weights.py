@@ -45,7 +45,7 @@ def _pooling(model: nn.Module) -> str:
     recipe = getattr(model, "recipe", None)
     if recipe is not None:
         return "avg 3x3/1" if recipe.pool == "3x3" else "global avg"
-    return "global avg" if getattr(model, "arch", "") in ("squeezenet",) else "none"
+    return "global avg" if getattr(model, "arch", "") == "squeezenet" else "flatten (no pooling)"
 
 
 def save_weights(path: str | Path, model: nn.Module, arch: str, *, provenance: dict,
