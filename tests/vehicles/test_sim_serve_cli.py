@@ -25,16 +25,23 @@ def test_serve_speaks_px4_at_px4_rates():
         assert hb.base_mode & mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         assert (hb.custom_mode >> 16) & 0xFF == 4 and (hb.custom_mode >> 24) == 3  # AUTO.LOITER (Hold)
         assert gcs.flightmode == "LOITER"  # pymavlink's own PX4 decoding agrees
-        counts = {"HEARTBEAT": 0, "ATTITUDE": 0, "LOCAL_POSITION_NED": 0}
+        while gcs.recv_match(blocking=True, timeout=0.05) is not None:
+            pass  # drain what queued up while we waited, so the window below counts live traffic
+        stamps = {"ATTITUDE": [], "LOCAL_POSITION_NED": []}
+        heartbeats = 0
         t0 = time.monotonic()
         while time.monotonic() - t0 < 3.0:
             m = gcs.recv_match(blocking=True, timeout=0.2)
-            if m is not None and m.get_type() in counts:
-                counts[m.get_type()] += 1
-        rates = {k: v / 3.0 for k, v in counts.items()}
-        assert 0.6 <= rates["HEARTBEAT"] <= 1.4
-        assert 35 <= rates["ATTITUDE"] <= 55
-        assert 22 <= rates["LOCAL_POSITION_NED"] <= 33
+            if m is None:
+                continue
+            if m.get_type() in stamps:
+                stamps[m.get_type()].append(m.time_boot_ms)
+            heartbeats += m.get_type() == "HEARTBEAT"
+        # rates from the sender's own clock (time_boot_ms), immune to our reading delays
+        rate = {k: (len(v) - 1) / ((v[-1] - v[0]) / 1000.0) for k, v in stamps.items()}
+        assert 2 <= heartbeats <= 4  # 1 Hz
+        assert 35 <= rate["ATTITUDE"] <= 52
+        assert 22 <= rate["LOCAL_POSITION_NED"] <= 31
         # a ground tool can change a stream's rate (MAV_CMD_SET_MESSAGE_INTERVAL, microseconds)
         gcs.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
                                   mavutil.mavlink.MAVLINK_MSG_ID_ATTITUDE, 100000, 0, 0, 0, 0, 0)

@@ -363,7 +363,8 @@ class MavlinkServer:
         for name, hz in self.rates_hz.items():
             if hz <= 0 or now < self._next_due[name]:
                 continue
-            self._next_due[name] = max(self._next_due[name] + 1.0 / hz, now)
+            due = self._next_due[name] + 1.0 / hz
+            self._next_due[name] = due if due > now else now + 1.0 / hz  # behind after a stall: no burst
             try:
                 self._send_one(name)
             except Exception as e:
