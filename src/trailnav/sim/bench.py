@@ -13,7 +13,9 @@ import time
 import numpy as np
 
 
-def _fps(renderer, world, n: int, depth: bool) -> float:
+def _fps(renderer, world, n: int, depth: bool) -> tuple[float, float]:
+    """(frames per wall second, frames per CPU second of this process). With one llvmpipe thread the second
+    is what an idle core would do; the first is what this (possibly shared) machine did."""
     from .camera import camera_rotation
 
     poses = []
@@ -23,10 +25,10 @@ def _fps(renderer, world, n: int, depth: bool) -> float:
         poses.append((p + [0, 0, 1.5], camera_rotation(yaw + 0.3 * math.sin(k / 7), math.radians(10))))
     renderer.render(*poses[0], depth=depth)  # warm-up: chunk build and GL upload are not frame costs
     renderer.render(*poses[1], depth=depth)
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     for pos, R in poses:
         renderer.render(pos, R, depth=depth)
-    return n / (time.perf_counter() - t)
+    return n / (time.perf_counter() - t), n / max(time.process_time() - c, 1e-9)
 
 
 def run_bench(seed: int = 0, frames: int = 60, threads: int | None = 1, physics_seconds: float = 4.0) -> dict:
@@ -53,15 +55,20 @@ def run_bench(seed: int = 0, frames: int = 60, threads: int | None = 1, physics_
     sim.arm()
     sim.set_setpoint(p + np.array([0, 0, 1.5]), yaw)
     steps = int(physics_seconds / sim.cfg.timestep_s)
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     sim.step(physics_seconds)
     ctrl_rate = steps / (time.perf_counter() - t)
+    ctrl_cpu = steps / max(time.process_time() - c, 1e-9)
     import mujoco
 
     t = time.perf_counter()
     for _ in range(steps):
         mujoco.mj_step(sim.model, sim.data)
     raw_rate = steps / (time.perf_counter() - t)
-    return {"rgb_320x180_fps": round(rgb_small, 1), "rgbd_320x180_fps": round(rgbd_small, 1),
-            "rgb_640x360_fps": round(rgb_big, 1), "physics_steps_per_s": round(ctrl_rate),
-            "mj_step_per_s": round(raw_rate), "lp_threads": threads or "default", "frames": frames, "seed": seed}
+    r = lambda v: round(v, 1)  # noqa: E731
+    return {"rgb_320x180_fps": r(rgb_small[0]), "rgbd_320x180_fps": r(rgbd_small[0]),
+            "rgb_640x360_fps": r(rgb_big[0]), "physics_steps_per_s": round(ctrl_rate),
+            "rgb_320x180_fps_cpu": r(rgb_small[1]), "rgbd_320x180_fps_cpu": r(rgbd_small[1]),
+            "rgb_640x360_fps_cpu": r(rgb_big[1]), "physics_steps_per_s_cpu": round(ctrl_cpu),
+            "mj_step_per_s": round(raw_rate), "lp_threads": threads or "default", "frames": frames, "seed": seed,
+            "load_avg_1min": round(os.getloadavg()[0], 2)}

@@ -90,12 +90,14 @@ class CascadedController:
         self.cfg, self.mass, self.g = cfg, mass, gravity
         self.J = np.asarray(inertia, dtype=float)
         self.mix_inv = np.linalg.inv(mixer)  # [T, tx, ty, tz] = mixer @ f
+        self._mix = [list(map(float, row)) for row in self.mix_inv]
+        self._J = tuple(float(v) for v in self.J)
         self.thrust_max = thrust_max
         self.reset()
 
     def reset(self):
         self.vel_int = np.zeros(3)
-        self.rate_int = np.zeros(3)
+        self.rate_int = (0.0, 0.0, 0.0)
         self.prev_vel_err = None
         self.prev_rate = None
         self.att_sp = np.array([1.0, 0, 0, 0])
@@ -162,31 +164,48 @@ class CascadedController:
         self.rates_sp = rates
 
     def update_rates(self, dt, omega) -> np.ndarray:
+        # Plain floats: this runs every physics step, where numpy's per-call overhead would dominate.
         c = self.cfg
-        err = self.rates_sp - omega
-        d = np.zeros(3) if self.prev_rate is None else -(omega - self.prev_rate) / dt  # derivative on measurement
-        self.prev_rate = omega.copy()
-        kp = np.array([c.rate_p_rp, c.rate_p_rp, c.rate_p_yaw])
-        ki = np.array([c.rate_i_rp, c.rate_i_rp, c.rate_i_yaw])
-        kd = np.array([c.rate_d_rp, c.rate_d_rp, 0.0])
-        alpha = kp * err + self.rate_int + kd * d
-        self.rate_int = np.clip(self.rate_int + ki * err * dt, -2.0, 2.0)
-        torque = self.J * alpha + np.cross(omega, self.J * omega)
-        return self.mix(self.thrust_sp, torque)
+        wx, wy, wz = float(omega[0]), float(omega[1]), float(omega[2])
+        sx, sy, sz = (float(v) for v in self.rates_sp)
+        if self.prev_rate is None:
+            dx = dy = 0.0
+        else:
+            dx, dy = -(wx - self.prev_rate[0]) / dt, -(wy - self.prev_rate[1]) / dt  # derivative on measurement
+        self.prev_rate = (wx, wy, wz)
+        ex, ey, ez = sx - wx, sy - wy, sz - wz
+        ix, iy, iz = (float(v) for v in self.rate_int)
+        ax = c.rate_p_rp * ex + ix + c.rate_d_rp * dx
+        ay = c.rate_p_rp * ey + iy + c.rate_d_rp * dy
+        az = c.rate_p_yaw * ez + iz
+        lim = 2.0
+        self.rate_int = (min(max(ix + c.rate_i_rp * ex * dt, -lim), lim), min(max(iy + c.rate_i_rp * ey * dt, -lim), lim),
+                         min(max(iz + c.rate_i_yaw * ez * dt, -lim), lim))
+        Jx, Jy, Jz = self._J
+        # torque = J alpha + omega x (J omega)
+        tx = Jx * ax + (wy * Jz * wz - wz * Jy * wy)
+        ty = Jy * ay + (wz * Jx * wx - wx * Jz * wz)
+        tz = Jz * az + (wx * Jy * wy - wy * Jx * wx)
+        return self.mix(self.thrust_sp, (tx, ty, tz))
 
-    def mix(self, thrust: float, torque: np.ndarray) -> np.ndarray:
+    def mix(self, thrust: float, torque) -> np.ndarray:
         # Roll/pitch and thrust first, yaw only with what authority is left (PX4's mixer reduces yaw first).
-        f_rp = self.mix_inv @ np.array([thrust, torque[0], torque[1], 0.0])
-        lo, hi = f_rp.min(), f_rp.max()
+        M = self._mix
+        tx, ty, tz = torque
+        f_rp = [M[i][0] * thrust + M[i][1] * tx + M[i][2] * ty for i in range(4)]
+        hi = max(f_rp)
         if hi > self.thrust_max:
-            f_rp -= hi - self.thrust_max
-        if f_rp.min() < 0:
-            f_rp -= f_rp.min()
-        f_y = self.mix_inv @ np.array([0.0, 0.0, 0.0, torque[2]])
+            f_rp = [f - (hi - self.thrust_max) for f in f_rp]
+        lo = min(f_rp)
+        if lo < 0:
+            f_rp = [f - lo for f in f_rp]
+        f_y = [M[i][3] * tz for i in range(4)]
         scale = 1.0
         for fi, yi in zip(f_rp, f_y):
             if yi > 1e-12:
                 scale = min(scale, (self.thrust_max - fi) / yi)
             elif yi < -1e-12:
                 scale = min(scale, fi / -yi)
-        return np.clip(f_rp + max(scale, 0.0) * f_y, 0.0, self.thrust_max)
+        scale = max(scale, 0.0)
+        tm = self.thrust_max
+        return np.array([min(max(fi + scale * yi, 0.0), tm) for fi, yi in zip(f_rp, f_y)])
