@@ -126,3 +126,30 @@ def table1(
                         progress_ctx=lambda label, goal: flight_progress(label[:28], goal))
     print((out / "table1.md").read_text())
     del result
+
+
+@experiment_app.command("heldout")
+def heldout(
+    out: Path = typer.Option(Path("runs/heldout"), help="Output folder (heldout.json, one run folder per seed)."),
+    seeds: int = typer.Option(10, help="How many held-out trails."),
+    first_seed: int = typer.Option(900_001, help="First world seed (held out from training)."),
+    distance: float = typer.Option(250.0, help="Metres per flight."),
+    trail: str = typer.Option("zigzag", help="straight, zigzag or long."),
+    model: Optional[Path] = typer.Option(None, help="TrailNet weights (default: the shipped model)."),
+    backend: str = typer.Option("openvino-bf16", help="Inference backend (or oracle)."),
+    threads: Optional[int] = typer.Option(None, help="Inference threads."),
+):
+    """Autonomy over several held-out trails (the target: 100 % on at least 10 zigzags of 250 m)."""
+    from ..flight.command import resolve_model
+    from ..flight.experiments import held_out_seeds, run_heldout
+    from ..flight.progress import flight_progress
+
+    model_path, _ = resolve_model(model, backend)
+    table = run_heldout(out, seeds=held_out_seeds(seeds, first_seed), distance_m=distance, trail=trail,
+                        backend=backend, model=model_path, threads=threads,
+                        progress_ctx=lambda label, goal: flight_progress(label, goal))
+    for r in table["rows"]:
+        print(f"seed {r['seed']}: autonomy {r['autonomy_pct']}% ({r['overrides']} overrides), "
+              f"{r['distance_m']} m, {r['end_reason']}")
+    print(f"mean autonomy {table['mean_autonomy_pct']}%, {table['flights_at_100pct']}/{table['flights']} flights "
+          f"at 100%; wrote {out / 'heldout.json'}")

@@ -140,3 +140,36 @@ def held_out_seeds(n: int, base: int = HELD_OUT_SEED_BASE + 1) -> list[int]:
     if n < 1:
         raise BadInputError("need at least one seed")
     return [base + i for i in range(n)]
+
+
+def run_heldout(out: str | Path, *, seeds: list[int], distance_m: float = 250.0, trail: str = "zigzag",
+                backend: str = "openvino-bf16", model: str | None = None, threads: int | None = None,
+                progress_ctx: Callable | None = None) -> dict:
+    """Fly the same network over several held-out trails (the autonomy target: 100 % on >= 10 zigzags).
+    Each flight is a run folder OUT/seed-N (topdown.png, summary.json; no video); a rerun skips finished ones."""
+    import json
+
+    out = Path(out)
+    start_run(out, "experiment-heldout", {"seeds": seeds, "distance_m": distance_m, "trail": trail,
+                                          "backend": backend, "model": model}, seed=seeds[0] if seeds else None)
+    rows = []
+    for seed in seeds:
+        run_dir = out / f"seed-{seed}"
+        if (run_dir / "summary.json").is_file():
+            s = json.loads((run_dir / "summary.json").read_text())
+        else:
+            fc = FlightConfig(seed=seed, trail=trail, distance_m=distance_m, backend=backend, model=model,
+                              threads=threads, video=False, mcap=False)
+            ctx = progress_ctx(f"seed {seed}", distance_m) if progress_ctx else contextlib.nullcontext(None)
+            with ctx as cb:
+                s = SimFlight(fc, run_dir, progress=cb).run()
+        rows.append({k: s.get(k) for k in ("seed", "autonomy_pct", "overrides", "distance_m", "completed",
+                                           "mean_abs_lateral_m", "max_abs_lateral_m", "collisions",
+                                           "realtime_factor", "end_reason")})
+        write_json(out / "heldout.json", {"rows": rows})
+    auto = [r["autonomy_pct"] for r in rows]
+    table = {"experiment": "heldout", "trail": trail, "distance_m": distance_m, "backend": backend, "model": model,
+             "flights": len(rows), "mean_autonomy_pct": round(float(np.mean(auto)), 3) if auto else None,
+             "flights_at_100pct": sum(a >= 100.0 for a in auto), "rows": rows}
+    write_json(out / "heldout.json", table)
+    return table

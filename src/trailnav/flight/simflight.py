@@ -86,6 +86,8 @@ class FlightConfig:
     world_overrides: dict = field(default_factory=dict)  # extra WorldConfig fields
 
     def resolved_distance(self) -> float:
+        if self.trail not in TRAILS:
+            raise BadInputError(f"--trail must be one of {', '.join(TRAILS)}, got {self.trail!r}")
         return float(self.distance_m if self.distance_m is not None else DEFAULT_DISTANCE[self.trail])
 
     def validate(self) -> None:

@@ -65,7 +65,7 @@ class OnboardVideo:
         self._size = ((w * scale) // 2 * 2, (h * scale) // 2 * 2)
         self._gen = imageio_ffmpeg.write_frames(
             str(self.path), self._size, fps=self.fps, codec="libx264", macro_block_size=1, quality=self.quality,
-            ffmpeg_log_level="error", output_params=["-preset", "veryfast"])
+            ffmpeg_log_level="error", output_params=["-preset", "ultrafast"])
         self._gen.send(None)
 
     def add(self, frame_rgb: np.ndarray) -> None:
