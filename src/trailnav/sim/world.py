@@ -171,11 +171,12 @@ def _make_look(rng: np.random.Generator, cfg: WorldConfig) -> Look:
     overcast = r.uniform(0, 1)  # 0 = sunny, 1 = overcast (the real photos are mostly overcast)
     sun = (0.55 + 0.35 * (1 - overcast)) * _jitter(r, [1.0, 0.96, 0.88], 0.05)
     ambient = (0.34 + 0.2 * overcast) * _jitter(r, [0.92, 0.97, 1.0], 0.05)
-    sky_top = _jitter(r, [0.55, 0.68, 0.85] if overcast < 0.5 else [0.80, 0.83, 0.86], 0.08)
-    fog_rgb = np.clip(0.6 * (sky_top * 0.5 + 0.5 * np.array([0.93, 0.94, 0.95])) + 0.4 * _jitter(r, [0.62, 0.68, 0.62], 0.1), 0, 1)
+    # Seen from under the canopy the sky is mostly a bright, nearly white overcast.
+    sky_top = _jitter(r, [0.62, 0.74, 0.90] if overcast < 0.35 else [0.88, 0.90, 0.92], 0.06)
+    fog_rgb = np.clip(0.7 * (sky_top * 0.5 + 0.5 * np.array([0.95, 0.96, 0.97])) + 0.3 * _jitter(r, [0.62, 0.68, 0.62], 0.1), 0, 1)
     sky_hor = fog_rgb  # the fogged ground meets the sky without a visible horizon line
     # Trail dirt is lighter and redder than the dark, mossy litter beside it (as in the real photos).
-    dirt = _jitter(r, [0.47, 0.34, 0.26], 0.15)
+    dirt = _jitter(r, [0.42, 0.31, 0.26], 0.15)
     litter = _jitter(r, [0.25, 0.20, 0.14], 0.2)
     green = _jitter(r, [0.17, 0.30, 0.10], 0.25)
     bark = _jitter(r, [0.27, 0.23, 0.20], 0.2)
@@ -310,7 +311,7 @@ class _Builder:
         """A clump of undergrowth whose centre is ``edge`` metres outside the trail edge."""
         r = self.rng
         z = self.ground(x, y)
-        kind = r.choice(["fern", "bush", "grass", "salal"], p=[0.5, 0.12, 0.13, 0.25])
+        kind = r.choice(["fern", "bush", "grass", "salal", "stems"], p=[0.46, 0.12, 0.12, 0.22, 0.08])
         if kind in ("bush", "salal") and edge < 0.5:
             kind = "fern" if r.random() < 0.7 else "grass"  # the trail stays clear: only low plants at its edge
         prims = []
@@ -353,6 +354,18 @@ class _Builder:
                     c = np.array([x + dx + math.cos(yaw) * sz, y + dy + math.sin(yaw) * sz, zc + r.uniform(-0.5, 0.5) * sz])
                     prims.append(Prim("frond", c, np.array([0.12, 0.07, 0.01]) * r.uniform(0.8, 1.5), _jitter(r, g, 0.2), q))
             prims.append(Prim("cylinder", np.array([x, y, z + 0.3]), np.array([0.015, 0.3, 0]), np.array([0.25, 0.2, 0.15, 1.0])))
+        elif kind == "stems":  # thin bare stems and twigs standing out of the undergrowth (as in the photos)
+            rad = 0.3
+            col = np.append(_jitter(r, self.look.bark_rgb * r.uniform(0.6, 1.1), 0.1), 1)
+            for _ in range(r.integers(1, 4)):
+                hgt = r.uniform(0.8, 2.6)
+                q = _quat_mul(_quat_z(r.uniform(0, 2 * np.pi)), _quat_axis([1, 0, 0], r.normal(0, 0.15)))
+                prims.append(Prim("cylinder", np.array([x + r.normal(0, .15), y + r.normal(0, .15), z + hgt / 2]),
+                                  np.array([r.uniform(0.006, 0.015), hgt / 2, 0]), col, q))
+            for _ in range(r.integers(0, 4)):  # a few leaves near the top
+                c = prims[0].pos + np.array([r.normal(0, 0.15), r.normal(0, 0.15), r.uniform(0, prims[0].size[1])])
+                q = _quat_mul(_quat_z(r.uniform(0, 2 * np.pi)), _quat_axis([0, 1, 0], r.uniform(-0.5, 0.5)))
+                prims.append(Prim("frond", c, np.array([0.08, 0.05, 0.01]), self.green(0.2), q))
         else:  # grass tuft: thin upright blades
             n = r.integers(4, 8)
             rad = 0.2
