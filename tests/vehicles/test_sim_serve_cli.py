@@ -25,8 +25,9 @@ def test_serve_speaks_px4_at_px4_rates():
         assert hb.base_mode & mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         assert (hb.custom_mode >> 16) & 0xFF == 4 and (hb.custom_mode >> 24) == 3  # AUTO.LOITER (Hold)
         assert gcs.flightmode == "LOITER"  # pymavlink's own PX4 decoding agrees
-        while gcs.recv_match(blocking=True, timeout=0.05) is not None:
-            pass  # drain what queued up while we waited, so the window below counts live traffic
+        for _ in range(10000):  # drain what queued up while we waited, so the window below counts live traffic
+            if gcs.recv_match(blocking=False) is None:
+                break
         stamps = {"ATTITUDE": [], "LOCAL_POSITION_NED": []}
         heartbeats = 0
         t0 = time.monotonic()
