@@ -141,10 +141,10 @@ def test_reconnects_to_a_restarted_autopilot(link):
         time.sleep(0.05)
     assert not vehicle.connected
     # a fresh autopilot (new process, new source port, its clock restarted at 0)
-    server2 = MavlinkServer(QuadrotorSim(world=None, seed=1),
-                            ServerConfig(target=f"udp:127.0.0.1:{port}", bind_host="127.0.0.1")).start()
+    sim2 = QuadrotorSim(world=None, seed=1)
+    sim2.reset(np.array([5.0, 0.0, 0.0]))
+    server2 = MavlinkServer(sim2, ServerConfig(target=f"udp:127.0.0.1:{port}", bind_host="127.0.0.1")).start()
     try:
-        server2.sim.reset(np.array([5.0, 0.0, 0.0]))
         assert vehicle.wait_connected(3.0)
         time.sleep(0.3)
         assert vehicle.state().position[0] == pytest.approx(5.0, abs=0.3)  # new data despite older timestamps

@@ -214,6 +214,8 @@ class PX4Vehicle(Vehicle):
             if not alive:
                 self._hb_fresh = False
                 self._mode = "UNKNOWN"
+                # whatever comes back may be a restarted autopilot whose clock began again at 0
+                self._pos_ms = self._att_ms = -1
         if alive:
             self._event(f"link to system {self.target_system} up")
         else:
