@@ -131,3 +131,21 @@ def test_physics_ground_matches_the_terrain():
     sim.reset(w.trail.points[0], 0.0)
     sim.step(1.0)  # resting on the ground, not falling through or hovering above it
     assert sim.true_state().position[2] == pytest.approx(ground, abs=0.15) and sim.landed
+
+
+def test_wind_gusts_push_but_the_controller_holds():
+    calm = QuadrotorSim(None, seed=5)
+    gusty = QuadrotorSim(None, QuadrotorConfig(wind_mean_mps=(2.0, 0.0, 0.0), wind_gust_mps=1.5), seed=5)
+    devs = []
+    for sim in (calm, gusty):
+        sim.reset(np.array([0, 0, 1.5]))
+        sim.arm()
+        sim.set_setpoint(np.array([0, 0, 1.5]), 0.0)
+        sim.step(3.0)
+        d = []
+        for _ in range(40):
+            sim.step(0.1)
+            d.append(np.linalg.norm(sim.true_state().position - [0, 0, 1.5]))
+        devs.append(max(d))
+    assert devs[1] > 2 * devs[0] + 0.01  # the gusts do something
+    assert devs[1] < 0.6 and not gusty.collisions

@@ -99,3 +99,19 @@ def test_segmentation_separates_a_person():
     assert mask.sum() > 30
     assert (out["seg_class"][mask] == CLASS_ID["person"]).all()
     assert (out["seg_class"] == CLASS_ID["ground"]).any()
+
+
+def test_long_trail_renders_in_chunks_with_nearby_objects():
+    w = generate_world(12, WorldConfig(length_m=160, band_m=5, tree_density=0.02, undergrowth_density=0.1,
+                                       rock_density=0.0, branch_density=0.0, people=1, trail_kind="straight"))
+    person = w.objects_of("person")[0]
+    s_person = w.trail.nearest(person.position[:2]).s
+    r = WorldRenderer(w, CAM, chunk_m=40.0, single_chunk_max_m=0.0)
+    pos, R = _pose(w, 1.0)
+    r.render(pos, R)
+    p, _ = w.trail.pose_at(max(s_person - 6.0, 0.0))
+    d = person.position[:2] - p[:2]
+    R2 = camera_rotation(math.atan2(d[1], d[0]), math.radians(10))
+    out = r.render(p + [0, 0, 1.5], R2, segmentation=True)
+    assert (out["seg_object"] == person.id).sum() > 20
+    assert r.chunk_builds == (1 if s_person - 6.0 < 40.0 else 2)

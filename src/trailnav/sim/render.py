@@ -24,10 +24,12 @@ SKY_OBJECT = 0
 
 class WorldRenderer:
     def __init__(self, world: World | None, camera: CameraConfig | None = None, chunk_m: float = 50.0,
-                 options: SceneOptions | None = None, max_chunks: int = 2):
+                 options: SceneOptions | None = None, max_chunks: int = 2, single_chunk_max_m: float = 170.0):
         self.world = world
         self.camera = (camera or CameraConfig()).validate()
         self.chunk_m = float(chunk_m)
+        # A chunk spans 25 m behind + chunk_m + the fog distance ahead (~150 m): shorter trails are one chunk.
+        self.single_chunk_max_m = float(single_chunk_max_m)
         self.opts = options or SceneOptions()
         self.max_chunks = max_chunks
         self._chunks: dict[int, tuple[ChunkScene, mujoco.MjData, dict]] = {}
@@ -39,16 +41,19 @@ class WorldRenderer:
 
     # ------------------------------------------------------------------ chunks
     def _chunk_index(self, pos) -> int:
-        if self.world is None or self.world.trail.length <= 2 * self.chunk_m:
+        if self._single():
             return 0
         s = self.world.trail.nearest(pos[:2]).s
         return int(min(s, self.world.trail.length - 1e-6) // self.chunk_m)
 
     def _s_range(self, c: int) -> tuple[float, float] | None:
-        if self.world is None or self.world.trail.length <= 2 * self.chunk_m:
+        if self._single():
             return None
         ahead = max(45.0, self.world.look.fog_end_m + 10.0) if self.world.look.fog else 80.0
         return (c * self.chunk_m - 25.0, (c + 1) * self.chunk_m + ahead)
+
+    def _single(self) -> bool:
+        return self.world is None or self.world.trail.length <= max(2 * self.chunk_m, self.single_chunk_max_m)
 
     def chunk(self, pos) -> tuple[ChunkScene, mujoco.MjData, dict]:
         c = self._chunk_index(pos)
