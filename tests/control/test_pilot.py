@@ -352,3 +352,31 @@ def test_landed_and_disarmed_by_someone_else_ends_the_flight():
     assert p.mode == NAVIGATE  # still in the air: mirror and wait
     sp = p.step(0.2, S(0.2, pos=(1, 0, 0.0), mode="AUTO.LAND", armed=False, landed=True))
     assert p.mode == LANDED and "landed and disarmed in AUTO.LAND" in sp.reason
+
+
+def test_malformed_trail_estimate_is_ignored():
+    p = flying()
+    p.step(0.05, S(0.05), trail(0.05, STRAIGHT))
+    sp = p.step(0.1, S(0.1), TrailEstimate(0.1, (0.1, 0.9), (0.0, 1.0, 0.0)))
+    assert p.fault.startswith("malformed trail estimate") and sp.source == "hover"
+
+
+def H(t, rows, H=360):
+    """redtail rows [cls, prob, x, y, w, h] on a 640x360 frame (VOC: 11 = dog, 14 = person)."""
+    names = {11: "dog", 14: "person"}
+    return Detections(t, tuple(Detection(c, names[c], p, x, y, w, h) for c, p, x, y, w, h in rows), 640, H)
+
+
+@pytest.mark.parametrize("row,stops", [
+    ([14, 0.6, 10, 10, 30, 95], True),  # 95/180 = 0.53 > 0.5
+    ([14, 0.6, 10, 10, 30, 90], False),  # 0.5 is not > 0.5
+    ([14, 0.4, 10, 10, 30, 200], False),  # probability below obj_det_limit 0.5
+    ([11, 0.9, 10, 10, 30, 300], False),  # not a person
+])
+def test_object_stop_as_redtail(row, stops):
+    """Spec section 10 'object stop (obj_det_limit = 0.5, 640x360 camera)' with redtail's person-only rule."""
+    p = flying(PilotConfig(object_stop_classes=("person",), object_stop_min_prob=0.5))
+    sp = p.step(0.1, S(0.1, pos=(0.7, 0.2, 1.6)), trail(0.1), H(0.1, [row]))
+    assert (sp.source == "hover") == stops
+    if stops:  # DNN off; the goto is the current x, y at the held altitude
+        assert not p.dnn_enabled and sp.position == pytest.approx([0.7, 0.2, 1.5])

@@ -148,6 +148,9 @@ class Pilot:
         faults: list[str] = []
 
         state = self._check_state(t, state, faults)
+        if trail is not None and not (len(trail.vo) == 3 and len(trail.lo) == 3):
+            faults.append("malformed trail estimate (needs two 3-way heads)")  # redtail ignores wrong dims
+            trail = None
         trail = self._take(trail, lambda m: m.is_finite(), "trail estimate", faults)
         if trail is not None and (self._trail is None or trail.t >= self._trail.t):
             self._trail = trail
