@@ -380,3 +380,11 @@ def test_object_stop_as_redtail(row, stops):
     assert (sp.source == "hover") == stops
     if stops:  # DNN off; the goto is the current x, y at the held altitude
         assert not p.dnn_enabled and sp.position == pytest.approx([0.7, 0.2, 1.5])
+
+
+def test_object_stop_on_the_yolo_test_image_reports_the_first_person():
+    # redtail's YOLO on yolo_2_obj.png (665x374), obj_det_limit 0.2: both people qualify, the first row is reported
+    p = flying(PilotConfig(object_stop_min_prob=0.2))
+    det = H(0.1, [[14, 0.290, 184, 128, 72, 158], [14, 0.660, 529, 84, 105, 239]], H=374)
+    sp = p.step(0.1, S(0.1), trail(0.1), det)
+    assert sp.source == "hover" and sp.reason == f"person ahead (box {158 / 374:.2f} of frame height)"
