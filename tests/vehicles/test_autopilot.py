@@ -97,3 +97,15 @@ def test_nan_setpoint_ignored(sim):
     ap.setpoint(position=np.array([np.nan, 0, 1]), yaw=0.0)
     assert not ap.offboard_stream_ok()
     ap.step(0.05)  # and the simulator never sees it
+
+
+def test_velocity_setpoints_fly_at_that_velocity(sim):
+    ap = AutopilotEmulator(sim)
+    airborne(ap, z=1.5)
+    x0 = sim.true_state().position.copy()
+    for _ in range(80):  # 4 s at 1 m/s east (ENU +x), as a velocity-only SET_POSITION_TARGET would give
+        ap.setpoint(velocity=np.array([1.0, 0.0, 0.0]), yaw=0.0)
+        ap.step(0.05)
+    moved = sim.true_state().position - x0
+    assert 2.5 < moved[0] < 4.4 and abs(moved[1]) < 0.3 and abs(moved[2]) < 0.3  # from rest: some lag
+    assert sim.true_state().velocity[0] == pytest.approx(1.0, abs=0.25)

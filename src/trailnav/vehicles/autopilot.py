@@ -68,6 +68,7 @@ class AutopilotEmulator:
         self._took_off = False
         self._armed_z = 0.0
         self._moving_target: np.ndarray | None = None
+        self._moving_t = 0.0
         self._hold_here()
 
     # ------------------------------------------------------------------ state
@@ -210,9 +211,11 @@ class AutopilotEmulator:
         if self.mode == "OFFBOARD":
             tgt = self._target
             pos = tgt.position
-            if pos is None and tgt.velocity is not None:  # velocity control: a carrot moving with v
-                base = self._moving_target if self._moving_target is not None else np.asarray(s.position, float)
-                self._moving_target = base + tgt.velocity * 0.02
+            if pos is None and tgt.velocity is not None:  # velocity control: a carrot moving at v
+                if self._moving_target is None:
+                    self._moving_target, self._moving_t = np.asarray(s.position, float).copy(), now
+                self._moving_target = self._moving_target + tgt.velocity * (now - self._moving_t)
+                self._moving_t = now
                 pos = self._moving_target
             if pos is None:
                 pos = np.asarray(s.position, float)
