@@ -28,10 +28,22 @@ def test_fly_simulated_json(tmp_path):
     assert (out / "topdown.png").is_file() and not (out / "onboard.mp4").exists()
 
 
-def test_fly_errors_are_one_line(tmp_path):
-    r = run("fly", "--trail", "spiral", "--backend", "oracle", "--out", str(tmp_path / "x"))
-    assert r.returncode == 1 and r.stderr.strip().count("\n") == 0 and "--trail" in r.stderr
-    r = run("fly", "--out", str(tmp_path / "y"), env={"TRAILNAV_MODEL": str(tmp_path / "missing.safetensors")})
-    assert r.returncode == 1 and "--backend oracle" in r.stderr and "Traceback" not in r.stderr
-    r = run("fly", "--backend", "oracle", "--set", "nonsense=1", "--out", str(tmp_path / "z"))
-    assert r.returncode == 1 and "nonsense" in r.stderr
+def main_in_process(monkeypatch, capsys, *args):
+    from trailnav.cli import main
+
+    monkeypatch.setattr(sys, "argv", ["trailnav", *args])
+    with pytest.raises(SystemExit) as e:
+        main()
+    return e.value.code, capsys.readouterr().err
+
+
+def test_fly_errors_are_one_line(tmp_path, monkeypatch, capsys):
+    code, err = main_in_process(monkeypatch, capsys, "fly", "--trail", "spiral", "--backend", "oracle",
+                                "--out", str(tmp_path / "x"))
+    assert code == 1 and err.strip().count("\n") == 0 and "--trail" in err
+    monkeypatch.setenv("TRAILNAV_MODEL", str(tmp_path / "missing.safetensors"))
+    code, err = main_in_process(monkeypatch, capsys, "fly", "--out", str(tmp_path / "y"))
+    assert code == 1 and "--backend oracle" in err and err.strip().count("\n") == 0
+    code, err = main_in_process(monkeypatch, capsys, "fly", "--backend", "oracle", "--set", "nonsense=1",
+                                "--out", str(tmp_path / "z"))
+    assert code == 1 and "nonsense" in err

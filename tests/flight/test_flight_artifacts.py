@@ -57,7 +57,10 @@ def test_short_flight_writes_every_artefact_and_they_read_back(tmp_path, random_
     img = cv2.imdecode(np.frombuffer(base64.b64decode(frames[-1][2]["data"]), np.uint8), cv2.IMREAD_COLOR)
     assert img.shape == (54, 96, 3)
     est = log["/trail/estimate"]
-    assert len(est) == summary["modules"]["trailnet"]["ticks"]
+    # pipelined: the first TrailNet tick has no finished frame yet, every later one publishes one estimate
+    assert len(est) == summary["modules"]["trailnet"]["ticks"] - 1
+    assert all(m[2]["frame_t"] < m[1] / 1e9 for m in est)  # each estimate is of an earlier frame
+    assert summary["modules"]["trailnet"]["inference_ms"]["p50"] > 0
     assert all(abs(sum(m[2]["vo"]) - 1) < 1e-3 and abs(sum(m[2]["lo"]) - 1) < 1e-3 for m in est)
     assert log["/vehicle/state/pose"][0][0] == "foxglove.PoseInFrame"
     assert log["/pilot/setpoint"][0][0] == "trailnav.Setpoint"

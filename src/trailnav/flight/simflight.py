@@ -67,7 +67,7 @@ class FlightConfig:
     video: bool = True
     video_fps: float = 15.0
     mcap: bool = True
-    mcap_image_every: int = 3  # log every n-th camera frame (10 Hz at 30 Hz)
+    mcap_image_every: int = 6  # log every n-th camera frame (5 Hz at 30 Hz; about 15 MB per 250 m)
     max_time_s: float | None = None  # default: distance at 0.4 m/s plus a minute
     stuck_s: float = 30.0  # end the flight after this long without 1 m of progress along the trail
     start_s: float = 2.0  # start this far along the trail
@@ -82,6 +82,10 @@ class FlightConfig:
     # Physics (and the rate/attitude loops) at 250 Hz instead of the simulator's 500 Hz: half the cost, same
     # flight (PX4's rate loop ran at 250 Hz on the Pixhawk of the paper's time).
     physics_timestep_s: float = 0.004
+    # Pipelined perception: TrailNet runs on frame k in a worker thread while the physics and the next render go
+    # on (both release the GIL), and its estimate is published one camera period later, with that latency.
+    # Deterministic either way; False: frame and estimate in the same instant, sequentially.
+    pipeline: bool = True
     render: bool | None = None  # None: render only when the backend, video or log needs frames
     world_overrides: dict = field(default_factory=dict)  # extra WorldConfig fields
 
@@ -181,6 +185,15 @@ class SimFlight:
         self._teleop_msg: TeleopCommand | None = None
         self.max_time = cfg.max_time_s if cfg.max_time_s is not None else self.distance / 0.4 + 60.0
         self.mcap: McapLog | None = None
+        self._pending = None
+        self._pool = None
+        self._inference_s: list[float] = []
+        if cfg.pipeline and self.estimator is not None:
+            if abs(cfg.trailnet_hz - cfg.camera_hz) > 1e-9:
+                raise BadInputError("a pipelined flight runs TrailNet at the camera rate (set pipeline=false)")
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="trailnet")
         self.video: OnboardVideo | None = None
 
     # ------------------------------------------------------------------ ground truth
@@ -198,9 +211,16 @@ class SimFlight:
         frame = self.link.render(t)
         self._last_frame = frame
         self.bus.publish("/camera/image", frame)
+        if self._pool is not None:
+            self._pending = self._pool.submit(self.estimator, frame, t + 1.0 / self.cfg.camera_hz)
 
     def _trailnet(self, t: float) -> None:
-        if self.estimator is not None:
+        if self._pool is not None:
+            if self._pending is None:
+                return
+            est, self._pending = self._pending.result(), None  # the frame of the previous camera tick
+            est = dataclasses.replace(est, t=t)
+        elif self.estimator is not None:
             if self._last_frame is None:
                 return
             est = self.estimator(self._last_frame, t)
@@ -208,6 +228,7 @@ class SimFlight:
             truth = self.link.true_state()
             tp = self.trail.nearest(truth.position[:2])
             est = oracle_estimate(t, wrap_angle(truth.yaw - tp.tangent_yaw), tp.lateral_offset, self.oracle_cfg)
+        self._inference_s.append(est.latency_s)
         self.bus.publish("/trail/estimate", est)
 
     def _safety(self, t: float) -> None:
@@ -321,8 +342,9 @@ class SimFlight:
         c = self.cfg
         tasks = []
         if self.render:
-            tasks.append(Task("camera", c.camera_hz, self._camera, priority=0))
-        tasks += [Task("trailnet", c.trailnet_hz, self._trailnet, priority=1),
+            # pipelined: collect the previous frame's estimate before rendering (and submitting) the next one
+            tasks.append(Task("camera", c.camera_hz, self._camera, priority=1 if self._pool is not None else 0))
+        tasks += [Task("trailnet", c.trailnet_hz, self._trailnet, priority=0 if self._pool is not None else 1),
                   Task("safety", c.pilot_hz, self._safety, priority=2),
                   Task("pilot", c.pilot_hz, self._pilot, priority=3),
                   Task("recorder", c.pilot_hz, self._recorder, priority=4)]
@@ -349,6 +371,8 @@ class SimFlight:
         try:
             stats = runner.run(stop=lambda: self.end_t is not None)
         finally:
+            if self._pool is not None:
+                self._pool.shutdown(wait=True)
             if self.mcap is not None:
                 self.mcap.close()
             if self.video is not None:
@@ -364,7 +388,7 @@ class SimFlight:
             "trail_width_m": round(float(np.mean(self.trail.widths)), 3), **self.estimator_info,
             "sim_time_s": round(t_end, 3), "wall_s": round(stats.wall_s, 3),
             "override_events": [o.to_dict() for o in self.safety.overrides],
-            "modules": {k: v for k, v in stats.summary()["modules"].items()},
+            "modules": self._module_stats(stats),
             "collision_events": self.link.collisions(),
             "camera": f"{cfg.camera_width}x{cfg.camera_height}" if self.render else "off",
         })
@@ -372,6 +396,16 @@ class SimFlight:
         if self.out is not None:
             self.write_reports(summary)
         return summary
+
+    def _module_stats(self, stats) -> dict:
+        mods = stats.summary()["modules"]
+        if "trailnet" in mods and self.estimator is not None and self._inference_s:
+            ms = np.asarray(self._inference_s) * 1e3
+            mods["trailnet"]["inference_ms"] = {"mean": round(float(ms.mean()), 3),
+                                                "p50": round(float(np.percentile(ms, 50)), 3),
+                                                "p95": round(float(np.percentile(ms, 95)), 3)}
+            mods["trailnet"]["pipelined"] = self._pool is not None
+        return mods
 
     def write_reports(self, summary: dict) -> None:
         out = self.out

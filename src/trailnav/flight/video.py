@@ -51,7 +51,7 @@ class OnboardVideo:
     """Writes RGB frames to an H.264 mp4 through imageio-ffmpeg. Frames smaller than ``min_width`` are
     enlarged (so the overlay text is readable); sizes are rounded to even numbers for yuv420p."""
 
-    def __init__(self, path, fps: float, *, min_width: int = 640, quality: int = 6) -> None:
+    def __init__(self, path, fps: float, *, min_width: int = 640, quality: int = 5) -> None:
         self.path = Path(path)
         self.fps = fps
         self.min_width = min_width
