@@ -210,7 +210,7 @@ def build_scene(world: World | None, s_range: tuple[float, float] | None = None,
                         cell = tuple(int(c) for c in np.floor(obj.position[:2] / MERGE_CELL_M))
                         trunks.setdefault((key, cell), []).append(p)
                         continue
-                    if obj.cls == "tree" and k > 0 and p.kind in ("cone", "ellipsoid"):
+                    if obj.cls == "tree" and k > 0 and p.kind in ("cone", "ellipsoid", "frond"):
                         cls = "foliage"
                     key = tuple(int(c) for c in np.round(np.asarray(p.rgba[:3]) * 63))
                     if key not in colours:
@@ -246,7 +246,7 @@ def build_scene(world: World | None, s_range: tuple[float, float] | None = None,
             _material(spec, "palette_mat", "palette", specular=0.03)
             # One mesh per class per ground cell, so whole cells can be culled outside the view.
             for cls, p, key, cell in pending:
-                detail = 0 if cls in ("foliage", "undergrowth") else 1
+                detail = 0 if cls in ("foliage", "undergrowth") else 1  # icosahedra: faceted clumps read as leaves
                 mergers.setdefault((cls, *cell), MeshMerger()).add(p.kind, p.pos, p.size, p.quat, uvs[colours[key]],
                                                                    detail)
             for (cls, ci, cj), mm in sorted(mergers.items()):

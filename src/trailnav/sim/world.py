@@ -176,7 +176,7 @@ def _make_look(rng: np.random.Generator, cfg: WorldConfig) -> Look:
     fog_rgb = np.clip(0.7 * (sky_top * 0.5 + 0.5 * np.array([0.95, 0.96, 0.97])) + 0.3 * _jitter(r, [0.62, 0.68, 0.62], 0.1), 0, 1)
     sky_hor = fog_rgb  # the fogged ground meets the sky without a visible horizon line
     # Trail dirt is lighter and redder than the dark, mossy litter beside it (as in the real photos).
-    dirt = _jitter(r, [0.42, 0.31, 0.26], 0.15)
+    dirt = _jitter(r, [0.40, 0.30, 0.27], 0.15)
     litter = _jitter(r, [0.25, 0.20, 0.14], 0.2)
     green = _jitter(r, [0.17, 0.30, 0.10], 0.25)
     bark = _jitter(r, [0.27, 0.23, 0.20], 0.2)
@@ -286,7 +286,18 @@ class _Builder:
                 ch = (h - base) / n * 1.6
                 g = self.green(0.15) * np.array([0.7, 0.85, 0.8, 1.0])
                 prims.append(Prim("cone", np.array([x, y, zc + ch / 2]), np.array([cr, ch / 2, 0]), g))
-        elif species in ("broadleaf", "sapling", "alder"):
+        elif species == "sapling":  # vine-maple-like: sprays of leaves on a thin stem, no solid crown
+            g = self.green(0.25)
+            for _ in range(r.integers(3, 6)):
+                zc = z + r.uniform(0.5, 0.95) * h
+                cx, cy = x + r.normal(0, 0.3), y + r.normal(0, 0.3)
+                for _ in range(r.integers(6, 11)):
+                    yaw, tilt = r.uniform(0, 2 * np.pi), r.uniform(-0.5, 0.5)
+                    q = _quat_mul(_quat_z(yaw), _quat_axis([0, 1, 0], tilt))
+                    c = np.array([cx + r.normal(0, 0.25), cy + r.normal(0, 0.25), zc + r.normal(0, 0.12)])
+                    sz = r.uniform(0.07, 0.13)
+                    prims.append(Prim("frond", c, np.array([sz, sz * 0.8, 0.01]), _jitter(r, g, 0.15), q))
+        elif species in ("broadleaf", "alder"):
             n = r.integers(2, 5)
             top = h
             for _ in range(n):
@@ -329,8 +340,8 @@ class _Builder:
         elif kind == "salal":  # low leafy shrub: a dark core with leaves sticking out
             rad = r.uniform(0.3, 0.7)
             g = self.green(0.2)
-            prims.append(Prim("ellipsoid", np.array([x, y, z + rad * 0.25]), np.array([rad * 0.55, rad * 0.5, rad * 0.3]),
-                              np.append(g[:3] * 0.6, 1)))
+            prims.append(Prim("ellipsoid", np.array([x, y, z + rad * 0.2]), np.array([rad * 0.4, rad * 0.35, rad * 0.22]),
+                              np.append(g[:3] * 0.7, 1)))
             for _ in range(r.integers(6, 11)):
                 yaw, tilt = r.uniform(0, 2 * np.pi), r.uniform(-0.6, 0.9)
                 q = _quat_mul(_quat_z(yaw), _quat_axis([0, 1, 0], -tilt))
@@ -344,14 +355,15 @@ class _Builder:
             g = self.green(0.3)
             for _ in range(n):
                 dx, dy = r.normal(0, rad * 0.4, 2)
-                sz = rad * r.uniform(0.35, 0.6)
+                sz = rad * r.uniform(0.25, 0.45)
                 zc = z + sz * 0.6 + r.uniform(0, 0.6)
                 prims.append(Prim("ellipsoid", np.array([x + dx, y + dy, zc]),
                                   np.array([sz, sz * r.uniform(0.7, 1.0), sz * r.uniform(0.5, 0.9)]), _jitter(r, g, 0.15)))
-                for _ in range(8):
+                for _ in range(12):
                     yaw = r.uniform(0, 2 * np.pi)
                     q = _quat_mul(_quat_z(yaw), _quat_axis([0, 1, 0], r.uniform(-0.8, 0.8)))
-                    c = np.array([x + dx + math.cos(yaw) * sz, y + dy + math.sin(yaw) * sz, zc + r.uniform(-0.5, 0.5) * sz])
+                    reach = sz * r.uniform(0.8, 1.6)
+                    c = np.array([x + dx + math.cos(yaw) * reach, y + dy + math.sin(yaw) * reach, zc + r.uniform(-0.6, 0.6) * sz])
                     prims.append(Prim("frond", c, np.array([0.12, 0.07, 0.01]) * r.uniform(0.8, 1.5), _jitter(r, g, 0.2), q))
             prims.append(Prim("cylinder", np.array([x, y, z + 0.3]), np.array([0.015, 0.3, 0]), np.array([0.25, 0.2, 0.15, 1.0])))
         elif kind == "stems":  # thin bare stems and twigs standing out of the undergrowth (as in the photos)
