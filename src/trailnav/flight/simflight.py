@@ -211,14 +211,16 @@ class SimFlight:
         frame = self.link.render(t)
         self._last_frame = frame
         self.bus.publish("/camera/image", frame)
-        if self._pool is not None:
-            self._pending = self._pool.submit(self.estimator, frame, t + 1.0 / self.cfg.camera_hz)
 
     def _trailnet(self, t: float) -> None:
         if self._pool is not None:
-            if self._pending is None:
+            # collect the estimate of the previous frame (inferred while this one was rendered), then start this
+            # frame's inference, which overlaps with the rest of this tick, the physics and the next render
+            est, self._pending = (self._pending.result() if self._pending is not None else None), None
+            if self._last_frame is not None:
+                self._pending = self._pool.submit(self.estimator, self._last_frame, t)
+            if est is None:
                 return
-            est, self._pending = self._pending.result(), None  # the frame of the previous camera tick
             est = dataclasses.replace(est, t=t)
         elif self.estimator is not None:
             if self._last_frame is None:
@@ -342,9 +344,8 @@ class SimFlight:
         c = self.cfg
         tasks = []
         if self.render:
-            # pipelined: collect the previous frame's estimate before rendering (and submitting) the next one
-            tasks.append(Task("camera", c.camera_hz, self._camera, priority=1 if self._pool is not None else 0))
-        tasks += [Task("trailnet", c.trailnet_hz, self._trailnet, priority=0 if self._pool is not None else 1),
+            tasks.append(Task("camera", c.camera_hz, self._camera, priority=0))
+        tasks += [Task("trailnet", c.trailnet_hz, self._trailnet, priority=1),
                   Task("safety", c.pilot_hz, self._safety, priority=2),
                   Task("pilot", c.pilot_hz, self._pilot, priority=3),
                   Task("recorder", c.pilot_hz, self._recorder, priority=4)]
