@@ -25,3 +25,15 @@ def test_apply_temperature_scales_head_logits_only():
     assert torch.allclose(after, before / 2.0, atol=1e-5)
     assert torch.equal(after.argmax(1), before.argmax(1))
     assert np.isfinite(after.detach().numpy()).all()
+
+
+def test_temperature_for_a_target_mean_confidence():
+    from trailnav.learn.calibrate import temperature_for_mean_confidence
+
+    g = torch.Generator().manual_seed(1)
+    probs = torch.softmax(torch.randn(500, 3, generator=g) * 4, 1).numpy()
+    assert probs.max(1).mean() > 0.85
+    t = temperature_for_mean_confidence(probs, 0.75)
+    soft = torch.softmax(torch.log(torch.as_tensor(probs)) / t, 1)
+    assert t > 1 and abs(soft.max(1).values.mean().item() - 0.75) < 1e-3
+    assert torch.equal(soft.argmax(1), torch.as_tensor(probs).argmax(1))

@@ -42,3 +42,28 @@ def apply_temperature(model: nn.Module, temperatures: dict[str, float]) -> nn.Mo
         for p in layer.parameters():
             p.div_(float(t))
     return model
+
+
+def temperature_for_mean_confidence(probs: np.ndarray, target: float) -> float:
+    """The T at which softmax(log(probs) / T) has mean winning-class probability ``target`` (bisection).
+
+    The paper wants a deliberately soft network (winning probability well below 0.9-0.99, so turns start
+    early); this picks the softening on a calibration set instead of retraining with a larger entropy reward.
+    """
+    z = np.log(np.clip(np.asarray(probs, dtype=np.float64), 1e-12, None))
+    k = z.shape[1]
+    if not 1.0 / k < target < 1.0:
+        raise ValueError(f"target mean confidence must be in (1/{k}, 1)")
+
+    def mean_conf(t: float) -> float:
+        e = np.exp((z - z.max(1, keepdims=True)) / t)
+        return float((e.max(1) / e.sum(1)).mean())
+
+    lo, hi = 0.05, 50.0
+    for _ in range(80):
+        mid = (lo * hi) ** 0.5
+        if mean_conf(mid) > target:
+            lo = mid
+        else:
+            hi = mid
+    return float((lo * hi) ** 0.5)
