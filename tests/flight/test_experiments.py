@@ -1,0 +1,55 @@
+"""Experiment metrics on scripted trajectories: recovery time and largest deviation per disturbance."""
+
+import math
+
+import numpy as np
+import pytest
+
+from trailnav.flight.experiments import disturbance_metrics, held_out_seeds
+from trailnav.flight.simflight import HELD_OUT_SEED_BASE
+from trailnav.flight.table1 import Table1Config, markdown
+
+
+def scripted(t_end=30.0, rate=20.0):
+    t = np.arange(0, t_end + 1e-9, 1 / rate)
+    lat = np.zeros_like(t)
+    yerr = np.zeros_like(t)
+    # disturbance 1 at 5-7 s: drift out to 1.0 m, back on the centre at 10 s (recovery 3 s after its end)
+    m = (t >= 5) & (t < 10)
+    lat[m] = np.interp(t[m], [5, 7, 10], [0, 1.0, 0.0])
+    yerr[(t >= 5) & (t < 9)] = math.radians(20)
+    # disturbance 2 at 15-17 s: out to -1.5 m and never back within the window
+    lat[t >= 15] = np.interp(t[t >= 15], [15, 17, 30], [0, -1.5, -0.8])
+    return {"t": t, "lateral": lat, "yaw_error": yerr, "s": t * 2.0}
+
+
+def test_recovery_time_and_deviation_per_disturbance():
+    a = scripted()
+    d = [{"t0": 5.0, "t1": 7.0, "side": "left", "s": 10.0}, {"t0": 15.0, "t1": 17.0, "side": "right", "s": 30.0}]
+    rows = disturbance_metrics(a, d, recover_lateral_m=0.3, recover_yaw_deg=10.0, recover_hold_s=1.0)
+    assert rows[0]["max_deviation_m"] == pytest.approx(1.0, abs=0.01)
+    # within 0.3 m from t = 10 - 3*0.3 = 9.1 s, but the heading is off until 9 s -> first ok sample at 9.1 s
+    assert rows[0]["recovery_s"] == pytest.approx(9.1 - 7.0, abs=0.051)
+    assert rows[1]["max_deviation_m"] == pytest.approx(1.5, abs=0.01) and rows[1]["recovery_s"] is None
+    assert [r["side"] for r in rows] == ["left", "right"]
+
+
+def test_recovery_needs_the_hold_time():
+    a = scripted()
+    d = [{"t0": 5.0, "t1": 7.0, "side": "left", "s": 10.0}]
+    rows = disturbance_metrics(a, d, recover_hold_s=100.0)
+    assert rows[0]["recovery_s"] is None
+
+
+def test_held_out_seeds_and_table_markdown():
+    assert held_out_seeds(3) == [HELD_OUT_SEED_BASE + 1, HELD_OUT_SEED_BASE + 2, HELD_OUT_SEED_BASE + 3]
+    with pytest.raises(Exception):
+        held_out_seeds(0)
+    cfg = Table1Config(backends=("torch-fp32", "openvino-bf16"))
+    rows = {"giusti": {"arch": "giusti", "outputs": 3, "params": 922019, "train_s": 12.0, "budget_steps": 5,
+                       "runtime_ms": {"torch-fp32": 3.2, "openvino-bf16": 1.1},
+                       "accuracy": {"vo": {"accuracy": 0.81}}, "flight": {"autonomy_pct": 93.5},
+                       "paper": {"params": "0.6M", "runtime": "2 ms"}}}
+    md = markdown(rows, cfg).splitlines()
+    assert len(md) == 3 and md[0].count("|") == md[1].count("|") == md[2].count("|")
+    assert "| giusti | 3 | 0.92M |" in md[2] and "93.5 %" in md[2] and "81 %" in md[2]
