@@ -185,8 +185,3 @@ def grid_mesh(x0: float, y0: float, size: float, n: int, height_fn) -> tuple[np.
     a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
     f = np.concatenate([np.column_stack([a, b, d]), np.column_stack([a, d, c])])
     return v, f, uv
-
-
-def mesh_extent_ok(v: np.ndarray) -> bool:
-    return len(v) >= 4 and float(np.ptp(v, axis=0).max()) > 1e-6
-

@@ -12,7 +12,6 @@ fog and clip distances become absolute.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import mujoco

@@ -217,7 +217,6 @@ def _scatter(rng, trail: Trail, cfg: WorldConfig, density: float, dmin_extra: fl
     """Random xy points whose distance to the trail edge lies in [dmin_extra, dmax]; returns (xy, dist, s).
 
     ``near_bias`` > 0 thins points with distance (undergrowth is lush at the trail edge)."""
-    lo, hi = trail.points[:, :2].min(0) - dmax - 1, trail.points[:, :2].max(0) + dmax + 1
     area_band = trail.length * 2 * dmax
     n = int(rng.poisson(max(density * area_band * 1.0, 0.0)))
     # Sample along the trail (not in the bounding box: a winding 1 km trail has a huge box).
