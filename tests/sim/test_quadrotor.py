@@ -109,6 +109,10 @@ def test_render_camera_returns_frame_with_intrinsics_and_pose():
     assert f.image.shape == (36, 64, 3) and f.encoding == "rgb8"
     assert f.K[0, 2] == 32 and f.K[1, 2] == 18
     assert np.linalg.norm(f.pose[0] - sim.true_state().position) < 0.2
+    frame, depth = sim.render_rgbd()
+    assert depth.depth.shape == (36, 64) and np.isfinite(depth.depth[-1]).all()
+    # Bottom row looks at the ground ~1 m below: depth a few metres, never less than the height.
+    assert 0.9 < float(np.min(depth.depth[-1])) < 10.0
 
 
 def test_physics_ground_matches_the_terrain():

@@ -99,6 +99,14 @@ def test_segmentation_separates_a_person():
     assert mask.sum() > 30
     assert (out["seg_class"][mask] == CLASS_ID["person"]).all()
     assert (out["seg_class"] == CLASS_ID["ground"]).any()
+    from trailnav.sim.labels import object_boxes
+
+    boxes = object_boxes(out["seg_object"], out["seg_class"])
+    assert [b["object"] for b in boxes] == [person.id] and boxes[0]["class"] == "person"
+    ys, xs = np.nonzero(mask)
+    b = boxes[0]
+    assert (b["x"], b["y"], b["x"] + b["w"] - 1, b["y"] + b["h"] - 1) == (xs.min(), ys.min(), xs.max(), ys.max())
+    assert b["h"] > b["w"]  # a standing figure
 
 
 def test_long_trail_renders_in_chunks_with_nearby_objects():

@@ -32,15 +32,21 @@ def dataset(
     size: str = typer.Option("320x180", help="Image size WxH (loaders resize to 320x180 anyway)."),
     hfov: float = typer.Option(60.0, help="Horizontal field of view of each view, degrees."),
     preset: str = typer.Option("default", help="World preset: default, tiny, paper250, hilly1km, straight, zigzag."),
+    set_: list[str] = typer.Option([], "--set", help="World config override key=value (repeatable), e.g. people=2."),
     quiet: bool = typer.Option(False, help="No progress bar."),
 ):
     """Render a labelled rig dataset in the IDSIA-compatible layout (see docs/simulator.md)."""
+    from ..config import override
     from ..sim.camera import parse_size
     from ..sim.dataset import DatasetConfig, write_dataset
+    from ..sim.world import WorldConfig
 
     w, h = parse_size(size)
+    overrides = dict(override(WorldConfig(), set_).__dict__) if set_ else {}
+    keys = [a.split("=", 1)[0].strip() for a in set_]
     cfg = DatasetConfig(rig=rig, trails=trails, seed=seed, frames_per_trail=frames_per_trail, width=w, height=h,
-                        hfov_deg=hfov, world_preset=preset).validate()
+                        hfov_deg=hfov, world_preset=preset,
+                        world_overrides={k: overrides[k] for k in keys}).validate()
     summary = write_dataset(out, cfg, workers=workers, progress=not quiet)
     print(json.dumps({k: summary[k] for k in ("rig", "seed", "trails_done", "images", "last_run_s")}))
 

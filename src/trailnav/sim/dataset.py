@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import to_dict
+from ..config import override, to_dict
 from ..errors import BadInputError, TrailnavError
 from .camera import CameraConfig, camera_rotation
 from .labels import ground_truth
@@ -55,6 +55,7 @@ class DatasetConfig:
     jpeg_quality: int = 92
     world_preset: str = "default"
     randomize_trail: bool = True  # vary kind, turns, width, hills and density per trail
+    world_overrides: dict = dataclasses.field(default_factory=dict)  # WorldConfig key -> value, applied last
 
     def validate(self) -> "DatasetConfig":
         if self.rig not in RIGS:
@@ -66,6 +67,7 @@ class DatasetConfig:
         if self.seed < 0:
             raise BadInputError("seed must be non-negative")
         CameraConfig(self.width, self.height, self.hfov_deg).validate()
+        trail_world_config(self, 1)  # unknown or bad world overrides fail here, before any work
         return self
 
 
@@ -79,15 +81,16 @@ def trail_world_config(cfg: DatasetConfig, world_seed: int) -> WorldConfig:
     length = max(30.0, cfg.frames_per_trail * cfg.spacing_m + 12.0)
     wc = WorldConfig.preset(cfg.world_preset, length_m=length)
     if not cfg.randomize_trail:
-        return wc
+        return override(wc, dict(cfg.world_overrides)).validate()
     r = np.random.default_rng([world_seed, 99])
     lo = float(r.uniform(1.2, 2.0))
-    return dataclasses.replace(
+    wc = dataclasses.replace(
         wc, trail_kind=str(r.choice(["mixed", "gentle", "zigzag", "straight"], p=[0.4, 0.25, 0.25, 0.1])),
         width_min_m=lo, width_max_m=float(min(2.5, lo + r.uniform(0.2, 0.8))),
         hill_amplitude_m=float(r.choice([0.0, r.uniform(1.0, 5.0)])),
         tree_density=float(r.uniform(0.06, 0.12)), undergrowth_density=float(r.uniform(1.0, 2.2)),
         branch_density=float(r.uniform(0.01, 0.05)), rock_density=float(r.uniform(0.005, 0.04)))
+    return override(wc, dict(cfg.world_overrides)).validate()
 
 
 def _atomic_write(path: Path, data: bytes):

@@ -66,3 +66,23 @@ def ground_truth(world: World, cam_position, cam_yaw: float) -> FrameLabels:
         s=tp.s,
         trail_width=tp.width,
     )
+
+
+def object_boxes(seg_object: np.ndarray, seg_class: np.ndarray, min_pixels: int = 20) -> list[dict]:
+    """Image boxes of the separately segmented objects (people, animals, vehicles, obstacles) in a rendered
+    frame: [{"object": id, "class": name, "x", "y", "w", "h" (pixels, top-left + size), "pixels"}]."""
+    from .world import CLASSES
+
+    boxes = []
+    for oid in np.unique(seg_object):
+        if oid <= 0:
+            continue
+        mask = seg_object == oid
+        n = int(mask.sum())
+        if n < min_pixels:
+            continue
+        ys, xs = np.nonzero(mask)
+        cls = int(np.bincount(seg_class[mask]).argmax())
+        boxes.append({"object": int(oid), "class": CLASSES[cls], "x": int(xs.min()), "y": int(ys.min()),
+                      "w": int(xs.max() - xs.min() + 1), "h": int(ys.max() - ys.min() + 1), "pixels": n})
+    return boxes

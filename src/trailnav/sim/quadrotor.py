@@ -18,7 +18,7 @@ import mujoco
 import numpy as np
 
 from ..errors import BadInputError
-from ..messages import CameraFrame, VehicleState
+from ..messages import CameraFrame, DepthFrame, VehicleState
 from .camera import CameraConfig, body_camera_rotation
 from .controller import CascadedController, ControllerConfig, quat_mul, quat_to_rot, rot_to_quat
 from .world import World
@@ -346,6 +346,13 @@ class QuadrotorSim:
         self.last_depth = out.get("depth")
         return CameraFrame(t=self.t, image=out["rgb"], encoding="rgb8", K=self.camera_config.K,
                            pose=(pos, rot_to_quat(R)), seq=self._frame_seq)
+
+    def render_rgbd(self) -> tuple[CameraFrame, DepthFrame]:
+        """The onboard camera frame and its metric depth (ground truth for odometry/obstacle modules)."""
+        frame = self.render_camera(depth=True)
+        depth = DepthFrame(t=frame.t, depth=self.last_depth, K=self.camera_config.K, scale_confident=True,
+                           frame_t=frame.t)
+        return frame, depth
 
     def close(self):
         if self._renderer is not None:
