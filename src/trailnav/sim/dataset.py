@@ -187,10 +187,10 @@ def _check_existing(out: Path, cfg: DatasetConfig):
         old = json.loads(meta.read_text())["config"]
     except (OSError, ValueError, KeyError):
         return  # a torn or foreign file: rewritten below
-    mine = to_dict(cfg)
+    mine, defaults = to_dict(cfg), to_dict(DatasetConfig())
     keys = [k for k in mine if k != "trails"]
-    if any(old.get(k) != mine[k] for k in keys):
-        diff = [k for k in keys if old.get(k) != mine[k]]
+    diff = [k for k in keys if old.get(k, defaults[k]) != mine[k]]  # settings added later count as defaults
+    if diff:
         raise BadInputError(f"{out} holds a dataset made with other settings ({', '.join(diff)}); "
                             f"use another --out or the same settings to resume")
 
