@@ -1,0 +1,49 @@
+"""The thin CLI commands: train, eval --json, data augment-preview / inspect."""
+
+import json
+
+import cv2
+from typer.testing import CliRunner
+
+from learn_data import make_idsia, make_lateral
+from trailnav import nets
+from trailnav.cli import app
+from trailnav.deploy.weights import save_weights
+
+runner = CliRunner()
+
+
+def test_eval_json_reports_each_head_the_folder_has(tmp_path):
+    data = make_idsia(tmp_path / "d", trails=("001",), n=3)
+    make_lateral(tmp_path / "d", trails=("002",), n=2)
+    model = save_weights(tmp_path / "m.safetensors", nets.build("trailnet", seed=0), "trailnet", provenance={})
+    plot = tmp_path / "cal.png"
+    r = runner.invoke(app, ["eval", "--model", str(model), "--data", str(data), "--json", "--plot", str(plot),
+                            "--workers", "0"])
+    assert r.exit_code == 0, r.output
+    out = json.loads(r.output.strip().splitlines()[-1])
+    assert out["vo"]["n"] == 9 and out["lo"]["n"] == 6
+    assert sum(map(sum, out["vo"]["confusion"])) == 9
+    assert 1 / 3 <= out["vo"]["mean_max_prob"] <= 1 and 0 <= out["lo"]["accuracy"] <= 1
+    assert cv2.imread(str(plot)) is not None
+
+
+def test_train_cli_writes_a_run_folder(tmp_path):
+    data = make_idsia(tmp_path / "d", trails=("001",), n=2)
+    r = runner.invoke(app, ["train", "--stage", "vo", "--arch", "giusti", "--data", str(data), "--out",
+                            str(tmp_path / "run"), "--max-steps", "1", "--batch-size", "6", "--workers", "0",
+                            "--no-progress"])
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "run" / "model.safetensors").is_file()
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["global_step"] == 1
+
+
+def test_augment_preview_and_inspect(tmp_path):
+    data = make_idsia(tmp_path / "d", trails=("001",), n=2)
+    out = tmp_path / "p.png"
+    r = runner.invoke(app, ["data", "augment-preview", str(data), "--out", str(out), "--n", "2", "--per-image", "3"])
+    assert r.exit_code == 0, r.output
+    img = cv2.imread(str(out))
+    assert img.shape[0] == 2 * (180 + 18) and img.shape[1] == 4 * (320 + 2)
+    r = runner.invoke(app, ["data", "inspect", str(data)])
+    assert json.loads(r.output)["vo"] == {"0": 2, "1": 2, "2": 2}
