@@ -9,7 +9,7 @@ from pathlib import Path
 
 from ..errors import TrailnavError
 from .progress import flight_progress
-from .simflight import DEFAULT_DISTANCE, HELD_OUT_SEED_BASE, FlightConfig, SimFlight
+from .simflight import HELD_OUT_SEED_BASE, FlightConfig, SimFlight
 
 HEADLINE = ("distance_m", "mean_speed_mps", "autonomy_pct", "overrides", "mean_abs_lateral_m", "max_abs_lateral_m",
             "collisions", "realtime_factor")
@@ -77,4 +77,14 @@ def _parse_size(text: str) -> tuple[int, int]:
     return w, h
 
 
-__all__ = ["fly_simulated", "print_report", "resolve_model", "DEFAULT_DISTANCE"]
+def demo_flight(out: Path = Path("runs/demo"), *, backend: str = "openvino-bf16", model: Path | None = None,
+                distance: float | None = None, warn=print) -> dict:
+    """`trailnav demo`: the main job on built-in defaults, the held-out 250 m zigzag with the shipped model.
+    Without a shipped model (and no --model) it flies on ground-truth perception and says so."""
+    if model is None and not backend.startswith("oracle"):
+        try:
+            resolve_model(None, backend)
+        except TrailnavError as e:
+            warn(f"note: {e}; the demo flies on ground-truth perception instead (--backend oracle)")
+            backend = "oracle"
+    return fly_simulated(out=out, backend=backend, model=model, distance=distance)

@@ -26,7 +26,7 @@ from typing import Callable
 import numpy as np
 
 from .. import config as config_io
-from ..errors import BadInputError, TrailnavError
+from ..errors import BadInputError
 from ..messages import CameraFrame, TeleopCommand, TrailEstimate, VehicleState
 from ..runs import start_run, write_json
 from .bus import Bus
@@ -167,7 +167,9 @@ class SimFlight:
         # Let the vehicle settle on the ground (disarmed) so the climb is measured from where it really sits.
         self.link.settle(1.0)
         self.pilot = simlink.make_pilot(cfg, climb_m=max(0.3, cfg.altitude_m - self.link.height_above_ground()))
-        self.pilot_loop = _RecordingPilotLoop(self.pilot, self.link)
+        from ..control.loop import PilotLoop
+
+        self.pilot_loop = PilotLoop(self.pilot, self.link, request_interval_s=0.25)
         self.safety = SafetyPilot(cfg.safety)
         self.bus = Bus()
         self.trace = FlightTrace()
@@ -274,7 +276,7 @@ class SimFlight:
 
     def _pilot(self, t: float) -> None:
         sp = self.pilot_loop.tick(t, trail=self.bus.latest("/trail/estimate"), teleop=self._teleop_msg)
-        self.bus.publish("/vehicle/state", self.pilot_loop.last_state)
+        self.bus.publish("/vehicle/state", self.link.last_state)
         self._teleop_msg = None
         if sp is not None:
             self.bus.publish("/pilot/setpoint", sp)
@@ -419,43 +421,6 @@ class SimFlight:
                       trees=self.link.trees_xyr())
 
 
-class _RecordingPilotLoop:
-    """The pilot's PilotLoop (state -> pilot -> setpoint -> vehicle, requests forwarded), keeping the state the
-    pilot saw so it can be published."""
-
-    def __init__(self, pilot, vehicle) -> None:
-        from ..control.loop import PilotLoop
-
-        self._vehicle = vehicle
-        self.last_state: VehicleState | None = None
-        outer = self
-
-        class _Seen:
-            def state(self_inner):
-                outer.last_state = vehicle.state()
-                return outer.last_state
-
-            def __getattr__(self_inner, name):
-                return getattr(vehicle, name)
-
-        self._loop = PilotLoop(pilot, _Seen(), request_interval_s=0.25)
-
-    def tick(self, t: float, **inputs):
-        return self._loop.tick(t, **inputs)
-
-
 def fly(cfg: FlightConfig, out: str | Path | None = None, progress=None) -> dict:
     """Fly once in the simulator; with ``out``, write the run folder. Returns the summary."""
     return SimFlight(cfg, out, progress=progress).run()
-
-
-def ensure_model_available(cfg: FlightConfig) -> None:
-    """Raise a clear error early when a network backend has no weights to load."""
-    if cfg.backend in ORACLE_BACKENDS or cfg.model is not None:
-        return
-    try:
-        from ..deploy.weights import default_model_path
-
-        default_model_path()
-    except ImportError as e:
-        raise TrailnavError(f"the inference backends are not available ({e})") from None

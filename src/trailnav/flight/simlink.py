@@ -69,11 +69,11 @@ class SimLink:
         except TypeError as e:
             raise BadInputError(f"unknown simulated PX4 parameter: {e}") from None
         self.sim = QuadrotorSim(world=world, config=qcfg, seed=seed, camera=CameraConfig(width=int(w), height=int(h)))
-        self.height_field_fixed = _fix_height_field(self.sim, world)
         self.with_camera = with_camera
         hills = float(getattr(world.config, "hill_amplitude_m", 0.0) or 0.0)
         self.terrain_following = hills > 0 if terrain_following is None else terrain_following
         self._ground0 = 0.0
+        self.last_state: VehicleState | None = None  # the last state handed to the pilot
         self._timestep = float(self.sim.cfg.timestep_s)
         self._obstacles = None
         self._tree_cache = None
@@ -114,7 +114,8 @@ class SimLink:
 
     def state(self) -> VehicleState:
         """What the pilot gets: the noisy odometry (PX4FLOW + EKF role) with PX4's mode and arming state."""
-        return self._as_pilot_sees(self.vehicle.state())
+        self.last_state = self._as_pilot_sees(self.vehicle.state())
+        return self.last_state
 
     def true_state(self) -> VehicleState:
         return self.sim.true_state()
@@ -213,30 +214,6 @@ class SimLink:
         """Hit the ground, or sitting on it while armed, after ``since_t`` (the flight cannot go on)."""
         return any(c.cls == "ground" and c.t >= since_t for c in self.sim.collisions) or \
             (self.sim.armed and self.sim.landed)
-
-
-def _fix_height_field(sim, world) -> bool:
-    """Workaround for a simulator bug: MuJoCo rescales height-field data to [0, 1], so heights given already
-    normalised against a padded range come out stretched, and the collision ground lies up to ~1 m below the
-    visual terrain (the vehicle drops and can flip at reset). Rewrite the compiled height field from
-    ``world.terrain`` so that physics and rendering agree. Returns True if a fix was needed."""
-    import mujoco
-
-    m = sim.model
-    g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "ground")
-    if g < 0 or m.geom_type[g] != mujoco.mjtGeom.mjGEOM_HFIELD:
-        return False
-    h = int(m.geom_dataid[g])
-    nrow, ncol, adr = int(m.hfield_nrow[h]), int(m.hfield_ncol[h]), int(m.hfield_adr[h])
-    sx, sy, sz, _ = (float(v) for v in m.hfield_size[h])
-    px, py, pz = (float(v) for v in m.geom_pos[g])
-    X, Y = np.meshgrid(np.linspace(px - sx, px + sx, ncol), np.linspace(py - sy, py + sy, nrow))
-    want = np.clip((world.terrain.height(X, Y) - pz) / sz, 0.0, 1.0).ravel()
-    have = m.hfield_data[adr:adr + nrow * ncol]
-    if np.max(np.abs(have - want)) * sz < 0.02:
-        return False
-    m.hfield_data[adr:adr + nrow * ncol] = want
-    return True
 
 
 def _trunk_radius(obj) -> float:
