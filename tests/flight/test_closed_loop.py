@@ -1,7 +1,6 @@
 """Closed-loop flights in the simulator (ground-truth perception, no rendering: fast): determinism, module
 rates on the run clock, and the safety pilot taking over and handing back in a real flight."""
 
-
 import pytest
 
 pytest.importorskip("trailnav.sim.quadrotor")

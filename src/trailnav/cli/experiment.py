@@ -65,11 +65,12 @@ def long_flight(
     json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
 ):
     """The paper's longest flight: a 1 km zigzag over hilly terrain."""
+    from ..flight.command import resolve_model
     from ..flight.progress import flight_progress
     from ..flight.simflight import FlightConfig, SimFlight
 
-    cfg = FlightConfig(seed=seed, trail="long", distance_m=distance, backend=backend,
-                       model=str(model) if model else None, video=video)
+    model_path, _ = resolve_model(model, backend)
+    cfg = FlightConfig(seed=seed, trail="long", distance_m=distance, backend=backend, model=model_path, video=video)
     with flight_progress("1 km trail", distance, enabled=not json_out) as cb:
         summary = SimFlight(cfg, out, progress=cb).run()
     _report(summary, out, json_out)

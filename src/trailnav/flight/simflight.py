@@ -86,6 +86,7 @@ class FlightConfig:
     # on (both release the GIL), and its estimate is published one camera period later, with that latency.
     # Deterministic either way; False: frame and estimate in the same instant, sequentially.
     pipeline: bool = True
+    realtime: bool = False  # run on the wall clock (the simulator as a stand-in for a real vehicle) instead of lockstep
     render: bool | None = None  # None: render only when the backend, video or log needs frames
     world_overrides: dict = field(default_factory=dict)  # extra WorldConfig fields
 
@@ -370,7 +371,8 @@ class SimFlight:
             self.link.render(self.link.sim.t)  # build the renderer now, so the real-time factor is the flight's
         self._wall0 = time.perf_counter()
         self.pilot.start()
-        runner = Runner(self.tasks(), advance=self.link.advance, keep_latencies=True, start_t=self.link.sim.t)
+        runner = Runner(self.tasks(), advance=self.link.advance, keep_latencies=True, start_t=self.link.sim.t,
+                        realtime=cfg.realtime)
         try:
             stats = runner.run(stop=lambda: self.end_t is not None)
         finally:
