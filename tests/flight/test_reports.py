@@ -41,6 +41,14 @@ def test_mcap_log_reads_back_with_foxglove_schemas(tmp_path):
     assert q["z"] == pytest.approx(math.sin(0.25)) and q["w"] == pytest.approx(math.cos(0.25))
     assert msgs["/events"][0][2]["detail"]["reason"] == "left corridor"
     assert len(msgs["/trail/centreline"][0][2]["poses"]) == 3
+    # the file's summary section (what `mcap info` and Foxglove read first) is complete and consistent
+    from mcap.reader import make_reader
+
+    with open(tmp_path / "f.mcap", "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary.statistics.message_count == sum(len(v) for v in msgs.values()) == log.messages
+    assert {c.topic for c in summary.channels.values()} == set(msgs)
+    assert {s.encoding for s in summary.schemas.values()} == {"jsonschema"}
 
 
 def test_video_writes_every_frame_and_decodes(tmp_path):
