@@ -71,7 +71,7 @@ def test_objects_stay_off_the_trail_and_within_band():
     for o in w.objects_of("tree"):
         tp = w.trail.nearest(o.position[:2])
         assert abs(tp.lateral_offset) > tp.width / 2 + 0.3
-        assert abs(tp.lateral_offset) <= 10.0 + 1e-6
+        assert abs(tp.lateral_offset) <= 10.0 + 8.0 + 1e-6  # band + the tree fringe
 
 
 def test_optional_figures_and_obstacles():

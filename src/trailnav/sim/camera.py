@@ -82,3 +82,32 @@ def project(K: np.ndarray, R_wc: np.ndarray, cam_pos: np.ndarray, points: np.nda
         u = K[0, 2] + K[0, 0] * p[:, 0] / depth
         v = K[1, 2] - K[1, 1] * p[:, 1] / depth
     return np.column_stack([u, v]), depth
+
+
+@dataclass(frozen=True)
+class CameraResponse:
+    """A camera's exposure and colour response, applied to rendered frames: out = (gain * wb * in) ** gamma.
+
+    Real forest footage is exposed for the dark understorey, so the sky burns out white and colours shift
+    with the camera; randomising this per trail is cheap domain randomisation."""
+
+    gain: float = 1.0
+    gamma: float = 1.0
+    white_balance: tuple[float, float, float] = (1.0, 1.0, 1.0)
+
+    @classmethod
+    def random(cls, rng: np.random.Generator) -> "CameraResponse":
+        wb = 1.0 + rng.uniform(-0.06, 0.06, 3)
+        return cls(float(rng.uniform(0.9, 1.45)), float(rng.uniform(0.8, 1.1)), tuple(float(v) for v in wb / wb.mean()))
+
+    def apply(self, rgb: np.ndarray) -> np.ndarray:
+        if self.gain == 1.0 and self.gamma == 1.0 and self.white_balance == (1.0, 1.0, 1.0):
+            return rgb
+        lut = np.empty((3, 256), np.uint8)
+        x = np.arange(256) / 255.0
+        for c in range(3):
+            lut[c] = np.clip(255.0 * np.clip(x * self.gain * self.white_balance[c], 0, 1) ** self.gamma + 0.5, 0, 255)
+        out = np.empty_like(rgb)
+        for c in range(3):
+            out[..., c] = lut[c][rgb[..., c]]
+        return out

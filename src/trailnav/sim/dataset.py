@@ -32,7 +32,7 @@ import numpy as np
 
 from ..config import override, to_dict
 from ..errors import BadInputError, TrailnavError
-from .camera import CameraConfig, camera_rotation
+from .camera import CameraConfig, CameraResponse, camera_rotation
 from .labels import ground_truth
 from .rigs import RIGS, camera_pose, rig_cameras, rig_poses
 from .world import WorldConfig, generate_world
@@ -56,6 +56,7 @@ class DatasetConfig:
     world_preset: str = "default"
     randomize_trail: bool = True  # vary kind, turns, width, hills and density per trail
     world_overrides: dict = dataclasses.field(default_factory=dict)  # WorldConfig key -> value, applied last
+    camera_response: bool = True  # random exposure / gamma / white balance per trail (CameraResponse.random)
 
     def validate(self) -> "DatasetConfig":
         if self.rig not in RIGS:
@@ -129,6 +130,7 @@ def render_trail(out: Path, cfg: DatasetConfig, i: int, progress=None) -> int:
     renderer = WorldRenderer(world, cam_cfg)
     rng = np.random.default_rng([wseed, 7])
     poses = rig_poses(world.trail, cfg.frames_per_trail, rng, cfg.spacing_m)
+    response = CameraResponse.random(np.random.default_rng([wseed, 11])) if cfg.camera_response else CameraResponse()
     cams = rig_cameras(cfg.rig)
     name = f"sim{wseed:010d}"
     for c in cams:
@@ -140,7 +142,7 @@ def render_trail(out: Path, cfg: DatasetConfig, i: int, progress=None) -> int:
             for c in cams:
                 pos, yaw = camera_pose(pose, c)
                 R = camera_rotation(yaw, pose.pitch, pose.roll)
-                rgb = renderer.render(pos, R)["rgb"]
+                rgb = response.apply(renderer.render(pos, R)["rgb"])
                 rel = f"{i:03d}/{c.folder}/{name}.frames/frame{k}.jpg"
                 _atomic_write(out / rel, _encode_jpeg(rgb, cfg.jpeg_quality))
                 gt = ground_truth(world, pos, yaw)
@@ -157,7 +159,8 @@ def render_trail(out: Path, cfg: DatasetConfig, i: int, progress=None) -> int:
     w.writerow(LABEL_COLUMNS)
     w.writerows(rows)
     _atomic_write(tdir / "labels.csv", buf.getvalue().encode())
-    _atomic_write(tdir / DONE, json.dumps({"images": n, "world_seed": wseed}).encode())
+    _atomic_write(tdir / DONE, json.dumps({"images": n, "world_seed": wseed,
+                                           "camera_response": dataclasses.asdict(response)}).encode())
     return n
 
 

@@ -179,7 +179,7 @@ def build_scene(world: World | None, s_range: tuple[float, float] | None = None,
         for i in range(lo[0], hi[0] + 1):
             for j in range(lo[1], hi[1] + 1):
                 centre = np.array([(i + 0.5) * T, (j + 0.5) * T])
-                if ptree.query(centre)[0] > band + 0.71 * T + 4:
+                if ptree.query(centre)[0] > band + 0.71 * T:
                     continue
                 name = f"tile_{i}_{j}"
                 _texture(spec, name, tiles.texture(i, j))
@@ -191,7 +191,7 @@ def build_scene(world: World | None, s_range: tuple[float, float] | None = None,
         otree = object_tree or (cKDTree(positions) if len(positions) else None)
         chosen: set[int] = set()
         if otree is not None:
-            for lst in otree.query_ball_point(pts, band + 3.0):
+            for lst in otree.query_ball_point(pts, band + 10.0):
                 chosen.update(lst)
         chosen_objs = [world.objects[k] for k in sorted(chosen)]
         mergers: dict[str, MeshMerger] = {}

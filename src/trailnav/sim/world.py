@@ -41,7 +41,7 @@ class WorldConfig:
     width_min_m: float = 1.2
     width_max_m: float = 2.5
     hill_amplitude_m: float = 0.0  # 0 = flat-ish ground (small bumps only)
-    band_m: float = 20.0  # objects are placed up to this distance from the centreline
+    band_m: float = 20.0  # forest is built this far from the centreline (trees 8 m further, over the tile edge)
     tree_density: float = 0.09  # trees per m^2 outside the trail
     undergrowth_density: float = 1.6  # fern/bush clumps per m^2 near the trail edge, thinning with distance
     rock_density: float = 0.02
@@ -140,7 +140,7 @@ class World:
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """(min xy, max xy) of the area that holds the trail and its forest band."""
         p = self.trail.points[:, :2]
-        pad = self.config.band_m + 2.0
+        pad = self.config.band_m + 10.0
         return p.min(axis=0) - pad, p.max(axis=0) + pad
 
     def objects_of(self, *classes: str) -> list[WorldObject]:
@@ -180,8 +180,11 @@ def _make_look(rng: np.random.Generator, cfg: WorldConfig) -> Look:
     litter = _jitter(r, [0.25, 0.20, 0.14], 0.2)
     green = _jitter(r, [0.17, 0.30, 0.10], 0.25)
     bark = _jitter(r, [0.27, 0.23, 0.20], 0.2)
+    fog_end = r.uniform(35.0, 70.0)
+    if cfg.hill_amplitude_m > 0:  # on hills the terrain beyond the forest band would show: thicker haze
+        fog_end = min(fog_end, cfg.band_m + 25.0)
     return Look(surface, sun_dir, sun, ambient, sky_top, sky_hor, fog_rgb,
-                fog_start_m=r.uniform(4.0, 12.0), fog_end_m=r.uniform(35.0, 70.0), fog=cfg.fog,
+                fog_start_m=r.uniform(4.0, 12.0), fog_end_m=fog_end, fog=cfg.fog,
                 dirt_rgb=dirt, litter_rgb=litter, green_rgb=green, bark_rgb=bark,
                 sunfleck=float(r.uniform(0.0, 0.35) * (1 - overcast)))
 
@@ -512,7 +515,8 @@ def generate_world(seed: int, config: WorldConfig | None = None) -> World:
     b = _Builder(s_obj, look, terrain)
     r = s_obj
     band = cfg.band_m
-    for (x, y), d, s in zip(*_scatter(r, trail, cfg, cfg.tree_density, 0.4, band)):
+    # Trees reach a little beyond the band, over the edge of the ground tiles, so no bare ground shows there.
+    for (x, y), d, s in zip(*_scatter(r, trail, cfg, cfg.tree_density, 0.4, band + 8.0)):
         b.tree(x, y)
     # Dense undergrowth hugging the trail edge, thinning into the forest.
     for (x, y), d, s in zip(*_scatter(r, trail, cfg, cfg.undergrowth_density, -0.15, min(band, 12.0), near_bias=0.3)):
