@@ -1,4 +1,5 @@
-"""`trailnav demo`: the most complete thing that runs end to end (for now: TrailNet on real photos)."""
+"""`trailnav demo`: the main job end to end on built-in defaults: the shipped TrailNet flies the simulated
+quadrotor along a held-out 250 m forest zigzag (`--photos`: TrailNet on real trail photos instead)."""
 
 from __future__ import annotations
 
@@ -12,8 +13,9 @@ from ._app import app
 
 @app.command()
 def demo(
-    photos: bool = typer.Option(True, "--photos/--no-photos",
-                                help="TrailNet on redtail's real test photos (the current demo)."),
+    photos: bool = typer.Option(False, "--photos/--flight",
+                                help="--photos: TrailNet on redtail's real test photos instead of the flight."),
+    distance: float = typer.Option(None, "--distance", help="Flight: metres to fly (default 250)."),
     photos_dir: Path = typer.Option(None, "--photos-dir",
                                     help="Folder of photos (default ../shared/realdata/redtail_tests, "
                                          "or $TRAILNAV_REALDATA/redtail_tests)."),
@@ -21,12 +23,17 @@ def demo(
     out: Path = typer.Option(Path("runs/demo"), "--out", "-o", help="Output folder."),
     backend: str = typer.Option("torch-fp32", "--backend", "-b", help="Inference backend."),
 ):
-    """Run TrailNet on real trail photos; write runs/demo/photos.png (probability bars) and predictions.json."""
+    """Fly the shipped TrailNet along a held-out 250 m simulated forest zigzag (run folder runs/demo: summary.json,
+    topdown.png, onboard.mp4, flight.mcap); --photos runs TrailNet on real trail photos (runs/demo/photos.png)."""
     from ..deploy.photo_demo import run_photo_demo
 
     if not photos:
-        print("nothing to do: the flight demo does not exist yet (use --photos)", file=sys.stderr)
-        raise typer.Exit(2)
+        from ..flight.command import demo_flight
+
+        flight_backend = "openvino-bf16" if backend == "torch-fp32" else backend  # the flight's fast default
+        demo_flight(out, backend=flight_backend, model=model, distance=distance,
+                    warn=lambda m: print(m, file=sys.stderr))
+        return
     res = run_photo_demo(photos_dir, out, model, backend, warn=lambda m: print(m, file=sys.stderr))
     for row in res["predictions"]:
         vo, lo = row["vo"], row["lo"] or [float("nan")] * 3

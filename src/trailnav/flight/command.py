@@ -62,7 +62,8 @@ def print_report(summary: dict, out: Path) -> None:
     print(f"{'end':>20}: {summary.get('end_reason')}")
     print(f"{'model':>20}: {summary.get('model')} ({summary.get('backend')}, {summary.get('model_note', '')})")
     mods = summary.get("modules", {})
-    rates = ", ".join(f"{n} {m['achieved_rate_hz']:.0f} Hz/{m['latency_ms']['p50']:.1f} ms" for n, m in mods.items())
+    rates = ", ".join(f"{n} {m['achieved_rate_hz']:.0f} Hz/{m.get('inference_ms', m['latency_ms'])['p50']:.1f} ms"
+                      for n, m in mods.items())
     print(f"{'modules':>20}: {rates}")
     print(f"run folder: {out} (summary.json, topdown.png, onboard.mp4, flight.mcap, trace.csv)")
 
