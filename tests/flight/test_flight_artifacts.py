@@ -79,3 +79,16 @@ def test_missing_model_is_a_clear_error(tmp_path):
         SimFlight(FlightConfig(model=str(tmp_path / "nope.safetensors"), backend="torch-fp32"), None)
     with pytest.raises(BadInputError, match="--trail"):
         SimFlight(FlightConfig(trail="spiral", backend="oracle"), None)
+
+
+def test_rendered_pipelined_flight_is_deterministic(random_trailnet):
+    def once():
+        cfg = FlightConfig(trail="zigzag", distance_m=3.0, end_margin_m=6.0, seed=900_202, backend="openvino-bf16",
+                           model=str(random_trailnet), threads=1, camera_width=96, camera_height=54,
+                           video=False, mcap=False, max_time_s=30.0)
+        f = SimFlight(cfg, None)
+        s = f.run()
+        return f.trace.rows, {k: v for k, v in s.items() if k not in ("realtime_factor", "wall_s", "modules")}
+    rows1, s1 = once()
+    rows2, s2 = once()
+    assert rows1 == rows2 and s1 == s2
