@@ -90,30 +90,39 @@ def _blade() -> tuple[np.ndarray, np.ndarray]:
     return v, f
 
 
-def prim_mesh(kind: str, size, detail: int = 1) -> tuple[np.ndarray, np.ndarray]:
-    """Vertices (local frame, MuJoCo size semantics) and faces of one primitive (faces point outwards)."""
+def _template(kind: str, size, detail: int) -> tuple[tuple, np.ndarray, np.ndarray, np.ndarray]:
+    """(template key, unit vertices, faces, per-axis scale) of one primitive; vertices * scale = local mesh."""
     size = np.asarray(size, float)
-    if kind == "frond":
-        v, f = _frond()
-        return v * size[:3], f
-    if kind == "blade":
-        v, f = _blade()
-        return v * size[:3], f
+    if kind in ("frond", "blade", "box"):
+        v, f = {"frond": _frond, "blade": _blade, "box": _box}[kind]()
+        return (kind,), v, f, size[:3]
     if kind in ("sphere", "ellipsoid"):
         v, f = _icosphere(detail)
-        r = size[:3] if kind == "ellipsoid" else np.full(3, size[0])
-        return v * r, f
+        return ("sphere", detail), v, f, (size[:3] if kind == "ellipsoid" else np.full(3, size[0]))
     if kind in ("cylinder", "capsule"):
-        v, f = _cylinder(5 if size[0] < 0.08 else 8)
+        sides = 5 if size[0] < 0.08 else 8
+        v, f = _cylinder(sides)
         half = size[1] + (size[0] if kind == "capsule" else 0.0)
-        return v * np.array([size[0], size[0], half]), f
+        return ("cylinder", sides), v, f, np.array([size[0], size[0], half])
     if kind == "cone":
         v, f = _cylinder(9, cone=True)
-        return v * np.array([size[0], size[0], size[1]]), f
-    if kind == "box":
-        v, f = _box()
-        return v * size[:3], f
+        return ("cone",), v, f, np.array([size[0], size[0], size[1]])
     raise ValueError(f"no mesh for primitive {kind!r}")
+
+
+def prim_mesh(kind: str, size, detail: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (local frame, MuJoCo size semantics) and faces of one primitive (faces point outwards)."""
+    _, v, f, scale = _template(kind, size, detail)
+    return v * scale, f
+
+
+def _quats_to_rots(q: np.ndarray) -> np.ndarray:
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+    ], 1)
 
 
 def outward_faces(v: np.ndarray, f: np.ndarray) -> np.ndarray:
@@ -128,32 +137,46 @@ def outward_faces(v: np.ndarray, f: np.ndarray) -> np.ndarray:
 
 
 class MeshMerger:
-    """Accumulates transformed primitives into one vertex/face/texcoord list."""
+    """Accumulates transformed primitives into one vertex/face/texcoord list.
+
+    Primitives are grouped by template and transformed in one batch per template when the arrays are built
+    (a forest chunk holds tens of thousands of primitives)."""
 
     def __init__(self):
-        self.verts: list[np.ndarray] = []
-        self.faces: list[np.ndarray] = []
-        self.uvs: list[np.ndarray] = []
-        self.n = 0
+        self._groups: dict[tuple, tuple[np.ndarray, np.ndarray, list]] = {}
+        self._raw: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
 
     def add(self, kind, pos, size, quat, uv, detail: int = 1):
-        v, f = prim_mesh(kind, size, detail)
-        R = quat_to_rot(quat)
-        self.verts.append(v @ R.T + np.asarray(pos, float))
-        self.faces.append(f + self.n)
-        self.uvs.append(np.tile(np.asarray(uv, np.float32), (len(v), 1)))
-        self.n += len(v)
+        key, v, f, scale = _template(kind, size, detail)
+        if key not in self._groups:
+            self._groups[key] = (v, f, [])
+        self._groups[key][2].append((*pos, *scale, *quat, *uv))
 
     def add_raw(self, v: np.ndarray, f: np.ndarray, uv: np.ndarray):
-        self.verts.append(v)
-        self.faces.append(f + self.n)
-        self.uvs.append(uv.astype(np.float32))
-        self.n += len(v)
+        self._raw.append((np.asarray(v, float), np.asarray(f, np.int64), np.asarray(uv, np.float32)))
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        if not self.verts:
+        verts, faces, uvs = [], [], []
+        n = 0
+        for key in sorted(self._groups):
+            v, f, rows = self._groups[key]
+            a = np.array(rows, dtype=np.float64)  # (N, 3 pos + 3 scale + 4 quat + 2 uv)
+            R = _quats_to_rots(a[:, 6:10])
+            local = v[None, :, :] * a[:, None, 3:6]
+            world = np.einsum("nij,nvj->nvi", R, local) + a[:, None, 0:3]
+            k = len(rows)
+            verts.append(world.reshape(-1, 3))
+            faces.append((f[None, :, :] + (n + np.arange(k) * len(v))[:, None, None]).reshape(-1, 3))
+            uvs.append(np.repeat(a[:, 10:12].astype(np.float32), len(v), axis=0))
+            n += k * len(v)
+        for v, f, uv in self._raw:
+            verts.append(v)
+            faces.append(f + n)
+            uvs.append(uv)
+            n += len(v)
+        if not verts:
             return np.zeros((0, 3)), np.zeros((0, 3), np.int64), np.zeros((0, 2), np.float32)
-        return np.concatenate(self.verts), np.concatenate(self.faces), np.concatenate(self.uvs)
+        return np.concatenate(verts), np.concatenate(faces), np.concatenate(uvs)
 
 
 def trunk_mesh(pos, radius: float, half_height: float, quat, sides: int = 8, v_period_m: float = 1.6):

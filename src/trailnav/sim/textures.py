@@ -68,8 +68,10 @@ def _smoothstep(e0, e1, x):
 class GroundTexturer:
     """Forest-floor and trail textures for square ground tiles of one world.
 
-    Fine detail (grain, leaves, pebbles, edge raggedness) is computed once as layers periodic over one tile,
-    so every tile reuses them; only the large-scale layers and the trail mask are computed per tile.
+    The fine detail (grain, leaves, twigs, pebbles, paving, edge raggedness) is computed once per world as
+    layers periodic over one tile; per tile only the large-scale colour (moss and needle patches, brightness,
+    sun flecks; computed at 1/4 resolution) and the trail mask are new, then combined with a few full-size
+    operations.
     """
 
     def __init__(self, trail: Trail, look: Look, tile_m: float, px: int, seed: int):
@@ -78,22 +80,51 @@ class GroundTexturer:
         xs = (np.arange(px) + 0.5) * step
         ys = self.T - (np.arange(px) + 0.5) * step
         per = self.T
-        self.fine = fbm(xs, ys, 0.25, seed + 1, octaves=3, period_m=per)[..., None]
-        self.edge_noise = fbm(xs, ys, 0.5, seed + 4, octaves=3, period_m=per)
-        self.speck = value_noise(xs, ys, 0.0625, seed + 5, period=int(round(per / 0.0625)))
-        self.cells = value_noise(xs, ys, 0.5, seed + 7, period=int(round(per / 0.5)))
-        self.mortar = np.abs(fbm(xs, ys, 0.5, seed + 8, octaves=1, period_m=per))
+        fine = fbm(xs, ys, 0.25, seed + 1, octaves=3, period_m=per)[..., None]
+        self.edge_noise = 0.3 * fbm(xs, ys, 0.5, seed + 4, octaves=3, period_m=per)
+        speck = value_noise(xs, ys, 0.0625, seed + 5, period=int(round(per / 0.0625)))[..., None]
+        # Floor detail: a multiplier of the floor colour (grain, light leaves, dark holes).
+        det = (0.8 + 0.6 * fine) * np.ones(3, np.float32)
+        det = np.where(speck > 0.83, det * np.array([1.35, 1.15, 0.8], np.float32), det)
+        self.floor_detail = np.where(speck < 0.06, det * 0.55, det).astype(np.float32)
+        # Trail surface, complete (its large-scale variation is a per-tile multiplier).
+        dirt = look.dirt_rgb.astype(np.float32)
+        litter = look.litter_rgb.astype(np.float32)
+        moss = self._moss()
+        surf = look.surface
+        if surf == "gravel":
+            base = np.array([0.50, 0.47, 0.42], np.float32) * float(dirt.mean() / 0.32)
+            tex = base * (1.0 + 0.35 * fine) * np.where(speck > 0.6, 1.25, 0.9)
+        elif surf == "stones":
+            cells = value_noise(xs, ys, 0.5, seed + 7, period=int(round(per / 0.5)))[..., None]
+            mortar = np.abs(fbm(xs, ys, 0.5, seed + 8, octaves=1, period_m=per))[..., None] < 0.03
+            base = np.array([0.48, 0.46, 0.43], np.float32) * (0.75 + 0.5 * cells)
+            tex = np.where(mortar, dirt * 0.6, base) * (1.0 + 0.15 * fine)
+        elif surf == "grass":
+            tex = (dirt * 0.6 + moss * 0.5) * (1.0 + 0.4 * fine)
+        elif surf == "leaves":
+            tex = (dirt * 0.5 + litter * 0.6 * np.array([1.2, 1.0, 0.8], np.float32)) * (1.0 + 0.5 * fine)
+            tex = np.where(speck > 0.7, tex * np.array([1.3, 1.05, 0.7], np.float32), tex)
+        else:  # packed dirt with small pebbles
+            tex = dirt * (1.0 + 0.16 * fine)
+            tex = np.where(speck > 0.9, tex * 1.25, tex)
+            tex = np.where(speck < 0.04, tex * 0.75, tex)
+        self.trail_tex = np.ascontiguousarray(tex, dtype=np.float32)
 
-    def _coarse(self, x0, y0, cell_m, seed, octaves=2, n=64):
+    def _moss(self) -> np.ndarray:
+        return self.look.green_rgb.astype(np.float32) * np.array([0.9, 0.85, 0.7], np.float32)
+
+    def _coarse(self, x0, y0, cell_m, seed, octaves=2, n=64, out_px=None):
         """Low-frequency noise sampled on an n x n grid that includes the tile edges (shared with the
-        neighbours, so no seams), bilinearly resampled to the texture."""
+        neighbours, so no seams), bilinearly resampled to out_px (default: the texture size)."""
         import cv2
 
+        out_px = out_px or self.px
         xs = x0 + np.arange(n) * self.T / (n - 1)
         ys = y0 + self.T - np.arange(n) * self.T / (n - 1)
-        k = (n - 1) / self.px
-        M = np.array([[k, 0.0, 0.5 * k - 0.5 * 0], [0.0, k, 0.5 * k]], np.float64)
-        return cv2.warpAffine(fbm(xs, ys, cell_m, seed, octaves), M, (self.px, self.px),
+        k = (n - 1) / out_px
+        M = np.array([[k, 0.0, 0.5 * k], [0.0, k, 0.5 * k]], np.float64)
+        return cv2.warpAffine(fbm(xs, ys, cell_m, seed, octaves), M, (out_px, out_px),
                               flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
 
     def tile(self, i: int, j: int) -> np.ndarray:
@@ -112,49 +143,29 @@ class GroundTexturer:
         k = (n_c - 1) / px
         edge = cv2.warpAffine(edge_c, np.array([[k, 0, 0.5 * k], [0, k, 0.5 * k]]), (px, px),
                               flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
-        mid = self._coarse(x0, y0, 1.5, seed + 2, 3)
-        big = self._coarse(x0, y0, 7.0, seed + 3, 2, n=16)
-        needle = self._coarse(x0, y0, 2.5, seed + 6, 2, n=32)
-        fine, speck = self.fine, self.speck
-
-        # Forest floor: leaf litter with moss and needle patches.
+        # Large-scale colour at a quarter of the resolution (it varies over metres).
+        q = max(px // 4, 8)
+        mid = self._coarse(x0, y0, 1.5, seed + 2, 3, out_px=q)
+        big = self._coarse(x0, y0, 7.0, seed + 3, 2, n=16, out_px=q)
+        needle = self._coarse(x0, y0, 2.5, seed + 6, 2, n=32, out_px=q)
         litter = look.litter_rgb.astype(np.float32)
-        moss = look.green_rgb.astype(np.float32) * np.array([0.9, 0.85, 0.7], np.float32)
+        moss = self._moss()
         needles = np.array([0.45, 0.33, 0.22], np.float32) * float(litter.mean() / 0.28)
         moss_w = _smoothstep(-0.1, 0.45, mid + 0.3 * big)[..., None]
         needle_w = 0.4 * _smoothstep(0.2, 0.6, needle)[..., None]
-        floor = litter + (moss - litter) * moss_w
-        floor = floor + (needles - floor) * needle_w
-        floor = floor * (0.8 + 0.6 * fine + 0.2 * big[..., None])
-        leaf = (speck > 0.83)[..., None]
-        floor = np.where(leaf, floor * np.array([1.35, 1.15, 0.8], np.float32), floor)
-        floor = np.where((speck < 0.06)[..., None], floor * 0.55, floor)
-
-        surf = look.surface
-        dirt = look.dirt_rgb.astype(np.float32)
-        if surf == "gravel":
-            base = np.array([0.50, 0.47, 0.42], np.float32) * float(dirt.mean() / 0.32)
-            tex = base * (1.0 + 0.35 * fine) * np.where((speck > 0.6)[..., None], 1.25, 0.9)
-        elif surf == "stones":
-            mortar = (self.mortar < 0.03)[..., None]
-            base = np.array([0.48, 0.46, 0.43], np.float32) * (0.75 + 0.5 * self.cells[..., None])
-            tex = np.where(mortar, dirt * 0.6, base) * (1.0 + 0.15 * fine)
-        elif surf == "grass":
-            tex = (dirt * 0.6 + moss * 0.5) * (1.0 + 0.4 * fine)
-        elif surf == "leaves":
-            tex = (dirt * 0.5 + litter * 0.6 * np.array([1.2, 1.0, 0.8], np.float32)) * (1.0 + 0.5 * fine)
-            tex = np.where((speck > 0.7)[..., None], tex * np.array([1.3, 1.05, 0.7], np.float32), tex)
-        else:  # packed dirt with small pebbles
-            tex = dirt * (1.0 + 0.16 * fine + 0.1 * mid[..., None])
-            tex = np.where((speck > 0.9)[..., None], tex * 1.25, tex)
-            tex = np.where((speck < 0.04)[..., None], tex * 0.75, tex)
-        # Soft, ragged edge where litter and moss creep onto the path.
-        blend = _smoothstep(-0.25, 0.2, edge + 0.3 * self.edge_noise)[..., None]
-        img = tex + (floor - tex) * blend
+        floor_c = litter + (moss - litter) * moss_w
+        floor_c = (floor_c + (needles - floor_c) * needle_w) * (1.0 + 0.25 * big[..., None])
+        light = 0.92 + 0.16 * big
         if look.sunfleck > 0:  # dappled light: sun flecks through the canopy
-            fleck = _smoothstep(0.15, 0.35, self._coarse(x0, y0, 1.2, seed + 9, 2))[..., None]
-            img = img * (1.0 + 1.2 * look.sunfleck * fleck)
-        img = img * (0.92 + 0.16 * big[..., None])
+            fleck = _smoothstep(0.15, 0.35, self._coarse(x0, y0, 1.2, seed + 9, 2, out_px=q))
+            light = light * (1.0 + 1.2 * look.sunfleck * fleck)
+        trail_mod = (1.0 + 0.1 * mid) if look.surface == "dirt" else np.ones_like(mid)
+        up = lambda a: cv2.resize(np.ascontiguousarray(a, np.float32), (px, px), interpolation=cv2.INTER_LINEAR)  # noqa: E731
+        floor = up(floor_c) * self.floor_detail
+        tex = self.trail_tex * up(trail_mod)[..., None]
+        # Soft, ragged edge where litter and moss creep onto the path.
+        blend = _smoothstep(-0.25, 0.2, edge + self.edge_noise)[..., None]
+        img = (tex + (floor - tex) * blend) * up(light)[..., None]
         return (np.clip(img, 0, 1) * 255).astype(np.uint8)
 
 
