@@ -138,3 +138,19 @@ def test_override_flies_around_a_blocked_way_back():
     turn = math.atan2(a.teleop.angular, a.teleop.linear)
     assert abs(abs(turn) - math.radians(40)) < 1e-6  # the nearest free heading
     assert clearance(wrap_angle(-math.pi / 2 + turn)) == 3.0
+
+
+def test_too_close_to_a_trunk_side_steps_away_and_waits_for_clearance():
+    # on the centre line, heading east, a trunk 0.3 m away to the north-east: step away (to the right, south)
+    p = SafetyPilot(SafetyConfig(min_override_s=0.0, settle_s=0.0))
+    s = Situation(t=0.0, lateral_offset=0.0, yaw_error=0.0, centre_ahead=np.array([1.0, 0.0]), trail_width=1.5,
+                  obstacle_distance=0.3, obstacle_heading=math.radians(45))
+    a = p.update(state(0.0), s, altitude=2.0)
+    assert a.reason == "obstacle close" and a.teleop.angular < 0  # turns right, away from the trunk
+    # out of the trigger distance but inside the hysteresis: still overriding
+    s2 = Situation(t=0.05, lateral_offset=0.0, yaw_error=0.0, centre_ahead=np.array([1.0, 0.0]), trail_width=1.5,
+                   obstacle_distance=0.5, obstacle_heading=math.radians(90))
+    assert p.update(state(0.05), s2, altitude=2.0) is not None
+    s3 = Situation(t=0.1, lateral_offset=0.0, yaw_error=0.0, centre_ahead=np.array([1.0, 0.0]), trail_width=1.5,
+                   obstacle_distance=0.7, obstacle_heading=math.radians(90))
+    assert p.update(state(0.1), s3, altitude=2.0) is None and len(p.overrides) == 1

@@ -35,6 +35,7 @@ class SafetyConfig:
     max_lateral_m: float | None = None  # fixed corridor half-width instead (when set, or when width is unknown)
     default_half_width_m: float = 0.75  # used when the trail width is unknown and max_lateral_m is None
     min_clearance_m: float = 0.45  # take over when an obstacle is closer than this (vehicle centre to surface)
+    clearance_hysteresis_m: float = 0.15  # ... and hand back only once it is this much further away
     ttc_s: float = 1.0  # ... or the vehicle would hit one within this time on its current velocity
     ttc_range_m: float = 2.5  # (without a geometric time to collision: closing speed of obstacles this near)
     hand_back_lateral_m: float = 0.3  # hand back once within this of the centre line ...
@@ -60,6 +61,7 @@ class Situation:
     obstacle_distance: float = math.inf  # m, nearest obstacle surface
     time_to_collision: float | None = None  # s, on the current velocity (None: estimate from the distance)
     clearance: object = None  # callable(heading ENU rad) -> free distance in m, to steer around obstacles
+    obstacle_heading: float | None = None  # ENU heading from the vehicle to the nearest obstacle, if known
 
 
 @dataclass
@@ -163,7 +165,8 @@ class SafetyPilot:
 
     def _may_hand_back(self, s: Situation, reason: str | None) -> bool:
         c = self.config
-        settled = (reason is None and abs(s.lateral_offset) <= c.hand_back_lateral_m
+        settled = (reason is None and s.obstacle_distance >= c.min_clearance_m + c.clearance_hysteresis_m
+                   and abs(s.lateral_offset) <= c.hand_back_lateral_m
                    and abs(s.yaw_error) <= math.radians(c.hand_back_yaw_deg))
         if not settled:
             self._settled_since = None
@@ -178,6 +181,11 @@ class SafetyPilot:
         pos = np.asarray(state.position, dtype=np.float64)
         target = np.asarray(s.centre_ahead, dtype=np.float64)[:2]
         heading = math.atan2(target[1] - pos[1], target[0] - pos[0])
+        if s.obstacle_heading is not None and s.obstacle_distance < c.min_clearance_m + c.clearance_hysteresis_m:
+            # too close to a trunk: side-step away from it while still heading on (a human flies around it)
+            away = s.obstacle_heading + math.pi
+            v = np.array([math.cos(heading) + 1.5 * math.cos(away), math.sin(heading) + 1.5 * math.sin(away)])
+            heading = math.atan2(v[1], v[0])
         heading = self._free_heading(s, heading, float(np.hypot(*(target - pos[:2]))))
         turn = wrap_angle(heading - state.yaw)
         lim = math.radians(c.max_turn_deg)

@@ -203,10 +203,11 @@ class SimFlight:
     def situation(self, t: float, state: VehicleState) -> tuple[Situation, object]:
         tp = self.trail.nearest(state.position[:2])
         ahead, _ = self.trail.pose_at(tp.s + self.cfg.safety.lookahead_m)
-        obstacle = self.link.obstacle_distance(state)
+        obstacle, obstacle_heading = self.link.nearest_obstacle(state)
         return Situation(t=t, lateral_offset=tp.lateral_offset, yaw_error=wrap_angle(state.yaw - tp.tangent_yaw),
                          centre_ahead=np.asarray(ahead[:2]), trail_width=tp.width,
-                         obstacle_distance=obstacle, time_to_collision=self.link.time_to_collision(state),
+                         obstacle_distance=obstacle, obstacle_heading=obstacle_heading,
+                         time_to_collision=self.link.time_to_collision(state),
                          clearance=lambda heading: self.link.clearance(state.position, heading)), tp
 
     # ------------------------------------------------------------------ modules

@@ -143,9 +143,9 @@ class SimLink:
         frame = self.sim.render_camera()
         return dataclasses.replace(frame, t=t) if abs(frame.t - t) > 1e-9 else frame
 
-    def obstacle_distance(self, state: VehicleState) -> float:
-        """Distance from the vehicle centre to the nearest obstacle surface at flight height (trunks, people,
-        obstacles; low rocks the vehicle flies over are ignored)."""
+    def _obstacle_discs(self) -> tuple[np.ndarray, np.ndarray]:
+        """(Nx2 centres, N radii) of what the vehicle can hit at flight height: trunks, people, animals,
+        vehicles, obstacles (low rocks and undergrowth it flies over are left out)."""
         if self._obstacles is None:
             objs = [o for o in self.world.objects if o.cls in ("tree", "obstacle", "person", "animal", "vehicle")]
             if objs:
@@ -154,19 +154,26 @@ class SimLink:
             else:
                 xy, r = np.zeros((0, 2)), np.zeros(0)
             self._obstacles = (xy, r)
-        xy, r = self._obstacles
+        return self._obstacles
+
+    def obstacle_distance(self, state: VehicleState) -> float:
+        """Distance from the vehicle centre to the nearest obstacle surface at flight height."""
+        return self.nearest_obstacle(state)[0]
+
+    def nearest_obstacle(self, state: VehicleState) -> tuple[float, float | None]:
+        """(distance to the nearest obstacle surface, ENU heading from the vehicle to it; None if none)."""
+        xy, r = self._obstacle_discs()
         if not len(r):
-            return math.inf
-        d = np.hypot(xy[:, 0] - state.position[0], xy[:, 1] - state.position[1]) - r
-        return float(d.min())
+            return math.inf, None
+        rel = xy - np.asarray(state.position[:2], dtype=np.float64)
+        d = np.hypot(rel[:, 0], rel[:, 1]) - r
+        i = int(np.argmin(d))
+        return float(d[i]), math.atan2(rel[i, 1], rel[i, 0])
 
     def _first_hit(self, position, v: np.ndarray, horizon_s: float) -> float:
         """Time until a disc of ``vehicle_radius`` at ``position`` moving at ``v`` (2D) touches an obstacle trunk;
         inf if nothing within ``horizon_s``. Touching an obstacle counts only while moving towards it."""
-        if self._obstacles is None:
-            self.obstacle_distance(VehicleState(t=0.0, position=np.zeros(3), velocity=np.zeros(3),
-                                                attitude=np.array([1.0, 0, 0, 0])))
-        xy, r = self._obstacles
+        xy, r = self._obstacle_discs()
         speed2 = float(v @ v)
         if not len(r) or speed2 < 1e-6:
             return math.inf
