@@ -157,9 +157,10 @@ class World:
 def _jitter(rng, rgb, amount=0.08):
     """Colour variation, mostly in brightness with a little hue shift (independent per-channel noise would
     turn browns purple or orange); keeps an alpha channel if there is one."""
-    c = np.asarray(rgb, dtype=float)
-    out = c[:3] * (1.0 + rng.uniform(-amount, amount)) * (1.0 + rng.uniform(-amount, amount, 3) * 0.3)
-    return np.append(np.clip(out, 0, 1), c[3:])
+    k = 1.0 + rng.uniform(-amount, amount)
+    h = rng.uniform(-amount, amount, 3)
+    out = [min(max(float(rgb[i]) * k * (1.0 + 0.3 * float(h[i])), 0.0), 1.0) for i in range(3)]
+    return np.array(out + [float(v) for v in rgb[3:]])
 
 
 def _make_look(rng: np.random.Generator, cfg: WorldConfig) -> Look:
@@ -203,14 +204,15 @@ def _quat_z(yaw: float) -> np.ndarray:
 
 
 def _quat_axis(axis, angle) -> np.ndarray:
-    axis = np.asarray(axis, dtype=float)
-    axis = axis / (np.linalg.norm(axis) + 1e-12)
-    return np.concatenate([[math.cos(angle / 2)], math.sin(angle / 2) * axis])
+    ax, ay, az = (float(v) for v in axis)
+    n = math.sqrt(ax * ax + ay * ay + az * az) + 1e-12
+    sa = math.sin(angle / 2) / n
+    return np.array([math.cos(angle / 2), sa * ax, sa * ay, sa * az])
 
 
 def _quat_mul(a, b) -> np.ndarray:
-    w1, x1, y1, z1 = a
-    w2, x2, y2, z2 = b
+    w1, x1, y1, z1 = (float(v) for v in a)
+    w2, x2, y2, z2 = (float(v) for v in b)
     return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
                      w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
 
