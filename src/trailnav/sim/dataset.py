@@ -179,7 +179,10 @@ def _init_worker(queue, single_thread: bool):
 def _worker(args):
     out, cfg_dict, i = args
     cfg = DatasetConfig(**cfg_dict)
-    return i, render_trail(Path(out), cfg, i, progress=lambda k: _queue.put(k))
+    try:
+        return i, render_trail(Path(out), cfg, i, progress=lambda k: _queue.put(k)), None
+    except Exception as e:  # reported by the parent after the other trails finish
+        return i, 0, f"{type(e).__name__}: {e}".splitlines()[0]
 
 
 def _check_existing(out: Path, cfg: DatasetConfig):
@@ -246,7 +249,11 @@ def write_dataset(out: str | Path, cfg: DatasetConfig, workers: int = 0, progres
                         bar.update(queue.get(timeout=0.2))
                     except Exception:  # queue.Empty
                         pass
-                res.get()
+                failed = [(i, err) for i, _, err in res.get() if err]
+            if failed:
+                which = ", ".join(f"{i:03d}: {e}" for i, e in failed[:3])
+                raise TrailnavError(f"{len(failed)} trail(s) failed ({which}); the others are done; "
+                                    f"rerun the same command to retry")
     finally:
         bar.close()
     summary = summarize(out, cfg)

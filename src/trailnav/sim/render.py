@@ -74,7 +74,15 @@ class WorldRenderer:
     def _renderer(self, scene, renderers: dict, cam: CameraConfig) -> mujoco.Renderer:
         key = (cam.width, cam.height)
         if key not in renderers:
-            renderers[key] = mujoco.Renderer(scene.model, cam.height, cam.width)
+            try:
+                renderers[key] = mujoco.Renderer(scene.model, cam.height, cam.width)
+            except Exception as e:  # no GL platform, no EGL device, ...
+                import os
+
+                from ..errors import TrailnavError
+
+                raise TrailnavError(f"cannot create an OpenGL context for rendering (MUJOCO_GL="
+                                    f"{os.environ.get('MUJOCO_GL', 'unset')}): {e}".splitlines()[0]) from None
         return renderers[key]
 
     def render(self, position, R_wc: np.ndarray, depth: bool = False, segmentation: bool = False,
