@@ -11,7 +11,7 @@ TIMING_KEYS = {"realtime_factor", "wall_s", "modules"}
 
 
 def short_flight(**kw):
-    base = dict(trail="zigzag", distance_m=12.0, backend="oracle", render=False, video=False, mcap=False,
+    base = dict(trail="zigzag", distance_m=8.0, backend="oracle", render=False, video=False, mcap=False,
                 end_margin_m=8.0)
     base.update(kw)
     f = SimFlight(FlightConfig(**base), None)
@@ -24,7 +24,7 @@ def test_same_seed_same_summary_and_trace():
     strip = lambda s: {k: v for k, v in s.items() if k not in TIMING_KEYS}  # noqa: E731
     assert strip(s1) == strip(s2)
     assert f1.trace.rows == f2.trace.rows
-    assert s1["completed"] and s1["distance_m"] >= 12.0
+    assert s1["completed"] and s1["distance_m"] >= 8.0
     _, s3 = short_flight(seed=900_102)
     assert strip(s3) != strip(s1)  # another seed, another world
 

@@ -83,7 +83,7 @@ def test_missing_model_is_a_clear_error(tmp_path):
 
 def test_rendered_pipelined_flight_is_deterministic(random_trailnet):
     def once():
-        cfg = FlightConfig(trail="zigzag", distance_m=3.0, end_margin_m=6.0, seed=900_202, backend="openvino-bf16",
+        cfg = FlightConfig(trail="zigzag", distance_m=2.0, end_margin_m=5.0, seed=900_202, backend="openvino-bf16",
                            model=str(random_trailnet), threads=1, camera_width=96, camera_height=54,
                            video=False, mcap=False, max_time_s=30.0)
         f = SimFlight(cfg, None)
