@@ -114,6 +114,20 @@ def _add_mesh_geom(spec, name, v, f, uv, material, cls, classes, objects, bounds
     bounds.append((c, float(np.linalg.norm(v.max(0) - c))))
 
 
+def _occluders(world: World):
+    """Where the ground is shaded at the base of things: trunks (wide, light shade), plants, rocks."""
+    share = {"tree": (2.5, 0.35), "undergrowth": (0.8, 0.3), "rock": (1.3, 0.35), "vehicle": (1.0, 0.4),
+             "person": (1.2, 0.25), "animal": (1.0, 0.25)}
+    xy, rad, st = [], [], []
+    for o in world.objects:
+        if o.cls in share:
+            k, a = share[o.cls]
+            xy.append(o.position[:2])
+            rad.append(max(o.radius, 0.1) * k)
+            st.append(a)
+    return np.array(xy).reshape(-1, 2), np.array(rad), np.array(st)
+
+
 class TileCache:
     """Ground textures by tile index, kept so neighbouring chunks share work."""
 
@@ -127,7 +141,8 @@ class TileCache:
         if key not in self._tex:
             if self._texturer is None:
                 self._texturer = GroundTexturer(self.world.trail, self.world.look, self.opts.tile_m,
-                                                self.opts.tile_px, seed=(self.world.seed * 7919 + 17) % 100003)
+                                                self.opts.tile_px, seed=(self.world.seed * 7919 + 17) % 100003,
+                                                occluders=_occluders(self.world))
             self._tex[key] = self._texturer.tile(i, j)
             if len(self._tex) > 160:  # bounded memory on long trails
                 self._tex.pop(next(iter(self._tex)))

@@ -74,8 +74,12 @@ class GroundTexturer:
     operations.
     """
 
-    def __init__(self, trail: Trail, look: Look, tile_m: float, px: int, seed: int):
+    def __init__(self, trail: Trail, look: Look, tile_m: float, px: int, seed: int,
+                 occluders: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None):
+        """``occluders``: (Nx2 xy, N radii, N strengths) of things that shade the ground at their base (trunks,
+        plants, rocks): baked in as soft dark patches, a cheap stand-in for ambient occlusion and shadows."""
         self.trail, self.look, self.T, self.px, self.seed = trail, look, float(tile_m), int(px), int(seed)
+        self.occluders = occluders
         step = self.T / px
         xs = (np.arange(px) + 0.5) * step
         ys = self.T - (np.arange(px) + 0.5) * step
@@ -110,6 +114,11 @@ class GroundTexturer:
             tex = np.where(speck > 0.9, tex * 1.25, tex)
             tex = np.where(speck < 0.04, tex * 0.75, tex)
         self.trail_tex = np.ascontiguousarray(tex, dtype=np.float32)
+
+    def _occlusion(self, x0, y0, q) -> np.ndarray:
+        if self.occluders is None or len(self.occluders[0]) == 0:
+            return np.ones((q, q), np.float32)
+        return _occlusion_impl(self.occluders, x0, y0, self.T, q)
 
     def _moss(self) -> np.ndarray:
         return self.look.green_rgb.astype(np.float32) * np.array([0.9, 0.85, 0.7], np.float32)
@@ -159,6 +168,7 @@ class GroundTexturer:
         if look.sunfleck > 0:  # dappled light: sun flecks through the canopy
             fleck = _smoothstep(0.15, 0.35, self._coarse(x0, y0, 1.2, seed + 9, 2, out_px=q))
             light = light * (1.0 + 1.2 * look.sunfleck * fleck)
+        light = light * self._occlusion(x0, y0, q)
         trail_mod = (1.0 + 0.1 * mid) if look.surface == "dirt" else np.ones_like(mid)
         up = lambda a: cv2.resize(np.ascontiguousarray(a, np.float32), (px, px), interpolation=cv2.INTER_LINEAR)  # noqa: E731
         floor = up(floor_c) * self.floor_detail
@@ -167,6 +177,23 @@ class GroundTexturer:
         blend = _smoothstep(-0.25, 0.2, edge + self.edge_noise)[..., None]
         img = (tex + (floor - tex) * blend) * up(light)[..., None]
         return (np.clip(img, 0, 1) * 255).astype(np.uint8)
+
+
+def _occlusion_impl(occ, x0, y0, T, q):
+    import cv2
+
+    xy, rad, strength = occ
+    margin = 3.0
+    sel = ((xy[:, 0] > x0 - margin) & (xy[:, 0] < x0 + T + margin) & (xy[:, 1] > y0 - margin)
+           & (xy[:, 1] < y0 + T + margin))
+    shade = np.zeros((q, q), np.float32)
+    scale = q / T
+    for (x, y), r, st in zip(xy[sel], rad[sel], strength[sel]):
+        c = (int(round((x - x0) * scale)), int(round((y0 + T - y) * scale)))
+        cv2.circle(shade, c, max(1, int(round(r * scale))), float(st), -1)
+    k = max(3, int(q / T * 0.6) | 1)  # soft edges: ~0.6 m blur
+    shade = cv2.GaussianBlur(np.minimum(shade, 0.8), (k * 2 + 1, k * 2 + 1), 0)
+    return 1.0 - shade
 
 
 def bark_texture(seed: int, px: int = 128) -> np.ndarray:
