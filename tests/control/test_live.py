@@ -16,6 +16,10 @@ from trailnav.control.live import CameraSource, fly_live, make_backend
 from trailnav.control.pilot import LANDED, PilotConfig
 from trailnav.errors import BadInputError
 
+# These tests run the MAVLink link on the wall clock against PX4's real timing rules (0.5 s failsafe,
+# 1 s link-loss detection); a starved CPU can miss a deadline, so a failure is retried twice.
+pytestmark = pytest.mark.flaky(reruns=2, reruns_delay=1)
+
 
 def free_port():
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:

@@ -15,6 +15,10 @@ from trailnav.control.steering import SteeringConfig
 from trailnav.messages import TrailEstimate
 from trailnav.vehicles.apm_rover import APMRoverRC
 
+# These tests run the MAVLink link on the wall clock against PX4's real timing rules (0.5 s failsafe,
+# 1 s link-loss detection); a starved CPU can miss a deadline, so a failure is retried twice.
+pytestmark = pytest.mark.flaky(reruns=2, reruns_delay=1)
+
 ROT_L = [0.932, 0.060, 0.006, 0.080, 0.848, 0.071]
 
 

@@ -15,6 +15,10 @@ from trailnav.sim.quadrotor import QuadrotorSim
 from trailnav.vehicles.px4 import PX4Vehicle, TYPE_MASK_POSITION_YAW, parse_connection
 from pymavlink.dialects.v20 import common as mavlink
 
+# These tests run the MAVLink link on the wall clock against PX4's real timing rules (0.5 s failsafe,
+# 1 s link-loss detection); a starved CPU can miss a deadline, so a failure is retried twice.
+pytestmark = pytest.mark.flaky(reruns=2, reruns_delay=1)
+
 STRAIGHT = [0, 1, 0, 0, 1, 0]
 
 

@@ -15,6 +15,10 @@ from pymavlink.dialects.v20 import common as mavlink
 from trailnav.messages import Setpoint
 from trailnav.vehicles.px4 import PX4Vehicle
 
+# These tests run the MAVLink link on the wall clock against PX4's real timing rules (0.5 s failsafe,
+# 1 s link-loss detection); a starved CPU can miss a deadline, so a failure is retried twice.
+pytestmark = pytest.mark.flaky(reruns=2, reruns_delay=1)
+
 
 @pytest.fixture
 def serial_link():

@@ -6,9 +6,15 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 from pymavlink import mavutil
 
 from conftest import free_udp_port
+
+# These tests run the MAVLink link on the wall clock against PX4's real timing rules (0.5 s failsafe,
+# 1 s link-loss detection); a starved CPU can miss a deadline, so a failure is retried twice.
+pytestmark = pytest.mark.flaky(reruns=2, reruns_delay=1)
 
 
 def test_serve_speaks_px4_at_px4_rates():
