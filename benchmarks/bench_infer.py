@@ -5,6 +5,11 @@ Usage: python benchmarks/bench_infer.py [--model PATH] [--iters N] [--backends a
 
 import argparse
 import json
+import os
+import sys
+
+if os.environ.get("OMP_WAIT_POLICY") is None:  # torch's spinning OpenMP threads stall on a shared CPU
+    os.execve(sys.executable, [sys.executable, *sys.argv], dict(os.environ, OMP_WAIT_POLICY="PASSIVE"))
 
 from trailnav.deploy.backends import BACKENDS
 from trailnav.deploy.bench import bench_infer

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import sys
 from pathlib import Path
 
 import typer
@@ -21,8 +23,18 @@ def bench_infer_cmd(
     calib: Path = typer.Option(None, "--calib", help="Frames for openvino-int8 (default: synthetic, latency only)."),
     json_out: bool = typer.Option(False, "--json", help="Print the result as one JSON object."),
     out: Path = typer.Option(None, "--out", help="Also write the JSON here."),
+    omp_wait_policy: str = typer.Option("PASSIVE", help="OpenMP wait policy for torch (PASSIVE or ACTIVE)."),
 ):
-    """Median and p90 ms per frame at batch 1, and the speedup over torch-fp32 measured in the same run."""
+    """Median and p90 ms per frame at batch 1, and the speedup over torch-fp32 measured in the same run.
+
+    torch's OpenMP threads spin by default; on a shared CPU that makes 2-thread torch several times slower
+    than 1 thread, so the bench runs torch with OMP_WAIT_POLICY=PASSIVE (a fairer, conservative baseline).
+    The policy must be set before torch starts, hence the re-exec.
+    """
+    policy = omp_wait_policy.upper()
+    if os.environ.get("OMP_WAIT_POLICY", "").upper() != policy:
+        env = dict(os.environ, OMP_WAIT_POLICY=policy)
+        os.execve(sys.executable, [sys.executable, "-m", "trailnav", *sys.argv[1:]], env)
     from ..deploy.backends import BACKENDS
     from ..deploy.bench import bench_infer
 

@@ -130,6 +130,7 @@ def bench_infer(backends=BACKENDS, model_path=None, *, iters: int = 60, rounds: 
         "model": meta.get("arch", "trailnet"),
         "weights": weights,
         "batch": 1, "threads": threads, "input": list(nets.INPUT_SHAPE),
+        "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY", "default (spinning)"),
         "timed": "network only (preprocessed frame in, probabilities out)",
         "preprocess_ms": round(preprocess_ms, 3),
         "int8_calibration": calib_note,
