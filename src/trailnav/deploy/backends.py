@@ -104,12 +104,15 @@ def _onnx_file(model: nn.Module, digest: str, cache_dir) -> Path:
 class OnnxRuntimeFP32(Backend):
     name = "onnxruntime-fp32"
 
-    def __init__(self, model, meta, threads=None, digest=None, cache_dir=None, **_):
+    def __init__(self, model, meta, threads=None, digest=None, cache_dir=None, spin: bool = False, **_):
         super().__init__(model, meta, threads)
         import onnxruntime as ort
 
         self.path = _onnx_file(model, digest, cache_dir)
         opts = ort.SessionOptions()
+        # Spinning worker threads steal the CPU from the other modules (and engineers) sharing it; on the
+        # loaded 2-core machine not spinning was faster (138 vs 171 ms median).
+        opts.add_session_config_entry("session.intra_op.allow_spinning", "1" if spin else "0")
         if threads:
             opts.intra_op_num_threads = threads
             opts.inter_op_num_threads = 1
