@@ -83,6 +83,8 @@ def test_backend_batch_and_single_agree(setup):
 
 
 def test_converted_models_are_cached_by_weights_hash(setup):
+    # (a cache hit when the agreement tests ran first)
+    create_backend("openvino-int8", setup["path"], cache_dir=setup["cache"], calib=setup["calib"])
     entries = sorted(p.name for p in next(setup["cache"].iterdir()).iterdir())
     assert "onnx" in entries and any(e.startswith("openvino-int8-") for e in entries)
     onnx_file = next(setup["cache"].glob("*/onnx/model.onnx"))
