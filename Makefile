@@ -5,8 +5,9 @@ STAMP := $(VENV)/.trailnav-installed
 
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
-# Keep telemetry ids and caches out of the user's home during tests.
 export OMP_NUM_THREADS ?= 2
+# Idle OpenMP threads sleep instead of spinning: spinning torch threads ran ~9x slower on a shared 2-vCPU machine.
+export OMP_WAIT_POLICY ?= PASSIVE
 
 .PHONY: install demo test clean
 
