@@ -19,7 +19,7 @@ from .. import nets
 from ..errors import TrailnavError
 from ..perception.trail import preprocess
 from .backends import BACKENDS, create_backend
-from .weights import default_model_path, load_weights
+from .weights import shipped_model_or_none, load_weights
 
 
 def synthetic_frames(n: int, seed: int = 0, hw=(360, 640)) -> list[np.ndarray]:
@@ -67,10 +67,7 @@ def bench_infer(backends=BACKENDS, model_path=None, *, iters: int = 60, rounds: 
     backends.sort(key=lambda b: b != "torch-fp32")
 
     if model_path is None:
-        try:
-            model_path = default_model_path()
-        except TrailnavError:
-            model_path = None
+        model_path = shipped_model_or_none()
     if model_path is None:
         model, meta, weights = nets.build("trailnet", seed=0), {"arch": "trailnet"}, "random-init"
     else:

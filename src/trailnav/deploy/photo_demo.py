@@ -13,11 +13,11 @@ from pathlib import Path
 import numpy as np
 
 from .. import nets
-from ..errors import BadInputError, TrailnavError
+from ..errors import BadInputError
 from ..images import read_image
 from ..runs import start_run, write_json
 from .backends import create_backend
-from .weights import REPO_ROOT, default_model_path
+from .weights import REPO_ROOT, shipped_model_or_none
 
 # redtail's tests.cpp expectations with its released TrailNet weights (FP32), realdata/README.md.
 REDTAIL_EXPECTED = {
@@ -44,10 +44,7 @@ def run_photo_demo(photos_dir=None, out_dir="runs/demo", model_path=None, backen
     if not photos:
         raise BadInputError(f"{photos_dir}: no photos (.jpg/.png) found; pass --photos-dir DIR")
     if model_path is None:
-        try:
-            model_path = default_model_path()
-        except TrailnavError:
-            model_path = None
+        model_path = shipped_model_or_none()
     if model_path is None:
         warn("warning: no trained model (models/trailnet.safetensors) yet: using a RANDOM-INIT TrailNet (seed 0); "
              "its outputs mean nothing")

@@ -41,6 +41,14 @@ def default_model_path() -> Path:
     return path
 
 
+def shipped_model_or_none() -> Path | None:
+    """The shipped model if there is one, else None (for commands that fall back to a random-init net)."""
+    try:
+        return default_model_path()
+    except TrailnavError:
+        return None
+
+
 def _pooling(model: nn.Module) -> str:
     recipe = getattr(model, "recipe", None)
     if recipe is not None:

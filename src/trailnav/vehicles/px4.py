@@ -138,12 +138,7 @@ class PX4Vehicle(Vehicle):
 
     def _reopen(self, why: str) -> None:
         self._event(f"link error ({why}); reopening {self.connection}")
-        try:
-            if self._conn is not None:
-                self._conn.close()
-        except Exception:
-            pass
-        self._conn = None
+        self._close_conn()
         while not self._stop.is_set():
             try:
                 self._open()
@@ -390,12 +385,15 @@ class PX4Vehicle(Vehicle):
         return self._maybe_wait(mavlink.MAV_CMD_NAV_LAND,
                                 self.command(mavlink.MAV_CMD_NAV_LAND, 0, 0, 0, nan, nan, nan, nan), wait_s)
 
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=2.0)
+    def _close_conn(self) -> None:
         try:
             if self._conn is not None:
                 self._conn.close()
-        except Exception:
+        except Exception:  # closing a dead socket or vanished serial port may raise anything; it is gone anyway
             pass
         self._conn = None
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        self._close_conn()
