@@ -113,3 +113,15 @@ def test_killed_run_resumes_without_duplicates(tmp_path):
     for rel in imgs:
         assert cv2.imread(str(out / rel)) is not None  # no torn JPEG
     assert len(list(out.glob("*/.done"))) == 3
+
+
+def test_a_worker_that_dies_is_replaced_and_its_trail_rendered_again(tmp_path, monkeypatch):
+    # A native crash (os._exit in the worker, as a GL segfault would) breaks the process pool; the unfinished
+    # trail must be rendered again in a fresh pool instead of the parent waiting forever.
+    marker = tmp_path / "crashed"
+    monkeypatch.setenv("TRAILNAV_TEST_CRASH_ONCE", f"2:{marker}")
+    out = tmp_path / "ds"
+    summary = write_dataset(out, _small("idsia", trails=3, k=2), workers=2, progress=False)
+    assert marker.exists()  # the crash did happen
+    assert summary["trails_done"] == 3 and summary["images"] == 3 * 2 * 3
+    assert all((out / f"{i:03d}" / ".done").exists() for i in (1, 2, 3))

@@ -166,6 +166,7 @@ def render_trail(out: Path, cfg: DatasetConfig, i: int, progress=None) -> int:
 
 # ---------------------------------------------------------------------- process pool
 _queue = None
+MAX_POOL_RESTARTS = 3
 
 
 def _init_worker(queue, single_thread: bool):
@@ -179,10 +180,65 @@ def _init_worker(queue, single_thread: bool):
 def _worker(args):
     out, cfg_dict, i = args
     cfg = DatasetConfig(**cfg_dict)
+    _maybe_crash_for_test(i)
     try:
         return i, render_trail(Path(out), cfg, i, progress=lambda k: _queue.put(k)), None
     except Exception as e:  # reported by the parent after the other trails finish
         return i, 0, f"{type(e).__name__}: {e}".splitlines()[0]
+
+
+def _maybe_crash_for_test(i: int) -> None:
+    """Test hook: TRAILNAV_TEST_CRASH_ONCE="<trail>:<marker file>" kills the worker (like a native segfault) the
+    first time it starts that trail; the marker file makes it happen once across processes."""
+    spec = os.environ.get("TRAILNAV_TEST_CRASH_ONCE")
+    if not spec:
+        return
+    trail, marker = spec.split(":", 1)
+    if int(trail) == i and not os.path.exists(marker):
+        Path(marker).write_text("crashed\n")
+        os._exit(139)
+
+
+def _render_pool(out: Path, cfg: DatasetConfig, todo: list[int], workers: int, bar,
+                 restarts: int = MAX_POOL_RESTARTS) -> list[tuple[int, str]]:
+    """Render ``todo`` in ``workers`` processes; returns the trails that raised, with their errors.
+
+    A worker that dies outright (a segfault in the GL driver has been seen on long runs) breaks the pool; the
+    trails it had not finished are rendered again in a fresh pool, up to ``restarts`` times."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
+
+    ctx = mp.get_context("spawn")
+    failed: list[tuple[int, str]] = []
+    for attempt in range(restarts + 1):
+        queue = ctx.Queue()
+        broken = False
+        with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker, initargs=(queue, True)) as pool:
+            futures = [pool.submit(_worker, (str(out), to_dict(cfg), i)) for i in todo]
+            pending = set(futures)
+            while pending:
+                done, pending = wait(pending, timeout=0.2)
+                while not queue.empty():
+                    try:
+                        bar.update(queue.get_nowait())
+                    except Exception:  # queue.Empty
+                        break
+                for f in done:
+                    try:
+                        i, _, err = f.result()
+                    except BrokenProcessPool:
+                        broken = True
+                        continue
+                    if err:
+                        failed.append((i, err))
+        todo = [i for i in todo if not (out / f"{i:03d}" / DONE).exists() and i not in {j for j, _ in failed}]
+        if not broken or not todo:
+            return failed
+        if attempt < restarts:
+            print(f"[trailnav] a dataset worker died; rendering {len(todo)} unfinished trail(s) again", flush=True)
+    raise TrailnavError(f"{out}: dataset workers kept dying ({restarts + 1} pools); {len(todo)} trail(s) unfinished; "
+                        f"rerun the same command to resume, or use --workers 1")
 
 
 def _check_existing(out: Path, cfg: DatasetConfig):
@@ -218,8 +274,6 @@ def summarize(out: Path, cfg: DatasetConfig) -> dict:
 
 def write_dataset(out: str | Path, cfg: DatasetConfig, workers: int = 0, progress: bool = True) -> dict:
     """Render (or finish) a dataset; returns the summary also written to DIR/dataset.json."""
-    import multiprocessing as mp
-
     from tqdm import tqdm
 
     cfg.validate()
@@ -240,16 +294,7 @@ def write_dataset(out: str | Path, cfg: DatasetConfig, workers: int = 0, progres
             for i in todo:
                 render_trail(out, cfg, i, progress=bar.update)
         else:
-            ctx = mp.get_context("spawn")
-            queue = ctx.Queue()
-            with ctx.Pool(workers, initializer=_init_worker, initargs=(queue, True)) as pool:
-                res = pool.map_async(_worker, [(str(out), to_dict(cfg), i) for i in todo], chunksize=1)
-                while not res.ready() or not queue.empty():
-                    try:
-                        bar.update(queue.get(timeout=0.2))
-                    except Exception:  # queue.Empty
-                        pass
-                failed = [(i, err) for i, _, err in res.get() if err]
+            failed = _render_pool(out, cfg, todo, workers, bar)
             if failed:
                 which = ", ".join(f"{i:03d}: {e}" for i, e in failed[:3])
                 raise TrailnavError(f"{len(failed)} trail(s) failed ({which}); the others are done; "
