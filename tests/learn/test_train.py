@@ -122,3 +122,38 @@ def test_tiny_end_to_end_train_lowers_the_loss_and_skips_corrupt_images(tmp_path
         assert (run / f).exists()
     assert json.loads((run / "run.json").read_text())["config"]["stage"] == "vo"
     shutil.rmtree(run / "checkpoints")
+
+
+def test_resumable_sampler_shards_disjointly_under_ddp_and_skips_per_rank():
+    from trailnav.learn.datasets import ResumableSampler
+
+    s = ResumableSampler(11, seed=5)
+    shards = [s.shard(3, r, 2) for r in (0, 1)]
+    assert [len(x) for x in shards] == [6, 6]  # padded to a multiple of the world size
+    assert set(shards[0]) | set(shards[1]) == set(range(11))
+    assert len(set(shards[0]) & set(shards[1])) == 1  # only the one wrap-around pad item repeats
+    assert s.shard(3, 0, 1) == s.order(3) != s.order(4)
+    s.set_epoch(3)
+    s.skip(3, 4)  # 4 samples of this rank's shard already trained (single process here)
+    assert list(iter(s)) == s.order(3)[4:]
+    assert list(iter(s)) == s.order(3)  # the skip applies once
+
+
+def test_ddp_on_two_cpu_processes_shards_the_data(tmp_path):
+    # The same code path as several GPUs / nodes: Lightning's DDP launcher, gloo backend, 2 processes.
+    import subprocess
+    import sys
+
+    data = make_idsia(tmp_path / "d", n=8)  # 48 frames
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "trailnav", "train", "--stage", "vo", "--arch", "giusti", "--data", str(data),
+           "--out", str(out), "--accelerator", "cpu", "--devices", "2", "--strategy", "ddp", "--batch-size", "4",
+           "--epochs", "2", "--workers", "0", "--augment", "none", "--no-progress", "--threads", "1"]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert p.stdout.count("run folder:") == 1  # rank 0 reports
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["global_step"] == 2 * 6  # 48 frames / 2 ranks / batch 4 = 6 steps per epoch (12 on one process)
+    assert "x2 processes" in summary["device"]
+    model, meta = load_weights(out / "model.safetensors")
+    assert meta["arch"] == "giusti"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Optional
 
@@ -65,4 +66,6 @@ def train_cmd(
                       limit_train_batches=ltb, checkpoint_every_steps=checkpoint_every, seed=seed, resume=resume,
                       threads=threads)
     run = train(cfg, progress=not no_progress)
+    if os.environ.get("LOCAL_RANK", "0") != "0" or os.environ.get("NODE_RANK", "0") != "0":
+        return  # a DDP worker process: rank 0 reports
     typer.echo(f"run folder: {run}  (weights: {run / 'model.safetensors'})")

@@ -329,12 +329,16 @@ def collate(items: list[dict]) -> dict:
 
 class ResumableSampler(torch.utils.data.Sampler):
     """A shuffling sampler whose order is a function of (seed, epoch) and that can skip the batches of an
-    epoch already trained, so a run resumed from a mid-epoch checkpoint sees exactly the data it would have."""
+    epoch already trained, so a run resumed from a mid-epoch checkpoint sees exactly the data it would have.
+
+    Under DDP (torch.distributed initialised) each rank takes every world-th item of the same epoch order,
+    padded to a multiple of the world size, so the ranks see disjoint shards and a resume skips the same number
+    of batches on every rank. The trainer must then not wrap it (Trainer(use_distributed_sampler=False))."""
 
     def __init__(self, n: int, seed: int = 0, shuffle: bool = True):
         self.n, self.seed, self.shuffle = n, seed, shuffle
         self.epoch = 0
-        self._skip: tuple[int, int] | None = None  # (epoch, samples to skip)
+        self._skip: tuple[int, int] | None = None  # (epoch, samples of this rank's shard to skip)
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
@@ -342,20 +346,37 @@ class ResumableSampler(torch.utils.data.Sampler):
     def skip(self, epoch: int, samples: int) -> None:
         self._skip = (epoch, max(0, samples))
 
+    @staticmethod
+    def world() -> tuple[int, int]:
+        """(rank, world size) of the running process group, (0, 1) without one."""
+        import torch.distributed as dist
+
+        if dist.is_available() and dist.is_initialized():
+            return dist.get_rank(), dist.get_world_size()
+        return 0, 1
+
     def order(self, epoch: int) -> list[int]:
         if not self.shuffle:
             return list(range(self.n))
         return torch.randperm(self.n, generator=torch.Generator().manual_seed(self.seed * 7919 + epoch)).tolist()
 
+    def shard(self, epoch: int, rank: int, world: int) -> list[int]:
+        idx = self.order(epoch)
+        if world > 1 and idx:
+            per = -(-len(idx) // world)
+            idx = (idx * world)[:per * world][rank::world]  # pad by wrapping around, like DistributedSampler
+        return idx
+
     def __iter__(self):
-        idx = self.order(self.epoch)
+        idx = self.shard(self.epoch, *self.world())
         if self._skip is not None and self._skip[0] == self.epoch:
             idx = idx[self._skip[1]:]
             self._skip = None
         return iter(idx)
 
     def __len__(self) -> int:
-        return self.n
+        _, world = self.world()
+        return -(-self.n // world)
 
 
 def resolve_split(split: str | None, part: str) -> tuple[str, ...] | None:

@@ -156,7 +156,8 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
         devices=_devices(cfg.devices), num_nodes=cfg.num_nodes, strategy=cfg.strategy, callbacks=callbacks,
         logger=loggers, default_root_dir=str(out), limit_train_batches=cfg.limit_train_batches,
         limit_val_batches=cfg.limit_val_batches, log_every_n_steps=cfg.log_every_steps, enable_progress_bar=progress,
-        enable_model_summary=False, num_sanity_val_steps=0, deterministic=False)
+        enable_model_summary=False, num_sanity_val_steps=0, deterministic=False,
+        use_distributed_sampler=False)  # the ResumableSampler shards itself under DDP (exact resume)
     train_loader = _loader(train_samples, cfg, shuffle=True, seed=cfg.seed)
     task.train_sampler = train_loader.sampler
     task._batch_size = cfg.batch_size
@@ -166,8 +167,9 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
     warnings.filterwarnings("ignore", message=".*your dataloader is not resumable.*")
     warnings.filterwarnings("ignore", message=".*litlogger.*")
     trainer.fit(task, train_loader, val_loader, ckpt_path=str(last) if cfg.resume else None)
-    _write_summary(out, task, trainer, time.time() - t0, train_samples)
-    merge_metrics(out)
+    if trainer.global_rank == 0:  # under DDP the other ranks ran the same script: one writer
+        _write_summary(out, task, trainer, time.time() - t0, train_samples)
+        merge_metrics(out)
     return out
 
 
@@ -205,7 +207,9 @@ def _device_name(trainer) -> str:
         return f"{torch.cuda.get_device_name(root)} x{trainer.num_devices} x{trainer.num_nodes} nodes"
     import platform
 
-    return f"cpu ({platform.processor() or platform.machine()}, {torch.get_num_threads()} threads)"
+    procs = trainer.num_devices * trainer.num_nodes
+    return (f"cpu ({platform.processor() or platform.machine()}, {torch.get_num_threads()} threads)"
+            + (f" x{procs} processes" if procs > 1 else ""))
 
 
 try:
