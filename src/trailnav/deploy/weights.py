@@ -145,7 +145,9 @@ def load_weights(path: str | Path, arch: str | None = None) -> tuple[nn.Module, 
         state = load_file(str(p))
     except (SafetensorError, OSError, ValueError) as e:
         raise BadInputError(f"{p}: cannot read tensors ({str(e).splitlines()[0]})") from None
-    model = nets.build(file_arch, outputs=int(meta.get("outputs", nets.arch_info(file_arch)["outputs"])))
+    outputs = int(meta.get("outputs", nets.arch_info(file_arch)["outputs"]))
+    with torch.device("meta"):  # shapes only: a random initialisation would be thrown away (seconds under load)
+        model = nets.build(file_arch, outputs=outputs)
     expected = model.state_dict()
     missing = sorted(set(expected) - set(state))
     unexpected = sorted(set(state) - set(expected))
@@ -157,7 +159,10 @@ def load_weights(path: str | Path, arch: str | None = None) -> tuple[nn.Module, 
             f"wrong shape {', '.join(wrong[:3])}" if wrong else "") if s)
         raise BadInputError(f"{p}: tensors do not fit a {file_arch} network ({detail})")
     state = {k: (v.float() if v.is_floating_point() else v) for k, v in state.items()}
-    model.load_state_dict(state)
+    model.load_state_dict(state, assign=True)
+    if any(t.is_meta for t in (*model.parameters(), *model.buffers())):  # a tensor the file does not hold
+        model = nets.build(file_arch, outputs=outputs)
+        model.load_state_dict(state)
     return model.eval(), meta
 
 
