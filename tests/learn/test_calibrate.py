@@ -37,3 +37,33 @@ def test_temperature_for_a_target_mean_confidence():
     soft = torch.softmax(torch.log(torch.as_tensor(probs)) / t, 1)
     assert t > 1 and abs(soft.max(1).values.mean().item() - 0.75) < 1e-3
     assert torch.equal(soft.argmax(1), torch.as_tensor(probs).argmax(1))
+
+
+def test_model_calibrate_command_folds_the_fitted_temperature_and_keeps_every_prediction(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    from learn_data import make_idsia, make_lateral
+    from trailnav.deploy.weights import load_weights, save_weights
+    from trailnav.learn.evaluate import evaluate_model
+
+    data = [make_idsia(tmp_path / "vo", n=3), make_lateral(tmp_path / "lo", n=3)]
+    m = nets.build("trailnet", seed=1)
+    apply_temperature(m, {"vo": 0.3, "lo": 0.4})  # an overconfident network
+    src = save_weights(tmp_path / "w.safetensors", m, "trailnet", provenance={"test": True})
+    out = tmp_path / "cal.safetensors"
+    p = subprocess.run([sys.executable, "-m", "trailnav", "model", "calibrate", str(src), "--data", str(data[0]),
+                        "--data", str(data[1]), "--out", str(out), "--dtype", "float32", "--json"],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-1500:]
+    res = json.loads(p.stdout.strip().splitlines()[-1])
+    assert set(res["temperatures"]) == {"vo", "lo"}
+    assert all(res["after"][h] < res["before"][h] for h in ("vo", "lo"))  # softened
+    before = evaluate_model(load_weights(src)[0], data, workers=0)
+    cal, meta = load_weights(out)
+    after = evaluate_model(cal, data, workers=0)
+    for h in ("vo", "lo"):
+        assert after[h]["confusion"] == before[h]["confusion"]  # no prediction changes
+        assert abs(after[h]["mean_max_prob"] - res["after"][h]) < 1e-3
+    assert meta["provenance"]["temperature"]["values"] == res["temperatures"]

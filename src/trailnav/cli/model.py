@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import typer
 from rich.console import Console
@@ -40,3 +41,29 @@ def info(arch: str = typer.Argument(..., help="A network name (see `trailnav mod
     print(f"{i['arch']}: {i['description']}")
     print(f"  parameters {i['params']:,} (paper, Table I: {i['paper']['params']}), outputs {i['outputs']}, "
           f"input {'x'.join(map(str, i['input']))} BGR 0..255")
+
+
+@model_app.command("calibrate")
+def calibrate(weights: Path = typer.Argument(..., help="Trained weights (.safetensors)."),
+              data: list[Path] = typer.Option(..., "--data", help="Calibration folder(s): never the evaluation set."),
+              out: Path = typer.Option(..., "--out", help="Where to write the calibrated weights."),
+              dtype: str = typer.Option("float16", help="float32 | float16 | bfloat16 (float16 halves the file)."),
+              json_out: bool = typer.Option(False, "--json", help="Print the result as one JSON object.")):
+    """Fit one softmax temperature per head on a calibration set and fold it into the heads' weights.
+
+    No prediction changes (the argmax is the same), only how confident the probabilities are; the
+    temperatures and the calibration data are recorded in the file's provenance."""
+    from ..errors import BadInputError
+    from ..learn.calibrate import calibrate_weights
+
+    try:
+        res = calibrate_weights(weights, data, out, dtype=dtype, progress=not json_out)
+    except ValueError as e:
+        raise BadInputError(str(e)) from None
+    if json_out:
+        typer.echo(json.dumps(res))
+    else:
+        for head, t in res["temperatures"].items():
+            typer.echo(f"{head}: T = {t:.3f}, mean winning probability {res['before'][head]:.3f} -> "
+                       f"{res['after'][head]:.3f}")
+        typer.echo(f"wrote {out}")

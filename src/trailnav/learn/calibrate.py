@@ -67,3 +67,35 @@ def temperature_for_mean_confidence(probs: np.ndarray, target: float) -> float:
         else:
             hi = mid
     return float((lo * hi) ** 0.5)
+
+
+def calibrate_weights(weights, data, out, *, dtype: str = "float16", workers: int = 2, progress: bool = False) -> dict:
+    """Fit one temperature per head present in ``data`` (a calibration set, never the evaluation set), fold
+    it into a copy of ``weights`` and write it to ``out``; returns {"temperatures", "before", "after"} where
+    before/after are each head's mean winning-class probability on the calibration set."""
+    from ..deploy.weights import load_weights, save_weights
+    from . import datasets as D
+    from .evaluate import HEAD_SLICES, predict
+
+    model, meta = load_weights(weights)
+    samples = D.scan_many([str(d) for d in data])
+    probs, vo, lo, _ = predict(model, samples, workers=workers, progress=progress)
+    temps, before, after = {}, {}, {}
+    for head, labels in (("vo", vo), ("lo", lo)):
+        if not (labels != IGNORE).any() or (head == "lo" and getattr(model, "outputs", 6) < 6):
+            continue
+        p = probs[:, HEAD_SLICES[head]][labels != IGNORE]
+        t = fit_temperature(p, labels[labels != IGNORE])
+        temps[head] = round(t, 4)
+        before[head] = round(float(p.max(1).mean()), 4)
+        z = np.log(np.clip(p, 1e-12, None)) / t
+        e = np.exp(z - z.max(1, keepdims=True))
+        after[head] = round(float((e.max(1) / e.sum(1)).mean()), 4)
+    if not temps:
+        raise ValueError(f"{', '.join(map(str, data))}: no labels for this model's heads")
+    apply_temperature(model, temps)
+    prov = dict(meta.get("provenance") or {})
+    prov["temperature"] = {"values": temps, "calibration_data": [str(d) for d in data],
+                           "mean_max_prob_before": before, "mean_max_prob_after": after}
+    save_weights(out, model, meta["arch"], provenance=prov, dtype=dtype)
+    return {"temperatures": temps, "before": before, "after": after, "out": str(out)}
