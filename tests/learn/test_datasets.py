@@ -192,3 +192,17 @@ def test_loader_gives_redtail_preprocessed_bgr(tmp_path):
     want = cv2.resize(img.astype(np.float32), (320, 180), interpolation=cv2.INTER_CUBIC).transpose(2, 0, 1)
     assert x.shape == (3, 180, 320) and np.allclose(x, want)
     assert isinstance(torch.from_numpy(x), torch.Tensor)
+
+
+def test_two_dataset_folders_with_the_same_trail_numbers_are_different_trails(tmp_path):
+    from learn_data import make_idsia
+    from trailnav.learn import datasets as D
+
+    a = make_idsia(tmp_path / "set_a", trails=("001",), n=4)
+    b = make_idsia(tmp_path / "set_b", trails=("001",), n=2, seed=9)
+    found = D.scan_many([a, b])
+    assert {s.trail for s in found} == {"set_a/001", "set_b/001"}
+    kept = D.balance(found, "undersample")
+    from collections import Counter
+    assert Counter(s.trail for s in kept) == {"set_a/001": 6, "set_b/001": 6}  # equal counts per trail and class
+    assert {s.trail for s in D.scan_many([a])} == {"001"}  # one folder: IDSIA trail names unchanged

@@ -19,6 +19,8 @@ a class missing) are a ``BadInputError`` before training starts.
 
 from __future__ import annotations
 
+import dataclasses
+
 import re
 from collections import Counter, defaultdict
 from dataclasses import dataclass
@@ -184,9 +186,17 @@ def scan(root: str | Path, *, trails: Iterable[str] | None = None, rigs: Iterabl
 
 
 def scan_many(roots: Sequence[str | Path], **kw) -> list[Sample]:
+    """scan() over several folders. With more than one, trail names are qualified by their folder
+    (``train_b/001``): two datasets' trail 001 are different trails, and balancing is per trail."""
     out: list[Sample] = []
-    for r in roots:
-        out.extend(scan(r, **kw))
+    names = [Path(r).name for r in roots]
+    unique = len(set(names)) == len(names)
+    for r, name in zip(roots, names):
+        found = scan(r, **kw)
+        if len(roots) > 1:
+            prefix = name if unique else str(r)
+            found = [dataclasses.replace(s, trail=f"{prefix}/{s.trail}") for s in found]
+        out.extend(found)
     return out
 
 
