@@ -67,3 +67,21 @@ def test_model_calibrate_command_folds_the_fitted_temperature_and_keeps_every_pr
         assert after[h]["confusion"] == before[h]["confusion"]  # no prediction changes
         assert abs(after[h]["mean_max_prob"] - res["after"][h]) < 1e-3
     assert meta["provenance"]["temperature"]["values"] == res["temperatures"]
+
+
+def test_calibrate_to_a_target_mean_confidence(tmp_path):
+    from learn_data import make_idsia
+    from trailnav.deploy.weights import load_weights, save_weights
+    from trailnav.learn.calibrate import calibrate_weights
+    from trailnav.learn.evaluate import evaluate_model
+
+    data = [make_idsia(tmp_path / "vo", n=3)]
+    m = nets.build("trailnet", seed=2)
+    apply_temperature(m, {"vo": 0.3})
+    src = save_weights(tmp_path / "w.safetensors", m, "trailnet", provenance={})
+    res = calibrate_weights(src, data, tmp_path / "c.safetensors", target_confidence=0.7, dtype="float32", workers=0)
+    assert set(res["temperatures"]) == {"vo"}  # no lateral labels: the lo head is left alone
+    cal, meta = load_weights(tmp_path / "c.safetensors")
+    after = evaluate_model(cal, data, workers=0)
+    assert abs(after["vo"]["mean_max_prob"] - 0.7) < 0.01
+    assert meta["provenance"]["temperature"]["fit"] == "mean winning probability 0.7"

@@ -47,6 +47,9 @@ def info(arch: str = typer.Argument(..., help="A network name (see `trailnav mod
 def calibrate(weights: Path = typer.Argument(..., help="Trained weights (.safetensors)."),
               data: list[Path] = typer.Option(..., "--data", help="Calibration folder(s): never the evaluation set."),
               out: Path = typer.Option(..., "--out", help="Where to write the calibrated weights."),
+              target_confidence: float = typer.Option(None, "--target-confidence",
+                                                      help="Soften (or sharpen) each head to this mean winning "
+                                                           "probability instead of the NLL fit, e.g. 0.8."),
               dtype: str = typer.Option("float16", help="float32 | float16 | bfloat16 (float16 halves the file)."),
               json_out: bool = typer.Option(False, "--json", help="Print the result as one JSON object.")):
     """Fit one softmax temperature per head on a calibration set and fold it into the heads' weights.
@@ -57,7 +60,8 @@ def calibrate(weights: Path = typer.Argument(..., help="Trained weights (.safete
     from ..learn.calibrate import calibrate_weights
 
     try:
-        res = calibrate_weights(weights, data, out, dtype=dtype, progress=not json_out)
+        res = calibrate_weights(weights, data, out, target_confidence=target_confidence, dtype=dtype,
+                                progress=not json_out)
     except ValueError as e:
         raise BadInputError(str(e)) from None
     if json_out:

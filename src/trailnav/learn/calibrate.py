@@ -69,10 +69,14 @@ def temperature_for_mean_confidence(probs: np.ndarray, target: float) -> float:
     return float((lo * hi) ** 0.5)
 
 
-def calibrate_weights(weights, data, out, *, dtype: str = "float16", workers: int = 2, progress: bool = False) -> dict:
+def calibrate_weights(weights, data, out, *, target_confidence: float | None = None, dtype: str = "float16",
+                      workers: int = 2, progress: bool = False) -> dict:
     """Fit one temperature per head present in ``data`` (a calibration set, never the evaluation set), fold
     it into a copy of ``weights`` and write it to ``out``; returns {"temperatures", "before", "after"} where
-    before/after are each head's mean winning-class probability on the calibration set."""
+    before/after are each head's mean winning-class probability on the calibration set.
+
+    Without ``target_confidence`` the temperature minimises the NLL (honest probabilities); with it, the
+    temperature gives that mean winning probability (the paper's deliberately soft network, e.g. 0.8)."""
     from ..deploy.weights import load_weights, save_weights
     from . import datasets as D
     from .evaluate import HEAD_SLICES, predict
@@ -85,7 +89,8 @@ def calibrate_weights(weights, data, out, *, dtype: str = "float16", workers: in
         if not (labels != IGNORE).any() or (head == "lo" and getattr(model, "outputs", 6) < 6):
             continue
         p = probs[:, HEAD_SLICES[head]][labels != IGNORE]
-        t = fit_temperature(p, labels[labels != IGNORE])
+        t = (temperature_for_mean_confidence(p, target_confidence) if target_confidence
+             else fit_temperature(p, labels[labels != IGNORE]))
         temps[head] = round(t, 4)
         before[head] = round(float(p.max(1).mean()), 4)
         z = np.log(np.clip(p, 1e-12, None)) / t
@@ -96,6 +101,7 @@ def calibrate_weights(weights, data, out, *, dtype: str = "float16", workers: in
     apply_temperature(model, temps)
     prov = dict(meta.get("provenance") or {})
     prov["temperature"] = {"values": temps, "calibration_data": [str(d) for d in data],
+                           "fit": f"mean winning probability {target_confidence}" if target_confidence else "NLL",
                            "mean_max_prob_before": before, "mean_max_prob_after": after}
     save_weights(out, model, meta["arch"], provenance=prov, dtype=dtype)
     return {"temperatures": temps, "before": before, "after": after, "out": str(out)}
