@@ -16,8 +16,8 @@ def eval_cmd(
     data: list[str] = typer.Option(..., "--data", help="labelled folder(s): IDSIA layout, lateral rig, nine views"),
     model: Optional[Path] = typer.Option(None, "--model", help="weights (.safetensors); default: the shipped model"),
     as_json: bool = typer.Option(False, "--json", help="print one JSON line"),
-    plot: Optional[Path] = typer.Option(None, "--plot", help="calibration plot PNG (default: next to the model, "
-                                                             "or ./calibration.png)"),
+    plot: Optional[Path] = typer.Option(None, "--plot", help="calibration plot PNG (default: "
+                                                             "runs/eval/calibration-<model>.png)"),
     split: Optional[str] = typer.Option(None, help="evaluate only this preset's test trails (paper | redtail)"),
     filelist: Optional[Path] = typer.Option(None, help="IDSIA '<path> <label>' list for paths without lc/sc/rc"),
     max_per_class: Optional[int] = typer.Option(None, help="evaluate at most N frames per class (quicker)"),
@@ -37,7 +37,8 @@ def eval_cmd(
                             filelist=D.read_filelist(filelist) if filelist else None, batch_size=batch_size,
                             workers=workers, precision=precision, max_per_class=max_per_class,
                             progress=not as_json)
-    out_plot = plot or Path("calibration.png")
+    out_plot = plot or Path("runs/eval") / f"calibration-{Path(path).stem}.png"  # never into models/ or the cwd
+    out_plot.parent.mkdir(parents=True, exist_ok=True)
     calibration_plot(result, out_plot, title=f"{path.name} on {', '.join(paths)}")
     if as_json:
         slim = {k: ({kk: vv for kk, vv in v.items() if kk != "reliability"} if isinstance(v, dict) else v)
