@@ -44,25 +44,27 @@ def apply_temperature(model: nn.Module, temperatures: dict[str, float]) -> nn.Mo
     return model
 
 
+def mean_confidence(probs: np.ndarray, t: float = 1.0) -> float:
+    """Mean winning-class probability of softmax(log(probs) / t)."""
+    z = np.log(np.clip(np.asarray(probs, dtype=np.float64), 1e-12, None))
+    e = np.exp((z - z.max(1, keepdims=True)) / t)
+    return float((e.max(1) / e.sum(1)).mean())
+
+
 def temperature_for_mean_confidence(probs: np.ndarray, target: float) -> float:
     """The T at which softmax(log(probs) / T) has mean winning-class probability ``target`` (bisection).
 
     The paper wants a deliberately soft network (winning probability well below 0.9-0.99, so turns start
     early); this picks the softening on a calibration set instead of retraining with a larger entropy reward.
     """
-    z = np.log(np.clip(np.asarray(probs, dtype=np.float64), 1e-12, None))
-    k = z.shape[1]
+    k = np.asarray(probs).shape[1]
     if not 1.0 / k < target < 1.0:
         raise ValueError(f"target mean confidence must be in (1/{k}, 1)")
-
-    def mean_conf(t: float) -> float:
-        e = np.exp((z - z.max(1, keepdims=True)) / t)
-        return float((e.max(1) / e.sum(1)).mean())
 
     lo, hi = 0.05, 50.0
     for _ in range(80):
         mid = (lo * hi) ** 0.5
-        if mean_conf(mid) > target:
+        if mean_confidence(probs, mid) > target:
             lo = mid
         else:
             hi = mid
@@ -92,10 +94,8 @@ def calibrate_weights(weights, data, out, *, target_confidence: float | None = N
         t = (temperature_for_mean_confidence(p, target_confidence) if target_confidence
              else fit_temperature(p, labels[labels != IGNORE]))
         temps[head] = round(t, 4)
-        before[head] = round(float(p.max(1).mean()), 4)
-        z = np.log(np.clip(p, 1e-12, None)) / t
-        e = np.exp(z - z.max(1, keepdims=True))
-        after[head] = round(float((e.max(1) / e.sum(1)).mean()), 4)
+        before[head] = round(mean_confidence(p), 4)
+        after[head] = round(mean_confidence(p, t), 4)
     if not temps:
         raise ValueError(f"{', '.join(map(str, data))}: no labels for this model's heads")
     apply_temperature(model, temps)

@@ -20,7 +20,6 @@ a class missing) are a ``BadInputError`` before training starts.
 from __future__ import annotations
 
 import dataclasses
-
 import re
 from collections import Counter, defaultdict
 from dataclasses import dataclass

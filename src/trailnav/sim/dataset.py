@@ -232,7 +232,8 @@ def _render_pool(out: Path, cfg: DatasetConfig, todo: list[int], workers: int, b
                         continue
                     if err:
                         failed.append((i, err))
-        todo = [i for i in todo if not (out / f"{i:03d}" / DONE).exists() and i not in {j for j, _ in failed}]
+        raised = {j for j, _ in failed}
+        todo = [i for i in todo if not (out / f"{i:03d}" / DONE).exists() and i not in raised]
         if not broken or not todo:
             return failed
         if attempt < restarts:
