@@ -55,3 +55,22 @@ def test_land_and_disarm(sim):
             break
     assert pilot.mode == LANDED and sim.landed
     assert not sim.collisions  # a landing, not a crash
+
+
+def test_setpoints_are_flown_in_the_estimate_frame():
+    """PX4 tracks setpoints on its own estimate: with odometry 1 m off to the left, a vehicle told to fly
+    straight ahead of its estimated pose still flies where its nose points (no crabbing by atan(1/2))."""
+    from trailnav.sim.quadrotor import QuadrotorConfig, QuadrotorSim
+
+    sim = QuadrotorSim(world=None, config=QuadrotorConfig(pos_drift_mps=0.0, yaw_drift_rad_per_s=0.0), seed=0)
+    sim.reset(np.array([0.0, 0.0, 0.0]), 0.0)
+    sim._odo_pos_err[:2] = (0.0, 1.0)  # the estimate says 1 m further north than the truth
+    try:
+        v, pilot, loop, track = fly(sim, [0, 1, 0, 0, 1, 0], 12.0, odometry=True)
+        assert pilot.mode == NAVIGATE
+        (_, p0, _), (_, p1, yaw) = track[-40], track[-1]
+        heading = math.atan2(p1[1] - p0[1], p1[0] - p0[0])
+        assert abs(heading - yaw) < math.radians(4)  # it moves along its nose
+        assert abs(yaw) < math.radians(4) and abs(p1[1]) < 0.3  # ... east, on the line it started on
+    finally:
+        sim.close()

@@ -287,8 +287,9 @@ class MavlinkServer:
             pos = ned_to_enu((m.x, m.y, m.z))
         if mask & 0b111000 != 0b111000:
             v = np.array([m.vx, m.vy, m.vz], dtype=np.float64)
-            if frame == mavlink.MAV_FRAME_BODY_NED:  # FRD velocity, rotated by the heading only
-                c, s = math.cos(yaw_enu_to_ned(state.yaw)), math.sin(yaw_enu_to_ned(state.yaw))
+            if frame == mavlink.MAV_FRAME_BODY_NED:  # FRD velocity, rotated by the (estimated) heading only
+                heading = yaw_enu_to_ned(state.yaw + self.sim.estimate_error()[1])
+                c, s = math.cos(heading), math.sin(heading)
                 v = np.array([c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]])
             vel = ned_to_enu(v)
         if not mask & 1024:

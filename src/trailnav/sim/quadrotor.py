@@ -310,6 +310,13 @@ class QuadrotorSim:
                             attitude=d.qpos[3:7].copy(), armed=self._armed, mode="OFFBOARD" if self._armed else "MANUAL",
                             landed=self._landed)
 
+    def estimate_error(self) -> tuple[np.ndarray, float]:
+        """(position error ENU, yaw error rad) of the odometry as last reported: estimate = truth + error.
+
+        An autopilot flies on its estimate, so a setpoint given in the estimate's frame is tracked in truth at
+        ``position - error``, ``yaw - yaw error`` (see ``trailnav.vehicles.autopilot``)."""
+        return self._odo_pos_err.copy(), float(self._odo_yaw_err)
+
     def odometry(self) -> VehicleState:
         """What PX4FLOW + the EKF would report: drifting horizontal position, noisy velocity and height."""
         self._odometry_drift()

@@ -54,9 +54,17 @@ class _Target:
 
 
 class AutopilotEmulator:
-    def __init__(self, sim, config: AutopilotConfig | None = None):
+    """``setpoint_frame``: the frame offboard setpoints are given in. PX4 flies on its EKF estimate, so a client
+    that sees the (drifting) odometry commands in the estimate's frame ("estimate", the default); the flight
+    controller here runs on the simulator's truth, so those setpoints are moved into truth by the estimate's
+    current error. "truth" is for clients that are shown ground truth."""
+
+    def __init__(self, sim, config: AutopilotConfig | None = None, setpoint_frame: str = "estimate"):
+        if setpoint_frame not in ("estimate", "truth"):
+            raise ValueError("setpoint_frame must be 'estimate' or 'truth'")
         self.sim = sim
         self.config = config or AutopilotConfig()
+        self.setpoint_frame = setpoint_frame
         self.mode = self.config.initial_mode
         self.messages: deque[tuple[int, str]] = deque(maxlen=100)  # (severity, text) like STATUSTEXT
         self.events: list[tuple[float, str]] = []  # (t, what) for tests and logs
@@ -210,16 +218,20 @@ class AutopilotEmulator:
 
         if self.mode == "OFFBOARD":
             tgt = self._target
-            pos = tgt.position
-            if pos is None and tgt.velocity is not None:  # velocity control: a carrot moving at v
+            err, yaw_err = self.sim.estimate_error() if self.setpoint_frame == "estimate" else (np.zeros(3), 0.0)
+            pos = None if tgt.position is None else tgt.position - err  # estimate frame -> truth
+            if pos is None and tgt.velocity is not None:  # velocity control: a carrot moving at v (in truth)
                 if self._moving_target is None:
                     self._moving_target, self._moving_t = np.asarray(s.position, float).copy(), now
-                self._moving_target = self._moving_target + tgt.velocity * (now - self._moving_t)
+                c, sn = math.cos(-yaw_err), math.sin(-yaw_err)
+                v = tgt.velocity
+                v = np.array([c * v[0] - sn * v[1], sn * v[0] + c * v[1], v[2]])
+                self._moving_target = self._moving_target + v * (now - self._moving_t)
                 self._moving_t = now
                 pos = self._moving_target
             if pos is None:
                 pos = np.asarray(s.position, float)
-            yaw = tgt.yaw if tgt.yaw is not None else s.yaw + (tgt.yaw_rate or 0.0) * 0.1
+            yaw = tgt.yaw - yaw_err if tgt.yaw is not None else s.yaw + (tgt.yaw_rate or 0.0) * 0.1
             self.sim.set_setpoint(pos, yaw)
         elif self.mode in ("AUTO.LAND", "AUTO.RTL"):
             self.sim.set_setpoint(np.array([s.position[0], s.position[1], s.position[2] - cfg.land_speed_mps]),

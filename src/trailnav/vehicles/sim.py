@@ -16,7 +16,7 @@ class SimulatedVehicle(Vehicle):
 
     def __init__(self, sim, config: AutopilotConfig | None = None, odometry: bool = True):
         self.sim = sim
-        self.autopilot = AutopilotEmulator(sim, config)
+        self.autopilot = AutopilotEmulator(sim, config, setpoint_frame="estimate" if odometry else "truth")
         self.odometry = odometry
 
     def clock(self) -> float:
