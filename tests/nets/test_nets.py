@@ -117,3 +117,17 @@ def test_seed_reproducible():
 def test_unknown_arch_is_a_clear_error():
     with pytest.raises(BadInputError, match="unknown network 'vgg'"):
         nets.build("vgg")
+
+
+def test_mini_alexnet_runs_in_bfloat16():
+    """The torch-bf16 backend casts the whole network; its LRN has to work there (it used to raise)."""
+    import torch
+
+    from trailnav import nets
+
+    m = nets.build("mini-alexnet", seed=0).eval()
+    x = torch.rand(1, 3, 180, 320) * 255
+    with torch.no_grad():
+        ref = m(x).float()
+        out = m.to(torch.bfloat16)(x.to(torch.bfloat16)).float()
+    assert torch.isfinite(out).all() and torch.allclose(out, ref, atol=0.1, rtol=0.1)

@@ -17,6 +17,16 @@ from .layers import InputNorm
 FC6 = 3072
 
 
+class LRN(nn.LocalResponseNorm):
+    """Caffe's LRN across channels; computed in float32 for bfloat16 inputs (PyTorch's CPU avg_pool3d, which
+    it uses, has no bfloat16 kernel, so the torch-bf16 backend failed on this network)."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if x.dtype == torch.bfloat16:
+            return super().forward(x.float()).to(x.dtype)
+        return super().forward(x)
+
+
 class MiniAlexNet(nn.Module):
     def __init__(self, outputs: int = 6, input_hw: tuple[int, int] = (180, 320)):
         super().__init__()
@@ -25,8 +35,8 @@ class MiniAlexNet(nn.Module):
         self.outputs = outputs
         self.input_norm = InputNorm()
         self.convs = nn.Sequential(
-            nn.Conv2d(3, 96, 11, 4), nn.ReLU(inplace=True), nn.LocalResponseNorm(5, 1e-4, 0.75), nn.MaxPool2d(3, 2),
-            nn.Conv2d(96, 256, 5, padding=2, groups=2), nn.ReLU(inplace=True), nn.LocalResponseNorm(5, 1e-4, 0.75),
+            nn.Conv2d(3, 96, 11, 4), nn.ReLU(inplace=True), LRN(5, 1e-4, 0.75), nn.MaxPool2d(3, 2),
+            nn.Conv2d(96, 256, 5, padding=2, groups=2), nn.ReLU(inplace=True), LRN(5, 1e-4, 0.75),
             nn.MaxPool2d(3, 2),
             nn.Conv2d(256, 384, 3, padding=1), nn.ReLU(inplace=True),
             nn.Conv2d(384, 384, 3, padding=1, groups=2), nn.ReLU(inplace=True),
