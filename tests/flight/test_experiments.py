@@ -7,7 +7,8 @@ import pytest
 
 from trailnav.flight.experiments import disturbance_metrics, held_out_seeds
 from trailnav.flight.simflight import HELD_OUT_SEED_BASE
-from trailnav.flight.table1 import Table1Config, markdown
+from trailnav.errors import BadInputError
+from trailnav.flight.table1 import Table1Config, aggregate_flights, flight_seeds, markdown
 
 
 def scripted(t_end=30.0, rate=20.0):
@@ -53,3 +54,41 @@ def test_held_out_seeds_and_table_markdown():
     md = markdown(rows, cfg).splitlines()
     assert len(md) == 3 and md[0].count("|") == md[1].count("|") == md[2].count("|")
     assert "| giusti | 3 | 0.92M |" in md[2] and "93.5 %" in md[2] and "81 %" in md[2]
+
+
+def _flight(pct, overrides=0):
+    return {"autonomy_pct": pct, "overrides": overrides, "distance_m": 250.0, "mean_abs_lateral_m": 0.1,
+            "collisions": 0, "completed": True, "end_reason": "end", "realtime_factor": 1.5}
+
+
+def test_table1_autonomy_is_the_mean_over_its_flights():
+    agg = aggregate_flights({"900001": _flight(100.0), "900002": _flight(94.0, 2), "900003": _flight(97.0, 1)})
+    assert agg["autonomy_pct"] == pytest.approx(97.0) and agg["min_autonomy_pct"] == 94.0
+    assert agg["overrides"] == 3 and agg["n"] == 3 and agg["seeds"] == [900001, 900002, 900003]
+    cfg = Table1Config(backends=("torch-fp32",))
+    md = markdown({"giusti": {"arch": "giusti", "outputs": 3, "params": 922019, "flight": agg}}, cfg)
+    assert "97.0 % (3 flights, min 94.0 %, 3 overrides)" in md
+    with pytest.raises(BadInputError):
+        flight_seeds(Table1Config(flights=0))
+
+
+def test_table1_flies_only_the_missing_seeds(monkeypatch):
+    import trailnav.flight.table1 as T
+
+    flown = []
+
+    def fly(weights, cfg, seed, progress_ctx=None):
+        flown.append(seed)
+        return _flight(90.0 if seed == HELD_OUT_SEED_BASE + 2 else 100.0)
+
+    monkeypatch.setattr(T, "autonomy", fly)
+    cfg = Table1Config(flights=3)
+    saves = []
+    # a row from an older single-seed run: its flight counts as the first seed's and is not flown again
+    row = {"arch": "giusti", "weights": "w.safetensors", "flight": _flight(100.0)}
+    T._fly_all(row, cfg, None, None, lambda: saves.append(dict(row["flights"])))
+    assert flown == [HELD_OUT_SEED_BASE + 2, HELD_OUT_SEED_BASE + 3]
+    assert len(saves) == 2 and len(saves[0]) == 2  # saved after every flight: a kill loses at most one
+    assert row["flight"]["n"] == 3 and row["flight"]["autonomy_pct"] == pytest.approx(96.67)
+    T._fly_all(row, cfg, None, None, lambda: None)  # a rerun flies nothing
+    assert len(flown) == 2

@@ -101,12 +101,13 @@ def table1(
     trails: int = typer.Option(4, help="Generated training trails per rig."),
     frames: int = typer.Option(60, help="Rig poses per generated trail."),
     distance: float = typer.Option(250.0, help="Length of the held-out zigzag for the autonomy flights."),
+    flights: int = typer.Option(3, help="Autonomy flights per network, on held-out seeds 900001, 900002, ..."),
     backend: list[str] = typer.Option([], help="Backends to time (default: all)."),
     skip: list[str] = typer.Option([], help="Leave out: runtime, accuracy or autonomy (repeatable)."),
     threads: Optional[int] = typer.Option(None, help="Threads for training and inference."),
 ):
     """The paper's Table I on this machine: parameters, run time per frame per backend, held-out accuracy and
-    autonomy on a held-out 250 m zigzag, for each network; --budget bounds training."""
+    autonomy on held-out 250 m zigzags (--flights seeds), for each network; --budget bounds training."""
     from ..errors import BadInputError
     from ..flight.progress import flight_progress
     from ..flight.table1 import TABLE_I_ARCHS, Table1Config, run_table1
@@ -119,7 +120,7 @@ def table1(
         nets[a.strip()] = p.strip()
     cfg = Table1Config(archs=tuple(arch) or TABLE_I_ARCHS, budget_steps=budget, nets=nets,
                        train_data=tuple(str(d) for d in data), heldout_data=tuple(str(d) for d in heldout),
-                       train_trails=trails, frames_per_trail=frames, flight_distance_m=distance,
+                       train_trails=trails, frames_per_trail=frames, flight_distance_m=distance, flights=flights,
                        skip=tuple(skip), threads=threads)
     if backend:
         cfg.backends = tuple(backend)

@@ -1,5 +1,5 @@
 """The paper's Table I on this machine: for each network, parameters, run time per frame (per backend),
-accuracy on held-out synthetic trails, and autonomy on a held-out 250 m zigzag.
+accuracy on held-out synthetic trails, and autonomy on held-out 250 m zigzags.
 
 Steps (each cached in the output folder, so a killed run continues where it stopped):
 1. data: synthetic IDSIA-rig (orientation) and lateral-rig datasets from the simulator, plus held-out ones from
@@ -9,7 +9,9 @@ Steps (each cached in the output folder, so a killed run continues where it stop
    networks you pass with ``--net ARCH=WEIGHTS`` are not trained;
 3. run time: every inference backend on this machine (``trailnav.deploy.bench``; weights do not matter);
 4. accuracy: ``trailnav.learn.evaluate`` on the held-out data, per head;
-5. autonomy: one closed-loop flight per network on the same held-out zigzag, with the virtual safety pilot.
+5. autonomy: closed-loop flights per network on the same held-out zigzags (``flights`` seeds, the first
+   ``flight_seed``), with the virtual safety pilot; the row keeps every flight and their mean. One seed cannot
+   separate networks (every network of a first run flew seed 900001 at 100 %), hence several.
 """
 
 from __future__ import annotations
@@ -43,7 +45,8 @@ class Table1Config:
     nets: dict = field(default_factory=dict)  # arch -> weights to use instead of training
     backends: tuple = ("torch-fp32", "torch-bf16", "onnxruntime-fp32", "openvino-bf16", "openvino-int8")
     runtime_iters: int = 30
-    flight_seed: int = HELD_OUT_SEED_BASE + 1
+    flight_seed: int = HELD_OUT_SEED_BASE + 1  # the first of ``flights`` consecutive held-out world seeds
+    flights: int = 3
     flight_distance_m: float = 250.0
     flight_backend: str = "openvino-bf16"
     threads: int | None = None
@@ -139,16 +142,56 @@ def accuracy(weights: str, heldout: list[str]) -> dict:
                 "n": r[h]["n"]} for h in ("vo", "lo") if h in r}
 
 
-def autonomy(weights: str, cfg: Table1Config, progress_ctx=None) -> dict:
+FLIGHT_KEYS = ("autonomy_pct", "overrides", "distance_m", "mean_abs_lateral_m", "collisions", "completed",
+               "end_reason", "realtime_factor")
+
+
+def autonomy(weights: str, cfg: Table1Config, seed: int, progress_ctx=None) -> dict:
+    """One closed-loop flight of these weights on the held-out zigzag of world ``seed``."""
     import contextlib
 
-    fc = FlightConfig(seed=cfg.flight_seed, trail="zigzag", distance_m=cfg.flight_distance_m,
+    fc = FlightConfig(seed=seed, trail="zigzag", distance_m=cfg.flight_distance_m,
                       backend=cfg.flight_backend, model=weights, threads=cfg.threads, video=False, mcap=False)
-    ctx = progress_ctx(Path(weights).stem, cfg.flight_distance_m) if progress_ctx else contextlib.nullcontext(None)
+    ctx = progress_ctx(f"{Path(weights).stem} {seed}", cfg.flight_distance_m) if progress_ctx \
+        else contextlib.nullcontext(None)
     with ctx as cb:
         s = SimFlight(fc, None, progress=cb).run()
-    return {k: s[k] for k in ("autonomy_pct", "overrides", "distance_m", "mean_abs_lateral_m", "collisions",
-                              "completed", "end_reason", "realtime_factor")}
+    return {k: s[k] for k in FLIGHT_KEYS}
+
+
+def flight_seeds(cfg: Table1Config) -> list[int]:
+    if cfg.flights < 1:
+        raise BadInputError("table1 needs at least one autonomy flight per network (--flights)")
+    return [cfg.flight_seed + i for i in range(cfg.flights)]
+
+
+def aggregate_flights(flights: dict) -> dict:
+    """Per-seed flight summaries -> the table's autonomy cell: mean autonomy, overrides and collisions summed,
+    the worst flight, and how many flights."""
+    if not flights:
+        raise BadInputError("no autonomy flights to aggregate")
+    rows = list(flights.values())
+    pct = [r["autonomy_pct"] for r in rows]
+    return {"autonomy_pct": round(sum(pct) / len(pct), 2), "min_autonomy_pct": min(pct), "n": len(rows),
+            "overrides": sum(r["overrides"] for r in rows), "collisions": sum(r["collisions"] for r in rows),
+            "mean_abs_lateral_m": round(sum(r["mean_abs_lateral_m"] for r in rows) / len(rows), 4),
+            "seeds": [int(k) for k in flights]}
+
+
+def _fly_all(row: dict, cfg: Table1Config, progress, progress_ctx, save) -> None:
+    """Fly every seed not yet in row["flights"] (an older single-seed row counts as its seed), saving after each."""
+    flights = row.setdefault("flights", {})
+    old = row.get("flight")
+    if old and "seeds" not in old and str(cfg.flight_seed) not in flights:
+        flights[str(cfg.flight_seed)] = {k: old[k] for k in FLIGHT_KEYS if k in old}
+    for seed in flight_seeds(cfg):
+        if str(seed) in flights:
+            continue
+        _log(progress, f"autonomy flight {row['arch']} seed {seed}")
+        flights[str(seed)] = autonomy(row["weights"], cfg, seed, progress_ctx)
+        save()
+    chosen = {str(s): flights[str(s)] for s in flight_seeds(cfg)}
+    row["flight"] = aggregate_flights(chosen)
 
 
 def run_table1(cfg: Table1Config, out: str | Path, progress: Callable[[str], None] | None = None,
@@ -182,10 +225,12 @@ def run_table1(cfg: Table1Config, out: str | Path, progress: Callable[[str], Non
         if "accuracy" not in cfg.skip and "accuracy" not in row:
             _log(progress, f"held-out accuracy {arch}")
             row["accuracy"] = accuracy(row["weights"], held)
-        if "autonomy" not in cfg.skip and "flight" not in row:
-            _log(progress, f"autonomy flight {arch}")
-            row["flight"] = autonomy(row["weights"], cfg, progress_ctx)
-        write_json(table_path, {"experiment": "table1", "config": dataclasses.asdict(cfg), "rows": rows})
+        def save():
+            write_json(table_path, {"experiment": "table1", "config": dataclasses.asdict(cfg), "rows": rows})
+
+        if "autonomy" not in cfg.skip:
+            _fly_all(row, cfg, progress, progress_ctx, save)
+        save()
     (out / "table1.md").write_text(markdown(rows, cfg))
     return {"experiment": "table1", "config": dataclasses.asdict(cfg), "rows": rows}
 
@@ -202,11 +247,14 @@ def markdown(rows: dict, cfg: Table1Config) -> str:
         acc = r.get("accuracy", {})
         fl = r.get("flight", {})
         accs = " / ".join(f"{100 * acc[h]['accuracy']:.0f} %" for h in ("vo", "lo") if h in acc) or "-"
+        auto = "-" if "autonomy_pct" not in fl else f"{fl['autonomy_pct']} %"
+        if fl.get("n"):
+            auto += f" ({fl['n']} flights, min {fl['min_autonomy_pct']} %, {fl['overrides']} overrides)"
         train = f"{r['train_s']:.0f} s ({r.get('budget_steps')} steps)" if r.get("train_s") else "given"
         p = r.get("paper", {})
         pa = paper_acc.get(arch, ("-", "-"))
         lines.append(f"| {arch} | {r['outputs']} | {r['params'] / 1e6:.2f}M | {train} | "
                      + " | ".join("-" if rt.get(b) is None else f"{rt[b]:.1f}" for b in cfg.backends)
-                     + f" | {accs} | {fl.get('autonomy_pct', '-')} % | {p.get('params', '-')}, "
+                     + f" | {accs} | {auto} | {p.get('params', '-')}, "
                        f"{p.get('runtime', '-')}, {pa[0]}, {pa[1]} |")
     return "\n".join(lines) + "\n"
