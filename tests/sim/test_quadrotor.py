@@ -153,3 +153,10 @@ def test_wind_gusts_push_but_the_controller_holds():
         devs.append(max(d))
     assert devs[1] > 2 * devs[0] + 0.01  # the gusts do something
     assert devs[1] < 0.6 and not gusty.collisions
+
+
+def test_fixed_dt_steps_keep_simulated_time_exact():
+    sim = QuadrotorSim(None, seed=0)
+    for _ in range(300):  # 10 s at 30 Hz: 33.3 ms is not a whole number of 2 ms physics steps
+        sim.step(1 / 30)
+    assert sim.t == pytest.approx(10.0, abs=sim.cfg.timestep_s)

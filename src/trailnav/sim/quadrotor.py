@@ -181,6 +181,7 @@ class QuadrotorSim:
         self._sp_yaw = float(yaw)
         self._vel_ff = None
         self._steps = 0
+        self._dt_carry = 0.0
         self._pos_every = max(1, int(round(1.0 / (self.cfg.position_loop_hz * self.cfg.timestep_s))))
         self._odo_pos_err = np.zeros(3)
         self._odo_yaw_err = 0.0
@@ -229,10 +230,13 @@ class QuadrotorSim:
 
     # ------------------------------------------------------------------ stepping
     def step(self, dt: float):
-        """Advance ``dt`` simulated seconds (rounded to whole physics steps)."""
-        n = max(1, int(round(dt / self.cfg.timestep_s)))
-        m, d, c = self.model, self.data, self.controller
+        """Advance ``dt`` simulated seconds in whole physics steps; the part of a step left over is carried to the
+        next call, so fixed-dt callers (a 30 Hz env: 33.3 ms = 16.67 steps of 2 ms) keep simulated time exact."""
         h = self.cfg.timestep_s
+        total = self._dt_carry + float(dt)
+        n = max(0, int(round(total / h)))
+        self._dt_carry = total - n * h
+        m, d, c = self.model, self.data, self.controller
         for _ in range(n):
             pos, q = d.qpos[:3], d.qpos[3:7]
             vel, omega = d.qvel[:3], d.qvel[3:6]
