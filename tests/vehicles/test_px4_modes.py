@@ -40,14 +40,13 @@ def test_body_frame_velocity_flies_along_the_true_nose_with_a_drifted_heading():
     import numpy as np
     from pymavlink.dialects.v20 import common as mavlink
 
-    from conftest import free_udp_port
     from trailnav.sim.mavlink_server import MavlinkServer, ServerConfig
     from trailnav.sim.quadrotor import QuadrotorConfig, QuadrotorSim
 
     sim = QuadrotorSim(world=None, config=QuadrotorConfig(pos_drift_mps=0.0, yaw_drift_rad_per_s=0.0), seed=0)
     sim.reset(np.zeros(3), 0.0)
     sim._odo_yaw_err = 0.5  # the estimated heading is 0.5 rad left of the true one
-    server = MavlinkServer(sim, ServerConfig(target=f"udp:127.0.0.1:{free_udp_port()}", bind_host="127.0.0.1"))
+    server = MavlinkServer(sim, ServerConfig(bind_host="127.0.0.1"))  # not started: messages are handed to it
     ap = server.autopilot
     try:
         def send(frame, mask, pos=(0, 0, 0), vel=(0, 0, 0)):

@@ -99,8 +99,8 @@ class TrailFollowEnv(gym.Env):
             sp = st.position + np.array([c * a[0] - s * a[1], s * a[0] + c * a[1], a[2]])
             yaw = st.yaw + float(a[3])
         n_before = len(self.sim.collisions)
-        err, yaw_err = self.sim.estimate_error()  # the agent sees odometry: fly on it, as PX4 flies on its EKF
-        self.sim.set_setpoint(sp - err, yaw - yaw_err)
+        # the agent sees odometry: fly on it, as PX4 flies on its EKF
+        self.sim.set_setpoint(*self.sim.estimate_to_truth(sp, yaw)[:2])
         self.sim.step(self.control_dt)
         self._steps += 1
         obs = self._obs()

@@ -317,9 +317,23 @@ class QuadrotorSim:
     def estimate_error(self) -> tuple[np.ndarray, float]:
         """(position error ENU, yaw error rad) of the odometry as last reported: estimate = truth + error.
 
-        An autopilot flies on its estimate, so a setpoint given in the estimate's frame is tracked in truth at
-        ``position - error``, ``yaw - yaw error`` (see ``trailnav.vehicles.autopilot``)."""
+        See ``estimate_to_truth`` for what an autopilot flying on this estimate makes of a setpoint."""
         return self._odo_pos_err.copy(), float(self._odo_yaw_err)
+
+    def estimate_to_truth(self, position=None, yaw=None, velocity=None):
+        """A setpoint in the odometry's frame -> the truth frame the physics flies in (None stays None).
+
+        An autopilot flies on its estimate (estimate = truth + error): a position ``p`` is reached where the
+        estimate reads ``p``, i.e. at truth ``p - error``; a yaw likewise; a velocity in the estimate's local frame
+        is turned by the heading error (that frame is rotated with the estimated heading)."""
+        err, yaw_err = self._odo_pos_err, self._odo_yaw_err
+        pos = None if position is None else np.asarray(position, dtype=float) - err
+        yaw = None if yaw is None else float(yaw) - yaw_err
+        if velocity is not None:
+            v = np.asarray(velocity, dtype=float)
+            c, s = math.cos(-yaw_err), math.sin(-yaw_err)
+            velocity = np.array([c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]])
+        return pos, yaw, velocity
 
     def odometry(self) -> VehicleState:
         """What PX4FLOW + the EKF would report: drifting horizontal position, noisy velocity and height."""

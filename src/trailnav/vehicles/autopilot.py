@@ -218,20 +218,19 @@ class AutopilotEmulator:
 
         if self.mode == "OFFBOARD":
             tgt = self._target
-            err, yaw_err = self.sim.estimate_error() if self.setpoint_frame == "estimate" else (np.zeros(3), 0.0)
-            pos = None if tgt.position is None else tgt.position - err  # estimate frame -> truth
-            if pos is None and tgt.velocity is not None:  # velocity control: a carrot moving at v (in truth)
+            pos, yaw, vel = tgt.position, tgt.yaw, tgt.velocity
+            if self.setpoint_frame == "estimate":
+                pos, yaw, vel = self.sim.estimate_to_truth(pos, yaw, vel)
+            if pos is None and vel is not None:  # velocity control: a carrot moving at v (in truth)
                 if self._moving_target is None:
                     self._moving_target, self._moving_t = np.asarray(s.position, float).copy(), now
-                c, sn = math.cos(-yaw_err), math.sin(-yaw_err)
-                v = tgt.velocity
-                v = np.array([c * v[0] - sn * v[1], sn * v[0] + c * v[1], v[2]])
-                self._moving_target = self._moving_target + v * (now - self._moving_t)
+                self._moving_target = self._moving_target + vel * (now - self._moving_t)
                 self._moving_t = now
                 pos = self._moving_target
             if pos is None:
                 pos = np.asarray(s.position, float)
-            yaw = tgt.yaw - yaw_err if tgt.yaw is not None else s.yaw + (tgt.yaw_rate or 0.0) * 0.1
+            if yaw is None:
+                yaw = s.yaw + (tgt.yaw_rate or 0.0) * 0.1
             self.sim.set_setpoint(pos, yaw)
         elif self.mode in ("AUTO.LAND", "AUTO.RTL"):
             self.sim.set_setpoint(np.array([s.position[0], s.position[1], s.position[2] - cfg.land_speed_mps]),
