@@ -1,15 +1,7 @@
-import socket
-
 import numpy as np
 import pytest
 
 from trailnav.sim.quadrotor import QuadrotorSim
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture

@@ -7,7 +7,7 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from conftest import free_udp_port
+from udp_ports import free_udp_port
 from trailnav.control.loop import PilotLoop, RateTimer
 from trailnav.control.pilot import NAVIGATE, Pilot, PilotConfig
 from trailnav.control.rover import PRESETS

@@ -6,7 +6,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import free_udp_port
+from udp_ports import free_udp_port
 from trailnav.control.loop import PilotLoop, RateTimer
 from trailnav.control.pilot import NAVIGATE, Pilot, PilotConfig
 from trailnav.messages import Setpoint, TrailEstimate

@@ -10,7 +10,7 @@ import pytest
 
 from pymavlink import mavutil
 
-from conftest import free_udp_port
+from udp_ports import free_udp_port
 
 # These tests run the MAVLink link on the wall clock against PX4's real timing rules (0.5 s failsafe,
 # 1 s link-loss detection); a starved CPU can miss a deadline, so a failure is retried twice.
