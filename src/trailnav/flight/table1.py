@@ -225,7 +225,8 @@ def run_table1(cfg: Table1Config, out: str | Path, progress: Callable[[str], Non
         if "accuracy" not in cfg.skip and "accuracy" not in row:
             _log(progress, f"held-out accuracy {arch}")
             row["accuracy"] = accuracy(row["weights"], held)
-        def save():
+
+        def save():  # after each flight too: a kill loses at most the flight in progress
             write_json(table_path, {"experiment": "table1", "config": dataclasses.asdict(cfg), "rows": rows})
 
         if "autonomy" not in cfg.skip:
