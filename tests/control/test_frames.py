@@ -75,3 +75,10 @@ def test_attitude_yaw_and_level():
 def test_normalise_rejects_nan():
     with pytest.raises(ValueError):
         fr.quat_normalize([math.nan, 0, 0, 0])
+
+
+def test_rotate_z_is_the_yaw_part_of_a_quaternion_rotation():
+    v = np.array([1.0, 2.0, 3.0])
+    assert fr.rotate_z(v, math.pi / 2) == pytest.approx([-2.0, 1.0, 3.0])  # CCW seen from above
+    for yaw in (-2.5, 0.3, 1.9):
+        assert fr.rotate_z(v, yaw) == pytest.approx(fr.quat_rotate(fr.quat_from_yaw(yaw), v))

@@ -64,6 +64,13 @@ def quat_rotate(q, v) -> np.ndarray:
     return quat_to_matrix(q) @ np.asarray(v, dtype=np.float64)
 
 
+def rotate_z(v, angle: float) -> np.ndarray:
+    """Rotate a 3-vector by ``angle`` radians about +z (counter-clockwise seen from above); z is unchanged."""
+    x, y, z = np.asarray(v, dtype=np.float64).reshape(3)
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([c * x - s * y, s * x + c * y, z])
+
+
 def quat_from_yaw(yaw: float) -> np.ndarray:
     return np.array([math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0)])
 

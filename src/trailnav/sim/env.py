@@ -18,6 +18,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from ..control.frames import rotate_z
 from .camera import CameraConfig
 from .labels import ground_truth
 from .quadrotor import QuadrotorConfig, QuadrotorSim
@@ -95,8 +96,7 @@ class TrailFollowEnv(gym.Env):
         if self.absolute:
             sp, yaw = a[:3], float(a[3])
         else:
-            c, s = math.cos(st.yaw), math.sin(st.yaw)
-            sp = st.position + np.array([c * a[0] - s * a[1], s * a[0] + c * a[1], a[2]])
+            sp = st.position + rotate_z(a[:3], st.yaw)
             yaw = st.yaw + float(a[3])
         n_before = len(self.sim.collisions)
         # the agent sees odometry: fly on it, as PX4 flies on its EKF

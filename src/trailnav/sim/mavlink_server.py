@@ -29,7 +29,7 @@ os.environ.setdefault("MAVLINK20", "1")
 import numpy as np  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from ..control.frames import (enu_to_ned, euler_from_quat, ned_to_enu, quat_enu_flu_to_ned_frd,  # noqa: E402
+from ..control.frames import (enu_to_ned, euler_from_quat, ned_to_enu, quat_enu_flu_to_ned_frd, rotate_z,  # noqa: E402
                               yaw_enu_to_ned, yaw_ned_to_enu)
 from ..errors import BadInputError  # noqa: E402
 from ..vehicles.autopilot import (MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED,  # noqa: E402
@@ -288,9 +288,7 @@ class MavlinkServer:
         if mask & 0b111000 != 0b111000:
             v = np.array([m.vx, m.vy, m.vz], dtype=np.float64)
             if frame == mavlink.MAV_FRAME_BODY_NED:  # FRD velocity, rotated by the (estimated) heading only
-                heading = yaw_enu_to_ned(state.yaw + self.sim.estimate_error()[1])
-                c, s = math.cos(heading), math.sin(heading)
-                v = np.array([c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]])
+                v = rotate_z(v, yaw_enu_to_ned(state.yaw + self.sim.estimate_error()[1]))
             vel = ned_to_enu(v)
         if not mask & 1024:
             yaw = yaw_ned_to_enu(m.yaw)

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from ..control.frames import rotate_z
 from ..errors import BadInputError
 from ..messages import CameraFrame, DepthFrame, VehicleState
 from .camera import CameraConfig, body_camera_rotation
@@ -329,11 +330,8 @@ class QuadrotorSim:
         err, yaw_err = self._odo_pos_err, self._odo_yaw_err
         pos = None if position is None else np.asarray(position, dtype=float) - err
         yaw = None if yaw is None else float(yaw) - yaw_err
-        if velocity is not None:
-            v = np.asarray(velocity, dtype=float)
-            c, s = math.cos(-yaw_err), math.sin(-yaw_err)
-            velocity = np.array([c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]])
-        return pos, yaw, velocity
+        vel = None if velocity is None else rotate_z(velocity, -yaw_err)
+        return pos, yaw, vel
 
     def odometry(self) -> VehicleState:
         """What PX4FLOW + the EKF would report: drifting horizontal position, noisy velocity and height."""
