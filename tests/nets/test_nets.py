@@ -131,3 +131,15 @@ def test_mini_alexnet_runs_in_bfloat16():
         ref = m(x).float()
         out = m.to(torch.bfloat16)(x.to(torch.bfloat16)).float()
     assert torch.isfinite(out).all() and torch.allclose(out, ref, atol=0.1, rtol=0.1)
+
+
+@pytest.mark.parametrize("arch", ["giusti", "mini-alexnet", "squeezenet", "trailnet"])
+def test_untrained_networks_see_their_input(arch):
+    """Without batch norm a poor init makes the logits the same for every image, and training never starts
+    (squeezenet sat at chance in a Table I run). At init, a bright-left and a bright-right frame must differ."""
+    x = torch.full((2, 3, 180, 320), 60.0)
+    x[0, :, :, :160] = 200.0
+    x[1, :, :, 160:] = 200.0
+    with torch.no_grad():
+        y = nets.build(arch, seed=0).eval()(x)
+    assert (y[0] - y[1]).abs().max() > 1e-3
