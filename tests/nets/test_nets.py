@@ -121,10 +121,6 @@ def test_unknown_arch_is_a_clear_error():
 
 def test_mini_alexnet_runs_in_bfloat16():
     """The torch-bf16 backend casts the whole network; its LRN has to work there (it used to raise)."""
-    import torch
-
-    from trailnav import nets
-
     m = nets.build("mini-alexnet", seed=0).eval()
     x = torch.rand(1, 3, 180, 320) * 255
     with torch.no_grad():
