@@ -143,18 +143,30 @@ class SimLink:
         frame = self.sim.render_camera()
         return dataclasses.replace(frame, t=t) if abs(frame.t - t) > 1e-9 else frame
 
-    def _obstacle_discs(self) -> tuple[np.ndarray, np.ndarray]:
-        """(Nx2 centres, N radii) of what the vehicle can hit at flight height: trunks, people, animals,
-        vehicles, obstacles (low rocks and undergrowth it flies over are left out)."""
+    def _obstacle_axes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """What the vehicle can hit at flight height: trunks, people, animals, vehicles, obstacles (low rocks and
+        undergrowth it flies over are left out), each as an axis (N x 3 point on it, N x 2 horizontal drift per
+        metre of height) and a radius. A tree's axis is its trunk's, the one geom of it that collides: trunks lean
+        and are positioned by their middle, so a tall one is up to ~1 m away from its base point at 2 m."""
         if self._obstacles is None:
+            from ..control.frames import quat_rotate
+
             objs = [o for o in self.world.objects if o.cls in ("tree", "obstacle", "person", "animal", "vehicle")]
-            if objs:
-                xy = np.array([o.position[:2] for o in objs], dtype=np.float64)
-                r = np.array([_trunk_radius(o) for o in objs], dtype=np.float64)
-            else:
-                xy, r = np.zeros((0, 2)), np.zeros(0)
-            self._obstacles = (xy, r)
+            pts, drift, r = np.zeros((len(objs), 3)), np.zeros((len(objs), 2)), np.zeros(len(objs))
+            for i, o in enumerate(objs):
+                pts[i], r[i] = o.position, _trunk_radius(o)
+                trunk = o.prims[0] if o.cls == "tree" and o.prims and o.prims[0].kind == "cylinder" else None
+                if trunk is not None:
+                    axis = quat_rotate(trunk.quat, [0.0, 0.0, 1.0])
+                    if axis[2] > 0.1:
+                        pts[i], drift[i] = trunk.pos, axis[:2] / axis[2]
+            self._obstacles = (pts, drift, r)
         return self._obstacles
+
+    def _obstacle_discs(self, z: float) -> tuple[np.ndarray, np.ndarray]:
+        """(N x 2 centres, N radii) of the obstacles' cross-sections at height ``z`` (ENU)."""
+        pts, drift, r = self._obstacle_axes()
+        return pts[:, :2] + drift * (float(z) - pts[:, 2:3]), r
 
     def obstacle_distance(self, state: VehicleState) -> float:
         """Distance from the vehicle centre to the nearest obstacle surface at flight height."""
@@ -162,7 +174,7 @@ class SimLink:
 
     def nearest_obstacle(self, state: VehicleState) -> tuple[float, float | None]:
         """(distance to the nearest obstacle surface, ENU heading from the vehicle to it; None if none)."""
-        xy, r = self._obstacle_discs()
+        xy, r = self._obstacle_discs(state.position[2])
         if not len(r):
             return math.inf, None
         rel = xy - np.asarray(state.position[:2], dtype=np.float64)
@@ -173,7 +185,7 @@ class SimLink:
     def _first_hit(self, position, v: np.ndarray, horizon_s: float) -> float:
         """Time until a disc of ``vehicle_radius`` at ``position`` moving at ``v`` (2D) touches an obstacle trunk;
         inf if nothing within ``horizon_s``. Touching an obstacle counts only while moving towards it."""
-        xy, r = self._obstacle_discs()
+        xy, r = self._obstacle_discs(position[2])
         speed2 = float(v @ v)
         if not len(r) or speed2 < 1e-6:
             return math.inf
