@@ -6,6 +6,7 @@ import pytest
 from trailnav.sim.labels import ground_truth
 from trailnav.sim.rigs import camera_pose, rig_cameras, rig_poses
 from trailnav.sim.trail import wrap_angle
+from trailnav.sim.world import trunk_axis
 
 
 def test_labels_agree_with_geometry(tiny_world):
@@ -26,10 +27,19 @@ def test_labels_agree_with_geometry(tiny_world):
 
 def test_obstacle_distance_is_distance_to_nearest_trunk(tiny_world):
     w = tiny_world
-    tree = w.objects_of("tree")[0]
-    probe = tree.position + np.array([tree.radius + 0.7, 0.0, 1.0])
+    trees = w.objects_of("tree")
+
+    def trunk_at(o, z):  # the trunk's centre at height z: trunks lean and are placed by their middle
+        point, drift = trunk_axis(o)
+        return point[:2] + drift * (z - point[2])
+
+    # the tree that leans most at 1.5 m above its base: the probe is 0.7 m from its surface there
+    tree = max(trees, key=lambda o: np.linalg.norm(trunk_at(o, o.position[2] + 1.5) - o.position[:2]))
+    z = tree.position[2] + 1.5
+    assert np.linalg.norm(trunk_at(tree, z) - tree.position[:2]) > 0.1  # a lean that matters
+    probe = np.append(trunk_at(tree, z) + np.array([tree.radius + 0.7, 0.0]), z)
     d = ground_truth(w, probe, 0.0).obstacle_distance
-    others = [np.linalg.norm(o.position[:2] - probe[:2]) - o.radius for o in w.objects_of("tree")]
+    others = [np.linalg.norm(trunk_at(o, z) - probe[:2]) - o.radius for o in trees]
     assert d == pytest.approx(max(min(others), 0.0), abs=1e-6)
     assert d <= 0.7 + 1e-6
 

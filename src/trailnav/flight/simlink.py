@@ -149,18 +149,8 @@ class SimLink:
         metre of height) and a radius. A tree's axis is its trunk's, the one geom of it that collides: trunks lean
         and are positioned by their middle, so a tall one is up to ~1 m away from its base point at 2 m."""
         if self._obstacles is None:
-            from ..control.frames import quat_rotate
-
-            objs = [o for o in self.world.objects if o.cls in ("tree", "obstacle", "person", "animal", "vehicle")]
-            pts, drift, r = np.zeros((len(objs), 3)), np.zeros((len(objs), 2)), np.zeros(len(objs))
-            for i, o in enumerate(objs):
-                pts[i], r[i] = o.position, _trunk_radius(o)
-                trunk = o.prims[0] if o.cls == "tree" and o.prims and o.prims[0].kind == "cylinder" else None
-                if trunk is not None:
-                    axis = quat_rotate(trunk.quat, [0.0, 0.0, 1.0])
-                    if axis[2] > 0.1:
-                        pts[i], drift[i] = trunk.pos, axis[:2] / axis[2]
-            self._obstacles = (pts, drift, r)
+            objs, pts, drift = self.world.obstacle_axes(("tree", "obstacle", "person", "animal", "vehicle"))
+            self._obstacles = (pts, drift, np.array([_trunk_radius(o) for o in objs], dtype=np.float64))
         return self._obstacles
 
     def _obstacle_discs(self, z: float) -> tuple[np.ndarray, np.ndarray]:

@@ -21,27 +21,26 @@ class FrameLabels:
 
 
 class _ObstacleIndex:
-    """Nearest-obstacle queries: trees are vertical trunks (horizontal distance), the rest spheres."""
+    """Nearest-obstacle queries: trees are trunks (horizontal distance to the trunk's axis at the query's height;
+    they lean), the rest spheres."""
 
     def __init__(self, world: World):
         from scipy.spatial import cKDTree
 
-        from .world import OBSTACLE_CLASSES
-
-        obs = [o for o in world.objects if o.cls in OBSTACLE_CLASSES]
+        obs, self.axis, self.drift = world.obstacle_axes()
         self.pos = np.array([o.position for o in obs]).reshape(-1, 3)
         self.radius = np.array([o.radius for o in obs])
         self.is_trunk = np.array([o.cls == "tree" for o in obs], dtype=bool)
         self.tree = cKDTree(self.pos[:, :2]) if len(obs) else None
-        self.max_r = float(self.radius.max()) if len(obs) else 0.0
 
     def distance(self, p: np.ndarray) -> float:
         if self.tree is None:
             return float("inf")
-        k = min(len(self.pos), 16)
-        _, idx = self.tree.query(p[:2], k=k)
-        idx = np.atleast_1d(idx)
-        d_h = np.linalg.norm(self.pos[idx, :2] - p[:2], axis=1)
+        # base points within reach of the nearest one (plus the largest lean), so a leaning trunk is not missed
+        d0, _ = self.tree.query(p[:2])
+        idx = np.asarray(self.tree.query_ball_point(p[:2], d0 + 2.0), dtype=int)
+        at = self.axis[idx, :2] + self.drift[idx] * (p[2] - self.axis[idx, 2:3])
+        d_h = np.linalg.norm(at - p[:2], axis=1)
         d_3 = np.linalg.norm(self.pos[idx] - p, axis=1)
         d = np.where(self.is_trunk[idx], d_h, d_3) - self.radius[idx]
         return float(max(d.min(), 0.0))

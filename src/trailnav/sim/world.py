@@ -146,12 +146,27 @@ class World:
     def objects_of(self, *classes: str) -> list[WorldObject]:
         return [o for o in self.objects if o.cls in classes]
 
-    def obstacle_points(self) -> tuple[np.ndarray, np.ndarray]:
-        """(Nx3 centres, N radii) of obstacle objects, for nearest-obstacle ground truth."""
-        obs = [o for o in self.objects if o.cls in OBSTACLE_CLASSES]
-        if not obs:
-            return np.zeros((0, 3)), np.zeros(0)
-        return np.array([o.position for o in obs]), np.array([o.radius for o in obs])
+    def obstacle_axes(self, classes=OBSTACLE_CLASSES) -> tuple[list[WorldObject], np.ndarray, np.ndarray]:
+        """(objects, N x 3 point on each one's axis, N x 2 horizontal drift of the axis per metre of height) for
+        obstacle-distance ground truth at any height; see ``trunk_axis``."""
+        objs = [o for o in self.objects if o.cls in classes]
+        pts, drift = np.zeros((len(objs), 3)), np.zeros((len(objs), 2))
+        for i, o in enumerate(objs):
+            pts[i], drift[i] = trunk_axis(o)
+        return objs, pts, drift
+
+
+def trunk_axis(obj: WorldObject) -> tuple[np.ndarray, np.ndarray]:
+    """(a point on the object's axis, the axis' horizontal drift per metre of height). A tree's axis is its
+    trunk's (``prims[0]``, the one geom of it that collides): trunks lean and are placed by their middle, so at
+    2 m a tall one stands up to ~1 m from its base point. Everything else stands upright on its base point."""
+    trunk = obj.prims[0] if obj.cls == "tree" and obj.prims and obj.prims[0].kind == "cylinder" else None
+    if trunk is not None:
+        w, x, y, z = (float(v) for v in trunk.quat)
+        axis = np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])  # R(q) @ +z
+        if axis[2] > 0.1:
+            return np.asarray(trunk.pos, dtype=np.float64), axis[:2] / axis[2]
+    return np.asarray(obj.position, dtype=np.float64), np.zeros(2)
 
 
 def _jitter(rng, rgb, amount=0.08):
