@@ -1,6 +1,8 @@
 """Experiment metrics on scripted trajectories: recovery time and largest deviation per disturbance."""
 
+import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -72,23 +74,44 @@ def test_table1_autonomy_is_the_mean_over_its_flights():
         flight_seeds(Table1Config(flights=0))
 
 
-def test_table1_flies_only_the_missing_seeds(monkeypatch):
+def test_table1_flies_only_missing_seeds_and_those_judged_by_an_older_safety_pilot(monkeypatch):
     import trailnav.flight.table1 as T
 
     flown = []
 
     def fly(weights, cfg, seed, progress_ctx=None):
         flown.append(seed)
-        return _flight(90.0 if seed == HELD_OUT_SEED_BASE + 2 else 100.0)
+        return {**_flight(90.0 if seed == HELD_OUT_SEED_BASE + 2 else 100.0), "safety_revision": T.SAFETY_REVISION}
 
     monkeypatch.setattr(T, "autonomy", fly)
     cfg = Table1Config(flights=3)
     saves = []
-    # a row from an older single-seed run: its flight counts as the first seed's and is not flown again
-    row = {"arch": "giusti", "weights": "w.safetensors", "flight": _flight(100.0)}
+    # seed 1 was flown before the safety pilot's last change (no revision recorded), seed 2 after it
+    current = {**_flight(90.0), "safety_revision": T.SAFETY_REVISION}
+    row = {"arch": "giusti", "weights": "w.safetensors",
+           "flights": {str(HELD_OUT_SEED_BASE + 1): _flight(50.0), str(HELD_OUT_SEED_BASE + 2): current}}
     T._fly_all(row, cfg, None, None, lambda: saves.append(dict(row["flights"])))
-    assert flown == [HELD_OUT_SEED_BASE + 2, HELD_OUT_SEED_BASE + 3]
-    assert len(saves) == 2 and len(saves[0]) == 2  # saved after every flight: a kill loses at most one
+    assert flown == [HELD_OUT_SEED_BASE + 1, HELD_OUT_SEED_BASE + 3]
+    assert len(saves) == 2  # saved after every flight: a kill loses at most one
     assert row["flight"]["n"] == 3 and row["flight"]["autonomy_pct"] == pytest.approx(96.67)
     T._fly_all(row, cfg, None, None, lambda: None)  # a rerun flies nothing
     assert len(flown) == 2
+
+
+def test_table1_trains_each_network_at_its_learning_rate(monkeypatch, tmp_path):
+    import trailnav.learn.train as L
+    import trailnav.flight.table1 as T
+
+    seen = {}
+
+    def train(tc, progress=False):  # records the stage's config and leaves a model file, as training does
+        seen[(tc.arch, tc.stage)] = tc.lr
+        Path(tc.out).mkdir(parents=True)
+        (Path(tc.out) / "model.safetensors").write_bytes(b"weights")
+
+    monkeypatch.setattr(L, "train", train)
+    cfg = Table1Config(budget_steps=10, lr={"squeezenet": 1e-4})
+    T.train_arch("squeezenet", cfg, ["idsia", "lateral"], tmp_path)
+    T.train_arch("giusti", cfg, ["idsia", "lateral"], tmp_path)
+    assert seen == {("squeezenet", "vo"): 1e-4, ("squeezenet", "lo"): 1e-4, ("giusti", "vo"): L.TrainConfig.lr}
+    assert json.loads((tmp_path / "models" / "squeezenet.json").read_text())["lr"] == 1e-4

@@ -96,6 +96,8 @@ def table1(
                                             "squeezenet, trailnet."),
     net: list[str] = typer.Option([], help="ARCH=WEIGHTS: use these weights instead of training (repeatable), "
                                            "e.g. trailnet=models/trailnet.safetensors."),
+    lr: list[str] = typer.Option([], help="ARCH=LR: that network's learning rate (repeatable); default: "
+                                          "trailnav train's."),
     data: list[Path] = typer.Option([], help="Training folders (IDSIA rig and lateral rig); default: generated."),
     heldout: list[Path] = typer.Option([], help="Held-out folders; default: generated from held-out seeds."),
     trails: int = typer.Option(4, help="Generated training trails per rig."),
@@ -118,7 +120,14 @@ def table1(
             raise BadInputError(f"--net {n!r}: expected ARCH=WEIGHTS")
         a, p = n.split("=", 1)
         nets[a.strip()] = p.strip()
-    cfg = Table1Config(archs=tuple(arch) or TABLE_I_ARCHS, budget_steps=budget, nets=nets,
+    lrs = {}
+    for item in lr:
+        a, _, v = item.partition("=")
+        try:
+            lrs[a.strip()] = float(v)
+        except ValueError:
+            raise BadInputError(f"--lr {item!r}: expected ARCH=LR, e.g. squeezenet=1e-4") from None
+    cfg = Table1Config(archs=tuple(arch) or TABLE_I_ARCHS, budget_steps=budget, nets=nets, lr=lrs,
                        train_data=tuple(str(d) for d in data), heldout_data=tuple(str(d) for d in heldout),
                        train_trails=trails, frames_per_trail=frames, flight_distance_m=distance, flights=flights,
                        skip=tuple(skip), threads=threads)

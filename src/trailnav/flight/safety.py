@@ -20,6 +20,10 @@ import numpy as np
 
 from ..messages import Setpoint, TeleopCommand, VehicleState
 
+# Bumped when what the safety pilot sees or does changes, so cached autonomy results are flown again
+# (2: obstacle distances on the leaning trunk at flight height, 2026-12-15).
+SAFETY_REVISION = 2
+
 
 def wrap_angle(a: float) -> float:
     """Wrap to (-pi, pi]."""

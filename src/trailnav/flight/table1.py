@@ -25,6 +25,7 @@ from typing import Callable
 
 from ..errors import BadInputError
 from ..runs import start_run, write_json
+from .safety import SAFETY_REVISION
 from .simflight import HELD_OUT_SEED_BASE, FlightConfig, SimFlight
 
 TABLE_I_ARCHS = ("giusti", "resnet18", "mini-alexnet", "squeezenet", "trailnet")
@@ -43,6 +44,7 @@ class Table1Config:
     data_seed: int = 11
     heldout_seed: int = HELD_OUT_SEED_BASE + 777
     nets: dict = field(default_factory=dict)  # arch -> weights to use instead of training
+    lr: dict = field(default_factory=dict)  # arch -> learning rate (default: trailnav train's)
     backends: tuple = ("torch-fp32", "torch-bf16", "onnxruntime-fp32", "openvino-bf16", "openvino-int8")
     runtime_iters: int = 30
     flight_seed: int = HELD_OUT_SEED_BASE + 1  # the first of ``flights`` consecutive held-out world seeds
@@ -97,7 +99,8 @@ def train_arch(arch: str, cfg: Table1Config, train_dirs: list[str], out: Path, p
     vo_dirs, lo_dirs = _split_by_rig(train_dirs)
     outputs = nets.arch_info(arch)["outputs"]
     t0 = time.time()
-    common = dict(arch=arch, max_steps=cfg.budget_steps, epochs=1000, batch_size=cfg.batch_size,
+    lr = {"lr": float(cfg.lr[arch])} if arch in cfg.lr else {}
+    common = dict(arch=arch, max_steps=cfg.budget_steps, **lr, epochs=1000, batch_size=cfg.batch_size,
                   checkpoint_every_steps=max(10, cfg.budget_steps), warmup_steps=min(20, cfg.budget_steps // 4),
                   workers=1, threads=cfg.threads)
     _log(progress, f"train {arch}: stage vo, {cfg.budget_steps} steps")
@@ -115,7 +118,7 @@ def train_arch(arch: str, cfg: Table1Config, train_dirs: list[str], out: Path, p
     train_s = time.time() - t0
     final.write_bytes(weights.read_bytes())
     write_json(out / "models" / f"{arch}.json", {"train_s": round(train_s, 1), "budget_steps": cfg.budget_steps,
-                                                  "from": str(weights)})
+                                                  "from": str(weights), **lr})
     return str(final), train_s
 
 
@@ -156,7 +159,7 @@ def autonomy(weights: str, cfg: Table1Config, seed: int, progress_ctx=None) -> d
         else contextlib.nullcontext(None)
     with ctx as cb:
         s = SimFlight(fc, None, progress=cb).run()
-    return {k: s[k] for k in FLIGHT_KEYS}
+    return {**{k: s[k] for k in FLIGHT_KEYS}, "safety_revision": SAFETY_REVISION}
 
 
 def flight_seeds(cfg: Table1Config) -> list[int]:
@@ -179,13 +182,11 @@ def aggregate_flights(flights: dict) -> dict:
 
 
 def _fly_all(row: dict, cfg: Table1Config, progress, progress_ctx, save) -> None:
-    """Fly every seed not yet in row["flights"] (an older single-seed row counts as its seed), saving after each."""
+    """Fly every seed not yet in row["flights"], saving after each. A flight judged by an older safety pilot
+    (``SAFETY_REVISION``; none recorded = 1) is flown again."""
     flights = row.setdefault("flights", {})
-    old = row.get("flight")
-    if old and "seeds" not in old and str(cfg.flight_seed) not in flights:
-        flights[str(cfg.flight_seed)] = {k: old[k] for k in FLIGHT_KEYS if k in old}
     for seed in flight_seeds(cfg):
-        if str(seed) in flights:
+        if flights.get(str(seed), {}).get("safety_revision", 1) == SAFETY_REVISION:
             continue
         _log(progress, f"autonomy flight {row['arch']} seed {seed}")
         flights[str(seed)] = autonomy(row["weights"], cfg, seed, progress_ctx)
@@ -212,6 +213,9 @@ def run_table1(cfg: Table1Config, out: str | Path, progress: Callable[[str], Non
         info = nets.arch_info(arch)
         row.update({"arch": arch, "outputs": info["outputs"], "params": info["params"],
                     "paper": nets.PAPER_TABLE_I.get(arch, {})})
+        if "weights" in row and arch not in cfg.nets and row.get("lr") != cfg.lr.get(arch):
+            raise BadInputError(f"{out}: {arch} was trained with lr {row.get('lr', 'default')}, not "
+                                f"{cfg.lr.get(arch, 'default')}; use another --out")
         if "weights" not in row:
             if arch in cfg.nets:
                 row["weights"], row["train_s"] = str(cfg.nets[arch]), None
@@ -219,6 +223,8 @@ def run_table1(cfg: Table1Config, out: str | Path, progress: Callable[[str], Non
                 row["weights"], row["train_s"] = train_arch(arch, cfg, train_dirs, out, progress)
                 row["train_s"] = round(row["train_s"], 1)
                 row["budget_steps"] = cfg.budget_steps
+                if arch in cfg.lr:
+                    row["lr"] = cfg.lr[arch]
         if "runtime" not in cfg.skip and "runtime_ms" not in row:
             _log(progress, f"run time {arch}")
             row["runtime_ms"] = runtime_ms(arch, cfg)
