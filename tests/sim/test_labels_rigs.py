@@ -29,14 +29,14 @@ def test_obstacle_distance_is_distance_to_nearest_trunk(tiny_world):
     w = tiny_world
     trees = w.objects_of("tree")
 
-    def trunk_at(o, z):  # the trunk's centre at height z: trunks lean and are placed by their middle
+    def trunk_at(o, z):  # the trunk's centre at height z: trunks lean
         point, drift = trunk_axis(o)
         return point[:2] + drift * (z - point[2])
 
     # the tree that leans most at 1.5 m above its base: the probe is 0.7 m from its surface there
     tree = max(trees, key=lambda o: np.linalg.norm(trunk_at(o, o.position[2] + 1.5) - o.position[:2]))
     z = tree.position[2] + 1.5
-    assert np.linalg.norm(trunk_at(tree, z) - tree.position[:2]) > 0.1  # a lean that matters
+    assert np.linalg.norm(trunk_at(tree, z) - tree.position[:2]) > 0.02  # a lean that matters
     probe = np.append(trunk_at(tree, z) + np.array([tree.radius + 0.7, 0.0]), z)
     d = ground_truth(w, probe, 0.0).obstacle_distance
     others = [np.linalg.norm(trunk_at(o, z) - probe[:2]) - o.radius for o in trees]

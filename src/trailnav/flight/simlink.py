@@ -146,8 +146,7 @@ class SimLink:
     def _obstacle_axes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """What the vehicle can hit at flight height: trunks, people, animals, vehicles, obstacles (low rocks and
         undergrowth it flies over are left out), each as an axis (N x 3 point on it, N x 2 horizontal drift per
-        metre of height) and a radius. A tree's axis is its trunk's, the one geom of it that collides: trunks lean
-        and are positioned by their middle, so a tall one is up to ~1 m away from its base point at 2 m."""
+        metre of height; ``trailnav.sim.world.trunk_axis``: trunks lean) and a radius."""
         if self._obstacles is None:
             objs, pts, drift = self.world.obstacle_axes(("tree", "obstacle", "person", "animal", "vehicle"))
             self._obstacles = (pts, drift, np.array([_trunk_radius(o) for o in objs], dtype=np.float64))

@@ -158,12 +158,11 @@ class World:
 
 def trunk_axis(obj: WorldObject) -> tuple[np.ndarray, np.ndarray]:
     """(a point on the object's axis, the axis' horizontal drift per metre of height). A tree's axis is its
-    trunk's (``prims[0]``, the one geom of it that collides): trunks lean and are placed by their middle, so at
-    2 m a tall one stands up to ~1 m from its base point. Everything else stands upright on its base point."""
+    trunk's (``prims[0]``, the one geom of it that collides): trunks lean from their foot, a few centimetres per
+    metre of height. Everything else stands upright on its base point."""
     trunk = obj.prims[0] if obj.cls == "tree" and obj.prims and obj.prims[0].kind == "cylinder" else None
     if trunk is not None:
-        w, x, y, z = (float(v) for v in trunk.quat)
-        axis = np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])  # R(q) @ +z
+        axis = _z_axis(trunk.quat)
         if axis[2] > 0.1:
             return np.asarray(trunk.pos, dtype=np.float64), axis[:2] / axis[2]
     return np.asarray(obj.position, dtype=np.float64), np.zeros(2)
@@ -223,6 +222,12 @@ def _quat_axis(axis, angle) -> np.ndarray:
     n = math.sqrt(ax * ax + ay * ay + az * az) + 1e-12
     sa = math.sin(angle / 2) / n
     return np.array([math.cos(angle / 2), sa * ax, sa * ay, sa * az])
+
+
+def _z_axis(q) -> np.ndarray:
+    """R(q) @ +z: where a rotation by quaternion ``q`` (wxyz) takes the vertical."""
+    w, x, y, z = (float(v) for v in q)
+    return np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
 
 
 def _quat_mul(a, b) -> np.ndarray:
@@ -293,7 +298,10 @@ class _Builder:
         if r.random() < 0.3:
             bark[:3] = 0.8 * bark[:3] + 0.2 * self.look.green_rgb  # moss on the trunk
         lean = _quat_mul(_quat_z(r.uniform(0, 2 * np.pi)), _quat_axis([1, 0, 0], r.normal(0, 0.03)))
-        prims.append(Prim("cylinder", np.array([x, y, z + h / 2]), np.array([rad, h / 2, 0]), bark, lean))
+        # the trunk leans from its foot (a cylinder is placed by its middle): pivoting at the middle put the foot
+        # and the flight-height part of a tall trunk up to ~1 m from the tree's place, sometimes inside the trail
+        prims.append(Prim("cylinder", np.array([x, y, z]) + _z_axis(lean) * h / 2, np.array([rad, h / 2, 0]), bark,
+                          lean))
         if species == "conifer":
             base = r.uniform(4.0, 10.0)
             n = r.integers(3, 6)
