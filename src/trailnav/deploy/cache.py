@@ -3,6 +3,10 @@
 Layout: ``<root>/<weights digest>/<kind>/model.{onnx,xml,bin}`` with root = env TRAILNAV_CACHE or
 ``~/.cache/trailnav``. Entries are written to a temporary folder and renamed into place, so a killed export
 never leaves a half-written model that a later run would trust.
+
+The cache is bounded: after a new entry is written, the least recently used weights' entries are removed until
+the whole cache is under ``TRAILNAV_CACHE_MAX_MB`` (default 2048 MB; every training run's weights get their own
+ONNX and IR, ~50-130 MB each). A hit marks its entry as used.
 """
 
 from __future__ import annotations
@@ -19,13 +23,52 @@ def cache_root() -> Path:
     return Path(env) if env else Path.home() / ".cache" / "trailnav"
 
 
+DEFAULT_MAX_MB = 2048
+
+
+def cache_limit_bytes() -> int:
+    from ..errors import BadInputError
+
+    raw = os.environ.get("TRAILNAV_CACHE_MAX_MB", str(DEFAULT_MAX_MB))
+    try:
+        return int(float(raw) * 1024 * 1024)
+    except ValueError:
+        raise BadInputError(f"TRAILNAV_CACHE_MAX_MB={raw!r} is not a number of megabytes") from None
+
+
+def _size(folder: Path) -> int:
+    return sum(f.stat().st_size for f in folder.rglob("*") if f.is_file())
+
+
+def prune(root: str | Path, max_bytes: int, keep: str | None = None) -> list[Path]:
+    """Remove the least recently used digest folders until ``root`` holds at most ``max_bytes`` (never ``keep``,
+    the digest just used). Returns what was removed."""
+    root = Path(root)
+    entries = [d for d in root.iterdir() if d.is_dir() and not d.name.startswith(".")] if root.is_dir() else []
+    sizes = {d: _size(d) for d in entries}
+    total = sum(sizes.values())
+    removed = []
+    for d in sorted(entries, key=lambda d: d.stat().st_mtime):
+        if total <= max_bytes:
+            break
+        if d.name == keep:
+            continue
+        shutil.rmtree(d, ignore_errors=True)
+        total -= sizes[d]
+        removed.append(d)
+    return removed
+
+
 def cached(digest: str, kind: str, filename: str, build: Callable[[Path], None],
            root: str | Path | None = None) -> Path:
     """The path of ``filename`` in the cache entry (digest, kind); ``build(folder)`` creates it if absent."""
-    entry = Path(root or cache_root()) / digest / kind
+    base = Path(root or cache_root())
+    entry = base / digest / kind
     target = entry / filename
     if target.is_file():
+        os.utime(entry.parent)  # used now: the last to be pruned
         return target
+    limit = cache_limit_bytes()  # a bad setting fails before the (slow) conversion, not after it
     entry.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{kind}-", dir=entry.parent))
     try:
@@ -39,4 +82,6 @@ def cached(digest: str, kind: str, filename: str, build: Callable[[Path], None],
                 raise
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+    os.utime(entry.parent)
+    prune(base, limit, keep=digest)
     return target

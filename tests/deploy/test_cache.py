@@ -1,0 +1,45 @@
+"""The converted-model cache stays bounded: least recently used weights' entries go first, never the one in use."""
+
+import os
+import time
+
+import pytest
+
+from trailnav.deploy.cache import cached
+from trailnav.errors import BadInputError
+
+
+def _build(nbytes):
+    def build(folder):
+        (folder / "model.onnx").write_bytes(b"x" * nbytes)
+    return build
+
+
+def test_least_recently_used_entries_are_pruned_past_the_limit(tmp_path, monkeypatch):
+    monkeypatch.setenv("TRAILNAV_CACHE_MAX_MB", str(2.5 * 100_000 / 1024 / 1024))  # room for two 100 kB entries
+    built = []
+
+    def build(folder):
+        built.append(folder)
+        _build(100_000)(folder)
+
+    for digest in ("aaa", "bbb"):
+        cached(digest, "onnx", "model.onnx", build, root=tmp_path)
+        time.sleep(0.02)
+    os.utime(tmp_path / "aaa", (time.time() - 60, time.time() - 60))
+    os.utime(tmp_path / "bbb", (time.time() - 30, time.time() - 30))
+    cached("aaa", "onnx", "model.onnx", build, root=tmp_path)  # a hit: aaa is now the most recently used
+    assert len(built) == 2
+    cached("ccc", "onnx", "model.onnx", build, root=tmp_path)  # over the limit: bbb (least recent) goes
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["aaa", "ccc"]
+    # an entry bigger than the whole limit is still kept while it is the one in use
+    monkeypatch.setenv("TRAILNAV_CACHE_MAX_MB", "0.01")
+    path = cached("ddd", "onnx", "model.onnx", _build(100_000), root=tmp_path)
+    assert path.is_file() and sorted(p.name for p in tmp_path.iterdir()) == ["ddd"]
+
+
+def test_a_bad_cache_limit_is_a_clear_error(tmp_path, monkeypatch):
+    monkeypatch.setenv("TRAILNAV_CACHE_MAX_MB", "lots")
+    with pytest.raises(BadInputError, match="TRAILNAV_CACHE_MAX_MB"):
+        cached("aaa", "onnx", "model.onnx", _build(10), root=tmp_path)
+    assert not (tmp_path / "aaa").exists()  # refused before converting anything
