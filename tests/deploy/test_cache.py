@@ -25,7 +25,6 @@ def test_least_recently_used_entries_are_pruned_past_the_limit(tmp_path, monkeyp
 
     for digest in ("aaa", "bbb"):
         cached(digest, "onnx", "model.onnx", build, root=tmp_path)
-        time.sleep(0.02)
     os.utime(tmp_path / "aaa", (time.time() - 60, time.time() - 60))
     os.utime(tmp_path / "bbb", (time.time() - 30, time.time() - 30))
     cached("aaa", "onnx", "model.onnx", build, root=tmp_path)  # a hit: aaa is now the most recently used

@@ -36,7 +36,7 @@ class _ObstacleIndex:
     def distance(self, p: np.ndarray) -> float:
         if self.tree is None:
             return float("inf")
-        # base points within reach of the nearest one (plus the largest lean), so a leaning trunk is not missed
+        # every base point within 2 m of the nearest one: a leaning or thicker trunk a little further off may be nearer
         d0, _ = self.tree.query(p[:2])
         idx = np.asarray(self.tree.query_ball_point(p[:2], d0 + 2.0), dtype=int)
         at = self.axis[idx, :2] + self.drift[idx] * (p[2] - self.axis[idx, 2:3])

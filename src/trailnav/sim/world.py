@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..control.frames import quat_rotate
 from ..errors import BadInputError
 from .terrain import Terrain
 from .trail import SAMPLE_M, TRAIL_KINDS, Trail, centreline_xy, curvature_profile, widths_profile
@@ -27,6 +28,7 @@ CLASS_ID = {c: i for i, c in enumerate(CLASSES)}
 MERGEABLE = ("tree", "foliage", "undergrowth", "rock", "branch")
 # Classes that count as obstacles for ground truth and collisions.
 OBSTACLE_CLASSES = ("tree", "rock", "obstacle", "person", "animal", "vehicle")
+_UP = (0.0, 0.0, 1.0)
 
 PRESETS = ("default", "tiny", "paper250", "hilly1km", "straight", "zigzag")
 
@@ -162,7 +164,7 @@ def trunk_axis(obj: WorldObject) -> tuple[np.ndarray, np.ndarray]:
     metre of height. Everything else stands upright on its base point."""
     trunk = obj.prims[0] if obj.cls == "tree" and obj.prims and obj.prims[0].kind == "cylinder" else None
     if trunk is not None:
-        axis = _z_axis(trunk.quat)
+        axis = quat_rotate(trunk.quat, _UP)
         if axis[2] > 0.1:
             return np.asarray(trunk.pos, dtype=np.float64), axis[:2] / axis[2]
     return np.asarray(obj.position, dtype=np.float64), np.zeros(2)
@@ -222,12 +224,6 @@ def _quat_axis(axis, angle) -> np.ndarray:
     n = math.sqrt(ax * ax + ay * ay + az * az) + 1e-12
     sa = math.sin(angle / 2) / n
     return np.array([math.cos(angle / 2), sa * ax, sa * ay, sa * az])
-
-
-def _z_axis(q) -> np.ndarray:
-    """R(q) @ +z: where a rotation by quaternion ``q`` (wxyz) takes the vertical."""
-    w, x, y, z = (float(v) for v in q)
-    return np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
 
 
 def _quat_mul(a, b) -> np.ndarray:
@@ -300,8 +296,8 @@ class _Builder:
         lean = _quat_mul(_quat_z(r.uniform(0, 2 * np.pi)), _quat_axis([1, 0, 0], r.normal(0, 0.03)))
         # the trunk leans from its foot (a cylinder is placed by its middle): pivoting at the middle put the foot
         # and the flight-height part of a tall trunk up to ~1 m from the tree's place, sometimes inside the trail
-        prims.append(Prim("cylinder", np.array([x, y, z]) + _z_axis(lean) * h / 2, np.array([rad, h / 2, 0]), bark,
-                          lean))
+        foot_to_middle = quat_rotate(lean, _UP) * h / 2
+        prims.append(Prim("cylinder", np.array([x, y, z]) + foot_to_middle, np.array([rad, h / 2, 0]), bark, lean))
         if species == "conifer":
             base = r.uniform(4.0, 10.0)
             n = r.integers(3, 6)
