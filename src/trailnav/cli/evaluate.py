@@ -24,10 +24,13 @@ def eval_cmd(
     batch_size: int = typer.Option(32),
     workers: int = typer.Option(2),
     precision: str = typer.Option("32", help="32 | bf16 (faster on CPUs with AMX)"),
+    breakdown: bool = typer.Option(False, "--breakdown", help="error rates by the frames' true yaw error, "
+                                                              "lateral offset, pitch and trail (simulator data)"),
 ):
     """Evaluate a model: one JSON line {"vo": {...}, "lo": {...}} and a reliability (calibration) plot."""
     from ..deploy.weights import default_model_path, load_weights
     from ..learn import datasets as D
+    from ..learn.breakdown import format_breakdown
     from ..learn.evaluate import calibration_plot, evaluate_model
 
     path = model or default_model_path()
@@ -36,7 +39,7 @@ def eval_cmd(
     result = evaluate_model(net, paths, trails=D.resolve_split(split, "test"),
                             filelist=D.read_filelist(filelist) if filelist else None, batch_size=batch_size,
                             workers=workers, precision=precision, max_per_class=max_per_class,
-                            progress=not as_json)
+                            progress=not as_json, breakdown=breakdown)
     out_plot = plot or Path("runs/eval") / f"calibration-{Path(path).stem}.png"  # never into models/ or the cwd
     out_plot.parent.mkdir(parents=True, exist_ok=True)
     calibration_plot(result, out_plot, title=f"{path.name} on {', '.join(paths)}")
@@ -53,4 +56,6 @@ def eval_cmd(
                            f"ECE {r['ece']:.3f}  n {r['n']}  confusion {r['confusion']}")
         if result.get("bad_images"):
             typer.echo(f"skipped {result['bad_images']} unreadable images")
+        if "breakdown" in result:
+            typer.echo(format_breakdown(result["breakdown"]))
         typer.echo(f"calibration plot: {out_plot}")

@@ -75,8 +75,11 @@ def head_report(probs: np.ndarray, labels: np.ndarray, bins: int = 10) -> dict:
 
 def evaluate_model(model: torch.nn.Module, data: Sequence[str | Path], *, trails: Sequence[str] | None = None,
                    filelist: dict | None = None, batch_size: int = 32, workers: int = 2, precision: str = "32",
-                   max_per_class: int | None = None, seed: int = 0, progress: bool = False) -> dict:
-    """Evaluate on folders; returns {"vo": report, "lo": report, "bad_images": k} for the heads present."""
+                   max_per_class: int | None = None, seed: int = 0, progress: bool = False,
+                   breakdown: bool = False) -> dict:
+    """Evaluate on folders; returns {"vo": report, "lo": report, "bad_images": k} for the heads present.
+    ``breakdown`` adds ``result["breakdown"]``: error rates by the frames' continuous labels (simulator
+    datasets; see trailnav.learn.breakdown)."""
     samples = D.scan_many(list(data), trails=trails, filelist=filelist)
     if max_per_class:
         samples = _subsample(samples, max_per_class, seed)
@@ -91,6 +94,13 @@ def evaluate_model(model: torch.nn.Module, data: Sequence[str | Path], *, trails
     if not result:
         raise BadInputError(f"{', '.join(map(str, data))}: no labels this model has a head for")
     result["bad_images"] = len(bad)
+    if breakdown:
+        from .breakdown import breakdown as error_breakdown
+
+        dropped = set(bad)
+        kept = [s for i, s in enumerate(samples) if i not in dropped]
+        heads = {h: y for h, y in (("vo", vo), ("lo", lo)) if h in result}
+        result["breakdown"] = error_breakdown(kept, probs, heads, list(data))
     return result
 
 

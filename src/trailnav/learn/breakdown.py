@@ -1,0 +1,132 @@
+"""Where a model errs on simulator datasets: error rates binned by each frame's continuous labels.
+
+``trailnav sim dataset`` writes ``NNN/labels.csv`` with each image's true yaw error, lateral offset and camera
+pitch. Joined with the predictions, they show *why* a head misses. Examples are frames near a class border
+(label noise), a nuisance variable the head confuses with its own (a small turn read as a shift), and whole
+worlds. Folders without labels.csv (real IDSIA footage) have no breakdown.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from ..sim.rigs import POS_LABEL, POS_OFFSET, VIEW_LABEL, VIEW_YAW
+from . import datasets as D
+
+# Each class's nominal value of its own axis, by class index (the rig geometry): orientation cameras aimed
+# +30 / 0 / -30 deg (CCW), lateral cameras 0.5 m left / 0 / 0.5 m right of the rig centre.
+NOMINAL = {"vo": tuple(math.degrees(VIEW_YAW[v]) for v in sorted(VIEW_LABEL, key=VIEW_LABEL.get)),
+           "lo": tuple(POS_OFFSET[p] for p in sorted(POS_LABEL, key=POS_LABEL.get))}
+
+# Bin edges per quantity. Each head is binned by its distance from the nominal value, by the other head's axis
+# (the nuisance it might confuse with its own) and by camera pitch.
+EDGES = {
+    "off_nominal_deg": (1.0, 2.0, 4.0, 6.0, 10.0),
+    "off_nominal_m": (0.05, 0.10, 0.15, 0.20, 0.25),
+    "abs_yaw_error_deg": (2.0, 4.0, 6.0, 10.0),
+    "abs_lateral_m": (0.1, 0.2, 0.3, 0.5),
+    "pitch_down_deg": (8.0, 10.0, 12.0, 15.0),
+}
+
+
+def read_frame_labels(roots: Sequence[str | Path]) -> dict[Path, dict]:
+    """Every NNN/labels.csv row under the roots, keyed by the image's resolved path; ``_trail`` names the
+    trail as ROOT/NNN."""
+    rows: dict[Path, dict] = {}
+    for root in map(Path, roots):
+        for lf in sorted(root.glob("*/labels.csv")):
+            with open(lf, newline="") as f:
+                for r in csv.DictReader(f):
+                    r["_trail"] = f"{root.name}/{lf.parent.name}"
+                    rows[(root / r["path"]).resolve()] = r
+    return rows
+
+
+def _bins(values: np.ndarray, wrong: np.ndarray, edges: Sequence[float]) -> list[dict]:
+    idx = np.digitize(values, edges)
+    out = []
+    for k in range(len(edges) + 1):
+        sel = idx == k
+        if sel.any():
+            lo = edges[k - 1] if k else None
+            hi = edges[k] if k < len(edges) else None
+            out.append({"from": lo, "to": hi, "n": int(sel.sum()), "error": round(float(wrong[sel].mean()), 4)})
+    return out
+
+
+def head_breakdown(head: str, pred: np.ndarray, labels: np.ndarray, rows: list[dict]) -> dict:
+    """Error rates of one head binned by the frames' continuous labels (rows aligned with pred / labels)."""
+    wrong = pred != labels
+    yaw = np.degrees([float(r["yaw_error_rad"]) for r in rows])
+    lat = np.array([float(r["lateral_offset_m"]) for r in rows])
+    pitch = np.degrees([float(r["pitch"]) for r in rows])
+    nominal = np.array(NOMINAL[head])[labels]
+    if head == "vo":
+        own = ("off_nominal_deg", np.abs(yaw - nominal))
+        other = ("abs_lateral_m", np.abs(lat))
+    else:
+        own = ("off_nominal_m", np.abs(lat - nominal))
+        other = ("abs_yaw_error_deg", np.abs(yaw))
+    out = {name: _bins(v, wrong, EDGES[name]) for name, v in (own, other, ("pitch_down_deg", pitch))}
+    trails: dict[str, list] = {}
+    for r, w in zip(rows, wrong):
+        trails.setdefault(r["_trail"], []).append(w)
+    out["trail"] = {t: {"n": len(ws), "error": round(float(np.mean(ws)), 4)} for t, ws in sorted(trails.items())}
+    return out
+
+
+def breakdown(samples: Sequence[D.Sample], probs: np.ndarray, labels: dict[str, np.ndarray],
+              roots: Sequence[str | Path]) -> dict:
+    """{head: breakdown} for the heads in ``labels`` (name -> per-sample class, IGNORE where absent);
+    ``samples`` are the frames ``probs`` rows belong to. Frames without a labels.csv row are left out and
+    counted under ``"no_labels"``."""
+    from .evaluate import HEAD_SLICES
+
+    table = read_frame_labels(roots)
+    rows, keep = [], []
+    for i, s in enumerate(samples):
+        r = table.get(Path(s.path).resolve())
+        if r is not None:
+            rows.append(r)
+            keep.append(i)
+    result: dict = {"no_labels": len(samples) - len(keep)}
+    if not keep:
+        return result
+    keep_a = np.array(keep)
+    for head, y in labels.items():
+        y = y[keep_a]
+        has = y != D.IGNORE
+        if not has.any():
+            continue
+        pred = probs[keep_a][:, HEAD_SLICES[head]].argmax(1)
+        result[head] = head_breakdown(head, pred[has], y[has], [rows[i] for i in np.flatnonzero(has)])
+    return result
+
+
+def format_breakdown(result: dict) -> str:
+    """Plain-text lines: for each head and quantity, 'range: error (n)'."""
+    lines = []
+    for head in ("vo", "lo"):
+        if head not in result:
+            continue
+        for name, bins in result[head].items():
+            if name == "trail":
+                errs = sorted(v["error"] for v in bins.values())
+                lines.append(f"{head} by trail: {len(errs)} trails, error min {errs[0]:.3f} median "
+                             f"{errs[len(errs) // 2]:.3f} max {errs[-1]:.3f}")
+                continue
+            cells = []
+            for b in bins:
+                lo = "" if b["from"] is None else f"{b['from']:g}"
+                hi = "" if b["to"] is None else f"{b['to']:g}"
+                cells.append(f"[{lo},{hi}) {b['error']:.3f} ({b['n']})")
+            lines.append(f"{head} by {name}: " + "  ".join(cells))
+    if result.get("no_labels"):
+        lines.append(f"{result['no_labels']} frames have no labels.csv row (not in the breakdown)")
+    return "\n".join(lines)
+

@@ -1,0 +1,77 @@
+"""`trailnav eval --breakdown`: error rates binned by the frames' continuous labels (simulator datasets)."""
+
+import csv
+import json
+
+import numpy as np
+from typer.testing import CliRunner
+
+from learn_data import make_lateral
+from trailnav import nets
+from trailnav.cli import app
+from trailnav.deploy.weights import save_weights
+from trailnav.learn.breakdown import head_breakdown
+from trailnav.learn.evaluate import evaluate_model
+from trailnav.sim.dataset import DatasetConfig, write_dataset
+
+
+def _row(yaw_deg=0.0, lat=0.0, pitch_deg=12.0, trail="d/001"):
+    return {"yaw_error_rad": str(np.radians(yaw_deg)), "lateral_offset_m": str(lat),
+            "pitch": str(np.radians(pitch_deg)), "_trail": trail}
+
+
+def test_lateral_errors_are_binned_by_distance_from_the_class_offset():
+    # left/centre/right frames near their nominal offsets (+0.5 / 0 / -0.5 m) are right; three 0.22 m off are wrong
+    labels = np.array([0, 1, 2, 0, 1, 2])
+    rows = [_row(lat=0.52), _row(lat=-0.02), _row(lat=-0.49), _row(lat=0.28, yaw_deg=7),
+            _row(lat=0.22, yaw_deg=-7, trail="d/002"), _row(lat=-0.72, yaw_deg=7, trail="d/002")]
+    pred = np.array([0, 1, 2, 1, 0, 1])
+    b = head_breakdown("lo", pred, labels, rows)
+    off = {(x["from"], x["to"]): (x["n"], x["error"]) for x in b["off_nominal_m"]}
+    assert off[(None, 0.05)] == (3, 0.0) and off[(0.2, 0.25)] == (3, 1.0)
+    yaw = {(x["from"], x["to"]): (x["n"], x["error"]) for x in b["abs_yaw_error_deg"]}
+    assert yaw[(None, 2.0)] == (3, 0.0) and yaw[(6.0, 10.0)] == (3, 1.0)
+    assert b["trail"] == {"d/001": {"n": 4, "error": 0.25}, "d/002": {"n": 2, "error": 1.0}}
+
+
+def test_orientation_is_measured_from_each_camera_aim():
+    # an lc frame at +31 deg is 1 deg off its +30 deg aim, an rc frame at -36 deg is 6 deg off -30
+    b = head_breakdown("vo", np.array([0, 2]), np.array([0, 2]), [_row(yaw_deg=31, lat=0.05), _row(yaw_deg=-36)])
+    off = {(x["from"], x["to"]): x["n"] for x in b["off_nominal_deg"]}
+    assert off == {(1.0, 2.0): 1, (6.0, 10.0): 1}
+    assert [x["n"] for x in b["abs_lateral_m"]] == [2]
+
+
+def test_breakdown_joins_predictions_with_a_rendered_dataset(tmp_path):
+    data = tmp_path / "sim"
+    write_dataset(data, DatasetConfig(rig="lateral", trails=1, frames_per_trail=3, width=64, height=36, seed=3,
+                                      world_preset="tiny"), workers=1, progress=False)
+    model = nets.build("trailnet", seed=0)
+    res = evaluate_model(model, [data], workers=0, breakdown=True)
+    b = res["breakdown"]
+    assert b["no_labels"] == 0 and "vo" not in b
+    assert sum(x["n"] for x in b["lo"]["off_nominal_m"]) == res["lo"]["n"] == 9
+    # the binned errors agree with the head's accuracy
+    wrong = sum(x["n"] * x["error"] for x in b["lo"]["pitch_down_deg"])
+    assert abs(wrong - (1 - res["lo"]["accuracy"]) * 9) < 1e-3
+    # the bins count what labels.csv says: each camera's distance from its nominal offset
+    with open(data / "001" / "labels.csv") as f:
+        dev = [abs(float(r["lateral_offset_m"]) - {0: 0.5, 1: 0.0, 2: -0.5}[int(r["lo"])]) for r in csv.DictReader(f)]
+    counts = np.histogram(dev, bins=[0, 0.05, 0.10, 0.15, 0.20, 0.25, 9])[0]
+    assert [x["n"] for x in b["lo"]["off_nominal_m"]] == [int(c) for c in counts if c]
+    assert list(b["lo"]["trail"]) == ["sim/001"]
+
+
+def test_eval_cli_breakdown_without_labels_csv_counts_the_frames(tmp_path):
+    data = make_lateral(tmp_path / "d", trails=("001",), n=2)
+    with open(data / "001" / "labels.csv", "w", newline="") as f:  # one of the six frames has a row
+        w = csv.writer(f)
+        w.writerow(["path", "yaw_error_rad", "lateral_offset_m", "pitch"])
+        first = sorted((data / "001" / "lateral" / "left").rglob("*.jpg"))[0]
+        w.writerow([str(first.relative_to(data)), "0.0", "0.5", "0.2"])
+    model = save_weights(tmp_path / "m.safetensors", nets.build("trailnet", seed=0), "trailnet", provenance={})
+    r = CliRunner().invoke(app, ["eval", "--model", str(model), "--data", str(data), "--json", "--breakdown",
+                                 "--plot", str(tmp_path / "c.png"), "--workers", "0"])
+    assert r.exit_code == 0, r.output
+    b = json.loads(r.output.strip().splitlines()[-1])["breakdown"]
+    assert b["no_labels"] == 5 and b["lo"]["off_nominal_m"][0]["n"] == 1
