@@ -74,28 +74,31 @@ def test_table1_autonomy_is_the_mean_over_its_flights():
         flight_seeds(Table1Config(flights=0))
 
 
-def test_table1_flies_only_missing_seeds_and_those_judged_by_an_older_safety_pilot(monkeypatch):
+def test_table1_flies_only_missing_seeds_and_those_flown_under_older_revisions(monkeypatch):
     import trailnav.flight.table1 as T
 
     flown = []
 
     def fly(weights, cfg, seed, progress_ctx=None):
         flown.append(seed)
-        return {**_flight(90.0 if seed == HELD_OUT_SEED_BASE + 2 else 100.0), "safety_revision": T.SAFETY_REVISION}
+        return {**_flight(90.0 if seed == HELD_OUT_SEED_BASE + 2 else 100.0), **T.REVISIONS}
 
     monkeypatch.setattr(T, "autonomy", fly)
-    cfg = Table1Config(flights=3)
+    cfg = Table1Config(flights=4)
     saves = []
-    # seed 1 was flown before the safety pilot's last change (no revision recorded), seed 2 after it
-    current = {**_flight(90.0), "safety_revision": T.SAFETY_REVISION}
+    # seed 1 was flown before the safety pilot's last change (no revision recorded), seed 2 under today's
+    # revisions, seed 3 by today's safety pilot but in a world generated before the generator's last change
+    current = {**_flight(90.0), **T.REVISIONS}
+    old_world = {**_flight(40.0), **T.REVISIONS, "world_revision": T.REVISIONS["world_revision"] - 1}
     row = {"arch": "giusti", "weights": "w.safetensors",
-           "flights": {str(HELD_OUT_SEED_BASE + 1): _flight(50.0), str(HELD_OUT_SEED_BASE + 2): current}}
+           "flights": {str(HELD_OUT_SEED_BASE + 1): _flight(50.0), str(HELD_OUT_SEED_BASE + 2): current,
+                       str(HELD_OUT_SEED_BASE + 3): old_world}}
     T._fly_all(row, cfg, None, None, lambda: saves.append(dict(row["flights"])))
-    assert flown == [HELD_OUT_SEED_BASE + 1, HELD_OUT_SEED_BASE + 3]
-    assert len(saves) == 2  # saved after every flight: a kill loses at most one
-    assert row["flight"]["n"] == 3 and row["flight"]["autonomy_pct"] == pytest.approx(96.67)
+    assert flown == [HELD_OUT_SEED_BASE + 1, HELD_OUT_SEED_BASE + 3, HELD_OUT_SEED_BASE + 4]
+    assert len(saves) == 3  # saved after every flight: a kill loses at most one
+    assert row["flight"]["n"] == 4 and row["flight"]["autonomy_pct"] == pytest.approx(97.5)
     T._fly_all(row, cfg, None, None, lambda: None)  # a rerun flies nothing
-    assert len(flown) == 2
+    assert len(flown) == 3
 
 
 def test_table1_trains_each_network_at_its_learning_rate(monkeypatch, tmp_path):
@@ -115,3 +118,33 @@ def test_table1_trains_each_network_at_its_learning_rate(monkeypatch, tmp_path):
     T.train_arch("giusti", cfg, ["idsia", "lateral"], tmp_path)
     assert seen == {("squeezenet", "vo"): 1e-4, ("squeezenet", "lo"): 1e-4, ("giusti", "vo"): L.TrainConfig.lr}
     assert json.loads((tmp_path / "models" / "squeezenet.json").read_text())["lr"] == 1e-4
+
+
+def test_heldout_reflies_only_missing_seeds_and_those_flown_under_older_revisions(tmp_path, monkeypatch):
+    import trailnav.flight.experiments as E
+    from trailnav.flight.simflight import REVISIONS
+
+    flown = []
+
+    class FakeFlight:
+        def __init__(self, cfg, out, progress=None):
+            self.cfg, self.out = cfg, out
+
+        def run(self):
+            flown.append(self.cfg.seed)
+            s = {**_flight(100.0), "seed": self.cfg.seed, **REVISIONS}
+            self.out.mkdir(parents=True, exist_ok=True)
+            (self.out / "summary.json").write_text(json.dumps(s))
+            return s
+
+    monkeypatch.setattr(E, "SimFlight", FakeFlight)
+    seeds = [HELD_OUT_SEED_BASE + i for i in (1, 2, 3)]
+    for seed, revisions in ((seeds[0], REVISIONS), (seeds[1], {**REVISIONS, "world_revision": 1})):
+        (tmp_path / f"seed-{seed}").mkdir()
+        (tmp_path / f"seed-{seed}" / "summary.json").write_text(
+            json.dumps({**_flight(90.0), "seed": seed, **revisions}))
+    table = E.run_heldout(tmp_path, seeds=seeds)
+    assert flown == seeds[1:]  # seed 1 is current; seed 2 was flown in an older world; seed 3 is new
+    assert [r["autonomy_pct"] for r in table["rows"]] == [90.0, 100.0, 100.0]
+    E.run_heldout(tmp_path, seeds=seeds)
+    assert flown == seeds[1:]  # a rerun flies nothing

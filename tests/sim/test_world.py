@@ -35,6 +35,20 @@ def test_straight_is_straighter_than_zigzag():
     assert total_turn("straight") < 0.5 < 2.0 < total_turn("zigzag")
 
 
+@pytest.mark.parametrize("length", [30, 52, 250])
+def test_gentle_curvature_keeps_its_scale_on_short_trails(length):
+    # "gentle" bends with curvature of std 0.025 1/m (radius ~40 m). Normalising each short sample by its own
+    # spread once blew its slow offset up ~10x: 7 % of 52 m trails (21 % of 30 m ones) curled into spirals
+    # with |kappa| > 0.2 (radius < 5 m).
+    peaks, values = [], []
+    for seed in range(300):
+        k = curvature_profile("gentle", length, np.random.default_rng(seed))
+        peaks.append(np.abs(k).max())
+        values.append(k)
+    assert max(peaks) < 0.15
+    assert 0.02 < np.std(np.concatenate(values)) < 0.03
+
+
 def test_paper250_preset_has_six_sharp_turns():
     w = generate_world(1, WorldConfig.preset("paper250", band_m=3, tree_density=0.0, undergrowth_density=0.0))
     assert w.trail.length == pytest.approx(250, abs=0.5)

@@ -18,7 +18,7 @@ from ..errors import BadInputError
 from ..runs import start_run, write_json
 from .plots import plot_disturbance
 from .safety import SafetyConfig
-from .simflight import HELD_OUT_SEED_BASE, FlightConfig, SimFlight
+from .simflight import HELD_OUT_SEED_BASE, FlightConfig, SimFlight, flown_under_current_revisions
 
 
 # ---------------------------------------------------------------------- disturbance recovery (Fig. 7)
@@ -146,7 +146,8 @@ def run_heldout(out: str | Path, *, seeds: list[int], distance_m: float = 250.0,
                 backend: str = "openvino-bf16", model: str | None = None, threads: int | None = None,
                 progress_ctx: Callable | None = None) -> dict:
     """Fly the same network over several held-out trails (the autonomy target: 100 % on >= 10 zigzags).
-    Each flight is a run folder OUT/seed-N (topdown.png, summary.json; no video); a rerun skips finished ones."""
+    Each flight is a run folder OUT/seed-N (topdown.png, summary.json; no video); a rerun skips finished ones
+    unless they were flown under older revisions (``simflight.REVISIONS``)."""
     import json
 
     out = Path(out)
@@ -155,9 +156,8 @@ def run_heldout(out: str | Path, *, seeds: list[int], distance_m: float = 250.0,
     rows = []
     for seed in seeds:
         run_dir = out / f"seed-{seed}"
-        if (run_dir / "summary.json").is_file():
-            s = json.loads((run_dir / "summary.json").read_text())
-        else:
+        s = json.loads((run_dir / "summary.json").read_text()) if (run_dir / "summary.json").is_file() else {}
+        if not flown_under_current_revisions(s):  # not flown yet, or by an older safety pilot or world
             fc = FlightConfig(seed=seed, trail=trail, distance_m=distance_m, backend=backend, model=model,
                               threads=threads, video=False, mcap=False)
             ctx = progress_ctx(f"seed {seed}", distance_m) if progress_ctx else contextlib.nullcontext(None)

@@ -34,7 +34,8 @@ from .mcaplog import McapLog
 from .oracle import OracleConfig, oracle_estimate
 from .plots import plot_top_down
 from .runner import Runner, Task
-from .safety import SafetyConfig, SafetyPilot, Situation, wrap_angle
+from ..sim.world import WORLD_REVISION
+from .safety import SAFETY_REVISION, SafetyConfig, SafetyPilot, Situation, wrap_angle
 from .trace import FlightTrace, summarize
 from .video import OnboardVideo, draw_overlay
 
@@ -44,6 +45,13 @@ ORACLE_BACKENDS = ("oracle", "oracle-3class")
 # Flights use world seeds from here on; training data must stay below (see docs/flight.md).
 HELD_OUT_SEED_BASE = 900_000
 
+
+# What a flight was flown under; a cached result whose revisions differ (a missing one counts as 1) is stale.
+REVISIONS = {"safety_revision": SAFETY_REVISION, "world_revision": WORLD_REVISION}
+
+
+def flown_under_current_revisions(summary: dict) -> bool:
+    return all(summary.get(k, 1) == v for k, v in REVISIONS.items())
 
 @dataclass
 class FlightConfig:
@@ -397,6 +405,7 @@ class SimFlight:
             "modules": self._module_stats(stats),
             "collision_events": self.link.collisions(),
             "camera": f"{cfg.camera_width}x{cfg.camera_height}" if self.render else "off",
+            **REVISIONS,
         })
         self.summary = summary
         if self.out is not None:

@@ -25,8 +25,7 @@ from typing import Callable
 
 from ..errors import BadInputError
 from ..runs import start_run, write_json
-from .safety import SAFETY_REVISION
-from .simflight import HELD_OUT_SEED_BASE, FlightConfig, SimFlight
+from .simflight import HELD_OUT_SEED_BASE, REVISIONS, FlightConfig, SimFlight, flown_under_current_revisions
 
 TABLE_I_ARCHS = ("giusti", "resnet18", "mini-alexnet", "squeezenet", "trailnet")
 
@@ -159,7 +158,7 @@ def autonomy(weights: str, cfg: Table1Config, seed: int, progress_ctx=None) -> d
         else contextlib.nullcontext(None)
     with ctx as cb:
         s = SimFlight(fc, None, progress=cb).run()
-    return {**{k: s[k] for k in FLIGHT_KEYS}, "safety_revision": SAFETY_REVISION}
+    return {**{k: s[k] for k in FLIGHT_KEYS}, **REVISIONS}
 
 
 def flight_seeds(cfg: Table1Config) -> list[int]:
@@ -183,10 +182,10 @@ def aggregate_flights(flights: dict) -> dict:
 
 def _fly_all(row: dict, cfg: Table1Config, progress, progress_ctx, save) -> None:
     """Fly every seed not yet in row["flights"], saving after each. A flight judged by an older safety pilot
-    (``SAFETY_REVISION``; none recorded = 1) is flown again."""
+    (``SAFETY_REVISION``) or flown in an older world (``WORLD_REVISION``; none recorded = 1) is flown again."""
     flights = row.setdefault("flights", {})
     for seed in flight_seeds(cfg):
-        if flights.get(str(seed), {}).get("safety_revision", 1) == SAFETY_REVISION:
+        if flown_under_current_revisions(flights.get(str(seed), {})):
             continue
         _log(progress, f"autonomy flight {row['arch']} seed {seed}")
         flights[str(seed)] = autonomy(row["weights"], cfg, seed, progress_ctx)

@@ -102,12 +102,20 @@ class Trail:
 
 
 def _smooth_noise(rng: np.random.Generator, n: int, corr: int) -> np.ndarray:
-    """Zero-mean unit-ish noise correlated over about ``corr`` samples (Gaussian-filtered white noise)."""
+    """Zero-mean, unit-variance noise correlated over about ``corr`` samples (Gaussian-filtered white noise).
+
+    It is scaled by the filter's own gain (the root of its squared weights), not by the sample's spread. A slice
+    a few ``corr`` long is mostly a slow offset with little spread, and dividing by that spread once blew the
+    offset up ~10x. Short "gentle"/"mixed" trails then became tight spirals (radius ~3 m for 40 m).
+    """
     from scipy.ndimage import gaussian_filter1d
 
     w = rng.standard_normal(n + 6 * corr)
     f = gaussian_filter1d(w, corr, mode="wrap")[3 * corr:3 * corr + n]
-    return f / (np.std(f) + 1e-12)
+    impulse = np.zeros(8 * corr + 1)
+    impulse[4 * corr] = 1.0
+    gain = float(np.sqrt(np.sum(gaussian_filter1d(impulse, corr, mode="constant") ** 2)))
+    return f / gain
 
 
 def curvature_profile(kind: str, length: float, rng: np.random.Generator, turns: int | None = None) -> np.ndarray:

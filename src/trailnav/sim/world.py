@@ -32,6 +32,10 @@ _UP = (0.0, 0.0, 1.0)
 
 PRESETS = ("default", "tiny", "paper250", "hilly1km", "straight", "zigzag")
 
+# Bumped when the same seed and config give a different world, so cached flights are flown again
+# (2: the trail's curvature noise scaled by its filter's gain, not each sample's spread, 2026-12-15).
+WORLD_REVISION = 2
+
 
 @dataclass
 class WorldConfig:
