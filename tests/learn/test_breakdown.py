@@ -16,8 +16,8 @@ from trailnav.sim.dataset import DatasetConfig, write_dataset
 
 
 def _row(yaw_deg=0.0, lat=0.0, pitch_deg=12.0, trail="d/001"):
-    return {"yaw_error_rad": str(np.radians(yaw_deg)), "lateral_offset_m": str(lat),
-            "pitch": str(np.radians(pitch_deg)), "_trail": trail}
+    return {"yaw_error_rad": np.radians(yaw_deg), "lateral_offset_m": lat, "pitch": np.radians(pitch_deg),
+            "_trail": trail}
 
 
 def test_lateral_errors_are_binned_by_distance_from_the_class_offset():
@@ -75,3 +75,18 @@ def test_eval_cli_breakdown_without_labels_csv_counts_the_frames(tmp_path):
     assert r.exit_code == 0, r.output
     b = json.loads(r.output.strip().splitlines()[-1])["breakdown"]
     assert b["no_labels"] == 5 and b["lo"]["off_nominal_m"][0]["n"] == 1
+
+
+def test_a_malformed_labels_csv_is_a_one_line_error(tmp_path):
+    import pytest
+
+    from trailnav.errors import BadInputError
+    from trailnav.learn.breakdown import read_frame_labels
+
+    (tmp_path / "001").mkdir()
+    (tmp_path / "001" / "labels.csv").write_text("path,lateral_offset_m\na.jpg,0.1\n")
+    with pytest.raises(BadInputError, match="yaw_error_rad"):
+        read_frame_labels([tmp_path])
+    (tmp_path / "001" / "labels.csv").write_text("path,yaw_error_rad,lateral_offset_m,pitch\na.jpg,0.1,x,0.2\n")
+    with pytest.raises(BadInputError, match=r"labels.csv:2: unreadable number in 'lateral_offset_m'"):
+        read_frame_labels([tmp_path])

@@ -29,12 +29,12 @@ from .. import config as config_io
 from ..errors import BadInputError
 from ..messages import CameraFrame, TeleopCommand, TrailEstimate, VehicleState
 from ..runs import start_run, write_json
+from ..sim.world import WORLD_REVISION
 from .bus import Bus
 from .mcaplog import McapLog
 from .oracle import OracleConfig, oracle_estimate
 from .plots import plot_top_down
 from .runner import Runner, Task
-from ..sim.world import WORLD_REVISION
 from .safety import SAFETY_REVISION, SafetyConfig, SafetyPilot, Situation, wrap_angle
 from .trace import FlightTrace, summarize
 from .video import OnboardVideo, draw_overlay
@@ -52,6 +52,7 @@ REVISIONS = {"safety_revision": SAFETY_REVISION, "world_revision": WORLD_REVISIO
 
 def flown_under_current_revisions(summary: dict) -> bool:
     return all(summary.get(k, 1) == v for k, v in REVISIONS.items())
+
 
 @dataclass
 class FlightConfig:

@@ -15,6 +15,7 @@ from typing import Sequence
 
 import numpy as np
 
+from ..errors import BadInputError
 from ..sim.rigs import POS_LABEL, POS_OFFSET, VIEW_LABEL, VIEW_YAW
 from . import datasets as D
 
@@ -34,6 +35,9 @@ EDGES = {
 }
 
 
+LABEL_COLUMNS = ("path", "yaw_error_rad", "lateral_offset_m", "pitch")
+
+
 def read_frame_labels(roots: Sequence[str | Path]) -> dict[Path, dict]:
     """Every NNN/labels.csv row under the roots, keyed by the image's resolved path; ``_trail`` names the
     trail as ROOT/NNN."""
@@ -41,7 +45,17 @@ def read_frame_labels(roots: Sequence[str | Path]) -> dict[Path, dict]:
     for root in map(Path, roots):
         for lf in sorted(root.glob("*/labels.csv")):
             with open(lf, newline="") as f:
-                for r in csv.DictReader(f):
+                reader = csv.DictReader(f)
+                missing = set(LABEL_COLUMNS) - set(reader.fieldnames or ())
+                if missing:
+                    raise BadInputError(f"{lf}: no column(s) {', '.join(sorted(missing))}; not a trailnav sim "
+                                        f"dataset? (run eval without --breakdown)")
+                for line, r in enumerate(reader, start=2):
+                    try:
+                        for k in LABEL_COLUMNS[1:]:
+                            r[k] = float(r[k])
+                    except (TypeError, ValueError):
+                        raise BadInputError(f"{lf}:{line}: unreadable number in {k!r}") from None
                     r["_trail"] = f"{root.name}/{lf.parent.name}"
                     rows[(root / r["path"]).resolve()] = r
     return rows
@@ -62,9 +76,9 @@ def _bins(values: np.ndarray, wrong: np.ndarray, edges: Sequence[float]) -> list
 def head_breakdown(head: str, pred: np.ndarray, labels: np.ndarray, rows: list[dict]) -> dict:
     """Error rates of one head binned by the frames' continuous labels (rows aligned with pred / labels)."""
     wrong = pred != labels
-    yaw = np.degrees([float(r["yaw_error_rad"]) for r in rows])
-    lat = np.array([float(r["lateral_offset_m"]) for r in rows])
-    pitch = np.degrees([float(r["pitch"]) for r in rows])
+    yaw = np.degrees([r["yaw_error_rad"] for r in rows])
+    lat = np.array([r["lateral_offset_m"] for r in rows], dtype=float)
+    pitch = np.degrees([r["pitch"] for r in rows])
     nominal = np.array(NOMINAL[head])[labels]
     if head == "vo":
         own = ("off_nominal_deg", np.abs(yaw - nominal))
@@ -129,4 +143,3 @@ def format_breakdown(result: dict) -> str:
     if result.get("no_labels"):
         lines.append(f"{result['no_labels']} frames have no labels.csv row (not in the breakdown)")
     return "\n".join(lines)
-
