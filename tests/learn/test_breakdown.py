@@ -4,13 +4,15 @@ import csv
 import json
 
 import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 from learn_data import make_lateral
 from trailnav import nets
 from trailnav.cli import app
 from trailnav.deploy.weights import save_weights
-from trailnav.learn.breakdown import head_breakdown
+from trailnav.errors import BadInputError
+from trailnav.learn.breakdown import head_breakdown, read_frame_labels
 from trailnav.learn.evaluate import evaluate_model
 from trailnav.sim.dataset import DatasetConfig, write_dataset
 
@@ -78,11 +80,6 @@ def test_eval_cli_breakdown_without_labels_csv_counts_the_frames(tmp_path):
 
 
 def test_a_malformed_labels_csv_is_a_one_line_error(tmp_path):
-    import pytest
-
-    from trailnav.errors import BadInputError
-    from trailnav.learn.breakdown import read_frame_labels
-
     (tmp_path / "001").mkdir()
     (tmp_path / "001" / "labels.csv").write_text("path,lateral_offset_m\na.jpg,0.1\n")
     with pytest.raises(BadInputError, match="yaw_error_rad"):
