@@ -1,0 +1,36 @@
+"""The ``trailnav`` command sets its process environment before any heavy library starts."""
+
+import os
+import subprocess
+import sys
+
+# Records OMP_WAIT_POLICY at the moment torch is first imported: OpenMP reads it once, when it starts.
+PROBE = """
+import os, sys
+seen = []
+class Probe:
+    def find_spec(self, name, path=None, target=None):
+        if name == "torch" and not seen:
+            seen.append(os.environ.get("OMP_WAIT_POLICY"))
+        return None
+sys.meta_path.insert(0, Probe())
+import trailnav.cli
+import torch
+print(seen[0])
+"""
+
+
+def _policy_seen_by_torch(**env_overrides):
+    env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
+    env.update(env_overrides)
+    out = subprocess.run([sys.executable, "-c", PROBE], env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    return out.stdout.strip()
+
+
+def test_openmp_threads_sleep_by_default_before_torch_starts():
+    assert _policy_seen_by_torch() == "PASSIVE"
+
+
+def test_an_explicit_wait_policy_wins():
+    assert _policy_seen_by_torch(OMP_WAIT_POLICY="ACTIVE") == "ACTIVE"
