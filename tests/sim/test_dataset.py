@@ -125,3 +125,21 @@ def test_a_worker_that_dies_is_replaced_and_its_trail_rendered_again(tmp_path, m
     assert marker.exists()  # the crash did happen
     assert summary["trails_done"] == 3 and summary["images"] == 3 * 2 * 3
     assert all((out / f"{i:03d}" / ".done").exists() for i in (1, 2, 3))
+
+
+def test_resuming_a_dataset_from_an_older_simulator_is_refused(tmp_path):
+    """Trails rendered under another world revision are recorded and a resume that would mix them is refused."""
+    import json
+
+    from trailnav.errors import BadInputError
+    from trailnav.sim.world import WORLD_REVISION
+
+    out = tmp_path / "ds"
+    summary = write_dataset(out, _small("idsia", trails=1, k=1), progress=False)
+    assert summary["world_revisions"] == [WORLD_REVISION]
+    done = out / "001" / ".done"
+    meta = json.loads(done.read_text())
+    del meta["world_revision"]  # as written before revisions were recorded
+    done.write_text(json.dumps(meta))
+    with pytest.raises(BadInputError, match="world revision 2"):
+        write_dataset(out, _small("idsia", trails=2, k=1), progress=False)

@@ -69,6 +69,51 @@ def test_hilly_preset_has_hills():
     assert z.max() - z.min() > 3.0
 
 
+def _cross_section(w, s, offsets):
+    p, yaw = w.trail.pose_at(s)
+    n = np.array([-math.sin(yaw), math.cos(yaw)])
+    q = p[:2] + np.asarray(offsets)[:, None] * n
+    return w.terrain.height(q[:, 0], q[:, 1]), w.terrain.natural_height(q[:, 0], q[:, 1])
+
+
+def test_hillside_trail_is_benched_level_and_blends_back_into_the_hill():
+    """Across its tread a trail on a side slope is level; far off it the hillside is untouched; the cut bank
+    between is continuous (no step where two legs of a corner meet)."""
+    from trailnav.sim.terrain import BENCH_BLEND_M, BENCH_SHOULDER_M
+
+    w = generate_world(5, WorldConfig.preset("hilly1km", length_m=300.0, trail_kind="zigzag", turns=6, band_m=3,
+                                             tree_density=0.0, undergrowth_density=0.0, rock_density=0.0,
+                                             branch_density=0.0))
+    # the steepest side slope along the trail, measured on the natural ground 1 m either side of the centre
+    ss = np.arange(10.0, w.trail.length - 10.0, 2.0)
+    slopes = [abs(float(np.diff(_cross_section(w, s, [-1.0, 1.0])[1])[0])) / 2 for s in ss]
+    s = float(ss[int(np.argmax(slopes))])
+    assert max(slopes) > 0.1  # the test needs a real side slope
+    half = w.trail.width_at(s) / 2
+    benched, natural = _cross_section(w, s, np.linspace(-half, half, 9))
+    assert np.ptp(benched) < 0.1 * np.ptp(natural)  # the tread is level ...
+    assert np.ptp(natural) > 0.2  # ... where the hill falls away across it
+    far = half + BENCH_SHOULDER_M + BENCH_BLEND_M + 0.6
+    benched, natural = _cross_section(w, s, [-far - 3, -far, far, far + 3])
+    np.testing.assert_allclose(benched, natural, atol=0.02)
+    # continuity on a fine grid over the whole trail area: no step between neighbouring points 5 cm apart
+    lo, hi = w.bounds
+    xs, ys = np.arange(lo[0], hi[0], 0.05), np.arange(lo[1], hi[1], 0.05)
+    for x in xs[::40]:
+        z = w.terrain.height(np.full(len(ys), x), ys)
+        assert np.abs(np.diff(z)).max() < 0.06
+    # the centreline's z is the benched ground under it
+    pts = w.trail.points[::20]
+    np.testing.assert_allclose(pts[:, 2], w.terrain.height(pts[:, 0], pts[:, 1]), atol=1e-9)
+
+
+def test_flat_worlds_keep_the_bumps_on_the_tread():
+    w = generate_world(5, WorldConfig.preset("tiny"))
+    pts = w.trail.points
+    np.testing.assert_array_equal(w.terrain.height(pts[:, 0], pts[:, 1]),
+                                  w.terrain.natural_height(pts[:, 0], pts[:, 1]))
+
+
 def test_nearest_lateral_sign_and_pose():
     pts = np.column_stack([np.linspace(0, 10, 41), np.zeros(41), np.zeros(41)])
     t = Trail(pts, np.full(41, 2.0))  # along +x

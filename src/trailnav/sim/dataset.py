@@ -35,7 +35,7 @@ from ..errors import BadInputError, TrailnavError
 from .camera import CameraConfig, CameraResponse, camera_rotation
 from .labels import ground_truth
 from .rigs import RIGS, camera_pose, rig_cameras, rig_poses
-from .world import WorldConfig, generate_world
+from .world import WORLD_REVISION, WorldConfig, generate_world
 
 LABEL_COLUMNS = ("path", "rig", "camera", "yaw_error_rad", "lateral_offset_m", "x", "y", "z", "yaw",
                  "pitch", "roll", "s_m", "vo", "lo", "obstacle_m")
@@ -159,7 +159,7 @@ def render_trail(out: Path, cfg: DatasetConfig, i: int, progress=None) -> int:
     w.writerow(LABEL_COLUMNS)
     w.writerows(rows)
     _atomic_write(tdir / "labels.csv", buf.getvalue().encode())
-    _atomic_write(tdir / DONE, json.dumps({"images": n, "world_seed": wseed,
+    _atomic_write(tdir / DONE, json.dumps({"images": n, "world_seed": wseed, "world_revision": WORLD_REVISION,
                                            "camera_response": dataclasses.asdict(response)}).encode())
     return n
 
@@ -256,6 +256,21 @@ def _check_existing(out: Path, cfg: DatasetConfig):
     if diff:
         raise BadInputError(f"{out} holds a dataset made with other settings ({', '.join(diff)}); "
                             f"use another --out or the same settings to resume")
+    older = sorted({r for r in _trail_revisions(out).values() if r != WORLD_REVISION})
+    if older:  # resuming would mix two simulators' worlds in one dataset
+        raise BadInputError(f"{out} holds trails rendered by another simulator version (world revision "
+                            f"{', '.join(map(str, older))}; now {WORLD_REVISION}); use another --out or delete it")
+
+
+def _trail_revisions(out: Path) -> dict[str, int]:
+    """World revision each finished trail was rendered under (none recorded = 2, the last one before it was)."""
+    revs = {}
+    for p in sorted(out.glob(f"[0-9][0-9][0-9]/{DONE}")):
+        try:
+            revs[p.parent.name] = int(json.loads(p.read_text()).get("world_revision", 2))
+        except (OSError, ValueError, TypeError, AttributeError):
+            pass
+    return revs
 
 
 def summarize(out: Path, cfg: DatasetConfig) -> dict:
@@ -266,10 +281,12 @@ def summarize(out: Path, cfg: DatasetConfig) -> dict:
             counts[t] = json.loads((out / t / DONE).read_text())["images"]
         except (OSError, ValueError, KeyError):
             counts[t] = None
+    revisions = sorted(set(_trail_revisions(out).values()))
     return {"config": to_dict(cfg), "seed": cfg.seed, "rig": cfg.rig,
             "cameras": [c.name for c in rig_cameras(cfg.rig)],
             "world_seeds": {f"{i:03d}": trail_world_seed(cfg.seed, i) for i in range(1, cfg.trails + 1)},
             "trails_done": len(done), "images": int(sum(v or 0 for v in counts.values())), "per_trail": counts,
+            "world_revisions": revisions,
             "seed_rule": "trail i uses numpy SeedSequence([seed, i]).generate_state(1)[0]"}
 
 

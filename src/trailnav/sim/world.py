@@ -33,8 +33,9 @@ _UP = (0.0, 0.0, 1.0)
 PRESETS = ("default", "tiny", "paper250", "hilly1km", "straight", "zigzag")
 
 # Bumped when the same seed and config give a different world, so cached flights are flown again
-# (2: the trail's curvature noise scaled by its filter's gain, not each sample's spread, 2026-12-15).
-WORLD_REVISION = 2
+# (2: the trail's curvature noise scaled by its filter's gain, not each sample's spread, 2026-12-15;
+# 3: trails on hills benched level across their width, 2026-12-15; flat worlds are unchanged).
+WORLD_REVISION = 3
 
 
 @dataclass
@@ -215,6 +216,8 @@ def _build_trail(rng, cfg: WorldConfig) -> tuple[Trail, Terrain]:
     xy = centreline_xy(kappa, start_yaw=rng.uniform(-math.pi, math.pi))
     widths = widths_profile(cfg.length_m, cfg.width_min_m, cfg.width_max_m, rng)
     terrain = Terrain(rng, cfg.hill_amplitude_m)
+    if cfg.hill_amplitude_m > 0:  # on flat ground the tread keeps its small bumps
+        terrain.bench(xy, widths)
     z = terrain.height(xy[:, 0], xy[:, 1])
     return Trail(np.column_stack([xy, z]), widths[:len(xy)]), terrain
 
