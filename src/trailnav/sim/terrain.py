@@ -1,8 +1,7 @@
 """Terrain height as a smooth random function of (x, y): a few long hills plus small bumps.
 
 On hills the trail is benched: the tread (and a shoulder) is cut level across its width, blending back into the
-hillside over a few metres, as real hillside trails are built. Without that a trail on a side slope leans with the
-hill and, in a tight corner, the camera sees only the uphill bank.
+hillside over a few metres, as real hillside trails are built; without it a trail on a side slope leans with the hill.
 """
 
 from __future__ import annotations
@@ -69,6 +68,7 @@ class Terrain:
         near = np.flatnonzero(np.isfinite(d0))
         for lo in range(0, len(near), 4096):  # bounded memory on large grids
             idx = near[lo:lo + 4096]
+            # 96 samples = 24 m of centreline, more than the legs of a tight corner put within reach (~4 m)
             d, j = tree.query(q[idx], k=96, distance_upper_bound=reach)
             ok = np.isfinite(d)
             j = np.where(ok, j, 0)
