@@ -256,36 +256,43 @@ def _check_existing(out: Path, cfg: DatasetConfig):
     if diff:
         raise BadInputError(f"{out} holds a dataset made with other settings ({', '.join(diff)}); "
                             f"use another --out or the same settings to resume")
-    older = sorted({r for r in _trail_revisions(out).values() if r != WORLD_REVISION})
+    older = sorted({r for r in _world_revisions(_done_markers(out)).values() if r != WORLD_REVISION})
     if older:  # resuming would mix two simulators' worlds in one dataset
         raise BadInputError(f"{out} holds trails rendered by another simulator version (world revision "
                             f"{', '.join(map(str, older))}; now {WORLD_REVISION}); use another --out or delete it")
 
 
-def _trail_revisions(out: Path) -> dict[str, int]:
-    """World revision each finished trail was rendered under (none recorded = 2, the last one before it was)."""
-    revs = {}
+def _done_markers(out: Path) -> dict[str, dict | None]:
+    """Each finished trail's ``.done`` contents (None if unreadable), by trail folder name."""
+    markers = {}
     for p in sorted(out.glob(f"[0-9][0-9][0-9]/{DONE}")):
         try:
-            revs[p.parent.name] = int(json.loads(p.read_text()).get("world_revision", 2))
-        except (OSError, ValueError, TypeError, AttributeError):
-            pass
+            meta = json.loads(p.read_text())
+            markers[p.parent.name] = meta if isinstance(meta, dict) else None
+        except (OSError, ValueError):
+            markers[p.parent.name] = None
+    return markers
+
+
+def _world_revisions(markers: dict[str, dict | None]) -> dict[str, int]:
+    """World revision each finished trail was rendered under (none recorded = 2, the last one before it was)."""
+    revs = {}
+    for t, m in markers.items():
+        if m is None:  # unreadable: counted as done without images, as before revisions were recorded
+            continue
+        rev = m.get("world_revision", 2)
+        revs[t] = rev if isinstance(rev, int) else -1  # a torn or hand-edited marker counts as another revision
     return revs
 
 
 def summarize(out: Path, cfg: DatasetConfig) -> dict:
-    done = sorted(p.parent.name for p in out.glob(f"[0-9][0-9][0-9]/{DONE}"))
-    counts = {}
-    for t in done:
-        try:
-            counts[t] = json.loads((out / t / DONE).read_text())["images"]
-        except (OSError, ValueError, KeyError):
-            counts[t] = None
-    revisions = sorted(set(_trail_revisions(out).values()))
+    markers = _done_markers(out)
+    counts = {t: (m or {}).get("images") for t, m in markers.items()}
+    revisions = sorted(set(_world_revisions(markers).values()))
     return {"config": to_dict(cfg), "seed": cfg.seed, "rig": cfg.rig,
             "cameras": [c.name for c in rig_cameras(cfg.rig)],
             "world_seeds": {f"{i:03d}": trail_world_seed(cfg.seed, i) for i in range(1, cfg.trails + 1)},
-            "trails_done": len(done), "images": int(sum(v or 0 for v in counts.values())), "per_trail": counts,
+            "trails_done": len(markers), "images": int(sum(v or 0 for v in counts.values())), "per_trail": counts,
             "world_revisions": revisions,
             "seed_rule": "trail i uses numpy SeedSequence([seed, i]).generate_state(1)[0]"}
 
