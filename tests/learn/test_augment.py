@@ -1,5 +1,7 @@
 """Augmentation: label swaps, parameter ranges, and what each operation does to pixels."""
 
+import dataclasses
+
 import pytest
 import torch
 
@@ -58,6 +60,14 @@ def test_parameter_ranges(preset):
         assert f.min() < 1 - 0.95 * r and f.max() > 1 + 0.95 * r
     assert p.flip.float().mean().item() == pytest.approx(0.5, abs=0.02)
     assert p.blur.float().mean().item() == pytest.approx(0.1, abs=0.01)
+
+
+def test_norotate_preset_is_the_paper_without_rotation():
+    cfg = A.AUGMENT_PRESETS["paper-norotate"]
+    assert dataclasses.replace(cfg, rotate_deg=15.0) == A.AUGMENT_PRESETS["paper"]
+    p = A.sample_params(2000, cfg, torch.Generator().manual_seed(2))
+    assert bool((p.angle_deg == 0).all())
+    assert p.scale.std() > 0.05 and p.offset.abs().max() > 0.05 and p.flip.any()  # the rest still varies
 
 
 def test_presets_saturation_paper_vs_redtail():

@@ -34,7 +34,7 @@ def train_cmd(
     optimizer: str = typer.Option("adamw", help="adamw | sgd (momentum 0.9)"),
     warmup_steps: int = typer.Option(100),
     loss: str = typer.Option("paper", help="loss constants preset: paper | redtail"),
-    augment: str = typer.Option("paper", help="augmentation preset: paper | redtail | none"),
+    augment: str = typer.Option("paper", help="augmentation preset: paper | redtail | paper-norotate | none"),
     balance: str = typer.Option("undersample", help="undersample | oversample | none (per trail and class)"),
     max_items: Optional[int] = typer.Option(None, help="cap on balanced training items (redtail max_train_items)"),
     split: Optional[str] = typer.Option(None, help="trail split preset: paper | redtail (train trails; test for val)"),

@@ -43,6 +43,10 @@ AUGMENT_PRESETS: dict[str, AugmentConfig] = {
     "paper": AugmentConfig(),
     # redtail's param_str (saturation 0.3, integer angles), but with the scale/crop bug fixed.
     "redtail": AugmentConfig(saturation=0.3, integer_angles=True),
+    # The paper's, without image rotation: a roll of up to 15 deg moves the trail at the image bottom sideways by
+    # up to ~23 px, the size of what a 0.5 m lateral offset moves it (~60 px). The rigs keep their own roll
+    # (normal, std 2 deg). An experiment for the lateral head (model card, session 9), not the paper's recipe.
+    "paper-norotate": AugmentConfig(rotate_deg=0.0),
     "none": AugmentConfig(hflip=False, contrast=0.0, brightness=0.0, saturation=0.0, sharpness=0.0,
                           scale_min=1.0, scale_max=1.0, crop=False, rotate_deg=0.0, blur_prob=0.0),
 }

@@ -46,7 +46,7 @@ class TrainConfig:
     optimizer: str = "adamw"
     warmup_steps: int = 100
     loss: str = "paper"  # loss preset: paper | redtail
-    augment: str = "paper"  # augmentation preset: paper | redtail | none
+    augment: str = "paper"  # augmentation preset: paper | redtail | paper-norotate | none
     balance: str = "undersample"  # paper: under- and oversampling to balance trails and classes
     max_items: int | None = None
     split: str | None = None  # paper | redtail: use that preset's train trails (and test trails for val)
