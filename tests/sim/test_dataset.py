@@ -127,6 +127,32 @@ def test_a_worker_that_dies_is_replaced_and_its_trail_rendered_again(tmp_path, m
     assert all((out / f"{i:03d}" / ".done").exists() for i in (1, 2, 3))
 
 
+def test_rare_worker_deaths_never_end_a_long_run(tmp_path, monkeypatch):
+    # More crashes than the restart budget, each after some progress (as on a long dataset): all trails finish.
+    from trailnav.sim import dataset as D
+
+    crashes = [(i, tmp_path / f"crashed{i}") for i in (2, 3, 4, 5)]
+    monkeypatch.setenv("TRAILNAV_TEST_CRASH_ONCE", ",".join(f"{i}:{m}" for i, m in crashes))
+    monkeypatch.setattr(D, "MAX_POOL_RESTARTS", 1)
+    out = tmp_path / "ds"
+    summary = write_dataset(out, _small("idsia", trails=6, k=1), workers=2, progress=False)
+    assert all(m.exists() for _, m in crashes)
+    assert summary["trails_done"] == 6 and summary["images"] == 6 * 3
+
+
+def test_a_trail_that_always_crashes_ends_the_run_with_a_clear_error(tmp_path, monkeypatch):
+    # Pools that die without finishing any trail, restarts + 1 in a row: a one-line error, not an endless loop.
+    from trailnav.errors import TrailnavError
+    from trailnav.sim import dataset as D
+
+    monkeypatch.setenv("TRAILNAV_TEST_CRASH_ONCE", "2:")
+    monkeypatch.setattr(D, "MAX_POOL_RESTARTS", 1)
+    out = tmp_path / "ds"
+    with pytest.raises(TrailnavError, match=r"kept dying \(2 pools in a row finished no trail\).*rerun"):
+        write_dataset(out, _small("idsia", trails=2, k=1), workers=2, progress=False)
+    assert not (out / "002" / ".done").exists()
+
+
 def test_resuming_a_dataset_from_an_older_simulator_is_refused(tmp_path):
     """Trails rendered under another world revision are recorded and a resume that would mix them is refused."""
     import json

@@ -188,30 +188,40 @@ def _worker(args):
 
 
 def _maybe_crash_for_test(i: int) -> None:
-    """Test hook: TRAILNAV_TEST_CRASH_ONCE="<trail>:<marker file>" kills the worker (like a native segfault) the
-    first time it starts that trail; the marker file makes it happen once across processes."""
+    """Test hook: TRAILNAV_TEST_CRASH_ONCE="<trail>:<marker file>[,<trail>:<marker>...]" kills the worker (like a
+    native segfault) the first time it starts that trail; the marker file makes it happen once across processes.
+    An empty marker ("<trail>:") crashes every time."""
     spec = os.environ.get("TRAILNAV_TEST_CRASH_ONCE")
     if not spec:
         return
-    trail, marker = spec.split(":", 1)
-    if int(trail) == i and not os.path.exists(marker):
-        Path(marker).write_text("crashed\n")
-        os._exit(139)
+    for item in spec.split(","):
+        trail, marker = item.split(":", 1)
+        if int(trail) != i:
+            continue
+        if not marker:
+            os._exit(139)
+        if not os.path.exists(marker):
+            Path(marker).write_text("crashed\n")
+            os._exit(139)
 
 
 def _render_pool(out: Path, cfg: DatasetConfig, todo: list[int], workers: int, bar,
-                 restarts: int = MAX_POOL_RESTARTS) -> list[tuple[int, str]]:
+                 restarts: int | None = None) -> list[tuple[int, str]]:
     """Render ``todo`` in ``workers`` processes; returns the trails that raised, with their errors.
 
-    A worker that dies outright (a segfault in the GL driver has been seen on long runs) breaks the pool; the
-    trails it had not finished are rendered again in a fresh pool, up to ``restarts`` times."""
+    A worker that dies outright (heap corruption in the GL driver is seen about once per 100-150 trails) breaks
+    the pool; the trails not finished are rendered again in a fresh pool. Only pools that die without finishing
+    a single trail count against ``restarts`` (in a row), so a long dataset survives any number of rare crashes
+    while a trail that crashes every time still ends the run."""
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
 
+    restarts = MAX_POOL_RESTARTS if restarts is None else restarts
     ctx = mp.get_context("spawn")
     failed: list[tuple[int, str]] = []
-    for attempt in range(restarts + 1):
+    stalled = 0  # pools in a row that died without finishing a trail
+    while True:
         queue = ctx.Queue()
         broken = False
         with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker, initargs=(queue, True)) as pool:
@@ -233,13 +243,15 @@ def _render_pool(out: Path, cfg: DatasetConfig, todo: list[int], workers: int, b
                     if err:
                         failed.append((i, err))
         raised = {j for j, _ in failed}
-        todo = [i for i in todo if not (out / f"{i:03d}" / DONE).exists() and i not in raised]
-        if not broken or not todo:
+        left = [i for i in todo if not (out / f"{i:03d}" / DONE).exists() and i not in raised]
+        if not broken or not left:
             return failed
-        if attempt < restarts:
-            print(f"[trailnav] a dataset worker died; rendering {len(todo)} unfinished trail(s) again", flush=True)
-    raise TrailnavError(f"{out}: dataset workers kept dying ({restarts + 1} pools); {len(todo)} trail(s) unfinished; "
-                        f"rerun the same command to resume, or use --workers 1")
+        stalled = 0 if len(left) < len(todo) else stalled + 1
+        todo = left
+        if stalled > restarts:
+            raise TrailnavError(f"{out}: dataset workers kept dying ({stalled} pools in a row finished no trail); "
+                                f"{len(todo)} trail(s) unfinished; rerun the same command to resume, or use --workers 1")
+        print(f"[trailnav] a dataset worker died; rendering {len(todo)} unfinished trail(s) again", flush=True)
 
 
 def _check_existing(out: Path, cfg: DatasetConfig):
