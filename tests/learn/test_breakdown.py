@@ -36,6 +36,14 @@ def test_lateral_errors_are_binned_by_distance_from_the_class_offset():
     assert b["trail"] == {"d/001": {"n": 4, "error": 0.25}, "d/002": {"n": 2, "error": 1.0}}
 
 
+def test_roll_is_binned_by_its_size_when_every_row_has_it():
+    rows = [dict(_row(), roll=np.radians(r)) for r in (0.5, -0.5, -2.5, 5.0)]
+    b = head_breakdown("lo", np.array([1, 1, 0, 0]), np.array([1, 1, 1, 1]), rows)
+    roll = {(x["from"], x["to"]): (x["n"], x["error"]) for x in b["abs_roll_deg"]}
+    assert roll == {(None, 1.0): (2, 0.0), (2.0, 3.0): (1, 1.0), (4.0, None): (1, 1.0)}
+    assert "abs_roll_deg" not in head_breakdown("lo", np.array([1]), np.array([1]), [_row()])
+
+
 def test_orientation_is_measured_from_each_camera_aim():
     # an lc frame at +31 deg is 1 deg off its +30 deg aim, an rc frame at -36 deg is 6 deg off -30
     b = head_breakdown("vo", np.array([0, 2]), np.array([0, 2]), [_row(yaw_deg=31, lat=0.05), _row(yaw_deg=-36)])

@@ -25,17 +25,19 @@ NOMINAL = {"vo": tuple(math.degrees(VIEW_YAW[v]) for v in sorted(VIEW_LABEL, key
            "lo": tuple(POS_OFFSET[p] for p in sorted(POS_LABEL, key=POS_LABEL.get))}
 
 # Bin edges per quantity. Each head is binned by its distance from the nominal value, by the other head's axis
-# (the nuisance it might confuse with its own) and by camera pitch.
+# (the nuisance it might confuse with its own), by camera pitch and by camera roll.
 EDGES = {
     "off_nominal_deg": (1.0, 2.0, 4.0, 6.0, 10.0),
     "off_nominal_m": (0.05, 0.10, 0.15, 0.20, 0.25),
     "abs_yaw_error_deg": (2.0, 4.0, 6.0, 10.0),
     "abs_lateral_m": (0.1, 0.2, 0.3, 0.5),
     "pitch_down_deg": (8.0, 10.0, 12.0, 15.0),
+    "abs_roll_deg": (1.0, 2.0, 3.0, 4.0),  # the rigs draw roll ~ N(0, 2 deg); augmentation may add up to 15
 }
 
 
 LABEL_COLUMNS = ("path", "yaw_error_rad", "lateral_offset_m", "pitch")
+OPTIONAL_COLUMNS = ("roll",)  # binned when every row has it
 
 
 def read_frame_labels(roots: Sequence[str | Path]) -> dict[Path, dict]:
@@ -52,7 +54,7 @@ def read_frame_labels(roots: Sequence[str | Path]) -> dict[Path, dict]:
                                         f"dataset? (run eval without --breakdown)")
                 for line, r in enumerate(reader, start=2):
                     try:
-                        for k in LABEL_COLUMNS[1:]:
+                        for k in LABEL_COLUMNS[1:] + tuple(c for c in OPTIONAL_COLUMNS if c in r):
                             r[k] = float(r[k])
                     except (TypeError, ValueError):
                         raise BadInputError(f"{lf}:{line}: unreadable number in {k!r}") from None
@@ -87,6 +89,8 @@ def head_breakdown(head: str, pred: np.ndarray, labels: np.ndarray, rows: list[d
         own = ("off_nominal_m", np.abs(lat - nominal))
         other = ("abs_yaw_error_deg", np.abs(yaw))
     out = {name: _bins(v, wrong, EDGES[name]) for name, v in (own, other, ("pitch_down_deg", pitch))}
+    if rows and all("roll" in r for r in rows):
+        out["abs_roll_deg"] = _bins(np.abs(np.degrees([r["roll"] for r in rows])), wrong, EDGES["abs_roll_deg"])
     trails: dict[str, list] = {}
     for r, w in zip(rows, wrong):
         trails.setdefault(r["_trail"], []).append(w)
