@@ -172,6 +172,9 @@ MAX_POOL_RESTARTS = 3
 def _init_worker(queue, single_thread: bool):
     global _queue
     _queue = queue
+    import faulthandler
+
+    faulthandler.enable()  # a native crash (see _render_pool) prints the worker's Python stack: where it happened
     if single_thread:  # one llvmpipe thread per process: the pool already uses every core
         os.environ["LP_NUM_THREADS"] = "1"
     os.environ.setdefault("MUJOCO_GL", "egl")
