@@ -32,7 +32,7 @@ EDGES = {
     "abs_yaw_error_deg": (2.0, 4.0, 6.0, 10.0),
     "abs_lateral_m": (0.1, 0.2, 0.3, 0.5),
     "pitch_down_deg": (8.0, 10.0, 12.0, 15.0),
-    "abs_roll_deg": (1.0, 2.0, 3.0, 4.0),  # the rigs draw roll ~ N(0, 2 deg); augmentation may add up to 15
+    "abs_roll_deg": (1.0, 2.0, 3.0, 4.0),  # the rigs draw roll ~ N(0, 2 deg)
 }
 
 

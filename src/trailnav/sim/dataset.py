@@ -212,7 +212,7 @@ def _render_pool(out: Path, cfg: DatasetConfig, todo: list[int], workers: int, b
                  restarts: int | None = None) -> list[tuple[int, str]]:
     """Render ``todo`` in ``workers`` processes; returns the trails that raised, with their errors.
 
-    A worker that dies outright (heap corruption in the GL driver is seen about once per 100-150 trails) breaks
+    A worker that dies outright (heap corruption of unknown cause, about once per 100-150 long trails) breaks
     the pool; the trails not finished are rendered again in a fresh pool. Only pools that die without finishing
     a single trail count against ``restarts`` (in a row), so a long dataset survives any number of rare crashes
     while a trail that crashes every time still ends the run."""
