@@ -208,19 +208,17 @@ def _maybe_crash_for_test(i: int) -> None:
             os._exit(139)
 
 
-def _render_pool(out: Path, cfg: DatasetConfig, todo: list[int], workers: int, bar,
-                 restarts: int | None = None) -> list[tuple[int, str]]:
+def _render_pool(out: Path, cfg: DatasetConfig, todo: list[int], workers: int, bar) -> list[tuple[int, str]]:
     """Render ``todo`` in ``workers`` processes; returns the trails that raised, with their errors.
 
     A worker that dies outright (heap corruption of unknown cause, about once per 100-150 long trails) breaks
     the pool; the trails not finished are rendered again in a fresh pool. Only pools that die without finishing
-    a single trail count against ``restarts`` (in a row), so a long dataset survives any number of rare crashes
+    a single trail count against ``MAX_POOL_RESTARTS`` (in a row), so a long dataset survives any number of rare crashes
     while a trail that crashes every time still ends the run."""
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
 
-    restarts = MAX_POOL_RESTARTS if restarts is None else restarts
     ctx = mp.get_context("spawn")
     failed: list[tuple[int, str]] = []
     stalled = 0  # pools in a row that died without finishing a trail
@@ -251,7 +249,7 @@ def _render_pool(out: Path, cfg: DatasetConfig, todo: list[int], workers: int, b
             return failed
         stalled = 0 if len(left) < len(todo) else stalled + 1
         todo = left
-        if stalled > restarts:
+        if stalled > MAX_POOL_RESTARTS:
             raise TrailnavError(f"{out}: dataset workers kept dying ({stalled} pools in a row finished no trail); "
                                 f"{len(todo)} trail(s) unfinished; rerun the same command to resume, or use --workers 1")
         print(f"[trailnav] a dataset worker died; rendering {len(todo)} unfinished trail(s) again", flush=True)
