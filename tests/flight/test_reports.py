@@ -51,15 +51,28 @@ def test_mcap_log_reads_back_with_foxglove_schemas(tmp_path):
     assert {s.encoding for s in summary.schemas.values()} == {"jsonschema"}
 
 
-def test_video_writes_every_frame_and_decodes(tmp_path):
-    v = OnboardVideo(tmp_path / "v.mp4", fps=15, min_width=64)
+@pytest.mark.parametrize("background", [False, True])
+def test_video_writes_every_frame_and_decodes(tmp_path, background):
+    v = OnboardVideo(tmp_path / "v.mp4", fps=15, min_width=64, background=background)
     est = TrailEstimate(t=0, vo=(0.7, 0.2, 0.1), lo=(0.1, 0.1, 0.8))
     for k in range(12):
         frame = np.full((36, 64, 3), 20 * k, np.uint8)
         v.add(draw_overlay(frame, est, turn_rad=0.2, overriding=k > 6, text=f"t={k}"))
     v.close()
     n, size = read_video_frames(tmp_path / "v.mp4")
-    assert n == 12 and size == (64, 36)
+    assert n == 12 and size == (64, 36) and v.frames == 12
+
+
+@pytest.mark.parametrize("background", [False, True])
+def test_a_failing_encoder_is_a_one_line_error(tmp_path, background):
+    from trailnav.errors import TrailnavError
+
+    v = OnboardVideo(tmp_path / "missing" / "v.mp4", fps=15, min_width=64, background=background)
+    with pytest.raises(TrailnavError, match="the video encoder failed") as e:
+        for _ in range(300):  # ffmpeg cannot open its output and exits: the pipe breaks
+            v.add(np.zeros((36, 64, 3), np.uint8))
+        v.close()
+    assert "\n" not in str(e.value)
 
 
 def test_overlay_draws_bars_in_proportion():

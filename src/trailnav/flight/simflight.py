@@ -376,7 +376,7 @@ class SimFlight:
                 self.bus.subscribe(self.mcap.log)
                 self.mcap.log_path("/trail/centreline", 0.0, self.trail.points[::4])
             if cfg.video and self.render:
-                self.video = OnboardVideo(self.out / "onboard.mp4", fps=cfg.video_fps)
+                self.video = OnboardVideo(self.out / "onboard.mp4", fps=cfg.video_fps, background=True)
         if self.render:
             self.link.render(self.link.sim.t)  # build the renderer now, so the real-time factor is the flight's
         self._wall0 = time.perf_counter()

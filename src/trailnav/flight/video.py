@@ -49,9 +49,13 @@ def draw_overlay(frame_rgb: np.ndarray, est: TrailEstimate | None, *, turn_rad: 
 
 class OnboardVideo:
     """Writes RGB frames to an H.264 mp4 through imageio-ffmpeg. Frames smaller than ``min_width`` are
-    enlarged (so the overlay text is readable); sizes are rounded to even numbers for yuv420p."""
+    enlarged (so the overlay text is readable); sizes are rounded to even numbers for yuv420p.
 
-    def __init__(self, path, fps: float, *, min_width: int = 640, quality: int = 5) -> None:
+    With ``background=True`` the enlarging and the pipe to the encoder run on a thread of their own
+    (``SerialWorker``, in order, nothing dropped): a flight's main thread then only hands the frame over.
+    ``add`` must then get a frame nobody modifies afterwards (``draw_overlay`` returns a fresh one)."""
+
+    def __init__(self, path, fps: float, *, min_width: int = 640, quality: int = 5, background: bool = False) -> None:
         self.path = Path(path)
         self.fps = fps
         self.min_width = min_width
@@ -59,6 +63,11 @@ class OnboardVideo:
         self._gen = None
         self._size: tuple[int, int] | None = None
         self.frames = 0
+        self._worker = None
+        if background:
+            from .background import SerialWorker
+
+            self._worker = SerialWorker(name="video")
 
     def _open(self, w: int, h: int) -> None:
         scale = max(1, math.ceil(self.min_width / w))
@@ -69,6 +78,12 @@ class OnboardVideo:
         self._gen.send(None)
 
     def add(self, frame_rgb: np.ndarray) -> None:
+        if self._worker is not None:
+            self._worker.submit(self._add, frame_rgb)
+        else:
+            self._add(frame_rgb)
+
+    def _add(self, frame_rgb: np.ndarray) -> None:
         if self._gen is None:
             self._open(frame_rgb.shape[1], frame_rgb.shape[0])
         if (frame_rgb.shape[1], frame_rgb.shape[0]) != self._size:
@@ -76,13 +91,18 @@ class OnboardVideo:
         try:
             self._gen.send(np.ascontiguousarray(frame_rgb[..., :3]))
         except (OSError, StopIteration, RuntimeError) as e:
-            raise TrailnavError(f"{self.path}: the video encoder failed ({e})") from None
+            raise TrailnavError(f"{self.path}: the video encoder failed ({(str(e).splitlines() or [type(e).__name__])[0]})") from None
         self.frames += 1
 
     def close(self) -> None:
-        if self._gen is not None:
-            self._gen.close()
-            self._gen = None
+        """Encode what is still queued and finish the file (raises the encoder's error, if any)."""
+        try:
+            if self._worker is not None:
+                self._worker.close()
+        finally:
+            if self._gen is not None:
+                self._gen.close()
+                self._gen = None
 
 
 def read_video_frames(path) -> tuple[int, tuple[int, int]]:

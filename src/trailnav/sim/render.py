@@ -24,11 +24,13 @@ SKY_OBJECT = 0
 
 class WorldRenderer:
     def __init__(self, world: World | None, camera: CameraConfig | None = None, chunk_m: float = 50.0,
-                 options: SceneOptions | None = None, max_chunks: int = 2, single_chunk_max_m: float = 170.0):
+                 options: SceneOptions | None = None, max_chunks: int = 2, single_chunk_max_m: float = 400.0):
         self.world = world
         self.camera = (camera or CameraConfig()).validate()
         self.chunk_m = float(chunk_m)
-        # A chunk spans 25 m behind + chunk_m + the fog distance ahead (~150 m): shorter trails are one chunk.
+        # A chunk spans 25 m behind + chunk_m + the fog distance ahead (~150 m). Trails up to 400 m are one
+        # scene: a chunk build (scene, compile, GL context, textures) stalls a flight 2.5-3 s, 5 times (12 s)
+        # in a 250 m flight, while one scene of its 272 m rendered no slower per frame (p50 18.6 vs 19.9 ms).
         self.single_chunk_max_m = float(single_chunk_max_m)
         self.opts = options or SceneOptions()
         self.max_chunks = max_chunks
