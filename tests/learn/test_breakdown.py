@@ -70,6 +70,33 @@ def test_breakdown_joins_predictions_with_a_rendered_dataset(tmp_path):
     counts = np.histogram(dev, bins=[0, 0.05, 0.10, 0.15, 0.20, 0.25, 9])[0]
     assert [x["n"] for x in b["lo"]["off_nominal_m"]] == [int(c) for c in counts if c]
     assert list(b["lo"]["trail"]) == ["sim/001"]
+    # the trail's turn ahead of each frame, from its regenerated centre line
+    turns = {(x["from"], x["to"]): x["n"] for x in b["lo"]["turn_ahead_deg"]}
+    assert sum(turns.values()) == 9
+
+
+def test_turn_ahead_comes_from_the_trail_the_frames_were_rendered_on(tmp_path):
+    import math
+
+    from trailnav.learn.breakdown import turn_ahead_deg
+    from trailnav.sim.dataset import trail_world_config
+    from trailnav.sim.world import generate_world
+
+    data = tmp_path / "sim"
+    cfg = DatasetConfig(rig="lateral", trails=1, frames_per_trail=4, width=64, height=36, seed=5,
+                        world_preset="tiny", world_overrides={"trail_kind": "zigzag"})
+    write_dataset(data, cfg, workers=1, progress=False)
+    rows = list(read_frame_labels([data]).values())
+    turn = turn_ahead_deg(rows, ahead_m=6.0)
+    ws = int(json.loads((data / "dataset.json").read_text())["world_seeds"]["001"])
+    trail = generate_world(ws, trail_world_config(cfg, ws)).trail
+    for r, t in zip(rows, turn):  # the labels' own s_m on the full world's trail
+        s = float(r["s_m"])
+        assert t == pytest.approx(abs(math.degrees(math.remainder(trail.pose_at(s + 6)[1] - trail.pose_at(s)[1],
+                                                                   2 * math.pi))), abs=1e-9)
+    # without dataset.json (or a column) the quantity is absent, not guessed
+    (data / "dataset.json").unlink()
+    assert turn_ahead_deg(list(read_frame_labels([data]).values())) is None
 
 
 def test_eval_cli_breakdown_without_labels_csv_counts_the_frames(tmp_path):

@@ -19,6 +19,17 @@ def test_same_seed_same_world_and_different_seed_differs():
     assert _signature(generate_world(11, cfg)) != _signature(generate_world(12, cfg))
 
 
+
+def test_generate_trail_is_the_worlds_trail_without_the_forest():
+    from trailnav.sim.world import generate_trail
+
+    for seed, cfg in ((7, WorldConfig.preset("paper250")), (8, WorldConfig(trail_kind="zigzag", hill_amplitude_m=4.0))):
+        w = generate_world(seed, cfg)
+        t = generate_trail(seed, cfg)
+        np.testing.assert_array_equal(t.points, w.trail.points)
+        np.testing.assert_array_equal(t.widths, w.trail.widths)
+    assert not np.array_equal(generate_trail(9, cfg).points[-1], t.points[-1])
+
 @pytest.mark.parametrize("kind", ["straight", "gentle", "zigzag", "mixed"])
 def test_trail_kinds_have_requested_length_and_width(kind):
     w = generate_world(3, WorldConfig(length_m=80, trail_kind=kind, band_m=4, tree_density=0.01,

@@ -569,3 +569,13 @@ def generate_world(seed: int, config: WorldConfig | None = None) -> World:
             heading = yaw + (r.choice([0.0, math.pi]) if on_trail else r.uniform(-math.pi, math.pi)) + r.normal(0, 0.3)
             getattr(b, cls_name)(x, y, heading)
     return World(int(seed), cfg, trail, terrain, b.objects, look)
+
+
+def generate_trail(seed: int, config: WorldConfig | None = None) -> Trail:
+    """The trail of ``generate_world(seed, config)`` alone (the same random stream), without the forest: cheap
+    enough to recover a dataset trail's centre line from its world seed."""
+    cfg = (config or WorldConfig()).validate()
+    if not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise BadInputError(f"seed must be a non-negative integer, got {seed!r}")
+    s_trail = np.random.default_rng(np.random.SeedSequence(int(seed)).spawn(3)[0])
+    return _build_trail(s_trail, cfg)[0]
