@@ -88,8 +88,8 @@ def turn_ahead_deg(rows: list[dict], ahead_m: float = TURN_AHEAD_M) -> np.ndarra
                     dc = DatasetConfig(**{a: b for a, b in meta["config"].items() if a in fields})
                     ws = int(meta["world_seeds"][key[1]])
                     trails[key] = generate_trail(ws, trail_world_config(dc, ws))
-            except (OSError, ValueError, KeyError, TypeError):
-                pass
+            except (OSError, ValueError, KeyError, TypeError, BadInputError):
+                pass  # not regenerable: the quantity is left out
         try:
             s = float(r.get("s_m"))
         except (TypeError, ValueError):
