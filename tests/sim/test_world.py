@@ -19,7 +19,6 @@ def test_same_seed_same_world_and_different_seed_differs():
     assert _signature(generate_world(11, cfg)) != _signature(generate_world(12, cfg))
 
 
-
 def test_generate_trail_is_the_worlds_trail_without_the_forest():
     from trailnav.sim.world import generate_trail
 
@@ -29,6 +28,7 @@ def test_generate_trail_is_the_worlds_trail_without_the_forest():
         np.testing.assert_array_equal(t.points, w.trail.points)
         np.testing.assert_array_equal(t.widths, w.trail.widths)
     assert not np.array_equal(generate_trail(9, cfg).points[-1], t.points[-1])
+
 
 @pytest.mark.parametrize("kind", ["straight", "gentle", "zigzag", "mixed"])
 def test_trail_kinds_have_requested_length_and_width(kind):

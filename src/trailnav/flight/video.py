@@ -91,7 +91,8 @@ class OnboardVideo:
         try:
             self._gen.send(np.ascontiguousarray(frame_rgb[..., :3]))
         except (OSError, StopIteration, RuntimeError) as e:
-            raise TrailnavError(f"{self.path}: the video encoder failed ({(str(e).splitlines() or [type(e).__name__])[0]})") from None
+            first_line = str(e).partition("\n")[0] or type(e).__name__  # imageio appends ffmpeg's whole stderr
+            raise TrailnavError(f"{self.path}: the video encoder failed ({first_line})") from None
         self.frames += 1
 
     def close(self) -> None:

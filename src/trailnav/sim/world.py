@@ -531,13 +531,17 @@ class _Builder:
         self.add("vehicle", [x, y, z], Lh + 0.3, prims, collide=True)
 
 
+def _world_streams(seed: int) -> list[np.random.Generator]:
+    """The world's independent random streams: trail, look, objects."""
+    if not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise BadInputError(f"seed must be a non-negative integer, got {seed!r}")
+    return [np.random.default_rng(s) for s in np.random.SeedSequence(int(seed)).spawn(3)]
+
+
 def generate_world(seed: int, config: WorldConfig | None = None) -> World:
     """A forest trail world, the same for the same (seed, config)."""
     cfg = (config or WorldConfig()).validate()
-    if not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise BadInputError(f"seed must be a non-negative integer, got {seed!r}")
-    root = np.random.SeedSequence(int(seed))
-    s_trail, s_look, s_obj = (np.random.default_rng(s) for s in root.spawn(3))
+    s_trail, s_look, s_obj = _world_streams(seed)
     trail, terrain = _build_trail(s_trail, cfg)
     look = _make_look(s_look, cfg)
     b = _Builder(s_obj, look, terrain)
@@ -574,8 +578,4 @@ def generate_world(seed: int, config: WorldConfig | None = None) -> World:
 def generate_trail(seed: int, config: WorldConfig | None = None) -> Trail:
     """The trail of ``generate_world(seed, config)`` alone (the same random stream), without the forest: cheap
     enough to recover a dataset trail's centre line from its world seed."""
-    cfg = (config or WorldConfig()).validate()
-    if not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise BadInputError(f"seed must be a non-negative integer, got {seed!r}")
-    s_trail = np.random.default_rng(np.random.SeedSequence(int(seed)).spawn(3)[0])
-    return _build_trail(s_trail, cfg)[0]
+    return _build_trail(_world_streams(seed)[0], (config or WorldConfig()).validate())[0]
