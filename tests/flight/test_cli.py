@@ -47,3 +47,9 @@ def test_fly_errors_are_one_line(tmp_path, monkeypatch, capsys):
     code, err = main_in_process(monkeypatch, capsys, "fly", "--backend", "oracle", "--set", "nonsense=1",
                                 "--out", str(tmp_path / "z"))
     assert code == 1 and "nonsense" in err
+    # checked before the progress bar is drawn: the error is the only line, and no run folder is started
+    for args, word in ((("--distance", "0"), "--distance"), (("--seed", "-1"), "--seed")):
+        code, err = main_in_process(monkeypatch, capsys, "fly", "--backend", "oracle", *args,
+                                    "--out", str(tmp_path / "w"))
+        assert code == 1 and word in err and err.strip().count("\n") == 0, err
+        assert not (tmp_path / "w").exists()

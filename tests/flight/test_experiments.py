@@ -101,6 +101,22 @@ def test_table1_flies_only_missing_seeds_and_those_flown_under_older_revisions(m
     assert len(flown) == 3
 
 
+@pytest.mark.parametrize("bad, message", [
+    (dict(budget_steps=0), "--budget must be at least 1"),
+    (dict(train_trails=0), "--trails must be at least 1"),
+    (dict(flight_distance_m=-5.0), "--distance must be > 0"),
+    (dict(archs=("giusti", "vgg16")), "unknown network"),
+    (dict(archs=("giusti",), nets={"trailnet": "w.safetensors"}), "not among the networks"),
+    (dict(skip=("speed",)), "--skip speed"),
+])
+def test_table1_rejects_bad_settings_before_it_writes_anything(tmp_path, bad, message):
+    from trailnav.flight.table1 import run_table1
+
+    with pytest.raises(BadInputError, match=message):
+        run_table1(Table1Config(**bad), tmp_path / "t1")
+    assert not (tmp_path / "t1").exists()  # no data generated, no run folder started
+
+
 def test_table1_trains_each_network_at_its_learning_rate(monkeypatch, tmp_path):
     import trailnav.learn.train as L
     import trailnav.flight.table1 as T

@@ -43,6 +43,7 @@ def fly_simulated(*, seed: int = HELD_OUT_SEED_BASE + 1, trail: str = "zigzag", 
     if settings:
         cfg = config_io.override(cfg, settings)
     out = Path(out) if out is not None else Path("runs") / time.strftime(f"fly-{trail}-%Y%m%d-%H%M%S")
+    cfg.validate()  # before the progress bar: a bad setting is one line, not a bar and then an error
     goal = cfg.resolved_distance()
     label = f"{trail} seed {seed}"
     with flight_progress(label, goal, enabled=not json_out) as cb:

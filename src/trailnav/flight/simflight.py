@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -105,6 +106,8 @@ class FlightConfig:
         return float(self.distance_m if self.distance_m is not None else DEFAULT_DISTANCE[self.trail])
 
     def validate(self) -> None:
+        if not isinstance(self.seed, numbers.Integral) or self.seed < 0:
+            raise BadInputError(f"--seed must be a non-negative integer, got {self.seed!r}")
         if self.trail not in TRAILS:
             raise BadInputError(f"--trail must be one of {', '.join(TRAILS)}, got {self.trail!r}")
         if not self.resolved_distance() > 0:

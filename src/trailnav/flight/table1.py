@@ -28,6 +28,7 @@ from ..runs import start_run, write_json
 from .simflight import HELD_OUT_SEED_BASE, REVISIONS, FlightConfig, SimFlight, flown_under_current_revisions
 
 TABLE_I_ARCHS = ("giusti", "resnet18", "mini-alexnet", "squeezenet", "trailnet")
+SKIPPABLE = ("runtime", "accuracy", "autonomy")
 
 
 @dataclass
@@ -52,6 +53,29 @@ class Table1Config:
     flight_backend: str = "openvino-bf16"
     threads: int | None = None
     skip: tuple = ()  # any of "runtime", "accuracy", "autonomy"
+
+    def validate(self) -> "Table1Config":
+        """Every setting checked before any data is generated or a network trained (one-line errors)."""
+        from .. import nets
+
+        unknown = [a for a in self.archs if a not in nets.ARCHS]
+        if unknown:
+            raise BadInputError(f"unknown network(s) {', '.join(unknown)}; choose from {', '.join(nets.ARCHS)}")
+        stray = sorted(set(self.nets) - set(self.archs)) + sorted(set(self.lr) - set(self.archs))
+        if stray:
+            raise BadInputError(f"--net/--lr name {', '.join(stray)}, which is not among the networks of this "
+                                f"table ({', '.join(self.archs)})")
+        bad_skip = [s for s in self.skip if s not in SKIPPABLE]
+        if bad_skip:
+            raise BadInputError(f"--skip {', '.join(bad_skip)}: choose from {', '.join(SKIPPABLE)}")
+        for name, value, least in (("--budget", self.budget_steps, 1), ("--flights", self.flights, 0),
+                                   ("--trails", self.train_trails, 1), ("--frames", self.frames_per_trail, 1),
+                                   ("batch size", self.batch_size, 1)):
+            if int(value) < least:
+                raise BadInputError(f"{name} must be at least {least}, got {value}")
+        if not self.flight_distance_m > 0:
+            raise BadInputError(f"--distance must be > 0 m, got {self.flight_distance_m}")
+        return self
 
 
 def _log(progress, text: str) -> None:
@@ -199,9 +223,7 @@ def run_table1(cfg: Table1Config, out: str | Path, progress: Callable[[str], Non
     from .. import nets
 
     out = Path(out)
-    unknown = [a for a in cfg.archs if a not in nets.ARCHS]
-    if unknown:
-        raise BadInputError(f"unknown network(s) {', '.join(unknown)}; choose from {', '.join(nets.ARCHS)}")
+    cfg.validate()
     start_run(out, "experiment-table1", {"experiment": dataclasses.asdict(cfg)}, seed=cfg.data_seed)
     table_path = out / "table1.json"
     rows: dict = json.loads(table_path.read_text())["rows"] if table_path.is_file() else {}
