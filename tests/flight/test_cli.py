@@ -53,3 +53,6 @@ def test_fly_errors_are_one_line(tmp_path, monkeypatch, capsys):
                                     "--out", str(tmp_path / "w"))
         assert code == 1 and word in err and err.strip().count("\n") == 0, err
         assert not (tmp_path / "w").exists()
+    code, err = main_in_process(monkeypatch, capsys, "experiment", "long", "--backend", "oracle", "--distance", "0",
+                                "--out", str(tmp_path / "v"))
+    assert code == 1 and "--distance" in err and err.strip().count("\n") == 0, err

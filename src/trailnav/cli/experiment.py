@@ -71,6 +71,7 @@ def long_flight(
 
     model_path, _ = resolve_model(model, backend)
     cfg = FlightConfig(seed=seed, trail="long", distance_m=distance, backend=backend, model=model_path, video=video)
+    cfg.validate()  # before the progress bar
     with flight_progress("1 km trail", distance, enabled=not json_out) as cb:
         summary = SimFlight(cfg, out, progress=cb).run()
     _report(summary, out, json_out)
