@@ -117,6 +117,20 @@ def test_table1_rejects_bad_settings_before_it_writes_anything(tmp_path, bad, me
     assert not (tmp_path / "t1").exists()  # no data generated, no run folder started
 
 
+def test_experiments_reject_a_bad_weights_file_before_flying_or_training(tmp_path):
+    from trailnav.flight.experiments import Contender, DisturbanceConfig, run_disturbance
+    from trailnav.flight.table1 import run_table1
+
+    bad = tmp_path / "cut.safetensors"
+    bad.write_bytes(b"\x10\x00\x00\x00\x00\x00\x00\x00{}")  # header length 16 promised, 2 bytes there
+    cfg = DisturbanceConfig(contenders=[Contender("oracle", "oracle"), Contender("cut", "torch-fp32", str(bad))])
+    with pytest.raises(BadInputError, match="cut.safetensors"):
+        run_disturbance(cfg, tmp_path / "d")
+    with pytest.raises(BadInputError, match="cut.safetensors"):
+        run_table1(Table1Config(archs=("giusti",), nets={"giusti": str(bad)}), tmp_path / "t")
+    assert not (tmp_path / "d").exists() and not (tmp_path / "t").exists()
+
+
 def test_table1_trains_each_network_at_its_learning_rate(monkeypatch, tmp_path):
     import trailnav.learn.train as L
     import trailnav.flight.table1 as T

@@ -98,6 +98,11 @@ def run_disturbance(cfg: DisturbanceConfig, out: str | Path, progress_ctx: Calla
     returns a context manager yielding a progress callback (see ``trailnav.flight.progress``)."""
     out = Path(out)
     contenders = cfg.contenders or default_contenders()
+    from ..deploy.weights import read_header
+
+    for c in contenders:  # a bad weights file is one line now, not after minutes of flying the others
+        if c.model is not None:
+            read_header(c.model)
     start_run(out, "experiment-disturbance", {"experiment": dataclasses.asdict(cfg)}, seed=cfg.seed)
     results, panels = [], []
     for c in contenders:

@@ -65,6 +65,10 @@ class Table1Config:
         if stray:
             raise BadInputError(f"--net/--lr name {', '.join(stray)}, which is not among the networks of this "
                                 f"table ({', '.join(self.archs)})")
+        from ..deploy.weights import read_header
+
+        for path in self.nets.values():  # a bad --net file is one line before hours of training the others
+            read_header(path)
         bad_skip = [s for s in self.skip if s not in SKIPPABLE]
         if bad_skip:
             raise BadInputError(f"--skip {', '.join(bad_skip)}: choose from {', '.join(SKIPPABLE)}")
