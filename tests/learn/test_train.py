@@ -157,3 +157,17 @@ def test_ddp_on_two_cpu_processes_shards_the_data(tmp_path):
     assert "x2 processes" in summary["device"]
     model, meta = load_weights(out / "model.safetensors")
     assert meta["arch"] == "giusti"
+
+
+def test_max_minutes_stops_on_time_and_still_writes_the_weights(tmp_path):
+    data = make_lateral(tmp_path / "lat", n=3)
+    with pytest.raises(BadInputError, match="--max-minutes"):
+        T.train(T.TrainConfig(stage="lo", data=(str(data),), out=str(tmp_path / "bad"), max_minutes=0, **FAST),
+                progress=False)
+    assert not (tmp_path / "bad").exists()
+    run = T.train(T.TrainConfig(stage="lo", data=(str(data),), out=str(tmp_path / "run"), epochs=100000,
+                                max_steps=100000, max_minutes=0.05, **FAST), progress=False)
+    summary = json.loads((run / "summary.json").read_text())
+    _, meta = load_weights(run / "model.safetensors")
+    assert 0 < summary["global_step"] < 100000  # three seconds, not 100,000 steps
+    assert meta["provenance"]["global_step"] == summary["global_step"]

@@ -46,6 +46,8 @@ def train_cmd(
     strategy: str = typer.Option("auto", help="auto | ddp | ..."),
     workers: int = typer.Option(2, help="DataLoader worker processes"),
     max_steps: int = typer.Option(-1, help="stop after this many optimiser steps (-1: epochs decide)"),
+    max_minutes: Optional[float] = typer.Option(None, help="wall-clock budget in minutes: stop there and write "
+                                                           "the weights (the lr schedule still follows --max-steps)"),
     limit_train_batches: float = typer.Option(1.0, help="fraction (<=1) or number (>1) of batches per epoch"),
     checkpoint_every: int = typer.Option(100, help="also checkpoint every N steps"),
     seed: int = typer.Option(0),
@@ -62,7 +64,7 @@ def train_cmd(
                       weight_decay=weight_decay, optimizer=optimizer, warmup_steps=warmup_steps, loss=loss,
                       augment=augment, balance=balance, max_items=max_items, split=split,
                       filelist=str(filelist) if filelist else None, precision=precision, accelerator=accelerator,
-                      devices=devices, num_nodes=num_nodes, strategy=strategy, workers=workers, max_steps=max_steps,
+                      devices=devices, num_nodes=num_nodes, strategy=strategy, workers=workers, max_steps=max_steps, max_minutes=max_minutes,
                       limit_train_batches=ltb, checkpoint_every_steps=checkpoint_every, seed=seed, resume=resume,
                       threads=threads)
     run = train(cfg, progress=not no_progress)

@@ -58,6 +58,7 @@ class TrainConfig:
     strategy: str = "auto"
     workers: int = 2
     max_steps: int = -1
+    max_minutes: float | None = None  # wall-clock budget: stop (and write the weights) after this long
     limit_train_batches: float = 1.0
     limit_val_batches: float = 1.0
     checkpoint_every_steps: int = 100
@@ -100,6 +101,18 @@ def prepare_data(cfg: TrainConfig) -> tuple[list, list, dict]:
     return train, val, info
 
 
+def _max_time(minutes: float | None):
+    """Lightning's wall-clock limit. The learning-rate schedule still follows max_steps / epochs, so a run
+    stopped by time ends with the rate it had then (choose max_steps to fit the time when that matters)."""
+    if minutes is None:
+        return None
+    if not minutes > 0:
+        raise BadInputError(f"--max-minutes must be > 0, got {minutes}")
+    import datetime
+
+    return datetime.timedelta(minutes=float(minutes))
+
+
 def _devices(value: str):
     try:
         return int(value)
@@ -115,6 +128,7 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
 
     if cfg.stage not in STAGES:
         raise BadInputError(f"unknown stage {cfg.stage!r}; choose one of {', '.join(STAGES)}")
+    max_time = _max_time(cfg.max_minutes)
     out = Path(cfg.out)
     ckpt_dir = out / "checkpoints"
     last = ckpt_dir / "last.ckpt"
@@ -152,7 +166,7 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
     loggers = [CSVLogger(save_dir=str(out), name="logs", version=f"session{session}"),
                TensorBoardLogger(save_dir=str(out), name="tb", version="", default_hp_metric=False)]
     trainer = L.Trainer(
-        max_epochs=cfg.epochs, max_steps=cfg.max_steps, precision=cfg.precision, accelerator=cfg.accelerator,
+        max_epochs=cfg.epochs, max_steps=cfg.max_steps, max_time=max_time, precision=cfg.precision, accelerator=cfg.accelerator,
         devices=_devices(cfg.devices), num_nodes=cfg.num_nodes, strategy=cfg.strategy, callbacks=callbacks,
         logger=loggers, default_root_dir=str(out), limit_train_batches=cfg.limit_train_batches,
         limit_val_batches=cfg.limit_val_batches, log_every_n_steps=cfg.log_every_steps, enable_progress_bar=progress,
