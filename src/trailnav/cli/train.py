@@ -64,7 +64,8 @@ def train_cmd(
                       weight_decay=weight_decay, optimizer=optimizer, warmup_steps=warmup_steps, loss=loss,
                       augment=augment, balance=balance, max_items=max_items, split=split,
                       filelist=str(filelist) if filelist else None, precision=precision, accelerator=accelerator,
-                      devices=devices, num_nodes=num_nodes, strategy=strategy, workers=workers, max_steps=max_steps, max_minutes=max_minutes,
+                      devices=devices, num_nodes=num_nodes, strategy=strategy, workers=workers, max_steps=max_steps,
+                      max_minutes=max_minutes,
                       limit_train_batches=ltb, checkpoint_every_steps=checkpoint_every, seed=seed, resume=resume,
                       threads=threads)
     run = train(cfg, progress=not no_progress)

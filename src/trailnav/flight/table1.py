@@ -57,6 +57,7 @@ class Table1Config:
     def validate(self) -> "Table1Config":
         """Every setting checked before any data is generated or a network trained (one-line errors)."""
         from .. import nets
+        from ..deploy.weights import read_header
 
         unknown = [a for a in self.archs if a not in nets.ARCHS]
         if unknown:
@@ -65,8 +66,6 @@ class Table1Config:
         if stray:
             raise BadInputError(f"--net/--lr name {', '.join(stray)}, which is not among the networks of this "
                                 f"table ({', '.join(self.archs)})")
-        from ..deploy.weights import read_header
-
         for path in self.nets.values():  # a bad --net file is one line before hours of training the others
             read_header(path)
         bad_skip = [s for s in self.skip if s not in SKIPPABLE]

@@ -166,7 +166,8 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
     loggers = [CSVLogger(save_dir=str(out), name="logs", version=f"session{session}"),
                TensorBoardLogger(save_dir=str(out), name="tb", version="", default_hp_metric=False)]
     trainer = L.Trainer(
-        max_epochs=cfg.epochs, max_steps=cfg.max_steps, max_time=max_time, precision=cfg.precision, accelerator=cfg.accelerator,
+        max_epochs=cfg.epochs, max_steps=cfg.max_steps, max_time=max_time, precision=cfg.precision,
+        accelerator=cfg.accelerator,
         devices=_devices(cfg.devices), num_nodes=cfg.num_nodes, strategy=cfg.strategy, callbacks=callbacks,
         logger=loggers, default_root_dir=str(out), limit_train_batches=cfg.limit_train_batches,
         limit_val_batches=cfg.limit_val_batches, log_every_n_steps=cfg.log_every_steps, enable_progress_bar=progress,
