@@ -63,11 +63,11 @@ for m in init:"$INIT" burst:"$DATA/run/model.safetensors"; do
   tn eval --model "${m#*:}" --data "$DATA/c2_idsia" --data "$DATA/c2_lat" --json --precision bf16 \
     --plot "$DATA/cal-${m%%:*}.png" | tail -1 > "$OUT/eval_${m%%:*}.json"
 done
-python3 - "$DATA/run/model.safetensors" "$OUT" <<'PY'
+python3 - "$DATA/run/model.safetensors" <<'PY'
 import sys
 from trailnav.deploy.weights import load_weights, save_weights
 model, meta = load_weights(sys.argv[1])
-p = save_weights(f"/tmp/model.fp16.safetensors", model, meta["arch"], provenance=meta["provenance"], dtype="float16")
+save_weights("/tmp/model.fp16.safetensors", model, meta["arch"], provenance=meta["provenance"], dtype="float16")
 PY
 split -b 15M /tmp/model.fp16.safetensors "$OUT/model.fp16.safetensors.part-"
 stamp "done"; cat "$OUT/timings.txt"; cat "$OUT"/eval_*.json

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import numbers
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,7 +29,7 @@ from .. import config as config_io
 from ..errors import BadInputError
 from ..messages import CameraFrame, TeleopCommand, TrailEstimate, VehicleState
 from ..runs import start_run, write_json
-from ..sim.world import WORLD_REVISION
+from ..sim.world import WORLD_REVISION, check_seed
 from .bus import Bus
 from .mcaplog import McapLog
 from .oracle import OracleConfig, oracle_estimate
@@ -106,8 +105,7 @@ class FlightConfig:
         return float(self.distance_m if self.distance_m is not None else DEFAULT_DISTANCE[self.trail])
 
     def validate(self) -> None:
-        if not isinstance(self.seed, numbers.Integral) or self.seed < 0:
-            raise BadInputError(f"--seed must be a non-negative integer, got {self.seed!r}")
+        check_seed(self.seed, "--seed")  # the world's own check, before any progress bar or run folder
         if self.trail not in TRAILS:
             raise BadInputError(f"--trail must be one of {', '.join(TRAILS)}, got {self.trail!r}")
         if not self.resolved_distance() > 0:

@@ -531,11 +531,16 @@ class _Builder:
         self.add("vehicle", [x, y, z], Lh + 0.3, prims, collide=True)
 
 
+def check_seed(seed, name: str = "seed") -> int:
+    """A world seed as an int; anything but a non-negative integer is a one-line error naming ``name``."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise BadInputError(f"{name} must be a non-negative integer, got {seed!r}")
+    return int(seed)
+
+
 def _world_streams(seed: int) -> list[np.random.Generator]:
     """The world's independent random streams: trail, look, objects."""
-    if not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise BadInputError(f"seed must be a non-negative integer, got {seed!r}")
-    return [np.random.default_rng(s) for s in np.random.SeedSequence(int(seed)).spawn(3)]
+    return [np.random.default_rng(s) for s in np.random.SeedSequence(check_seed(seed)).spawn(3)]
 
 
 def generate_world(seed: int, config: WorldConfig | None = None) -> World:
