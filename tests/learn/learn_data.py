@@ -48,3 +48,15 @@ def make_lateral(root: Path, trails=("001",), n=6, seed=0) -> Path:
         for pos, cls in (("left", 0), ("centre", 1), ("right", 2)):
             write_frames(root / t / "lateral" / pos / "cam.frames", n, cls, "lo", seed=seed + 50 + ti * 7 + cls)
     return root
+
+
+def write_geometry_labels(root: Path, offsets: dict[str, float] | None = None) -> None:
+    """A simulator-style NNN/labels.csv for every trail of a lateral dataset made by ``make_lateral``: each
+    image's lateral offset (camera left +0.5 m / centre 0 / right -0.5 m, as the rig) and a small yaw error."""
+    offsets = offsets or {"left": 0.5, "centre": 0.0, "right": -0.5}
+    for tdir in sorted(p for p in root.iterdir() if (p / "lateral").is_dir()):
+        lines = ["path,yaw_error_rad,lateral_offset_m,pitch"]
+        for k, img in enumerate(sorted((tdir / "lateral").rglob("*.jpg"))):
+            pos = img.relative_to(tdir / "lateral").parts[0]
+            lines.append(f"{img.relative_to(root).as_posix()},{0.01 * (k % 5 - 2):.4f},{offsets[pos]:.4f},0.2")
+        (tdir / "labels.csv").write_text("\n".join(lines) + "\n")

@@ -206,3 +206,31 @@ def test_two_dataset_folders_with_the_same_trail_numbers_are_different_trails(tm
     from collections import Counter
     assert Counter(s.trail for s in kept) == {"set_a/001": 6, "set_b/001": 6}  # equal counts per trail and class
     assert {s.trail for s in D.scan_many([a])} == {"001"}  # one folder: IDSIA trail names unchanged
+
+
+def test_geometry_comes_from_labels_csv_only_when_asked(tmp_path):
+    from learn_data import write_geometry_labels
+
+    root = make_lateral(tmp_path / "lat", trails=("001", "002"), n=2)
+    write_geometry_labels(root)
+    plain = D.scan(root)
+    assert all(s.geometry is None for s in plain)
+    got = D.scan(root, geometry=True)
+    by_class = {s.lo: s.geometry[0] for s in got}
+    assert by_class == {0: 0.5, 1: 0.0, 2: -0.5}
+    assert {round(s.geometry[1], 4) for s in got} <= {-0.02, -0.01, 0.0, 0.01, 0.02}
+    batch = D.collate([D.FrameDataset(got)[i] for i in range(3)])
+    assert batch["geometry"].shape == (3, 2) and torch.isfinite(batch["geometry"]).all()
+    # a folder without labels.csv (real footage) has no geometry: NaN in the batch, not an error
+    (root / "002/labels.csv").unlink()
+    mixed = D.scan(root, geometry=True)
+    assert sum(s.geometry is None for s in mixed) == 6 and sum(s.geometry is not None for s in mixed) == 6
+    nan_batch = D.collate([D.FrameDataset([s for s in mixed if s.geometry is None])[0]])
+    assert torch.isnan(nan_batch["geometry"]).all()
+    # a malformed one is a one-line error before any training
+    (root / "001/labels.csv").write_text("path,yaw_error_rad,lateral_offset_m,pitch\n001/x.jpg,abc,0.1,0.2\n")
+    with pytest.raises(BadInputError, match="unreadable number"):
+        D.scan(root, geometry=True)
+    (root / "001/labels.csv").write_text("path,offset\n001/x.jpg,0.1\n")
+    with pytest.raises(BadInputError, match="no column"):
+        D.scan(root, geometry=True)

@@ -171,3 +171,60 @@ def test_max_minutes_stops_on_time_and_still_writes_the_weights(tmp_path):
     _, meta = load_weights(run / "model.safetensors")
     assert 0 < summary["global_step"] < 100000  # three seconds, not 100,000 steps
     assert meta["provenance"]["global_step"] == summary["global_step"]
+
+
+def test_flip_negates_geometry_and_the_geometry_loss_skips_unknown_frames():
+    from trailnav.learn.module import GEOMETRY_SCALE, flip_geometry, geometry_loss
+
+    g = torch.tensor([[0.5, 0.1], [-0.25, -0.2], [float("nan"), float("nan")]])
+    flipped = flip_geometry(g, torch.tensor([True, False, True]))
+    assert torch.allclose(flipped[:2], torch.tensor([[-0.5, -0.1], [-0.25, -0.2]]))
+    assert torch.isnan(flipped[2]).all()
+    pred = torch.tensor([[0.0, 0.0], [0.0, 0.0], [5.0, 5.0]], requires_grad=True)
+    loss = geometry_loss(pred, flipped)
+    # targets scaled to (-1, -0.2) and (-0.5, -0.4); smooth L1 (beta 1) = 0.5 d^2 below 1, |d| - 0.5 above
+    t = [-0.5 / GEOMETRY_SCALE[0], -0.1 / GEOMETRY_SCALE[1], -0.25 / GEOMETRY_SCALE[0], -0.2 / GEOMETRY_SCALE[1]]
+    expect = sum(abs(v) - 0.5 if abs(v) >= 1 else 0.5 * v * v for v in t) / 4
+    assert loss.item() == pytest.approx(expect)
+    loss.backward()
+    assert torch.equal(pred.grad[2], torch.zeros(2))  # the unknown frame contributes nothing
+    assert geometry_loss(pred, torch.full((3, 2), float("nan"))).item() == 0.0
+
+
+def test_aux_geometry_trains_the_trunk_and_never_reaches_the_exported_weights(tmp_path):
+    from learn_data import write_geometry_labels
+
+    data = make_lateral(tmp_path / "lat", trails=("001", "002"), n=4)
+    write_geometry_labels(data)
+    views = make_idsia(tmp_path / "idsia", trails=("001",), n=2)  # no labels.csv: frames without geometry
+    init = save_weights(tmp_path / "init.safetensors", nets.build("trailnet", seed=3), "trailnet",
+                        provenance={"test": True})
+    cfg = T.TrainConfig(stage="joint", data=(str(data), str(views)), out=str(tmp_path / "run"), init=str(init), epochs=2,
+                        max_steps=6, lr=3e-4, warmup_steps=1, augment="paper", balance="none", aux_geometry=1.0,
+                        **FAST)
+    run = T.train(cfg, progress=False)
+    before, _ = load_weights(init)
+    after, _ = load_weights(run / "model.safetensors")
+    assert set(after.state_dict()) == set(before.state_dict())  # the auxiliary head is not part of the network
+    assert not torch.equal(before.state_dict()["conv1.weight"], after.state_dict()["conv1.weight"])
+    ckpt = torch.load(run / "checkpoints/last.ckpt", weights_only=False)
+    assert {"aux_head.weight", "aux_head.bias"} <= set(ckpt["state_dict"])
+    assert json.loads((run / "data.json").read_text())["with_geometry"] == 24
+    rows = (run / "metrics.csv").read_text().splitlines()
+    head = rows[0].split(",")
+    aux = [float(r.split(",")[head.index("train/loss_aux")]) for r in rows[1:]
+           if r.split(",")[head.index("train/loss_aux")]]
+    assert len(aux) >= 4 and all(a > 0 for a in aux)  # logged every step (5 batches per epoch)
+
+
+def test_aux_geometry_errors_before_training(tmp_path):
+    data = make_lateral(tmp_path / "lat", n=2)  # no labels.csv: real footage has no geometry
+    views = make_idsia(tmp_path / "idsia", trails=("001",), n=2)
+    base = dict(data=(str(data), str(views)), epochs=1, max_steps=1, balance="none", **FAST)
+    with pytest.raises(BadInputError, match="labels.csv"):
+        T.train(T.TrainConfig(stage="joint", out=str(tmp_path / "a"), aux_geometry=1.0, **base), progress=False)
+    with pytest.raises(BadInputError, match="trains the trunk"):
+        T.train(T.TrainConfig(stage="lo", out=str(tmp_path / "b"), aux_geometry=1.0, **base), progress=False)
+    with pytest.raises(BadInputError, match="must be > 0"):
+        T.train(T.TrainConfig(stage="joint", out=str(tmp_path / "c"), aux_geometry=-1.0, **base), progress=False)
+    assert not (tmp_path / "a/checkpoints").exists()

@@ -35,6 +35,8 @@ def train_cmd(
     warmup_steps: int = typer.Option(100),
     loss: str = typer.Option("paper", help="loss constants preset: paper | redtail"),
     augment: str = typer.Option("paper", help="augmentation preset: paper | redtail | paper-norotate | none"),
+    aux_geometry: float = typer.Option(0.0, help="weight of an auxiliary regression of each frame's lateral offset "
+                                                 "and yaw error (simulator data; not the paper's; 0: off)"),
     balance: str = typer.Option("undersample", help="undersample | oversample | none (per trail and class)"),
     max_items: Optional[int] = typer.Option(None, help="cap on balanced training items (redtail max_train_items)"),
     split: Optional[str] = typer.Option(None, help="trail split preset: paper | redtail (train trails; test for val)"),
@@ -62,7 +64,7 @@ def train_cmd(
     cfg = TrainConfig(stage=stage, data=_split_paths(data), val_data=_split_paths(val_data), out=str(out), arch=arch,
                       init=str(init) if init else None, epochs=epochs, batch_size=batch_size, lr=lr,
                       weight_decay=weight_decay, optimizer=optimizer, warmup_steps=warmup_steps, loss=loss,
-                      augment=augment, balance=balance, max_items=max_items, split=split,
+                      augment=augment, aux_geometry=aux_geometry, balance=balance, max_items=max_items, split=split,
                       filelist=str(filelist) if filelist else None, precision=precision, accelerator=accelerator,
                       devices=devices, num_nodes=num_nodes, strategy=strategy, workers=workers, max_steps=max_steps,
                       max_minutes=max_minutes,

@@ -42,27 +42,39 @@ LABEL_COLUMNS = ("path", "yaw_error_rad", "lateral_offset_m", "pitch")
 OPTIONAL_COLUMNS = ("roll",)  # binned when every row has it
 
 
+def read_labels_file(lf: Path, hint: str = "run eval without --breakdown") -> list[dict]:
+    """One NNN/labels.csv -> its rows, with the label columns as floats; a clear error for a file that is not
+    a trailnav sim labels file or has an unreadable number (``hint`` says what to do instead)."""
+    try:
+        with open(lf, newline="") as f:
+            reader = csv.DictReader(f)
+            missing = set(LABEL_COLUMNS) - set(reader.fieldnames or ())
+            if missing:
+                raise BadInputError(f"{lf}: no column(s) {', '.join(sorted(missing))}; not a trailnav sim "
+                                    f"dataset? ({hint})")
+            rows = []
+            for line, r in enumerate(reader, start=2):
+                try:
+                    for k in LABEL_COLUMNS[1:] + tuple(c for c in OPTIONAL_COLUMNS if c in r):
+                        r[k] = float(r[k])
+                except (TypeError, ValueError):
+                    raise BadInputError(f"{lf}:{line}: unreadable number in {k!r}") from None
+                rows.append(r)
+    except (OSError, UnicodeDecodeError, csv.Error) as e:
+        raise BadInputError(f"{lf}: unreadable labels file ({e})") from None
+    return rows
+
+
 def read_frame_labels(roots: Sequence[str | Path]) -> dict[Path, dict]:
     """Every NNN/labels.csv row under the roots, keyed by the image's resolved path; ``_trail`` names the
     trail as ROOT/NNN."""
     rows: dict[Path, dict] = {}
     for root in map(Path, roots):
         for lf in sorted(root.glob("*/labels.csv")):
-            with open(lf, newline="") as f:
-                reader = csv.DictReader(f)
-                missing = set(LABEL_COLUMNS) - set(reader.fieldnames or ())
-                if missing:
-                    raise BadInputError(f"{lf}: no column(s) {', '.join(sorted(missing))}; not a trailnav sim "
-                                        f"dataset? (run eval without --breakdown)")
-                for line, r in enumerate(reader, start=2):
-                    try:
-                        for k in LABEL_COLUMNS[1:] + tuple(c for c in OPTIONAL_COLUMNS if c in r):
-                            r[k] = float(r[k])
-                    except (TypeError, ValueError):
-                        raise BadInputError(f"{lf}:{line}: unreadable number in {k!r}") from None
-                    r["_trail"] = f"{root.name}/{lf.parent.name}"
-                    r["_root"], r["_trail_id"] = root, lf.parent.name
-                    rows[(root / r["path"]).resolve()] = r
+            for r in read_labels_file(lf):
+                r["_trail"] = f"{root.name}/{lf.parent.name}"
+                r["_root"], r["_trail_id"] = root, lf.parent.name
+                rows[(root / r["path"]).resolve()] = r
     return rows
 
 

@@ -20,6 +20,7 @@ a class missing) are a ``BadInputError`` before training starts.
 from __future__ import annotations
 
 import dataclasses
+import math
 import re
 from collections import Counter, defaultdict
 from dataclasses import dataclass
@@ -56,6 +57,8 @@ class Sample:
     rig: str
     video: str  # the folder the frame sits in (a video or camera), for ordering
     frame: int
+    # (lateral offset m, yaw error rad) from the simulator's labels.csv, when asked for (auxiliary targets)
+    geometry: tuple[float, float] | None = None
 
     @property
     def key(self) -> tuple[int, int]:
@@ -138,12 +141,26 @@ def _trail_roots(root: Path) -> list[Path]:
     return sorted(d for d in root.iterdir() if d.is_dir() and any((d / n).is_dir() for n in layout_names))
 
 
+def read_geometry(trail_dir: Path) -> dict[str, tuple[float, float]]:
+    """A simulator trail folder's labels.csv -> {image path relative to the dataset root: (lateral_offset_m,
+    yaw_error_rad)}; {} when the folder has none (real footage)."""
+    from .breakdown import read_labels_file  # it imports this module
+
+    f = trail_dir / "labels.csv"
+    if not f.is_file():
+        return {}
+    rows = read_labels_file(f, hint="train without --aux-geometry")
+    return {r["path"]: (r["lateral_offset_m"], r["yaw_error_rad"]) for r in rows
+            if math.isfinite(r["lateral_offset_m"]) and math.isfinite(r["yaw_error_rad"])}
+
+
 def scan(root: str | Path, *, trails: Iterable[str] | None = None, rigs: Iterable[str] | None = None,
-         filelist: dict[str, int] | None = None) -> list[Sample]:
+         filelist: dict[str, int] | None = None, geometry: bool = False) -> list[Sample]:
     """Every labelled image under ``root`` (sorted by trail, video and numeric frame index).
 
     ``trails``: keep only these trail names (e.g. a split). ``rigs``: keep only these layouts.
     ``filelist``: labels for IDSIA paths without a class folder (trail 013), keyed by path relative to root.
+    ``geometry``: also attach each frame's continuous offset and yaw error from its trail's labels.csv.
     Raises BadInputError naming the folder if nothing usable is found.
     """
     root = Path(root)
@@ -160,6 +177,7 @@ def scan(root: str | Path, *, trails: Iterable[str] | None = None, rigs: Iterabl
         base = tdir.parent
         if want is not None and tdir.name not in want:
             continue
+        geo = read_geometry(tdir) if geometry else {}
         for f in sorted(tdir.rglob("*")):
             if f.suffix.lower() not in IMAGE_SUFFIXES or not f.is_file():
                 continue
@@ -173,7 +191,7 @@ def scan(root: str | Path, *, trails: Iterable[str] | None = None, rigs: Iterabl
                 else:
                     unlabelled.append(rel)
                     continue
-            samples.append(Sample(f, vo, lo, tdir.name, rig, video, frame))
+            samples.append(Sample(f, vo, lo, tdir.name, rig, video, frame, geo.get(rel)))
     if unlabelled and not samples:
         raise BadInputError(f"{root}: {len(unlabelled)} images but none labelled (e.g. {unlabelled[0]}: no "
                             f"lc/sc/rc folder in the path; pass a file list with the labels)")
@@ -316,7 +334,8 @@ class FrameDataset(torch.utils.data.Dataset):
         ok = x is not None
         if x is None:
             x = np.zeros((3, 180, 320), np.float32)
-        return {"image": torch.from_numpy(x), "vo": s.vo, "lo": s.lo, "ok": ok, "index": i}
+        geo = s.geometry if s.geometry is not None else (float("nan"), float("nan"))
+        return {"image": torch.from_numpy(x), "vo": s.vo, "lo": s.lo, "ok": ok, "index": i, "geometry": geo}
 
 
 def collate(items: list[dict]) -> dict:
@@ -332,6 +351,8 @@ def collate(items: list[dict]) -> dict:
         "vo": torch.tensor([it["vo"] for it in good], dtype=torch.long),
         "lo": torch.tensor([it["lo"] for it in good], dtype=torch.long),
         "index": torch.tensor([it["index"] for it in good], dtype=torch.long),
+        "geometry": torch.tensor([it.get("geometry", (float("nan"),) * 2) for it in good],
+                                 dtype=torch.float32).reshape(-1, 2),
         "bad": torch.tensor(bad, dtype=torch.long),
     }
 

@@ -7,6 +7,10 @@ Stages (paper section IV-A; redtail spec 2.1):
   frozen weights are excluded from the optimiser and kept in eval mode, so they stay bit-identical.
 * ``joint``: everything trainable, both heads' losses (optional final fine-tuning; the paper skipped it).
 
+Optionally (``aux_geometry`` > 0, not the paper's) a linear head on the trunk's features regresses each frame's
+continuous lateral offset and yaw error, which the simulator knows, as an extra training signal for the trunk.
+That head belongs to the task, not the network, so exported weights never hold it.
+
 Augmentation runs on the batch inside the step (on whatever device the model is on), seeded by the run
 seed and the global step, so a resumed run draws what the uninterrupted run would have drawn.
 """
@@ -21,11 +25,20 @@ from torch import nn
 
 from .. import nets
 from ..errors import BadInputError
-from .augment import augment, augment_preset
+from .augment import apply as apply_augment, augment_preset, sample_params
 from .loss import loss_preset, trailnet_loss
 
 STAGES = ("vo", "lo", "joint")
 STAGE_HEADS = {"vo": ("vo",), "lo": ("lo",), "joint": ("vo", "lo")}
+# Auxiliary targets are (lateral offset / 0.5 m, yaw error / 0.5 rad): about unit scale on both rigs.
+GEOMETRY_SCALE = (0.5, 0.5)
+
+
+def check_aux_geometry(stage: str, weight: float) -> None:
+    """The auxiliary regression trains the trunk through its head, so it needs a stage that trains the trunk."""
+    if weight and (not weight > 0 or stage == "lo"):
+        raise BadInputError(f"--aux-geometry must be > 0 and needs a stage that trains the trunk (vo or joint); "
+                            f"got {weight} with stage {stage}")
 
 
 def trainable_names(model: nn.Module, stage: str) -> set[str]:
@@ -42,7 +55,7 @@ class TrailNetTask(L.LightningModule):
     def __init__(self, arch: str = "trailnet", stage: str = "vo", lr: float = 3e-4, weight_decay: float = 1e-4,
                  optimizer: str = "adamw", momentum: float = 0.9, warmup_steps: int = 100,
                  min_lr_ratio: float = 0.05, loss: str = "paper", augment: str = "paper", seed: int = 0,
-                 channels_last: bool = True, init: str | None = None):
+                 channels_last: bool = True, init: str | None = None, aux_geometry: float = 0.0):
         super().__init__()
         if stage not in STAGES:
             raise BadInputError(f"unknown stage {stage!r}; choose one of {', '.join(STAGES)}")
@@ -60,6 +73,12 @@ class TrailNetTask(L.LightningModule):
             if meta.get("arch") != arch:
                 raise BadInputError(f"{init}: holds {meta.get('arch')} weights, but --arch is {arch}")
             self.model.load_state_dict(src.state_dict())
+        self.aux_head = None
+        check_aux_geometry(stage, aux_geometry)
+        if aux_geometry:
+            if not hasattr(self.model, "features"):
+                raise BadInputError(f"--aux-geometry needs a network with a features() trunk; {arch} has none")
+            self.aux_head = nn.Linear(self.model.head_vo.in_features, 2)
         self.loss_cfg = loss_preset(loss)
         self.aug_cfg = augment_preset(augment)
         self.heads = STAGE_HEADS[stage]
@@ -121,10 +140,19 @@ class TrailNetTask(L.LightningModule):
         if x.shape[0] == 0:
             return None  # every image of this batch was unreadable; Lightning skips the step
         g = torch.Generator().manual_seed(int(self.hparams.seed) * 1_000_003 + int(self.global_step))
-        x, vo, lo = augment(x, vo, lo, self.aug_cfg, g)
-        logits = self(x)
-        out = trailnet_loss(logits, vo, lo, self.loss_cfg, self.heads)
+        params = sample_params(x.shape[0], self.aug_cfg, g)
+        x, vo, lo = apply_augment(x, vo, lo, params)
         n = x.shape[0]
+        if self.aux_head is None:
+            logits = self(x)
+            out = trailnet_loss(logits, vo, lo, self.loss_cfg, self.heads)
+        else:
+            logits, geometry = self._forward_with_geometry(x)
+            out = trailnet_loss(logits, vo, lo, self.loss_cfg, self.heads)
+            target = flip_geometry(batch["geometry"].to(geometry.device), params.flip.to(geometry.device))
+            aux = geometry_loss(geometry, target)
+            out["loss"] = out["loss"] + float(self.hparams.aux_geometry) * aux
+            self.log("train/loss_aux", aux, batch_size=n)
         self.log("train/loss", out["loss"], prog_bar=True, batch_size=n)
         for head in self.heads:
             self.log(f"train/loss_{head}", out[f"loss_{head}"], batch_size=n)
@@ -133,6 +161,14 @@ class TrailNetTask(L.LightningModule):
                 self.log(f"train/acc_{head}", acc, prog_bar=True, batch_size=k)
         self.log("train/bad_images", float(self.bad_images), batch_size=n)
         return out["loss"]
+
+    def _forward_with_geometry(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(logits as forward() gives them, the auxiliary head's 2 outputs) from one pass through the trunk."""
+        if self.hparams.channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
+        f = self.model.features(x)
+        heads = [self.model.head_vo(f)] + ([self.model.head_lo(f)] if self.model.head_lo is not None else [])
+        return torch.cat(heads, dim=1), self.aux_head(f)
 
     def validation_step(self, batch, batch_idx):
         x, vo, lo = batch["image"], batch["vo"], batch["lo"]
@@ -173,6 +209,22 @@ class TrailNetTask(L.LightningModule):
 
         sched = torch.optim.lr_scheduler.LambdaLR(opt, schedule)
         return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
+
+
+def flip_geometry(geometry: torch.Tensor, flip: torch.Tensor) -> torch.Tensor:
+    """A mirror image swaps sides: its lateral offset and yaw error change sign (NaN, i.e. unknown, stays)."""
+    return torch.where(flip[:, None], -geometry, geometry)
+
+
+def geometry_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Smooth-L1 between the auxiliary head's outputs and the scaled (offset, yaw error) targets, over the
+    frames that have them (0 when none has)."""
+    scale = torch.tensor(GEOMETRY_SCALE, device=target.device, dtype=torch.float32)
+    t = target.float() / scale
+    known = torch.isfinite(t).all(1)
+    if not bool(known.any()):
+        return pred.float().sum() * 0.0
+    return nn.functional.smooth_l1_loss(pred.float()[known], t[known])
 
 
 def _accuracy(logits: torch.Tensor, labels: torch.Tensor, head: str) -> tuple[torch.Tensor, int]:

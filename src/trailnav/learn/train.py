@@ -26,7 +26,7 @@ from .. import config as cfglib
 from ..errors import BadInputError
 from ..runs import start_run, write_json
 from . import datasets as D
-from .module import STAGE_HEADS, STAGES, TrailNetTask
+from .module import STAGE_HEADS, STAGES, TrailNetTask, check_aux_geometry
 
 STAGE_RIGS = {"vo": ("idsia", "nine"), "lo": ("lateral", "nine"), "joint": ("idsia", "lateral", "nine")}
 
@@ -47,6 +47,7 @@ class TrainConfig:
     warmup_steps: int = 100
     loss: str = "paper"  # loss preset: paper | redtail
     augment: str = "paper"  # augmentation preset: paper | redtail | paper-norotate | none
+    aux_geometry: float = 0.0  # weight of the auxiliary offset/yaw regression (simulator labels.csv); 0 = off
     balance: str = "undersample"  # paper: under- and oversampling to balance trails and classes
     max_items: int | None = None
     split: str | None = None  # paper | redtail: use that preset's train trails (and test trails for val)
@@ -86,8 +87,13 @@ def prepare_data(cfg: TrainConfig) -> tuple[list, list, dict]:
     filelist = D.read_filelist(cfg.filelist) if cfg.filelist else None
     rigs = STAGE_RIGS[cfg.stage]
     train_trails = D.resolve_split(cfg.split, "train")
-    found = D.scan_many(cfg.data, trails=train_trails, rigs=rigs, filelist=filelist)
+    found = D.scan_many(cfg.data, trails=train_trails, rigs=rigs, filelist=filelist, geometry=cfg.aux_geometry > 0)
     D.check_for_stage(found, heads, where=", ".join(cfg.data))
+    if cfg.aux_geometry:
+        without = sum(s.geometry is None for s in found)
+        if without == len(found):
+            raise BadInputError(f"{', '.join(cfg.data)}: --aux-geometry needs the simulator's NNN/labels.csv "
+                                f"(lateral_offset_m, yaw_error_rad); none of the {len(found)} images has one")
     train = D.balance(found, cfg.balance, cfg.max_items)
     if not train:
         raise BadInputError(f"{', '.join(cfg.data)}: nothing left after {cfg.balance} balancing")
@@ -98,6 +104,8 @@ def prepare_data(cfg: TrainConfig) -> tuple[list, list, dict]:
         D.check_for_stage(val, heads, where=", ".join(cfg.val_data))
     info = {"found": D.summary(found), "train": D.summary(train), "val": D.summary(val) if val else None,
             "balance": cfg.balance, "max_items": cfg.max_items}
+    if cfg.aux_geometry:
+        info["with_geometry"] = sum(s.geometry is not None for s in train)
     return train, val, info
 
 
@@ -129,6 +137,7 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
     if cfg.stage not in STAGES:
         raise BadInputError(f"unknown stage {cfg.stage!r}; choose one of {', '.join(STAGES)}")
     max_time = _max_time(cfg.max_minutes)
+    check_aux_geometry(cfg.stage, cfg.aux_geometry)
     out = Path(cfg.out)
     ckpt_dir = out / "checkpoints"
     last = ckpt_dir / "last.ckpt"
@@ -150,7 +159,7 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
     task = TrailNetTask(arch=cfg.arch, stage=cfg.stage, lr=cfg.lr, weight_decay=cfg.weight_decay,
                         optimizer=cfg.optimizer, warmup_steps=cfg.warmup_steps, loss=cfg.loss, augment=cfg.augment,
                         seed=cfg.seed, channels_last=cfg.channels_last,
-                        init=None if cfg.resume else cfg.init)
+                        init=None if cfg.resume else cfg.init, aux_geometry=cfg.aux_geometry)
     # Both write last.ckpt (no "-v1" copies): every N steps and at every epoch end, so a kill loses little.
     every_steps = ModelCheckpoint(dirpath=ckpt_dir, filename="step{step:07d}", save_last=True, save_top_k=1,
                                   every_n_train_steps=cfg.checkpoint_every_steps, auto_insert_metric_name=False,
