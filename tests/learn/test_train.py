@@ -225,6 +225,7 @@ def test_aux_geometry_errors_before_training(tmp_path):
         T.train(T.TrainConfig(stage="joint", out=str(tmp_path / "a"), aux_geometry=1.0, **base), progress=False)
     with pytest.raises(BadInputError, match="trains the trunk"):
         T.train(T.TrainConfig(stage="lo", out=str(tmp_path / "b"), aux_geometry=1.0, **base), progress=False)
-    with pytest.raises(BadInputError, match="must be > 0"):
-        T.train(T.TrainConfig(stage="joint", out=str(tmp_path / "c"), aux_geometry=-1.0, **base), progress=False)
+    for bad in (-1.0, float("inf"), float("nan")):
+        with pytest.raises(BadInputError, match="finite weight > 0"):
+            T.train(T.TrainConfig(stage="joint", out=str(tmp_path / "c"), aux_geometry=bad, **base), progress=False)
     assert not (tmp_path / "a/checkpoints").exists()

@@ -36,9 +36,9 @@ GEOMETRY_SCALE = (0.5, 0.5)
 
 def check_aux_geometry(stage: str, weight: float) -> None:
     """The auxiliary regression trains the trunk through its head, so it needs a stage that trains the trunk."""
-    if weight and (not weight > 0 or stage == "lo"):
-        raise BadInputError(f"--aux-geometry must be > 0 and needs a stage that trains the trunk (vo or joint); "
-                            f"got {weight} with stage {stage}")
+    if weight and (not 0 < weight < math.inf or stage == "lo"):
+        raise BadInputError(f"--aux-geometry must be a finite weight > 0 and needs a stage that trains the trunk "
+                            f"(vo or joint); got {weight} with stage {stage}")
 
 
 def trainable_names(model: nn.Module, stage: str) -> set[str]:
