@@ -209,6 +209,10 @@ def test_aux_geometry_trains_the_trunk_and_never_reaches_the_exported_weights(tm
     assert not torch.equal(before.state_dict()["conv1.weight"], after.state_dict()["conv1.weight"])
     ckpt = torch.load(run / "checkpoints/last.ckpt", weights_only=False)
     assert {"aux_head.weight", "aux_head.bias"} <= set(ckpt["state_dict"])
+    # the auxiliary head itself is optimised, not only the trunk through a fixed random read-out
+    pl.seed_everything(cfg.seed, verbose=False)
+    fresh = TrailNetTask(arch="trailnet", stage="joint", init=str(init), aux_geometry=1.0)
+    assert not torch.equal(fresh.aux_head.weight.detach(), ckpt["state_dict"]["aux_head.weight"].float())
     assert json.loads((run / "data.json").read_text())["with_geometry"] == 24
     rows = (run / "metrics.csv").read_text().splitlines()
     head = rows[0].split(",")

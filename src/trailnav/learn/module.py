@@ -190,7 +190,7 @@ class TrailNetTask(L.LightningModule):
     def configure_optimizers(self):
         hp = self.hparams
         decay, no_decay = [], []
-        for n, p in self.model.named_parameters():
+        for n, p in self.named_parameters():  # the network's and the task's own (the auxiliary head)
             if p.requires_grad:
                 (no_decay if p.ndim <= 1 else decay).append(p)  # biases: no decay (redtail: decay_mult 0)
         groups = [{"params": decay, "weight_decay": hp.weight_decay}, {"params": no_decay, "weight_decay": 0.0}]
