@@ -1,0 +1,80 @@
+"""Compare TrailNet candidates on the choice sets, frame by frame, as the model card's ship rules do.
+
+    .venv/bin/python scripts/choice_rule.py --model v6=models/trailnet.safetensors \
+        --model v12=runs/v12/joint/model.safetensors --out runs/s12/rule12.json
+
+Each model is run (bf16 autocast, as every choice since session 8) on the orientation and lateral choice sets
+(default: the 40-world choice2 sets and the 20 hillside zigzags with 4 m hills). It prints and writes, per
+model, the pooled and per-set accuracies, and for every later model against the first an exact two-sided
+McNemar test on the frames one gets right and the other wrong, and the session-10 ship rule's verdict
+(pooled lo >= first + 0.005, pooled vo >= first - 0.01, choice2 lo >= first - 0.005).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from trailnav.deploy.weights import load_weights
+from trailnav.learn import datasets as D
+from trailnav.learn import evaluate as E
+
+SETS = {"vo": ["choice2_idsia", "diag_zz_h4_idsia"], "lo": ["choice2_lateral", "diag_zz_h4_lateral"]}
+
+
+def mcnemar(first_right: np.ndarray, second_right: np.ndarray) -> dict:
+    """Exact two-sided binomial test on the discordant frames."""
+    only_second = int((~first_right & second_right).sum())
+    only_first = int((first_right & ~second_right).sum())
+    n, k = only_second + only_first, min(only_second, only_first)
+    p = min(1.0, 2 * sum(math.comb(n, i) for i in range(k + 1)) / 2 ** n) if n else 1.0
+    return {"only_second_right": only_second, "only_first_right": only_first, "p": p}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--model", action="append", required=True, help="NAME=WEIGHTS; the first is the baseline")
+    ap.add_argument("--data-root", default="data/sim")
+    ap.add_argument("--out", type=Path, help="write the JSON here too")
+    ap.add_argument("--threads", type=int, default=2)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    models = dict(m.split("=", 1) for m in args.model)
+    right: dict[tuple[str, str], np.ndarray] = {}
+    for name, path in models.items():
+        net, _ = load_weights(path)
+        for head, sets in SETS.items():
+            for d in sets:
+                samples = D.scan(Path(args.data_root) / d)
+                probs, vo, lo, _ = E.predict(net, samples, precision="bf16", workers=1)
+                y, sl = (vo, slice(0, 3)) if head == "vo" else (lo, slice(3, 6))
+                right[(name, d)] = probs[:, sl].argmax(1) == y
+                print(name, d, round(float(right[(name, d)].mean()), 4), len(y), flush=True)
+
+    def cat(name: str, sets: list[str]) -> np.ndarray:
+        return np.concatenate([right[(name, d)] for d in sets])
+
+    pooled = {n: {"vo": float(cat(n, SETS["vo"]).mean()), "lo": float(cat(n, SETS["lo"]).mean()),
+                  **{d: float(right[(n, d)].mean()) for s in SETS.values() for d in s}} for n in models}
+    base = next(iter(models))
+    result = {"pooled": pooled, "baseline": base, "against_baseline": {}}
+    for n in list(models)[1:]:
+        a, b = pooled[base], pooled[n]
+        ship = (b["lo"] >= a["lo"] + 0.005 and b["vo"] >= a["vo"] - 0.01
+                and b["choice2_lateral"] >= a["choice2_lateral"] - 0.005)
+        result["against_baseline"][n] = {"ship_by_session10_rule": ship,
+                                         **{h: mcnemar(cat(base, s), cat(n, s)) for h, s in SETS.items()}}
+    text = json.dumps(result, indent=1)
+    print(text)
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(text + "\n")
+
+
+if __name__ == "__main__":
+    main()
