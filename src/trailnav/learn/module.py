@@ -143,12 +143,9 @@ class TrailNetTask(L.LightningModule):
         params = sample_params(x.shape[0], self.aug_cfg, g)
         x, vo, lo = apply_augment(x, vo, lo, params)
         n = x.shape[0]
-        if self.aux_head is None:
-            logits = self(x)
-            out = trailnet_loss(logits, vo, lo, self.loss_cfg, self.heads)
-        else:
-            logits, geometry = self._forward_with_geometry(x)
-            out = trailnet_loss(logits, vo, lo, self.loss_cfg, self.heads)
+        logits, geometry = (self(x), None) if self.aux_head is None else self._forward_with_geometry(x)
+        out = trailnet_loss(logits, vo, lo, self.loss_cfg, self.heads)
+        if geometry is not None:
             target = flip_geometry(batch["geometry"].to(geometry.device), params.flip.to(geometry.device))
             aux = geometry_loss(geometry, target)
             out["loss"] = out["loss"] + float(self.hparams.aux_geometry) * aux
