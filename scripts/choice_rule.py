@@ -7,7 +7,9 @@ Each model is run (bf16 autocast, as every choice since session 8) on the orient
 (default: the 40-world choice2 sets and the 20 hillside zigzags with 4 m hills). It prints and writes, per
 model, the pooled and per-set accuracies, and for every later model against the first an exact two-sided
 McNemar test on the frames one gets right and the other wrong, and the session-10 ship rule's verdict
-(pooled lo >= first + 0.005, pooled vo >= first - 0.01, choice2 lo >= first - 0.005).
+(pooled lo >= first + 0.005, pooled vo >= first - 0.01, choice2 lo >= first - 0.005) when the sets are
+the defaults. ``--vo-set``/``--lo-set`` (repeatable) name other sets under ``--data-root``, e.g. the fresh
+choice3 worlds of the second v13 test (docs/training.md).
 """
 
 from __future__ import annotations
@@ -42,13 +44,16 @@ def main() -> None:
     ap.add_argument("--data-root", default="data/sim")
     ap.add_argument("--out", type=Path, help="write the JSON here too")
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--vo-set", action="append", help="orientation set(s) instead of the defaults")
+    ap.add_argument("--lo-set", action="append", help="lateral set(s) instead of the defaults")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
+    sets_by_head = {"vo": args.vo_set or SETS["vo"], "lo": args.lo_set or SETS["lo"]}
     models = dict(m.split("=", 1) for m in args.model)
     right: dict[tuple[str, str], np.ndarray] = {}
     for name, path in models.items():
         net, _ = load_weights(path)
-        for head, sets in SETS.items():
+        for head, sets in sets_by_head.items():
             for d in sets:
                 samples = D.scan(Path(args.data_root) / d)
                 probs, vo, lo, _ = E.predict(net, samples, precision="bf16", workers=1)
@@ -59,16 +64,18 @@ def main() -> None:
     def cat(name: str, sets: list[str]) -> np.ndarray:
         return np.concatenate([right[(name, d)] for d in sets])
 
-    pooled = {n: {"vo": float(cat(n, SETS["vo"]).mean()), "lo": float(cat(n, SETS["lo"]).mean()),
-                  **{d: float(right[(n, d)].mean()) for s in SETS.values() for d in s}} for n in models}
+    pooled = {n: {"vo": float(cat(n, sets_by_head["vo"]).mean()), "lo": float(cat(n, sets_by_head["lo"]).mean()),
+                  **{d: float(right[(n, d)].mean()) for s in sets_by_head.values() for d in s}} for n in models}
     base = next(iter(models))
     result = {"pooled": pooled, "baseline": base, "against_baseline": {}}
     for n in list(models)[1:]:
         a, b = pooled[base], pooled[n]
-        ship = (b["lo"] >= a["lo"] + 0.005 and b["vo"] >= a["vo"] - 0.01
-                and b["choice2_lateral"] >= a["choice2_lateral"] - 0.005)
-        result["against_baseline"][n] = {"ship_by_session10_rule": ship,
-                                         **{h: mcnemar(cat(base, s), cat(n, s)) for h, s in SETS.items()}}
+        verdict = {}
+        if sets_by_head == SETS:  # the session-10 rule is defined on its own sets only
+            verdict["ship_by_session10_rule"] = (b["lo"] >= a["lo"] + 0.005 and b["vo"] >= a["vo"] - 0.01
+                                                 and b["choice2_lateral"] >= a["choice2_lateral"] - 0.005)
+        result["against_baseline"][n] = {**verdict,
+                                         **{h: mcnemar(cat(base, s), cat(n, s)) for h, s in sets_by_head.items()}}
     text = json.dumps(result, indent=1)
     print(text)
     if args.out:
