@@ -29,8 +29,10 @@ if [[ -d .gl ]] && command -v nvidia-smi >/dev/null && ls .gl/*.deb >/dev/null 2
   nv=/usr/local/nvidia/share/glvnd/egl_vendor.d/10_nvidia.json
   [[ -f $nv ]] && export __EGL_VENDOR_LIBRARY_FILENAMES=$nv
 fi
+# LR: fine-tunes of the shipped model restarted at 2e-4 (batch 32) lost accuracy first; 3e-5 did not (v12, v13:
+# models/trailnet.md). 1e-4 is that low rate scaled for batch 128 (between square-root and linear scaling).
 LAT_TRAILS=${LAT_TRAILS:-400} IDSIA_TRAILS=${IDSIA_TRAILS:-200} FRAMES=${FRAMES:-40} SEED=${SEED:-71}
-MINUTES=${MINUTES:-4.5} BATCH=${BATCH:-128} LR=${LR:-4e-4} INIT=${INIT:-models/trailnet.safetensors}
+MINUTES=${MINUTES:-4.5} BATCH=${BATCH:-128} LR=${LR:-1e-4} INIT=${INIT:-models/trailnet.safetensors}
 EVAL_TRAILS=${EVAL_TRAILS:-40} ACCEL=${ACCEL:-gpu} DATA=${DATA:-/tmp/burst} OUT=${OUT:-runs/gpu_burst}
 CORES=$(nproc); LOADERS=$(( CORES > 4 ? CORES - 2 : 1 ))
 mkdir -p "$OUT" "$DATA"
