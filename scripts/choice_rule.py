@@ -16,11 +16,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from pathlib import Path
 
 import numpy as np
 import torch
+from scipy.stats import binomtest
 
 from trailnav.deploy.weights import load_weights
 from trailnav.learn import datasets as D
@@ -33,8 +33,8 @@ def mcnemar(first_right: np.ndarray, second_right: np.ndarray) -> dict:
     """Exact two-sided binomial test on the discordant frames."""
     only_second = int((~first_right & second_right).sum())
     only_first = int((first_right & ~second_right).sum())
-    n, k = only_second + only_first, min(only_second, only_first)
-    p = min(1.0, 2 * sum(math.comb(n, i) for i in range(k + 1)) / 2 ** n) if n else 1.0
+    n = only_second + only_first
+    p = float(binomtest(only_second, n, 0.5).pvalue) if n else 1.0
     return {"only_second_right": only_second, "only_first_right": only_first, "p": p}
 
 
