@@ -9,7 +9,8 @@ model, the pooled and per-set accuracies, and for every later model against the 
 McNemar test on the frames one gets right and the other wrong, and the session-10 ship rule's verdict
 (pooled lo >= first + 0.005, pooled vo >= first - 0.01, choice2 lo >= first - 0.005) when the sets are
 the defaults. ``--vo-set``/``--lo-set`` (repeatable) name other sets under ``--data-root``, e.g. the fresh
-choice3 worlds of the second v13 test (docs/training.md).
+choice3 worlds of the second v13 test (docs/training.md). ``--mirror on|off`` runs every model with or without
+test-time mirror averaging (default: as each weights file says; the shipped model says on).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ import numpy as np
 import torch
 from scipy.stats import binomtest
 
-from trailnav.deploy.weights import load_weights
+from trailnav.deploy.weights import load_for_inference
 from trailnav.learn import datasets as D
 from trailnav.learn import evaluate as E
 
@@ -46,13 +47,16 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--vo-set", action="append", help="orientation set(s) instead of the defaults")
     ap.add_argument("--lo-set", action="append", help="lateral set(s) instead of the defaults")
+    ap.add_argument("--mirror", choices=("auto", "on", "off"), default="auto",
+                    help="test-time mirror averaging for every model (auto: as each file's metadata says; the "
+                         "shipped model asks for it, freshly trained weights do not, so compare like with like)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     sets_by_head = {"vo": args.vo_set or SETS["vo"], "lo": args.lo_set or SETS["lo"]}
     models = dict(m.split("=", 1) for m in args.model)
     right: dict[tuple[str, str], np.ndarray] = {}
     for name, path in models.items():
-        net, _ = load_weights(path)
+        net, _ = load_for_inference(path, {"auto": None, "on": True, "off": False}[args.mirror])
         for head, sets in sets_by_head.items():
             for d in sets:
                 samples = D.scan(Path(args.data_root) / d)

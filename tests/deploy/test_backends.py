@@ -144,3 +144,24 @@ def test_export_cli_openvino(setup, tmp_path):
     bad = subprocess.run([sys.executable, "-m", "trailnav", "export", "--model", str(setup["small"]), "--to",
                           "onnx", "--int8", "--out", str(tmp_path / "x.onnx")], capture_output=True, text=True)
     assert bad.returncode == 1 and "--int8 needs --to openvino" in bad.stderr
+
+
+@pytest.mark.parametrize("name", ["torch-fp32", "onnxruntime-fp32", "openvino-bf16"])
+def test_mirror_averaged_backend_treats_a_mirrored_frame_as_the_mirror_image(setup, tmp_path, name):
+    """With the weights' inference.mirror_average flag every backend (exported graphs included) predicts for the
+    mirrored frame exactly the left/right swap of its prediction for the frame; without it, it does not."""
+    model = nets.build("trailnet", seed=0)
+    with torch.no_grad():
+        model.head_vo.weight *= 8
+        model.head_lo.weight *= 8
+    path = save_weights(tmp_path / "m.safetensors", model, "trailnet", provenance={},
+                        inference={"mirror_average": True})
+    frame = setup["frames"][-1]
+    tol = 1e-4 if name != "openvino-bf16" else 0.03
+    be = create_backend(name, path, cache_dir=setup["cache"])
+    assert be.mirror and "mirror-averaged" in repr(be)
+    p, q = (np.array(be.predict(f).raw) for f in (frame, frame[:, ::-1].copy()))
+    assert np.abs(q - p[nets.mirror_permutation(6)]).max() < tol
+    bare = create_backend(name, path, cache_dir=setup["cache"], mirror=False)
+    p, q = (np.array(bare.predict(f).raw) for f in (frame, frame[:, ::-1].copy()))
+    assert not bare.mirror and np.abs(q - p[nets.mirror_permutation(6)]).max() > 0.05

@@ -123,3 +123,16 @@ def test_default_model_path(monkeypatch, tmp_path, saved):
     monkeypatch.delenv("TRAILNAV_MODEL")
     assert weights.SHIPPED_MODEL.parts[-2:] == ("models", "trailnet.safetensors")
     assert (weights.REPO_ROOT / "pyproject.toml").is_file()
+
+
+def test_inference_mirror_averaging_follows_the_metadata_unless_overridden(tmp_path):
+    model = nets.build("giusti", seed=0)
+    plain = save_weights(tmp_path / "plain.safetensors", model, "giusti", provenance={})
+    mirrored = save_weights(tmp_path / "mirrored.safetensors", model, "giusti", provenance={},
+                            inference={"mirror_average": True})
+    assert not isinstance(weights.load_for_inference(plain)[0], nets.MirrorAveraged)
+    assert isinstance(weights.load_for_inference(plain, mirror=True)[0], nets.MirrorAveraged)
+    assert isinstance(weights.load_for_inference(mirrored)[0], nets.MirrorAveraged)
+    assert not isinstance(weights.load_for_inference(mirrored, mirror=False)[0], nets.MirrorAveraged)
+    bare, meta = load_weights(mirrored)  # what training and calibration get: the network itself
+    assert not isinstance(bare, nets.MirrorAveraged) and meta["inference"] == {"mirror_average": True}

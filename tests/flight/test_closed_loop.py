@@ -54,3 +54,31 @@ def test_safety_pilot_takes_over_and_hands_back_in_flight():
     assert kinds.index("disturbance_start") < kinds.index("override_start") < kinds.index("override_end")
     # while overriding, the pilot obeyed the teleop channel (operator override precedence)
     assert f.pilot.counters["joy_commands"] > 0
+
+
+def test_flight_runs_the_network_as_its_weights_ask(tmp_path):
+    """The trail module follows the file's mirror-averaging flag (``--set mirror=`` overrides it), and a
+    mirror-averaged network gets one inference thread unless ``threads`` is set (docs/flight.md, speed)."""
+    import torch
+
+    from trailnav import nets
+    from trailnav.deploy.weights import save_weights
+    from trailnav.flight.simflight import make_estimator
+
+    model = nets.build("giusti", seed=0)
+    plain = save_weights(tmp_path / "plain.safetensors", model, "giusti", provenance={})
+    flagged = save_weights(tmp_path / "flagged.safetensors", model, "giusti", provenance={},
+                           inference={"mirror_average": True})
+
+    def mode(**kw):
+        info = make_estimator(FlightConfig(backend="torch-fp32", **kw))[1]
+        return info["mirror_average"], info["inference_threads"]
+
+    threads = torch.get_num_threads()  # torch-fp32 sets the process-wide count; put it back for later tests
+    try:
+        assert mode(model=str(plain)) == (False, None)
+        assert mode(model=str(flagged)) == (True, 1)
+        assert mode(model=str(flagged), mirror=False) == (False, None)
+        assert mode(model=str(flagged), threads=2) == (True, 2)
+    finally:
+        torch.set_num_threads(threads)

@@ -139,3 +139,27 @@ def test_untrained_networks_see_their_input(arch):
     with torch.no_grad():
         y = nets.build(arch, seed=0).eval()(x)
     assert (y[0] - y[1]).abs().max() > 1e-3
+
+
+def test_mirror_permutation_swaps_left_and_right_per_head():
+    assert nets.mirror_permutation(6) == [2, 1, 0, 5, 4, 3]
+    assert nets.mirror_permutation(3) == [2, 1, 0]
+    with pytest.raises(ValueError):
+        nets.mirror_permutation(4)
+
+
+@pytest.mark.parametrize("arch,outputs", [("trailnet", 6), ("giusti", 3)])
+def test_mirror_averaged_is_the_mean_of_both_views_and_mirror_symmetric(arch, outputs):
+    model = nets.build(arch, seed=3)
+    avg = nets.MirrorAveraged(model).eval()
+    x = torch.rand(2, 3, 180, 320) * 255
+    perm = nets.mirror_permutation(outputs)
+    with torch.no_grad():
+        by_hand = (model(x) + model(x.flip(-1))[:, perm]) / 2
+        got, got_mirrored = avg(x), avg(x.flip(-1))
+        plain, plain_mirrored = model(x), model(x.flip(-1))
+    assert avg.outputs == outputs and avg.arch == arch
+    assert torch.allclose(got, by_hand, atol=1e-5)
+    # the averaged net sees a frame and its mirror as mirror images of one another; the bare net does not
+    assert torch.allclose(got_mirrored, got[:, perm], atol=1e-5)
+    assert not torch.allclose(plain_mirrored, plain[:, perm], atol=1e-3)

@@ -24,17 +24,19 @@ def eval_cmd(
     batch_size: int = typer.Option(32),
     workers: int = typer.Option(2),
     precision: str = typer.Option("32", help="32 | bf16 (faster on CPUs with AMX)"),
+    mirror: Optional[bool] = typer.Option(None, "--mirror/--no-mirror", help="test-time mirror averaging "
+                                          "(default: as the weights' metadata says; the shipped model: on)"),
     breakdown: bool = typer.Option(False, "--breakdown", help="error rates by the frames' true yaw error, "
                                                               "lateral offset, pitch and trail (simulator data)"),
 ):
     """Evaluate a model: one JSON line {"vo": {...}, "lo": {...}} and a reliability (calibration) plot."""
-    from ..deploy.weights import default_model_path, load_weights
+    from ..deploy.weights import default_model_path, load_for_inference
     from ..learn import datasets as D
     from ..learn.breakdown import format_breakdown
     from ..learn.evaluate import calibration_plot, evaluate_model
 
     path = model or default_model_path()
-    net, meta = load_weights(path)
+    net, meta = load_for_inference(path, mirror)
     paths = [p for v in data for p in v.split(",") if p]
     result = evaluate_model(net, paths, trails=D.resolve_split(split, "test"),
                             filelist=D.read_filelist(filelist) if filelist else None, batch_size=batch_size,

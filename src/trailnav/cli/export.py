@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Optional
 
 import typer
 
@@ -18,10 +19,13 @@ def export_cmd(
     int8: bool = typer.Option(False, "--int8", help="OpenVINO only: NNCF post-training int8 quantization."),
     calib: Path = typer.Option(None, "--calib", help="Folder of frames to calibrate int8 on."),
     calib_limit: int = typer.Option(300, help="At most this many calibration frames (evenly spaced)."),
+    mirror: Optional[bool] = typer.Option(None, "--mirror/--no-mirror", help="Build test-time mirror averaging "
+                                          "into the graph (default: as the weights' metadata says)."),
 ):
     """Export a network with its softmax (redtail's deploy form: input `data` BGR 0..255, output `out`)."""
+    from .. import nets
     from ..deploy import export
-    from ..deploy.weights import default_model_path, load_weights
+    from ..deploy.weights import default_model_path, load_for_inference
 
     if to not in ("onnx", "openvino"):
         raise BadInputError(f"--to must be onnx or openvino, got {to!r}")
@@ -29,10 +33,11 @@ def export_cmd(
         raise BadInputError("--int8 needs --to openvino")
     if int8 and calib is None:
         raise BadInputError("--int8 needs --calib DIR (a folder of frames)")
-    net, meta = load_weights(model if model is not None else default_model_path())
+    net, meta = load_for_inference(model if model is not None else default_model_path(), mirror)
     if to == "onnx":
         path = export.export_onnx(net, out)
     else:
         frames = export.load_calibration_frames(calib, calib_limit) if int8 else None
         path = export.export_openvino(net, out, int8=int8, calib_frames=frames)
-    print(f"wrote {path} ({meta['arch']}{', int8' if int8 else ''})")
+    mirrored = ", mirror-averaged" if isinstance(net, nets.MirrorAveraged) else ""
+    print(f"wrote {path} ({meta['arch']}{', int8' if int8 else ''}{mirrored})")

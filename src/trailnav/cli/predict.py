@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
+from typing import Optional
 
 import typer
 
@@ -19,6 +20,8 @@ def predict(
     backend: str = typer.Option("torch-fp32", "--backend", "-b",
                                 help="torch-fp32, torch-bf16, onnxruntime-fp32, openvino-bf16, openvino-int8."),
     calib: Path = typer.Option(None, "--calib", help="Frames to calibrate openvino-int8 on (first use only)."),
+    mirror: Optional[bool] = typer.Option(None, "--mirror/--no-mirror", help="Test-time mirror averaging "
+                                          "(default: as the weights' metadata says; the shipped model: on)."),
 ):
     """Trail orientation and lateral-offset probabilities (left, centre, right) for each image.
 
@@ -29,7 +32,7 @@ def predict(
     from ..deploy.predict import format_result, predict_files
 
     kw = {"calib": calib} if calib is not None else {}
-    be = create_backend(backend, model, **kw)
+    be = create_backend(backend, model, mirror=mirror, **kw)
     failed = 0
     for r in predict_files(be, images):
         if r.error is not None:

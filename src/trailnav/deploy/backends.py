@@ -26,7 +26,7 @@ from ..errors import BadInputError
 from ..messages import TrailEstimate
 from ..perception.trail import estimate_from_probabilities, preprocess
 from . import cache, export
-from .weights import default_model_path, load_weights, model_digest
+from .weights import default_model_path, for_inference, load_weights, model_digest
 
 BACKENDS = ("torch-fp32", "torch-bf16", "onnxruntime-fp32", "openvino-bf16", "openvino-int8")
 
@@ -36,6 +36,7 @@ class Backend:
     probabilities; ``predict`` does a whole raw frame."""
 
     name = "?"
+    mirror = False  # set by create_backend: runs nets.MirrorAveraged
 
     def __init__(self, model: nn.Module, meta: dict, threads: int | None):
         self.meta = meta
@@ -52,7 +53,7 @@ class Backend:
         return estimate_from_probabilities(probs, t, latency_s=time.perf_counter() - start)
 
     def __repr__(self) -> str:
-        return f"<{self.name} backend, {self.arch}>"
+        return f"<{self.name} backend, {self.arch}{', mirror-averaged' if self.mirror else ''}>"
 
 
 class TorchFP32(Backend):
@@ -191,14 +192,19 @@ _CLASSES = {c.name: c for c in (TorchFP32, TorchBF16, OnnxRuntimeFP32, OpenVINOB
 
 
 def create_backend(name: str, model_path=None, *, model: nn.Module | None = None, meta: dict | None = None,
-                   threads: int | None = None, cache_dir=None, **kw) -> Backend:
+                   threads: int | None = None, cache_dir=None, mirror: bool | None = None, **kw) -> Backend:
     """A backend ``name`` for the weights at ``model_path`` (default: the shipped model), or for an in-memory
-    ``model``. ``threads``: intra-op threads (None = the runtime's default). Extra keywords go to the backend
-    (``calib=DIR`` / ``calib_frames`` for openvino-int8, ``compile=True`` for torch-bf16)."""
+    ``model``. ``threads``: intra-op threads (None = the runtime's default). ``mirror``: test-time mirror
+    averaging on or off (None = as the weights' metadata says; ``weights.for_inference``). Extra keywords go to
+    the backend (``calib=DIR`` / ``calib_frames`` for openvino-int8, ``compile=True`` for torch-bf16)."""
     if name not in _CLASSES:
         raise BadInputError(f"unknown backend {name!r}; choose one of {', '.join(BACKENDS)}")
     if model is None:
         model, meta = load_weights(model_path if model_path is not None else default_model_path())
     meta = dict(meta or {"arch": getattr(model, "arch", "?"), "provenance": {"source": "in-memory model"}})
-    digest = model_digest(model)
-    return _CLASSES[name](model, meta, threads=threads, digest=digest, cache_dir=cache_dir, **kw)
+    if not isinstance(model, nets.MirrorAveraged):
+        model = for_inference(model, meta, mirror)
+    digest = model_digest(model)  # the wrapper's keys differ, so its converted models are cached apart
+    backend = _CLASSES[name](model, meta, threads=threads, digest=digest, cache_dir=cache_dir, **kw)
+    backend.mirror = isinstance(model, nets.MirrorAveraged)
+    return backend

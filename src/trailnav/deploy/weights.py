@@ -166,6 +166,26 @@ def load_weights(path: str | Path, arch: str | None = None) -> tuple[nn.Module, 
     return model.eval(), meta
 
 
+def mirror_average_of(meta: dict, mirror: bool | None = None) -> bool:
+    """Whether these weights are run with test-time mirror averaging: ``mirror`` if given, else what the file
+    asks for (metadata ``"inference": {"mirror_average": true}``; off for files that do not say)."""
+    if mirror is not None:
+        return bool(mirror)
+    return bool((meta.get("inference") or {}).get("mirror_average", False))
+
+
+def for_inference(model: nn.Module, meta: dict, mirror: bool | None = None) -> nn.Module:
+    """The network as it is meant to run (``nets.MirrorAveraged`` when ``mirror_average_of``); training and
+    calibration use the bare network from ``load_weights``."""
+    return nets.MirrorAveraged(model).eval() if mirror_average_of(meta, mirror) else model
+
+
+def load_for_inference(path: str | Path, mirror: bool | None = None) -> tuple[nn.Module, dict]:
+    """``load_weights`` + ``for_inference``."""
+    model, meta = load_weights(path)
+    return for_inference(model, meta, mirror), meta
+
+
 def model_digest(model: nn.Module) -> str:
     """A short hash of the weights (names, dtypes, values): keys caches of converted models."""
     h = hashlib.sha256()

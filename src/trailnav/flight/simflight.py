@@ -66,7 +66,8 @@ class FlightConfig:
     beta2_deg: float = 10.0
     backend: str = "openvino-bf16"  # a trailnav.deploy backend, or oracle / oracle-3class (ground truth)
     model: str | None = None  # weights; None = the shipped model
-    threads: int | None = None  # inference threads (None: the runtime's default; 1 is best on a busy machine)
+    threads: int | None = None  # inference threads (None: 1 for a mirror-averaged network, else the runtime's default)
+    mirror: bool | None = None  # test-time mirror averaging (None: as the weights' metadata says)
     camera_width: int = 320
     camera_height: int = 180
     camera_hz: float = 30.0
@@ -122,6 +123,7 @@ def make_estimator(cfg: FlightConfig) -> tuple[Callable | None, dict]:
     if cfg.backend in ORACLE_BACKENDS:
         return None, {"backend": cfg.backend, "model": "ground truth (no network)"}
     from ..deploy.backends import create_backend
+    from ..deploy.weights import mirror_average_of, read_header
 
     model_path = cfg.model
     if model_path is None:
@@ -131,8 +133,15 @@ def make_estimator(cfg: FlightConfig) -> tuple[Callable | None, dict]:
     model_path = Path(model_path)
     if not model_path.exists():
         raise BadInputError(f"{model_path}: no such model file")
-    backend = create_backend(cfg.backend, model_path, threads=cfg.threads)
-    info = {"backend": cfg.backend, "model": str(model_path)}
+    mirror = mirror_average_of(read_header(model_path)[1], cfg.mirror)
+    # The frames render while the previous one is inferred (pipelined), on the same cores. A mirror-averaged
+    # network (two passes per frame) then flies faster on one inference thread (2-core machine, session 14,
+    # 250 m demo: 1.20x against 1.04x with the runtime's default); a bare one faster on the default (1.57x
+    # against 1.32x). ``threads`` set explicitly always wins.
+    threads = cfg.threads if cfg.threads is not None else (1 if mirror else None)
+    backend = create_backend(cfg.backend, model_path, threads=threads, mirror=mirror)
+    info = {"backend": cfg.backend, "model": str(model_path), "mirror_average": backend.mirror,
+            "inference_threads": threads}
     meta = getattr(backend, "meta", None)
     if isinstance(meta, dict):
         info["model_meta"] = {k: meta[k] for k in ("arch", "provenance") if k in meta}

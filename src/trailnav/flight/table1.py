@@ -162,10 +162,10 @@ def runtime_ms(arch: str, cfg: Table1Config) -> dict:
 
 
 def accuracy(weights: str, heldout: list[str]) -> dict:
-    from ..deploy.weights import load_weights
+    from ..deploy.weights import load_for_inference
     from ..learn.evaluate import evaluate_model
 
-    model, _ = load_weights(weights)
+    model, _ = load_for_inference(weights)
     r = evaluate_model(model, heldout, workers=1)
     return {h: {"accuracy": round(r[h]["accuracy"], 4), "mean_max_prob": round(r[h]["mean_max_prob"], 4),
                 "n": r[h]["n"]} for h in ("vo", "lo") if h in r}

@@ -99,6 +99,32 @@ def probabilities(logits: torch.Tensor) -> torch.Tensor:
     return torch.softmax(logits.reshape(n, k // 3, 3).float(), dim=-1).reshape(n, k)
 
 
+def mirror_permutation(outputs: int) -> list[int]:
+    """Output columns of a mirrored frame in the original's order: left <-> right within each 3-way head."""
+    if outputs % 3:
+        raise ValueError(f"outputs must be 3 or 6, got {outputs}")
+    return [h * 3 + c for h in range(outputs // 3) for c in (2, 1, 0)]
+
+
+class MirrorAveraged(nn.Module):
+    """Test-time mirror averaging: the mean of the frame's logits and of its left-right mirror's (left and right
+    swapped on both heads), in one batch of 2N. Every network here is trained with random flips, so the mirror
+    is an equally valid view; averaging the two made the lateral head significantly more accurate on fresh
+    worlds (models/trailnet.md, session 14) at the cost of a second pass per frame."""
+
+    def __init__(self, model: nn.Module):
+        super().__init__()
+        self.model = model
+        self.arch = getattr(model, "arch", "?")
+        self.outputs = int(getattr(model, "outputs", 6))
+        self.register_buffer("perm", torch.tensor(mirror_permutation(self.outputs)), persistent=False)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        n = x.shape[0]
+        y = self.model(torch.cat([x, x.flip(-1)]))
+        return (y[:n] + y[n:].index_select(1, self.perm)) / 2
+
+
 class WithProbabilities(nn.Module):
     """A network followed by the per-head softmax, like redtail's deploy net (its ONNX export form)."""
 
