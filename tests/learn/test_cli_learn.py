@@ -26,6 +26,21 @@ def test_eval_json_reports_each_head_the_folder_has(tmp_path):
     assert sum(map(sum, out["vo"]["confusion"])) == 9
     assert 1 / 3 <= out["vo"]["mean_max_prob"] <= 1 and 0 <= out["lo"]["accuracy"] <= 1
     assert cv2.imread(str(plot)) is not None
+    assert out["mirror_average"] is False  # the file does not ask for it
+
+
+def test_eval_runs_mirror_averaged_when_the_weights_ask_unless_told_not_to(tmp_path):
+    data = make_idsia(tmp_path / "d", trails=("001",), n=2)
+    model = save_weights(tmp_path / "m.safetensors", nets.build("giusti", seed=0), "giusti", provenance={},
+                         inference={"mirror_average": True})
+    args = ["eval", "--model", str(model), "--data", str(data), "--json", "--plot", str(tmp_path / "c.png"),
+            "--workers", "0"]
+    on = runner.invoke(app, args)
+    off = runner.invoke(app, args + ["--no-mirror"])
+    assert on.exit_code == 0 and off.exit_code == 0, on.output + off.output
+    on, off = (json.loads(r.output.strip().splitlines()[-1]) for r in (on, off))
+    assert on["mirror_average"] is True and off["mirror_average"] is False
+    assert on["vo"]["n"] == off["vo"]["n"] == 6
 
 
 def test_train_cli_writes_a_run_folder(tmp_path):

@@ -6,6 +6,7 @@ import json
 import os
 import sys
 from pathlib import Path
+from typing import Optional
 
 import typer
 
@@ -21,6 +22,8 @@ def bench_infer_cmd(
     rounds: int = typer.Option(5, help="Interleaved rounds over the backends."),
     threads: int = typer.Option(2, help="Intra-op threads for every runtime."),
     calib: Path = typer.Option(None, "--calib", help="Frames for openvino-int8 (default: synthetic, latency only)."),
+    mirror: Optional[bool] = typer.Option(None, "--mirror/--no-mirror", help="Test-time mirror averaging (two "
+                                          "passes per frame; default: as the weights' metadata says)."),
     json_out: bool = typer.Option(False, "--json", help="Print the result as one JSON object."),
     out: Path = typer.Option(None, "--out", help="Also write the JSON here."),
     omp_wait_policy: str = typer.Option("PASSIVE", help="OpenMP wait policy for torch (PASSIVE or ACTIVE)."),
@@ -39,14 +42,15 @@ def bench_infer_cmd(
     from ..deploy.bench import bench_infer
 
     names = list(BACKENDS) if backends == "all" else [b.strip() for b in backends.split(",") if b.strip()]
-    result = bench_infer(names, model, iters=iters, rounds=rounds, threads=threads, calib=calib)
+    result = bench_infer(names, model, iters=iters, rounds=rounds, threads=threads, calib=calib, mirror=mirror)
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(result, indent=2) + "\n")
     if json_out:
         print(json.dumps(result))
         return
-    print(f"{result['model']} ({result['weights']}), batch 1, {threads} threads, {result['machine']['cpu']}, "
+    mirrored = ", mirror-averaged (2 passes)" if result["mirror_average"] else ""
+    print(f"{result['model']} ({result['weights']}{mirrored}), batch 1, {threads} threads, {result['machine']['cpu']}, "
           f"load {result['load_avg_before'][0]}")
     for name, r in result["backends"].items():
         print(f"  {name:18s} median {r['median_ms']:7.2f} ms  p90 {r['p90_ms']:7.2f} ms  x{r['speedup']:.2f}")

@@ -31,6 +31,7 @@ def eval_cmd(
 ):
     """Evaluate a model: one JSON line {"vo": {...}, "lo": {...}} and a reliability (calibration) plot."""
     from ..deploy.weights import default_model_path, load_for_inference
+    from ..nets import MirrorAveraged
     from ..learn import datasets as D
     from ..learn.breakdown import format_breakdown
     from ..learn.evaluate import calibration_plot, evaluate_model
@@ -49,6 +50,7 @@ def eval_cmd(
         slim = {k: ({kk: vv for kk, vv in v.items() if kk != "reliability"} if isinstance(v, dict) else v)
                 for k, v in result.items()}
         slim["plot"] = str(out_plot)
+        slim["mirror_average"] = isinstance(net, MirrorAveraged)
         typer.echo(json.dumps(slim))
     else:
         for head in ("vo", "lo"):
@@ -60,4 +62,6 @@ def eval_cmd(
             typer.echo(f"skipped {result['bad_images']} unreadable images")
         if "breakdown" in result:
             typer.echo(format_breakdown(result["breakdown"]))
+        if isinstance(net, MirrorAveraged):
+            typer.echo("(test-time mirror averaging on, as the weights ask; --no-mirror for the bare network)")
         typer.echo(f"calibration plot: {out_plot}")

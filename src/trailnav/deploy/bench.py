@@ -54,8 +54,9 @@ def _flags() -> list[str]:
 
 
 def bench_infer(backends=BACKENDS, model_path=None, *, iters: int = 60, rounds: int = 5, warmup: int = 3,
-                threads: int = 2, calib=None, cache_dir=None, progress=None) -> dict:
-    """Time each backend; returns {"backends": {NAME: {"median_ms", "p90_ms", "speedup", ...}}, ...}."""
+                threads: int = 2, calib=None, cache_dir=None, progress=None, mirror: bool | None = None) -> dict:
+    """Time each backend; returns {"backends": {NAME: {"median_ms", "p90_ms", "speedup", ...}}, ...}.
+    ``mirror``: test-time mirror averaging (two passes per frame); None = as the weights' metadata says."""
     import torch
 
     backends = list(backends)
@@ -87,7 +88,8 @@ def bench_infer(backends=BACKENDS, model_path=None, *, iters: int = 60, rounds: 
                 kw["calib_frames"] = np.stack([preprocess(f) for f in synthetic_frames(16, seed=1)])
                 calib_note = "16 synthetic frames (latency only, not accuracy)"
         t0 = time.perf_counter()
-        made[name] = create_backend(name, model=model, meta=meta, threads=threads, cache_dir=cache_dir, **kw)
+        made[name] = create_backend(name, model=model, meta=meta, threads=threads, cache_dir=cache_dir,
+                                    mirror=mirror, **kw)
         made[name].setup_s = time.perf_counter() - t0
 
     frame = synthetic_frames(1, seed=2)[0]
@@ -127,6 +129,7 @@ def bench_infer(backends=BACKENDS, model_path=None, *, iters: int = 60, rounds: 
         "model": meta.get("arch", "trailnet"),
         "weights": weights,
         "batch": 1, "threads": threads, "input": list(nets.INPUT_SHAPE),
+        "mirror_average": any(be.mirror for be in made.values()),
         "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY", "default (spinning)"),
         "timed": "network only (preprocessed frame in, probabilities out)",
         "preprocess_ms": round(preprocess_ms, 3),
