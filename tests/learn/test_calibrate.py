@@ -85,3 +85,20 @@ def test_calibrate_to_a_target_mean_confidence(tmp_path):
     after = evaluate_model(cal, data, workers=0)
     assert abs(after["vo"]["mean_max_prob"] - 0.7) < 0.01
     assert meta["provenance"]["temperature"]["fit"] == "mean winning probability 0.7"
+
+
+def test_calibrate_keeps_or_sets_the_mirror_averaging_flag(tmp_path):
+    from learn_data import make_idsia
+    from trailnav.deploy.weights import read_header, save_weights
+    from trailnav.learn.calibrate import calibrate_weights
+
+    data = [make_idsia(tmp_path / "vo", n=2)]
+    m = nets.build("giusti", seed=0)
+    plain = save_weights(tmp_path / "p.safetensors", m, "giusti", provenance={})
+    flagged = save_weights(tmp_path / "f.safetensors", m, "giusti", provenance={}, inference={"mirror_average": True})
+    flag = lambda path: read_header(path)[1].get("inference", {}).get("mirror_average")  # noqa: E731
+    calibrate_weights(plain, data, tmp_path / "p1.safetensors", dtype="float32", workers=0)
+    calibrate_weights(plain, data, tmp_path / "p2.safetensors", dtype="float32", workers=0, mirror_average=True)
+    calibrate_weights(flagged, data, tmp_path / "f1.safetensors", dtype="float32", workers=0)
+    calibrate_weights(flagged, data, tmp_path / "f2.safetensors", dtype="float32", workers=0, mirror_average=False)
+    assert [flag(tmp_path / f"{n}.safetensors") for n in ("p1", "p2", "f1", "f2")] == [None, True, True, False]

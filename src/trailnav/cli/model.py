@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Optional
 
 import typer
 from rich.console import Console
@@ -51,6 +52,9 @@ def calibrate(weights: Path = typer.Argument(..., help="Trained weights (.safete
                                                       help="Soften (or sharpen) each head to this mean winning "
                                                            "probability instead of the NLL fit, e.g. 0.8."),
               dtype: str = typer.Option("float16", help="float32 | float16 | bfloat16 (float16 halves the file)."),
+              mirror_average: Optional[bool] = typer.Option(None, "--mirror-average/--no-mirror-average",
+                                                            help="Ask for test-time mirror averaging in the "
+                                                                 "written file (default: as the input says)."),
               json_out: bool = typer.Option(False, "--json", help="Print the result as one JSON object.")):
     """Fit one softmax temperature per head on a calibration set and fold it into the heads' weights.
 
@@ -61,7 +65,7 @@ def calibrate(weights: Path = typer.Argument(..., help="Trained weights (.safete
 
     try:
         res = calibrate_weights(weights, data, out, target_confidence=target_confidence, dtype=dtype,
-                                progress=not json_out)
+                                progress=not json_out, mirror_average=mirror_average)
     except ValueError as e:
         raise BadInputError(str(e)) from None
     if json_out:

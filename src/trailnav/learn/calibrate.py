@@ -72,13 +72,15 @@ def temperature_for_mean_confidence(probs: np.ndarray, target: float) -> float:
 
 
 def calibrate_weights(weights, data, out, *, target_confidence: float | None = None, dtype: str = "float16",
-                      workers: int = 2, progress: bool = False) -> dict:
+                      workers: int = 2, progress: bool = False, mirror_average: bool | None = None) -> dict:
     """Fit one temperature per head present in ``data`` (a calibration set, never the evaluation set), fold
     it into a copy of ``weights`` and write it to ``out``; returns {"temperatures", "before", "after"} where
     before/after are each head's mean winning-class probability on the calibration set.
 
     Without ``target_confidence`` the temperature minimises the NLL (honest probabilities); with it, the
-    temperature gives that mean winning probability (the paper's deliberately soft network, e.g. 0.8)."""
+    temperature gives that mean winning probability (the paper's deliberately soft network, e.g. 0.8).
+    The temperatures are fitted on the bare network; ``mirror_average`` sets the written file's test-time mirror
+    averaging flag (None keeps what ``weights`` says)."""
     from ..deploy.weights import load_weights, save_weights
     from . import datasets as D
     from .evaluate import HEAD_SLICES, predict
@@ -103,5 +105,9 @@ def calibrate_weights(weights, data, out, *, target_confidence: float | None = N
     prov["temperature"] = {"values": temps, "calibration_data": [str(d) for d in data],
                            "fit": f"mean winning probability {target_confidence}" if target_confidence else "NLL",
                            "mean_max_prob_before": before, "mean_max_prob_after": after}
-    save_weights(out, model, meta["arch"], provenance=prov, dtype=dtype)
+    inference = dict(meta.get("inference") or {})
+    if mirror_average is not None:
+        inference["mirror_average"] = bool(mirror_average)
+    extra = {"inference": inference} if inference else {}
+    save_weights(out, model, meta["arch"], provenance=prov, dtype=dtype, **extra)
     return {"temperatures": temps, "before": before, "after": after, "out": str(out)}
