@@ -147,3 +147,28 @@ def test_full_batch_is_reproducible_and_in_range():
     b = A.augment(x, vo, lo, A.AUGMENT_PRESETS["paper"], torch.Generator().manual_seed(5))
     assert torch.equal(a[0], b[0]) and torch.equal(a[1], b[1])
     assert a[0].min() >= 0 and a[0].max() <= 255 and a[0].shape == x.shape
+
+
+def test_yaw6_preset_draws_the_paper_parameters_plus_a_yaw():
+    cfg = A.AUGMENT_PRESETS["paper-yaw6"]
+    assert dataclasses.replace(cfg, lateral_yaw_deg=0.0) == A.AUGMENT_PRESETS["paper"]
+    a = A.sample_params(5000, cfg, torch.Generator().manual_seed(3))
+    b = A.sample_params(5000, A.AUGMENT_PRESETS["paper"], torch.Generator().manual_seed(3))
+    assert torch.equal(a.scale, b.scale) and torch.equal(a.offset, b.offset) and torch.equal(a.flip, b.flip)
+    assert b.yaw_shift is None
+    limit = torch.tan(torch.deg2rad(torch.tensor(6.0))) / torch.tan(torch.deg2rad(torch.tensor(30.0)))
+    assert a.yaw_shift.abs().max() <= limit + 1e-6 and a.yaw_shift.abs().max() > 0.95 * limit
+
+
+def test_yaw_shift_moves_only_frames_without_an_orientation_label():
+    x = torch.zeros(2, 1, 40, 80)
+    x[..., 30:50] = 255.0
+    p = _identity(2)
+    p.yaw_shift = torch.tensor([0.2, 0.2])
+    vo, lo = torch.tensor([1, IGNORE]), torch.tensor([IGNORE, 1])
+    y, vo2, lo2 = A.apply(x, vo, lo, p)
+    assert torch.equal(y[0], x[0])  # an IDSIA frame: a yaw would change its label, so it is left alone
+    c0 = (x[1, 0, 20] > 127).nonzero().float().mean()
+    c1 = (y[1, 0, 20] > 127).nonzero().float().mean()
+    assert c1 == pytest.approx(c0 - 0.2 * 40, abs=1)  # content moves by the shift (half-width 40 px)
+    assert torch.equal(vo2, vo) and torch.equal(lo2, lo)

@@ -37,6 +37,11 @@ class AugmentConfig:
     integer_angles: bool = False  # redtail: np.random.randint(-15, 15) -> integers in [-15, 14]
     blur_prob: float = 0.1
     blur_sigma: float = 1.0  # PIL GaussianBlur(radius=1)
+    # Not the paper's: an extra virtual yaw ~ U(-d, d) deg (a horizontal shift of a camera with ``hfov_deg``)
+    # for frames without an orientation label only (lateral-rig frames), whose lateral label a yaw leaves
+    # unchanged. The lateral head reads a small yaw as an offset (model card, session 15).
+    lateral_yaw_deg: float = 0.0
+    hfov_deg: float = 60.0  # the simulator's rig cameras
 
 
 AUGMENT_PRESETS: dict[str, AugmentConfig] = {
@@ -47,6 +52,8 @@ AUGMENT_PRESETS: dict[str, AugmentConfig] = {
     # up to ~23 px, the size of what a 0.5 m lateral offset moves it (~60 px). The rigs keep their own roll
     # (normal, std 2 deg). An experiment for the lateral head (model card, session 9), not the paper's recipe.
     "paper-norotate": AugmentConfig(rotate_deg=0.0),
+    # The paper's plus a virtual yaw of up to 6 deg on lateral-rig frames (session 15 experiment, model card).
+    "paper-yaw6": AugmentConfig(lateral_yaw_deg=6.0),
     "none": AugmentConfig(hflip=False, contrast=0.0, brightness=0.0, saturation=0.0, sharpness=0.0,
                           scale_min=1.0, scale_max=1.0, crop=False, rotate_deg=0.0, blur_prob=0.0),
 }
@@ -73,6 +80,7 @@ class AugmentParams:
     factors: dict[str, torch.Tensor]  # enhancer name -> factor
     order: tuple[str, ...]  # enhancer order for the whole batch (as redtail: shuffled once per batch)
     blur_sigma: float = 1.0
+    yaw_shift: torch.Tensor | None = None  # (N,) extra x offset (normalised) for frames without a vo label
 
 
 def sample_params(n: int, cfg: AugmentConfig, generator: torch.Generator | None = None) -> AugmentParams:
@@ -98,7 +106,14 @@ def sample_params(n: int, cfg: AugmentConfig, generator: torch.Generator | None 
     blur = torch.rand(n, generator=g) < cfg.blur_prob
     factors = {name: uniform(1.0 - getattr(cfg, name), 1.0 + getattr(cfg, name)) for name in ENHANCERS}
     perm = torch.randperm(len(ENHANCERS), generator=g).tolist()
-    return AugmentParams(scale, offset, angle, flip, blur, factors, tuple(ENHANCERS[i] for i in perm), cfg.blur_sigma)
+    yaw_shift = None
+    if cfg.lateral_yaw_deg > 0:
+        # Drawn last, so every other parameter is the same as without it for the same generator state.
+        # A yaw of a pinhole camera moves the image centre by tan(yaw) / tan(hfov / 2) half-widths.
+        yaw = torch.deg2rad(uniform(-cfg.lateral_yaw_deg, cfg.lateral_yaw_deg))
+        yaw_shift = torch.tan(yaw) / math.tan(math.radians(cfg.hfov_deg) / 2)
+    return AugmentParams(scale, offset, angle, flip, blur, factors, tuple(ENHANCERS[i] for i in perm), cfg.blur_sigma,
+                         yaw_shift)
 
 
 def swap_sides(labels: torch.Tensor) -> torch.Tensor:
@@ -110,7 +125,11 @@ def apply(images: torch.Tensor, vo: torch.Tensor, lo: torch.Tensor, p: AugmentPa
     """Apply drawn parameters to a batch. Returns (images, vo, lo); the inputs are not modified."""
     x = images.float()
     dev = x.device
-    x = _affine(x, p.scale.to(dev), p.offset.to(dev), p.angle_deg.to(dev))
+    offset = p.offset
+    if p.yaw_shift is not None:
+        no_vo = (vo.cpu() < 0).to(offset.dtype)  # a yaw changes the orientation label, so only these frames
+        offset = offset + torch.stack([p.yaw_shift * no_vo, torch.zeros_like(no_vo)], dim=1)
+    x = _affine(x, p.scale.to(dev), offset.to(dev), p.angle_deg.to(dev))
     flip = p.flip.to(dev)
     if bool(flip.any()):
         x = torch.where(flip[:, None, None, None], x.flip(-1), x)

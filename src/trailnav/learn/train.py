@@ -46,7 +46,7 @@ class TrainConfig:
     optimizer: str = "adamw"
     warmup_steps: int = 100
     loss: str = "paper"  # loss preset: paper | redtail
-    augment: str = "paper"  # augmentation preset: paper | redtail | paper-norotate | none
+    augment: str = "paper"  # augmentation preset: paper | redtail | paper-norotate | paper-yaw6 | none
     aux_geometry: float = 0.0  # weight of the auxiliary offset/yaw regression (simulator labels.csv); 0 = off
     balance: str = "undersample"  # paper: under- and oversampling to balance trails and classes
     max_items: int | None = None
