@@ -132,3 +132,10 @@ def test_fly_connect_bad_link():
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 1
     assert r.stderr.strip().splitlines()[-1].startswith("error: connection 'bluetooth:drone'")
+
+
+def test_timing_backend_without_weights_costs_what_the_shipped_model_costs(tmp_path):
+    from trailnav.control.live import make_timing_backend
+
+    backend, label = make_timing_backend("torch-fp32", tmp_path / "missing.safetensors")
+    assert label.startswith("random-init") and backend.mirror  # two passes per frame, as the shipped model runs

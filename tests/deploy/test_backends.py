@@ -165,3 +165,13 @@ def test_mirror_averaged_backend_treats_a_mirrored_frame_as_the_mirror_image(set
     bare = create_backend(name, path, cache_dir=setup["cache"], mirror=False)
     p, q = (np.array(bare.predict(f).raw) for f in (frame, frame[:, ::-1].copy()))
     assert not bare.mirror and np.abs(q - p[nets.mirror_permutation(6)]).max() > 0.05
+
+
+def test_an_explicit_mirror_off_unwraps_a_model_handed_in_wrapped(setup):
+    model = nets.build("trailnet", seed=0).eval()
+    wrapped = nets.MirrorAveraged(model).eval()
+    assert create_backend("torch-fp32", model=wrapped).mirror  # None: as handed in
+    bare = create_backend("torch-fp32", model=wrapped, mirror=False)
+    frame = setup["frames"][-1]
+    ref = create_backend("torch-fp32", model=model, mirror=False)
+    assert not bare.mirror and np.array_equal(np.array(bare.predict(frame).raw), np.array(ref.predict(frame).raw))

@@ -157,7 +157,8 @@ def make_backend(name: str, model_path: str | Path | None = None):
 
 
 def make_timing_backend(name: str, model_path: str | Path | None = None):
-    """For benchmarks: the shipped model if present, else a randomly initialised TrailNet (same cost)."""
+    """For benchmarks: the shipped model if present, else a randomly initialised TrailNet run as the shipped
+    model is (mirror-averaged: two passes per frame), so the timing is the same."""
     try:
         return make_backend(name, model_path), "shipped model" if model_path is None else str(model_path)
     except TrailnavError as e:
@@ -167,7 +168,8 @@ def make_timing_backend(name: str, model_path: str | Path | None = None):
         from ..nets import build
 
         tmp = Path(tempfile.mkdtemp(prefix="trailnav-bench-")) / "trailnet-random.safetensors"
-        save_weights(tmp, build("trailnet", seed=0), "trailnet", provenance={"note": "random init, timing only"})
+        save_weights(tmp, build("trailnet", seed=0), "trailnet", provenance={"note": "random init, timing only"},
+                     inference={"mirror_average": True})
         return make_backend(name, tmp), "random-init trailnet (no shipped model)"
 
 

@@ -202,7 +202,10 @@ def create_backend(name: str, model_path=None, *, model: nn.Module | None = None
     if model is None:
         model, meta = load_weights(model_path if model_path is not None else default_model_path())
     meta = dict(meta or {"arch": getattr(model, "arch", "?"), "provenance": {"source": "in-memory model"}})
-    if not isinstance(model, nets.MirrorAveraged):
+    if isinstance(model, nets.MirrorAveraged):
+        if mirror is False:  # an explicit "off" wins over a model handed in already wrapped
+            model = model.model
+    else:
         model = for_inference(model, meta, mirror)
     digest = model_digest(model)  # the wrapper's keys differ, so its converted models are cached apart
     backend = _CLASSES[name](model, meta, threads=threads, digest=digest, cache_dir=cache_dir, **kw)
