@@ -48,3 +48,18 @@ def test_a_swapped_triplet_is_not_ordered(yc):
     logits, label, offset, yaw, poses = _poses(10, np.random.default_rng(2), yaw_gain=0.0)
     logits[[0, 2]] = logits[[2, 0]]  # pose 0: left and right cameras swapped
     assert yc.confound(logits, label, offset, yaw, poses)["ordered_poses"] == 0.9
+
+
+def test_frame_labels_follow_scan_order_and_group_the_rig_cameras_by_pose(yc, tmp_path):
+    from learn_data import make_lateral, write_geometry_labels
+
+    from trailnav.learn import datasets as D
+
+    root = make_lateral(tmp_path / "lat", n=3)
+    write_geometry_labels(root)
+    label, offset_m, yaw_rad, poses = yc.frame_labels(root)
+    samples = D.scan(root)
+    assert label.tolist() == [s.lo for s in samples]
+    assert offset_m.tolist() == [{0: 0.5, 1: 0.0, 2: -0.5}[c] for c in label]
+    assert len(set(poses)) == 3 and all(poses.count(p) == 3 for p in set(poses))  # one per camera per pose
+    assert set(np.round(yaw_rad, 4)) <= {-0.02, -0.01, 0.0, 0.01, 0.02}
