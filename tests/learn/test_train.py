@@ -49,6 +49,9 @@ def test_stage_parameter_sets():
     assert task.model.head_lo.training and not task.model.head_vo.training  # frozen BN stays in eval mode
     with pytest.raises(BadInputError, match="6-output"):
         TrailNetTask("giusti", stage="lo")
+    with pytest.raises(BadInputError, match="one or the other"):  # a virtual yaw breaks the yaw target
+        TrailNetTask("trailnet", stage="joint", augment="paper-yaw6", aux_geometry=1.0)
+    assert TrailNetTask("trailnet", stage="joint", augment="paper-yaw6").aug_cfg.lateral_yaw_deg == 6.0
 
 
 def test_wrong_data_for_the_stage_is_an_error_before_training(tmp_path):

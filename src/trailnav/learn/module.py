@@ -81,6 +81,10 @@ class TrailNetTask(L.LightningModule):
             self.aux_head = nn.Linear(self.model.head_vo.in_features, 2)
         self.loss_cfg = loss_preset(loss)
         self.aug_cfg = augment_preset(augment)
+        if aux_geometry and self.aug_cfg.lateral_yaw_deg > 0:
+            # The virtual yaw changes each lateral frame's yaw error, which the auxiliary head regresses.
+            raise BadInputError(f"--augment {augment} turns lateral frames by a virtual yaw, which makes "
+                                "--aux-geometry's yaw target wrong; use one or the other")
         self.heads = STAGE_HEADS[stage]
         keep = trainable_names(self.model, stage)
         for n, p in self.model.named_parameters():
