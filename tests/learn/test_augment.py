@@ -1,6 +1,7 @@
 """Augmentation: label swaps, parameter ranges, and what each operation does to pixels."""
 
 import dataclasses
+import math
 
 import pytest
 import torch
@@ -155,16 +156,15 @@ def test_yaw6_preset_draws_the_paper_parameters_plus_a_yaw():
     a = A.sample_params(5000, cfg, torch.Generator().manual_seed(3))
     b = A.sample_params(5000, A.AUGMENT_PRESETS["paper"], torch.Generator().manual_seed(3))
     assert torch.equal(a.scale, b.scale) and torch.equal(a.offset, b.offset) and torch.equal(a.flip, b.flip)
-    assert b.yaw_shift is None
-    limit = torch.tan(torch.deg2rad(torch.tensor(6.0))) / torch.tan(torch.deg2rad(torch.tensor(30.0)))
-    assert a.yaw_shift.abs().max() <= limit + 1e-6 and a.yaw_shift.abs().max() > 0.95 * limit
+    assert b.yaw_deg is None
+    assert a.yaw_deg.abs().max() <= 6.0 and a.yaw_deg.abs().max() > 0.95 * 6.0
 
 
 def test_yaw_shift_moves_only_frames_without_an_orientation_label():
     x = torch.zeros(2, 1, 40, 80)
     x[..., 30:50] = 255.0
     p = _identity(2)
-    p.yaw_shift = torch.tensor([0.2, 0.2])
+    p.yaw_deg = torch.full((2,), math.degrees(math.atan(0.2 * math.tan(math.radians(30)))))  # a 0.2 shift
     vo, lo = torch.tensor([1, IGNORE]), torch.tensor([IGNORE, 1])
     y, vo2, lo2 = A.apply(x, vo, lo, p)
     assert torch.equal(y[0], x[0])  # an IDSIA frame: a yaw would change its label, so it is left alone

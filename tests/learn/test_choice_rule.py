@@ -1,24 +1,12 @@
 """scripts/choice_rule.py, the comparison the model card's ship rules run: its exact McNemar test by hand, and a
 run on tiny datasets whose per-frame counts must agree with the pooled accuracies it reports."""
 
-import importlib.util
 import json
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 from learn_data import make_idsia, make_lateral
-
-SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "choice_rule.py"
-
-
-@pytest.fixture(scope="module")
-def choice_rule():
-    spec = importlib.util.spec_from_file_location("choice_rule", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 def test_mcnemar_is_the_exact_two_sided_binomial_on_discordant_frames(choice_rule):

@@ -1,25 +1,12 @@
 """scripts/mirror_rule.py: saved mirror logits are the mirrored frame's (left / right swapped), a soup of a file
 with itself is that file, the printed accuracies are the saved logits', and a finished set is not run again."""
 
-import importlib.util
 import json
 import sys
-from pathlib import Path
 
 import numpy as np
-import pytest
 import torch
 from learn_data import make_idsia, make_lateral
-
-SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "mirror_rule.py"
-
-
-@pytest.fixture(scope="module")
-def mirror_rule():
-    spec = importlib.util.spec_from_file_location("mirror_rule", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 def test_logits_soups_accuracies_and_resume(mirror_rule, tmp_path, monkeypatch):

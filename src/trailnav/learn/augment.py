@@ -80,7 +80,8 @@ class AugmentParams:
     factors: dict[str, torch.Tensor]  # enhancer name -> factor
     order: tuple[str, ...]  # enhancer order for the whole batch (as redtail: shuffled once per batch)
     blur_sigma: float = 1.0
-    yaw_shift: torch.Tensor | None = None  # (N,) extra x offset (normalised) for frames without a vo label
+    yaw_deg: torch.Tensor | None = None  # (N,) virtual yaw, applied to frames without a vo label only
+    hfov_deg: float = 60.0  # the camera's, to turn a yaw into an image shift
 
 
 def sample_params(n: int, cfg: AugmentConfig, generator: torch.Generator | None = None) -> AugmentParams:
@@ -106,14 +107,10 @@ def sample_params(n: int, cfg: AugmentConfig, generator: torch.Generator | None 
     blur = torch.rand(n, generator=g) < cfg.blur_prob
     factors = {name: uniform(1.0 - getattr(cfg, name), 1.0 + getattr(cfg, name)) for name in ENHANCERS}
     perm = torch.randperm(len(ENHANCERS), generator=g).tolist()
-    yaw_shift = None
-    if cfg.lateral_yaw_deg > 0:
-        # Drawn last, so every other parameter is the same as without it for the same generator state.
-        # A yaw of a pinhole camera moves the image centre by tan(yaw) / tan(hfov / 2) half-widths.
-        yaw = torch.deg2rad(uniform(-cfg.lateral_yaw_deg, cfg.lateral_yaw_deg))
-        yaw_shift = torch.tan(yaw) / math.tan(math.radians(cfg.hfov_deg) / 2)
+    # Drawn last, so every other parameter is the same as without it for the same generator state.
+    yaw = uniform(-cfg.lateral_yaw_deg, cfg.lateral_yaw_deg) if cfg.lateral_yaw_deg > 0 else None
     return AugmentParams(scale, offset, angle, flip, blur, factors, tuple(ENHANCERS[i] for i in perm), cfg.blur_sigma,
-                         yaw_shift)
+                         yaw, cfg.hfov_deg)
 
 
 def swap_sides(labels: torch.Tensor) -> torch.Tensor:
@@ -125,11 +122,13 @@ def apply(images: torch.Tensor, vo: torch.Tensor, lo: torch.Tensor, p: AugmentPa
     """Apply drawn parameters to a batch. Returns (images, vo, lo); the inputs are not modified."""
     x = images.float()
     dev = x.device
-    offset = p.offset
-    if p.yaw_shift is not None:
-        no_vo = (vo.cpu() < 0).to(offset.dtype)  # a yaw changes the orientation label, so only these frames
-        offset = offset + torch.stack([p.yaw_shift * no_vo, torch.zeros_like(no_vo)], dim=1)
-    x = _affine(x, p.scale.to(dev), offset.to(dev), p.angle_deg.to(dev))
+    offset = p.offset.to(dev)
+    if p.yaw_deg is not None:
+        # A yaw of a pinhole camera moves the image centre by tan(yaw) / tan(hfov / 2) half-widths; it would
+        # change an orientation label, so only frames without one turn.
+        shift = torch.tan(torch.deg2rad(p.yaw_deg.to(dev))) / math.tan(math.radians(p.hfov_deg) / 2)
+        offset = offset + torch.stack([shift * (vo.to(dev) < 0), torch.zeros_like(shift)], dim=1)
+    x = _affine(x, p.scale.to(dev), offset, p.angle_deg.to(dev))
     flip = p.flip.to(dev)
     if bool(flip.any()):
         x = torch.where(flip[:, None, None, None], x.flip(-1), x)

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 from pathlib import Path
 
 import cv2
@@ -45,9 +43,7 @@ def augment_preview(data: str | Path, out: str | Path, n: int = 6, per_image: in
         aug, vo2, lo2 = A.apply(base, vo, lo, p)
         tiles = [_tile(x, "original " + _label(s.vo, s.lo))]
         for j in range(per_image):
-            yaw = ""
-            if p.yaw_shift is not None and s.vo < 0:  # the virtual yaw of paper-yaw6 (lateral frames only)
-                yaw = f" y{math.degrees(math.atan(float(p.yaw_shift[j]) * math.tan(math.radians(cfg.hfov_deg) / 2))):+.0f}"
+            yaw = f" y{p.yaw_deg[j]:+.0f}" if p.yaw_deg is not None and s.vo < 0 else ""  # lateral frames only
             cap = (f"{_label(int(vo2[j]), int(lo2[j]))} s{p.scale[j]:.2f} r{p.angle_deg[j]:+.0f}{yaw}"
                    f"{' flip' if p.flip[j] else ''}{' blur' if p.blur[j] else ''}")
             tiles.append(_tile(aug[j].numpy(), cap))
