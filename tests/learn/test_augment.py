@@ -71,6 +71,21 @@ def test_norotate_preset_is_the_paper_without_rotation():
     assert p.scale.std() > 0.05 and p.offset.abs().max() > 0.05 and p.flip.any()  # the rest still varies
 
 
+def test_photometric_preset_keeps_the_geometry_and_the_paper_colours():
+    cfg = A.AUGMENT_PRESETS["photometric"]
+    assert dataclasses.replace(cfg, scale_min=0.9, scale_max=1.2, crop=True, rotate_deg=15.0) == A.AUGMENT_PRESETS["paper"]
+    g = torch.Generator().manual_seed(5)
+    x = torch.rand(64, 3, 18, 32, generator=g) * 255
+    vo, lo = torch.randint(0, 3, (64,), generator=g), torch.randint(0, 3, (64,), generator=g)
+    p = A.sample_params(64, cfg, torch.Generator().manual_seed(6))
+    assert p.flip.any() and not p.flip.all() and p.factors["contrast"].std() > 0.05
+    ident = dataclasses.replace(p, flip=torch.zeros_like(p.flip), blur=torch.zeros_like(p.blur),
+                                factors={k: torch.ones_like(f) for k, f in p.factors.items()})
+    assert torch.equal(A.apply(x, vo, lo, ident)[0], x)  # no geometric change at all, not even resampling
+    y, vo2, lo2 = A.apply(x, vo, lo, dataclasses.replace(ident, flip=p.flip))
+    assert torch.equal(y[p.flip], x[p.flip].flip(-1)) and torch.equal(lo2[p.flip], 2 - lo[p.flip])
+
+
 def test_presets_saturation_paper_vs_redtail():
     assert A.AUGMENT_PRESETS["paper"].saturation == 0.4
     assert A.AUGMENT_PRESETS["redtail"].saturation == 0.3

@@ -54,6 +54,10 @@ AUGMENT_PRESETS: dict[str, AugmentConfig] = {
     "paper-norotate": AugmentConfig(rotate_deg=0.0),
     # The paper's plus a virtual yaw of up to 6 deg on lateral-rig frames (session 15 experiment, model card).
     "paper-yaw6": AugmentConfig(lateral_yaw_deg=6.0),
+    # The paper's without its geometric jitter (scale, crops, rotation): flips with the label swap, the colour
+    # enhancers and blur only, so the frames keep the camera's exact geometry. For refitting the lateral head on a
+    # frozen trunk (stage lo), whose readout of where the trail lies the geometric jitter blurs (session 16).
+    "photometric": AugmentConfig(scale_min=1.0, scale_max=1.0, crop=False, rotate_deg=0.0),
     "none": AugmentConfig(hflip=False, contrast=0.0, brightness=0.0, saturation=0.0, sharpness=0.0,
                           scale_min=1.0, scale_max=1.0, crop=False, rotate_deg=0.0, blur_prob=0.0),
 }
