@@ -66,13 +66,15 @@ def main() -> None:
     ap.add_argument("--baseline", required=True, help="the NAME whose bare network is the baseline")
     ap.add_argument("--out", type=Path, required=True, help="folder for the npz logits and rule.json")
     ap.add_argument("--data-root", type=Path, default=Path("data/sim"))
-    ap.add_argument("--vo-set", default="choice3_idsia")
-    ap.add_argument("--lo-set", default="choice3_lateral")
+    ap.add_argument("--vo-set", default="choice3_idsia", help="'' skips the orientation head")
+    ap.add_argument("--lo-set", default="choice3_lateral", help="'' skips the lateral head")
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     args.out.mkdir(parents=True, exist_ok=True)
-    sets = {"vo": args.vo_set, "lo": args.lo_set}
+    sets = {head: d for head, d in (("vo", args.vo_set), ("lo", args.lo_set)) if d}
+    if not sets:
+        raise SystemExit("mirror_rule: give --vo-set or --lo-set")
     models = dict(m.split("=", 1) for m in args.model)
     right = {}
     for name, spec in models.items():

@@ -40,3 +40,18 @@ def test_logits_soups_accuracies_and_resume(mirror_rule, tmp_path, monkeypatch):
     stamp = (out / "A__tiny_lateral.npz").stat().st_mtime_ns
     mirror_rule.main()
     assert (out / "A__tiny_lateral.npz").stat().st_mtime_ns == stamp
+
+
+def test_an_empty_set_name_skips_that_head(mirror_rule, tmp_path, monkeypatch):
+    from trailnav import nets
+    from trailnav.deploy.weights import save_weights
+
+    make_lateral(tmp_path / "data" / "tiny_lateral", n=4)
+    a = save_weights(tmp_path / "a.safetensors", nets.build("trailnet", seed=1), "trailnet", provenance={})
+    out = tmp_path / "logits"
+    monkeypatch.setattr(sys, "argv", ["mirror_rule.py", "--model", f"A={a}", "--baseline", "A", "--vo-set", "",
+                                      "--lo-set", "tiny_lateral", "--data-root", str(tmp_path / "data"),
+                                      "--threads", "1", "--out", str(out)])
+    mirror_rule.main()
+    assert sorted(p.name for p in out.glob("*.npz")) == ["A__tiny_lateral.npz"]
+    assert set(json.loads((out / "rule.json").read_text())["A+mirror"]) == {"lo"}
