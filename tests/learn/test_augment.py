@@ -73,7 +73,8 @@ def test_norotate_preset_is_the_paper_without_rotation():
 
 def test_photometric_preset_keeps_the_geometry_and_the_paper_colours():
     cfg = A.AUGMENT_PRESETS["photometric"]
-    assert dataclasses.replace(cfg, scale_min=0.9, scale_max=1.2, crop=True, rotate_deg=15.0) == A.AUGMENT_PRESETS["paper"]
+    paper = dataclasses.replace(cfg, scale_min=0.9, scale_max=1.2, crop=True, rotate_deg=15.0)
+    assert paper == A.AUGMENT_PRESETS["paper"]
     g = torch.Generator().manual_seed(5)
     x = torch.rand(64, 3, 18, 32, generator=g) * 255
     vo, lo = torch.randint(0, 3, (64,), generator=g), torch.randint(0, 3, (64,), generator=g)
