@@ -174,6 +174,7 @@ def test_max_minutes_stops_on_time_and_still_writes_the_weights(tmp_path):
     _, meta = load_weights(run / "model.safetensors")
     assert 0 < summary["global_step"] < 100000  # three seconds, not 100,000 steps
     assert meta["provenance"]["global_step"] == summary["global_step"]
+    assert meta["provenance"]["recipe"]["augment"] == "paper" and meta["provenance"]["recipe"]["max_steps"] == 100000
 
 
 def test_flip_negates_geometry_and_the_geometry_loss_skips_unknown_frames():

@@ -46,7 +46,7 @@ class TrainConfig:
     optimizer: str = "adamw"
     warmup_steps: int = 100
     loss: str = "paper"  # loss preset: paper | redtail
-    augment: str = "paper"  # augmentation preset: paper | redtail | paper-norotate | paper-yaw6 | none
+    augment: str = "paper"  # augmentation preset (augment.AUGMENT_PRESETS), e.g. paper, photometric
     aux_geometry: float = 0.0  # weight of the auxiliary offset/yaw regression (simulator labels.csv); 0 = off
     balance: str = "undersample"  # paper: under- and oversampling to balance trails and classes
     max_items: int | None = None
@@ -256,7 +256,10 @@ class ExportWeights(_Callback):
         model = task.model.to(memory_format=torch.contiguous_format)
         prov = {"trained_by": "trailnav train", "stage": self.cfg.stage, "data": list(self.cfg.data),
                 "init": self.cfg.init, "global_step": int(trainer.global_step), "epoch": int(trainer.current_epoch),
-                "seed": self.cfg.seed, "run": str(self.out)}
+                "seed": self.cfg.seed, "run": str(self.out),
+                # how it was trained, so that a weights file handed on without its run folder still says so
+                "recipe": {k: getattr(self.cfg, k) for k in ("augment", "loss", "lr", "batch_size", "max_steps",
+                                                             "balance", "aux_geometry", "precision")}}
         save_weights(self.out / "model.safetensors", model, task.arch, provenance=prov)
         if self.cfg.channels_last:
             task.model.to(memory_format=torch.channels_last)
