@@ -7,7 +7,7 @@ import lightning.pytorch as pl
 import pytest
 import torch
 
-from learn_data import make_idsia, make_lateral
+from learn_data import make_idsia, make_lateral, write_geometry_labels
 from trailnav import nets
 from trailnav.deploy.weights import load_weights, save_weights
 from trailnav.errors import BadInputError
@@ -61,6 +61,14 @@ def test_wrong_data_for_the_stage_is_an_error_before_training(tmp_path):
     assert not (tmp_path / "r").exists()
     with pytest.raises(BadInputError, match="no training data"):
         T.train(T.TrainConfig(stage="vo", data=(), out=str(tmp_path / "r")), progress=False)
+    lateral = make_lateral(tmp_path / "lat", n=2)  # with the idsia set: valid joint data, geometry labels too
+    write_geometry_labels(lateral)
+    joint = (str(data), str(lateral))
+    for bad, match in ((dict(augment="bogus"), "unknown augmentation preset"), (dict(loss="bogus"), "loss"),
+                       (dict(augment="paper-yaw6", aux_geometry=1.0), "one or the other")):
+        with pytest.raises(BadInputError, match=match):  # a wrong option, found before a run folder is written
+            T.train(T.TrainConfig(stage="joint", data=joint, out=str(tmp_path / "r"), **FAST, **bad), progress=False)
+        assert not (tmp_path / "r").exists()
 
 
 class _Kill(pl.Callback):

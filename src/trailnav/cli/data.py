@@ -17,8 +17,8 @@ def augment_preview_cmd(
     out: Path = typer.Option(Path("augment-preview.png"), "--out", help="PNG grid to write"),
     n: int = typer.Option(6, help="source frames (rows)"),
     per_image: int = typer.Option(5, help="augmented versions per frame (columns after the original)"),
-    preset: str = typer.Option("paper", help="augmentation preset: paper | redtail | paper-norotate | paper-yaw6 | "
-                                             "photometric | none"),
+    preset: str = typer.Option("paper", help="augmentation preset, e.g. paper | photometric | none "
+                                             "(an unknown name lists them all)"),
     seed: int = typer.Option(0),
 ):
     """A grid: each row one frame (original first) and augmented copies, captioned with labels and parameters."""

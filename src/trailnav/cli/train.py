@@ -34,8 +34,8 @@ def train_cmd(
     optimizer: str = typer.Option("adamw", help="adamw | sgd (momentum 0.9)"),
     warmup_steps: int = typer.Option(100),
     loss: str = typer.Option("paper", help="loss constants preset: paper | redtail"),
-    augment: str = typer.Option("paper", help="augmentation preset: paper | redtail | paper-norotate | paper-yaw6 | "
-                                              "photometric | none"),
+    augment: str = typer.Option("paper", help="augmentation preset, e.g. paper | photometric | none "
+                                              "(an unknown name lists them all)"),
     aux_geometry: float = typer.Option(0.0, help="weight of an auxiliary regression of each frame's lateral offset "
                                                  "and yaw error (simulator data; not the paper's; 0: off)"),
     balance: str = typer.Option("undersample", help="undersample | oversample | none (per trail and class)"),

@@ -34,11 +34,19 @@ STAGE_HEADS = {"vo": ("vo",), "lo": ("lo",), "joint": ("vo", "lo")}
 GEOMETRY_SCALE = (0.5, 0.5)
 
 
-def check_aux_geometry(stage: str, weight: float) -> None:
-    """The auxiliary regression trains the trunk through its head, so it needs a stage that trains the trunk."""
-    if weight and (not 0 < weight < math.inf or stage == "lo"):
+def check_recipe(stage: str, aux_geometry: float = 0.0, augment: str = "paper", loss: str = "paper") -> None:
+    """Every option of a training stage that can be wrong, checked before a run folder is written."""
+    loss_preset(loss)  # an unknown preset name is an error that lists the known ones
+    aug = augment_preset(augment)
+    if not aux_geometry:
+        return
+    # The auxiliary regression trains the trunk through its head, so it needs a stage that trains the trunk.
+    if not 0 < aux_geometry < math.inf or stage == "lo":
         raise BadInputError(f"--aux-geometry must be a finite weight > 0 and needs a stage that trains the trunk "
-                            f"(vo or joint); got {weight} with stage {stage}")
+                            f"(vo or joint); got {aux_geometry} with stage {stage}")
+    if aug.lateral_yaw_deg > 0:  # the virtual yaw changes each lateral frame's yaw error, the head's target
+        raise BadInputError(f"--augment {augment} turns lateral frames by a virtual yaw, which makes "
+                            "--aux-geometry's yaw target wrong; use one or the other")
 
 
 def trainable_names(model: nn.Module, stage: str) -> set[str]:
@@ -74,17 +82,13 @@ class TrailNetTask(L.LightningModule):
                 raise BadInputError(f"{init}: holds {meta.get('arch')} weights, but --arch is {arch}")
             self.model.load_state_dict(src.state_dict())
         self.aux_head = None
-        check_aux_geometry(stage, aux_geometry)
+        check_recipe(stage, aux_geometry, augment, loss)
         if aux_geometry:
             if not hasattr(self.model, "features"):
                 raise BadInputError(f"--aux-geometry needs a network with a features() trunk; {arch} has none")
             self.aux_head = nn.Linear(self.model.head_vo.in_features, 2)
         self.loss_cfg = loss_preset(loss)
         self.aug_cfg = augment_preset(augment)
-        if aux_geometry and self.aug_cfg.lateral_yaw_deg > 0:
-            # The virtual yaw changes each lateral frame's yaw error, which the auxiliary head regresses.
-            raise BadInputError(f"--augment {augment} turns lateral frames by a virtual yaw, which makes "
-                                "--aux-geometry's yaw target wrong; use one or the other")
         self.heads = STAGE_HEADS[stage]
         keep = trainable_names(self.model, stage)
         for n, p in self.model.named_parameters():

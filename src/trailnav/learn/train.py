@@ -26,7 +26,7 @@ from .. import config as cfglib
 from ..errors import BadInputError
 from ..runs import start_run, write_json
 from . import datasets as D
-from .module import STAGE_HEADS, STAGES, TrailNetTask, check_aux_geometry
+from .module import STAGE_HEADS, STAGES, TrailNetTask, check_recipe
 
 STAGE_RIGS = {"vo": ("idsia", "nine"), "lo": ("lateral", "nine"), "joint": ("idsia", "lateral", "nine")}
 
@@ -137,7 +137,7 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
     if cfg.stage not in STAGES:
         raise BadInputError(f"unknown stage {cfg.stage!r}; choose one of {', '.join(STAGES)}")
     max_time = _max_time(cfg.max_minutes)
-    check_aux_geometry(cfg.stage, cfg.aux_geometry)
+    check_recipe(cfg.stage, cfg.aux_geometry, cfg.augment, cfg.loss)
     out = Path(cfg.out)
     ckpt_dir = out / "checkpoints"
     last = ckpt_dir / "last.ckpt"
@@ -258,8 +258,8 @@ class ExportWeights(_Callback):
                 "init": self.cfg.init, "global_step": int(trainer.global_step), "epoch": int(trainer.current_epoch),
                 "seed": self.cfg.seed, "run": str(self.out),
                 # how it was trained, so that a weights file handed on without its run folder still says so
-                "recipe": {k: getattr(self.cfg, k) for k in ("augment", "loss", "lr", "batch_size", "max_steps",
-                                                             "balance", "aux_geometry", "precision")}}
+                "recipe": {k: getattr(self.cfg, k) for k in ("augment", "loss", "lr", "batch_size", "epochs",
+                                                             "max_steps", "balance", "aux_geometry", "precision")}}
         save_weights(self.out / "model.safetensors", model, task.arch, provenance=prov)
         if self.cfg.channels_last:
             task.model.to(memory_format=torch.channels_last)
