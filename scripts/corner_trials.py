@@ -3,9 +3,9 @@
 Sessions 16 and 17 each had a candidate that passed its frame rule and then failed the 1 km release flight at the
 same 52 deg corner (seed 900900, s ~718 m), the corner where v6, v10, v12 and bare v13 failed too and v13
 mirror-averaged does not. One flight is one draw: whether the vehicle makes the corner depends on where in its
-small weave it arrives. This flies the corner again and again, each trial starting (from the ground, as a flight
-does) a few metres further along the approach, in the very same world (the 1 km world's length is kept), and
-counts the trials that need no safety-pilot override:
+small weave it arrives (v13 mirror-averaged makes it from 2 of 6 other starts). This flies the corner again and
+again, each trial starting (from the ground, as a flight does) a few metres further along the approach, in the
+very same world (the 1 km world's length is kept), and counts the trials that need no safety-pilot override:
 
     .venv/bin/python scripts/corner_trials.py --model v13m=models/trailnet.safetensors \
         --model v17=runs/v17/trailnet17.safetensors --corner 900900:718 --corner 900901:705 --starts 6 \
@@ -25,7 +25,7 @@ import numpy as np
 
 from trailnav.flight.simflight import DEFAULT_DISTANCE, FlightConfig, fly
 
-LONG_START_S = 2.0  # `experiment long` starts 2 m along its trail, and flies 1000 m
+LONG_START_S = FlightConfig().start_s  # where `experiment long` starts; it flies DEFAULT_DISTANCE["long"]
 APPROACH_M = (45.0, 20.0)  # first and last start, metres before the corner
 PAST_M = 15.0  # a trial ends this far past the corner
 CLIMB_S = 8.0  # take-off and climb before the vehicle moves along the trail
