@@ -17,16 +17,13 @@ def _load():
 
 
 def test_trial_world_is_the_long_flights_and_the_oracle_makes_the_corner():
-    from trailnav.flight import simlink
-    from trailnav.flight.simflight import FlightConfig
+    from trailnav.flight.simflight import FlightConfig, SimFlight
 
     ct = _load()
-    long_cfg = FlightConfig(seed=900900, trail="long")  # what `trailnav experiment long` flies
-    trial = ct.trial_config(900900, 718.0, 690.0, model=None, backend="oracle")
-    lengths = [c.start_s + c.resolved_distance() + c.end_margin_m for c in (long_cfg, trial)]
-    assert lengths[0] == lengths[1]
-    a, b = (simlink.make_world(900900, "long", n).trail for n in lengths)
-    for s in (100.0, 718.0, 990.0):
-        assert np.allclose(a.pose_at(s)[0], b.pose_at(s)[0]) and a.pose_at(s)[1] == b.pose_at(s)[1]
+    # The worlds as the flights themselves build them: `trailnav experiment long` and a trial starting 28 m early.
+    long_world = SimFlight(FlightConfig(seed=900900, trail="long", backend="oracle", video=False, mcap=False)).world
+    trial_world = SimFlight(ct.trial_config(900900, 718.0, 690.0, model=None, backend="oracle")).world
+    assert np.array_equal(long_world.trail.points, trial_world.trail.points)
+    assert [o.position.tolist() for o in long_world.objects] == [o.position.tolist() for o in trial_world.objects]
     row = ct.run_trial(900900, 718.0, 690.0, model=None, backend="oracle")
     assert row["passed"] and row["distance_m"] > 718.0 + ct.PAST_M - 690.0 - 2.0, row

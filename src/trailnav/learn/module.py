@@ -34,12 +34,13 @@ STAGE_HEADS = {"vo": ("vo",), "lo": ("lo",), "joint": ("vo", "lo")}
 GEOMETRY_SCALE = (0.5, 0.5)
 
 
-def check_recipe(stage: str, aux_geometry: float = 0.0, augment: str = "paper", loss: str = "paper") -> None:
-    """Every option of a training stage that can be wrong, checked before a run folder is written."""
-    loss_preset(loss)  # an unknown preset name is an error that lists the known ones
+def check_recipe(stage: str, aux_geometry: float = 0.0, augment: str = "paper", loss: str = "paper"):
+    """Every option of a training stage that can be wrong, checked before a run folder is written. Returns the
+    (loss, augmentation) presets."""
+    loss_cfg = loss_preset(loss)  # an unknown preset name is an error that lists the known ones
     aug = augment_preset(augment)
     if not aux_geometry:
-        return
+        return loss_cfg, aug
     # The auxiliary regression trains the trunk through its head, so it needs a stage that trains the trunk.
     if not 0 < aux_geometry < math.inf or stage == "lo":
         raise BadInputError(f"--aux-geometry must be a finite weight > 0 and needs a stage that trains the trunk "
@@ -47,6 +48,7 @@ def check_recipe(stage: str, aux_geometry: float = 0.0, augment: str = "paper", 
     if aug.lateral_yaw_deg > 0:  # the virtual yaw changes each lateral frame's yaw error, the head's target
         raise BadInputError(f"--augment {augment} turns lateral frames by a virtual yaw, which makes "
                             "--aux-geometry's yaw target wrong; use one or the other")
+    return loss_cfg, aug
 
 
 def trainable_names(model: nn.Module, stage: str) -> set[str]:
@@ -82,13 +84,11 @@ class TrailNetTask(L.LightningModule):
                 raise BadInputError(f"{init}: holds {meta.get('arch')} weights, but --arch is {arch}")
             self.model.load_state_dict(src.state_dict())
         self.aux_head = None
-        check_recipe(stage, aux_geometry, augment, loss)
+        self.loss_cfg, self.aug_cfg = check_recipe(stage, aux_geometry, augment, loss)
         if aux_geometry:
             if not hasattr(self.model, "features"):
                 raise BadInputError(f"--aux-geometry needs a network with a features() trunk; {arch} has none")
             self.aux_head = nn.Linear(self.model.head_vo.in_features, 2)
-        self.loss_cfg = loss_preset(loss)
-        self.aug_cfg = augment_preset(augment)
         self.heads = STAGE_HEADS[stage]
         keep = trainable_names(self.model, stage)
         for n, p in self.model.named_parameters():
