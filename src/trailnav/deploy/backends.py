@@ -159,6 +159,11 @@ class OpenVINOBF16(_OpenVINO):
         self._compile(self.path, threads)
 
 
+# Cache folder prefix; a new quantization recipe gets a new one so models quantized the old way are not reused
+# ("ovf": NNCF's overflow fix in every layer, see export.quantize_int8).
+INT8_RECIPE = "openvino-int8-ovf"
+
+
 class OpenVINOInt8(_OpenVINO):
     """NNCF int8. Calibration frames come from ``calib`` (a folder of images) or ``calib_frames`` (an
     (N, 3, 180, 320) array); without either, the newest cached int8 model of these weights is used."""
@@ -172,7 +177,7 @@ class OpenVINOInt8(_OpenVINO):
         if calib is not None and calib_frames is None:
             calib_frames = export.load_calibration_frames(calib, calib_limit)
         if calib_frames is None:
-            previous = sorted((root / digest).glob("openvino-int8-*/model.xml"), key=lambda p: p.stat().st_mtime)
+            previous = sorted((root / digest).glob(f"{INT8_RECIPE}-*/model.xml"), key=lambda p: p.stat().st_mtime)
             if not previous:
                 raise BadInputError("openvino-int8 needs calibration frames the first time for these weights: "
                                     "pass a folder of frames (--calib DIR)")
@@ -182,7 +187,7 @@ class OpenVINOInt8(_OpenVINO):
             calib_digest = __import__("hashlib").sha256(frames.tobytes()).hexdigest()[:12]
             onnx_path = _onnx_file(model, digest, cache_dir)
             self.path = cache.cached(
-                digest, f"openvino-int8-{calib_digest}", "model.xml",
+                digest, f"{INT8_RECIPE}-{calib_digest}", "model.xml",
                 lambda d: export.export_openvino(model, d / "model.xml", int8=True, calib_frames=frames,
                                                  onnx_path=onnx_path), root=cache_dir)
         self._compile(self.path, threads)

@@ -94,6 +94,12 @@ def quantize_int8(ov_model, frames: np.ndarray):
     """NNCF post-training quantization (per-tensor activations, per-channel weights) on the given frames."""
     import nncf
 
+    from nncf.quantization.advanced_parameters import AdvancedQuantizationParameters, OverflowFix
+
     items = [np.ascontiguousarray(f[None], dtype=np.float32) for f in frames]
+    # 7-bit weights in every layer: CPUs without VNNI (AVX2 only, e.g. many companion computers) multiply u8 x s8
+    # pairs into saturating int16 sums, and full 8-bit weights overflow there (a max prob error of 0.99 was seen
+    # on an AVX2-only EPYC; NNCF's default fixes only the first layer).
+    params = AdvancedQuantizationParameters(overflow_fix=OverflowFix.ENABLE)
     with _quiet():
-        return nncf.quantize(ov_model, nncf.Dataset(items), subset_size=len(items))
+        return nncf.quantize(ov_model, nncf.Dataset(items), subset_size=len(items), advanced_parameters=params)
