@@ -95,8 +95,20 @@ def test_converted_models_are_cached_by_weights_hash(setup):
     be = create_backend("openvino-int8", setup["path"], cache_dir=setup["cache"])
     import openvino as ov
 
-    ops = {op.get_type_name() for op in ov.Core().read_model(str(be.path)).get_ops()}
-    assert "FakeQuantize" in ops
+    ops = ov.Core().read_model(str(be.path)).get_ops()
+    assert "FakeQuantize" in {op.get_type_name() for op in ops}
+    # 7-bit weights in every layer (NNCF's overflow fix): full-range int8 weights overflow the int16 sums of
+    # CPUs without VNNI (a max prob error of 0.99 on an AVX2-only EPYC), whichever CPU quantized the model.
+    weights = [op.get_data() for op in ops if op.get_type_name() == "Constant" and op.get_element_type() == ov.Type.i8]
+    assert len(weights) >= 15 and max(int(np.abs(w.astype(np.int16)).max()) for w in weights) <= 64
+
+
+def test_torch_bf16_warns_where_the_cpu_would_emulate_it(monkeypatch):
+    from trailnav.deploy import backends
+
+    monkeypatch.setattr(backends, "native_bf16", lambda: False)
+    with pytest.warns(RuntimeWarning, match="no native bf16"):
+        create_backend("torch-bf16", model=nets.build("giusti", seed=0))
 
 
 def test_int8_without_calibration_is_a_clear_error(tmp_path):

@@ -15,7 +15,7 @@ from trailnav.learn import train as T
 from trailnav.learn.evaluate import evaluate_model
 from trailnav.learn.module import TrailNetTask, trainable_names
 
-FAST = dict(batch_size=8, workers=0, precision="bf16-mixed", log_every_steps=1, checkpoint_every_steps=1)
+FAST = dict(batch_size=8, workers=0, precision="auto", log_every_steps=1, checkpoint_every_steps=1)
 
 
 def _states_equal(a, b, keys):
@@ -69,6 +69,27 @@ def test_wrong_data_for_the_stage_is_an_error_before_training(tmp_path):
         with pytest.raises(BadInputError, match=match):  # a wrong option, found before a run folder is written
             T.train(T.TrainConfig(stage="joint", data=joint, out=str(tmp_path / "r"), **FAST, **bad), progress=False)
         assert not (tmp_path / "r").exists()
+
+
+def test_precision_auto_is_bf16_only_where_the_cpu_has_it(tmp_path, monkeypatch):
+    from trailnav import cpu
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    for native, expect in ((True, "bf16-mixed"), (False, "32-true")):
+        monkeypatch.setattr(cpu, "native_bf16", lambda native=native: native)
+        assert cpu.training_precision("auto", "cpu") == expect
+        assert cpu.training_precision("16-mixed", "cpu") == "16-mixed"  # an explicit choice is kept
+    monkeypatch.setattr(T, "native_bf16", lambda: False)
+    data = make_idsia(tmp_path / "d", trails=("001",), n=2)
+    base = dict(stage="vo", data=(str(data),), arch="giusti", epochs=1, max_steps=1, **{**FAST, "precision": "auto"})
+    run = T.train(T.TrainConfig(out=str(tmp_path / "auto"), **base), progress=False)
+    assert json.loads((run / "run.json").read_text())["config"]["precision"] == "32-true"  # what ran, recorded
+    assert load_weights(run / "model.safetensors")[1]["provenance"]["recipe"]["precision"] == "32-true"
+    with pytest.raises(BadInputError, match="--precision 'bf17'"):
+        T.train(T.TrainConfig(out=str(tmp_path / "bad"), **{**base, "precision": "bf17"}), progress=False)
+    assert not (tmp_path / "bad").exists()
+    with pytest.warns(RuntimeWarning, match="no native bf16"):  # asked for explicitly: it runs, slowly, with a word
+        T.train(T.TrainConfig(out=str(tmp_path / "bf16"), **{**base, "precision": "bf16-mixed"}), progress=False)
 
 
 class _Kill(pl.Callback):

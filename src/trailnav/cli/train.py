@@ -42,7 +42,8 @@ def train_cmd(
     max_items: Optional[int] = typer.Option(None, help="cap on balanced training items (redtail max_train_items)"),
     split: Optional[str] = typer.Option(None, help="trail split preset: paper | redtail (train trails; test for val)"),
     filelist: Optional[Path] = typer.Option(None, help="IDSIA '<path> <label>' list for paths without lc/sc/rc"),
-    precision: str = typer.Option("bf16-mixed", help="bf16-mixed | 32-true | 16-mixed (GPU)"),
+    precision: str = typer.Option("auto", help="auto (bf16-mixed where bf16 is native: AMX CPUs, GPUs; else "
+                                                "32-true) | bf16-mixed | 32-true | 16-mixed (GPU)"),
     accelerator: str = typer.Option("auto", help="auto | cpu | gpu"),
     devices: str = typer.Option("auto", help="number of devices or 'auto'"),
     num_nodes: int = typer.Option(1),

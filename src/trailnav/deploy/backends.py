@@ -15,6 +15,7 @@ model pays for the export (and calibration).
 from __future__ import annotations
 
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +23,7 @@ import torch
 from torch import nn
 
 from .. import nets
+from ..cpu import native_bf16
 from ..errors import BadInputError
 from ..messages import TrailEstimate
 from ..perception.trail import estimate_from_probabilities, preprocess
@@ -78,6 +80,10 @@ class TorchBF16(Backend):
 
     def __init__(self, model, meta, threads=None, compile: bool = False, **_):
         super().__init__(model, meta, threads)
+        if not native_bf16():
+            warnings.warn("torch-bf16: this CPU has no native bf16 (no AVX512-BF16 / AMX), so bf16 is emulated "
+                          "(7x slower than torch-fp32 on an AVX2-only EPYC: 557 vs 79 ms); use openvino-int8, "
+                          "openvino-bf16 (runs f32 here) or torch-fp32", RuntimeWarning, stacklevel=2)
         if threads:
             torch.set_num_threads(threads)
         import copy

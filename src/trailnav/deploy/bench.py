@@ -47,7 +47,8 @@ def _flags() -> list[str]:
         for line in open("/proc/cpuinfo"):
             if line.startswith("flags"):
                 have = set(line.split(":", 1)[1].split())
-                return sorted(have & {"avx512_bf16", "avx512_vnni", "amx_bf16", "amx_int8", "amx_tile"})
+                return sorted(have & {"avx2", "avx512f", "avx512_bf16", "avx512_vnni", "avx_vnni", "amx_bf16",
+                                      "amx_int8", "amx_tile"})  # what decides which backend is fast
     except OSError:
         pass
     return []

@@ -7,6 +7,7 @@ The paper found 0.9-0.99 winning-class probability made the drone turn too late;
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 from typing import Sequence
 
@@ -14,6 +15,7 @@ import numpy as np
 import torch
 
 from .. import nets
+from ..cpu import native_bf16
 from ..errors import BadInputError
 from . import datasets as D
 from .loss import IGNORE
@@ -35,6 +37,9 @@ def predict(model: torch.nn.Module, samples: Sequence[D.Sample], batch_size: int
 
         it = tqdm(loader, desc="eval", unit="batch")
     use_bf16 = precision.startswith("bf16")
+    if use_bf16 and not native_bf16():
+        warnings.warn("--precision bf16: this CPU has no native bf16, so torch emulates it (several times slower "
+                      "than 32 here)", RuntimeWarning, stacklevel=2)
     for batch in it:
         bad.extend(batch["bad"].tolist())
         x = batch["image"]

@@ -23,6 +23,7 @@ from pathlib import Path
 import torch
 
 from .. import config as cfglib
+from ..cpu import native_bf16, training_precision
 from ..errors import BadInputError
 from ..runs import start_run, write_json
 from . import datasets as D
@@ -52,7 +53,7 @@ class TrainConfig:
     max_items: int | None = None
     split: str | None = None  # paper | redtail: use that preset's train trails (and test trails for val)
     filelist: str | None = None  # labels for IDSIA paths without a class folder (trail 013)
-    precision: str = "bf16-mixed"
+    precision: str = "auto"  # auto: bf16-mixed where bf16 is native (AMX / AVX512-BF16 CPUs, GPUs), else 32-true
     accelerator: str = "auto"
     devices: str = "auto"
     num_nodes: int = 1
@@ -121,6 +122,23 @@ def _max_time(minutes: float | None):
     return datetime.timedelta(minutes=float(minutes))
 
 
+def _precision(cfg: TrainConfig) -> str:
+    import typing
+
+    from lightning.fabric.connector import _PRECISION_INPUT
+
+    precision = training_precision(cfg.precision, cfg.accelerator)
+    valid = [str(v) for arg in typing.get_args(_PRECISION_INPUT) for v in typing.get_args(arg)]
+    if precision not in valid:
+        raise BadInputError(f"--precision {cfg.precision!r}: choose auto or one of {', '.join(sorted(set(valid)))}")
+    on_cpu = cfg.accelerator == "cpu" or not torch.cuda.is_available()
+    if on_cpu and precision.startswith("bf16") and not native_bf16():
+        warnings.warn(f"--precision {precision}: this CPU has no native bf16, so torch emulates it (a TrailNet "
+                      "step 16x slower than 32-true on an AVX2-only EPYC); --precision auto picks 32-true here",
+                      RuntimeWarning, stacklevel=3)
+    return precision
+
+
 def _devices(value: str):
     try:
         return int(value)
@@ -138,6 +156,7 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
         raise BadInputError(f"unknown stage {cfg.stage!r}; choose one of {', '.join(STAGES)}")
     max_time = _max_time(cfg.max_minutes)
     check_recipe(cfg.stage, cfg.aux_geometry, cfg.augment, cfg.loss)
+    cfg = dataclasses.replace(cfg, precision=_precision(cfg))  # run.json and the weights record what ran
     out = Path(cfg.out)
     ckpt_dir = out / "checkpoints"
     last = ckpt_dir / "last.ckpt"
