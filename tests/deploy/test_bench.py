@@ -11,7 +11,9 @@ def test_bench_schema_and_speedups(monkeypatch, tmp_path):
     res = bench_infer(["openvino-bf16"], iters=4, rounds=2, warmup=1, cache_dir=tmp_path / "cache")
     assert list(res["backends"]) == ["torch-fp32", "openvino-bf16"]  # the reference is always measured, first
     assert res["weights"] == "random-init" and res["batch"] == 1 and res["threads"] == 2
-    assert res["mirror_average"] is False  # a random-init net has no metadata asking for it
+    assert res["mirror_average"] is True  # the random-init stand-in is timed as the shipped model runs
+    bare = bench_infer(["openvino-bf16"], iters=2, rounds=1, warmup=1, cache_dir=tmp_path / "cache", mirror=False)
+    assert bare["mirror_average"] is False
     fp32, ov = res["backends"]["torch-fp32"], res["backends"]["openvino-bf16"]
     assert fp32["speedup"] == 1.0 and fp32["n"] == ov["n"] == 4
     assert ov["speedup"] == pytest.approx(fp32["median_ms"] / ov["median_ms"], rel=0.01)

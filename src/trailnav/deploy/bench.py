@@ -71,7 +71,9 @@ def bench_infer(backends=BACKENDS, model_path=None, *, iters: int = 60, rounds: 
     if model_path is None:
         model_path = shipped_model_or_none()
     if model_path is None:
-        model, meta, weights = nets.build("trailnet", seed=0), {"arch": "trailnet"}, "random-init"
+        # timed as the shipped model runs (mirror-averaged), like the pilot bench's random-init fallback
+        model, weights = nets.build("trailnet", seed=0), "random-init"
+        meta = {"arch": "trailnet", "inference": {"mirror_average": True}}
     else:
         model, meta = load_weights(model_path)
         weights = str(model_path)
