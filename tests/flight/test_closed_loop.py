@@ -82,3 +82,24 @@ def test_flight_runs_the_network_as_its_weights_ask(tmp_path):
         assert mode(model=str(flagged), threads=2) == (True, 2)
     finally:
         torch.set_num_threads(threads)
+
+
+def test_a_take_off_off_the_centre_line_and_turned_comes_back_to_the_trail():
+    import math
+
+    import numpy as np
+
+    from trailnav.errors import BadInputError
+
+    for sign in (1, -1):
+        f, s = short_flight(seed=900_105, distance_m=20.0, start_lateral_m=0.5 * sign, start_yaw_deg=20.0 * sign)
+        a = f.trace.arrays()
+        assert 0.4 < sign * a["lateral"][0] < 0.8  # navigation starts where it took off (after the climb)
+        assert math.degrees(a["yaw_error"][0]) == pytest.approx(20.0 * sign, abs=2.0)
+        back = np.flatnonzero(np.abs(a["lateral"]) < 0.15)
+        assert len(back) and a["t"][back[0]] - a["t"][0] < 8.0  # steered back to the centre line
+        assert s["completed"] and s["autonomy_pct"] == 100.0
+    with pytest.raises(BadInputError, match="start_lateral_m"):
+        FlightConfig(start_lateral_m=9.0).validate()
+    with pytest.raises(BadInputError, match="start_yaw_deg"):
+        FlightConfig(start_yaw_deg=float("nan")).validate()

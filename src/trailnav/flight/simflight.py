@@ -81,6 +81,8 @@ class FlightConfig:
     max_time_s: float | None = None  # default: distance at 0.4 m/s plus a minute
     stuck_s: float = 30.0  # end the flight after this long without 1 m of progress along the trail
     start_s: float = 2.0  # start this far along the trail
+    start_lateral_m: float = 0.0  # take off this far left (+) / right (-) of the centre line
+    start_yaw_deg: float = 0.0  # facing this far left (+) / right (-) of the trail's direction
     end_margin_m: float = 20.0  # trail generated beyond the goal, so the camera sees trail at the end
     # injected disturbances (the paper's Fig. 7): ((s along the trail in m, "left" | "right"), ...)
     disturbances: tuple = ()
@@ -113,6 +115,10 @@ class FlightConfig:
             raise BadInputError(f"--distance must be > 0 m, got {self.distance_m}")
         if self.camera_width < 16 or self.camera_height < 16:
             raise BadInputError(f"camera size {self.camera_width}x{self.camera_height} is too small")
+        if not (math.isfinite(self.start_lateral_m) and abs(self.start_lateral_m) <= 5.0):
+            raise BadInputError(f"start_lateral_m must be within +-5 m of the centre line, got {self.start_lateral_m}")
+        if not (math.isfinite(self.start_yaw_deg) and abs(self.start_yaw_deg) <= 90.0):
+            raise BadInputError(f"start_yaw_deg must be within +-90 deg of the trail, got {self.start_yaw_deg}")
         for s, side in self.disturbances:
             if side not in ("left", "right"):
                 raise BadInputError(f"a disturbance turns 'left' or 'right', got {side!r}")
@@ -182,7 +188,10 @@ class SimFlight:
                                     with_camera=self.render, px4=cfg.px4,
                                     timestep_s=cfg.physics_timestep_s)
         start_xyz, start_yaw = self.trail.pose_at(cfg.start_s)
-        self.link.reset(start_xyz, start_yaw)
+        if cfg.start_lateral_m:  # off the centre line, on the ground there (a side slope may be higher or lower)
+            start_xyz = start_xyz + cfg.start_lateral_m * np.array([-math.sin(start_yaw), math.cos(start_yaw), 0.0])
+            start_xyz[2] = self.link.sim.ground_height(start_xyz[0], start_xyz[1])
+        self.link.reset(start_xyz, start_yaw + math.radians(cfg.start_yaw_deg))
         self.s_goal = cfg.start_s + self.distance
         # Let the vehicle settle on the ground (disarmed) so the climb is measured from where it really sits.
         self.link.settle(1.0)
