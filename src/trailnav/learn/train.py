@@ -125,11 +125,14 @@ def _max_time(minutes: float | None):
 def _precision(cfg: TrainConfig) -> str:
     import typing
 
-    from lightning.fabric.connector import _PRECISION_INPUT
-
     precision = training_precision(cfg.precision, cfg.accelerator)
-    valid = [str(v) for arg in typing.get_args(_PRECISION_INPUT) for v in typing.get_args(arg)]
-    if precision not in valid:
+    try:  # Lightning's own list (private): a wrong value is one line before the run folder, not a traceback
+        from lightning.fabric.connector import _PRECISION_INPUT
+
+        valid = [str(v) for arg in typing.get_args(_PRECISION_INPUT) for v in typing.get_args(arg)]
+    except ImportError:
+        valid = []
+    if valid and precision not in valid:
         raise BadInputError(f"--precision {cfg.precision!r}: choose auto or one of {', '.join(sorted(set(valid)))}")
     on_cpu = cfg.accelerator == "cpu" or not torch.cuda.is_available()
     if on_cpu and precision.startswith("bf16") and not native_bf16():
