@@ -56,14 +56,18 @@ def test_safety_pilot_takes_over_and_hands_back_in_flight():
     assert f.pilot.counters["joy_commands"] > 0
 
 
-def test_flight_runs_the_network_as_its_weights_ask(tmp_path):
+def test_flight_runs_the_network_as_its_weights_ask(tmp_path, monkeypatch):
     """The trail module follows the file's mirror-averaging flag (``--set mirror=`` overrides it), and a
-    mirror-averaged network gets one inference thread unless ``threads`` is set (docs/flight.md, speed)."""
+    mirror-averaged network gets one inference thread unless ``threads`` is set or the CPU lacks native bf16
+    (docs/flight.md, speed)."""
     import torch
 
     from trailnav import nets
     from trailnav.deploy.weights import save_weights
+    from trailnav.flight import simflight
     from trailnav.flight.simflight import make_estimator
+
+    monkeypatch.setattr(simflight, "native_bf16", lambda: True)
 
     model = nets.build("giusti", seed=0)
     plain = save_weights(tmp_path / "plain.safetensors", model, "giusti", provenance={})
@@ -80,6 +84,8 @@ def test_flight_runs_the_network_as_its_weights_ask(tmp_path):
         assert mode(model=str(flagged)) == (True, 1)
         assert mode(model=str(flagged), mirror=False) == (False, None)
         assert mode(model=str(flagged), threads=2) == (True, 2)
+        monkeypatch.setattr(simflight, "native_bf16", lambda: False)  # f32 network: the runtime's threads
+        assert mode(model=str(flagged)) == (True, None)
     finally:
         torch.set_num_threads(threads)
 
