@@ -3,6 +3,7 @@
 import json
 
 import cv2
+import torch
 from typer.testing import CliRunner
 
 from learn_data import make_idsia, make_lateral
@@ -41,6 +42,35 @@ def test_eval_runs_mirror_averaged_when_the_weights_ask_unless_told_not_to(tmp_p
     on, off = (json.loads(r.output.strip().splitlines()[-1]) for r in (on, off))
     assert on["mirror_average"] is True and off["mirror_average"] is False
     assert on["vo"]["n"] == off["vo"]["n"] == 6
+
+
+def test_eval_a_deployment_backend_scores_the_same_frames(tmp_path, monkeypatch):
+    monkeypatch.setenv("TRAILNAV_CACHE", str(tmp_path / "cache"))
+    data = make_idsia(tmp_path / "d", trails=("001",), n=3)
+    net = nets.build("giusti", seed=0)
+    with torch.no_grad():
+        net.head_vo.weight *= 300  # decisive outputs, so agreement means something
+    model = save_weights(tmp_path / "m.safetensors", net, "giusti", provenance={})
+    base = ["eval", "--model", str(model), "--data", str(data), "--json", "--workers", "0"]
+
+    def run(*extra):
+        r = runner.invoke(app, base + ["--plot", str(tmp_path / f"c{len(extra)}.png"), *extra])
+        assert r.exit_code == 0, r.output
+        return json.loads(r.output.strip().splitlines()[-1])
+
+    ref, ort = run(), run("--backend", "onnxruntime-fp32")
+    assert ort["backend"] == "onnxruntime-fp32" and ref["backend"] == "torch (32)"
+    assert ort["vo"]["confusion"] == ref["vo"]["confusion"] and ort["vo"]["n"] == 9
+    assert abs(ort["vo"]["mean_max_prob"] - ref["vo"]["mean_max_prob"]) < 1e-4
+    assert 0.4 < ref["vo"]["mean_max_prob"]  # not near-uniform
+    calib = tmp_path / "calib"
+    calib.mkdir()
+    for i, f in enumerate(sorted(data.rglob("*.jpg"))[:4]):
+        (calib / f"f{i}.jpg").write_bytes(f.read_bytes())
+    q = run("--backend", "openvino-int8", "--calib", str(calib))
+    assert q["vo"]["n"] == 9 and abs(q["vo"]["mean_max_prob"] - ref["vo"]["mean_max_prob"]) < 0.1
+    r = runner.invoke(app, base + ["--calib", str(calib)])
+    assert r.exit_code != 0 and "--backend openvino-int8" in str(r.exception or r.output)
 
 
 def test_train_cli_writes_a_run_folder(tmp_path):

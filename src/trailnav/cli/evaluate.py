@@ -28,29 +28,46 @@ def eval_cmd(
                                           "(default: as the weights' metadata says; the shipped model: on)"),
     breakdown: bool = typer.Option(False, "--breakdown", help="error rates by the frames' true yaw error, "
                                                               "lateral offset, pitch and trail (simulator data)"),
+    backend: Optional[str] = typer.Option(None, help="evaluate a deployment backend instead of torch (e.g. "
+                                                     "openvino-int8: what quantization costs; see trailnav predict)"),
+    calib: Optional[Path] = typer.Option(None, help="calibration frames for --backend openvino-int8 (a folder; "
+                                                    "not the evaluation data)"),
 ):
     """Evaluate a model: one JSON line {"vo": {...}, "lo": {...}} and a reliability (calibration) plot."""
     from ..deploy.weights import default_model_path, load_for_inference
+    from ..errors import BadInputError
     from ..nets import MirrorAveraged
     from ..learn import datasets as D
     from ..learn.breakdown import format_breakdown
     from ..learn.evaluate import calibration_plot, evaluate_model
 
     path = model or default_model_path()
-    net, meta = load_for_inference(path, mirror)
+    if backend is not None:
+        from ..deploy.backends import create_backend
+
+        kw = {"calib": calib} if calib is not None else {}
+        net = create_backend(backend, path, mirror=mirror, **kw)
+        mirrored = net.mirror
+    else:
+        if calib is not None:
+            raise BadInputError("--calib goes with --backend openvino-int8")
+        net, meta = load_for_inference(path, mirror)
+        mirrored = isinstance(net, MirrorAveraged)
     paths = [p for v in data for p in v.split(",") if p]
     result = evaluate_model(net, paths, trails=D.resolve_split(split, "test"),
                             filelist=D.read_filelist(filelist) if filelist else None, batch_size=batch_size,
                             workers=workers, precision=precision, max_per_class=max_per_class,
                             progress=not as_json, breakdown=breakdown)
-    out_plot = plot or Path("runs/eval") / f"calibration-{Path(path).stem}.png"  # never into models/ or the cwd
+    suffix = f"-{backend}" if backend else ""
+    out_plot = plot or Path("runs/eval") / f"calibration-{Path(path).stem}{suffix}.png"  # never models/ or the cwd
     out_plot.parent.mkdir(parents=True, exist_ok=True)
-    calibration_plot(result, out_plot, title=f"{path.name} on {', '.join(paths)}")
+    calibration_plot(result, out_plot, title=f"{path.name}{suffix} on {', '.join(paths)}")
     if as_json:
         slim = {k: ({kk: vv for kk, vv in v.items() if kk != "reliability"} if isinstance(v, dict) else v)
                 for k, v in result.items()}
         slim["plot"] = str(out_plot)
-        slim["mirror_average"] = isinstance(net, MirrorAveraged)
+        slim["mirror_average"] = mirrored
+        slim["backend"] = backend or f"torch ({precision})"
         typer.echo(json.dumps(slim))
     else:
         for head in ("vo", "lo"):
@@ -62,6 +79,6 @@ def eval_cmd(
             typer.echo(f"skipped {result['bad_images']} unreadable images")
         if "breakdown" in result:
             typer.echo(format_breakdown(result["breakdown"]))
-        if isinstance(net, MirrorAveraged):
+        if mirrored:
             typer.echo("(test-time mirror averaging on, as the weights ask; --no-mirror for the bare network)")
         typer.echo(f"calibration plot: {out_plot}")

@@ -24,10 +24,14 @@ HEAD_SLICES = {"vo": slice(0, 3), "lo": slice(3, 6)}
 
 
 @torch.inference_mode()
-def predict(model: torch.nn.Module, samples: Sequence[D.Sample], batch_size: int = 32, workers: int = 2,
+def predict(model, samples: Sequence[D.Sample], batch_size: int = 32, workers: int = 2,
             precision: str = "32", progress: bool = False):
-    """Run the model over samples -> (probs (N, outputs) float32, vo, lo labels (N,), bad sample indices)."""
-    model = model.eval()
+    """Run the model over samples -> (probs (N, outputs) float32, vo, lo labels (N,), bad sample indices).
+    ``model``: a torch network, or a deployment backend (``trailnav.deploy.backends``: its ``infer`` on the same
+    preprocessed frames, e.g. to measure what int8 quantization costs)."""
+    backend = None if isinstance(model, torch.nn.Module) else model
+    if backend is None:
+        model = model.eval()
     loader = torch.utils.data.DataLoader(D.FrameDataset(samples), batch_size=batch_size, shuffle=False,
                                          num_workers=workers, collate_fn=D.collate)
     probs, vo, lo, bad = [], [], [], []
@@ -36,7 +40,7 @@ def predict(model: torch.nn.Module, samples: Sequence[D.Sample], batch_size: int
         from tqdm import tqdm
 
         it = tqdm(loader, desc="eval", unit="batch")
-    use_bf16 = precision.startswith("bf16")
+    use_bf16 = precision.startswith("bf16") and backend is None
     if use_bf16 and not native_bf16():
         warnings.warn("--precision bf16: this CPU has no native bf16, so torch emulates it (several times slower "
                       "than 32 here)", RuntimeWarning, stacklevel=2)
@@ -45,9 +49,12 @@ def predict(model: torch.nn.Module, samples: Sequence[D.Sample], batch_size: int
         x = batch["image"]
         if x.shape[0] == 0:
             continue
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=use_bf16):
-            logits = model(x.contiguous(memory_format=torch.channels_last) if use_bf16 else x)
-        probs.append(nets.probabilities(logits.float()))
+        if backend is not None:
+            probs.append(torch.from_numpy(np.asarray(backend.infer(x.numpy()), np.float32)))
+        else:
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=use_bf16):
+                logits = model(x.contiguous(memory_format=torch.channels_last) if use_bf16 else x)
+            probs.append(nets.probabilities(logits.float()))
         vo.append(batch["vo"])
         lo.append(batch["lo"])
     if not probs:
@@ -78,7 +85,7 @@ def head_report(probs: np.ndarray, labels: np.ndarray, bins: int = 10) -> dict:
             "reliability": curve}
 
 
-def evaluate_model(model: torch.nn.Module, data: Sequence[str | Path], *, trails: Sequence[str] | None = None,
+def evaluate_model(model, data: Sequence[str | Path], *, trails: Sequence[str] | None = None,
                    filelist: dict | None = None, batch_size: int = 32, workers: int = 2, precision: str = "32",
                    max_per_class: int | None = None, seed: int = 0, progress: bool = False,
                    breakdown: bool = False) -> dict:
