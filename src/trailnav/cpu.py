@@ -4,6 +4,8 @@ slower than fp32, inference 7x, measured on an AVX2-only EPYC; docs/training.md,
 
 from __future__ import annotations
 
+import warnings
+
 import torch
 
 
@@ -13,6 +15,14 @@ def native_bf16() -> bool:
         return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
     except (AttributeError, RuntimeError):  # a private op: if it goes away, assume the fast path, as before
         return True
+
+
+def warn_if_bf16_emulated(what: str, advice: str) -> None:
+    """One RuntimeWarning where ``what`` would run bf16 without native kernels (the caller's frame is blamed)."""
+    if not native_bf16():
+        warnings.warn(f"{what}: this CPU has no native bf16 (no AVX512-BF16 / AMX), so torch emulates it "
+                      f"(16x slower per training step, 7x per inference than fp32 on an AVX2-only EPYC); {advice}",
+                      RuntimeWarning, stacklevel=3)
 
 
 def training_precision(requested: str, accelerator: str = "auto") -> str:

@@ -104,9 +104,9 @@ def test_converted_models_are_cached_by_weights_hash(setup):
 
 
 def test_torch_bf16_warns_where_the_cpu_would_emulate_it(monkeypatch):
-    from trailnav.deploy import backends
+    from trailnav import cpu
 
-    monkeypatch.setattr(backends, "native_bf16", lambda: False)
+    monkeypatch.setattr(cpu, "native_bf16", lambda: False)
     with pytest.warns(RuntimeWarning, match="no native bf16"):
         create_backend("torch-bf16", model=nets.build("giusti", seed=0))
 

@@ -79,7 +79,7 @@ def test_precision_auto_is_bf16_only_where_the_cpu_has_it(tmp_path, monkeypatch)
         monkeypatch.setattr(cpu, "native_bf16", lambda native=native: native)
         assert cpu.training_precision("auto", "cpu") == expect
         assert cpu.training_precision("16-mixed", "cpu") == "16-mixed"  # an explicit choice is kept
-    monkeypatch.setattr(T, "native_bf16", lambda: False)
+    monkeypatch.setattr(cpu, "native_bf16", lambda: False)  # the training runs below: a CPU without bf16
     data = make_idsia(tmp_path / "d", trails=("001",), n=2)
     base = dict(stage="vo", data=(str(data),), arch="giusti", epochs=1, max_steps=1, **{**FAST, "precision": "auto"})
     run = T.train(T.TrainConfig(out=str(tmp_path / "auto"), **base), progress=False)

@@ -42,6 +42,8 @@ def eval_cmd(
     from ..learn.evaluate import calibration_plot, evaluate_model
 
     path = model or default_model_path()
+    if calib is not None and backend != "openvino-int8":
+        raise BadInputError("--calib goes with --backend openvino-int8")
     if backend is not None:
         from ..deploy.backends import create_backend
 
@@ -49,8 +51,6 @@ def eval_cmd(
         net = create_backend(backend, path, mirror=mirror, **kw)
         mirrored = net.mirror
     else:
-        if calib is not None:
-            raise BadInputError("--calib goes with --backend openvino-int8")
         net, meta = load_for_inference(path, mirror)
         mirrored = isinstance(net, MirrorAveraged)
     paths = [p for v in data for p in v.split(",") if p]

@@ -15,7 +15,6 @@ model pays for the export (and calibration).
 from __future__ import annotations
 
 import time
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +22,7 @@ import torch
 from torch import nn
 
 from .. import nets
-from ..cpu import native_bf16
+from ..cpu import warn_if_bf16_emulated
 from ..errors import BadInputError
 from ..messages import TrailEstimate
 from ..perception.trail import estimate_from_probabilities, preprocess
@@ -80,10 +79,7 @@ class TorchBF16(Backend):
 
     def __init__(self, model, meta, threads=None, compile: bool = False, **_):
         super().__init__(model, meta, threads)
-        if not native_bf16():
-            warnings.warn("torch-bf16: this CPU has no native bf16 (no AVX512-BF16 / AMX), so bf16 is emulated "
-                          "(7x slower than torch-fp32 on an AVX2-only EPYC: 557 vs 79 ms); use openvino-int8, "
-                          "openvino-bf16 (runs f32 here) or torch-fp32", RuntimeWarning, stacklevel=2)
+        warn_if_bf16_emulated("torch-bf16", "use openvino-int8, openvino-bf16 (runs f32 here) or torch-fp32")
         if threads:
             torch.set_num_threads(threads)
         import copy

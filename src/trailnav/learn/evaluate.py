@@ -7,7 +7,6 @@ The paper found 0.9-0.99 winning-class probability made the drone turn too late;
 
 from __future__ import annotations
 
-import warnings
 from pathlib import Path
 from typing import Sequence
 
@@ -15,7 +14,7 @@ import numpy as np
 import torch
 
 from .. import nets
-from ..cpu import native_bf16
+from ..cpu import warn_if_bf16_emulated
 from ..errors import BadInputError
 from . import datasets as D
 from .loss import IGNORE
@@ -41,9 +40,8 @@ def predict(model, samples: Sequence[D.Sample], batch_size: int = 32, workers: i
 
         it = tqdm(loader, desc="eval", unit="batch")
     use_bf16 = precision.startswith("bf16") and backend is None
-    if use_bf16 and not native_bf16():
-        warnings.warn("--precision bf16: this CPU has no native bf16, so torch emulates it (several times slower "
-                      "than 32 here)", RuntimeWarning, stacklevel=2)
+    if use_bf16:
+        warn_if_bf16_emulated("--precision bf16", "--precision 32 is faster here")
     for batch in it:
         bad.extend(batch["bad"].tolist())
         x = batch["image"]

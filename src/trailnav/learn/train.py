@@ -23,7 +23,7 @@ from pathlib import Path
 import torch
 
 from .. import config as cfglib
-from ..cpu import native_bf16, training_precision
+from ..cpu import training_precision, warn_if_bf16_emulated
 from ..errors import BadInputError
 from ..runs import start_run, write_json
 from . import datasets as D
@@ -135,10 +135,8 @@ def _precision(cfg: TrainConfig) -> str:
     if valid and precision not in valid:
         raise BadInputError(f"--precision {cfg.precision!r}: choose auto or one of {', '.join(sorted(set(valid)))}")
     on_cpu = cfg.accelerator == "cpu" or not torch.cuda.is_available()
-    if on_cpu and precision.startswith("bf16") and not native_bf16():
-        warnings.warn(f"--precision {precision}: this CPU has no native bf16, so torch emulates it (a TrailNet "
-                      "step 16x slower than 32-true on an AVX2-only EPYC); --precision auto picks 32-true here",
-                      RuntimeWarning, stacklevel=3)
+    if on_cpu and precision.startswith("bf16"):
+        warn_if_bf16_emulated(f"--precision {precision}", "--precision auto picks 32-true here")
     return precision
 
 
