@@ -103,6 +103,61 @@ def test_converted_models_are_cached_by_weights_hash(setup):
     assert len(weights) >= 15 and max(int(np.abs(w.astype(np.int16)).max()) for w in weights) <= 64
 
 
+def _kl(ref, got):
+    return float((ref * (np.log(np.clip(ref, 1e-12, None)) - np.log(np.clip(got, 1e-12, None)))).sum(1).mean())
+
+
+def test_int8_restores_the_float_networks_confidence_with_a_temperature_per_head(setup):
+    from trailnav.deploy.export import load_calibration_frames
+
+    be = create_backend("openvino-int8", setup["path"], cache_dir=setup["cache"], calib=setup["calib"])
+    temps = be.temperatures
+    assert set(temps) == {"vo", "lo"} and all(0.05 <= t <= 20 for t in temps.values())
+    x = load_calibration_frames(setup["calib"])
+    ref = create_backend("torch-fp32", setup["path"]).infer(x)
+    got = be.infer(x)
+    for h, head in enumerate(("vo", "lo")):
+        cols = slice(3 * h, 3 * h + 3)
+        # undo the IR's temperature: softmax(log p * T) is what int8 gave before it
+        z = np.log(np.clip(got[:, cols], 1e-12, None)) * temps[head]
+        raw = np.exp(z - z.max(1, keepdims=True))
+        raw /= raw.sum(1, keepdims=True)
+        assert _kl(ref[:, cols], got[:, cols]) <= _kl(ref[:, cols], raw) + 1e-6, head  # the fit's optimum
+
+
+def test_softmax_temperature_in_an_ir_divides_each_heads_logits():
+    import openvino as ov
+
+    from trailnav.deploy import export
+
+    model = nets.build("squeezenet", seed=0).eval()
+    x = (torch.rand(3, *nets.INPUT_SHAPE, generator=torch.Generator().manual_seed(0)) * 255)
+    with torch.no_grad():
+        logits = model(x)
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as d:
+        ov_model = ov.convert_model(str(export.export_onnx(model, Path(d) / "m.onnx")))
+    ov_model = export.with_softmax_temperatures(ov_model, {"vo": 2.0, "lo": 0.5})
+    assert export.read_temperatures(ov_model) == {"vo": 2.0, "lo": 0.5}
+    got = ov.Core().compile_model(ov_model, "CPU", {"INFERENCE_PRECISION_HINT": "f32"})(x.numpy())[0]
+    want = torch.cat([torch.softmax(logits[:, :3] / 2.0, 1), torch.softmax(logits[:, 3:] / 0.5, 1)], 1)
+    assert np.allclose(got, want.numpy(), atol=1e-4)
+
+
+def test_a_benchmarks_latency_only_int8_model_is_never_reused_for_flying(tmp_path):
+    from trailnav.deploy.bench import synthetic_frames
+    from trailnav.perception.trail import preprocess
+
+    model = nets.build("giusti", seed=0)
+    frames = np.stack([preprocess(f) for f in synthetic_frames(4, seed=1)])
+    create_backend("openvino-int8", model=model, cache_dir=tmp_path, calib_frames=frames, latency_only=True)
+    with pytest.raises(BadInputError, match="needs calibration frames"):
+        create_backend("openvino-int8", model=model, cache_dir=tmp_path)
+    create_backend("openvino-int8", model=model, cache_dir=tmp_path, calib_frames=frames)
+    assert create_backend("openvino-int8", model=model, cache_dir=tmp_path).temperatures["vo"] > 0
+
+
 def test_torch_bf16_warns_where_the_cpu_would_emulate_it(monkeypatch):
     from trailnav import cpu
 

@@ -102,3 +102,13 @@ def test_calibrate_keeps_or_sets_the_mirror_averaging_flag(tmp_path):
     calibrate_weights(flagged, data, tmp_path / "f1.safetensors", dtype="float32", workers=0)
     calibrate_weights(flagged, data, tmp_path / "f2.safetensors", dtype="float32", workers=0, mirror_average=False)
     assert [flag(tmp_path / f"{n}.safetensors") for n in ("p1", "p2", "f1", "f2")] == [None, True, True, False]
+
+
+def test_fit_to_another_models_probabilities_recovers_their_temperature():
+    # soft targets (an int8 model matched to its float network): no labels, the KL fit finds the ratio
+    g = torch.Generator().manual_seed(2)
+    logits = torch.randn(1000, 3, generator=g) * 3
+    reference = torch.softmax(logits, 1).numpy()
+    softened = torch.softmax(logits / 1.5, 1).numpy()  # what quantization noise does to the confidence
+    assert abs(fit_temperature(softened, reference) - 1 / 1.5) < 1e-3
+    assert abs(fit_temperature(reference, reference) - 1.0) < 1e-3

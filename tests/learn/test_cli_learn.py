@@ -69,6 +69,7 @@ def test_eval_a_deployment_backend_scores_the_same_frames(tmp_path, monkeypatch)
         (calib / f"f{i}.jpg").write_bytes(f.read_bytes())
     q = run("--backend", "openvino-int8", "--calib", str(calib))
     assert q["vo"]["n"] == 9 and abs(q["vo"]["mean_max_prob"] - ref["vo"]["mean_max_prob"]) < 0.1
+    assert set(q["int8_temperatures"]) == {"vo"} and "int8_temperatures" not in ort
     r = runner.invoke(app, base + ["--calib", str(calib)])
     assert r.exit_code != 0 and "--backend openvino-int8" in str(r.exception or r.output)
 

@@ -68,6 +68,8 @@ def eval_cmd(
         slim["plot"] = str(out_plot)
         slim["mirror_average"] = mirrored
         slim["backend"] = backend or f"torch ({precision})"
+        if getattr(net, "temperatures", None):
+            slim["int8_temperatures"] = net.temperatures
         typer.echo(json.dumps(slim))
     else:
         for head in ("vo", "lo"):

@@ -134,6 +134,7 @@ class _OpenVINO(Backend):
 
         core = ov.Core()
         m = core.read_model(str(xml_or_onnx))
+        self.temperatures = export.read_temperatures(m)  # int8: the confidence-restoring temperatures
         m.reshape([1, *nets.INPUT_SHAPE])  # static batch 1: the latency case
         config = {"PERFORMANCE_HINT": "LATENCY", "INFERENCE_PRECISION_HINT": self.precision}
         if threads:
@@ -162,24 +163,29 @@ class OpenVINOBF16(_OpenVINO):
 
 
 # Cache folder prefix; a new quantization recipe gets a new one so models quantized the old way are not reused
-# ("ovf": NNCF's overflow fix in every layer, see export.quantize_int8).
-INT8_RECIPE = "openvino-int8-ovf"
+# ("ovf": NNCF's overflow fix in every layer, see export.quantize_int8; "t": the float network's confidence
+# restored by a temperature per head, export.int8_temperatures).
+INT8_RECIPE = "openvino-int8-ovf-t"
+LATENCY_ONLY = "latency-only"  # entries calibrated on synthetic frames (benchmarks): never reused for flying
 
 
 class OpenVINOInt8(_OpenVINO):
     """NNCF int8. Calibration frames come from ``calib`` (a folder of images) or ``calib_frames`` (an
-    (N, 3, 180, 320) array); without either, the newest cached int8 model of these weights is used."""
+    (N, 3, 180, 320) array); without either, the newest cached int8 model of these weights is used.
+    ``latency_only``: the frames are not the deployment's (a benchmark's synthetic ones), so the model is cached
+    apart and never picked up later as "the" int8 model of these weights."""
 
     name = "openvino-int8"
 
     def __init__(self, model, meta, threads=None, digest=None, cache_dir=None, calib=None, calib_frames=None,
-                 calib_limit: int = 300, **_):
+                 calib_limit: int = 300, latency_only: bool = False, **_):
         super().__init__(model, meta, threads)
         root = Path(cache_dir or cache.cache_root())
         if calib is not None and calib_frames is None:
             calib_frames = export.load_calibration_frames(calib, calib_limit)
         if calib_frames is None:
-            previous = sorted((root / digest).glob(f"{INT8_RECIPE}-*/model.xml"), key=lambda p: p.stat().st_mtime)
+            previous = sorted((p for p in (root / digest).glob(f"{INT8_RECIPE}-*/model.xml")
+                               if LATENCY_ONLY not in p.parent.name), key=lambda p: p.stat().st_mtime)
             if not previous:
                 raise BadInputError("openvino-int8 needs calibration frames the first time for these weights: "
                                     "pass a folder of frames (--calib DIR)")
@@ -187,12 +193,16 @@ class OpenVINOInt8(_OpenVINO):
         else:
             frames = np.ascontiguousarray(calib_frames, np.float32)
             calib_digest = __import__("hashlib").sha256(frames.tobytes()).hexdigest()[:12]
+            kind = f"{INT8_RECIPE}-{LATENCY_ONLY + '-' if latency_only else ''}{calib_digest}"
             onnx_path = _onnx_file(model, digest, cache_dir)
             self.path = cache.cached(
-                digest, f"{INT8_RECIPE}-{calib_digest}", "model.xml",
+                digest, kind, "model.xml",
                 lambda d: export.export_openvino(model, d / "model.xml", int8=True, calib_frames=frames,
                                                  onnx_path=onnx_path), root=cache_dir)
         self._compile(self.path, threads)
+
+    def __repr__(self) -> str:
+        return super().__repr__()[:-1] + f", temperatures {self.temperatures}>"
 
 
 _CLASSES = {c.name: c for c in (TorchFP32, TorchBF16, OnnxRuntimeFP32, OpenVINOBF16, OpenVINOInt8)}

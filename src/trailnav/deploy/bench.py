@@ -89,6 +89,7 @@ def bench_infer(backends=BACKENDS, model_path=None, *, iters: int = 60, rounds: 
                 kw["calib"], calib_note = calib, str(calib)
             else:
                 kw["calib_frames"] = np.stack([preprocess(f) for f in synthetic_frames(16, seed=1)])
+                kw["latency_only"] = True
                 calib_note = "16 synthetic frames (latency only, not accuracy)"
         t0 = time.perf_counter()
         made[name] = create_backend(name, model=model, meta=meta, threads=threads, cache_dir=cache_dir,

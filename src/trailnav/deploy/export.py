@@ -86,6 +86,8 @@ def export_openvino(model: nn.Module, xml_path: str | Path, *, int8: bool = Fals
             if calib_frames is None or len(calib_frames) == 0:
                 raise BadInputError("int8 quantization needs calibration frames (--calib DIR)")
             ov_model = quantize_int8(ov_model, calib_frames)
+            temperatures = int8_temperatures(ov_model, model, calib_frames)
+            ov_model = with_softmax_temperatures(ov_model, temperatures)
         ov.save_model(ov_model, str(xml_path), compress_to_fp16=False)
     return xml_path
 
@@ -103,3 +105,56 @@ def quantize_int8(ov_model, frames: np.ndarray):
     params = AdvancedQuantizationParameters(overflow_fix=OverflowFix.ENABLE)
     with _quiet():
         return nncf.quantize(ov_model, nncf.Dataset(items), subset_size=len(items), advanced_parameters=params)
+
+
+# rt_info key of the temperatures an int8 IR carries (read back by the openvino-int8 backend and its reports)
+TEMPERATURE_KEY = "trailnav_int8_temperature"
+HEADS = ("vo", "lo")
+
+
+def int8_temperatures(ov_int8, model: nn.Module, frames: np.ndarray, limit: int = 100) -> dict[str, float]:
+    """One temperature per head that brings the int8 model's probabilities back to the float network's.
+
+    Quantization noise in the trunk softens the output (on simulator frames the mean winning probability fell
+    from 0.79 to 0.74 on the lateral head), which would soften every turn of a model calibrated and flown in
+    float. The fit needs no labels: it minimises the KL divergence from the float network's probabilities on
+    (at most ``limit``, evenly spaced) calibration frames, so the user's choice of softness survives int8."""
+    import openvino as ov
+
+    from ..learn.calibrate import fit_temperature
+
+    if len(frames) > limit:
+        frames = frames[np.linspace(0, len(frames) - 1, limit).astype(int)]
+    x = np.ascontiguousarray(frames, np.float32)
+    with torch.inference_mode():
+        ref = np.concatenate([nets.probabilities(model.float().eval()(torch.from_numpy(x[i:i + 8]))).numpy()
+                              for i in range(0, len(x), 8)])
+    compiled = ov.Core().compile_model(ov_int8, "CPU", {"INFERENCE_PRECISION_HINT": "f32"})
+    got = np.concatenate([compiled(x[i:i + 1])[0] for i in range(len(x))])
+    return {head: round(fit_temperature(got[:, 3 * h:3 * h + 3], ref[:, 3 * h:3 * h + 3]), 4)
+            for h, head in enumerate(HEADS[:ref.shape[1] // 3])}
+
+
+def with_softmax_temperatures(ov_model, temperatures: dict[str, float]):
+    """Divide each head's logits by its temperature just before the per-head softmax (a Multiply inserted in
+    the IR, so an exported file carries it too) and record the temperatures in the model's rt_info."""
+    import openvino as ov
+    from openvino import opset13 as ops
+
+    softmax = [op for op in ov_model.get_ops() if op.get_type_name() == "Softmax"]
+    if len(softmax) != 1:
+        raise RuntimeError(f"expected one per-head softmax in the exported graph, found {len(softmax)}")
+    scale = np.array([1.0 / temperatures[h] for h in HEADS[:len(temperatures)]], np.float32).reshape(1, -1, 1)
+    src = softmax[0].input_value(0)
+    softmax[0].input(0).replace_source_output(ops.multiply(src, ops.constant(scale)).output(0))
+    ov_model.set_rt_info(",".join(f"{h}={t}" for h, t in temperatures.items()), TEMPERATURE_KEY)
+    ov_model.validate_nodes_and_infer_types()
+    return ov_model
+
+
+def read_temperatures(ov_model) -> dict[str, float] | None:
+    """The temperatures recorded by ``with_softmax_temperatures`` (None for an IR without them)."""
+    if not ov_model.has_rt_info(TEMPERATURE_KEY):
+        return None
+    raw = ov_model.get_rt_info(TEMPERATURE_KEY).astype(str)
+    return {k: float(v) for k, v in (kv.split("=") for kv in raw.split(","))}

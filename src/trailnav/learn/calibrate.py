@@ -16,10 +16,14 @@ from .loss import IGNORE
 
 
 def fit_temperature(probs: np.ndarray, labels: np.ndarray) -> float:
-    """The T minimising the NLL of softmax(log(probs) / T) on labelled rows (probs: (N, 3) of one head)."""
-    keep = labels != IGNORE
+    """The T minimising the NLL of softmax(log(probs) / T) (probs: (N, 3) of one head). ``labels``: class
+    indices (rows labelled IGNORE are skipped), or an (N, 3) array of another model's probabilities to match
+    (cross-entropy to soft targets, i.e. the KL divergence up to a constant)."""
+    labels = np.asarray(labels)
+    soft = labels.ndim == 2
+    keep = np.ones(len(labels), bool) if soft else labels != IGNORE
     z = torch.log(torch.as_tensor(probs[keep], dtype=torch.float64).clamp_min(1e-12))
-    y = torch.as_tensor(labels[keep], dtype=torch.long)
+    y = torch.as_tensor(labels[keep], dtype=torch.float64 if soft else torch.long)
     if len(y) == 0:
         raise ValueError("no labelled rows to fit a temperature on")
     log_t = torch.zeros((), dtype=torch.float64, requires_grad=True)
