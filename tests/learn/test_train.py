@@ -1,6 +1,7 @@
 """Training stages, resume, bad images during an epoch, and a tiny end-to-end run that learns."""
 
 import json
+import os
 import shutil
 
 import lightning.pytorch as pl
@@ -129,6 +130,37 @@ def test_resume_after_a_kill_continues_from_the_last_checkpoint_exactly(tmp_path
         T.train(T.TrainConfig(out=str(tmp_path / "fresh"), resume=True, **cfg), progress=False)
 
 
+def test_sigterm_saves_a_checkpoint_of_its_own_and_resume_finishes_the_run(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    data = make_idsia(tmp_path / "d", n=8)
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "trailnav", "train", "--stage", "vo", "--arch", "giusti", "--data", str(data),
+           "--out", str(out), "--batch-size", "4", "--max-steps", "400", "--epochs", "1000", "--workers", "0",
+           "--augment", "none", "--no-progress", "--threads", "1", "--checkpoint-every", "5"]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    last = out / "checkpoints" / "last.ckpt"
+    deadline = time.time() + 120
+    while not any(out.glob("checkpoints/step*.ckpt")) and time.time() < deadline and p.poll() is None:
+        time.sleep(0.2)
+    time.sleep(1.0)
+    p.send_signal(signal.SIGTERM)
+    log = p.communicate(timeout=120)[0]
+    assert "SIGTERM: saved" in log, log[-2000:]
+    assert last.is_file() and not last.is_symlink()  # the stop's own state, not written into an older checkpoint
+    stopped = torch.load(last, weights_only=False)["global_step"]
+    assert 0 < stopped < 400
+    for step_file in out.glob("checkpoints/step*.ckpt"):
+        assert torch.load(step_file, weights_only=False)["global_step"] == int(step_file.stem[4:])
+    r = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    assert json.loads((out / "summary.json").read_text())["global_step"] == 400
+    assert last.is_symlink()  # after the resumed run's next checkpoint, a link again
+
+
 def test_tiny_end_to_end_train_lowers_the_loss_and_skips_corrupt_images(tmp_path):
     data = make_idsia(tmp_path / "d", n=8)
     bad = data / "001/videos/sc/26804210.frames/frame3.jpg"
@@ -152,6 +184,10 @@ def test_tiny_end_to_end_train_lowers_the_loss_and_skips_corrupt_images(tmp_path
     assert sum(losses[-5:]) / 5 < 0.7 * sum(losses[:5]) / 5
     for f in ("run.json", "data.json", "checkpoints/last.ckpt", "tb"):
         assert (run / f).exists()
+    # last.ckpt links to the newest checkpoint instead of being a third copy of the network and optimiser
+    last = run / "checkpoints/last.ckpt"
+    assert last.is_symlink() and (run / "checkpoints" / os.readlink(last)).is_file()
+    assert len([f for f in (run / "checkpoints").iterdir() if not f.is_symlink()]) <= 2
     assert json.loads((run / "run.json").read_text())["config"]["stage"] == "vo"
     shutil.rmtree(run / "checkpoints")
 

@@ -147,20 +147,27 @@ class SyntheticFrames:
         return CameraFrame(t=now, image=self.image, encoding="rgb8", seq=seq_now)
 
 
-def make_backend(name: str, model_path: str | Path | None = None):
+def make_backend(name: str, model_path: str | Path | None = None, **kw):
     """``trailnav.deploy.backends.create_backend`` with a clear error if the inference layer is missing."""
     try:
         from ..deploy.backends import create_backend
     except ImportError as e:
         raise TrailnavError(f"the inference backends are not available ({e})") from None
-    return create_backend(name, model_path=model_path)
+    return create_backend(name, model_path=model_path, **kw)
 
 
 def make_timing_backend(name: str, model_path: str | Path | None = None):
     """For benchmarks: the shipped model if present, else a randomly initialised TrailNet run as the shipped
-    model is (mirror-averaged: two passes per frame), so the timing is the same."""
+    model is (mirror-averaged: two passes per frame), so the timing is the same. int8 is quantized on synthetic
+    frames (the timing does not depend on them), cached apart so no flight ever uses that model."""
+    kw = {}
+    if name == "openvino-int8":
+        from ..deploy.bench import synthetic_frames
+        from ..perception.trail import preprocess
+
+        kw = {"calib_frames": np.stack([preprocess(f) for f in synthetic_frames(16, seed=1)]), "latency_only": True}
     try:
-        return make_backend(name, model_path), "shipped model" if model_path is None else str(model_path)
+        return make_backend(name, model_path, **kw), "shipped model" if model_path is None else str(model_path)
     except TrailnavError as e:
         if "backends are not available" in str(e):
             raise
@@ -170,7 +177,7 @@ def make_timing_backend(name: str, model_path: str | Path | None = None):
         tmp = Path(tempfile.mkdtemp(prefix="trailnav-bench-")) / "trailnet-random.safetensors"
         save_weights(tmp, build("trailnet", seed=0), "trailnet", provenance={"note": "random init, timing only"},
                      inference={"mirror_average": True})
-        return make_backend(name, tmp), "random-init trailnet (no shipped model)"
+        return make_backend(name, tmp, **kw), "random-init trailnet (no shipped model)"
 
 
 @dataclass

@@ -3,7 +3,8 @@
 RUN_DIR/
   run.json              config, seed, code version, machine (trailnav.runs.start_run)
   data.json             what was found and used: counts per trail / rig / class, balancing, bad images
-  checkpoints/          last.ckpt (every ``checkpoint_every_steps`` steps and every epoch) + epoch*.ckpt
+  checkpoints/          step*.ckpt (every ``checkpoint_every_steps`` steps), epoch*.ckpt (every epoch), and
+                        last.ckpt, a link to the newer (a file of its own after a SIGTERM)
   metrics.csv           Lightning CSV logger (appended across resumes)
   tb/                   TensorBoard events
   model.safetensors     the latest weights (trailnav.deploy.weights format), rewritten every epoch
@@ -180,11 +181,12 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
                         optimizer=cfg.optimizer, warmup_steps=cfg.warmup_steps, loss=cfg.loss, augment=cfg.augment,
                         seed=cfg.seed, channels_last=cfg.channels_last,
                         init=None if cfg.resume else cfg.init, aux_geometry=cfg.aux_geometry)
-    # Both write last.ckpt (no "-v1" copies): every N steps and at every epoch end, so a kill loses little.
-    every_steps = ModelCheckpoint(dirpath=ckpt_dir, filename="step{step:07d}", save_last=True, save_top_k=1,
+    # A checkpoint every N steps and at every epoch end, so a kill loses little; last.ckpt is a link to the newer
+    # of the two (a copy would be a third file of the size of the network and its optimiser, 135 MB for TrailNet).
+    every_steps = ModelCheckpoint(dirpath=ckpt_dir, filename="step{step:07d}", save_last="link", save_top_k=1,
                                   every_n_train_steps=cfg.checkpoint_every_steps, auto_insert_metric_name=False,
                                   enable_version_counter=False)
-    every_epoch = ModelCheckpoint(dirpath=ckpt_dir, filename="epoch{epoch:03d}", every_n_epochs=1, save_last=True,
+    every_epoch = ModelCheckpoint(dirpath=ckpt_dir, filename="epoch{epoch:03d}", every_n_epochs=1, save_last="link",
                                   save_top_k=-1 if cfg.keep_epoch_checkpoints else 1, auto_insert_metric_name=False,
                                   save_on_train_epoch_end=True, enable_version_counter=False)
     callbacks = [every_steps, every_epoch, ExportWeights(out, cfg, train_samples)]
@@ -305,7 +307,10 @@ class ExportWeights(_Callback):
         from lightning.pytorch.utilities.exceptions import SIGTERMException
 
         if isinstance(exception, SIGTERMException) and trainer.global_step > 0:
-            trainer.save_checkpoint(str(self.out / "checkpoints" / "last.ckpt"))
+            last = self.out / "checkpoints" / "last.ckpt"
+            if last.is_symlink():  # a file of its own, not written through the link into an older checkpoint
+                last.unlink()
+            trainer.save_checkpoint(str(last))
             self._export(trainer, task)
             print(f"[trailnav] SIGTERM: saved {self.out / 'checkpoints' / 'last.ckpt'}; continue with --resume")
 
