@@ -208,6 +208,14 @@ def test_export_cli_openvino(setup, tmp_path):
     with torch.no_grad():
         ref = nets.probabilities(load_weights(setup["small"])[0](torch.from_numpy(x))).numpy()
     assert np.abs(got - ref).max() < 1e-4
+    q = subprocess.run([sys.executable, "-m", "trailnav", "export", "--model", str(setup["small"]), "--to",
+                        "openvino", "--int8", "--calib", str(setup["calib"]), "--out", str(tmp_path / "q.xml")],
+                       capture_output=True, text=True, timeout=300)
+    assert q.returncode == 0, q.stderr
+    assert "temperatures vo " in q.stdout  # an exported int8 file carries them (one head here)
+    from trailnav.deploy.export import read_temperatures
+
+    assert set(read_temperatures(ov.Core().read_model(str(tmp_path / "q.xml")))) == {"vo"}
     bad = subprocess.run([sys.executable, "-m", "trailnav", "export", "--model", str(setup["small"]), "--to",
                           "onnx", "--int8", "--out", str(tmp_path / "x.onnx")], capture_output=True, text=True)
     assert bad.returncode == 1 and "--int8 needs --to openvino" in bad.stderr

@@ -40,4 +40,10 @@ def export_cmd(
         frames = export.load_calibration_frames(calib, calib_limit) if int8 else None
         path = export.export_openvino(net, out, int8=int8, calib_frames=frames)
     mirrored = ", mirror-averaged" if isinstance(net, nets.MirrorAveraged) else ""
-    print(f"wrote {path} ({meta['arch']}{', int8' if int8 else ''}{mirrored})")
+    temps = ""
+    if int8:
+        import openvino as ov
+
+        t = export.read_temperatures(ov.Core().read_model(str(path)))
+        temps = "; temperatures " + " ".join(f"{h} {v:.3f}" for h, v in t.items()) + " (float confidence kept)"
+    print(f"wrote {path} ({meta['arch']}{', int8' if int8 else ''}{mirrored}{temps})")
