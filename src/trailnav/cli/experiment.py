@@ -62,6 +62,7 @@ def long_flight(
     model: Optional[Path] = typer.Option(None, help="TrailNet weights (default: the shipped model)."),
     backend: str = typer.Option("openvino-bf16", help="Inference backend."),
     video: bool = typer.Option(True, help="Write the onboard video."),
+    calib: Optional[Path] = typer.Option(None, help="openvino-int8: a folder of frames to quantize on (once)."),
     json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
 ):
     """The paper's longest flight: a 1 km zigzag over hilly terrain."""
@@ -70,7 +71,8 @@ def long_flight(
     from ..flight.simflight import FlightConfig, SimFlight
 
     model_path, _ = resolve_model(model, backend)
-    cfg = FlightConfig(seed=seed, trail="long", distance_m=distance, backend=backend, model=model_path, video=video)
+    cfg = FlightConfig(seed=seed, trail="long", distance_m=distance, backend=backend, model=model_path, video=video,
+                       calib=str(calib) if calib is not None else None)
     cfg.validate()  # before the progress bar
     with flight_progress("1 km trail", distance, enabled=not json_out) as cb:
         summary = SimFlight(cfg, out, progress=cb).run()
@@ -150,6 +152,7 @@ def heldout(
     model: Optional[Path] = typer.Option(None, help="TrailNet weights (default: the shipped model)."),
     backend: str = typer.Option("openvino-bf16", help="Inference backend (or oracle)."),
     threads: Optional[int] = typer.Option(None, help="Inference threads."),
+    calib: Optional[Path] = typer.Option(None, help="openvino-int8: a folder of frames to quantize on (once)."),
 ):
     """Autonomy over several held-out trails (the target: 100 % on at least 10 zigzags of 250 m)."""
     from ..flight.command import resolve_model
@@ -159,7 +162,7 @@ def heldout(
     model_path, _ = resolve_model(model, backend)
     table = run_heldout(out, seeds=held_out_seeds(seeds, first_seed), distance_m=distance, trail=trail,
                         backend=backend, model=model_path, threads=threads,
-                        progress_ctx=lambda label, goal: flight_progress(label, goal))
+                        calib=str(calib) if calib is not None else None, progress_ctx=lambda label, goal: flight_progress(label, goal))
     for r in table["rows"]:
         print(f"seed {r['seed']}: autonomy {r['autonomy_pct']}% ({r['overrides']} overrides), "
               f"{r['distance_m']} m, {r['end_reason']}")

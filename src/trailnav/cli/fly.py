@@ -21,7 +21,7 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
                   altitude: float = 1.5, duration: float = 60.0, joystick: Optional[str] = None,
                   joy_type: str = "shield", settings: Optional[list[str]] = None, baud: int = 921600,
                   out: Optional[Path] = None, land: bool = True, vehicle_type: str = "drone",
-                  rover_preset: str = "nomad") -> dict:
+                  rover_preset: str = "nomad", calib: Optional[Path] = None) -> dict:
     """Connect to PX4, take off to ``altitude``, follow the trail for ``duration`` s, land. Returns a summary."""
     from .. import config as cfgmod
     from ..control.live import CameraSource, fly_live, make_backend
@@ -32,6 +32,8 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
     from ..vehicles.px4 import PX4Vehicle, parse_connection
 
     parse_connection(connect, baud)  # a bad link string fails before anything heavy is loaded
+    if calib is not None and backend != "openvino-int8":
+        raise TrailnavError("--calib goes with --backend openvino-int8")
     if vehicle_type == "drone":
         base = PilotConfig(takeoff_altitude_m=altitude)
     elif vehicle_type == "apmroverrc":  # redtail's rover launches: MANUAL, no climb, beta1 = beta2 = 15
@@ -50,7 +52,7 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
                            "duration_s": duration})
     frames = CameraSource(camera)
     try:
-        net = make_backend(backend, model)
+        net = make_backend(backend, model, **({"calib": calib} if calib is not None else {}))
     except BaseException:
         frames.close()
         raise
@@ -107,6 +109,8 @@ def fly(
     camera: str = typer.Option("0", help="Camera: an OpenCV device index / /dev/videoN, or a video file."),
     backend: str = typer.Option("openvino-bf16", help="Inference backend for TrailNet."),
     model: Optional[Path] = typer.Option(None, help="TrailNet weights (default: the shipped model)."),
+    calib: Optional[Path] = typer.Option(None, help="openvino-int8: a folder of frames to quantize on (the first "
+                                                    "time for these weights; later flights reuse the model)."),
     altitude: float = typer.Option(1.5, help="Take-off climb in metres above the start point."),
     duration: float = typer.Option(60.0, help="Seconds of trail following before landing."),
     joystick: Optional[str] = typer.Option(None, help="Gamepad for teleoperation, e.g. /dev/input/js0."),
@@ -137,10 +141,12 @@ def fly(
         from ..flight.command import fly_simulated
 
         fly_simulated(seed=seed, trail=trail, distance=distance, out=out, model=model, backend=backend,
-                      video=video, camera=sim_camera, json_out=json_out, settings=set_, altitude=altitude)
+                      video=video, camera=sim_camera, json_out=json_out, settings=set_, altitude=altitude,
+                      calib=calib)
         return
     summary = fly_connected(connect, camera, backend, model, altitude, duration, joystick, joy_type, set_, baud,
-                            out, land=not no_land, vehicle_type=vehicle_type, rover_preset=rover_preset)
+                            out, land=not no_land, vehicle_type=vehicle_type, rover_preset=rover_preset,
+                            calib=calib)
     print(json.dumps(summary, indent=2, default=str))
 
 

@@ -32,14 +32,16 @@ def resolve_model(model: str | Path | None, backend: str) -> tuple[str | None, s
 def fly_simulated(*, seed: int = HELD_OUT_SEED_BASE + 1, trail: str = "zigzag", distance: float | None = None,
                   out: Path | None = None, model: Path | None = None, backend: str = "openvino-bf16",
                   video: bool = True, mcap: bool = True, camera: str = "320x180", threads: int | None = None,
-                  json_out: bool = False, settings: list[str] | None = None, altitude: float = 1.5) -> dict:
+                  json_out: bool = False, settings: list[str] | None = None, altitude: float = 1.5,
+                  calib: Path | None = None) -> dict:
     """Fly the simulated quadrotor along a freshly generated held-out trail and write the run folder."""
     from .. import config as config_io
 
     w, h = _parse_size(camera)
     model_path, note = resolve_model(model, backend)
     cfg = FlightConfig(seed=seed, trail=trail, distance_m=distance, backend=backend, model=model_path, video=video,
-                       mcap=mcap, camera_width=w, camera_height=h, threads=threads, altitude_m=altitude)
+                       mcap=mcap, camera_width=w, camera_height=h, threads=threads, altitude_m=altitude,
+                       calib=str(calib) if calib is not None else None)
     if settings:
         cfg = config_io.override(cfg, settings)
     out = Path(out) if out is not None else Path("runs") / time.strftime(f"fly-{trail}-%Y%m%d-%H%M%S")

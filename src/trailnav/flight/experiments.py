@@ -149,13 +149,14 @@ def held_out_seeds(n: int, base: int = HELD_OUT_SEED_BASE + 1) -> list[int]:
 
 def run_heldout(out: str | Path, *, seeds: list[int], distance_m: float = 250.0, trail: str = "zigzag",
                 backend: str = "openvino-bf16", model: str | None = None, threads: int | None = None,
-                progress_ctx: Callable | None = None) -> dict:
+                calib: str | None = None, progress_ctx: Callable | None = None) -> dict:
     """Fly the same network over several held-out trails (the autonomy target: 100 % on >= 10 zigzags).
     Each flight is a run folder OUT/seed-N (topdown.png, summary.json; no video); a rerun skips finished ones
     unless they were flown under older revisions (``simflight.REVISIONS``)."""
     import json
 
     out = Path(out)
+    FlightConfig(backend=backend, calib=calib).validate()  # a bad --calib is one line, before any flight
     start_run(out, "experiment-heldout", {"seeds": seeds, "distance_m": distance_m, "trail": trail,
                                           "backend": backend, "model": model}, seed=seeds[0] if seeds else None)
     rows = []
@@ -164,7 +165,7 @@ def run_heldout(out: str | Path, *, seeds: list[int], distance_m: float = 250.0,
         s = json.loads((run_dir / "summary.json").read_text()) if (run_dir / "summary.json").is_file() else {}
         if not flown_under_current_revisions(s):  # not flown yet, or by an older safety pilot or world
             fc = FlightConfig(seed=seed, trail=trail, distance_m=distance_m, backend=backend, model=model,
-                              threads=threads, video=False, mcap=False)
+                              threads=threads, calib=calib, video=False, mcap=False)
             ctx = progress_ctx(f"seed {seed}", distance_m) if progress_ctx else contextlib.nullcontext(None)
             with ctx as cb:
                 s = SimFlight(fc, run_dir, progress=cb).run()

@@ -69,6 +69,7 @@ class FlightConfig:
     model: str | None = None  # weights; None = the shipped model
     threads: int | None = None  # inference threads (None: 1 for a mirror-averaged network, else the runtime's default)
     mirror: bool | None = None  # test-time mirror averaging (None: as the weights' metadata says)
+    calib: str | None = None  # openvino-int8: a folder of frames to quantize on (once; later flights reuse it)
     camera_width: int = 320
     camera_height: int = 180
     camera_hz: float = 30.0
@@ -120,6 +121,11 @@ class FlightConfig:
             raise BadInputError(f"start_lateral_m must be within +-5 m of the centre line, got {self.start_lateral_m}")
         if not (math.isfinite(self.start_yaw_deg) and abs(self.start_yaw_deg) <= 90.0):
             raise BadInputError(f"start_yaw_deg must be within +-90 deg of the trail, got {self.start_yaw_deg}")
+        if self.calib is not None:
+            if self.backend != "openvino-int8":
+                raise BadInputError("--calib goes with --backend openvino-int8")
+            if not Path(self.calib).is_dir():
+                raise BadInputError(f"{self.calib}: calibration folder does not exist")
         for s, side in self.disturbances:
             if side not in ("left", "right"):
                 raise BadInputError(f"a disturbance turns 'left' or 'right', got {side!r}")
@@ -149,9 +155,12 @@ def make_estimator(cfg: FlightConfig) -> tuple[Callable | None, dict]:
     # flew faster (AVX2-only EPYC, session 18, 40 m: 0.48x with 2 threads against 0.29x with 1; TrailNet 66 against
     # 110 ms). ``threads`` set explicitly always wins.
     threads = cfg.threads if cfg.threads is not None else (1 if mirror and native_bf16() else None)
-    backend = create_backend(cfg.backend, model_path, threads=threads, mirror=mirror)
+    kw = {"calib": cfg.calib} if cfg.calib is not None else {}
+    backend = create_backend(cfg.backend, model_path, threads=threads, mirror=mirror, **kw)
     info = {"backend": cfg.backend, "model": str(model_path), "mirror_average": backend.mirror,
             "inference_threads": threads}
+    if getattr(backend, "temperatures", None):
+        info["int8_temperatures"] = backend.temperatures
     meta = getattr(backend, "meta", None)
     if isinstance(meta, dict):
         info["model_meta"] = {k: meta[k] for k in ("arch", "provenance") if k in meta}
