@@ -139,25 +139,24 @@ def test_sigterm_saves_a_checkpoint_of_its_own_and_resume_finishes_the_run(tmp_p
     data = make_idsia(tmp_path / "d", n=8)
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "trailnav", "train", "--stage", "vo", "--arch", "giusti", "--data", str(data),
-           "--out", str(out), "--batch-size", "4", "--max-steps", "400", "--epochs", "1000", "--workers", "0",
+           "--out", str(out), "--batch-size", "4", "--max-steps", "60", "--epochs", "1000", "--workers", "0",
            "--augment", "none", "--no-progress", "--threads", "1", "--checkpoint-every", "5"]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     last = out / "checkpoints" / "last.ckpt"
     deadline = time.time() + 120
     while not any(out.glob("checkpoints/step*.ckpt")) and time.time() < deadline and p.poll() is None:
-        time.sleep(0.2)
-    time.sleep(1.0)
-    p.send_signal(signal.SIGTERM)
+        time.sleep(0.05)
+    p.send_signal(signal.SIGTERM)  # a few steps after the first periodic checkpoint
     log = p.communicate(timeout=120)[0]
     assert "SIGTERM: saved" in log, log[-2000:]
     assert last.is_file() and not last.is_symlink()  # the stop's own state, not written into an older checkpoint
     stopped = torch.load(last, weights_only=False)["global_step"]
-    assert 0 < stopped < 400
+    assert 0 < stopped < 60
     for step_file in out.glob("checkpoints/step*.ckpt"):
         assert torch.load(step_file, weights_only=False)["global_step"] == int(step_file.stem[4:])
     r = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
-    assert json.loads((out / "summary.json").read_text())["global_step"] == 400
+    assert json.loads((out / "summary.json").read_text())["global_step"] == 60
     assert last.is_symlink()  # after the resumed run's next checkpoint, a link again
 
 
