@@ -47,8 +47,7 @@ def eval_cmd(
     if backend is not None:
         from ..deploy.backends import create_backend
 
-        kw = {"calib": calib} if calib is not None else {}
-        net = create_backend(backend, path, mirror=mirror, **kw)
+        net = create_backend(backend, path, mirror=mirror, calib=calib)  # calib: openvino-int8 only
         mirrored = net.mirror
     else:
         net, meta = load_for_inference(path, mirror)
@@ -68,7 +67,7 @@ def eval_cmd(
         slim["plot"] = str(out_plot)
         slim["mirror_average"] = mirrored
         slim["backend"] = backend or f"torch ({precision})"
-        if getattr(net, "temperatures", None):
+        if backend is not None and net.temperatures:
             slim["int8_temperatures"] = net.temperatures
         typer.echo(json.dumps(slim))
     else:

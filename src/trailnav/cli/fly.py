@@ -52,7 +52,7 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
                            "duration_s": duration})
     frames = CameraSource(camera)
     try:
-        net = make_backend(backend, model, **({"calib": calib} if calib is not None else {}))
+        net = make_backend(backend, model, calib=calib)
     except BaseException:
         frames.close()
         raise

@@ -162,10 +162,9 @@ def make_timing_backend(name: str, model_path: str | Path | None = None):
     frames (the timing does not depend on them), cached apart so no flight ever uses that model."""
     kw = {}
     if name == "openvino-int8":
-        from ..deploy.bench import synthetic_frames
-        from ..perception.trail import preprocess
+        from ..deploy.bench import latency_only_int8
 
-        kw = {"calib_frames": np.stack([preprocess(f) for f in synthetic_frames(16, seed=1)]), "latency_only": True}
+        kw = latency_only_int8()
     try:
         return make_backend(name, model_path, **kw), "shipped model" if model_path is None else str(model_path)
     except TrailnavError as e:

@@ -38,6 +38,7 @@ class Backend:
 
     name = "?"
     mirror = False  # set by create_backend: runs nets.MirrorAveraged
+    temperatures = None  # openvino-int8: the per-head temperatures its IR carries (export.int8_temperatures)
 
     def __init__(self, model: nn.Module, meta: dict, threads: int | None):
         self.meta = meta

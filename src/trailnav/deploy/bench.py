@@ -32,6 +32,12 @@ def synthetic_frames(n: int, seed: int = 0, hw=(360, 640)) -> list[np.ndarray]:
     return frames
 
 
+def latency_only_int8() -> dict:
+    """openvino-int8 keywords for timing only: quantized on 16 synthetic frames (speed does not depend on them),
+    cached apart so no flight or prediction ever uses that model (``backends.LATENCY_ONLY``)."""
+    return {"calib_frames": np.stack([preprocess(f) for f in synthetic_frames(16, seed=1)]), "latency_only": True}
+
+
 def cpu_name() -> str:
     try:
         for line in open("/proc/cpuinfo"):
@@ -88,8 +94,7 @@ def bench_infer(backends=BACKENDS, model_path=None, *, iters: int = 60, rounds: 
             if calib is not None:
                 kw["calib"], calib_note = calib, str(calib)
             else:
-                kw["calib_frames"] = np.stack([preprocess(f) for f in synthetic_frames(16, seed=1)])
-                kw["latency_only"] = True
+                kw = latency_only_int8()
                 calib_note = "16 synthetic frames (latency only, not accuracy)"
         t0 = time.perf_counter()
         made[name] = create_backend(name, model=model, meta=meta, threads=threads, cache_dir=cache_dir,

@@ -155,11 +155,10 @@ def make_estimator(cfg: FlightConfig) -> tuple[Callable | None, dict]:
     # flew faster (AVX2-only EPYC, session 18, 40 m: 0.48x with 2 threads against 0.29x with 1; TrailNet 66 against
     # 110 ms). ``threads`` set explicitly always wins.
     threads = cfg.threads if cfg.threads is not None else (1 if mirror and native_bf16() else None)
-    kw = {"calib": cfg.calib} if cfg.calib is not None else {}
-    backend = create_backend(cfg.backend, model_path, threads=threads, mirror=mirror, **kw)
+    backend = create_backend(cfg.backend, model_path, threads=threads, mirror=mirror, calib=cfg.calib)
     info = {"backend": cfg.backend, "model": str(model_path), "mirror_average": backend.mirror,
             "inference_threads": threads}
-    if getattr(backend, "temperatures", None):
+    if backend.temperatures:
         info["int8_temperatures"] = backend.temperatures
     meta = getattr(backend, "meta", None)
     if isinstance(meta, dict):
