@@ -15,6 +15,8 @@ from . import __version__
 def code_version() -> str:
     """The package version plus the git commit (and '+dirty') when run from a checkout."""
     here = Path(__file__).resolve().parent
+    if not (here.parents[1] / "pyproject.toml").is_file():  # installed from a wheel: any git repo around is not ours
+        return __version__
     try:
         sha = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=here, capture_output=True, text=True,
                              timeout=5).stdout.strip()

@@ -25,19 +25,21 @@ from ..errors import BadInputError, TrailnavError
 
 FORMAT = "trailnav-weights"
 VERSION = 1
-REPO_ROOT = Path(__file__).resolve().parents[3]
-SHIPPED_MODEL = REPO_ROOT / "models" / "trailnet.safetensors"
+REPO_ROOT = Path(__file__).resolve().parents[3]  # a source checkout's root (where ../shared sits beside it)
+# The package's models/ is a symlink to the checkout's models/ (where the file and its card are kept), so an
+# editable install reads the repository's file and a wheel (`pip install .`) carries a copy of it.
+SHIPPED_MODEL = (Path(__file__).resolve().parents[1] / "models" / "trailnet.safetensors").resolve()
 _DTYPES = {"float32": torch.float32, "float16": torch.float16, "bfloat16": torch.bfloat16}
 
 
 def default_model_path() -> Path:
-    """The shipped model (``models/trailnet.safetensors`` at the repo root, or env TRAILNAV_MODEL)."""
+    """The shipped model (``models/trailnet.safetensors``, installed with the package), or env TRAILNAV_MODEL."""
     env = os.environ.get("TRAILNAV_MODEL")
     path = Path(env) if env else SHIPPED_MODEL
     if not path.is_file():
         where = f"TRAILNAV_MODEL={env}" if env else f"{path}"
-        raise TrailnavError(f"no trained model at {where}: pass --model PATH (a .safetensors file from training); "
-                            "the shipped model models/trailnet.safetensors does not exist yet")
+        raise TrailnavError(f"no trained model at {where}: pass --model PATH (a .safetensors file from training), "
+                            "or reinstall trailnav from a checkout that has models/trailnet.safetensors")
     return path
 
 
