@@ -11,6 +11,8 @@ very same world (the 1 km world's length is kept), and counts the trials that ne
         --model v17=runs/v17/trailnet17.safetensors --corner 900900:718 --corner 900901:705 --starts 6 \
         --out runs/s17/corners.json
 
+(`--backend openvino-int8 --calib DIR` flies the networks in int8.)
+
 Prints one JSON line per trial and a table of pass rates; ``--out`` keeps them all. Information, not a rule:
 a rule that wants to use it must say so before its numbers.
 """
@@ -32,17 +34,18 @@ CLIMB_S = 8.0  # take-off and climb before the vehicle moves along the trail
 
 
 def trial_config(seed: int, corner_s: float, start_s: float, model: str | None,
-                 backend: str = "openvino-bf16") -> FlightConfig:
+                 backend: str = "openvino-bf16", calib: str | None = None) -> FlightConfig:
     # The world's length (start + distance + margin) must equal the 1 km flight's, or it is a different world.
     goal_s = LONG_START_S + DEFAULT_DISTANCE["long"]
     return FlightConfig(seed=seed, trail="long", start_s=start_s, distance_m=goal_s - start_s, model=model,
-                        backend=backend, max_time_s=CLIMB_S + (corner_s + PAST_M - start_s) / 0.9, video=False,
-                        mcap=False)
+                        backend=backend, calib=calib, max_time_s=CLIMB_S + (corner_s + PAST_M - start_s) / 0.9,
+                        video=False, mcap=False)
 
 
-def run_trial(seed: int, corner_s: float, start_s: float, model: str | None, backend: str = "openvino-bf16") -> dict:
+def run_trial(seed: int, corner_s: float, start_s: float, model: str | None, backend: str = "openvino-bf16",
+              calib: str | None = None) -> dict:
     """One flight through the corner; ``passed``: no safety-pilot override."""
-    summary = fly(trial_config(seed, corner_s, start_s, model, backend))
+    summary = fly(trial_config(seed, corner_s, start_s, model, backend, calib))
     return {"seed": seed, "corner_s": corner_s, "start_s": round(start_s, 2), "passed": summary["overrides"] == 0,
             "overrides": summary["overrides"], "override_time_s": summary["override_time_s"],
             "max_abs_lateral_m": summary["max_abs_lateral_m"], "distance_m": summary["distance_m"]}
@@ -55,6 +58,8 @@ def main() -> None:
     ap.add_argument("--corner", action="append", required=True, help="SEED:S_M, a long world and its corner")
     ap.add_argument("--starts", type=int, default=6, help="trials per corner and model")
     ap.add_argument("--out", type=Path, help="write every trial and the table here (JSON)")
+    ap.add_argument("--backend", default="openvino-bf16", help="the networks' inference backend")
+    ap.add_argument("--calib", help="openvino-int8: frames to quantize on (as for fly --calib)")
     args = ap.parse_args()
 
     try:
@@ -68,7 +73,8 @@ def main() -> None:
             for name, path in models.items():
                 oracle = path == "oracle"
                 row = {"model": name, **run_trial(seed, corner_s, float(start_s), None if oracle else path,
-                                                  "oracle" if oracle else "openvino-bf16")}
+                                                  "oracle" if oracle else args.backend,
+                                                  None if oracle else args.calib)}
                 trials.append(row)
                 print(json.dumps(row), flush=True)
     table = {}
@@ -81,8 +87,8 @@ def main() -> None:
     print(json.dumps({"table": table}))
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps({"corners": corners, "models": models, "trials": trials, "table": table},
-                                       indent=1) + "\n")
+        args.out.write_text(json.dumps({"corners": corners, "models": models, "backend": args.backend,
+                                        "trials": trials, "table": table}, indent=1) + "\n")
 
 
 if __name__ == "__main__":
