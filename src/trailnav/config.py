@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import typing
 from pathlib import Path
 from typing import Any, TypeVar
@@ -80,19 +81,58 @@ def override(cfg: C, assignments: list[str] | dict) -> C:
                 pass
             items.append((k.strip(), v))
     for key, value in items:
-        cfg = _set(cfg, key.split("."), value)
+        cfg = _set(cfg, key.split("."), value, key)
     return cfg
 
 
-def _set(cfg, path: list[str], value):
+def _set(cfg, path: list[str], value, key: str):
     name = path[0]
     if not dataclasses.is_dataclass(cfg) or name not in {f.name for f in dataclasses.fields(cfg)}:
         raise BadInputError(f"{type(cfg).__name__} has no setting {name!r}")
     if len(path) > 1:
-        return dataclasses.replace(cfg, **{name: _set(getattr(cfg, name), path[1:], value)})
+        return dataclasses.replace(cfg, **{name: _set(getattr(cfg, name), path[1:], value, key)})
     current = getattr(cfg, name)
-    if isinstance(current, tuple) and isinstance(value, list):
-        value = tuple(value)
-    elif isinstance(current, float) and isinstance(value, int) and not isinstance(value, bool):
-        value = float(value)
-    return dataclasses.replace(cfg, **{name: value})
+    if current is None:  # an optional setting: check against its declared type (``int | None``), if there is one
+        args = [a for a in typing.get_args(typing.get_type_hints(type(cfg)).get(name)) if a is not type(None)]
+        current = args[0]() if len(args) == 1 and args[0] in (bool, int, float, str) else None
+    value = value if value is None else _like(current, value, key)
+    try:
+        return dataclasses.replace(cfg, **{name: value})
+    except (ValueError, TypeError) as e:  # the config's own checks (__post_init__)
+        raise BadInputError(f"{key}={value!r}: {e}") from None
+
+
+def _like(current, value, name: str):
+    """``value`` as the type of the setting's current value, or a one-line error: a string where a number goes,
+    1.5 for a count or NaN would otherwise fail deep inside the run, or not at all."""
+    def bad(what: str):
+        return BadInputError(f"{name}={value!r}: expected {what}")
+
+    if current is None or isinstance(current, (dict, list)):
+        return value  # optional / free-form settings: their users check them
+    if isinstance(current, bool):
+        if not isinstance(value, bool):
+            raise bad("true or false")
+        return value
+    if isinstance(current, int):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or value != int(value) \
+                or not math.isfinite(value):
+            raise bad("a whole number")
+        return int(value)
+    if isinstance(current, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise bad("a number")
+        if math.isnan(value) or (math.isinf(value) and not math.isinf(current)):
+            raise bad("a finite number")
+        return float(value)
+    if isinstance(current, str):
+        if not isinstance(value, str):
+            raise bad("a string")
+        return value
+    if isinstance(current, tuple):
+        if not isinstance(value, (list, tuple)):
+            raise bad(f"a list like {list(current)}")
+        if current and len(value) != len(current):
+            raise bad(f"{len(current)} values, like {list(current)}")
+        return tuple(_like(c, v, name) for c, v in zip(current, value)) if current else tuple(value)
+    return value

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from . import __version__
+from .errors import TrailnavError
 
 
 def code_version() -> str:
@@ -50,3 +51,26 @@ def write_json(path: str | Path, data: Any) -> None:
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(data, indent=2, default=str) + "\n")
     tmp.replace(path)
+
+
+def check_output_file(path: str | Path, suffixes: tuple[str, ...] = ()) -> Path:
+    """Fail now, in one line, if ``path`` cannot be written (a folder, an unwritable place, a type we do not write),
+    rather than after the minutes of work whose result it was to hold. Creates the parent folder."""
+    path = Path(path)
+    if suffixes and path.suffix.lower() not in suffixes:
+        raise TrailnavError(f"{path}: expected a {' or '.join(suffixes)} file")
+    if path.is_dir():
+        raise TrailnavError(f"{path}: is a folder; give a file name")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise TrailnavError(f"{path.parent}: cannot create the folder ({e.strerror or e})") from None
+    existed = path.exists()
+    try:  # really open it: permission bits say nothing to root, and /sys or a full disk refuse anyway
+        with open(path, "ab"):
+            pass
+    except OSError as e:
+        raise TrailnavError(f"{path}: cannot be written ({e.strerror or e})") from None
+    if not existed:
+        path.unlink()
+    return path

@@ -88,6 +88,52 @@ def test_metadata_lies_about_the_arch(saved, tmp_path):
         load_weights(path)
 
 
+def _rewrite_meta(src, dst, edit):
+    """``src`` with its trailnav metadata replaced by ``edit(meta)`` (any JSON value), written to ``dst``."""
+    raw = src.read_bytes()
+    (n,) = struct.unpack("<Q", raw[:8])
+    header = json.loads(raw[8:8 + n])
+    header["__metadata__"]["trailnav"] = json.dumps(edit(json.loads(header["__metadata__"]["trailnav"])))
+    new = json.dumps(header).encode()
+    new += b" " * (-len(new) % 8)
+    dst.write_bytes(struct.pack("<Q", len(new)) + new + raw[8 + n:])
+    return dst
+
+
+@pytest.mark.parametrize("edit,msg", [
+    (lambda m: [1, 2], "not trailnav weights"),
+    (lambda m: {**m, "version": "abc"}, r"malformed trailnav metadata \(version 'abc' is not a whole number"),
+    (lambda m: {**m, "outputs": None}, None),  # absent outputs: the arch's own count
+    (lambda m: {**m, "outputs": "abc"}, r"malformed trailnav metadata \(outputs 'abc'"),
+    (lambda m: {**m, "outputs": 7}, r"outputs 7 is not 3 or 6"),
+    (lambda m: {**m, "inference": "yes"}, r"inference 'yes' is not"),
+    (lambda m: {**m, "inference": {"mirror_average": "no"}}, r"inference .* is not"),  # "no" would read as true
+])
+def test_malformed_metadata_is_one_line_naming_the_field(saved, tmp_path, edit, msg):
+    path = _rewrite_meta(saved[1], tmp_path / "m.safetensors", edit)
+    if msg is None:
+        assert load_weights(path)[0].outputs == 6
+        return
+    with pytest.raises(BadInputError, match=rf"m\.safetensors: .*{msg}"):
+        load_weights(path)
+
+
+def test_nan_weights_are_refused_at_load(saved, tmp_path):
+    model = nets.build("trailnet", seed=0)
+    with torch.no_grad():
+        model.head_lo.weight[0, 0] = float("nan")
+    path = save_weights(tmp_path / "diverged.safetensors", model, "trailnet", provenance={})
+    with pytest.raises(BadInputError, match=r"diverged\.safetensors: weights contain NaN or inf \(head_lo.weight\)"):
+        load_weights(path)
+
+
+def test_a_file_cut_inside_its_header_is_called_truncated(saved, tmp_path):
+    bad = tmp_path / "cut.safetensors"
+    bad.write_bytes(saved[1].read_bytes()[:1000])  # the header alone is longer
+    with pytest.raises(BadInputError, match=r"cut\.safetensors: truncated weights file"):
+        load_weights(bad)
+
+
 @pytest.mark.parametrize("content,msg", [
     (b"", "too short"),
     (b"\x89PNG\r\n\x1a\n" + b"\x00" * 100, "not a safetensors weights file"),

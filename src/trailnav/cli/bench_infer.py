@@ -41,6 +41,13 @@ def bench_infer_cmd(
     from ..deploy.backends import BACKENDS
     from ..deploy.bench import bench_infer
 
+    from ..errors import BadInputError
+    from ..runs import check_output_file
+
+    if iters < 1 or rounds < 1 or threads < 1:
+        raise BadInputError("--iters, --rounds and --threads must be >= 1")
+    if out is not None:
+        check_output_file(out, (".json",))  # before the minutes of measuring
     names = list(BACKENDS) if backends == "all" else [b.strip() for b in backends.split(",") if b.strip()]
     result = bench_infer(names, model, iters=iters, rounds=rounds, threads=threads, calib=calib, mirror=mirror)
     if out is not None:

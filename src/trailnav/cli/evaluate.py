@@ -40,8 +40,16 @@ def eval_cmd(
     from ..learn import datasets as D
     from ..learn.breakdown import format_breakdown
     from ..learn.evaluate import calibration_plot, evaluate_model
+    from ..runs import check_output_file
 
     path = model or default_model_path()
+    if precision not in ("32", "fp32", "bf16", "bf16-mixed"):
+        raise BadInputError(f"--precision must be 32 or bf16, got {precision!r}")
+    if batch_size < 1 or workers < 0 or (max_per_class is not None and max_per_class < 1):
+        raise BadInputError("--batch-size and --max-per-class must be >= 1, --workers >= 0")
+    suffix = f"-{backend}" if backend else ""
+    out_plot = plot or Path("runs/eval") / f"calibration-{Path(path).stem}{suffix}.png"  # never models/ or the cwd
+    check_output_file(out_plot, (".png",))  # before the evaluation, whose numbers a bad path would lose
     if calib is not None and backend != "openvino-int8":
         raise BadInputError("--calib goes with --backend openvino-int8")
     if backend is not None:
@@ -57,9 +65,6 @@ def eval_cmd(
                             filelist=D.read_filelist(filelist) if filelist else None, batch_size=batch_size,
                             workers=workers, precision=precision, max_per_class=max_per_class,
                             progress=not as_json, breakdown=breakdown)
-    suffix = f"-{backend}" if backend else ""
-    out_plot = plot or Path("runs/eval") / f"calibration-{Path(path).stem}{suffix}.png"  # never models/ or the cwd
-    out_plot.parent.mkdir(parents=True, exist_ok=True)
     calibration_plot(result, out_plot, title=f"{path.name}{suffix} on {', '.join(paths)}")
     if as_json:
         slim = {k: ({kk: vv for kk, vv in v.items() if kk != "reliability"} if isinstance(v, dict) else v)

@@ -7,6 +7,7 @@ can be called from there.
 from __future__ import annotations
 
 import json
+import math
 import threading
 import time
 from pathlib import Path
@@ -34,7 +35,11 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
     parse_connection(connect, baud)  # a bad link string fails before anything heavy is loaded
     if calib is not None and backend != "openvino-int8":
         raise TrailnavError("--calib goes with --backend openvino-int8")
+    if duration is not None and not (math.isfinite(duration) and duration > 0):
+        raise TrailnavError(f"--duration must be > 0 s, got {duration}")
     if vehicle_type == "drone":
+        if not (math.isfinite(altitude) and 0.3 <= altitude <= 30.0):
+            raise TrailnavError(f"--altitude must be between 0.3 and 30 m above the take-off point, got {altitude}")
         base = PilotConfig(takeoff_altitude_m=altitude)
     elif vehicle_type == "apmroverrc":  # redtail's rover launches: MANUAL, no climb, beta1 = beta2 = 15
         from ..control.rover import PRESETS

@@ -63,6 +63,13 @@ def calibrate(weights: Path = typer.Argument(..., help="Trained weights (.safete
     from ..errors import BadInputError
     from ..learn.calibrate import calibrate_weights
 
+    from ..runs import check_output_file
+
+    if dtype not in ("float32", "float16", "bfloat16"):
+        raise BadInputError(f"--dtype must be float32, float16 or bfloat16, got {dtype!r}")
+    if target_confidence is not None and not 1 / 3 < target_confidence < 1:
+        raise BadInputError(f"--target-confidence must be between 1/3 and 1, got {target_confidence}")
+    check_output_file(out, (".safetensors",))  # before the inference pass
     try:
         res = calibrate_weights(weights, data, out, target_confidence=target_confidence, dtype=dtype,
                                 progress=not json_out, mirror_average=mirror_average)

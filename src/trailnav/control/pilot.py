@@ -75,8 +75,11 @@ class PilotConfig:
     offboard_warmup_s: float = 1.0  # stream setpoints this long before the first OFFBOARD request
 
     def __post_init__(self):
-        if self.rate_hz <= 0:
+        if not (math.isfinite(self.rate_hz) and self.rate_hz > 0):
             raise ValueError("rate_hz must be > 0")
+        # A negative or NaN climb target would send the vehicle into the ground (0: rovers, no climb).
+        if not (math.isfinite(self.takeoff_altitude_m) and 0.0 <= self.takeoff_altitude_m <= 30.0):
+            raise ValueError(f"takeoff_altitude_m must be between 0 and 30 m, got {self.takeoff_altitude_m}")
         if self.obstacle_resume_m < self.obstacle_stop_m:
             raise ValueError("obstacle_resume_m must be >= obstacle_stop_m")
 

@@ -83,8 +83,12 @@ def save_weights(path: str | Path, model: nn.Module, arch: str, *, provenance: d
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
-    save_file(tensors, str(tmp), metadata={"trailnav": json.dumps(meta, default=str)})
-    tmp.replace(path)
+    try:
+        save_file(tensors, str(tmp), metadata={"trailnav": json.dumps(meta, default=str)})
+        tmp.replace(path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)  # no 22 MB half-file left beside a path that could not be written
+        raise
     return path
 
 
@@ -102,8 +106,10 @@ def read_header(path: str | Path) -> tuple[dict, dict]:
         if len(head) < 8:
             raise BadInputError(f"{p}: not a weights file ({size} bytes, too short for a safetensors header)")
         (n,) = struct.unpack("<Q", head)
-        if n > min(size - 8, 100_000_000):
+        if n > 100_000_000:
             raise BadInputError(f"{p}: not a safetensors weights file (bad header length)")
+        if n > size - 8:
+            raise BadInputError(f"{p}: truncated weights file ({size} bytes, its header alone is {8 + n})")
         raw = f.read(n)
     try:
         header = json.loads(raw)
@@ -120,11 +126,29 @@ def read_header(path: str | Path) -> tuple[dict, dict]:
         raise BadInputError(f"{p}: truncated weights file ({size} bytes, the header promises {8 + n + end})")
     try:
         meta = json.loads((header.get("__metadata__") or {})["trailnav"])
-        if meta.get("format") != FORMAT:
+        if not isinstance(meta, dict) or meta.get("format") != FORMAT:
             raise ValueError
-    except (KeyError, TypeError, ValueError):
+    except (KeyError, TypeError, ValueError, AttributeError):
         raise BadInputError(f"{p}: a safetensors file but not trailnav weights (no trailnav metadata)") from None
+    _check_meta(p, meta)
     return table, meta
+
+
+def _check_meta(p: Path, meta: dict) -> None:
+    """The fields the loaders read, of the types they read them as (else one line naming the field)."""
+    def whole(name):
+        v = meta.get(name)
+        return v is None or (isinstance(v, int) and not isinstance(v, bool))
+
+    problems = [f"{n} {meta[n]!r} is not a whole number" for n in ("version", "outputs") if not whole(n)]
+    if whole("outputs") and meta.get("outputs") not in (None, 3, 6):
+        problems.append(f"outputs {meta['outputs']} is not 3 or 6")
+    inference = meta.get("inference")
+    if inference is not None and not (isinstance(inference, dict)
+                                      and isinstance(inference.get("mirror_average", False), bool)):
+        problems.append(f"inference {inference!r} is not {{\"mirror_average\": true | false}}")
+    if problems:
+        raise BadInputError(f"{p}: malformed trailnav metadata ({'; '.join(problems)})")
 
 
 def load_weights(path: str | Path, arch: str | None = None) -> tuple[nn.Module, dict]:
@@ -141,13 +165,13 @@ def load_weights(path: str | Path, arch: str | None = None) -> tuple[nn.Module, 
         raise BadInputError(f"{p}: weights of an unknown network {file_arch!r}")
     if arch is not None and file_arch != arch:
         raise BadInputError(f"{p}: holds {file_arch} weights, expected {arch}")
-    if int(meta.get("version", 0)) > VERSION:
+    if int(meta.get("version") or 0) > VERSION:
         raise BadInputError(f"{p}: weights format version {meta['version']} is newer than this trailnav")
     try:
         state = load_file(str(p))
     except (SafetensorError, OSError, ValueError) as e:
         raise BadInputError(f"{p}: cannot read tensors ({str(e).splitlines()[0]})") from None
-    outputs = int(meta.get("outputs", nets.arch_info(file_arch)["outputs"]))
+    outputs = int(meta.get("outputs") or nets.arch_info(file_arch)["outputs"])
     with torch.device("meta"):  # shapes only: a random initialisation would be thrown away (seconds under load)
         model = nets.build(file_arch, outputs=outputs)
     expected = model.state_dict()
@@ -161,6 +185,9 @@ def load_weights(path: str | Path, arch: str | None = None) -> tuple[nn.Module, 
             f"wrong shape {', '.join(wrong[:3])}" if wrong else "") if s)
         raise BadInputError(f"{p}: tensors do not fit a {file_arch} network ({detail})")
     state = {k: (v.float() if v.is_floating_point() else v) for k, v in state.items()}
+    bad = [k for k, v in state.items() if v.is_floating_point() and not bool(torch.isfinite(v).all())]
+    if bad:  # a diverged training run: its predictions would be NaN, every frame
+        raise BadInputError(f"{p}: weights contain NaN or inf ({', '.join(bad[:3])}{' ...' if len(bad) > 3 else ''})")
     model.load_state_dict(state, assign=True)
     if any(t.is_meta for t in (*model.parameters(), *model.buffers())):  # a tensor the file does not hold
         model = nets.build(file_arch, outputs=outputs)

@@ -117,6 +117,17 @@ class FlightConfig:
             raise BadInputError(f"--distance must be > 0 m, got {self.distance_m}")
         if self.camera_width < 16 or self.camera_height < 16:
             raise BadInputError(f"camera size {self.camera_width}x{self.camera_height} is too small")
+        if not (math.isfinite(self.altitude_m) and 0.3 <= self.altitude_m <= 30.0):
+            raise BadInputError(f"--altitude must be between 0.3 and 30 m above the ground, got {self.altitude_m}")
+        for name in ("camera_hz", "trailnet_hz", "pilot_hz", "video_fps", "waypoint_distance_m", "stuck_s"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise BadInputError(f"{name} must be > 0, got {getattr(self, name)}")
+        if not 0 < self.physics_timestep_s <= 0.02:
+            raise BadInputError(f"physics_timestep_s must be in (0, 0.02] s, got {self.physics_timestep_s}")
+        if self.max_time_s is not None and not self.max_time_s > 0:
+            raise BadInputError(f"max_time_s must be > 0, got {self.max_time_s}")
+        if self.mcap_image_every < 1:
+            raise BadInputError(f"mcap_image_every must be >= 1, got {self.mcap_image_every}")
         if not (math.isfinite(self.start_lateral_m) and abs(self.start_lateral_m) <= 5.0):
             raise BadInputError(f"start_lateral_m must be within +-5 m of the centre line, got {self.start_lateral_m}")
         if not (math.isfinite(self.start_yaw_deg) and abs(self.start_yaw_deg) <= 90.0):

@@ -86,6 +86,16 @@ class WorldConfig:
             raise BadInputError(f"surface {self.surface!r} is not one of random, {', '.join(SURFACES)}")
         if self.band_m < 2.0:
             raise BadInputError("band_m must be at least 2 m")
+        for name in ("tree_density", "undergrowth_density", "rock_density", "branch_density"):
+            if not 0.0 <= getattr(self, name) <= 5.0:  # per m^2; the defaults are 0.02-1.6
+                raise BadInputError(f"{name} {getattr(self, name)} must be between 0 and 5 per m^2")
+        for name in ("people", "animals", "vehicles", "low_branches"):
+            if not 0 <= getattr(self, name) <= 1000:
+                raise BadInputError(f"{name} {getattr(self, name)} must be between 0 and 1000")
+        if self.turns is not None and not 0 <= self.turns <= 1000:
+            raise BadInputError(f"turns {self.turns} must be between 0 and 1000")
+        if not 0.0 <= self.hill_amplitude_m <= 100.0:
+            raise BadInputError(f"hill_amplitude_m {self.hill_amplitude_m} must be between 0 and 100")
         return self
 
 

@@ -1,0 +1,61 @@
+"""`--set key=value` overrides: a value of the wrong kind is a one-line error naming the key, before any run."""
+
+import pytest
+
+from trailnav.config import override
+from trailnav.control.pilot import PilotConfig
+from trailnav.errors import BadInputError
+from trailnav.flight.simflight import FlightConfig
+from trailnav.sim.world import WorldConfig
+
+
+@pytest.mark.parametrize("setting,msg", [
+    ("length_m=abc", "length_m='abc': expected a number"),
+    ("people=abc", "people='abc': expected a whole number"),
+    ("people=1.5", "people=1.5: expected a whole number"),
+    ("people=[1]", "expected a whole number"),
+    ("turns=abc", "turns='abc': expected a whole number"),  # an optional int: checked against its declared type
+    ("tree_density=NaN", "tree_density=nan: expected a finite number"),
+    ("fog=maybe", "fog='maybe': expected true or false"),
+    ("trail_kind=3", "trail_kind=3: expected a string"),
+])
+def test_a_value_of_the_wrong_kind_names_the_key(setting, msg):
+    with pytest.raises(BadInputError, match=msg.replace("[", r"\[").replace("(", r"\(")):
+        override(WorldConfig(), [setting])
+
+
+def test_values_of_the_right_kind_are_applied_as_that_kind():
+    cfg = override(WorldConfig(), ["length_m=100", "people=3", "turns=4", "fog=false", "trail_kind=zigzag"])
+    assert (cfg.length_m, cfg.people, cfg.turns, cfg.fog, cfg.trail_kind) == (100.0, 3, 4, False, "zigzag")
+    assert isinstance(cfg.length_m, float) and override(cfg, ["turns=null"]).turns is None
+
+
+@pytest.mark.parametrize("setting,msg", [
+    ("tree_density=1e9", "tree_density .* must be between 0 and 5"),
+    ("people=-5", "people -5 must be between 0 and 1000"),
+    ("hill_amplitude_m=-1", "hill_amplitude_m"),
+])
+def test_world_ranges(setting, msg):
+    with pytest.raises(BadInputError, match=msg):
+        override(WorldConfig(), [setting]).validate()
+
+
+@pytest.mark.parametrize("setting,msg", [
+    ("safety.corridor_margin_m=abc", r"safety\.corridor_margin_m='abc': expected a number"),
+    ("pilot_hz=0", "pilot_hz must be > 0"),
+    ("altitude_m=-5", "--altitude must be between 0.3 and 30 m"),
+    ("altitude_m=NaN", "expected a finite number"),
+    ("max_time_s=-1", "max_time_s must be > 0"),
+])
+def test_flight_settings_fail_before_the_flight(setting, msg):
+    with pytest.raises(BadInputError, match=msg):
+        override(FlightConfig(), [setting]).validate()
+
+
+def test_a_pilot_configs_own_checks_become_one_line_errors():
+    with pytest.raises(BadInputError, match="rate_hz=0.0: rate_hz must be > 0"):
+        override(PilotConfig(), ["rate_hz=0"])
+    with pytest.raises(BadInputError, match="takeoff_altitude_m must be between 0 and 30 m"):
+        override(PilotConfig(), ["takeoff_altitude_m=-5"])
+    with pytest.raises(ValueError, match="takeoff_altitude_m"):
+        PilotConfig(takeoff_altitude_m=float("nan"))
