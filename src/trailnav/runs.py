@@ -57,10 +57,10 @@ def check_output_file(path: str | Path, suffixes: tuple[str, ...] = ()) -> Path:
     """Fail now, in one line, if ``path`` cannot be written (a folder, an unwritable place, a type we do not write),
     rather than after the minutes of work whose result it was to hold. Creates the parent folder."""
     path = Path(path)
-    if suffixes and path.suffix.lower() not in suffixes:
-        raise TrailnavError(f"{path}: expected a {' or '.join(suffixes)} file")
     if path.is_dir():
         raise TrailnavError(f"{path}: is a folder; give a file name")
+    if suffixes and path.suffix.lower() not in suffixes:
+        raise TrailnavError(f"{path}: expected a {' or '.join(suffixes)} file")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as e:

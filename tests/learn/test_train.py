@@ -301,3 +301,28 @@ def test_aux_geometry_errors_before_training(tmp_path):
         with pytest.raises(BadInputError, match="finite weight > 0"):
             T.train(T.TrainConfig(stage="joint", out=str(tmp_path / "c"), aux_geometry=bad, **base), progress=False)
     assert not (tmp_path / "a/checkpoints").exists()
+
+
+@pytest.mark.parametrize("change,msg", [
+    (dict(epochs=0), "--epochs must be >= 1"),
+    (dict(epochs=-1), "--epochs must be >= 1 \\(or -1 with --max-steps\\)"),  # Lightning: -1 trains for ever
+    (dict(lr=float("nan")), "--lr must be > 0"),
+    (dict(lr=-1.0), "--lr must be > 0"),
+    (dict(weight_decay=-1.0), "--weight-decay must be >= 0"),
+    (dict(warmup_steps=-5), "--warmup-steps must be >= 0"),
+    (dict(batch_size=0), "--batch-size"),
+    (dict(limit_train_batches=0.0), "--limit-train-batches must be a fraction"),
+    (dict(devices="0"), "--devices must be auto"),
+    (dict(devices="abc"), "--devices must be auto"),
+    (dict(accelerator="bogus"), "--accelerator must be"),
+])
+def test_numeric_options_fail_before_any_data_or_weights(tmp_path, change, msg):
+    # --epochs 0 used to "train", write untrained weights and exit 0; the others were tracebacks minutes in.
+    cfg = T.TrainConfig(stage="vo", data=(str(tmp_path / "no-such-data"),), out=str(tmp_path / "run"), **change)
+    with pytest.raises(BadInputError, match=msg):
+        T.train(cfg, progress=False)
+    assert not (tmp_path / "run").exists()
+
+
+def test_epochs_minus_one_with_max_steps_is_allowed():
+    T.check_numbers(T.TrainConfig(epochs=-1, max_steps=10))

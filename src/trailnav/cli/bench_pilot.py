@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 import typer
 
@@ -20,7 +21,10 @@ def bench_pilot(
 ):
     """Loop period p50/p99 and jitter (|period - 50 ms|) of the pilot loop, TrailNet inference latency."""
     from ..control.bench import bench_pilot as run
+    from ..errors import BadInputError
 
+    if not (math.isfinite(seconds) and seconds >= 1.0):
+        raise BadInputError(f"--seconds must be at least 1, got {seconds}")
     result = run(backend=None if no_trailnet else backend, seconds=seconds, vehicle=vehicle)
     if as_json:
         print(json.dumps(result))

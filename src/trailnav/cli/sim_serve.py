@@ -34,6 +34,8 @@ def serve(
         raise BadInputError("--failsafe must be hold or land")
     if not 1 <= system_id <= 255:
         raise BadInputError("--system-id must be 1..255")
+    if not 0 <= bind_port <= 65535:
+        raise BadInputError(f"--bind-port must be 0-65535, got {bind_port}")
     world = None
     if world_seed is not None:
         from ..sim.world import generate_world

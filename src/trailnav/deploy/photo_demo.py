@@ -69,6 +69,8 @@ def run_photo_demo(photos_dir=None, out_dir="runs/demo", model_path=None, backen
                      "ms": round((time.perf_counter() - t0) * 1e3, 2),
                      "redtail_reference": REDTAIL_EXPECTED.get(p.name)})
         images.append(img)
+    if not rows:
+        raise BadInputError(f"{photos_dir}: none of the {len(photos)} photos could be read")
     result = {"model": model_label, "trained": model_path is not None, "backend": backend,
               "provenance": be.meta.get("provenance"), "predictions": rows,
               "note": "redtail_reference = redtail's outputs with its released trained weights (not available "

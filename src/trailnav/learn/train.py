@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import time
 import warnings
@@ -141,6 +142,40 @@ def _precision(cfg: TrainConfig) -> str:
     return precision
 
 
+def check_numbers(cfg: TrainConfig) -> None:
+    """The numeric options, before any data is read: Lightning and torch would stop with a traceback minutes in,
+    and --epochs 0 would write untrained weights and say nothing."""
+    def finite(v):
+        return isinstance(v, (int, float)) and math.isfinite(v)
+
+    problems = []
+    if not (cfg.epochs >= 1 or (cfg.epochs == -1 and cfg.max_steps > 0)):
+        problems.append(f"--epochs must be >= 1 (or -1 with --max-steps), got {cfg.epochs}")
+    if not (cfg.max_steps == -1 or cfg.max_steps >= 1):
+        problems.append(f"--max-steps must be >= 1 (or -1: epochs decide), got {cfg.max_steps}")
+    if not (finite(cfg.lr) and cfg.lr > 0):
+        problems.append(f"--lr must be > 0, got {cfg.lr}")
+    if not (finite(cfg.weight_decay) and cfg.weight_decay >= 0):
+        problems.append(f"--weight-decay must be >= 0, got {cfg.weight_decay}")
+    if cfg.warmup_steps < 0:
+        problems.append(f"--warmup-steps must be >= 0, got {cfg.warmup_steps}")
+    if cfg.batch_size < 1 or cfg.workers < 0 or cfg.num_nodes < 1:
+        problems.append("--batch-size and --num-nodes must be >= 1, --workers >= 0")
+    for name in ("limit_train_batches", "limit_val_batches"):
+        v = getattr(cfg, name)
+        if not (finite(v) and (0 < v <= 1 or (v > 1 and float(v).is_integer()))):
+            problems.append(f"--{name.replace('_', '-')} must be a fraction in (0, 1] or a batch count, got {v}")
+    if cfg.checkpoint_every_steps < 1 or cfg.log_every_steps < 1:
+        problems.append("--checkpoint-every-steps and --log-every-steps must be >= 1")
+    devices = _devices(cfg.devices)
+    if not (devices == "auto" or (isinstance(devices, int) and (devices >= 1 or devices == -1))):
+        problems.append(f"--devices must be auto, a count >= 1 or -1 (all), got {cfg.devices!r}")
+    if cfg.accelerator not in ("auto", "cpu", "gpu", "cuda", "mps", "tpu", "xla"):
+        problems.append(f"--accelerator must be auto, cpu or gpu, got {cfg.accelerator!r}")
+    if problems:
+        raise BadInputError("; ".join(problems))
+
+
 def _devices(value: str):
     try:
         return int(value)
@@ -156,6 +191,7 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
 
     if cfg.stage not in STAGES:
         raise BadInputError(f"unknown stage {cfg.stage!r}; choose one of {', '.join(STAGES)}")
+    check_numbers(cfg)
     max_time = _max_time(cfg.max_minutes)
     check_recipe(cfg.stage, cfg.aux_geometry, cfg.augment, cfg.loss)
     cfg = dataclasses.replace(cfg, precision=_precision(cfg))  # run.json and the weights record what ran

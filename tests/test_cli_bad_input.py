@@ -1,0 +1,37 @@
+"""Bad command lines end in one `error:` line and exit 1, before the work (found by a CLI audit, session 20)."""
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+
+def _trailnav(*args, cwd):
+    env = dict(os.environ, MUJOCO_GL="egl", PYOPENGL_PLATFORM="egl", OMP_NUM_THREADS="1")
+    return subprocess.run([sys.executable, "-m", "trailnav", *args], cwd=cwd, env=env, capture_output=True,
+                          text=True, timeout=300)
+
+
+@pytest.mark.parametrize("args,msg", [
+    (["sim", "serve", "--bind-port", "70000"], "--bind-port must be 0-65535"),
+    (["bench", "pilot", "--seconds", "0"], "--seconds must be at least 1"),
+    (["bench", "infer", "--rounds", "0"], "--rounds"),
+    (["bench", "infer", "--out", "afolder"], "afolder: is a folder"),
+    (["eval", "--data", "nowhere", "--plot", "afolder"], "afolder: is a folder"),
+    (["eval", "--data", "nowhere", "--precision", "nonsense"], "--precision must be 32 or bf16"),
+    (["demo", "--photos", "--photos-dir", "badphotos", "--out", "d"], "none of the 1 photos could be read"),
+    (["sim", "world", "--set", "people=abc"], "people='abc': expected a whole number"),
+    (["fly", "--connect", "udp:127.0.0.1:14599", "--camera", "0", "--altitude", "-5"], "--altitude must be"),
+    (["export", "--to", "onnx", "--out", "afile/e.onnx"], "afile"),  # a file where a folder goes
+])
+def test_one_error_line_and_exit_1(tmp_path, args, msg):
+    (tmp_path / "afolder").mkdir()
+    (tmp_path / "afile").write_text("x")
+    (tmp_path / "badphotos").mkdir()
+    (tmp_path / "badphotos" / "a.jpg").write_text("not a jpeg")
+    r = _trailnav(*args, cwd=tmp_path)
+    assert r.returncode == 1, (r.stdout, r.stderr)
+    last = r.stderr.strip().splitlines()[-1]
+    assert last.startswith("error: ") and msg in last, r.stderr
+    assert "Traceback" not in r.stderr
