@@ -250,3 +250,17 @@ def test_an_explicit_mirror_off_unwraps_a_model_handed_in_wrapped(setup):
     frame = setup["frames"][-1]
     ref = create_backend("torch-fp32", model=model, mirror=False)
     assert not bare.mirror and np.array_equal(np.array(bare.predict(frame).raw), np.array(ref.predict(frame).raw))
+
+
+@pytest.mark.parametrize("name", ["onnxruntime-fp32", "openvino-bf16"])
+def test_a_corrupt_cached_conversion_is_rebuilt_once_not_a_failure_for_ever(setup, tmp_path, name):
+    cache_dir = tmp_path / "cache"
+    first = create_backend(name, setup["small"], cache_dir=cache_dir)
+    frame = setup["frames"][0]
+    expected = first.predict(frame).raw
+    (onnx_file,) = cache_dir.glob("*/onnx/model.onnx")
+    onnx_file.write_bytes(b"\x00garbage, as a killed writer or a bad disk leaves it")
+    with pytest.warns(RuntimeWarning, match="cannot be used .* rebuilding it"):
+        again = create_backend(name, setup["small"], cache_dir=cache_dir)
+    np.testing.assert_allclose(again.predict(frame).raw, expected, atol=1e-5)
+    assert onnx.load(str(onnx_file)).graph.node  # the rebuilt file is a real model again

@@ -14,7 +14,9 @@ model pays for the export (and calibration).
 
 from __future__ import annotations
 
+import shutil
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +25,7 @@ from torch import nn
 
 from .. import nets
 from ..cpu import warn_if_bf16_emulated
-from ..errors import BadInputError
+from ..errors import BadInputError, TrailnavError
 from ..messages import TrailEstimate
 from ..perception.trail import estimate_from_probabilities, preprocess
 from . import cache, export
@@ -226,6 +228,19 @@ def create_backend(name: str, model_path=None, *, model: nn.Module | None = None
     else:
         model = for_inference(model, meta, mirror)
     digest = model_digest(model)  # the wrapper's keys differ, so its converted models are cached apart
-    backend = _CLASSES[name](model, meta, threads=threads, digest=digest, cache_dir=cache_dir, **kw)
+    try:
+        backend = _CLASSES[name](model, meta, threads=threads, digest=digest, cache_dir=cache_dir, **kw)
+    except TrailnavError:
+        raise
+    except Exception as e:
+        entry = Path(cache_dir or cache.cache_root()) / digest
+        if name.startswith("torch") or not entry.is_dir():
+            raise
+        # A converted model in the cache that its runtime cannot read (a disk error, a killed writer, an edit):
+        # every later run would fail the same way, so the cache of these weights is rebuilt once.
+        warnings.warn(f"{name}: the cached conversion of these weights in {entry} cannot be used "
+                      f"({str(e).splitlines()[0][:120]}); rebuilding it", RuntimeWarning, stacklevel=2)
+        shutil.rmtree(entry, ignore_errors=True)
+        backend = _CLASSES[name](model, meta, threads=threads, digest=digest, cache_dir=cache_dir, **kw)
     backend.mirror = isinstance(model, nets.MirrorAveraged)
     return backend
