@@ -326,3 +326,17 @@ def test_numeric_options_fail_before_any_data_or_weights(tmp_path, change, msg):
 
 def test_epochs_minus_one_with_max_steps_is_allowed():
     T.check_numbers(T.TrainConfig(epochs=-1, max_steps=10))
+
+
+@pytest.mark.parametrize("damage", ["truncated", "junk"])
+def test_resume_from_a_broken_last_checkpoint_names_an_intact_one(tmp_path, damage):
+    ckpts = tmp_path / "checkpoints"
+    ckpts.mkdir()
+    torch.save({"state_dict": {"w": torch.zeros(1000)}, "global_step": 3}, ckpts / "epoch000.ckpt")
+    T.check_checkpoint(ckpts / "epoch000.ckpt")  # an intact one passes
+    raw = (ckpts / "epoch000.ckpt").read_bytes()
+    (ckpts / "step0000007.ckpt").write_bytes(raw[: len(raw) // 2] if damage == "truncated" else b"\x80junk" * 100)
+    os.symlink("step0000007.ckpt", ckpts / "last.ckpt")
+    with pytest.raises(BadInputError, match=r"last\.ckpt: cannot resume, the checkpoint does not load .*"
+                                            r"ln -sfn epoch000\.ckpt"):
+        T.check_checkpoint(ckpts / "last.ckpt")

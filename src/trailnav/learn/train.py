@@ -176,6 +176,23 @@ def check_numbers(cfg: TrainConfig) -> None:
         raise BadInputError("; ".join(problems))
 
 
+def check_checkpoint(path: Path) -> None:
+    """A checkpoint to resume from must load (a kill during a write, a full disk); if it does not, say which
+    intact checkpoints lie beside it, rather than Lightning's traceback after the data is read."""
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=False, mmap=True)
+        if not isinstance(ckpt, dict) or "state_dict" not in ckpt:
+            raise ValueError("no state_dict")
+    except Exception as e:  # torch raises RuntimeError, pickle errors, EOFError, KeyError ... for a broken file
+        others = sorted((p for p in path.parent.glob("*.ckpt") if p.resolve() != path.resolve()),
+                        key=lambda p: p.stat().st_mtime)
+        hint = (f"; to resume from the newest other, point last.ckpt at it: ln -sfn {others[-1].name} {path}"
+                if others
+                else "; no other checkpoint in the folder")
+        raise BadInputError(f"{path}: cannot resume, the checkpoint does not load ({type(e).__name__}){hint}") \
+            from None
+
+
 def _devices(value: str):
     try:
         return int(value)
@@ -202,12 +219,17 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
         raise BadInputError(f"{out}: nothing to resume (no checkpoints/last.ckpt)")
     if not cfg.resume and last.is_file():
         raise BadInputError(f"{out}: already holds a run; pass --resume to continue it or choose another --out")
+    if cfg.resume:
+        check_checkpoint(last)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     train_samples, val_samples, info = prepare_data(cfg)
 
     if cfg.resume:
-        prev = json.loads((out / "run.json").read_text()) if (out / "run.json").is_file() else {}
+        try:
+            prev = json.loads((out / "run.json").read_text()) if (out / "run.json").is_file() else {}
+        except (OSError, ValueError):
+            prev = {"unreadable": str(out / "run.json")}  # it is rewritten below; the checkpoints hold the run
         (out / f"run.resume-{int(time.time())}.json").write_text(json.dumps(prev, indent=2) + "\n")
     start_run(out, "train", cfglib.to_dict(cfg), seed=cfg.seed)
     write_json(out / "data.json", info)
