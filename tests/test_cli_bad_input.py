@@ -24,6 +24,11 @@ def _trailnav(*args, cwd):
     (["sim", "world", "--set", "people=abc"], "people='abc': expected a whole number"),
     (["fly", "--connect", "udp:127.0.0.1:14599", "--camera", "0", "--altitude", "-5"], "--altitude must be"),
     (["export", "--to", "onnx", "--out", "afile/e.onnx"], "afile"),  # a file where a folder goes
+    (["export", "--to", "openvino", "--out", "e.onnx"], "--to openvino writes a .xml file"),
+    (["export", "--to", "openvino", "--int8", "--calib", "afolder", "--calib-limit", "0", "--out", "e.xml"],
+     "--calib-limit must be >= 1"),
+    (["experiment", "disturbance", "--length", "-5"], "--length must be > 0 m"),
+    (["fly", "--sim-camera", "abc"], "--sim-camera 'abc'"),
 ])
 def test_one_error_line_and_exit_1(tmp_path, args, msg):
     (tmp_path / "afolder").mkdir()

@@ -40,9 +40,12 @@ def disturbance(
     """A straight 2 m wide trail at 2 m/s and 2 m altitude; a 2 s rotation injected left or right at three
     points; 6-class TrailNet against 3-class (orientation-only) control. Writes disturbance.png and
     disturbance.json (recovery time and largest deviation per disturbance)."""
+    from ..errors import BadInputError
     from ..flight.experiments import DisturbanceConfig, default_contenders, run_disturbance
     from ..flight.progress import flight_progress
 
+    if not length > 0:
+        raise BadInputError(f"--length must be > 0 m, got {length}")
     contenders = default_contenders(str(model) if model else None, backend, [_parse_contender(n) for n in net])
     if no_oracle:
         contenders = [c for c in contenders if not c.backend.startswith("oracle")]

@@ -33,6 +33,10 @@ def export_cmd(
         raise BadInputError("--int8 needs --to openvino")
     if int8 and calib is None:
         raise BadInputError("--int8 needs --calib DIR (a folder of frames)")
+    if calib_limit < 1:
+        raise BadInputError(f"--calib-limit must be >= 1, got {calib_limit}")
+    if to == "onnx" and out.suffix.lower() != ".onnx" or to == "openvino" and out.suffix.lower() != ".xml":
+        raise BadInputError(f"--out {out}: --to {to} writes a {'.onnx' if to == 'onnx' else '.xml'} file")
     net, meta = load_for_inference(model if model is not None else default_model_path(), mirror)
     if to == "onnx":
         path = export.export_onnx(net, out)

@@ -77,7 +77,7 @@ def _parse_size(text: str) -> tuple[int, int]:
     try:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError:
-        raise BadInputError(f"--camera {text!r}: expected WIDTHxHEIGHT, e.g. 320x180") from None
+        raise BadInputError(f"--sim-camera {text!r}: expected WIDTHxHEIGHT, e.g. 320x180") from None
     return w, h
 
 
