@@ -29,12 +29,15 @@ def _trailnav(*args, cwd):
      "--calib-limit must be >= 1"),
     (["experiment", "disturbance", "--length", "-5"], "--length must be > 0 m"),
     (["fly", "--sim-camera", "abc"], "--sim-camera 'abc'"),
+    (["fly", "--out", "flown"], "flown: already holds a flight"),
 ])
 def test_one_error_line_and_exit_1(tmp_path, args, msg):
     (tmp_path / "afolder").mkdir()
     (tmp_path / "afile").write_text("x")
     (tmp_path / "badphotos").mkdir()
     (tmp_path / "badphotos" / "a.jpg").write_text("not a jpeg")
+    (tmp_path / "flown").mkdir()
+    (tmp_path / "flown" / "summary.json").write_text("{}")
     r = _trailnav(*args, cwd=tmp_path)
     assert r.returncode == 1, (r.stdout, r.stderr)
     last = r.stderr.strip().splitlines()[-1]
