@@ -1,6 +1,7 @@
 """Every backend agrees with torch-fp32 on the same frames (same winning class, probabilities within a stated
 tolerance), the export CLI writes loadable models, and converted models are cached."""
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -258,8 +259,11 @@ def test_a_corrupt_cached_conversion_is_rebuilt_once_not_a_failure_for_ever(setu
     first = create_backend(name, setup["small"], cache_dir=cache_dir)
     frame = setup["frames"][0]
     expected = first.predict(frame).raw
+    del first  # a runtime may still map the file it read; replace it (a new inode), never rewrite it in place
     (onnx_file,) = cache_dir.glob("*/onnx/model.onnx")
-    onnx_file.write_bytes(b"\x00garbage, as a killed writer or a bad disk leaves it")
+    garbage = onnx_file.with_name("garbage")
+    garbage.write_bytes(b"\x00garbage, as a killed writer or a bad disk leaves it")
+    os.replace(garbage, onnx_file)
     with pytest.warns(RuntimeWarning, match="cannot be used .* rebuilding it"):
         again = create_backend(name, setup["small"], cache_dir=cache_dir)
     np.testing.assert_allclose(again.predict(frame).raw, expected, atol=1e-5)
