@@ -23,7 +23,7 @@ def _sha256(data: bytes) -> str:
 def wheel(tmp_path_factory):
     if not weights.SHIPPED_MODEL.is_file():
         pytest.skip("no shipped model (models/trailnet.safetensors)")
-    pytest.importorskip("setuptools")  # --no-build-isolation: the build must not need the package index
+    import setuptools  # noqa: F401  (the [test] extra installs it: --no-build-isolation builds offline)
     # Build from a copy of what a wheel is made of, so that pip's in-tree build/ and egg-info stay out of the checkout.
     root, src = tmp_path_factory.mktemp("checkout"), weights.REPO_ROOT
     shutil.copytree(src / "src", root / "src", symlinks=True,

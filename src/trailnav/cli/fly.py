@@ -26,7 +26,7 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
     """Connect to PX4, take off to ``altitude``, follow the trail for ``duration`` s, land. Returns a summary."""
     from .. import config as cfgmod
     from ..control.live import CameraSource, fly_live, make_backend
-    from ..control.pilot import PilotConfig
+    from ..control.pilot import PilotConfig, check_flight_altitude
     from ..control.teleop import JoystickTeleop
     from ..errors import TrailnavError
     from ..runs import start_run, write_json
@@ -38,8 +38,7 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
     if duration is not None and not (math.isfinite(duration) and duration > 0):
         raise TrailnavError(f"--duration must be > 0 s, got {duration}")
     if vehicle_type == "drone":
-        if not (math.isfinite(altitude) and 0.3 <= altitude <= 30.0):
-            raise TrailnavError(f"--altitude must be between 0.3 and 30 m above the take-off point, got {altitude}")
+        check_flight_altitude(altitude, "above the take-off point")
         base = PilotConfig(takeoff_altitude_m=altitude)
     elif vehicle_type == "apmroverrc":  # redtail's rover launches: MANUAL, no climb, beta1 = beta2 = 15
         from ..control.rover import PRESETS

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import BadInputError
 from ..messages import Detections, Obstacles, Setpoint, TeleopCommand, TrailEstimate, VehicleState
 from .frames import wrap_angle
 from .steering import AngleFilter, SteeringConfig, body_command, turn_angle, waypoint_from_command
@@ -78,10 +79,22 @@ class PilotConfig:
         if not (math.isfinite(self.rate_hz) and self.rate_hz > 0):
             raise ValueError("rate_hz must be > 0")
         # A negative or NaN climb target would send the vehicle into the ground (0: rovers, no climb).
-        if not (math.isfinite(self.takeoff_altitude_m) and 0.0 <= self.takeoff_altitude_m <= 30.0):
-            raise ValueError(f"takeoff_altitude_m must be between 0 and 30 m, got {self.takeoff_altitude_m}")
+        if not (math.isfinite(self.takeoff_altitude_m) and 0.0 <= self.takeoff_altitude_m <= MAX_ALTITUDE_M):
+            raise ValueError(f"takeoff_altitude_m must be between 0 and {MAX_ALTITUDE_M:g} m, "
+                             f"got {self.takeoff_altitude_m}")
         if self.obstacle_resume_m < self.obstacle_stop_m:
             raise ValueError("obstacle_resume_m must be >= obstacle_stop_m")
+
+
+MAX_ALTITUDE_M = 30.0  # a trail follower flies below the canopy; more is a typo, not a plan
+MIN_FLIGHT_ALTITUDE_M = 0.3  # a drone's climb: lower and the ground effect and the undergrowth are in the way
+
+
+def check_flight_altitude(altitude_m: float, where: str) -> None:
+    """--altitude for a drone, one line if out of range (a rover's 0 m climb is PilotConfig's business)."""
+    if not (math.isfinite(altitude_m) and MIN_FLIGHT_ALTITUDE_M <= altitude_m <= MAX_ALTITUDE_M):
+        raise BadInputError(f"--altitude must be between {MIN_FLIGHT_ALTITUDE_M:g} and {MAX_ALTITUDE_M:g} m "
+                            f"{where}, got {altitude_m}")
 
 
 def _finite(*arrays) -> bool:

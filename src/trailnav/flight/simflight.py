@@ -26,6 +26,7 @@ from typing import Callable
 import numpy as np
 
 from .. import config as config_io
+from ..control.pilot import check_flight_altitude
 from ..cpu import native_bf16
 from ..errors import BadInputError
 from ..messages import CameraFrame, TeleopCommand, TrailEstimate, VehicleState
@@ -117,8 +118,7 @@ class FlightConfig:
             raise BadInputError(f"--distance must be > 0 m, got {self.distance_m}")
         if self.camera_width < 16 or self.camera_height < 16:
             raise BadInputError(f"camera size {self.camera_width}x{self.camera_height} is too small")
-        if not (math.isfinite(self.altitude_m) and 0.3 <= self.altitude_m <= 30.0):
-            raise BadInputError(f"--altitude must be between 0.3 and 30 m above the ground, got {self.altitude_m}")
+        check_flight_altitude(self.altitude_m, "above the ground")
         for name in ("camera_hz", "trailnet_hz", "pilot_hz", "video_fps", "waypoint_distance_m", "stuck_s"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise BadInputError(f"{name} must be > 0, got {getattr(self, name)}")
