@@ -1,0 +1,167 @@
+"""Does the lateral rig's walking jitter, as label noise, hold the lateral head back? (session 21 diagnostic)
+
+    .venv/bin/python scripts/label_noise_probe.py --train data/sim/probe_lateral \
+        --eval choice8=data/sim/choice8_lateral --eval heldout=data/sim/heldout_lateral \
+        --eval heldout=data/sim/heldout6_lateral --out runs/s21/probe.json
+
+A lateral-rig frame's label is its camera (left / centre / right of a bar whose centre walks N(0, 0.12 m) about
+the trail centre), so a "centre" frame can lie 0.3 m off the centre line and a "left" one only 0.2 m. With a
+perfect read-out of the true offset the best guess for the camera is the nearest nominal offset (borders at
++-0.25 m), which is what the true-offset labels below are.
+
+The shipped trunk's features (frame and left-right mirror, the vector the heads read) are extracted once and
+cached; two linear lateral heads are then fitted on exactly the same features with exactly the same optimiser and
+seed, one on the camera labels (arm A, the recipe's) and one on the true-offset classes (arm B). Both are judged,
+mirror-averaged as shipped, against the **camera** labels (what `trailnav eval` scores) on every --eval set,
+with an exact McNemar test of B against A. The shipped head is scored on the same features as a check that the
+features are right (it must reproduce `trailnav eval`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from trailnav.deploy.weights import load_weights
+from trailnav.learn import datasets as D
+
+BORDER_M = 0.25  # half the rig's 0.5 m camera spacing
+SWAP = torch.tensor([2, 1, 0])
+
+
+def true_offset_class(offset_m: np.ndarray) -> np.ndarray:
+    """Nearest nominal camera offset: > +0.25 m left (0), < -0.25 m right (2), else centre (1)."""
+    return np.where(offset_m > BORDER_M, 0, np.where(offset_m < -BORDER_M, 2, 1))
+
+
+def labelled_samples(root: Path) -> tuple[list[D.Sample], np.ndarray, np.ndarray]:
+    rows = {}
+    for f in sorted(root.glob("*/labels.csv")):
+        with open(f, newline="") as fh:
+            rows.update({r["path"]: r for r in csv.DictReader(fh)})
+    samples = [s for s in D.scan(root) if s.lo >= 0]
+    offset = np.array([float(rows[s.path.relative_to(root).as_posix()]["lateral_offset_m"]) for s in samples])
+    return samples, np.array([s.lo for s in samples]), offset
+
+
+@torch.no_grad()
+def features(model, samples: list[D.Sample], cache: Path, batch: int = 32) -> tuple[np.ndarray, np.ndarray]:
+    """(frame features, mirror features), float16, cached as npz."""
+    if cache.exists():
+        z = np.load(cache)
+        if len(z["f"]) == len(samples):
+            return z["f"], z["m"]
+    f_all, m_all = [], []
+    t0 = time.time()
+    for i in range(0, len(samples), batch):
+        xs = [D.load_network_input(s.path) for s in samples[i:i + batch]]
+        if any(x is None for x in xs):
+            raise SystemExit(f"unreadable image among {samples[i].path} ..")
+        x = torch.from_numpy(np.stack(xs))
+        y = model.features(torch.cat([x, x.flip(-1)])).numpy().astype(np.float16)
+        f_all.append(y[:len(xs)])
+        m_all.append(y[len(xs):])
+        if (i // batch) % 50 == 0:
+            print(f"  {cache.stem}: {i + len(xs)}/{len(samples)} frames, {time.time() - t0:.0f} s", flush=True)
+    f, m = np.concatenate(f_all), np.concatenate(m_all)
+    cache.parent.mkdir(parents=True, exist_ok=True)
+    np.savez(cache, f=f, m=m)
+    return f, m
+
+
+def fit_head(f: np.ndarray, m: np.ndarray, labels: np.ndarray, init_w: torch.Tensor, init_b: torch.Tensor,
+             epochs: int, lr: float, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """A linear 3-way head on frames and their mirrors (labels swapped), the paper's label smoothing, AdamW."""
+    x = torch.from_numpy(np.concatenate([f, m]))
+    y = torch.from_numpy(np.concatenate([labels, 2 - labels])).long()
+    w = init_w.clone().requires_grad_(True)
+    b = init_b.clone().requires_grad_(True)
+    opt = torch.optim.AdamW([w, b], lr=lr, weight_decay=1e-4)
+    g = torch.Generator().manual_seed(seed)
+    steps = epochs * ((len(x) + 255) // 256)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, steps)
+    for _ in range(epochs):
+        for idx in torch.randperm(len(x), generator=g).split(256):
+            loss = F.cross_entropy(x[idx].float() @ w.T + b, y[idx], label_smoothing=0.01)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            sched.step()
+    return w.detach(), b.detach()
+
+
+def mirror_logits(f: np.ndarray, m: np.ndarray, w: torch.Tensor, b: torch.Tensor) -> np.ndarray:
+    zf = torch.from_numpy(f).float() @ w.T + b
+    zm = torch.from_numpy(m).float() @ w.T + b
+    return ((zf + zm.index_select(1, SWAP)) / 2).numpy()
+
+
+def mcnemar(a_right: np.ndarray, b_right: np.ndarray) -> dict:
+    from scipy.stats import binomtest
+
+    only_b, only_a = int((~a_right & b_right).sum()), int((a_right & ~b_right).sum())
+    n = only_a + only_b
+    return {"only_B_right": only_b, "only_A_right": only_a, "p": float(binomtest(only_b, n, 0.5).pvalue) if n else 1.0}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--model", default="models/trailnet.safetensors")
+    ap.add_argument("--train", type=Path, required=True)
+    ap.add_argument("--eval", action="append", required=True, help="NAME=DIR (a name may repeat: pooled)")
+    ap.add_argument("--cache", type=Path, default=Path("runs/s21/feats"))
+    ap.add_argument("--epochs", type=int, default=8)
+    ap.add_argument("--lr", type=float, default=3e-4)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--out", type=Path)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    model, _ = load_weights(args.model)
+    model.eval()
+    shipped_w, shipped_b = model.head_lo.weight.detach().float(), model.head_lo.bias.detach().float()
+
+    samples, cam, offset = labelled_samples(args.train)
+    f, m = features(model, samples, args.cache / f"train__{args.train.name}.npz")
+    tclass = true_offset_class(offset)
+    print(f"train: {len(samples)} frames; true-offset class differs from the camera label on "
+          f"{(tclass != cam).mean():.4f} of them", flush=True)
+    # Both arms start from zero, not from the shipped head (which was fitted on camera labels).
+    zeros_w, zeros_b = torch.zeros_like(shipped_w), torch.zeros_like(shipped_b)
+    heads = {"shipped": (shipped_w, shipped_b)}
+    for arm, labels in (("A_camera", cam), ("B_true_offset", tclass)):
+        t0 = time.time()
+        heads[arm] = fit_head(f, m, labels, zeros_w, zeros_b, args.epochs, args.lr, args.seed)
+        print(f"fitted {arm} in {time.time() - t0:.0f} s", flush=True)
+
+    evals: dict[str, list[Path]] = {}
+    for spec in args.eval:
+        name, d = spec.split("=", 1)
+        evals.setdefault(name, []).append(Path(d))
+    result = {"train": str(args.train), "n_train": len(samples), "label_disagreement": float((tclass != cam).mean()),
+              "epochs": args.epochs, "lr": args.lr, "seed": args.seed, "sets": {}}
+    for name, dirs in evals.items():
+        fs, ms, labs = [], [], []
+        for d in dirs:
+            s, c, _ = labelled_samples(d)
+            fe, me = features(model, s, args.cache / f"eval__{d.name}.npz")
+            fs.append(fe), ms.append(me), labs.append(c)
+        fe, me, lab = np.concatenate(fs), np.concatenate(ms), np.concatenate(labs)
+        right = {k: mirror_logits(fe, me, *wb).argmax(1) == lab for k, wb in heads.items()}
+        result["sets"][name] = {"n": int(len(lab)), **{k: float(v.mean()) for k, v in right.items()},
+                                "B_vs_A": mcnemar(right["A_camera"], right["B_true_offset"])}
+        print(json.dumps({name: result["sets"][name]}), flush=True)
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(result, indent=1))
+
+
+if __name__ == "__main__":
+    main()
