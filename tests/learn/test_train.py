@@ -57,7 +57,8 @@ def test_stage_parameter_sets():
 
 def test_wrong_data_for_the_stage_is_an_error_before_training(tmp_path):
     data = make_idsia(tmp_path / "d", trails=("001",), n=2)
-    with pytest.raises(BadInputError, match="no labelled images"):  # stage lo reads only lateral / nine rigs
+    # stage lo reads only lateral / nine rigs; the error says what the folder holds instead
+    with pytest.raises(BadInputError, match="holds 6 orientation .* but this stage needs lateral-offset"):
         T.train(T.TrainConfig(stage="lo", data=(str(data),), out=str(tmp_path / "r"), **FAST), progress=False)
     assert not (tmp_path / "r").exists()
     with pytest.raises(BadInputError, match="no training data"):
@@ -191,6 +192,30 @@ def test_tiny_end_to_end_train_lowers_the_loss_and_skips_corrupt_images(tmp_path
     shutil.rmtree(run / "checkpoints")
 
 
+def test_data_whose_images_all_fail_to_decode_is_an_error_and_writes_no_weights(tmp_path):
+    data = make_idsia(tmp_path / "d", n=4)
+    frames = sorted(data.rglob("*.jpg"))
+    for f in frames:
+        f.write_bytes(b"not an image")
+    with pytest.raises(BadInputError, match=f"none of the {len(frames)} images tried could be read"):
+        T.train(T.TrainConfig(stage="vo", data=(str(data),), arch="giusti", out=str(tmp_path / "r"), epochs=1,
+                              **FAST), progress=False)
+    assert not (tmp_path / "r").exists()  # found before the run folder
+
+
+def test_an_epoch_that_decoded_nothing_stops_without_weights(tmp_path, monkeypatch):
+    # The up-front probe samples 64 images; should every image fail later (the disk goes away mid-run), the
+    # epoch end stops the run instead of exporting weights trained on nothing.
+    data = make_idsia(tmp_path / "d", n=4)
+    monkeypatch.setattr(T, "check_readable", lambda *a, **k: None)
+    monkeypatch.setattr(T.D, "load_network_input", lambda path: None)
+    with pytest.raises(BadInputError, match="none of the 24 images read so far could be decoded.*no weights"):
+        T.train(T.TrainConfig(stage="vo", data=(str(data),), arch="giusti", out=str(tmp_path / "r"), epochs=1,
+                              **FAST), progress=False)
+    assert not (tmp_path / "r/model.safetensors").exists()
+    assert len((tmp_path / "r/bad_images.txt").read_text().split()) == 24
+
+
 def test_resumable_sampler_shards_disjointly_under_ddp_and_skips_per_rank():
     from trailnav.learn.datasets import ResumableSampler
 
@@ -315,6 +340,7 @@ def test_aux_geometry_errors_before_training(tmp_path):
     (dict(devices="0"), "--devices must be auto"),
     (dict(devices="abc"), "--devices must be auto"),
     (dict(accelerator="bogus"), "--accelerator must be"),
+    (dict(strategy="bogus"), "--strategy must be auto or one of Lightning's .*ddp"),  # was Lightning's traceback
 ])
 def test_numeric_options_fail_before_any_data_or_weights(tmp_path, change, msg):
     # --epochs 0 used to "train", write untrained weights and exit 0; the others were tracebacks minutes in.

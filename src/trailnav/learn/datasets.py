@@ -154,6 +154,10 @@ def read_geometry(trail_dir: Path) -> dict[str, tuple[float, float]]:
             if math.isfinite(r["lateral_offset_m"]) and math.isfinite(r["yaw_error_rad"])}
 
 
+RIG_LABELS = {"idsia": "orientation (IDSIA videos/lc,sc,rc)", "lateral": "lateral-offset (lateral/left,centre,right)",
+              "nine": "nine-view (nine/)"}
+
+
 def scan(root: str | Path, *, trails: Iterable[str] | None = None, rigs: Iterable[str] | None = None,
          filelist: dict[str, int] | None = None, geometry: bool = False) -> list[Sample]:
     """Every labelled image under ``root`` (sorted by trail, video and numeric frame index).
@@ -173,6 +177,7 @@ def scan(root: str | Path, *, trails: Iterable[str] | None = None, rigs: Iterabl
         raise BadInputError(f"{root}: no trail folders (want NNN/videos/, NNN/lateral/ or NNN/nine/ inside)")
     samples: list[Sample] = []
     unlabelled: list[str] = []
+    other_rigs: Counter = Counter()  # images of layouts the caller did not ask for (e.g. IDSIA data for stage lo)
     for tdir in roots:
         base = tdir.parent
         if want is not None and tdir.name not in want:
@@ -184,6 +189,7 @@ def scan(root: str | Path, *, trails: Iterable[str] | None = None, rigs: Iterabl
             rel = f.relative_to(base).as_posix()
             trail, rig, vo, lo, video, frame = parse_rig_path(rel)
             if want_rigs is not None and rig not in want_rigs:
+                other_rigs[rig] += 1
                 continue
             if rig == "idsia" and vo == IGNORE:
                 if filelist and rel in filelist:
@@ -195,6 +201,10 @@ def scan(root: str | Path, *, trails: Iterable[str] | None = None, rigs: Iterabl
     if unlabelled and not samples:
         raise BadInputError(f"{root}: {len(unlabelled)} images but none labelled (e.g. {unlabelled[0]}: no "
                             f"lc/sc/rc folder in the path; pass a file list with the labels)")
+    if not samples and other_rigs:
+        have = ", ".join(f"{n} {RIG_LABELS.get(r, r)} images" for r, n in sorted(other_rigs.items()))
+        need = " or ".join(RIG_LABELS.get(r, r) for r in sorted(want_rigs))
+        raise BadInputError(f"{root}: holds {have} but this stage needs {need} images")
     if not samples:
         which = f" for trails {sorted(want)}" if want is not None else ""
         raise BadInputError(f"{root}: no labelled images{which}")

@@ -96,6 +96,7 @@ class TrailNetTask(L.LightningModule):
         if channels_last:
             self.model = self.model.to(memory_format=torch.channels_last)
         self.bad_images = 0  # corrupt/unreadable images skipped so far (this process)
+        self.good_images = 0  # images trained on (a run that read none must not write weights)
         self.bad_indices: set[int] = set()
         self.train_sampler = None  # set by trailnav.learn.train: a ResumableSampler
         self._epoch_start_step = 0
@@ -123,13 +124,15 @@ class TrailNetTask(L.LightningModule):
     def on_save_checkpoint(self, checkpoint: dict) -> None:
         checkpoint["trailnav"] = {"epoch": int(self.current_epoch),
                                   "batches_done": int(self.global_step) - self._epoch_start_step,
-                                  "batch_size": self._batch_size, "bad_images": self.bad_images}
+                                  "batch_size": self._batch_size, "bad_images": self.bad_images,
+                                  "good_images": self.good_images}
 
     def on_load_checkpoint(self, checkpoint: dict) -> None:
         state = checkpoint.get("trailnav")
         if not state:
             return
         self.bad_images = int(state.get("bad_images", 0))
+        self.good_images = int(state.get("good_images", 1))  # older checkpoints: they trained on something
         self._resumed_batches = int(state["batches_done"])
         if self.train_sampler is not None:
             self.train_sampler.skip(int(state["epoch"]), int(state["batches_done"]) * int(state["batch_size"]))
@@ -145,6 +148,7 @@ class TrailNetTask(L.LightningModule):
     def training_step(self, batch, batch_idx):
         self._count_bad(batch)
         x, vo, lo = batch["image"], batch["vo"], batch["lo"]
+        self.good_images += int(x.shape[0])
         if x.shape[0] == 0:
             return None  # every image of this batch was unreadable; Lightning skips the step
         g = torch.Generator().manual_seed(int(self.hparams.seed) * 1_000_003 + int(self.global_step))

@@ -100,11 +100,13 @@ def prepare_data(cfg: TrainConfig) -> tuple[list, list, dict]:
     train = D.balance(found, cfg.balance, cfg.max_items)
     if not train:
         raise BadInputError(f"{', '.join(cfg.data)}: nothing left after {cfg.balance} balancing")
+    check_readable(train, ", ".join(cfg.data))
     val: list = []
     if cfg.val_data:
         val_trails = D.resolve_split(cfg.split, "test")
         val = D.scan_many(cfg.val_data, trails=val_trails, rigs=rigs, filelist=filelist)
         D.check_for_stage(val, heads, where=", ".join(cfg.val_data))
+        check_readable(val, ", ".join(cfg.val_data))
     info = {"found": D.summary(found), "train": D.summary(train), "val": D.summary(val) if val else None,
             "balance": cfg.balance, "max_items": cfg.max_items}
     if cfg.aux_geometry:
@@ -172,8 +174,33 @@ def check_numbers(cfg: TrainConfig) -> None:
         problems.append(f"--devices must be auto, a count >= 1 or -1 (all), got {cfg.devices!r}")
     if cfg.accelerator not in ("auto", "cpu", "gpu", "cuda", "mps", "tpu", "xla"):
         problems.append(f"--accelerator must be auto, cpu or gpu, got {cfg.accelerator!r}")
+    strategies = _strategies()
+    if strategies and cfg.strategy not in strategies:
+        problems.append(f"--strategy must be auto or one of Lightning's ({', '.join(sorted(strategies - {'auto'}))}), "
+                        f"got {cfg.strategy!r}")
     if problems:
         raise BadInputError("; ".join(problems))
+
+
+def _strategies() -> set[str]:
+    try:
+        from lightning.pytorch.strategies import StrategyRegistry
+    except ImportError:
+        return set()
+    return {"auto", *StrategyRegistry.available_strategies()}
+
+
+def check_readable(samples, where: str, probe: int = 64) -> None:
+    """Decode up to ``probe`` images spread over the list: a folder whose images are all unreadable (the wrong
+    files, a failed copy) is an error now, not an epoch of skipped batches that then writes untrained weights.
+    Some unreadable images are fine: training skips, counts and lists them."""
+    if not samples:
+        return
+    step = max(1, len(samples) // probe)
+    picked = list(samples)[::step][:probe]
+    if all(D.decode_image(s.path) is None for s in picked):
+        raise BadInputError(f"{where}: none of the {len(picked)} images tried could be read as an image "
+                            f"(first: {picked[0].path}); check the files")
 
 
 def check_checkpoint(path: Path) -> None:
@@ -343,11 +370,24 @@ class ExportWeights(_Callback):
         save_weights(self.out / "model.safetensors", model, task.arch, provenance=prov)
         if self.cfg.channels_last:
             task.model.to(memory_format=torch.channels_last)
+        self._write_bad_list(task)
+
+    def _write_bad_list(self, task) -> None:
         if task.bad_indices:
             paths = sorted(str(self.samples[i].path) for i in task.bad_indices if i < len(self.samples))
             (self.out / "bad_images.txt").write_text("\n".join(paths) + "\n")
 
+    def _check_trained(self, trainer, task) -> None:
+        good = task.good_images
+        if trainer.world_size > 1:  # every rank must agree, or one raising alone would hang the others
+            good = int(trainer.strategy.reduce(torch.tensor(float(good)), reduce_op="sum"))
+        if good == 0:  # every batch was empty: weights "trained" on nothing must not be written
+            self._write_bad_list(task)
+            raise BadInputError(f"{', '.join(self.cfg.data)}: none of the {task.bad_images} images read so far could "
+                                f"be decoded (see {self.out / 'bad_images.txt'}); no weights written")
+
     def on_train_epoch_end(self, trainer, task) -> None:
+        self._check_trained(trainer, task)
         self._export(trainer, task)
         if trainer.global_rank == 0:
             for lg in trainer.loggers:
@@ -357,6 +397,7 @@ class ExportWeights(_Callback):
             print(f"[trailnav] skipped {task.bad_images} unreadable images so far (see {self.out / 'bad_images.txt'})")
 
     def on_train_end(self, trainer, task) -> None:
+        self._check_trained(trainer, task)
         self._export(trainer, task)
 
     def on_exception(self, trainer, task, exception) -> None:
