@@ -122,3 +122,25 @@ def test_a_malformed_labels_csv_is_a_one_line_error(tmp_path):
     (tmp_path / "001" / "labels.csv").write_text("path,yaw_error_rad,lateral_offset_m,pitch\na.jpg,0.1,x,0.2\n")
     with pytest.raises(BadInputError, match=r"labels.csv:2: unreadable number in 'lateral_offset_m'"):
         read_frame_labels([tmp_path])
+
+
+def test_a_frame_with_nan_geometry_is_in_no_bin():
+    # np.digitize puts NaN past the last edge: it used to count in the top bin as a frame far off its class
+    rows = [_row(lat=0.5), _row(lat=float("nan")), _row(lat=0.0)]
+    b = head_breakdown("lo", np.array([0, 1, 1]), np.array([0, 0, 1]), rows)
+    assert sum(x["n"] for x in b["off_nominal_m"]) == 2
+    assert all(x["error"] == 0.0 for x in b["off_nominal_m"])
+    assert sum(x["n"] for x in b["abs_yaw_error_deg"]) == 3  # its yaw is known, so it is binned there
+
+
+def test_a_malformed_labels_csv_stops_eval_before_inference(tmp_path, monkeypatch):
+    data = make_lateral(tmp_path / "lat", n=2)
+    (data / "001" / "labels.csv").write_text("path,lateral_offset_m\na.jpg,0.1\n")
+    import trailnav.learn.evaluate as E
+
+    def no_inference(*a, **k):
+        raise AssertionError("inference ran before the labels were checked")
+
+    monkeypatch.setattr(E, "predict", no_inference)
+    with pytest.raises(BadInputError, match="yaw_error_rad"):
+        evaluate_model(nets.build("giusti", outputs=6, seed=0), [data], workers=0, breakdown=True)

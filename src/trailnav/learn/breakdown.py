@@ -132,7 +132,10 @@ def turn_ahead_deg(rows: list[dict], ahead_m: float = TURN_AHEAD_M) -> np.ndarra
 
 
 def _bins(values: np.ndarray, wrong: np.ndarray, edges: Sequence[float]) -> list[dict]:
-    idx = np.digitize(values, edges)
+    """Error rate per bin; frames whose value is not a number (NaN in labels.csv) are in no bin (np.digitize
+    would put them in the top one)."""
+    values = np.asarray(values, dtype=float)
+    idx = np.where(np.isfinite(values), np.digitize(values, edges), -1)
     out = []
     for k in range(len(edges) + 1):
         sel = idx == k
@@ -170,13 +173,14 @@ def head_breakdown(head: str, pred: np.ndarray, labels: np.ndarray, rows: list[d
 
 
 def breakdown(samples: Sequence[D.Sample], probs: np.ndarray, labels: dict[str, np.ndarray],
-              roots: Sequence[str | Path]) -> dict:
+              roots: Sequence[str | Path], table: dict[Path, dict] | None = None) -> dict:
     """{head: breakdown} for the heads in ``labels`` (name -> per-sample class, IGNORE where absent);
     ``samples`` are the frames ``probs`` rows belong to. Frames without a labels.csv row are left out and
     counted under ``"no_labels"``."""
     from .evaluate import HEAD_SLICES
 
-    table = read_frame_labels(roots)
+    if table is None:
+        table = read_frame_labels(roots)
     rows, keep = [], []
     for i, s in enumerate(samples):
         r = table.get(Path(s.path).resolve())

@@ -94,6 +94,11 @@ def evaluate_model(model, data: Sequence[str | Path], *, trails: Sequence[str] |
     if max_per_class:
         samples = _subsample(samples, max_per_class, seed)
     outputs = int(getattr(model, "outputs", 6))
+    label_table = None
+    if breakdown:  # read (and check) every labels.csv before the inference pass, not after it
+        from .breakdown import read_frame_labels
+
+        label_table = read_frame_labels(list(data))
     probs, vo, lo, bad = predict(model, samples, batch_size, workers, precision, progress)
     result: dict = {}
     for head, labels in (("vo", vo), ("lo", lo)):
@@ -110,7 +115,7 @@ def evaluate_model(model, data: Sequence[str | Path], *, trails: Sequence[str] |
         dropped = set(bad)
         kept = [s for i, s in enumerate(samples) if i not in dropped]
         heads = {h: y for h, y in (("vo", vo), ("lo", lo)) if h in result}
-        result["breakdown"] = error_breakdown(kept, probs, heads, list(data))
+        result["breakdown"] = error_breakdown(kept, probs, heads, list(data), table=label_table)
     return result
 
 
