@@ -103,3 +103,18 @@ def test_predict_without_a_model_is_a_clear_error(monkeypatch, tmp_path):
     cv2.imwrite(str(tmp_path / "a.png"), np.zeros((8, 8, 3), np.uint8))
     r = _predict(tmp_path / "a.png")
     assert r.returncode == 1 and "no trained model" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_calibration_frames_skip_an_unreadable_image_and_say_so(tmp_path, capsys):
+    from trailnav.deploy.export import load_calibration_frames
+
+    for k in range(3):
+        cv2.imwrite(str(tmp_path / f"f{k}.jpg"), np.full((180, 320, 3), 40 * k, np.uint8))
+    (tmp_path / "f9.jpg").write_bytes(b"not a jpeg")  # one bad frame used to abort the whole export
+    x = load_calibration_frames(tmp_path)
+    assert x.shape == (3, 3, 180, 320)
+    assert "skipped 1 unreadable calibration image(s) of 4" in capsys.readouterr().err
+    for k in range(3):
+        (tmp_path / f"f{k}.jpg").write_bytes(b"junk")
+    with pytest.raises(BadInputError, match="none of the 4 calibration images could be read"):
+        load_calibration_frames(tmp_path)

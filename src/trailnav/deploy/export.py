@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import io
 import logging
+import sys
 import warnings
 from pathlib import Path
 
@@ -65,7 +66,18 @@ def load_calibration_frames(folder: str | Path, limit: int = 300) -> np.ndarray:
         raise BadInputError(f"{root}: no images (.jpg/.png/.bmp) to calibrate on")
     if len(files) > limit:
         files = [files[int(i)] for i in np.linspace(0, len(files) - 1, limit)]
-    return np.stack([preprocess(read_image(f), "rgb8") for f in files])
+    frames, skipped = [], []
+    for f in files:  # one corrupt frame in a folder of hundreds must not stop an export
+        try:
+            frames.append(preprocess(read_image(f), "rgb8"))
+        except BadInputError:
+            skipped.append(f)
+    if not frames:
+        raise BadInputError(f"{root}: none of the {len(files)} calibration images could be read (first: {files[0]})")
+    if skipped:
+        print(f"warning: skipped {len(skipped)} unreadable calibration image(s) of {len(files)}, e.g. {skipped[0]}",
+              file=sys.stderr)
+    return np.stack(frames)
 
 
 def export_openvino(model: nn.Module, xml_path: str | Path, *, int8: bool = False,
