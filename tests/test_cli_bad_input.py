@@ -17,6 +17,7 @@ def _trailnav(*args, cwd):
     (["sim", "serve", "--bind-port", "70000"], "--bind-port must be 0-65535"),
     (["bench", "pilot", "--seconds", "0"], "--seconds must be at least 1"),
     (["bench", "infer", "--rounds", "0"], "--rounds"),
+    (["bench", "infer", "--iters", "3", "--rounds", "5"], "--iters (3) must be at least --rounds (5)"),
     (["bench", "infer", "--out", "afolder"], "afolder: is a folder"),
     (["eval", "--data", "nowhere", "--plot", "afolder"], "afolder: is a folder"),
     (["eval", "--data", "nowhere", "--precision", "nonsense"], "--precision must be 32 or bf16"),
@@ -30,6 +31,8 @@ def _trailnav(*args, cwd):
     (["experiment", "disturbance", "--length", "-5"], "--length must be > 0 m"),
     (["fly", "--sim-camera", "abc"], "--sim-camera 'abc'"),
     (["fly", "--out", "flown"], "flown: already holds a flight"),
+    (["sim", "preview", "--frames", "0", "--out", "p.png"], "--frames must be 1-48"),
+    (["sim", "bench", "--frames", "2"], "--frames must be at least 5"),
 ])
 def test_one_error_line_and_exit_1(tmp_path, args, msg):
     (tmp_path / "afolder").mkdir()

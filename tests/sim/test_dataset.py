@@ -169,3 +169,23 @@ def test_resuming_a_dataset_from_an_older_simulator_is_refused(tmp_path):
     done.write_text(json.dumps(meta))
     with pytest.raises(BadInputError, match="world revision 2"):
         write_dataset(out, _small("idsia", trails=2, k=1), progress=False)
+
+
+@pytest.mark.parametrize("content", ["[1, 2]", "7", '{"config": [1]}'])
+def test_a_dataset_json_of_the_wrong_shape_is_rewritten_on_resume(tmp_path, content):
+    out = tmp_path / "ds"
+    out.mkdir()
+    (out / "dataset.json").write_text(content)  # was a TypeError / AttributeError traceback
+    summary = write_dataset(out, _small("lateral", k=1), workers=1, progress=False)
+    assert summary["images"] == 3 and '"config"' in (out / "dataset.json").read_text()
+
+
+def test_dataset_numbers_out_of_range_are_one_line_errors(tmp_path):
+    from trailnav.errors import BadInputError
+
+    # 1e9 poses used to be reported as an invalid length_m, a setting the user never gave
+    with pytest.raises(BadInputError, match="frames_per_trail must be at most 49970"):
+        _small("idsia", k=10**9).validate()
+    with pytest.raises(BadInputError, match="workers must be >= 0"):
+        write_dataset(tmp_path / "ds", _small("idsia"), workers=-3, progress=False)
+    assert not (tmp_path / "ds").exists()

@@ -46,6 +46,9 @@ def bench_infer_cmd(
 
     if iters < 1 or rounds < 1 or threads < 1:
         raise BadInputError("--iters, --rounds and --threads must be >= 1")
+    if iters < rounds:  # each round times iters // rounds calls: fewer than one per round is not what was asked
+        raise BadInputError(f"--iters ({iters}) must be at least --rounds ({rounds}): each round times "
+                            f"iters // rounds calls")
     if out is not None:
         check_output_file(out, (".json",))  # before the minutes of measuring
     names = list(BACKENDS) if backends == "all" else [b.strip() for b in backends.split(",") if b.strip()]

@@ -66,7 +66,7 @@ def preview(
     from ..sim.preview import write_preview
 
     cfg = _world_config(preset, length, set_)
-    path = write_preview(seed, out, cfg, frames=max(1, frames), size=parse_size(size))
+    path = write_preview(seed, out, cfg, frames=frames, size=parse_size(size))
     print(path)
 
 
@@ -78,9 +78,12 @@ def bench(
     threads: int = typer.Option(1, help="llvmpipe threads (1 = one core, the issue's target; 0 = all)."),
 ):
     """Rendering frame rates and physics steps per second."""
+    from ..errors import BadInputError
     from ..sim.bench import run_bench
 
-    res = run_bench(seed=seed, frames=max(5, frames), threads=threads or None)
+    if frames < 5:
+        raise BadInputError(f"--frames must be at least 5 (fewer do not give a frame rate), got {frames}")
+    res = run_bench(seed=seed, frames=frames, threads=threads or None)
     if json_out:
         print(json.dumps(res))
     else:

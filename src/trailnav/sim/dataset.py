@@ -35,11 +35,12 @@ from ..errors import BadInputError, TrailnavError
 from .camera import CameraConfig, CameraResponse, camera_rotation
 from .labels import ground_truth
 from .rigs import RIGS, camera_pose, rig_cameras, rig_poses
-from .world import WORLD_REVISION, WorldConfig, generate_world
+from .world import MAX_LENGTH_M, WORLD_REVISION, WorldConfig, generate_world
 
 LABEL_COLUMNS = ("path", "rig", "camera", "yaw_error_rad", "lateral_offset_m", "x", "y", "z", "yaw",
                  "pitch", "roll", "s_m", "vo", "lo", "obstacle_m")
 DONE = ".done"
+TRAIL_MARGIN_M = 12.0  # trail beyond the rig poses (start offset and the view ahead of the last pose)
 
 
 @dataclass
@@ -65,6 +66,10 @@ class DatasetConfig:
             raise BadInputError("trails must be 1..999 (folders are NNN)")
         if self.frames_per_trail < 1:
             raise BadInputError("frames_per_trail must be at least 1")
+        most = int((MAX_LENGTH_M - TRAIL_MARGIN_M) / self.spacing_m)
+        if self.frames_per_trail > most:  # the trail is made long enough for the poses; say so in these terms
+            raise BadInputError(f"frames_per_trail must be at most {most} ({self.spacing_m} m apart on trails of "
+                                f"at most {MAX_LENGTH_M / 1000:g} km), got {self.frames_per_trail}")
         if self.seed < 0:
             raise BadInputError("seed must be non-negative")
         CameraConfig(self.width, self.height, self.hfov_deg).validate()
@@ -79,7 +84,7 @@ def trail_world_seed(seed: int, i: int) -> int:
 
 def trail_world_config(cfg: DatasetConfig, world_seed: int) -> WorldConfig:
     """The world of one trail: long enough for the rig walk, with per-trail variety."""
-    length = max(30.0, cfg.frames_per_trail * cfg.spacing_m + 12.0)
+    length = max(30.0, cfg.frames_per_trail * cfg.spacing_m + TRAIL_MARGIN_M)
     wc = WorldConfig.preset(cfg.world_preset, length_m=length)
     if not cfg.randomize_trail:
         return override(wc, dict(cfg.world_overrides)).validate()
@@ -261,8 +266,10 @@ def _check_existing(out: Path, cfg: DatasetConfig):
         return
     try:
         old = json.loads(meta.read_text())["config"]
-    except (OSError, ValueError, KeyError):
+    except (OSError, ValueError, KeyError, TypeError):  # TypeError: a list or a number, not an object
         return  # a torn or foreign file: rewritten below
+    if not isinstance(old, dict):
+        return
     mine, defaults = to_dict(cfg), to_dict(DatasetConfig())
     keys = [k for k in mine if k != "trails"]
     diff = [k for k in keys if old.get(k, defaults[k]) != mine[k]]  # settings added later count as defaults
@@ -315,6 +322,8 @@ def write_dataset(out: str | Path, cfg: DatasetConfig, workers: int = 0, progres
     from tqdm import tqdm
 
     cfg.validate()
+    if workers < 0:
+        raise BadInputError(f"workers must be >= 0 (0 = one per core), got {workers}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     _check_existing(out, cfg)

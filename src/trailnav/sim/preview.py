@@ -7,9 +7,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import BadInputError
 from .camera import CameraConfig, camera_rotation
 from .world import World, WorldConfig, generate_world
 
+MAX_PREVIEW_FRAMES = 48
 MAP_COLOURS = {"tree": "#3b2a1a", "undergrowth": "#4f8a3a", "rock": "#888888", "branch": "#8a6a4a",
                "obstacle": "#d0208a", "person": "#e02020", "animal": "#f08a10", "vehicle": "#2060e0"}
 
@@ -53,6 +55,8 @@ def _map_image(world: World, marks: list[tuple[np.ndarray, float]], size_px: int
 
 def preview_image(seed: int, config: WorldConfig | None = None, frames: int = 6, size: tuple[int, int] = (320, 180)) -> np.ndarray:
     """RGB uint8 image: ``frames`` views along the trail (2 columns) and the top-down map."""
+    if not 1 <= frames <= MAX_PREVIEW_FRAMES:  # the grid is 2 columns wide: 1000 frames would be 90,000 px tall
+        raise BadInputError(f"--frames must be 1-{MAX_PREVIEW_FRAMES}, got {frames}")
     from .render import WorldRenderer
 
     world = generate_world(seed, config)

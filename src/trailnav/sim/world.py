@@ -36,6 +36,7 @@ PRESETS = ("default", "tiny", "paper250", "hilly1km", "straight", "zigzag")
 # (2: the trail's curvature noise scaled by its filter's gain, not each sample's spread, 2026-12-15;
 # 3: trails on hills benched level across their width, 2026-12-15; flat worlds are unchanged).
 WORLD_REVISION = 3
+MAX_LENGTH_M = 20000.0  # longest trail a world may have
 
 
 @dataclass
@@ -78,8 +79,8 @@ class WorldConfig:
     def validate(self) -> "WorldConfig":
         if self.trail_kind not in TRAIL_KINDS:
             raise BadInputError(f"trail_kind {self.trail_kind!r} is not one of {', '.join(TRAIL_KINDS)}")
-        if not 5.0 <= self.length_m <= 20000.0:
-            raise BadInputError(f"length_m {self.length_m} must be between 5 and 20000")
+        if not 5.0 <= self.length_m <= MAX_LENGTH_M:
+            raise BadInputError(f"length_m {self.length_m} must be between 5 and {MAX_LENGTH_M:g}")
         if not 0.3 <= self.width_min_m <= self.width_max_m <= 10.0:
             raise BadInputError("need 0.3 <= width_min_m <= width_max_m <= 10")
         if self.surface != "random" and self.surface not in SURFACES:
