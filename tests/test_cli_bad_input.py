@@ -33,6 +33,7 @@ def _trailnav(*args, cwd):
     (["fly", "--out", "flown"], "flown: already holds a flight"),
     (["sim", "preview", "--frames", "0", "--out", "p.png"], "--frames must be 1-48"),
     (["sim", "bench", "--frames", "2"], "--frames must be at least 5"),
+    (["fly", "--backend", "bogus"], "unknown backend 'bogus'"),
 ])
 def test_one_error_line_and_exit_1(tmp_path, args, msg):
     (tmp_path / "afolder").mkdir()

@@ -97,6 +97,10 @@ def test_fly_live_against_sim_serve(video, model_file, tmp_path):
     rows = [json.loads(line) for line in (tmp_path / "flight.jsonl").read_text().splitlines()]
     modes = [r["mode"] for r in rows]
     assert "takeoff" in modes and "navigate" in modes and modes[-1] == "landed"
+    # the 6 s are trail following: arming and the climb come on top (a short --duration used to end mid-climb)
+    following = next(r["t"] for r in rows if r["mode"] in ("navigate", "hover"))
+    landing = next(r["t"] for r in rows if r["mode"] == "land")
+    assert landing - following >= 6.0 - 0.06
     nav = [r for r in rows if r["source"] == "trail"]
     assert nav and all(len(r["trail"]) == 6 for r in nav)
     assert max(r["pos"][2] for r in rows) > 0.7  # it flew

@@ -141,10 +141,13 @@ def fly(
     vehicle (stream setpoints, enter OFFBOARD, arm, take off, follow the trail at 20 Hz: teleop > object stop >
     obstacle stop > TrailNet, land). --set takes pilot settings with --connect, flight settings in simulation
     (e.g. beta1_deg=15, safety.corridor_margin_m=0.2)."""
-    if out is not None and (out / "summary.json").is_file():  # a flight's record is not overwritten silently
-        from ..errors import TrailnavError
+    from ..deploy.backends import BACKENDS
+    from ..errors import TrailnavError
 
+    if out is not None and (out / "summary.json").is_file():  # a flight's record is not overwritten silently
         raise TrailnavError(f"{out}: already holds a flight (summary.json); choose another --out or remove it")
+    if backend not in BACKENDS:  # before any progress bar, world or link
+        raise TrailnavError(f"unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}")
     if connect is None:
         from ..flight.command import fly_simulated
 

@@ -23,7 +23,7 @@ import numpy as np
 from ..errors import BadInputError, TrailnavError
 from ..messages import CameraFrame, TrailEstimate
 from .loop import PilotLoop, RateTimer
-from .pilot import IDLE, LANDED, Pilot, PilotConfig
+from .pilot import HOVER, IDLE, LANDED, NAVIGATE, Pilot, PilotConfig
 
 log = logging.getLogger("trailnav.live")
 
@@ -192,10 +192,14 @@ class FlightResult:
     log_path: str | None
 
 
+TAKEOFF_TIMEOUT_S = 60.0  # arming and the climb take seconds; past this (beyond --duration) the flight ends
+
+
 def fly_live(vehicle, frames, backend, *, pilot_config: PilotConfig | None = None, duration_s: float = 60.0,
              teleop=None, land_at_end: bool = True, log_path: str | Path | None = None, on_status=None,
              stop: threading.Event | None = None) -> FlightResult:
-    """Take off, follow the trail for ``duration_s`` seconds (or until ``stop`` is set), then land."""
+    """Take off, follow the trail for ``duration_s`` seconds counted from the end of the climb (or until ``stop``
+    is set), then land."""
     pilot = Pilot(pilot_config or PilotConfig())
     loop = PilotLoop(pilot, vehicle)
     worker = TrailWorker(backend, frames)
@@ -205,6 +209,7 @@ def fly_live(vehicle, frames, backend, *, pilot_config: PilotConfig | None = Non
     t_start = time.monotonic()
     last_status = 0.0
     landing_since = None
+    following_since = None  # the duration counts trail following, not arming and the climb
     interrupted = False
     try:
         pilot.start()
@@ -221,7 +226,13 @@ def fly_live(vehicle, frames, backend, *, pilot_config: PilotConfig | None = Non
             elapsed = t - t_start
             if pilot.mode == IDLE and pilot.fault:  # could not enter OFFBOARD and arm
                 break
-            if landing_since is None and (elapsed >= duration_s or stop.is_set()):
+            if following_since is None and pilot.mode in (NAVIGATE, HOVER):
+                following_since = t
+            following = t - following_since if following_since is not None else 0.0
+            never_up = landing_since is None and following_since is None and elapsed >= duration_s + TAKEOFF_TIMEOUT_S
+            if never_up:
+                log.warning("not following the trail %.0f s after the start; landing", elapsed)
+            if landing_since is None and (following >= duration_s or stop.is_set() or never_up):
                 if not land_at_end:
                     break
                 pilot.land()
