@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -78,6 +79,17 @@ class Table1Config:
                 raise BadInputError(f"{name} must be at least {least}, got {value}")
         if not self.flight_distance_m > 0:
             raise BadInputError(f"--distance must be > 0 m, got {self.flight_distance_m}")
+        from ..deploy.backends import BACKENDS
+
+        bad_backends = [b for b in (*self.backends, self.flight_backend) if b not in BACKENDS]
+        if bad_backends:
+            raise BadInputError(f"--backend {', '.join(bad_backends)}: choose from {', '.join(BACKENDS)}")
+        bad_lr = [f"{a}={v}" for a, v in self.lr.items() if not (math.isfinite(v) and v > 0)]
+        if bad_lr:
+            raise BadInputError(f"--lr {', '.join(bad_lr)}: a learning rate must be a finite number > 0")
+        missing = [d for d in (*self.train_data, *self.heldout_data) if not Path(d).is_dir()]
+        if missing:
+            raise BadInputError(f"--data/--heldout {', '.join(missing)}: no such folder")
         return self
 
 
