@@ -37,8 +37,16 @@ def test_least_recently_used_entries_are_pruned_past_the_limit(tmp_path, monkeyp
     assert path.is_file() and sorted(p.name for p in tmp_path.iterdir()) == ["ddd"]
 
 
-def test_a_bad_cache_limit_is_a_clear_error(tmp_path, monkeypatch):
-    monkeypatch.setenv("TRAILNAV_CACHE_MAX_MB", "lots")
+@pytest.mark.parametrize("limit", ["lots", "nan", "-5"])
+def test_a_bad_cache_limit_is_a_clear_error(tmp_path, monkeypatch, limit):
+    monkeypatch.setenv("TRAILNAV_CACHE_MAX_MB", limit)
     with pytest.raises(BadInputError, match="TRAILNAV_CACHE_MAX_MB"):
         cached("aaa", "onnx", "model.onnx", _build(10), root=tmp_path)
     assert not (tmp_path / "aaa").exists()  # refused before converting anything
+
+
+def test_an_infinite_cache_limit_keeps_everything(tmp_path, monkeypatch):
+    monkeypatch.setenv("TRAILNAV_CACHE_MAX_MB", "inf")  # was an OverflowError
+    for digest in ("aaa", "bbb", "ccc"):
+        cached(digest, "onnx", "model.onnx", _build(100_000), root=tmp_path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["aaa", "bbb", "ccc"]

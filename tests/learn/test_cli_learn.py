@@ -3,6 +3,7 @@
 import json
 
 import cv2
+import pytest
 import torch
 from typer.testing import CliRunner
 
@@ -93,3 +94,20 @@ def test_augment_preview_and_inspect(tmp_path):
     assert img.shape[0] == 2 * (180 + 18) and img.shape[1] == 4 * (320 + 2)
     r = runner.invoke(app, ["data", "inspect", str(data)])
     assert json.loads(r.output)["vo"] == {"0": 2, "1": 2, "2": 2}
+
+
+def test_augment_preview_skips_an_unreadable_frame_and_checks_its_counts(tmp_path):
+    from trailnav.errors import BadInputError
+    from trailnav.learn.preview import augment_preview
+
+    data = make_idsia(tmp_path / "d", trails=("001",), n=2)
+    frames = sorted(data.rglob("*.jpg"))
+    frames[0].write_bytes(b"junk")
+    out = augment_preview(data, tmp_path / "p.png", n=6, per_image=1)  # 5 readable of 6: a grid of 5 rows
+    assert cv2.imread(str(out)).shape[0] == 5 * (180 + 18)
+    with pytest.raises(BadInputError, match="--n must be 1-64"):  # was a ValueError from numpy
+        augment_preview(data, tmp_path / "q.png", n=0)
+    for f in frames:
+        f.write_bytes(b"junk")
+    with pytest.raises(BadInputError, match="none of the 6 images could be read"):
+        augment_preview(data, tmp_path / "q.png", n=2)

@@ -26,14 +26,22 @@ def cache_root() -> Path:
 DEFAULT_MAX_MB = 2048
 
 
+UNLIMITED = 2**63 - 1
+
+
 def cache_limit_bytes() -> int:
     from ..errors import BadInputError
 
     raw = os.environ.get("TRAILNAV_CACHE_MAX_MB", str(DEFAULT_MAX_MB))
     try:
-        return int(float(raw) * 1024 * 1024)
+        mb = float(raw)
     except ValueError:
-        raise BadInputError(f"TRAILNAV_CACHE_MAX_MB={raw!r} is not a number of megabytes") from None
+        mb = float("nan")
+    if mb == float("inf"):  # "no limit" (int(inf) is an OverflowError)
+        return UNLIMITED
+    if not (mb >= 0):  # NaN and negative sizes
+        raise BadInputError(f"TRAILNAV_CACHE_MAX_MB={raw!r} is not a number of megabytes >= 0 (inf: no limit)")
+    return int(mb * 1024 * 1024)
 
 
 def _size(folder: Path) -> int:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import cv2
@@ -13,6 +14,7 @@ from . import augment as A
 from . import datasets as D
 
 NAMES = ("L", "C", "R")
+MAX_ROWS, MAX_COLUMNS = 64, 16  # a grid past this is megapixels nobody looks at
 
 
 def _label(vo: int, lo: int) -> str:
@@ -26,16 +28,29 @@ def _label(vo: int, lo: int) -> str:
 
 def augment_preview(data: str | Path, out: str | Path, n: int = 6, per_image: int = 5, preset: str = "paper",
                     seed: int = 0) -> Path:
+    if not 1 <= n <= MAX_ROWS or not 1 <= per_image <= MAX_COLUMNS:
+        raise BadInputError(f"--n must be 1-{MAX_ROWS} and --per-image 1-{MAX_COLUMNS}, got {n} and {per_image}")
+    cfg = A.augment_preset(preset)
     samples = D.scan(data)
     rng = np.random.default_rng(seed)
-    pick = [samples[i] for i in sorted(rng.choice(len(samples), size=min(n, len(samples)), replace=False))]
-    cfg = A.augment_preset(preset)
+    order = rng.permutation(len(samples))
+    pick, skipped = [], 0  # the first n readable frames of a random order: one corrupt file is not fatal
+    for i in order:
+        x = D.load_network_input(samples[i].path)
+        if x is None:
+            skipped += 1
+        else:
+            pick.append((int(i), x))
+        if len(pick) == n:
+            break
+    if not pick:
+        raise BadInputError(f"{data}: none of the {skipped} images could be read")
+    if skipped:
+        print(f"warning: skipped {skipped} unreadable image(s)", file=sys.stderr)
     g = torch.Generator().manual_seed(seed)
     rows = []
-    for s in pick:
-        x = D.load_network_input(s.path)
-        if x is None:
-            raise BadInputError(f"{s.path}: cannot read image")
+    for i, x in sorted(pick, key=lambda p: p[0]):
+        s = samples[i]
         base = torch.from_numpy(x)[None].repeat(per_image, 1, 1, 1)
         vo = torch.full((per_image,), s.vo)
         lo = torch.full((per_image,), s.lo)
