@@ -34,6 +34,7 @@ def _trailnav(*args, cwd):
     (["sim", "preview", "--frames", "0", "--out", "p.png"], "--frames must be 1-48"),
     (["sim", "bench", "--frames", "2"], "--frames must be at least 5"),
     (["fly", "--backend", "bogus"], "unknown backend 'bogus'"),
+    (["predict", "x.jpg", "--calib", "afolder"], "--calib goes with --backend openvino-int8"),
 ])
 def test_one_error_line_and_exit_1(tmp_path, args, msg):
     (tmp_path / "afolder").mkdir()

@@ -104,6 +104,21 @@ def test_missing_device():
         JoystickTeleop("/dev/input/js_does_not_exist")
 
 
+def test_a_file_that_is_not_a_recording_is_refused_but_a_recording_plays(tmp_path):
+    text = tmp_path / "pilot.yaml"
+    text.write_text("beta1_deg: 10\n")  # 15 bytes: would have been read as one random event
+    with pytest.raises(BadInputError, match="not a joystick device or a recording"):
+        JoystickTeleop(text)
+    with pytest.raises(BadInputError, match="is a folder"):
+        JoystickTeleop(tmp_path)
+    rec = tmp_path / "session.js"
+    rec.write_bytes(recording())
+    js = JoystickTeleop(rec)
+    assert js.wait_events(17)
+    assert js.poll(5.0).linear == pytest.approx(1.0)
+    js.close()
+
+
 def test_joystick_check_command(tmp_path):
     import subprocess
     import sys

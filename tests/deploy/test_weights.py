@@ -33,6 +33,16 @@ def test_round_trip_is_exact_and_described(saved):
     assert not loaded.training
 
 
+def test_saved_weights_follow_the_umask_not_safetensors_0600(saved):
+    import os
+    import stat
+
+    mask = os.umask(0o022)
+    os.umask(mask)
+    mode = stat.S_IMODE(os.stat(saved[1]).st_mode)
+    assert mode == 0o666 & ~mask  # 0600 kept a deploy user (or a copy to the drone) from reading them
+
+
 @pytest.mark.parametrize("arch", ["giusti", "resnet18", "squeezenet"])
 def test_round_trip_other_archs_keeps_outputs_and_bn_stats(arch, tmp_path):
     model = nets.build(arch, seed=2)

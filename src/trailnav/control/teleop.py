@@ -14,6 +14,7 @@ scaled by 1/32767.
 from __future__ import annotations
 
 import os
+import stat
 import struct
 import threading
 import time
@@ -129,8 +130,18 @@ class JoystickTeleop:
         if isinstance(source, (str, Path)):
             try:
                 self._fd = os.open(str(source), os.O_RDONLY)
+                st = os.fstat(self._fd)
             except OSError as e:
                 raise BadInputError(f"cannot open joystick {source}: {e.strerror}") from None
+            # a recording is a whole number of 8-byte js_events; any other regular file (a typo'd path to a
+            # config, a log) would be read as random stick and button presses
+            if stat.S_ISREG(st.st_mode) and st.st_size % JS_EVENT_SIZE:
+                os.close(self._fd)
+                raise BadInputError(f"{source}: not a joystick device or a recording of js_event records "
+                                    f"({st.st_size} bytes is not a multiple of {JS_EVENT_SIZE})")
+            if stat.S_ISDIR(st.st_mode):
+                os.close(self._fd)
+                raise BadInputError(f"{source}: is a folder, not a joystick device")
             self._stream = None
         else:
             self._fd, self._stream = None, source

@@ -85,11 +85,23 @@ def save_weights(path: str | Path, model: nn.Module, arch: str, *, provenance: d
     tmp = path.with_name(path.name + ".tmp")
     try:
         save_file(tensors, str(tmp), metadata={"trailnav": json.dumps(meta, default=str)})
+        tmp.chmod(0o666 & ~_umask())  # safetensors writes 0600: weights are for sharing (a deploy user, a copy)
         tmp.replace(path)
     except BaseException:
         tmp.unlink(missing_ok=True)  # no 22 MB half-file left beside a path that could not be written
         raise
     return path
+
+
+def _umask() -> int:
+    """The process umask, read without setting it (os.umask would change it for every thread for a moment)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    return 0o022
 
 
 def read_header(path: str | Path) -> tuple[dict, dict]:
