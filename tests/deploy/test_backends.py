@@ -264,7 +264,13 @@ def test_a_corrupt_cached_conversion_is_rebuilt_once_not_a_failure_for_ever(setu
     garbage = onnx_file.with_name("garbage")
     garbage.write_bytes(b"\x00garbage, as a killed writer or a bad disk leaves it")
     os.replace(garbage, onnx_file)
+    # another conversion of the same weights (an int8 model calibrated on some frames) is not this one's
+    # problem: only the entry that failed is rebuilt, so that model needs no new --calib afterwards
+    sibling = onnx_file.parent.parent / "openvino-int8-ovf-t-0123456789ab" / "model.xml"
+    sibling.parent.mkdir()
+    sibling.write_text("<net/>")
     with pytest.warns(RuntimeWarning, match="cannot be used .* rebuilding it"):
         again = create_backend(name, setup["small"], cache_dir=cache_dir)
     np.testing.assert_allclose(again.predict(frame).raw, expected, atol=1e-5)
     assert onnx.load(str(onnx_file)).graph.node  # the rebuilt file is a real model again
+    assert sibling.read_text() == "<net/>"

@@ -193,6 +193,7 @@ class OpenVINOInt8(_OpenVINO):
                 raise BadInputError("openvino-int8 needs calibration frames the first time for these weights: "
                                     "pass a folder of frames (--calib DIR)")
             self.path = previous[-1]
+            cache.note_used(self.path.parent)
         else:
             frames = np.ascontiguousarray(calib_frames, np.float32)
             calib_digest = __import__("hashlib").sha256(frames.tobytes()).hexdigest()[:12]
@@ -229,18 +230,21 @@ def create_backend(name: str, model_path=None, *, model: nn.Module | None = None
         model = for_inference(model, meta, mirror)
     digest = model_digest(model)  # the wrapper's keys differ, so its converted models are cached apart
     try:
-        backend = _CLASSES[name](model, meta, threads=threads, digest=digest, cache_dir=cache_dir, **kw)
+        with cache.tracking() as used:
+            backend = _CLASSES[name](model, meta, threads=threads, digest=digest, cache_dir=cache_dir, **kw)
     except TrailnavError:
         raise
     except Exception as e:
-        entry = Path(cache_dir or cache.cache_root()) / digest
-        if name.startswith("torch") or not entry.is_dir():
+        used = [u for u in used if u.is_dir()]
+        if not used:
             raise
         # A converted model in the cache that its runtime cannot read (a disk error, a killed writer, an edit):
-        # every later run would fail the same way, so the cache of these weights is rebuilt once.
-        warnings.warn(f"{name}: the cached conversion of these weights in {entry} cannot be used "
-                      f"({str(e).splitlines()[0][:120]}); rebuilding it", RuntimeWarning, stacklevel=2)
-        shutil.rmtree(entry, ignore_errors=True)
+        # every later run would fail the same way, so the entries this backend used are rebuilt once (the
+        # other conversions of these weights, e.g. int8 models calibrated on other frames, stay).
+        warnings.warn(f"{name}: the cached conversion of these weights in {', '.join(map(str, used))} cannot be "
+                      f"used ({str(e).splitlines()[0][:120]}); rebuilding it", RuntimeWarning, stacklevel=2)
+        for entry in used:
+            shutil.rmtree(entry, ignore_errors=True)
         backend = _CLASSES[name](model, meta, threads=threads, digest=digest, cache_dir=cache_dir, **kw)
     backend.mirror = isinstance(model, nets.MirrorAveraged)
     return backend

@@ -11,6 +11,8 @@ ONNX and IR, ~50-130 MB each). A hit marks its entry as used.
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import os
 import shutil
 import tempfile
@@ -67,12 +69,34 @@ def prune(root: str | Path, max_bytes: int, keep: str | None = None) -> list[Pat
     return removed
 
 
+_USED: contextvars.ContextVar[list | None] = contextvars.ContextVar("trailnav_cache_used", default=None)
+
+
+@contextlib.contextmanager
+def tracking():
+    """Collects the cache entries (DIGEST/KIND folders) used inside the block, so that a runtime that cannot
+    read one can have exactly that entry rebuilt, not every conversion of the weights."""
+    used: list[Path] = []
+    token = _USED.set(used)
+    try:
+        yield used
+    finally:
+        _USED.reset(token)
+
+
+def note_used(entry: Path) -> None:
+    used = _USED.get()
+    if used is not None and entry not in used:
+        used.append(entry)
+
+
 def cached(digest: str, kind: str, filename: str, build: Callable[[Path], None],
            root: str | Path | None = None) -> Path:
     """The path of ``filename`` in the cache entry (digest, kind); ``build(folder)`` creates it if absent."""
     base = Path(root or cache_root())
     entry = base / digest / kind
     target = entry / filename
+    note_used(entry)
     if target.is_file():
         os.utime(entry.parent)  # used now: the last to be pruned
         return target
