@@ -51,13 +51,40 @@ def labelled_samples(root: Path) -> tuple[list[D.Sample], np.ndarray, np.ndarray
     return samples, np.array([s.lo for s in samples]), offset
 
 
+class Trunk(torch.nn.Module):
+    def __init__(self, model):
+        super().__init__()
+        self.model = model
+
+    def forward(self, x):
+        return self.model.features(x)
+
+
+def openvino_trunk(model, threads: int):
+    """The trunk (features() only) compiled by OpenVINO f32, one frame per call (on the 2-core AVX2 EPYC:
+    20 img/s at batch 1 with the latency hint, 17 at batch 8, 10 with the throughput hint; torch 9)."""
+    import openvino as ov
+
+    example = torch.zeros(1, 3, 180, 320)
+    ov_model = ov.convert_model(Trunk(model).eval(), example_input=example)
+    compiled = ov.Core().compile_model(ov_model, "CPU", {"INFERENCE_PRECISION_HINT": "f32",
+                                                         "INFERENCE_NUM_THREADS": threads,
+                                                         "PERFORMANCE_HINT": "LATENCY"})
+    request = compiled.create_infer_request()
+
+    def run(x: torch.Tensor) -> torch.Tensor:
+        xs = x.numpy()
+        return torch.from_numpy(np.concatenate([request.infer({0: xs[i:i + 1]})[0].copy() for i in range(len(xs))]))
+    return run
+
+
 @torch.no_grad()
-def features(model, samples: list[D.Sample], cache: Path, batch: int = 32) -> tuple[np.ndarray, np.ndarray]:
-    """(frame features, mirror features), float16, cached as npz."""
+def features(model, samples: list[D.Sample], cache: Path, mirror: bool, batch: int = 32):
+    """(frame features, mirror features or None), float16, cached as npz. ``model``: batch -> features."""
     if cache.exists():
         z = np.load(cache)
-        if len(z["f"]) == len(samples):
-            return z["f"], z["m"]
+        if len(z["f"]) == len(samples) and (not mirror or "m" in z):
+            return z["f"], (z["m"] if mirror else None)
     f_all, m_all = [], []
     t0 = time.time()
     for i in range(0, len(samples), batch):
@@ -65,22 +92,23 @@ def features(model, samples: list[D.Sample], cache: Path, batch: int = 32) -> tu
         if any(x is None for x in xs):
             raise SystemExit(f"unreadable image among {samples[i].path} ..")
         x = torch.from_numpy(np.stack(xs))
-        y = model.features(torch.cat([x, x.flip(-1)])).numpy().astype(np.float16)
+        y = model(torch.cat([x, x.flip(-1)]) if mirror else x).numpy().astype(np.float16)
         f_all.append(y[:len(xs)])
         m_all.append(y[len(xs):])
         if (i // batch) % 50 == 0:
             print(f"  {cache.stem}: {i + len(xs)}/{len(samples)} frames, {time.time() - t0:.0f} s", flush=True)
-    f, m = np.concatenate(f_all), np.concatenate(m_all)
+    f = np.concatenate(f_all)
+    m = np.concatenate(m_all) if mirror else None
     cache.parent.mkdir(parents=True, exist_ok=True)
-    np.savez(cache, f=f, m=m)
+    np.savez(cache, f=f, **({"m": m} if mirror else {}))
     return f, m
 
 
 def fit_head(f: np.ndarray, m: np.ndarray, labels: np.ndarray, init_w: torch.Tensor, init_b: torch.Tensor,
              epochs: int, lr: float, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
     """A linear 3-way head on frames and their mirrors (labels swapped), the paper's label smoothing, AdamW."""
-    x = torch.from_numpy(np.concatenate([f, m]))
-    y = torch.from_numpy(np.concatenate([labels, 2 - labels])).long()
+    x = torch.from_numpy(np.concatenate([f, m]) if m is not None else f)
+    y = torch.from_numpy(np.concatenate([labels, 2 - labels]) if m is not None else labels).long()
     w = init_w.clone().requires_grad_(True)
     b = init_b.clone().requires_grad_(True)
     opt = torch.optim.AdamW([w, b], lr=lr, weight_decay=1e-4)
@@ -97,8 +125,10 @@ def fit_head(f: np.ndarray, m: np.ndarray, labels: np.ndarray, init_w: torch.Ten
     return w.detach(), b.detach()
 
 
-def mirror_logits(f: np.ndarray, m: np.ndarray, w: torch.Tensor, b: torch.Tensor) -> np.ndarray:
+def mirror_logits(f: np.ndarray, m: np.ndarray | None, w: torch.Tensor, b: torch.Tensor) -> np.ndarray:
     zf = torch.from_numpy(f).float() @ w.T + b
+    if m is None:
+        return zf.numpy()
     zm = torch.from_numpy(m).float() @ w.T + b
     return ((zf + zm.index_select(1, SWAP)) / 2).numpy()
 
@@ -121,15 +151,25 @@ def main() -> None:
     ap.add_argument("--lr", type=float, default=3e-4)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--runtime", choices=("openvino", "torch"), default="openvino")
+    ap.add_argument("--train-trails", type=int, default=0, help="use only the first N trails (0: all)")
+    ap.add_argument("--mirror", action=argparse.BooleanOptionalAction, default=False,
+                    help="also the mirror images: flipped training frames, mirror-averaged judging (2x the passes)")
     ap.add_argument("--out", type=Path)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    model, _ = load_weights(args.model)
-    model.eval()
-    shipped_w, shipped_b = model.head_lo.weight.detach().float(), model.head_lo.bias.detach().float()
+    net, _ = load_weights(args.model)
+    net.eval()
+    shipped_w, shipped_b = net.head_lo.weight.detach().float(), net.head_lo.bias.detach().float()
+    model = openvino_trunk(net, args.threads) if args.runtime == "openvino" else net.features
 
     samples, cam, offset = labelled_samples(args.train)
-    f, m = features(model, samples, args.cache / f"train__{args.train.name}.npz")
+    if args.train_trails:
+        keep = sorted({s.trail for s in samples})[:args.train_trails]
+        sel = np.array([s.trail in keep for s in samples])
+        samples, cam, offset = [s for s, k in zip(samples, sel) if k], cam[sel], offset[sel]
+    tag = f"{args.train.name}-{args.train_trails or 'all'}"
+    f, m = features(model, samples, args.cache / f"train__{tag}.npz", args.mirror)
     tclass = true_offset_class(offset)
     print(f"train: {len(samples)} frames; true-offset class differs from the camera label on "
           f"{(tclass != cam).mean():.4f} of them", flush=True)
@@ -145,15 +185,17 @@ def main() -> None:
     for spec in args.eval:
         name, d = spec.split("=", 1)
         evals.setdefault(name, []).append(Path(d))
-    result = {"train": str(args.train), "n_train": len(samples), "label_disagreement": float((tclass != cam).mean()),
+    result = {"train": str(args.train), "train_trails": args.train_trails, "mirror": args.mirror,
+              "n_train": len(samples), "label_disagreement": float((tclass != cam).mean()),
               "epochs": args.epochs, "lr": args.lr, "seed": args.seed, "sets": {}}
     for name, dirs in evals.items():
         fs, ms, labs = [], [], []
         for d in dirs:
             s, c, _ = labelled_samples(d)
-            fe, me = features(model, s, args.cache / f"eval__{d.name}.npz")
+            fe, me = features(model, s, args.cache / f"eval__{d.name}.npz", args.mirror)
             fs.append(fe), ms.append(me), labs.append(c)
-        fe, me, lab = np.concatenate(fs), np.concatenate(ms), np.concatenate(labs)
+        fe, lab = np.concatenate(fs), np.concatenate(labs)
+        me = np.concatenate(ms) if args.mirror else None
         right = {k: mirror_logits(fe, me, *wb).argmax(1) == lab for k, wb in heads.items()}
         result["sets"][name] = {"n": int(len(lab)), **{k: float(v.mean()) for k, v in right.items()},
                                 "B_vs_A": mcnemar(right["A_camera"], right["B_true_offset"])}
