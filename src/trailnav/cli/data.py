@@ -15,8 +15,8 @@ from ._app import data_app
 def augment_preview_cmd(
     data: Path = typer.Argument(..., help="dataset folder (any layout trailnav train reads)"),
     out: Path = typer.Option(Path("augment-preview.png"), "--out", help="PNG grid to write"),
-    n: int = typer.Option(6, help="source frames (rows)"),
-    per_image: int = typer.Option(5, help="augmented versions per frame (columns after the original)"),
+    n: int = typer.Option(6, help="source frames (rows, 1-64)"),
+    per_image: int = typer.Option(5, help="augmented versions per frame (columns after the original, 1-16)"),
     preset: str = typer.Option("paper", help="augmentation preset, e.g. paper | photometric | none "
                                              "(an unknown name lists them all)"),
     seed: int = typer.Option(0),

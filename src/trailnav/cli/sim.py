@@ -57,7 +57,7 @@ def preview(
     out: Path = typer.Option(Path("sim_preview.png"), help="PNG to write."),
     preset: str = typer.Option("default", help="World preset: default, tiny, paper250, hilly1km, straight, zigzag."),
     length: Optional[float] = typer.Option(None, help="Trail length in metres (overrides the preset)."),
-    frames: int = typer.Option(6, help="Number of frames along the trail."),
+    frames: int = typer.Option(6, help="Number of frames along the trail (1-48)."),
     size: str = typer.Option("320x180", help="Frame size WxH."),
     set_: list[str] = typer.Option([], "--set", help="World config override key=value (repeatable), e.g. people=2."),
 ):
