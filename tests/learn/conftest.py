@@ -39,3 +39,8 @@ def mirror_rule():
 @pytest.fixture(scope="module")
 def yaw_confound():
     return _script("yaw_confound")
+
+
+@pytest.fixture(scope="module")
+def label_noise_probe():
+    return _script("label_noise_probe")
