@@ -33,7 +33,8 @@ def _trailnav(*args, cwd):
     (["fly", "--out", "flown"], "flown: already holds a flight"),
     (["sim", "preview", "--frames", "0", "--out", "p.png"], "--frames must be 1-48"),
     (["sim", "bench", "--frames", "2"], "--frames must be at least 5"),
-    (["fly", "--backend", "bogus"], "unknown backend 'bogus'"),
+    (["fly", "--backend", "bogus"], "unknown backend 'bogus'; choose one of torch-fp32"),
+    (["fly", "--connect", "udp:127.0.0.1:14599", "--backend", "oracle"], "unknown backend 'oracle'"),
     (["predict", "x.jpg", "--calib", "afolder"], "--calib goes with --backend openvino-int8"),
 ])
 def test_one_error_line_and_exit_1(tmp_path, args, msg):
