@@ -66,6 +66,8 @@ class DatasetConfig:
             raise BadInputError("trails must be 1..999 (folders are NNN)")
         if self.frames_per_trail < 1:
             raise BadInputError("frames_per_trail must be at least 1")
+        if not self.spacing_m > 0:
+            raise BadInputError(f"spacing_m must be > 0, got {self.spacing_m}")
         most = int((MAX_LENGTH_M - TRAIL_MARGIN_M) / self.spacing_m)
         if self.frames_per_trail > most:  # the trail is made long enough for the poses; say so in these terms
             raise BadInputError(f"frames_per_trail must be at most {most} ({self.spacing_m} m apart on trails of "
