@@ -143,11 +143,14 @@ def fly(
     (e.g. beta1_deg=15, safety.corridor_margin_m=0.2)."""
     from ..deploy.backends import BACKENDS
     from ..errors import TrailnavError
-    from ..flight.simflight import ORACLE_BACKENDS
 
     if out is not None and (out / "summary.json").is_file():  # a flight's record is not overwritten silently
         raise TrailnavError(f"{out}: already holds a flight (summary.json); choose another --out or remove it")
-    valid = BACKENDS if connect is not None else BACKENDS + ORACLE_BACKENDS  # ground truth only in simulation
+    valid = BACKENDS
+    if connect is None:  # ground truth is only known in simulation (and the simulator only imported there)
+        from ..flight.simflight import ORACLE_BACKENDS
+
+        valid = BACKENDS + ORACLE_BACKENDS
     if backend not in valid:  # before any progress bar, world or link
         raise TrailnavError(f"unknown backend {backend!r}; choose one of {', '.join(valid)}")
     if connect is None:
