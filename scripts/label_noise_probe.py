@@ -20,7 +20,7 @@ features are right (it must reproduce `trailnav eval`).
 from __future__ import annotations
 
 import argparse
-import csv
+import importlib.util
 import json
 import time
 from pathlib import Path
@@ -32,6 +32,18 @@ import torch.nn.functional as F
 from trailnav.deploy.weights import load_weights
 from trailnav.learn import datasets as D
 
+
+def _script(name: str):
+    """A sibling script as a module (scripts/ is not a package), as mirror_rule.py loads choice_rule.py."""
+    spec = importlib.util.spec_from_file_location(name, Path(__file__).with_name(f"{name}.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+choice_rule = _script("choice_rule")  # mcnemar
+yaw_confound = _script("yaw_confound")  # frame_labels: class and true offset per frame, in scan order
+
 BORDER_M = 0.25  # half the rig's 0.5 m camera spacing
 SWAP = torch.tensor([2, 1, 0])
 
@@ -42,13 +54,9 @@ def true_offset_class(offset_m: np.ndarray) -> np.ndarray:
 
 
 def labelled_samples(root: Path) -> tuple[list[D.Sample], np.ndarray, np.ndarray]:
-    rows = {}
-    for f in sorted(root.glob("*/labels.csv")):
-        with open(f, newline="") as fh:
-            rows.update({r["path"]: r for r in csv.DictReader(fh)})
-    samples = [s for s in D.scan(root) if s.lo >= 0]
-    offset = np.array([float(rows[s.path.relative_to(root).as_posix()]["lateral_offset_m"]) for s in samples])
-    return samples, np.array([s.lo for s in samples]), offset
+    """(samples, camera class, true offset m) of a lateral-rig set, in scan order."""
+    cam, offset, _, _ = yaw_confound.frame_labels(root)
+    return D.scan(root), cam, offset
 
 
 class Trunk(torch.nn.Module):
@@ -133,14 +141,6 @@ def mirror_logits(f: np.ndarray, m: np.ndarray | None, w: torch.Tensor, b: torch
     return ((zf + zm.index_select(1, SWAP)) / 2).numpy()
 
 
-def mcnemar(a_right: np.ndarray, b_right: np.ndarray) -> dict:
-    from scipy.stats import binomtest
-
-    only_b, only_a = int((~a_right & b_right).sum()), int((a_right & ~b_right).sum())
-    n = only_a + only_b
-    return {"only_B_right": only_b, "only_A_right": only_a, "p": float(binomtest(only_b, n, 0.5).pvalue) if n else 1.0}
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", default="models/trailnet.safetensors")
@@ -198,7 +198,7 @@ def main() -> None:
         me = np.concatenate(ms) if args.mirror else None
         right = {k: mirror_logits(fe, me, *wb).argmax(1) == lab for k, wb in heads.items()}
         result["sets"][name] = {"n": int(len(lab)), **{k: float(v.mean()) for k, v in right.items()},
-                                "B_vs_A": mcnemar(right["A_camera"], right["B_true_offset"])}
+                                "B_vs_A": choice_rule.mcnemar(right["A_camera"], right["B_true_offset"])}
         print(json.dumps({name: result["sets"][name]}), flush=True)
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)

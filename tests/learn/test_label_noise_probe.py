@@ -40,8 +40,16 @@ def test_mirror_averaging_swaps_the_mirror_frames_left_and_right(label_noise_pro
     np.testing.assert_allclose(label_noise_probe.mirror_logits(f, None, w, b), [[3.0, 1.0, 0.0]])
 
 
-def test_mcnemar_counts_the_discordant_frames(label_noise_probe):
-    a = np.array([True, True, False, False, True])
-    b = np.array([True, False, True, True, True])
-    r = label_noise_probe.mcnemar(a, b)
-    assert (r["only_B_right"], r["only_A_right"]) == (2, 1) and 0.99 < r["p"] <= 1.0
+
+def test_labels_come_from_the_rendered_set_in_scan_order(label_noise_probe, tmp_path):
+    from trailnav.sim.dataset import DatasetConfig, write_dataset
+
+    out = tmp_path / "lat"
+    write_dataset(out, DatasetConfig(rig="lateral", trails=1, frames_per_trail=3, width=64, height=36, seed=5,
+                                     world_preset="tiny"), workers=1, progress=False)
+    samples, cam, offset = label_noise_probe.labelled_samples(out)
+    assert len(samples) == len(cam) == len(offset) == 9
+    assert cam.tolist() == [s.lo for s in samples]
+    # each camera sits at its nominal offset plus the bar's walk (|walk| <= 0.3 m)
+    nominal = np.array([0.5, 0.0, -0.5])[cam]
+    assert np.all(np.abs(offset - nominal) <= 0.3 + 1e-3)

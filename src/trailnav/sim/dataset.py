@@ -267,10 +267,11 @@ def _check_existing(out: Path, cfg: DatasetConfig):
     if not meta.exists():
         return
     try:
-        old = json.loads(meta.read_text())["config"]
-    except (OSError, ValueError, KeyError, TypeError):  # TypeError: a list or a number, not an object
+        data = json.loads(meta.read_text())
+    except (OSError, ValueError):
         return  # a torn or foreign file: rewritten below
-    if not isinstance(old, dict):
+    old = data.get("config") if isinstance(data, dict) else None
+    if not isinstance(old, dict):  # a list, a number, no config: foreign too
         return
     mine, defaults = to_dict(cfg), to_dict(DatasetConfig())
     keys = [k for k in mine if k != "trails"]
