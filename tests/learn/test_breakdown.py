@@ -2,6 +2,7 @@
 
 import csv
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -73,6 +74,82 @@ def test_breakdown_joins_predictions_with_a_rendered_dataset(tmp_path):
     # the trail's turn ahead of each frame, from its regenerated centre line
     turns = {(x["from"], x["to"]): x["n"] for x in b["lo"]["turn_ahead_deg"]}
     assert sum(turns.values()) == 9
+    for name in ("height_m", "near_ground_m"):
+        assert sum(x["n"] for x in b["lo"][name]) == 9
+    for name in ("trail_kind", "hills", "surface"):  # one world: one group each
+        assert [v["n"] for v in b["lo"][name].values()] == [9]
+    assert b["lo"]["noise_model"] is None  # 9 frames are too few to fit
+
+
+def test_camera_geometry_and_world_kinds_come_from_the_worlds_rendered(tmp_path):
+    import math
+
+    from trailnav.learn.breakdown import camera_geometry, world_kinds
+    from trailnav.sim.camera import CameraConfig
+    from trailnav.sim.dataset import trail_world_config
+    from trailnav.sim.world import generate_world
+
+    data = tmp_path / "sim"
+    cfg = DatasetConfig(rig="lateral", trails=2, frames_per_trail=4, width=64, height=36, seed=8,
+                        world_preset="tiny", world_overrides={"trail_kind": "zigzag"})
+    write_dataset(data, cfg, workers=1, progress=False)
+    rows = list(read_frame_labels([data]).values())
+    height, near = camera_geometry(rows)
+    assert np.all((height > 1.0 - 1e-6) & (height < 2.0 + 1e-6))  # the rig carries its cameras 1-2 m up
+    # the three cameras of a pose share the bar's height
+    poses = {}
+    for r, h in zip(rows, height):
+        poses.setdefault((r["_trail"], Path(r["path"]).name), []).append(h)
+    assert sorted(map(len, poses.values())) == [3] * 8 and all(max(v) - min(v) < 0.05 for v in poses.values())
+    half = math.radians(CameraConfig(width=64, height=36, hfov_deg=cfg.hfov_deg).vfov_deg) / 2
+    assert near == pytest.approx([h / math.tan(r["pitch"] + half) for r, h in zip(rows, height)])
+    kinds = world_kinds(rows)
+    assert set(kinds["trail_kind"]) == {"zigzag"}
+    meta = json.loads((data / "dataset.json").read_text())
+    for r, surface in zip(rows, kinds["surface"]):  # the full world's look, not a look-alike
+        ws = int(meta["world_seeds"][r["_trail_id"]])
+        assert surface == generate_world(ws, trail_world_config(cfg, ws)).look.surface
+    (data / "dataset.json").unlink()
+    assert camera_geometry(list(read_frame_labels([data]).values())) is None
+    assert world_kinds(list(read_frame_labels([data]).values())) is None
+
+
+def _observer(sigma, n=6000, jitter=0.12, border=0.25, seed=0):
+    """Rig frames (camera class, true offset) and a head that reads offset + N(0, sigma^2) with borders."""
+    rng = np.random.default_rng(seed)
+    cam = rng.integers(0, 3, n)
+    offset = np.array([0.5, 0.0, -0.5])[cam] + np.clip(rng.normal(0, jitter, n), -0.3, 0.3)
+    seen = offset + rng.normal(0, sigma, n)
+    return offset, cam, np.where(seen > border, 0, np.where(seen < -border, 2, 1))
+
+
+def test_the_noise_model_recovers_how_well_a_head_reads_the_offset():
+    from trailnav.learn.breakdown import lateral_noise_model
+
+    offset, cam, pred = _observer(0.14, border=0.22)
+    m = lateral_noise_model(offset, cam, pred)
+    assert m["sigma_m"] == pytest.approx(0.14, abs=0.01) and m["border_m"] == pytest.approx(0.22, abs=0.01)
+    assert m["model_accuracy"] == pytest.approx(m["accuracy"], abs=0.01)
+    # the ceiling is the share of frames whose offset lies in their own class (the label jitter alone)
+    own = np.where(offset > m["border_m"], 0, np.where(offset < -m["border_m"], 2, 1)) == cam
+    assert m["ceiling"] == pytest.approx(own.mean(), abs=0.003)
+    # a head that reads the offset with the sigma it names reaches the target
+    offset2, cam2, pred2 = _observer(m["sigma_m_for_target"], n=40000, border=m["border_m"], seed=1)
+    assert (pred2 == cam2).mean() == pytest.approx(0.90, abs=0.006)
+    # a sharper head fits a smaller sigma; with the bar walking 0.3 m, no reader reaches 0.90
+    assert lateral_noise_model(*_observer(0.05))["sigma_m"] < 0.07
+    worst = lateral_noise_model(*_observer(0.05, jitter=0.4))
+    assert worst["ceiling"] < 0.90 and worst["sigma_m_for_target"] is None
+    assert lateral_noise_model(offset[:10], cam[:10], pred[:10]) is None
+
+
+def test_the_text_breakdown_names_groups_and_the_noise_model():
+    from trailnav.learn.breakdown import format_breakdown, lateral_noise_model
+
+    text = format_breakdown({"lo": {"surface": {"dirt": {"n": 4, "error": 0.25}, "grass": {"n": 2, "error": 0.5}},
+                                    "noise_model": lateral_noise_model(*_observer(0.14))}})
+    assert "lo by surface: dirt 0.250 (4)  grass 0.500 (2)" in text
+    assert "noise sigma 0.14" in text and "0.90 needs sigma <= 0.1" in text
 
 
 def test_turn_ahead_comes_from_the_trail_the_frames_were_rendered_on(tmp_path):

@@ -27,7 +27,8 @@ def eval_cmd(
     mirror: Optional[bool] = typer.Option(None, "--mirror/--no-mirror", help="test-time mirror averaging "
                                           "(default: as the weights' metadata says; the shipped model: on)"),
     breakdown: bool = typer.Option(False, "--breakdown", help="error rates by the frames' true yaw error, "
-                                                              "lateral offset, pitch and trail (simulator data)"),
+                                   "lateral offset, pitch, height, turn ahead, world kind and trail, and the "
+                                   "lateral head's offset-reading noise (simulator data)"),
     backend: Optional[str] = typer.Option(None, help="evaluate a deployment backend instead of torch (e.g. "
                                                      "openvino-int8: what quantization costs; see trailnav predict)"),
     calib: Optional[Path] = typer.Option(None, help="calibration frames for --backend openvino-int8 (a folder; "

@@ -591,6 +591,11 @@ def generate_world(seed: int, config: WorldConfig | None = None) -> World:
     return World(int(seed), cfg, trail, terrain, b.objects, look)
 
 
+def generate_look(seed: int, config: WorldConfig | None = None) -> Look:
+    """The look (surface, light, sky, fog) of ``generate_world(seed, config)`` alone, from its own stream."""
+    return _make_look(_world_streams(seed)[1], (config or WorldConfig()).validate())
+
+
 def generate_trail(seed: int, config: WorldConfig | None = None) -> Trail:
     """The trail of ``generate_world(seed, config)`` alone (the same random stream), without the forest: cheap
     enough to recover a dataset trail's centre line from its world seed."""
