@@ -44,3 +44,8 @@ def yaw_confound():
 @pytest.fixture(scope="module")
 def label_noise_probe():
     return _script("label_noise_probe")
+
+
+@pytest.fixture(scope="module")
+def layer4_probe():
+    return _script("layer4_probe")
