@@ -71,10 +71,16 @@ class Trunk(torch.nn.Module):
 def openvino_trunk(model, threads: int):
     """The trunk (features() only) compiled by OpenVINO f32, one frame per call (on the 2-core AVX2 EPYC:
     20 img/s at batch 1 with the latency hint, 17 at batch 8, 10 with the throughput hint; torch 9)."""
+    return compile_openvino(Trunk(model), threads)
+
+
+def compile_openvino(module: torch.nn.Module, threads: int):
+    """A module taking network input, compiled by OpenVINO f32: batch tensor -> output tensor, one frame per
+    call (the fastest way on the 2-core EPYC; see ``openvino_trunk``)."""
     import openvino as ov
 
     example = torch.zeros(1, 3, 180, 320)
-    ov_model = ov.convert_model(Trunk(model).eval(), example_input=example)
+    ov_model = ov.convert_model(module.eval(), example_input=example)
     compiled = ov.Core().compile_model(ov_model, "CPU", {"INFERENCE_PRECISION_HINT": "f32",
                                                          "INFERENCE_NUM_THREADS": threads,
                                                          "PERFORMANCE_HINT": "LATENCY"})
@@ -141,6 +147,17 @@ def mirror_logits(f: np.ndarray, m: np.ndarray | None, w: torch.Tensor, b: torch
     return ((zf + zm.index_select(1, SWAP)) / 2).numpy()
 
 
+def named_sets(specs: list[str]) -> dict[str, list[Path]]:
+    """--eval NAME=DIR arguments -> {name: folders}; a name given twice pools its folders."""
+    evals: dict[str, list[Path]] = {}
+    for spec in specs:
+        name, sep, d = spec.partition("=")
+        if not sep or not name or not d:
+            raise SystemExit(f"--eval {spec!r}: expected NAME=DIR")
+        evals.setdefault(name, []).append(Path(d))
+    return evals
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", default="models/trailnet.safetensors")
@@ -181,10 +198,7 @@ def main() -> None:
         heads[arm] = fit_head(f, m, labels, zeros_w, zeros_b, args.epochs, args.lr, args.seed)
         print(f"fitted {arm} in {time.time() - t0:.0f} s", flush=True)
 
-    evals: dict[str, list[Path]] = {}
-    for spec in args.eval:
-        name, d = spec.split("=", 1)
-        evals.setdefault(name, []).append(Path(d))
+    evals = named_sets(args.eval)
     result = {"train": str(args.train), "train_trails": args.train_trails, "mirror": args.mirror,
               "n_train": len(samples), "label_disagreement": float((tclass != cam).mean()),
               "epochs": args.epochs, "lr": args.lr, "seed": args.seed, "sets": {}}

@@ -22,8 +22,8 @@ from __future__ import annotations
 
 import argparse
 import copy
-import importlib.util
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -34,15 +34,8 @@ from trailnav.deploy.weights import load_weights
 from trailnav.learn import datasets as D
 from trailnav.learn.loss import LossConfig, head_loss
 
-
-def _script(name: str):
-    spec = importlib.util.spec_from_file_location(name, Path(__file__).with_name(f"{name}.py"))
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-choice_rule = _script("choice_rule")  # mcnemar
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # scripts/ is not a package
+import label_noise_probe as lnp  # noqa: E402  (compile_openvino, named_sets; its choice_rule.mcnemar)
 
 
 class Stem(torch.nn.Module):
@@ -72,14 +65,9 @@ class Top(torch.nn.Module):
 
 
 def openvino_stem(net, threads: int):
-    import openvino as ov
-
-    ov_model = ov.convert_model(Stem(net).eval(), example_input=torch.zeros(1, 3, 180, 320))
-    compiled = ov.Core().compile_model(ov_model, "CPU", {"INFERENCE_PRECISION_HINT": "f32",
-                                                         "INFERENCE_NUM_THREADS": threads,
-                                                         "PERFORMANCE_HINT": "LATENCY"})
-    request = compiled.create_infer_request()
-    return lambda x: request.infer({0: x[None]})[0][0].copy()
+    """One network input (3, 180, 320) -> its layer3 maps, by OpenVINO f32."""
+    run = lnp.compile_openvino(Stem(net), threads)
+    return lambda x: run(torch.from_numpy(x[None]))[0].numpy()
 
 
 def cached_maps(stem, samples: list[D.Sample], cache: Path) -> np.ndarray:
@@ -89,15 +77,17 @@ def cached_maps(stem, samples: list[D.Sample], cache: Path) -> np.ndarray:
         if len(maps) == len(samples):
             return maps
     cache.parent.mkdir(parents=True, exist_ok=True)
-    first = stem(D.load_network_input(samples[0].path))
-    out = np.lib.format.open_memmap(cache.with_suffix(".part.npy"), mode="w+", dtype=np.float16,
-                                    shape=(len(samples), *first.shape))
+    out = None
     t0 = time.time()
     for i, s in enumerate(samples):
         x = D.load_network_input(s.path)
         if x is None:
             raise SystemExit(f"unreadable image {s.path}")
-        out[i] = stem(x)
+        y = stem(x)
+        if out is None:  # the maps' shape comes from the first frame
+            out = np.lib.format.open_memmap(cache.with_suffix(".part.npy"), mode="w+", dtype=np.float16,
+                                            shape=(len(samples), *y.shape))
+        out[i] = y
         if i % 2000 == 0:
             print(f"  {cache.stem}: {i}/{len(samples)} frames, {time.time() - t0:.0f} s", flush=True)
     out.flush()
@@ -114,14 +104,15 @@ def train_arm(top: Top, maps: np.ndarray, labels: np.ndarray, tune_layer4: bool,
         p.requires_grad_(tune_layer4)
     params = [p for p in top.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=lr, weight_decay=1e-4)
-    steps = epochs * (len(labels) // batch)
+    per_epoch = len(labels) // batch  # whole batches only
+    steps = epochs * per_epoch
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(steps, 1))
     g = torch.Generator().manual_seed(seed)
     y_all = torch.from_numpy(labels).long()
     top.train()
     t0, k = time.time(), 0
     for _ in range(epochs):
-        for idx in torch.randperm(len(labels), generator=g)[:steps // epochs * batch].split(batch):
+        for idx in torch.randperm(len(labels), generator=g)[:per_epoch * batch].split(batch):
             idx_sorted = np.sort(idx.numpy())
             x = torch.from_numpy(np.asarray(maps[idx_sorted], dtype=np.float32))
             loss = head_loss(top(x), y_all[idx_sorted], loss_cfg)
@@ -177,10 +168,7 @@ def main() -> None:
         arms[name] = train_arm(shipped, maps, labels, tune, args.epochs, args.lr, args.batch, args.seed)
         print(f"trained {name} in {time.time() - t0:.0f} s", flush=True)
 
-    evals: dict[str, list[Path]] = {}
-    for spec in args.eval:
-        name, d = spec.split("=", 1)
-        evals.setdefault(name, []).append(Path(d))
+    evals = lnp.named_sets(args.eval)
     result = {"train": str(args.train), "train_trails": args.train_trails, "n_train": len(samples),
               "epochs": args.epochs, "lr": args.lr, "batch": args.batch, "seed": args.seed, "sets": {}}
     for name, dirs in evals.items():
@@ -193,7 +181,7 @@ def main() -> None:
                 right[k].append(predict(top, m) == lab)
         right = {k: np.concatenate(v) for k, v in right.items()}
         result["sets"][name] = {"n": int(len(right["H"])), **{k: float(v.mean()) for k, v in right.items()},
-                                "L4_vs_H": choice_rule.mcnemar(right["H"], right["L4"])}
+                                "L4_vs_H": lnp.choice_rule.mcnemar(right["H"], right["L4"])}
         print(json.dumps({name: result["sets"][name]}), flush=True)
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -81,6 +81,15 @@ def test_breakdown_joins_predictions_with_a_rendered_dataset(tmp_path):
     assert b["lo"]["noise_model"] is None  # 9 frames are too few to fit
 
 
+def _zigzag_set(tmp_path, trails, seed):
+    """A tiny rendered lateral-rig set on zigzag worlds: (its config, folder, labels.csv rows)."""
+    data = tmp_path / "sim"
+    cfg = DatasetConfig(rig="lateral", trails=trails, frames_per_trail=4, width=64, height=36, seed=seed,
+                        world_preset="tiny", world_overrides={"trail_kind": "zigzag"})
+    write_dataset(data, cfg, workers=1, progress=False)
+    return cfg, data, list(read_frame_labels([data]).values())
+
+
 def test_camera_geometry_and_world_kinds_come_from_the_worlds_rendered(tmp_path):
     import math
 
@@ -89,11 +98,7 @@ def test_camera_geometry_and_world_kinds_come_from_the_worlds_rendered(tmp_path)
     from trailnav.sim.dataset import trail_world_config
     from trailnav.sim.world import generate_world
 
-    data = tmp_path / "sim"
-    cfg = DatasetConfig(rig="lateral", trails=2, frames_per_trail=4, width=64, height=36, seed=8,
-                        world_preset="tiny", world_overrides={"trail_kind": "zigzag"})
-    write_dataset(data, cfg, workers=1, progress=False)
-    rows = list(read_frame_labels([data]).values())
+    cfg, data, rows = _zigzag_set(tmp_path, trails=2, seed=8)
     height, near = camera_geometry(rows)
     assert np.all((height > 1.0 - 1e-6) & (height < 2.0 + 1e-6))  # the rig carries its cameras 1-2 m up
     # the three cameras of a pose share the bar's height
@@ -159,11 +164,7 @@ def test_turn_ahead_comes_from_the_trail_the_frames_were_rendered_on(tmp_path):
     from trailnav.sim.dataset import trail_world_config
     from trailnav.sim.world import generate_world
 
-    data = tmp_path / "sim"
-    cfg = DatasetConfig(rig="lateral", trails=1, frames_per_trail=4, width=64, height=36, seed=5,
-                        world_preset="tiny", world_overrides={"trail_kind": "zigzag"})
-    write_dataset(data, cfg, workers=1, progress=False)
-    rows = list(read_frame_labels([data]).values())
+    cfg, data, rows = _zigzag_set(tmp_path, trails=1, seed=5)
     turn = turn_ahead_deg(rows, ahead_m=6.0)
     ws = int(json.loads((data / "dataset.json").read_text())["world_seeds"]["001"])
     trail = generate_world(ws, trail_world_config(cfg, ws)).trail

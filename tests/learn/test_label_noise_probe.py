@@ -53,3 +53,14 @@ def test_labels_come_from_the_rendered_set_in_scan_order(label_noise_probe, tmp_
     # each camera sits at its nominal offset plus the bar's walk (|walk| <= 0.3 m)
     nominal = np.array([0.5, 0.0, -0.5])[cam]
     assert np.all(np.abs(offset - nominal) <= 0.3 + 1e-3)
+
+
+def test_eval_sets_are_named_and_a_repeated_name_pools(label_noise_probe):
+    from pathlib import Path
+
+    import pytest
+
+    got = label_noise_probe.named_sets(["heldout=a/b", "choice=c", "heldout=d=e"])
+    assert got == {"heldout": [Path("a/b"), Path("d=e")], "choice": [Path("c")]}
+    with pytest.raises(SystemExit, match="expected NAME=DIR"):
+        label_noise_probe.named_sets(["nodir"])

@@ -58,3 +58,14 @@ def test_cached_maps_are_the_stems_and_are_read_back(layer4_probe, lateral_dir, 
     n = len(calls)
     again = P.cached_maps(stem, samples, tmp_path / "m.npy")
     assert len(calls) == n and np.array_equal(np.asarray(again), np.asarray(maps))  # from the cache, no stem run
+
+
+def test_the_openvino_stem_gives_the_torch_stems_maps(layer4_probe):
+    P = layer4_probe
+    net = _net()
+    x = (np.random.default_rng(0).random((3, 180, 320)) * 255).astype(np.float32)
+    with torch.no_grad():
+        want = P.Stem(net)(torch.from_numpy(x)[None])[0].numpy()
+    got = P.openvino_stem(net, threads=1)(x)
+    assert got.shape == want.shape == (256, 11, 20)
+    np.testing.assert_allclose(got, want, rtol=1e-3, atol=1e-3 * float(np.abs(want).max()))
