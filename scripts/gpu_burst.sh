@@ -61,8 +61,8 @@ tn train "${common[@]}" --init "$INIT" --out "$DATA/run" --max-steps "$STEPS" --
   --max-minutes "$MINUTES" > "$OUT/train.log" 2>&1 || { tail -20 "$OUT/train.log"; exit 1; }
 stamp "trained"
 cp "$DATA/run/summary.json" "$OUT/summary.json"; cp "$DATA/run/metrics.csv" "$OUT/metrics.csv" 2>/dev/null || true
-# Both mirror-averaged, as the shipped model runs: a trained file does not inherit its init's "inference"
-# metadata, so without --mirror the init would be judged mirror-averaged and the burst bare.
+# Both mirror-averaged, as the shipped model runs; explicit, so that the comparison does not hang on the burst's
+# weights inheriting the init's "inference" metadata (they do since session 23; before, the burst was judged bare).
 for m in init:"$INIT" burst:"$DATA/run/model.safetensors"; do
   tn eval --model "${m#*:}" --data "$DATA/c2_idsia" --data "$DATA/c2_lat" --json --precision bf16 --mirror \
     --plot "$DATA/cal-${m%%:*}.png" | tail -1 > "$OUT/eval_${m%%:*}.json"

@@ -39,6 +39,27 @@ def test_stage_lo_trains_only_head_lo_and_leaves_the_rest_bit_identical(tmp_path
     assert meta["provenance"]["stage"] == "lo"
 
 
+def test_a_fine_tune_inherits_its_inits_inference_settings(tmp_path):
+    data = make_lateral(tmp_path / "lat", n=3)
+    mirrored = save_weights(tmp_path / "m.safetensors", nets.build("trailnet", seed=3), "trailnet",
+                            provenance={"test": True}, inference={"mirror_average": True})
+    bare = save_weights(tmp_path / "b.safetensors", nets.build("trailnet", seed=3), "trailnet",
+                        provenance={"test": True})
+    metas = {}
+    for name, init in (("m", mirrored), ("b", bare)):
+        run = T.train(T.TrainConfig(stage="lo", data=(str(data),), out=str(tmp_path / name), init=str(init),
+                                    epochs=1, max_steps=1, **{**FAST, "batch_size": 4}), progress=False)
+        metas[name] = load_weights(run / "model.safetensors")[1]
+    assert metas["m"]["inference"] == {"mirror_average": True}
+    assert "inference" not in metas["b"]
+    # a checkpoint exported by hand says the same, and a resumed run whose init has gone keeps its earlier export's
+    ckpt = next((tmp_path / "m" / "checkpoints").glob("epoch*.ckpt"))
+    assert load_weights(T.export_checkpoint(ckpt, tmp_path / "x.safetensors"))[1]["inference"]["mirror_average"]
+    mirrored.unlink()
+    assert T.inherited_inference(str(mirrored), tmp_path / "m" / "model.safetensors") == {"mirror_average": True}
+    assert T.inherited_inference(str(mirrored)) is None
+
+
 def test_stage_parameter_sets():
     m = nets.build("trailnet")
     names = {n for n, _ in m.named_parameters()}
