@@ -36,6 +36,10 @@ def _trailnav(*args, cwd):
     (["fly", "--backend", "bogus"], "unknown backend 'bogus'; choose one of torch-fp32"),
     (["fly", "--connect", "udp:127.0.0.1:14599", "--backend", "oracle"], "unknown backend 'oracle'"),
     (["predict", "x.jpg", "--calib", "afolder"], "--calib goes with --backend openvino-int8"),
+    (["predict", "x.jpg", "--backend", "openvino-int8", "--calib", "nowhere"], "nowhere: calibration folder does not"),
+    (["eval", "--data", "afolder", "--calib", "afolder"], "--calib goes with --backend openvino-int8"),
+    (["fly", "--connect", "udp:127.0.0.1:14599", "--camera", "0", "--backend", "openvino-int8", "--calib", "nowhere"],
+     "nowhere: calibration folder does not exist"),
 ])
 def test_one_error_line_and_exit_1(tmp_path, args, msg):
     (tmp_path / "afolder").mkdir()

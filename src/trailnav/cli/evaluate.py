@@ -35,6 +35,7 @@ def eval_cmd(
                                                     "not the evaluation data)"),
 ):
     """Evaluate a model: one JSON line {"vo": {...}, "lo": {...}} and a reliability (calibration) plot."""
+    from ..deploy.calib_option import check_calib
     from ..deploy.weights import default_model_path, load_for_inference
     from ..errors import BadInputError
     from ..nets import MirrorAveraged
@@ -51,8 +52,7 @@ def eval_cmd(
     suffix = f"-{backend}" if backend else ""
     out_plot = plot or Path("runs/eval") / f"calibration-{Path(path).stem}{suffix}.png"  # never models/ or the cwd
     check_output_file(out_plot, (".png",))  # before the evaluation, whose numbers a bad path would lose
-    if calib is not None and backend != "openvino-int8":
-        raise BadInputError("--calib goes with --backend openvino-int8")
+    check_calib(backend, calib)
     if backend is not None:
         from ..deploy.backends import create_backend
 

@@ -27,14 +27,14 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
     from .. import config as cfgmod
     from ..control.live import CameraSource, fly_live, make_backend
     from ..control.pilot import PilotConfig, check_flight_altitude
+    from ..deploy.calib_option import check_calib
     from ..control.teleop import JoystickTeleop
     from ..errors import TrailnavError
     from ..runs import start_run, write_json
     from ..vehicles.px4 import PX4Vehicle, parse_connection
 
     parse_connection(connect, baud)  # a bad link string fails before anything heavy is loaded
-    if calib is not None and backend != "openvino-int8":
-        raise TrailnavError("--calib goes with --backend openvino-int8")
+    check_calib(backend, calib)
     if duration is not None and not (math.isfinite(duration) and duration > 0):
         raise TrailnavError(f"--duration must be > 0 s, got {duration}")
     if vehicle_type == "drone":

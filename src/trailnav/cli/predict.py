@@ -29,12 +29,10 @@ def predict(
     any failed.
     """
     from ..deploy.backends import create_backend
+    from ..deploy.calib_option import check_calib
     from ..deploy.predict import format_result, predict_files
 
-    if calib is not None and backend != "openvino-int8":  # as fly: an option that would do nothing is an error
-        from ..errors import BadInputError
-
-        raise BadInputError("--calib goes with --backend openvino-int8")
+    check_calib(backend, calib)
     kw = {"calib": calib} if calib is not None else {}
     be = create_backend(backend, model, mirror=mirror, **kw)
     failed = 0

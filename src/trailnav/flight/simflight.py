@@ -28,6 +28,7 @@ import numpy as np
 from .. import config as config_io
 from ..control.pilot import check_flight_altitude
 from ..cpu import native_bf16
+from ..deploy.calib_option import check_calib
 from ..errors import BadInputError
 from ..messages import CameraFrame, TeleopCommand, TrailEstimate, VehicleState
 from ..runs import start_run, write_json
@@ -132,11 +133,7 @@ class FlightConfig:
             raise BadInputError(f"start_lateral_m must be within +-5 m of the centre line, got {self.start_lateral_m}")
         if not (math.isfinite(self.start_yaw_deg) and abs(self.start_yaw_deg) <= 90.0):
             raise BadInputError(f"start_yaw_deg must be within +-90 deg of the trail, got {self.start_yaw_deg}")
-        if self.calib is not None:
-            if self.backend != "openvino-int8":
-                raise BadInputError("--calib goes with --backend openvino-int8")
-            if not Path(self.calib).is_dir():
-                raise BadInputError(f"{self.calib}: calibration folder does not exist")
+        check_calib(self.backend, self.calib)
         for s, side in self.disturbances:
             if side not in ("left", "right"):
                 raise BadInputError(f"a disturbance turns 'left' or 'right', got {side!r}")
