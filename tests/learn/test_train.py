@@ -235,6 +235,11 @@ def test_an_epoch_that_decoded_nothing_stops_without_weights(tmp_path, monkeypat
                               **FAST), progress=False)
     assert not (tmp_path / "r/model.safetensors").exists()
     assert len((tmp_path / "r/bad_images.txt").read_text().split()) == 24
+    assert not list((tmp_path / "r/checkpoints").glob("*.ckpt"))  # no checkpoint of nothing to --resume from
+    monkeypatch.undo()  # the images read again: the same --out starts afresh, no --resume needed
+    run = T.train(T.TrainConfig(stage="vo", data=(str(data),), arch="giusti", out=str(tmp_path / "r"), epochs=1,
+                                **FAST), progress=False)
+    assert (run / "model.safetensors").is_file()
 
 
 def test_resumable_sampler_shards_disjointly_under_ddp_and_skips_per_rank():

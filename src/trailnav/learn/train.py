@@ -405,6 +405,9 @@ class ExportWeights(_Callback):
             good = int(trainer.strategy.reduce(torch.tensor(float(good)), reduce_op="sum"))
         if good == 0:  # every batch was empty: weights "trained" on nothing must not be written
             self._write_bad_list(task)
+            if trainer.global_rank == 0:  # nor kept as checkpoints: they hold the initial weights, so a rerun
+                for ckpt in (self.out / "checkpoints").glob("*.ckpt"):  # with the same --out can start afresh
+                    ckpt.unlink(missing_ok=True)
             raise BadInputError(f"{', '.join(self.cfg.data)}: none of the {task.bad_images} images read so far could "
                                 f"be decoded (see {self.out / 'bad_images.txt'}); no weights written")
 
