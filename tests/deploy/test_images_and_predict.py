@@ -84,13 +84,19 @@ def test_predict_real_photos_json_and_per_file_errors(model_file, tmp_path):
 
 
 @pytest.mark.skipif(not PHOTOS, reason="../shared/realdata/redtail_tests is not present")
-def test_predict_files_in_process_and_encodings(model_file):
+def test_predict_files_in_process_and_encodings(model_file, tmp_path):
     from trailnav.deploy.backends import create_backend
     from trailnav.deploy.predict import format_result, predict_files
 
     be = create_backend("torch-fp32", model_file)
     res = predict_files(be, [PHOTOS[0], PHOTOS[0].with_name("absent.jpg")])
     assert res[0].error is None and "no such file" in res[1].error
+    folder = predict_files(be, [PHOTOS[0].parent])  # a folder: its images, in name order
+    assert [r.image for r in folder] == [str(p) for p in sorted(PHOTOS[0].parent.glob("*")) if p.suffix in
+                                         (".jpg", ".png")]
+    assert np.allclose(folder[[r.image for r in folder].index(str(PHOTOS[0]))].estimate.raw, res[0].estimate.raw)
+    (tmp_path / "notes.txt").write_text("no images here")
+    assert "a folder without .jpg, .jpeg or .png images" in predict_files(be, [tmp_path])[0].error
     assert format_result(res[0]).startswith(PHOTOS[0].name + ": orientation L ")
     bgr = cv2.imread(str(PHOTOS[0]))  # the same photo as a bgr8 frame gives the same answer (as redtail's test)
     assert np.allclose(be.predict(bgr, "bgr8").raw, res[0].estimate.raw, atol=1e-6)

@@ -14,7 +14,7 @@ from ._app import app
 
 @app.command()
 def predict(
-    images: list[Path] = typer.Argument(..., help="Image files (JPEG, PNG, ...), any size."),
+    images: list[Path] = typer.Argument(..., help="Image files (JPEG, PNG, ...), any size, or folders of them."),
     model: Path = typer.Option(None, "--model", "-m", help="Weights (.safetensors). Default: the shipped model."),
     json_out: bool = typer.Option(False, "--json", help='One JSON line per image: {"image", "vo", "lo"}.'),
     backend: str = typer.Option("torch-fp32", "--backend", "-b",
@@ -36,7 +36,8 @@ def predict(
     kw = {"calib": calib} if calib is not None else {}
     be = create_backend(backend, model, mirror=mirror, **kw)
     failed = 0
-    for r in predict_files(be, images):
+    results = predict_files(be, images)
+    for r in results:
         if r.error is not None:
             failed += 1
             print(f"error: {r.error}", file=sys.stderr)
@@ -45,5 +46,5 @@ def predict(
         else:
             print(json.dumps(r.to_json()) if json_out else format_result(r))
     if failed:
-        print(f"{failed} of {len(images)} images failed", file=sys.stderr)
+        print(f"{failed} of {len(results)} inputs failed", file=sys.stderr)
         raise typer.Exit(1)

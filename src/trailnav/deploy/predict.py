@@ -26,10 +26,27 @@ class FileResult:
         return out
 
 
+def expand_folders(paths) -> list:
+    """Each folder -> the images directly inside it (.jpg, .jpeg, .png, in name order); files stay as they are.
+    A folder without images stays too, so that it gets its own error line."""
+    from ..learn.datasets import IMAGE_SUFFIXES
+
+    out = []
+    for p in map(Path, paths):
+        found = sorted(f for f in p.iterdir() if f.suffix.lower() in IMAGE_SUFFIXES and f.is_file()) \
+            if p.is_dir() else []
+        out.extend(found or [p])
+    return out
+
+
 def predict_files(backend, paths) -> list[FileResult]:
-    """Run ``backend`` on each image file; a missing or corrupt file gives an error result, not an exception."""
+    """Run ``backend`` on each image file (a folder: on its images); a missing or corrupt file, or a folder
+    without images, gives an error result, not an exception."""
     results = []
-    for p in paths:
+    for p in expand_folders(paths):
+        if p.is_dir():
+            results.append(FileResult(str(p), error=f"{p}: a folder without .jpg, .jpeg or .png images"))
+            continue
         try:
             est = backend.predict(read_image(p), "rgb8")
             results.append(FileResult(str(p), est))

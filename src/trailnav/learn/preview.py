@@ -10,6 +10,7 @@ import numpy as np
 import torch
 
 from ..errors import BadInputError
+from ..runs import check_output_file
 from . import augment as A
 from . import datasets as D
 
@@ -30,6 +31,7 @@ def augment_preview(data: str | Path, out: str | Path, n: int = 6, per_image: in
                     seed: int = 0) -> Path:
     if not 1 <= n <= MAX_ROWS or not 1 <= per_image <= MAX_COLUMNS:
         raise BadInputError(f"--n must be 1-{MAX_ROWS} and --per-image 1-{MAX_COLUMNS}, got {n} and {per_image}")
+    check_output_file(out, D.IMAGE_SUFFIXES)  # before reading and augmenting the frames
     cfg = A.augment_preset(preset)
     samples = D.scan(data)
     rng = np.random.default_rng(seed)
@@ -65,7 +67,6 @@ def augment_preview(data: str | Path, out: str | Path, n: int = 6, per_image: in
         rows.append(np.concatenate(tiles, axis=1))
     grid = np.concatenate(rows, axis=0)
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
     if not cv2.imwrite(str(out), grid):
         raise BadInputError(f"{out}: cannot write image")
     return out

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import BadInputError
+from ..runs import check_output_file
 from .camera import CameraConfig, camera_rotation
 from .world import World, WorldConfig, generate_world
 
@@ -92,8 +93,7 @@ def write_preview(seed: int, out: str | Path, config: WorldConfig | None = None,
                   size: tuple[int, int] = (320, 180)) -> Path:
     from PIL import Image
 
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    out = check_output_file(out, (".png", ".jpg", ".jpeg"))  # before rendering
     img = preview_image(seed, config, frames, size)
     Image.fromarray(img).save(out, optimize=True)
     return out
