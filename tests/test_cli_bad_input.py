@@ -37,6 +37,7 @@ def _trailnav(*args, cwd):
     (["fly", "--connect", "udp:127.0.0.1:14599", "--backend", "oracle"], "unknown backend 'oracle'"),
     (["predict", "x.jpg", "--calib", "afolder"], "--calib goes with --backend openvino-int8"),
     (["sim", "preview", "--out", "afolder"], "afolder: is a folder; give a file name"),
+    (["experiment", "disturbance", "--out", "afile"], "afile: File exists (a file where a folder goes)"),
     (["sim", "preview", "--out", "p.txt"], "p.txt: expected a .png or .jpg or .jpeg file"),
     (["data", "augment-preview", "nowhere", "--out", "afolder"], "afolder: is a folder; give a file name"),
     (["predict", "x.jpg", "--backend", "openvino-int8", "--calib", "nowhere"], "nowhere: calibration folder does not"),

@@ -30,7 +30,8 @@ def main() -> None:
         sys.exit(1)
     except OSError as e:  # the file system's word (unwritable, full, a folder where a file goes): one line too
         where = f"{e.filename}: " if getattr(e, "filename", None) else ""
-        print(f"error: {where}{e.strerror or e}", file=sys.stderr)
+        hint = " (a file where a folder goes)" if isinstance(e, (FileExistsError, NotADirectoryError)) else ""
+        print(f"error: {where}{e.strerror or e}{hint}", file=sys.stderr)
         sys.exit(1)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
