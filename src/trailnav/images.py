@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import cv2
@@ -41,3 +42,24 @@ def write_image(path: str | Path, rgb: np.ndarray) -> None:
     p.parent.mkdir(parents=True, exist_ok=True)
     if not cv2.imwrite(str(p), cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR)):
         raise BadInputError(f"{p}: cannot write image")
+
+
+def encode_jpeg(rgb: np.ndarray, quality: int = 92) -> bytes:
+    """A uint8 HxWx3 RGB array -> JPEG bytes."""
+    ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(rgb[..., ::-1]), [int(cv2.IMWRITE_JPEG_QUALITY), int(quality)])
+    if not ok:
+        raise BadInputError("JPEG encoding failed")
+    return buf.tobytes()
+
+
+def write_bytes_atomic(path: str | Path, data: bytes) -> None:
+    """Write through a temporary file and a rename, so that a kill never leaves half a file under ``path``."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise

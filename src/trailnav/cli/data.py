@@ -38,3 +38,30 @@ def inspect_cmd(
 
     samples = D.balance(D.scan(data), balance)
     typer.echo(json.dumps(D.summary(samples), indent=1))
+
+
+@data_app.command("import-video")
+def import_video_cmd(
+    videos: list[Path] = typer.Argument(..., help="video files of one camera of one trail (mp4, mov, avi, ...)"),
+    out: Path = typer.Option(..., "--out", help="dataset root (created; a rerun with the same settings resumes)"),
+    trail: int = typer.Option(..., help="trail number: the frames go to NNN/ (1-999)"),
+    label: str = typer.Option(..., help="lc | sc | rc (the IDSIA rig's left-, straight-, right-looking camera: "
+                                        "orientation), left | centre | right (camera left of, on, right of the "
+                                        "trail centre: lateral offset), or POS_VIEW, e.g. left_sc (both)"),
+    every: int = typer.Option(1, help="keep every Nth frame (neighbouring frames are near duplicates)"),
+    size: str = typer.Option("320x180", help="WxH the frames are stored at (the network's input), or 'native'"),
+    max_frames: Optional[int] = typer.Option(None, help="at most this many frames per video"),
+    quality: int = typer.Option(92, help="JPEG quality 1-100"),
+):
+    """Turn trail footage into a training / evaluation set (the IDSIA or lateral-rig layout), one label per call."""
+    from ..learn.video_import import ImportSettings, canonical_label, import_videos
+    from ..sim.camera import parse_size
+
+    dims = None if size.strip().lower() == "native" else parse_size(size)
+    settings = ImportSettings(trail=trail, label=canonical_label(label), every=every, size=dims,
+                              max_frames=max_frames, quality=quality)
+    result = import_videos(videos, out, settings)
+    for r in result["imports"]:
+        typer.echo(f"{r['video']}: {r['frames']} frames in {Path(out) / r['folder']} "
+                   f"({r['frames_written']} written, {r['frames_kept']} already there)")
+    typer.echo(f"{out}: check with `trailnav data inspect {out}`; the record is {Path(out) / 'import.json'}")

@@ -101,28 +101,13 @@ def trail_world_config(cfg: DatasetConfig, world_seed: int) -> WorldConfig:
     return override(wc, dict(cfg.world_overrides)).validate()
 
 
-def _atomic_write(path: Path, data: bytes):
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with open(tmp, "wb") as f:
-        f.write(data)
-    os.replace(tmp, path)
-
-
-def _encode_jpeg(rgb: np.ndarray, quality: int) -> bytes:
-    import cv2
-
-    ok, buf = cv2.imencode(".jpg", rgb[..., ::-1], [int(cv2.IMWRITE_JPEG_QUALITY), int(quality)])
-    if not ok:
-        raise TrailnavError("JPEG encoding failed")
-    return buf.tobytes()
-
-
 def images_per_pose(rig: str) -> int:
     return len(rig_cameras(rig))
 
 
 def render_trail(out: Path, cfg: DatasetConfig, i: int, progress=None) -> int:
     """Render trail i into out/NNN; returns the number of images. Idempotent: redoes an unfinished trail."""
+    from ..images import encode_jpeg, write_bytes_atomic
     from .render import WorldRenderer
 
     tdir = out / f"{i:03d}"
@@ -151,7 +136,7 @@ def render_trail(out: Path, cfg: DatasetConfig, i: int, progress=None) -> int:
                 R = camera_rotation(yaw, pose.pitch, pose.roll)
                 rgb = response.apply(renderer.render(pos, R)["rgb"])
                 rel = f"{i:03d}/{c.folder}/{name}.frames/frame{k}.jpg"
-                _atomic_write(out / rel, _encode_jpeg(rgb, cfg.jpeg_quality))
+                write_bytes_atomic(out / rel, encode_jpeg(rgb, cfg.jpeg_quality))
                 gt = ground_truth(world, pos, yaw)
                 rows.append((rel, cfg.rig, c.name, f"{gt.yaw_error:.6f}", f"{gt.lateral_offset:.4f}",
                              f"{pos[0]:.4f}", f"{pos[1]:.4f}", f"{pos[2]:.4f}", f"{yaw:.6f}", f"{pose.pitch:.5f}",
@@ -165,8 +150,8 @@ def render_trail(out: Path, cfg: DatasetConfig, i: int, progress=None) -> int:
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(LABEL_COLUMNS)
     w.writerows(rows)
-    _atomic_write(tdir / "labels.csv", buf.getvalue().encode())
-    _atomic_write(tdir / DONE, json.dumps({"images": n, "world_seed": wseed, "world_revision": WORLD_REVISION,
+    write_bytes_atomic(tdir / "labels.csv", buf.getvalue().encode())
+    write_bytes_atomic(tdir / DONE, json.dumps({"images": n, "world_seed": wseed, "world_revision": WORLD_REVISION,
                                            "camera_response": dataclasses.asdict(response)}).encode())
     return n
 

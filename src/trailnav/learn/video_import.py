@@ -1,0 +1,181 @@
+"""Your own trail footage as training data: video files -> the folder layouts `trailnav train` and `eval` read.
+
+One call imports the videos of one camera of one trail (a label): ``lc`` / ``sc`` / ``rc`` (the IDSIA rig's
+left-, straight- and right-looking cameras: orientation) go to ``NNN/videos/<label>/<video>.frames/``,
+``left`` / ``centre`` / ``right`` (a camera shifted left of, onto or right of the trail centre: lateral offset)
+to ``NNN/lateral/<label>/...``, and ``<pos>_<view>`` (e.g. ``left_sc``, both) to ``NNN/nine/<label>/...``, the
+simulator's layouts (docs/training.md). Frames are written as JPEG through a rename, so a killed import leaves
+no half file, and a rerun with the same settings keeps what is there and writes the rest. ``import.json`` in
+the output root records every import (video, label, settings, frame counts).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import BadInputError
+from ..images import encode_jpeg, write_bytes_atomic
+from ..runs import write_json
+from .datasets import LO_CLASSES, VO_CLASSES
+
+MANIFEST = "import.json"
+_NINE = re.compile(r"^(left|centre|right)_(lc|sc|rc)$")
+
+
+@dataclass(frozen=True)
+class ImportSettings:
+    trail: int
+    label: str
+    every: int = 1  # keep every Nth frame (neighbouring video frames are near duplicates)
+    size: tuple[int, int] | None = (320, 180)  # None: the video's own size; default: the network's input
+    max_frames: int | None = None  # at most this many frames per video
+    quality: int = 92
+
+    @property
+    def layout(self) -> str:
+        if self.label in VO_CLASSES:
+            return "videos"
+        if self.label in LO_CLASSES:
+            return "lateral"
+        return "nine"
+
+    def validate(self) -> "ImportSettings":
+        if not (1 <= self.trail <= 999):
+            raise BadInputError(f"--trail must be 1-999 (folders are NNN), got {self.trail}")
+        if self.label not in VO_CLASSES and self.label not in LO_CLASSES and not _NINE.match(self.label):
+            raise BadInputError(f"--label {self.label!r}: choose lc, sc or rc (orientation), left, centre or right "
+                                f"(lateral offset), or POS_VIEW such as left_sc (both)")
+        if self.every < 1:
+            raise BadInputError(f"--every must be >= 1, got {self.every}")
+        if self.max_frames is not None and self.max_frames < 1:
+            raise BadInputError(f"--max-frames must be >= 1, got {self.max_frames}")
+        if not (1 <= self.quality <= 100):
+            raise BadInputError(f"--quality must be 1-100, got {self.quality}")
+        return self
+
+    def recorded(self) -> dict:
+        """What must match for a rerun to add to an earlier import of the same video."""
+        return {"every": self.every, "size": list(self.size) if self.size else "native",
+                "max_frames": self.max_frames, "quality": self.quality}
+
+
+def canonical_label(label: str) -> str:
+    return label.strip().lower().replace("center", "centre")
+
+
+def frames_folder(out: Path, s: ImportSettings, video: Path) -> Path:
+    return Path(out) / f"{s.trail:03d}" / s.layout / s.label / f"{video.name}.frames"
+
+
+def _open(video: Path):
+    import cv2
+
+    if not video.is_file():
+        raise BadInputError(f"{video}: no such video file" if not video.exists() else f"{video}: not a file")
+    cap = cv2.VideoCapture(str(video))
+    if not cap.isOpened():
+        raise BadInputError(f"{video}: cannot open as a video (corrupt, or a format OpenCV's FFmpeg cannot read)")
+    return cap
+
+
+def _read_manifest(out: Path) -> dict:
+    p = Path(out) / MANIFEST
+    if not p.is_file():
+        return {"format": "trailnav video import", "imports": []}
+    try:
+        m = json.loads(p.read_text())
+        if not isinstance(m.get("imports"), list):
+            raise ValueError("no imports list")
+        return m
+    except (OSError, ValueError, AttributeError) as e:
+        raise BadInputError(f"{p}: unreadable import record ({e}); move it away to start the record afresh") from None
+
+
+def _check_against_earlier(manifest: dict, s: ImportSettings, videos: list[Path], out: Path) -> None:
+    for v in videos:
+        for rec in manifest["imports"]:
+            if rec.get("folder") == str(frames_folder(out, s, v).relative_to(out)) \
+                    and rec.get("settings") != s.recorded():
+                raise BadInputError(f"{v}: already imported to {rec['folder']} with {rec.get('settings')}; rerun "
+                                    f"with those settings to finish it, or choose another --out")
+            if rec.get("video") == str(v.resolve()) and rec.get("trail") == s.trail and rec.get("label") != s.label:
+                raise BadInputError(f"{v}: already imported as {rec.get('label')!r} of trail {s.trail:03d}; "
+                                    f"one camera, one label")
+
+
+def _resized(frame_bgr: np.ndarray, size: tuple[int, int] | None) -> np.ndarray:
+    import cv2
+
+    if size is None or (frame_bgr.shape[1], frame_bgr.shape[0]) == tuple(size):
+        return frame_bgr
+    return cv2.resize(frame_bgr, tuple(size), interpolation=cv2.INTER_AREA)  # area: no aliasing when shrinking
+
+
+def import_videos(videos, out: str | Path, settings: ImportSettings, progress: bool = True) -> dict:
+    """Import ``videos`` (one camera of one trail) into ``out``; returns a summary (also in import.json)."""
+    import cv2
+    from tqdm.auto import tqdm
+
+    s = settings.validate()
+    out = Path(out)
+    videos = [Path(v) for v in videos]
+    if not videos:
+        raise BadInputError("no videos given")
+    if out.exists() and not out.is_dir():
+        raise BadInputError(f"{out}: is a file; --out names a folder")
+    for v in videos:  # every video opens before anything is written
+        _open(v).release()
+    manifest = _read_manifest(out)
+    _check_against_earlier(manifest, s, videos, out)
+    summary = []
+    for v in videos:
+        cap = _open(v)
+        total = int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
+        fps = float(cap.get(cv2.CAP_PROP_FPS) or 0.0)
+        dest = frames_folder(out, s, v)
+        dest.mkdir(parents=True, exist_ok=True)
+        goal = -(-total // s.every) if total > 0 else None
+        if goal is not None and s.max_frames is not None:
+            goal = min(goal, s.max_frames)
+        written = kept = read = 0
+        bar = tqdm(total=goal, desc=f"{v.name} -> {dest.relative_to(out)}", unit="frame", disable=not progress)
+        try:
+            index = 0
+            while s.max_frames is None or written + kept < s.max_frames:
+                ok, frame = cap.read()
+                if not ok or frame is None:
+                    break  # the end, or an undecodable tail: what was read stays
+                read += 1
+                if index % s.every == 0:
+                    path = dest / f"frame{index:06d}.jpg"
+                    if path.is_file():
+                        kept += 1
+                    else:
+                        write_bytes_atomic(path, encode_jpeg(np.ascontiguousarray(_resized(frame, s.size)[..., ::-1]),
+                                                             s.quality))
+                        written += 1
+                    bar.update(1)
+                index += 1
+        finally:
+            bar.close()
+            cap.release()
+        if written + kept == 0:
+            raise BadInputError(f"{v}: no frame could be decoded")
+        rec = {"video": str(v.resolve()), "trail": s.trail, "label": s.label, "layout": s.layout,
+               "folder": str(dest.relative_to(out)), "settings": s.recorded(), "frames": written + kept,
+               "frames_written": written, "frames_kept": kept, "video_frames_read": read,
+               "video_frames_said": total, "fps": round(fps, 3),
+               "imported": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
+        if total and read < total * 0.98 and (s.max_frames is None or written + kept < s.max_frames):
+            rec["warning"] = f"decoded {read} of the {total} frames the video declares (a damaged end?)"
+            print(f"[trailnav] warning: {v}: {rec['warning']}")
+        manifest["imports"] = [r for r in manifest["imports"] if r.get("folder") != rec["folder"]] + [rec]
+        write_json(out / MANIFEST, manifest)  # after every video, so a later failure loses no record
+        summary.append(rec)
+    return {"out": str(out), "imports": summary, "frames": sum(r["frames"] for r in summary)}

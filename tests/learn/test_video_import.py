@@ -1,0 +1,105 @@
+"""`trailnav data import-video`: real mp4 files (written with imageio's FFmpeg) into the layouts training reads."""
+
+import json
+
+import imageio.v2 as iio
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from trailnav.cli import app
+from trailnav.errors import BadInputError
+from trailnav.images import read_image
+from trailnav.learn import datasets as D
+from trailnav.learn.video_import import MANIFEST, ImportSettings, import_videos
+
+BAR = 20  # frame i shows a white bar at columns 10 i .. 10 i + BAR on black
+
+
+def _video(path, frames=23, size=(320, 180)):
+    w = iio.get_writer(str(path), fps=10, macro_block_size=1)
+    for i in range(frames):
+        f = np.zeros((size[1], size[0], 3), np.uint8)
+        f[:, 10 * i:10 * i + BAR] = 255
+        w.append_data(f)
+    w.close()
+    return path
+
+
+def _bar_column(rgb):
+    return int(np.argmax(rgb.mean(axis=(0, 2)) > 128))
+
+
+def test_frames_land_in_the_layouts_training_reads_with_their_labels(tmp_path):
+    a, b = _video(tmp_path / "a.mp4"), _video(tmp_path / "b.mp4", frames=12, size=(640, 360))
+    out = tmp_path / "ds"
+    r = import_videos([a], out, ImportSettings(trail=3, label="rc", every=5), progress=False)
+    assert r["frames"] == 5  # frames 0, 5, 10, 15, 20 of 23
+    import_videos([b], out, ImportSettings(trail=3, label="left"), progress=False)
+    import_videos([a], out, ImportSettings(trail=4, label="centre_lc", max_frames=2), progress=False)
+    samples = D.scan(out)
+    by = {(s.trail, s.vo, s.lo) for s in samples}
+    assert by == {("003", 2, -1), ("003", -1, 0), ("004", 0, 1)}
+    assert len(samples) == 5 + 12 + 2
+    idsia = sorted((s for s in samples if s.vo == 2), key=lambda s: s.frame)
+    assert [s.frame for s in idsia] == [0, 5, 10, 15, 20]
+    for s in idsia:  # each file holds the video frame its name says, at the network's input size
+        img = read_image(s.path)
+        assert img.shape == (180, 320, 3) and abs(_bar_column(img) - 10 * s.frame) <= 2
+    lateral = [s for s in samples if s.lo == 0]
+    assert read_image(lateral[0].path).shape == (180, 320, 3)  # 640x360 shrunk to 320x180
+    record = json.loads((out / MANIFEST).read_text())["imports"]
+    assert [(x["trail"], x["label"], x["frames"]) for x in record] == [(3, "rc", 5), (3, "left", 12),
+                                                                         (4, "centre_lc", 2)]
+
+
+def test_a_rerun_keeps_what_is_there_and_refuses_other_settings_or_labels(tmp_path):
+    a = _video(tmp_path / "a.mp4")
+    out = tmp_path / "ds"
+    s = ImportSettings(trail=1, label="sc", every=4)
+    import_videos([a], out, s, progress=False)
+    first = sorted(out.rglob("*.jpg"))
+    first[1].unlink()  # as if the first import had been killed before this frame
+    stamps = {p: p.stat().st_mtime_ns for p in first if p.exists()}
+    r = import_videos([a], out, s, progress=False)["imports"][0]
+    assert (r["frames_written"], r["frames_kept"]) == (1, len(first) - 1)
+    assert all(p.stat().st_mtime_ns == t for p, t in stamps.items())
+    assert len(json.loads((out / MANIFEST).read_text())["imports"]) == 1  # one record per folder
+    with pytest.raises(BadInputError, match="already imported to 001/videos/sc/a.mp4.frames with"):
+        import_videos([a], out, ImportSettings(trail=1, label="sc", every=2), progress=False)
+    with pytest.raises(BadInputError, match="already imported as 'sc' of trail 001; one camera, one label"):
+        import_videos([a], out, ImportSettings(trail=1, label="lc", every=4), progress=False)
+
+
+def test_bad_videos_and_settings_are_one_line_errors_before_anything_is_written(tmp_path):
+    good, bad = _video(tmp_path / "good.mp4"), tmp_path / "bad.mp4"
+    bad.write_bytes(b"\x00" * 2000)
+    out = tmp_path / "ds"
+    with pytest.raises(BadInputError, match="bad.mp4: cannot open as a video"):
+        import_videos([good, bad], out, ImportSettings(trail=1, label="lc"), progress=False)
+    assert not list(out.rglob("*.jpg")) and not (out / MANIFEST).exists()
+    with pytest.raises(BadInputError, match="no such video file"):
+        import_videos([tmp_path / "none.mp4"], out, ImportSettings(trail=1, label="lc"), progress=False)
+    for kw, msg in ((dict(trail=0), "--trail must be 1-999"), (dict(label="up"), "--label 'up'"),
+                    (dict(every=0), "--every"), (dict(max_frames=0), "--max-frames")):
+        with pytest.raises(BadInputError, match=msg):
+            import_videos([good], out, ImportSettings(**{"trail": 1, "label": "lc", **kw}), progress=False)
+    (tmp_path / "f").write_text("x")
+    with pytest.raises(BadInputError, match="is a file; --out names a folder"):
+        import_videos([good], tmp_path / "f", ImportSettings(trail=1, label="lc"), progress=False)
+    (out / MANIFEST).parent.mkdir(parents=True, exist_ok=True)
+    (out / MANIFEST).write_text("{not json")
+    with pytest.raises(BadInputError, match="unreadable import record"):
+        import_videos([good], out, ImportSettings(trail=1, label="lc"), progress=False)
+
+
+def test_cli_imports_native_size_and_spells_center_either_way(tmp_path):
+    a = _video(tmp_path / "a.mp4", frames=6, size=(200, 150))
+    out = tmp_path / "ds"
+    r = CliRunner().invoke(app, ["data", "import-video", str(a), "--out", str(out), "--trail", "7", "--label",
+                                 "Center", "--size", "native"])
+    assert r.exit_code == 0, r.output
+    assert "6 frames in" in r.output and "(6 written, 0 already there)" in r.output
+    frames = sorted((out / "007" / "lateral" / "centre" / "a.mp4.frames").glob("*.jpg"))
+    assert len(frames) == 6 and read_image(frames[0]).shape == (150, 200, 3)
+    assert {s.lo for s in D.scan(out)} == {1}
