@@ -205,6 +205,7 @@ def test_tiny_end_to_end_train_lowers_the_loss_and_skips_corrupt_images(tmp_path
     assert sum(losses[-5:]) / 5 < 0.7 * sum(losses[:5]) / 5
     for f in ("run.json", "data.json", "checkpoints/last.ckpt", "tb"):
         assert (run / f).exists()
+    assert (run / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"  # the curves, to look at
     # last.ckpt links to the newest checkpoint instead of being a third copy of the network and optimiser
     last = run / "checkpoints/last.ckpt"
     assert last.is_symlink() and (run / "checkpoints" / os.readlink(last)).is_file()

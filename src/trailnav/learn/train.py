@@ -300,8 +300,21 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
     trainer.fit(task, train_loader, val_loader, ckpt_path=str(last) if cfg.resume else None)
     if trainer.global_rank == 0:  # under DDP the other ranks ran the same script: one writer
         _write_summary(out, task, trainer, time.time() - t0, train_samples)
-        merge_metrics(out)
+        refresh_metrics(out)
     return out
+
+
+def refresh_metrics(out: Path) -> None:
+    """metrics.csv and curves.png of the run so far. A plot that fails warns; it never stops a training run."""
+    merged = merge_metrics(out)
+    if merged is None:
+        return
+    try:
+        from .curves import plot_curves
+
+        plot_curves(merged, out / "curves.png", title=str(out))
+    except Exception as e:  # noqa: BLE001 - the numbers are in metrics.csv either way
+        print(f"[trailnav] warning: could not draw {out / 'curves.png'} ({type(e).__name__}: {e})")
 
 
 def merge_metrics(out: Path) -> Path | None:
@@ -417,7 +430,7 @@ class ExportWeights(_Callback):
         if trainer.global_rank == 0:
             for lg in trainer.loggers:
                 lg.save()
-            merge_metrics(self.out)
+            refresh_metrics(self.out)
         if task.bad_images:
             print(f"[trailnav] skipped {task.bad_images} unreadable images so far (see {self.out / 'bad_images.txt'})")
 
