@@ -63,3 +63,14 @@ def write_bytes_atomic(path: str | Path, data: bytes) -> None:
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def open_video(path: str | Path):
+    """A ``cv2.VideoCapture`` on a video file, or a BadInputError naming the file (missing, not a video)."""
+    p = Path(path)
+    if not p.is_file():
+        raise BadInputError(f"{p}: no such video file" if not p.exists() else f"{p}: not a file")
+    cap = cv2.VideoCapture(str(p))
+    if not cap.isOpened():
+        raise BadInputError(f"{p}: cannot open as a video (corrupt, or a format OpenCV's FFmpeg cannot read)")
+    return cap

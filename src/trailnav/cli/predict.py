@@ -48,3 +48,42 @@ def predict(
     if failed:
         print(f"{failed} of {len(results)} inputs failed", file=sys.stderr)
         raise typer.Exit(1)
+
+
+@app.command("predict-video")
+def predict_video_cmd(
+    video: Path = typer.Argument(..., help="A video file (mp4, mov, avi, ...), e.g. your own trail footage."),
+    out: Path = typer.Option(..., "--out", "-o", help="Folder for predictions.csv, overlay.mp4, timeline.png, "
+                                                      "summary.json."),
+    model: Path = typer.Option(None, "--model", "-m", help="Weights (.safetensors). Default: the shipped model."),
+    backend: str = typer.Option("openvino-bf16", "--backend", "-b",
+                                help="torch-fp32, torch-bf16, onnxruntime-fp32, openvino-bf16, openvino-int8."),
+    calib: Path = typer.Option(None, "--calib", help="Frames to calibrate openvino-int8 on (first use only)."),
+    mirror: Optional[bool] = typer.Option(None, "--mirror/--no-mirror", help="Test-time mirror averaging "
+                                          "(default: as the weights' metadata says; the shipped model: on)."),
+    every: int = typer.Option(1, help="Use every Nth frame."),
+    max_frames: Optional[int] = typer.Option(None, help="Stop after this many frames."),
+    overlay: bool = typer.Option(True, "--overlay/--no-overlay", help="Write overlay.mp4."),
+    json_out: bool = typer.Option(False, "--json", help="Print the summary as one JSON line."),
+):
+    """TrailNet on every frame of a video, and the turn the pilot would command: a CSV, an overlay video and a
+    timeline plot, to see what the network makes of a trail before flying it."""
+    from ..deploy.backends import create_backend
+    from ..deploy.calib_option import check_calib
+    from ..deploy.video_predict import predict_video
+    from ..images import open_video
+
+    check_calib(backend, calib)
+    open_video(video).release()  # a bad video fails before the network is loaded
+    kw = {"calib": calib} if calib is not None else {}
+    be = create_backend(backend, model, mirror=mirror, **kw)
+    summary = predict_video(be, video, out, every=every, max_frames=max_frames, overlay=overlay)
+    if json_out:
+        print(json.dumps(summary))
+    else:
+        share = summary["winning_class_share"]
+        print(f"{summary['frames_predicted']} frames ({summary['frames_unusable']} unusable), "
+              f"{summary['duration_s']} s; orientation wins {share['vo']}, lateral {share['lo']}; "
+              f"mean turn {summary['turn_deg']['mean']} deg")
+        print(f"wrote {out}/predictions.csv" + (f", {out}/overlay.mp4" if overlay else "")
+              + (f", {out}/timeline.png" if (out / 'timeline.png').is_file() else "") + f", {out}/summary.json")

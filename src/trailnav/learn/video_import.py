@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import BadInputError
-from ..images import encode_jpeg, write_bytes_atomic
+from ..images import encode_jpeg, open_video, write_bytes_atomic
 from ..runs import write_json
 from .datasets import LO_CLASSES, VO_CLASSES
 
@@ -73,17 +73,6 @@ def frames_folder(out: Path, s: ImportSettings, video: Path) -> Path:
     return Path(out) / f"{s.trail:03d}" / s.layout / s.label / f"{video.name}.frames"
 
 
-def _open(video: Path):
-    import cv2
-
-    if not video.is_file():
-        raise BadInputError(f"{video}: no such video file" if not video.exists() else f"{video}: not a file")
-    cap = cv2.VideoCapture(str(video))
-    if not cap.isOpened():
-        raise BadInputError(f"{video}: cannot open as a video (corrupt, or a format OpenCV's FFmpeg cannot read)")
-    return cap
-
-
 def _read_manifest(out: Path) -> dict:
     p = Path(out) / MANIFEST
     if not p.is_file():
@@ -130,12 +119,12 @@ def import_videos(videos, out: str | Path, settings: ImportSettings, progress: b
     if out.exists() and not out.is_dir():
         raise BadInputError(f"{out}: is a file; --out names a folder")
     for v in videos:  # every video opens before anything is written
-        _open(v).release()
+        open_video(v).release()
     manifest = _read_manifest(out)
     _check_against_earlier(manifest, s, videos, out)
     summary = []
     for v in videos:
-        cap = _open(v)
+        cap = open_video(v)
         total = int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
         fps = float(cap.get(cv2.CAP_PROP_FPS) or 0.0)
         dest = frames_folder(out, s, v)

@@ -1,0 +1,166 @@
+"""What TrailNet, and the turn the pilot would command from it, make of a video (your own trail footage).
+
+OUT/predictions.csv: one row per frame used (frame number, time, both heads' probabilities, the raw turn angle of
+redtail's steering formula, latency); written as it goes, so a long run that is stopped keeps its rows.
+OUT/overlay.mp4: the frames with the probabilities as bars and the turn as an arrow (the flights' overlay).
+OUT/timeline.png: the probabilities and the turn over time. OUT/summary.json: counts and means.
+A frame whose prediction is unusable (NaN, a backend error) gets an empty turn, no arrow and a count: the pilot
+would hover on it, and the run goes on.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..control.steering import SteeringConfig, turn_angle
+from ..errors import BadInputError, TrailnavError
+from ..images import open_video
+from ..runs import write_json
+
+COLUMNS = ("frame", "time_s", "vo_left", "vo_centre", "vo_right", "lo_left", "lo_centre", "lo_right", "turn_deg",
+           "latency_ms")
+OVERLAY_WIDTH = 640  # frames are drawn and encoded at this width (a 4K video would otherwise be slow to encode)
+
+
+def _overlay_frame(rgb: np.ndarray) -> np.ndarray:
+    import cv2
+
+    h, w = rgb.shape[:2]
+    if w <= OVERLAY_WIDTH:
+        return rgb
+    return cv2.resize(rgb, (OVERLAY_WIDTH, max(2, round(h * OVERLAY_WIDTH / w))), interpolation=cv2.INTER_AREA)
+
+
+def predict_video(backend, video, out, *, every: int = 1, max_frames: int | None = None,
+                  steering: SteeringConfig = SteeringConfig(), overlay: bool = True, progress: bool = True) -> dict:
+    """Run ``backend`` on every ``every``-th frame of ``video``; write OUT/ as the module says; return the summary."""
+    import cv2
+    from tqdm.auto import tqdm
+
+    from ..flight.video import OnboardVideo, draw_overlay
+
+    if every < 1:
+        raise BadInputError(f"--every must be >= 1, got {every}")
+    if max_frames is not None and max_frames < 1:
+        raise BadInputError(f"--max-frames must be >= 1, got {max_frames}")
+    video, out = Path(video), Path(out)
+    if out.exists() and not out.is_dir():
+        raise BadInputError(f"{out}: is a file; --out names a folder")
+    cap = open_video(video)
+    fps = float(cap.get(cv2.CAP_PROP_FPS) or 0.0)
+    fps = fps if math.isfinite(fps) and fps > 0 else 30.0  # some containers do not say; time_s then assumes 30
+    total = int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
+    out.mkdir(parents=True, exist_ok=True)
+    goal = -(-total // every) if total > 0 else None
+    if goal is not None and max_frames is not None:
+        goal = min(goal, max_frames)
+    writer = OnboardVideo(out / "overlay.mp4", fps=fps / every) if overlay else None
+    rows, unusable, latencies, index = [], 0, [], 0
+    t0 = time.perf_counter()
+    bar = tqdm(total=goal, desc=f"{video.name}", unit="frame", disable=not progress)
+    try:
+        with open(out / "predictions.csv", "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(COLUMNS)
+            while max_frames is None or len(rows) < max_frames:
+                ok, bgr = cap.read()
+                if not ok or bgr is None:
+                    break
+                if index % every:
+                    index += 1
+                    continue
+                t = index / fps
+                rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+                est, turn = None, float("nan")
+                try:
+                    est = backend.predict(rgb, "rgb8", t)
+                    turn = turn_angle(est, steering)
+                    latencies.append(est.latency_s * 1000.0)
+                except (ValueError, TrailnavError):  # NaN probabilities or a backend error: the pilot hovers
+                    unusable += 1
+                probs = est.raw if est is not None else (float("nan"),) * 6
+                row = [index, round(t, 4), *(round(float(p), 6) for p in probs),
+                       round(math.degrees(turn), 3) if math.isfinite(turn) else "",
+                       round(est.latency_s * 1000.0, 2) if est is not None else ""]
+                w.writerow(row)
+                fh.flush()
+                rows.append((t, probs, turn))
+                if writer is not None:
+                    label = f"{t:7.2f} s  turn {math.degrees(turn):+5.1f} deg" if math.isfinite(turn) \
+                        else f"{t:7.2f} s  no usable prediction: hover"
+                    writer.add(draw_overlay(_overlay_frame(rgb), est if math.isfinite(turn) else None,
+                                            turn_rad=turn if math.isfinite(turn) else None, text=label))
+                bar.update(1)
+                index += 1
+    finally:
+        bar.close()
+        cap.release()
+        if writer is not None:
+            writer.close()
+    if not rows:
+        raise BadInputError(f"{video}: no frame could be decoded")
+    summary = _summary(video, backend, rows, unusable, latencies, fps, every, total, index,
+                       time.perf_counter() - t0)
+    if len(rows) > 1:
+        _timeline(rows, out / "timeline.png", title=f"{video.name}: {backend!r}")
+    write_json(out / "summary.json", summary)
+    return summary
+
+
+def _summary(video, backend, rows, unusable, latencies, fps, every, total, read, seconds) -> dict:
+    good = [(p, turn) for _, p, turn in rows if math.isfinite(turn)]
+    share = {}
+    for head, sl in (("vo", slice(0, 3)), ("lo", slice(3, 6))):
+        wins = [int(np.argmax(p[sl])) for p, _ in good]
+        share[head] = {c: round(wins.count(i) / len(wins), 4) if wins else None
+                       for i, c in enumerate(("left", "centre", "right"))}
+    turns = np.degrees([turn for _, turn in good]) if good else np.array([])
+    return {
+        "video": str(video), "backend": repr(backend), "fps": round(fps, 3), "every": every,
+        "frames_predicted": len(rows), "frames_unusable": unusable, "video_frames_read": read,
+        "video_frames_said": total, "duration_s": round(rows[-1][0] - rows[0][0], 3),
+        "winning_class_share": share,
+        "turn_deg": {"mean": round(float(turns.mean()), 3) if turns.size else None,
+                     "mean_abs": round(float(np.abs(turns).mean()), 3) if turns.size else None},
+        "latency_ms_p50": round(float(np.median(latencies)), 2) if latencies else None,
+        "seconds": round(seconds, 2),
+    }
+
+
+def _timeline(rows, path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = np.array([r[0] for r in rows])
+    p = np.array([r[1] for r in rows], dtype=float)
+    turn = np.degrees(np.array([r[2] for r in rows], dtype=float))
+    fig, axes = plt.subplots(3, 1, figsize=(10, 6.5), sharex=True)
+    colours = ("tab:blue", "0.5", "tab:orange")
+    for ax, head, off in ((axes[0], "orientation (vo)", 0), (axes[1], "lateral offset (lo)", 3)):
+        for i, (c, name) in enumerate(zip(colours, ("left", "centre", "right"))):
+            ax.plot(t, p[:, off + i], color=c, lw=1.0, label=name)
+        ax.set(ylabel="probability", ylim=(-0.02, 1.02), title=head)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="upper right", ncol=3)
+    axes[2].plot(t, turn, color="k", lw=1.0)
+    axes[2].axhline(0, color="0.6", lw=0.8)
+    axes[2].set(xlabel="time (s)", ylabel="deg, + = left", title="raw turn angle (redtail's steering formula)")
+    axes[2].grid(alpha=0.3)
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def read_predictions(path) -> list[dict]:
+    """OUT/predictions.csv back as dicts of floats (empty fields: NaN)."""
+    with open(path, newline="") as fh:
+        return [{k: float(v) if v != "" else float("nan") for k, v in r.items()} for r in csv.DictReader(fh)]
+

@@ -1,0 +1,108 @@
+"""`trailnav predict-video`: TrailNet and the steering formula on every frame of a real mp4."""
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import imageio.v2 as iio
+import numpy as np
+import pytest
+
+from trailnav.control.steering import SteeringConfig, turn_angle
+from trailnav.deploy.backends import Backend, create_backend
+from trailnav.deploy.video_predict import predict_video, read_predictions
+from trailnav.errors import BadInputError
+from trailnav.flight.video import read_video_frames
+from trailnav.messages import TrailEstimate
+
+REAL = Path(__file__).resolve().parents[3] / "shared" / "realdata" / "redtail_tests"
+ORDER = ("tran_l.jpg", "tran_l.jpg", "tran_l.jpg", "tran_r.jpg", "tran_r.jpg", "tran_r.jpg", "rot_c.jpg")
+pytestmark = pytest.mark.skipif(not all((REAL / n).is_file() for n in set(ORDER)),
+                                reason="../shared/realdata/redtail_tests is not present")
+
+
+@pytest.fixture(scope="module")
+def footage(tmp_path_factory):
+    """Seven frames of real trail photos as an H.264 mp4 at 5 fps (frame 3 onwards: the other side)."""
+    path = tmp_path_factory.mktemp("video") / "walk.mp4"
+    w = iio.get_writer(str(path), fps=5, macro_block_size=1, quality=9)
+    for name in ORDER:
+        w.append_data(cv2.resize(cv2.imread(str(REAL / name))[..., ::-1], (640, 360), interpolation=cv2.INTER_AREA))
+    w.close()
+    return path
+
+
+def _decoded(path):
+    cap = cv2.VideoCapture(str(path))
+    frames = []
+    while True:
+        ok, bgr = cap.read()
+        if not ok:
+            return frames
+        frames.append(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
+
+
+def test_every_frame_is_predicted_steered_and_drawn(footage, tmp_path):
+    be = create_backend("torch-fp32")  # the shipped model, mirror-averaged as it asks
+    summary = predict_video(be, footage, tmp_path / "out", progress=False)
+    rows = read_predictions(tmp_path / "out" / "predictions.csv")
+    frames = _decoded(footage)
+    assert [r["frame"] for r in rows] == list(range(len(ORDER))) == list(range(len(frames)))
+    assert [r["time_s"] for r in rows] == pytest.approx([i / 5 for i in range(len(ORDER))])
+    for r, rgb in zip(rows, frames):  # the CSV holds what the backend says of each decoded frame
+        raw = be.predict(rgb, "rgb8").raw
+        got = [r[k] for k in ("vo_left", "vo_centre", "vo_right", "lo_left", "lo_centre", "lo_right")]
+        assert got == pytest.approx(raw, abs=1e-5)
+        est = TrailEstimate.from_raw(0.0, got)
+        assert r["turn_deg"] == pytest.approx(math.degrees(turn_angle(est, SteeringConfig())), abs=2e-3)
+    # what it means: shifted left of the trail -> lateral "left" and a turn to the right (negative), and back
+    lo_wins = [int(np.argmax([r["lo_left"], r["lo_centre"], r["lo_right"]])) for r in rows]
+    assert lo_wins[:3] == [0, 0, 0] and lo_wins[3:6] == [2, 2, 2]
+    assert all(r["turn_deg"] < 0 for r in rows[:3]) and all(r["turn_deg"] > 0 for r in rows[3:6])
+    assert read_video_frames(tmp_path / "out" / "overlay.mp4") == (len(ORDER), (640, 360))
+    assert cv2.imread(str(tmp_path / "out" / "timeline.png")) is not None
+    assert summary["frames_predicted"] == len(ORDER) and summary["frames_unusable"] == 0
+    assert summary["winning_class_share"]["lo"]["left"] == pytest.approx(lo_wins.count(0) / len(ORDER), abs=1e-4)
+    assert json.loads((tmp_path / "out" / "summary.json").read_text()) == summary
+
+
+class _SometimesNaN(Backend):
+    """A network whose output goes NaN on odd frames (what a broken accelerator or weights could give)."""
+
+    name = "test-nan"
+
+    def __init__(self):
+        super().__init__(None, {"arch": "trailnet"}, None)
+        self.calls = 0
+
+    def infer(self, batch):
+        self.calls += 1
+        p = np.full((1, 6), 1 / 3, np.float32)
+        return p * np.nan if self.calls % 2 == 0 else p
+
+
+def test_unusable_predictions_hover_and_the_run_goes_on(footage, tmp_path):
+    summary = predict_video(_SometimesNaN(), footage, tmp_path / "o", every=2, progress=False)
+    rows = read_predictions(tmp_path / "o" / "predictions.csv")
+    assert [r["frame"] for r in rows] == [0, 2, 4, 6]
+    assert [math.isnan(r["turn_deg"]) for r in rows] == [False, True, False, True]
+    assert summary["frames_unusable"] == 2 and summary["frames_predicted"] == 4
+    assert read_video_frames(tmp_path / "o" / "overlay.mp4")[0] == 4  # the hover frames are in the video too
+
+
+def test_bad_videos_and_options_are_one_line_errors(footage, tmp_path):
+    bad = tmp_path / "bad.mp4"
+    bad.write_bytes(b"\x00" * 4000)
+    r = subprocess.run([sys.executable, "-m", "trailnav", "predict-video", str(bad), "--out", str(tmp_path / "x")],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1 and r.stderr.strip().splitlines()[-1].startswith(f"error: {bad}: cannot open as a video")
+    assert not (tmp_path / "x").exists()
+    be = _SometimesNaN()
+    with pytest.raises(BadInputError, match="--every must be >= 1"):
+        predict_video(be, footage, tmp_path / "y", every=0, progress=False)
+    (tmp_path / "f").write_text("x")
+    with pytest.raises(BadInputError, match="is a file; --out names a folder"):
+        predict_video(be, footage, tmp_path / "f", progress=False)
