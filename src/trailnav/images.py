@@ -8,7 +8,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .errors import BadInputError
+from .errors import BadInputError, TrailnavError
 
 
 def read_image(path: str | Path) -> np.ndarray:
@@ -48,7 +48,7 @@ def encode_jpeg(rgb: np.ndarray, quality: int = 92) -> bytes:
     """A uint8 HxWx3 RGB array -> JPEG bytes."""
     ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(rgb[..., ::-1]), [int(cv2.IMWRITE_JPEG_QUALITY), int(quality)])
     if not ok:
-        raise BadInputError("JPEG encoding failed")
+        raise TrailnavError("JPEG encoding failed")
     return buf.tobytes()
 
 
@@ -74,3 +74,20 @@ def open_video(path: str | Path):
     if not cap.isOpened():
         raise BadInputError(f"{p}: cannot open as a video (corrupt, or a format OpenCV's FFmpeg cannot read)")
     return cap
+
+
+def video_info(cap) -> tuple[float | None, int | None]:
+    """(frames per second, frame count) as the container declares them; None where it does not say or says
+    nonsense (raw streams report negative counts, some containers no rate)."""
+    fps = float(cap.get(cv2.CAP_PROP_FPS) or 0.0)
+    count = cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0
+    count = int(count) if np.isfinite(count) and 0 < count < 1e9 else None
+    return (fps if np.isfinite(fps) and 0 < fps < 1e4 else None), count
+
+
+def frame_time_s(cap, index: int, fps: float | None) -> float:
+    """The decoded frame's timestamp (right for variable-rate phone footage), else index / fps (30 if unknown)."""
+    ms = float(cap.get(cv2.CAP_PROP_POS_MSEC) or 0.0)
+    if np.isfinite(ms) and (ms > 0 or index == 0):
+        return ms / 1000.0
+    return index / (fps or 30.0)

@@ -96,6 +96,7 @@ def test_predict_files_in_process_and_encodings(model_file, tmp_path):
                                          (".jpg", ".png")]
     assert np.allclose(folder[[r.image for r in folder].index(str(PHOTOS[0]))].estimate.raw, res[0].estimate.raw)
     (tmp_path / "notes.txt").write_text("no images here")
+    (tmp_path / "._hidden.jpg").write_bytes(b"AppleDouble")  # a macOS resource fork: not an image of the folder
     assert "a folder without .jpg, .jpeg or .png images" in predict_files(be, [tmp_path])[0].error
     assert format_result(res[0]).startswith(PHOTOS[0].name + ": orientation L ")
     bgr = cv2.imread(str(PHOTOS[0]))  # the same photo as a bgr8 frame gives the same answer (as redtail's test)

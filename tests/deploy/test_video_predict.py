@@ -67,6 +67,21 @@ def test_every_frame_is_predicted_steered_and_drawn(footage, tmp_path):
     assert summary["frames_predicted"] == len(ORDER) and summary["frames_unusable"] == 0
     assert summary["winning_class_share"]["lo"]["left"] == pytest.approx(lo_wins.count(0) / len(ORDER), abs=1e-4)
     assert json.loads((tmp_path / "out" / "summary.json").read_text()) == summary
+    assert summary["files"] == ["predictions.csv", "overlay.mp4", "timeline.png", "summary.json"]
+    # a rerun into the same folder without the overlay leaves no earlier overlay behind to mislead
+    again = predict_video(be, footage, tmp_path / "out", max_frames=1, overlay=False, progress=False)
+    assert again["files"] == ["predictions.csv", "summary.json"]
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["predictions.csv", "summary.json"]
+
+
+def test_an_orientation_only_network_reports_no_lateral_answer(footage, tmp_path):
+    from trailnav import nets
+    from trailnav.deploy.weights import save_weights
+
+    w = save_weights(tmp_path / "g.safetensors", nets.build("giusti", seed=0), "giusti", provenance={"test": 1})
+    summary = predict_video(create_backend("torch-fp32", w), footage, tmp_path / "g", progress=False)
+    assert summary["winning_class_share"]["lo"] is None
+    assert sum(summary["winning_class_share"]["vo"].values()) == pytest.approx(1.0, abs=1e-3)
 
 
 class _SometimesNaN(Backend):
@@ -100,6 +115,10 @@ def test_bad_videos_and_options_are_one_line_errors(footage, tmp_path):
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 1 and r.stderr.strip().splitlines()[-1].startswith(f"error: {bad}: cannot open as a video")
     assert not (tmp_path / "x").exists()
+    r = subprocess.run([sys.executable, "-m", "trailnav", "predict-video", str(footage), "--out", str(tmp_path / "z"),
+                        "--every", "0", "--backend", "openvino-int8", "--calib", str(tmp_path)],
+                       capture_output=True, text=True, timeout=120)  # before any calibration or network load
+    assert r.returncode == 1 and r.stderr.strip().splitlines()[-1] == "error: --every must be >= 1, got 0"
     be = _SometimesNaN()
     with pytest.raises(BadInputError, match="--every must be >= 1"):
         predict_video(be, footage, tmp_path / "y", every=0, progress=False)

@@ -39,25 +39,33 @@ def test_stage_lo_trains_only_head_lo_and_leaves_the_rest_bit_identical(tmp_path
     assert meta["provenance"]["stage"] == "lo"
 
 
-def test_a_fine_tune_inherits_its_inits_inference_settings(tmp_path):
-    data = make_lateral(tmp_path / "lat", n=3)
+def test_a_fine_tune_inherits_its_inits_inference_settings_also_after_a_resume(tmp_path, monkeypatch):
+    data = make_lateral(tmp_path / "lat", n=8)  # 24 frames, 6 batches of 4 per epoch
     mirrored = save_weights(tmp_path / "m.safetensors", nets.build("trailnet", seed=3), "trailnet",
                             provenance={"test": True}, inference={"mirror_average": True})
     bare = save_weights(tmp_path / "b.safetensors", nets.build("trailnet", seed=3), "trailnet",
                         provenance={"test": True})
-    metas = {}
-    for name, init in (("m", mirrored), ("b", bare)):
-        run = T.train(T.TrainConfig(stage="lo", data=(str(data),), out=str(tmp_path / name), init=str(init),
-                                    epochs=1, max_steps=1, **{**FAST, "batch_size": 4}), progress=False)
-        metas[name] = load_weights(run / "model.safetensors")[1]
-    assert metas["m"]["inference"] == {"mirror_average": True}
-    assert "inference" not in metas["b"]
-    # a checkpoint exported by hand says the same, and a resumed run whose init has gone keeps its earlier export's
-    ckpt = next((tmp_path / "m" / "checkpoints").glob("epoch*.ckpt"))
-    assert load_weights(T.export_checkpoint(ckpt, tmp_path / "x.safetensors"))[1]["inference"]["mirror_average"]
-    mirrored.unlink()
-    assert T.inherited_inference(str(mirrored), tmp_path / "m" / "model.safetensors") == {"mirror_average": True}
-    assert T.inherited_inference(str(mirrored)) is None
+    cfg = dict(stage="lo", data=(str(data),), epochs=2, **{**FAST, "batch_size": 4})
+    run = T.train(T.TrainConfig(out=str(tmp_path / "b"), init=str(bare), max_steps=1, **cfg), progress=False)
+    assert "inference" not in load_weights(run / "model.safetensors")[1]
+    # killed mid-epoch 1, after epoch 0 exported once; resumed without --init, the init moved away meanwhile
+    real_fit = pl.Trainer.fit
+
+    def fit_then_die(self, *a, **k):
+        self.callbacks.append(_Kill(at=8))
+        return real_fit(self, *a, **k)
+    monkeypatch.setattr(pl.Trainer, "fit", fit_then_die)
+    with pytest.raises(RuntimeError, match="simulated kill"):
+        T.train(T.TrainConfig(out=str(tmp_path / "m"), init=str(mirrored), **cfg), progress=False)
+    monkeypatch.setattr(pl.Trainer, "fit", real_fit)
+    mirrored.rename(tmp_path / "moved.safetensors")
+    (tmp_path / "m" / "model.safetensors").unlink()  # only the checkpoints say what the init asked for
+    run = T.train(T.TrainConfig(out=str(tmp_path / "m"), resume=True, **cfg), progress=False)
+    meta = load_weights(run / "model.safetensors")[1]
+    assert meta["inference"] == {"mirror_average": True} and meta["provenance"]["global_step"] == 12
+    for ckpt in (run / "checkpoints").glob("*.ckpt"):  # written after the resume, exported by hand
+        got = load_weights(T.export_checkpoint(ckpt, tmp_path / f"x-{ckpt.stem}.safetensors"))[1]
+        assert got["inference"] == {"mirror_average": True}, ckpt.name
 
 
 def test_stage_parameter_sets():

@@ -103,3 +103,68 @@ def test_cli_imports_native_size_and_spells_center_either_way(tmp_path):
     frames = sorted((out / "007" / "lateral" / "centre" / "a.mp4.frames").glob("*.jpg"))
     assert len(frames) == 6 and read_image(frames[0]).shape == (150, 200, 3)
     assert {s.lo for s in D.scan(out)} == {1}
+
+
+def test_videos_of_one_name_never_share_a_folder(tmp_path):
+    (tmp_path / "cam1").mkdir()
+    (tmp_path / "cam2").mkdir()
+    a, b = _video(tmp_path / "cam1" / "GOPR0001.MP4", frames=4), _video(tmp_path / "cam2" / "GOPR0001.MP4", frames=4)
+    out = tmp_path / "ds"
+    with pytest.raises(BadInputError, match="GOPR0001.MP4: two videos of one name"):
+        import_videos([a, b], out, ImportSettings(trail=1, label="lc"), progress=False)
+    import_videos([a], out, ImportSettings(trail=1, label="lc"), progress=False)
+    with pytest.raises(BadInputError, match="holds the frames of another video of the same name"):
+        import_videos([b], out, ImportSettings(trail=1, label="lc"), progress=False)
+    import_videos([b], out, ImportSettings(trail=2, label="lc"), progress=False)  # another trail: its own folder
+    assert len(D.scan(out)) == 8
+
+
+def test_a_killed_import_is_recorded_so_other_settings_cannot_mix_into_it(tmp_path, monkeypatch):
+    from trailnav.learn import video_import as VI
+
+    a = _video(tmp_path / "a.mp4")
+    out = tmp_path / "ds"
+    real, calls = VI.write_bytes_atomic, []
+
+    def dies_at_the_fourth(path, data):
+        calls.append(path)
+        if len(calls) == 4:
+            raise KeyboardInterrupt
+        real(path, data)
+
+    monkeypatch.setattr(VI, "write_bytes_atomic", dies_at_the_fourth)
+    with pytest.raises(KeyboardInterrupt):
+        import_videos([a], out, ImportSettings(trail=1, label="sc"), progress=False)
+    monkeypatch.undo()
+    (rec,) = json.loads((out / MANIFEST).read_text())["imports"]
+    assert rec["complete"] is False and len(list(out.rglob("*.jpg"))) == 3
+    with pytest.raises(BadInputError, match="already imported to 001/videos/sc/a.mp4.frames with"):
+        import_videos([a], out, ImportSettings(trail=1, label="sc", size=(160, 90)), progress=False)
+    r = import_videos([a], out, ImportSettings(trail=1, label="sc"), progress=False)["imports"][0]
+    assert r["complete"] and (r["frames_kept"], r["frames_written"]) == (3, 20)
+    assert {read_image(p).shape for p in out.rglob("*.jpg")} == {(180, 320, 3)}
+
+
+def test_imports_of_several_cameras_side_by_side_keep_every_record(tmp_path):
+    import threading
+
+    out = tmp_path / "ds"
+    vids = {lab: _video(tmp_path / f"{lab}.mp4", frames=15) for lab in ("lc", "sc", "rc")}
+    errors = []
+
+    def run(lab):
+        try:
+            import_videos([vids[lab]], out, ImportSettings(trail=1, label=lab), progress=False)
+        except Exception as e:  # noqa: BLE001 - reported below
+            errors.append(e)
+
+    threads = [threading.Thread(target=run, args=(lab,)) for lab in vids]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors
+    record = json.loads((out / MANIFEST).read_text())["imports"]
+    assert sorted((r["label"], r["frames"], r["complete"]) for r in record) == [("lc", 15, True), ("rc", 15, True),
+                                                                                 ("sc", 15, True)]
+    assert D.summary(D.scan(out))["vo"] == {0: 15, 1: 15, 2: 15}

@@ -70,11 +70,10 @@ def predict_video_cmd(
     timeline plot, to see what the network makes of a trail before flying it."""
     from ..deploy.backends import create_backend
     from ..deploy.calib_option import check_calib
-    from ..deploy.video_predict import predict_video
-    from ..images import open_video
+    from ..deploy.video_predict import check_video_options, predict_video
 
     check_calib(backend, calib)
-    open_video(video).release()  # a bad video fails before the network is loaded
+    check_video_options(video, out, every, max_frames)  # a bad video or option fails before the network loads
     kw = {"calib": calib} if calib is not None else {}
     be = create_backend(backend, model, mirror=mirror, **kw)
     summary = predict_video(be, video, out, every=every, max_frames=max_frames, overlay=overlay)
@@ -82,8 +81,8 @@ def predict_video_cmd(
         print(json.dumps(summary))
     else:
         share = summary["winning_class_share"]
+        lateral = f", lateral {share['lo']}" if share["lo"] else " (no lateral head)"
         print(f"{summary['frames_predicted']} frames ({summary['frames_unusable']} unusable), "
-              f"{summary['duration_s']} s; orientation wins {share['vo']}, lateral {share['lo']}; "
+              f"{summary['duration_s']} s; orientation wins {share['vo']}{lateral}; "
               f"mean turn {summary['turn_deg']['mean']} deg")
-        print(f"wrote {out}/predictions.csv" + (f", {out}/overlay.mp4" if overlay else "")
-              + (f", {out}/timeline.png" if (out / 'timeline.png').is_file() else "") + f", {out}/summary.json")
+        print("wrote " + ", ".join(str(out / f) for f in summary["files"]))

@@ -27,14 +27,15 @@ class FileResult:
 
 
 def expand_folders(paths) -> list:
-    """Each folder -> the images directly inside it (.jpg, .jpeg, .png, in name order); files stay as they are.
+    """Each folder -> the images directly inside it (.jpg, .jpeg, .png, in name order, hidden files left out);
+    files stay as they are.
     A folder without images stays too, so that it gets its own error line."""
     from ..learn.datasets import IMAGE_SUFFIXES
 
     out = []
     for p in map(Path, paths):
-        found = sorted(f for f in p.iterdir() if f.suffix.lower() in IMAGE_SUFFIXES and f.is_file()) \
-            if p.is_dir() else []
+        found = sorted(f for f in p.iterdir() if f.suffix.lower() in IMAGE_SUFFIXES and f.is_file()
+                       and not f.name.startswith(".")) if p.is_dir() else []  # not macOS's ._x.jpg
         out.extend(found or [p])
     return out
 

@@ -5,7 +5,8 @@ redtail's steering formula, latency); written as it goes, so a long run that is 
 OUT/overlay.mp4: the frames with the probabilities as bars and the turn as an arrow (the flights' overlay).
 OUT/timeline.png: the probabilities and the turn over time. OUT/summary.json: counts and means.
 A frame whose prediction is unusable (NaN, a backend error) gets an empty turn, no arrow and a count: the pilot
-would hover on it, and the run goes on.
+would hover on it, and the run goes on. Times are the decoded frames' timestamps (variable-rate phone footage
+included); a rerun into the same OUT first removes the four outputs of the run before.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import numpy as np
 
 from ..control.steering import SteeringConfig, turn_angle
 from ..errors import BadInputError, TrailnavError
-from ..images import open_video
+from ..images import frame_time_s, open_video, video_info
 from ..runs import write_json
 
 COLUMNS = ("frame", "time_s", "vo_left", "vo_centre", "vo_right", "lo_left", "lo_centre", "lo_right", "turn_deg",
@@ -36,30 +37,40 @@ def _overlay_frame(rgb: np.ndarray) -> np.ndarray:
     return cv2.resize(rgb, (OVERLAY_WIDTH, max(2, round(h * OVERLAY_WIDTH / w))), interpolation=cv2.INTER_AREA)
 
 
+OUTPUTS = ("predictions.csv", "overlay.mp4", "timeline.png", "summary.json")
+
+
+def check_video_options(video, out, every: int = 1, max_frames: int | None = None) -> None:
+    """Every one-line error ``predict_video`` could give about its arguments, before a network is loaded."""
+    if every < 1:
+        raise BadInputError(f"--every must be >= 1, got {every}")
+    if max_frames is not None and max_frames < 1:
+        raise BadInputError(f"--max-frames must be >= 1, got {max_frames}")
+    if Path(out).exists() and not Path(out).is_dir():
+        raise BadInputError(f"{out}: is a file; --out names a folder")
+    open_video(video).release()
+
+
 def predict_video(backend, video, out, *, every: int = 1, max_frames: int | None = None,
                   steering: SteeringConfig = SteeringConfig(), overlay: bool = True, progress: bool = True) -> dict:
-    """Run ``backend`` on every ``every``-th frame of ``video``; write OUT/ as the module says; return the summary."""
+    """Run ``backend`` on every ``every``-th frame of ``video``; write OUT/ as the module says; return the summary
+    (``files``: what this run wrote; an earlier run's outputs in OUT are removed first, never left to mislead)."""
     import cv2
     from tqdm.auto import tqdm
 
     from ..flight.video import OnboardVideo, draw_overlay
 
-    if every < 1:
-        raise BadInputError(f"--every must be >= 1, got {every}")
-    if max_frames is not None and max_frames < 1:
-        raise BadInputError(f"--max-frames must be >= 1, got {max_frames}")
+    check_video_options(video, out, every, max_frames)
     video, out = Path(video), Path(out)
-    if out.exists() and not out.is_dir():
-        raise BadInputError(f"{out}: is a file; --out names a folder")
     cap = open_video(video)
-    fps = float(cap.get(cv2.CAP_PROP_FPS) or 0.0)
-    fps = fps if math.isfinite(fps) and fps > 0 else 30.0  # some containers do not say; time_s then assumes 30
-    total = int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
+    fps, total = video_info(cap)
     out.mkdir(parents=True, exist_ok=True)
-    goal = -(-total // every) if total > 0 else None
+    for name in OUTPUTS:
+        (out / name).unlink(missing_ok=True)
+    goal = -(-total // every) if total else None
     if goal is not None and max_frames is not None:
         goal = min(goal, max_frames)
-    writer = OnboardVideo(out / "overlay.mp4", fps=fps / every) if overlay else None
+    writer = OnboardVideo(out / "overlay.mp4", fps=(fps or 30.0) / every) if overlay else None
     rows, unusable, latencies, index = [], 0, [], 0
     t0 = time.perf_counter()
     bar = tqdm(total=goal, desc=f"{video.name}", unit="frame", disable=not progress)
@@ -74,7 +85,7 @@ def predict_video(backend, video, out, *, every: int = 1, max_frames: int | None
                 if index % every:
                     index += 1
                     continue
-                t = index / fps
+                t = frame_time_s(cap, index, fps)
                 rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
                 est, turn = None, float("nan")
                 try:
@@ -104,24 +115,28 @@ def predict_video(backend, video, out, *, every: int = 1, max_frames: int | None
             writer.close()
     if not rows:
         raise BadInputError(f"{video}: no frame could be decoded")
+    lateral = getattr(backend, "outputs", 6) == 6
     summary = _summary(video, backend, rows, unusable, latencies, fps, every, total, index,
-                       time.perf_counter() - t0)
+                       time.perf_counter() - t0, lateral)
+    files = ["predictions.csv"] + (["overlay.mp4"] if overlay else [])
     if len(rows) > 1:
-        _timeline(rows, out / "timeline.png", title=f"{video.name}: {backend!r}")
+        _timeline(rows, out / "timeline.png", title=f"{video.name}: {backend!r}", lateral=lateral)
+        files.append("timeline.png")
+    summary["files"] = files + ["summary.json"]
     write_json(out / "summary.json", summary)
     return summary
 
 
-def _summary(video, backend, rows, unusable, latencies, fps, every, total, read, seconds) -> dict:
+def _summary(video, backend, rows, unusable, latencies, fps, every, total, read, seconds, lateral) -> dict:
     good = [(p, turn) for _, p, turn in rows if math.isfinite(turn)]
-    share = {}
-    for head, sl in (("vo", slice(0, 3)), ("lo", slice(3, 6))):
+    share = {"lo": None}  # a 3-output network has no lateral head: its (0, 1, 0) filler is not an answer
+    for head, sl in (("vo", slice(0, 3)), ("lo", slice(3, 6)))[:2 if lateral else 1]:
         wins = [int(np.argmax(p[sl])) for p, _ in good]
         share[head] = {c: round(wins.count(i) / len(wins), 4) if wins else None
                        for i, c in enumerate(("left", "centre", "right"))}
     turns = np.degrees([turn for _, turn in good]) if good else np.array([])
     return {
-        "video": str(video), "backend": repr(backend), "fps": round(fps, 3), "every": every,
+        "video": str(video), "backend": repr(backend), "fps": round(fps, 3) if fps else None, "every": every,
         "frames_predicted": len(rows), "frames_unusable": unusable, "video_frames_read": read,
         "video_frames_said": total, "duration_s": round(rows[-1][0] - rows[0][0], 3),
         "winning_class_share": share,
@@ -132,7 +147,7 @@ def _summary(video, backend, rows, unusable, latencies, fps, every, total, read,
     }
 
 
-def _timeline(rows, path: Path, title: str) -> None:
+def _timeline(rows, path: Path, title: str, lateral: bool = True) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -143,7 +158,9 @@ def _timeline(rows, path: Path, title: str) -> None:
     turn = np.degrees(np.array([r[2] for r in rows], dtype=float))
     fig, axes = plt.subplots(3, 1, figsize=(10, 6.5), sharex=True)
     colours = ("tab:blue", "0.5", "tab:orange")
-    for ax, head, off in ((axes[0], "orientation (vo)", 0), (axes[1], "lateral offset (lo)", 3)):
+    if not lateral:
+        axes[1].set_title("lateral offset (lo): this network has no lateral head")
+    for ax, head, off in ((axes[0], "orientation (vo)", 0), (axes[1], "lateral offset (lo)", 3))[:2 if lateral else 1]:
         for i, (c, name) in enumerate(zip(colours, ("left", "centre", "right"))):
             ax.plot(t, p[:, off + i], color=c, lw=1.0, label=name)
         ax.set(ylabel="probability", ylim=(-0.02, 1.02), title=head)

@@ -85,7 +85,10 @@ def plot_curves(metrics: str | Path, out: str | Path, title: str = "") -> Path |
     fig.tight_layout()
     out = Path(out)
     tmp = out.with_name(f".{out.stem}.tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    tmp.replace(out)  # a kill mid-write leaves the previous epoch's plot, not half a file
+    try:
+        fig.savefig(tmp, dpi=110)
+        tmp.replace(out)  # a kill mid-write leaves the previous epoch's plot, not half a file
+    finally:
+        plt.close(fig)  # redrawn every epoch: a failing save must not pile up figures
+        tmp.unlink(missing_ok=True)
     return out

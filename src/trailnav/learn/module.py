@@ -76,6 +76,9 @@ class TrailNetTask(L.LightningModule):
         self.arch = arch
         if stage in ("lo", "joint") and getattr(self.model, "outputs", 6) != 6:
             raise BadInputError(f"stage {stage} needs a 6-output network; {arch} has only the orientation head")
+        # the init's "inference" metadata (e.g. mirror averaging): the weights this run writes carry it, and so
+        # does every checkpoint, for a resume (which loads no init) and for train.export_checkpoint
+        self.inference: dict | None = None
         if init:
             from ..deploy.weights import load_weights
 
@@ -83,6 +86,8 @@ class TrailNetTask(L.LightningModule):
             if meta.get("arch") != arch:
                 raise BadInputError(f"{init}: holds {meta.get('arch')} weights, but --arch is {arch}")
             self.model.load_state_dict(src.state_dict())
+            if isinstance(meta.get("inference"), dict):
+                self.inference = dict(meta["inference"])
         self.aux_head = None
         self.loss_cfg, self.aug_cfg = check_recipe(stage, aux_geometry, augment, loss)
         if aux_geometry:
@@ -125,7 +130,7 @@ class TrailNetTask(L.LightningModule):
         checkpoint["trailnav"] = {"epoch": int(self.current_epoch),
                                   "batches_done": int(self.global_step) - self._epoch_start_step,
                                   "batch_size": self._batch_size, "bad_images": self.bad_images,
-                                  "good_images": self.good_images}
+                                  "good_images": self.good_images, "inference": self.inference}
 
     def on_load_checkpoint(self, checkpoint: dict) -> None:
         state = checkpoint.get("trailnav")
@@ -133,6 +138,8 @@ class TrailNetTask(L.LightningModule):
             return
         self.bad_images = int(state.get("bad_images", 0))
         self.good_images = int(state.get("good_images", 1))  # older checkpoints: they trained on something
+        if "inference" in state:
+            self.inference = state["inference"]
         self._resumed_batches = int(state["batches_done"])
         if self.train_sampler is not None:
             self.train_sampler.skip(int(state["epoch"]), int(state["batches_done"]) * int(state["batch_size"]))

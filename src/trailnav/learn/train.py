@@ -362,32 +362,11 @@ except ImportError:  # pragma: no cover
     _Callback = object
 
 
-def inherited_inference(init: str | None, earlier: Path | None = None) -> dict | None:
-    """The ``"inference"`` metadata of the weights a run starts from (e.g. the shipped model's mirror averaging),
-    so that a fine-tune runs in ``fly`` / ``predict`` / ``eval`` as its init did (``--mirror`` still overrides).
-    A resumed run whose init has since moved keeps what its ``earlier`` export said."""
-    if not init:
-        return None
-    from ..deploy.weights import read_header
-
-    for source in (init, earlier):
-        if source is None:
-            continue
-        try:
-            inference = read_header(source)[1].get("inference")
-        except BadInputError:
-            continue
-        return dict(inference) if isinstance(inference, dict) else None
-    print(f"[trailnav] warning: cannot read {init} any more; the weights will not carry its inference settings")
-    return None
-
-
 class ExportWeights(_Callback):
     """At every epoch end and at the end of training: RUN_DIR/model.safetensors and bad_images.txt."""
 
     def __init__(self, out: Path, cfg: TrainConfig, samples):
         self.out, self.cfg, self.samples = out, cfg, samples
-        self.inference = inherited_inference(cfg.init, out / "model.safetensors")
 
     def _export(self, trainer, task) -> None:
         if trainer.global_rank != 0:
@@ -401,8 +380,9 @@ class ExportWeights(_Callback):
                 # how it was trained, so that a weights file handed on without its run folder still says so
                 "recipe": {k: getattr(self.cfg, k) for k in ("augment", "loss", "lr", "batch_size", "epochs",
                                                              "max_steps", "balance", "aux_geometry", "precision")}}
+        # the init's inference settings (mirror averaging) travel with a fine-tune, resumed or not
         save_weights(self.out / "model.safetensors", model, task.arch, provenance=prov,
-                     **({"inference": self.inference} if self.inference is not None else {}))
+                     **({"inference": task.inference} if task.inference is not None else {}))
         if self.cfg.channels_last:
             task.model.to(memory_format=torch.channels_last)
         self._write_bad_list(task)
@@ -468,7 +448,7 @@ def export_checkpoint(ckpt: str | Path, dest: str | Path, dtype: str = "float32"
     model.load_state_dict(weights)
     prov = {"checkpoint": str(ckpt), "stage": hp.get("stage"), "global_step": state.get("global_step"),
             "epoch": state.get("epoch"), **provenance}
-    inference = inherited_inference(hp.get("init"))
+    inference = (state.get("trailnav") or {}).get("inference")  # the init's, as the run's own exports carry it
     return save_weights(dest, model.eval(), arch, provenance=prov, dtype=dtype,
                         **({"inference": inference} if inference is not None else {}))
 

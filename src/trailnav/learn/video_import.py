@@ -6,12 +6,16 @@ left-, straight- and right-looking cameras: orientation) go to ``NNN/videos/<lab
 to ``NNN/lateral/<label>/...``, and ``<pos>_<view>`` (e.g. ``left_sc``, both) to ``NNN/nine/<label>/...``, the
 simulator's layouts (docs/training.md). Frames are written as JPEG through a rename, so a killed import leaves
 no half file, and a rerun with the same settings keeps what is there and writes the rest. ``import.json`` in
-the output root records every import (video, label, settings, frame counts).
+the output root holds one record per frames folder (video, label, settings, frame counts; ``complete`` false
+from before the first frame until the last), kept under a lock, so imports of several cameras into one root
+may run side by side.
 """
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
+import fcntl
 import json
 import re
 from dataclasses import dataclass
@@ -20,11 +24,12 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import BadInputError
-from ..images import encode_jpeg, open_video, write_bytes_atomic
+from ..images import encode_jpeg, open_video, video_info, write_bytes_atomic
 from ..runs import write_json
 from .datasets import LO_CLASSES, VO_CLASSES
 
 MANIFEST = "import.json"
+LOCK = ".import.lock"
 _NINE = re.compile(r"^(left|centre|right)_(lc|sc|rc)$")
 
 
@@ -86,16 +91,33 @@ def _read_manifest(out: Path) -> dict:
         raise BadInputError(f"{p}: unreadable import record ({e}); move it away to start the record afresh") from None
 
 
-def _check_against_earlier(manifest: dict, s: ImportSettings, videos: list[Path], out: Path) -> None:
-    for v in videos:
-        for rec in manifest["imports"]:
-            if rec.get("folder") == str(frames_folder(out, s, v).relative_to(out)) \
-                    and rec.get("settings") != s.recorded():
-                raise BadInputError(f"{v}: already imported to {rec['folder']} with {rec.get('settings')}; rerun "
-                                    f"with those settings to finish it, or choose another --out")
-            if rec.get("video") == str(v.resolve()) and rec.get("trail") == s.trail and rec.get("label") != s.label:
-                raise BadInputError(f"{v}: already imported as {rec.get('label')!r} of trail {s.trail:03d}; "
-                                    f"one camera, one label")
+@contextlib.contextmanager
+def _locked_manifest(out: Path):
+    """The import record, read under an exclusive lock and written back on leaving: imports of other cameras
+    into the same root may run side by side."""
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / LOCK, "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            manifest = _read_manifest(out)
+            yield manifest
+            write_json(out / MANIFEST, manifest)
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+def _check_against_earlier(manifest: dict, s: ImportSettings, v: Path, out: Path) -> None:
+    folder = str(frames_folder(out, s, v).relative_to(out))
+    for rec in manifest["imports"]:
+        if rec.get("folder") == folder and rec.get("video") != str(v.resolve()):
+            raise BadInputError(f"{v}: {folder} holds the frames of another video of the same name, "
+                                f"{rec.get('video')}; rename one of them, or import it as another --trail")
+        if rec.get("folder") == folder and rec.get("settings") != s.recorded():
+            raise BadInputError(f"{v}: already imported to {folder} with {rec.get('settings')}; rerun with those "
+                                f"settings to finish it, or delete {out / folder} and its record to redo it")
+        if rec.get("video") == str(v.resolve()) and rec.get("trail") == s.trail and rec.get("label") != s.label:
+            raise BadInputError(f"{v}: already imported as {rec.get('label')!r} of trail {s.trail:03d}; "
+                                f"one camera, one label")
 
 
 def _resized(frame_bgr: np.ndarray, size: tuple[int, int] | None) -> np.ndarray:
@@ -108,7 +130,6 @@ def _resized(frame_bgr: np.ndarray, size: tuple[int, int] | None) -> np.ndarray:
 
 def import_videos(videos, out: str | Path, settings: ImportSettings, progress: bool = True) -> dict:
     """Import ``videos`` (one camera of one trail) into ``out``; returns a summary (also in import.json)."""
-    import cv2
     from tqdm.auto import tqdm
 
     s = settings.validate()
@@ -118,18 +139,29 @@ def import_videos(videos, out: str | Path, settings: ImportSettings, progress: b
         raise BadInputError("no videos given")
     if out.exists() and not out.is_dir():
         raise BadInputError(f"{out}: is a file; --out names a folder")
+    names = [v.name for v in videos]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise BadInputError(f"{', '.join(twice)}: two videos of one name would share a frames folder; rename one, "
+                            f"or import it as another --trail")
     for v in videos:  # every video opens before anything is written
         open_video(v).release()
-    manifest = _read_manifest(out)
-    _check_against_earlier(manifest, s, videos, out)
+    if (out / MANIFEST).is_file():
+        manifest = _read_manifest(out)
+        for v in videos:
+            _check_against_earlier(manifest, s, v, out)
     summary = []
     for v in videos:
-        cap = open_video(v)
-        total = int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
-        fps = float(cap.get(cv2.CAP_PROP_FPS) or 0.0)
         dest = frames_folder(out, s, v)
+        rec = {"video": str(v.resolve()), "trail": s.trail, "label": s.label, "layout": s.layout,
+               "folder": str(dest.relative_to(out)), "settings": s.recorded(), "complete": False}
+        with _locked_manifest(out) as manifest:  # recorded before the first frame: a killed import is known
+            _check_against_earlier(manifest, s, v, out)
+            manifest["imports"] = [r for r in manifest["imports"] if r.get("folder") != rec["folder"]] + [rec]
+        cap = open_video(v)
+        fps, total = video_info(cap)
         dest.mkdir(parents=True, exist_ok=True)
-        goal = -(-total // s.every) if total > 0 else None
+        goal = -(-total // s.every) if total else None
         if goal is not None and s.max_frames is not None:
             goal = min(goal, s.max_frames)
         written = kept = read = 0
@@ -156,15 +188,14 @@ def import_videos(videos, out: str | Path, settings: ImportSettings, progress: b
             cap.release()
         if written + kept == 0:
             raise BadInputError(f"{v}: no frame could be decoded")
-        rec = {"video": str(v.resolve()), "trail": s.trail, "label": s.label, "layout": s.layout,
-               "folder": str(dest.relative_to(out)), "settings": s.recorded(), "frames": written + kept,
-               "frames_written": written, "frames_kept": kept, "video_frames_read": read,
-               "video_frames_said": total, "fps": round(fps, 3),
-               "imported": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
+        rec.update({"complete": True, "frames": written + kept, "frames_written": written, "frames_kept": kept,
+                    "video_frames_read": read, "video_frames_said": total,
+                    "fps": round(fps, 3) if fps else None,
+                    "imported": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")})
         if total and read < total * 0.98 and (s.max_frames is None or written + kept < s.max_frames):
             rec["warning"] = f"decoded {read} of the {total} frames the video declares (a damaged end?)"
             print(f"[trailnav] warning: {v}: {rec['warning']}")
-        manifest["imports"] = [r for r in manifest["imports"] if r.get("folder") != rec["folder"]] + [rec]
-        write_json(out / MANIFEST, manifest)  # after every video, so a later failure loses no record
+        with _locked_manifest(out) as manifest:  # re-read: another camera's import may have added its records
+            manifest["imports"] = [r for r in manifest["imports"] if r.get("folder") != rec["folder"]] + [rec]
         summary.append(rec)
     return {"out": str(out), "imports": summary, "frames": sum(r["frames"] for r in summary)}
