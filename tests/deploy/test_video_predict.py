@@ -122,6 +122,12 @@ def test_bad_videos_and_options_are_one_line_errors(footage, tmp_path):
     be = _SometimesNaN()
     with pytest.raises(BadInputError, match="--every must be >= 1"):
         predict_video(be, footage, tmp_path / "y", every=0, progress=False)
+    run = tmp_path / "run"  # a training run folder: its summary.json is not ours to replace
+    run.mkdir()
+    (run / "summary.json").write_text('{"global_step": 12}')
+    with pytest.raises(BadInputError, match="holds a summary.json of another command"):
+        predict_video(be, footage, run, progress=False)
+    assert (run / "summary.json").read_text() == '{"global_step": 12}'
     (tmp_path / "f").write_text("x")
     with pytest.raises(BadInputError, match="is a file; --out names a folder"):
         predict_video(be, footage, tmp_path / "f", progress=False)

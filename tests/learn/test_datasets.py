@@ -81,6 +81,7 @@ def test_lateral_and_nine_layouts(tmp_path):
     make_lateral(tmp_path / "d", trails=("001",), n=2)
     write_frames(tmp_path / "d/002/nine/right_lc/x.frames", 2, 0)
     write_frames(tmp_path / "d/002/nine/centre_sc/x.frames", 2, 1)
+    (tmp_path / "d/002/nine/centre_sc/x.frames/._frame0.jpg").write_bytes(b"AppleDouble")  # macOS: not a frame
     s = D.scan(tmp_path / "d")
     assert Counter((x.rig, x.vo, x.lo) for x in s) == {
         ("lateral", IGNORE, 0): 2, ("lateral", IGNORE, 1): 2, ("lateral", IGNORE, 2): 2,

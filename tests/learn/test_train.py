@@ -68,6 +68,23 @@ def test_a_fine_tune_inherits_its_inits_inference_settings_also_after_a_resume(t
         assert got["inference"] == {"mirror_average": True}, ckpt.name
 
 
+def test_checkpoints_from_before_session_23_still_inherit_through_their_init(tmp_path):
+    data = make_lateral(tmp_path / "lat", n=3)
+    init = save_weights(tmp_path / "m.safetensors", nets.build("trailnet", seed=3), "trailnet",
+                        provenance={"test": True}, inference={"mirror_average": True})
+    run = T.train(T.TrainConfig(stage="lo", data=(str(data),), out=str(tmp_path / "r"), init=str(init), epochs=1,
+                                max_steps=1, **{**FAST, "batch_size": 4}), progress=False)
+    ckpt = next((run / "checkpoints").glob("epoch*.ckpt"))
+    state = torch.load(ckpt, weights_only=False)
+    del state["trailnav"]["inference"]  # as written before the task kept it
+    torch.save(state, tmp_path / "old.ckpt")
+    assert load_weights(T.export_checkpoint(tmp_path / "old.ckpt", tmp_path / "o.safetensors"))[1]["inference"] \
+        == {"mirror_average": True}
+    task = TrailNetTask(arch="trailnet", stage="lo")  # a resume builds the task without its init
+    task.on_load_checkpoint(state)
+    assert task.inference == {"mirror_average": True}
+
+
 def test_stage_parameter_sets():
     m = nets.build("trailnet")
     names = {n for n, _ in m.named_parameters()}

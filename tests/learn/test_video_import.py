@@ -26,6 +26,24 @@ def _video(path, frames=23, size=(320, 180)):
     return path
 
 
+def _killed_import(monkeypatch, video, out, settings, at_frame):
+    """An import killed (Ctrl-C) while writing its ``at_frame``-th frame."""
+    from trailnav.learn import video_import as VI
+
+    real, calls = VI.write_bytes_atomic, []
+
+    def dies(path, data):
+        calls.append(path)
+        if len(calls) == at_frame:
+            raise KeyboardInterrupt
+        real(path, data)
+
+    monkeypatch.setattr(VI, "write_bytes_atomic", dies)
+    with pytest.raises(KeyboardInterrupt):
+        import_videos([video], out, settings, progress=False)
+    monkeypatch.undo()
+
+
 def _bar_column(rgb):
     return int(np.argmax(rgb.mean(axis=(0, 2)) > 128))
 
@@ -67,7 +85,7 @@ def test_a_rerun_keeps_what_is_there_and_refuses_other_settings_or_labels(tmp_pa
     assert len(json.loads((out / MANIFEST).read_text())["imports"]) == 1  # one record per folder
     with pytest.raises(BadInputError, match="already imported to 001/videos/sc/a.mp4.frames with"):
         import_videos([a], out, ImportSettings(trail=1, label="sc", every=2), progress=False)
-    with pytest.raises(BadInputError, match="already imported as 'sc' of trail 001; one camera, one label"):
+    with pytest.raises(BadInputError, match=r"already imported as 'sc' of trail 001 \(.*\); one camera, one label"):
         import_videos([a], out, ImportSettings(trail=1, label="lc", every=4), progress=False)
 
 
@@ -108,7 +126,7 @@ def test_cli_imports_native_size_and_spells_center_either_way(tmp_path):
 def test_videos_of_one_name_never_share_a_folder(tmp_path):
     (tmp_path / "cam1").mkdir()
     (tmp_path / "cam2").mkdir()
-    a, b = _video(tmp_path / "cam1" / "GOPR0001.MP4", frames=4), _video(tmp_path / "cam2" / "GOPR0001.MP4", frames=4)
+    a, b = _video(tmp_path / "cam1" / "GOPR0001.MP4", frames=4), _video(tmp_path / "cam2" / "GOPR0001.MP4", frames=5)
     out = tmp_path / "ds"
     with pytest.raises(BadInputError, match="GOPR0001.MP4: two videos of one name"):
         import_videos([a, b], out, ImportSettings(trail=1, label="lc"), progress=False)
@@ -116,26 +134,45 @@ def test_videos_of_one_name_never_share_a_folder(tmp_path):
     with pytest.raises(BadInputError, match="holds the frames of another video of the same name"):
         import_videos([b], out, ImportSettings(trail=1, label="lc"), progress=False)
     import_videos([b], out, ImportSettings(trail=2, label="lc"), progress=False)  # another trail: its own folder
-    assert len(D.scan(out)) == 8
+    assert len(D.scan(out)) == 9
+
+
+def test_a_moved_video_resumes_and_one_that_decodes_nothing_leaves_no_record(tmp_path, monkeypatch):
+    from trailnav.learn import video_import as VI
+
+    (tmp_path / "sd").mkdir()
+    a = _video(tmp_path / "sd" / "GOPR0002.MP4")
+    out = tmp_path / "ds"
+    _killed_import(monkeypatch, a, out, ImportSettings(trail=1, label="rc"), at_frame=3)
+    assert VI.incomplete_imports(out) == ["001/videos/rc/GOPR0002.MP4.frames"]
+    r = CliRunner().invoke(app, ["data", "inspect", str(out)])  # what train prints too (prepare_data)
+    assert r.exit_code == 0 and "GOPR0002.MP4.frames: its import did not finish" in r.output
+    (tmp_path / "disk").mkdir()
+    moved = a.rename(tmp_path / "disk" / "GOPR0002.MP4")  # the card, mounted elsewhere: the same video
+    r = import_videos([moved], out, ImportSettings(trail=1, label="rc"), progress=False)["imports"][0]
+    assert (r["frames_kept"], r["frames_written"], r["video"]) == (2, 21, str(moved.resolve()))
+    assert VI.incomplete_imports(out) == []
+    # a video that opens (its index is whole) but whose frames are cut off decodes nothing: no trace of it stays
+    fast = tmp_path / "fast.mp4"
+    w = iio.get_writer(str(fast), fps=10, macro_block_size=1, output_params=["-movflags", "+faststart"])
+    for i in range(30):
+        w.append_data(np.full((180, 320, 3), 8 * i, np.uint8))
+    w.close()
+    data = fast.read_bytes()
+    cut = tmp_path / "cut.mp4"
+    cut.write_bytes(data[:data.find(b"mdat") + 40])
+    with pytest.raises(BadInputError, match="cut.mp4: no frame could be decoded"):
+        import_videos([cut], out, ImportSettings(trail=2, label="lc"), progress=False)
+    assert not (out / "002").exists() or not list((out / "002").rglob("*.frames"))
+    assert all(rec["folder"] != "002/videos/lc/cut.mp4.frames" for rec in json.loads((out / MANIFEST).read_text())["imports"])
+    with pytest.raises(BadInputError, match="no frame could be decoded"):  # not "already imported as 'lc'"
+        import_videos([cut], out, ImportSettings(trail=2, label="sc"), progress=False)
 
 
 def test_a_killed_import_is_recorded_so_other_settings_cannot_mix_into_it(tmp_path, monkeypatch):
-    from trailnav.learn import video_import as VI
-
     a = _video(tmp_path / "a.mp4")
     out = tmp_path / "ds"
-    real, calls = VI.write_bytes_atomic, []
-
-    def dies_at_the_fourth(path, data):
-        calls.append(path)
-        if len(calls) == 4:
-            raise KeyboardInterrupt
-        real(path, data)
-
-    monkeypatch.setattr(VI, "write_bytes_atomic", dies_at_the_fourth)
-    with pytest.raises(KeyboardInterrupt):
-        import_videos([a], out, ImportSettings(trail=1, label="sc"), progress=False)
-    monkeypatch.undo()
+    _killed_import(monkeypatch, a, out, ImportSettings(trail=1, label="sc"), at_frame=4)
     (rec,) = json.loads((out / MANIFEST).read_text())["imports"]
     assert rec["complete"] is False and len(list(out.rglob("*.jpg"))) == 3
     with pytest.raises(BadInputError, match="already imported to 001/videos/sc/a.mp4.frames with"):

@@ -35,8 +35,10 @@ def inspect_cmd(
 ):
     """Counts per trail, rig and class (what `trailnav train` would use), as JSON."""
     from ..learn import datasets as D
+    from ..learn.video_import import warn_incomplete
 
     samples = D.balance(D.scan(data), balance)
+    warn_incomplete([data])
     typer.echo(json.dumps(D.summary(samples), indent=1))
 
 

@@ -12,6 +12,7 @@ included); a rerun into the same OUT first removes the four outputs of the run b
 from __future__ import annotations
 
 import csv
+import json
 import math
 import time
 from pathlib import Path
@@ -38,6 +39,7 @@ def _overlay_frame(rgb: np.ndarray) -> np.ndarray:
 
 
 OUTPUTS = ("predictions.csv", "overlay.mp4", "timeline.png", "summary.json")
+KIND = "predict-video"  # summary.json says who wrote it, so that a rerun knows what it may replace
 
 
 def check_video_options(video, out, every: int = 1, max_frames: int | None = None) -> None:
@@ -48,7 +50,24 @@ def check_video_options(video, out, every: int = 1, max_frames: int | None = Non
         raise BadInputError(f"--max-frames must be >= 1, got {max_frames}")
     if Path(out).exists() and not Path(out).is_dir():
         raise BadInputError(f"{out}: is a file; --out names a folder")
+    _check_outputs_are_ours(Path(out))
     open_video(video).release()
+
+
+def _check_outputs_are_ours(out: Path) -> None:
+    """A rerun replaces an earlier predict-video's files; another command's (a training run's summary.json) never."""
+    summary, csv_file = out / "summary.json", out / "predictions.csv"
+    if summary.is_file():
+        try:
+            ours = json.loads(summary.read_text()).get("kind") == KIND
+        except (OSError, ValueError, AttributeError):
+            ours = False
+        if not ours:
+            raise BadInputError(f"{out}: holds a summary.json of another command; choose another --out")
+    if csv_file.is_file():
+        with open(csv_file, newline="") as fh:
+            if next(csv.reader(fh), None) != list(COLUMNS):
+                raise BadInputError(f"{out}: holds a predictions.csv of something else; choose another --out")
 
 
 def predict_video(backend, video, out, *, every: int = 1, max_frames: int | None = None,
@@ -136,7 +155,7 @@ def _summary(video, backend, rows, unusable, latencies, fps, every, total, read,
                        for i, c in enumerate(("left", "centre", "right"))}
     turns = np.degrees([turn for _, turn in good]) if good else np.array([])
     return {
-        "video": str(video), "backend": repr(backend), "fps": round(fps, 3) if fps else None, "every": every,
+        "kind": KIND, "video": str(video), "backend": repr(backend), "fps": round(fps, 3) if fps else None, "every": every,
         "frames_predicted": len(rows), "frames_unusable": unusable, "video_frames_read": read,
         "video_frames_said": total, "duration_s": round(rows[-1][0] - rows[0][0], 3),
         "winning_class_share": share,

@@ -184,8 +184,8 @@ def scan(root: str | Path, *, trails: Iterable[str] | None = None, rigs: Iterabl
             continue
         geo = read_geometry(tdir) if geometry else {}
         for f in sorted(tdir.rglob("*")):
-            if f.suffix.lower() not in IMAGE_SUFFIXES or not f.is_file():
-                continue
+            if f.suffix.lower() not in IMAGE_SUFFIXES or f.name.startswith(".") or not f.is_file():
+                continue  # hidden files: macOS's ._x.jpg resource forks are no frames
             rel = f.relative_to(base).as_posix()
             trail, rig, vo, lo, video, frame = parse_rig_path(rel)
             if want_rigs is not None and rig not in want_rigs:

@@ -61,6 +61,19 @@ def trainable_names(model: nn.Module, stage: str) -> set[str]:
     return names
 
 
+def init_inference(init: str | None) -> dict | None:
+    """The ``"inference"`` metadata of an init weights file, None if it has none or cannot be read any more."""
+    if not init:
+        return None
+    from ..deploy.weights import read_header
+
+    try:
+        inference = read_header(init)[1].get("inference")
+    except BadInputError:
+        return None
+    return dict(inference) if isinstance(inference, dict) else None
+
+
 class TrailNetTask(L.LightningModule):
     def __init__(self, arch: str = "trailnet", stage: str = "vo", lr: float = 3e-4, weight_decay: float = 1e-4,
                  optimizer: str = "adamw", momentum: float = 0.9, warmup_steps: int = 100,
@@ -138,8 +151,8 @@ class TrailNetTask(L.LightningModule):
             return
         self.bad_images = int(state.get("bad_images", 0))
         self.good_images = int(state.get("good_images", 1))  # older checkpoints: they trained on something
-        if "inference" in state:
-            self.inference = state["inference"]
+        self.inference = state["inference"] if "inference" in state else \
+            init_inference(checkpoint.get("hyper_parameters", {}).get("init"))  # checkpoints before session 23
         self._resumed_batches = int(state["batches_done"])
         if self.train_sampler is not None:
             self.train_sampler.skip(int(state["epoch"]), int(state["batches_done"]) * int(state["batch_size"]))

@@ -29,7 +29,8 @@ from ..cpu import training_precision, warn_if_bf16_emulated
 from ..errors import BadInputError
 from ..runs import start_run, write_json
 from . import datasets as D
-from .module import STAGE_HEADS, STAGES, TrailNetTask, check_recipe
+from .module import STAGE_HEADS, STAGES, TrailNetTask, check_recipe, init_inference
+from .video_import import warn_incomplete
 
 STAGE_RIGS = {"vo": ("idsia", "nine"), "lo": ("lateral", "nine"), "joint": ("idsia", "lateral", "nine")}
 
@@ -92,6 +93,7 @@ def prepare_data(cfg: TrainConfig) -> tuple[list, list, dict]:
     train_trails = D.resolve_split(cfg.split, "train")
     found = D.scan_many(cfg.data, trails=train_trails, rigs=rigs, filelist=filelist, geometry=cfg.aux_geometry > 0)
     D.check_for_stage(found, heads, where=", ".join(cfg.data))
+    warn_incomplete(cfg.data)  # half-imported footage trains, but not unnoticed
     if cfg.aux_geometry:
         without = sum(s.geometry is None for s in found)
         if without == len(found):
@@ -448,7 +450,9 @@ def export_checkpoint(ckpt: str | Path, dest: str | Path, dtype: str = "float32"
     model.load_state_dict(weights)
     prov = {"checkpoint": str(ckpt), "stage": hp.get("stage"), "global_step": state.get("global_step"),
             "epoch": state.get("epoch"), **provenance}
-    inference = (state.get("trailnav") or {}).get("inference")  # the init's, as the run's own exports carry it
+    kept = state.get("trailnav") or {}
+    # the init's, as the run's own exports carry it (read from the init itself for checkpoints before session 23)
+    inference = kept["inference"] if "inference" in kept else init_inference(hp.get("init"))
     return save_weights(dest, model.eval(), arch, provenance=prov, dtype=dtype,
                         **({"inference": inference} if inference is not None else {}))
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
-import fcntl
+import hashlib
 import json
 import re
 from dataclasses import dataclass
@@ -95,6 +95,8 @@ def _read_manifest(out: Path) -> dict:
 def _locked_manifest(out: Path):
     """The import record, read under an exclusive lock and written back on leaving: imports of other cameras
     into the same root may run side by side."""
+    import fcntl  # POSIX (the project's platforms); imported here so the module itself loads anywhere
+
     out.mkdir(parents=True, exist_ok=True)
     with open(out / LOCK, "a") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
@@ -106,18 +108,49 @@ def _locked_manifest(out: Path):
             fcntl.flock(lock, fcntl.LOCK_UN)
 
 
-def _check_against_earlier(manifest: dict, s: ImportSettings, v: Path, out: Path) -> None:
+def fingerprint(video: Path) -> str:
+    """Who a video is, wherever it lies: its size and the hash of its first MiB (a card remounted elsewhere, a
+    copy, keep their frames folder; another clip of the same file name does not)."""
+    with open(video, "rb") as f:
+        head = f.read(1 << 20)
+    return f"{video.stat().st_size}:{hashlib.sha256(head).hexdigest()[:16]}"
+
+
+def _has_frames(out: Path, rec: dict) -> bool:
+    folder = out / str(rec.get("folder", ""))
+    return folder.is_dir() and any(folder.glob("frame*.jpg"))
+
+
+def _same_video(rec: dict, v: Path, print_: str) -> bool:
+    return rec.get("fingerprint") == print_ if rec.get("fingerprint") else rec.get("video") == str(v.resolve())
+
+
+def _check_against_earlier(manifest: dict, s: ImportSettings, v: Path, out: Path, print_: str) -> None:
     folder = str(frames_folder(out, s, v).relative_to(out))
     for rec in manifest["imports"]:
-        if rec.get("folder") == folder and rec.get("video") != str(v.resolve()):
+        if not _has_frames(out, rec):  # a record whose frames are gone (or never came) binds nothing
+            continue
+        if rec.get("folder") == folder and not _same_video(rec, v, print_):
             raise BadInputError(f"{v}: {folder} holds the frames of another video of the same name, "
                                 f"{rec.get('video')}; rename one of them, or import it as another --trail")
         if rec.get("folder") == folder and rec.get("settings") != s.recorded():
             raise BadInputError(f"{v}: already imported to {folder} with {rec.get('settings')}; rerun with those "
-                                f"settings to finish it, or delete {out / folder} and its record to redo it")
-        if rec.get("video") == str(v.resolve()) and rec.get("trail") == s.trail and rec.get("label") != s.label:
-            raise BadInputError(f"{v}: already imported as {rec.get('label')!r} of trail {s.trail:03d}; "
-                                f"one camera, one label")
+                                f"settings to finish it, or delete {out / folder} to redo it")
+        if _same_video(rec, v, print_) and rec.get("trail") == s.trail and rec.get("label") != s.label:
+            raise BadInputError(f"{v}: already imported as {rec.get('label')!r} of trail {s.trail:03d} "
+                                f"({rec.get('folder')}); one camera, one label")
+
+
+def incomplete_imports(root: str | Path) -> list[str]:
+    """Frames folders under ``root`` whose import did not finish (killed, or still running), per import.json."""
+    root = Path(root)
+    if not (root / MANIFEST).is_file():
+        return []
+    try:
+        manifest = _read_manifest(root)
+    except BadInputError:
+        return []
+    return [str(r.get("folder")) for r in manifest["imports"] if not r.get("complete") and _has_frames(root, r)]
 
 
 def _resized(frame_bgr: np.ndarray, size: tuple[int, int] | None) -> np.ndarray:
@@ -146,17 +179,22 @@ def import_videos(videos, out: str | Path, settings: ImportSettings, progress: b
                             f"or import it as another --trail")
     for v in videos:  # every video opens before anything is written
         open_video(v).release()
+    prints = {v: fingerprint(v) for v in videos}
     if (out / MANIFEST).is_file():
         manifest = _read_manifest(out)
         for v in videos:
-            _check_against_earlier(manifest, s, v, out)
+            _check_against_earlier(manifest, s, v, out, prints[v])
     summary = []
     for v in videos:
         dest = frames_folder(out, s, v)
-        rec = {"video": str(v.resolve()), "trail": s.trail, "label": s.label, "layout": s.layout,
-               "folder": str(dest.relative_to(out)), "settings": s.recorded(), "complete": False}
+        rec = {"video": str(v.resolve()), "fingerprint": prints[v], "trail": s.trail, "label": s.label,
+               "layout": s.layout, "folder": str(dest.relative_to(out)), "settings": s.recorded(), "complete": False}
         with _locked_manifest(out) as manifest:  # recorded before the first frame: a killed import is known
-            _check_against_earlier(manifest, s, v, out)
+            _check_against_earlier(manifest, s, v, out, prints[v])
+            earlier = next((r for r in manifest["imports"] if r.get("folder") == rec["folder"]), None)
+            if earlier is not None and earlier.get("complete"):
+                rec = {**earlier, "video": rec["video"], "fingerprint": rec["fingerprint"], "complete": False,
+                       "rerun": True}  # a failed rerun must not lose the counts of the import that finished
             manifest["imports"] = [r for r in manifest["imports"] if r.get("folder") != rec["folder"]] + [rec]
         cap = open_video(v)
         fps, total = video_info(cap)
@@ -186,8 +224,13 @@ def import_videos(videos, out: str | Path, settings: ImportSettings, progress: b
         finally:
             bar.close()
             cap.release()
-        if written + kept == 0:
+        if written + kept == 0:  # nothing imported: no record and no empty folder to bind a retry
+            with _locked_manifest(out) as manifest:
+                manifest["imports"] = [r for r in manifest["imports"] if r.get("folder") != rec["folder"]]
+            with contextlib.suppress(OSError):
+                dest.rmdir()
             raise BadInputError(f"{v}: no frame could be decoded")
+        rec.pop("rerun", None)
         rec.update({"complete": True, "frames": written + kept, "frames_written": written, "frames_kept": kept,
                     "video_frames_read": read, "video_frames_said": total,
                     "fps": round(fps, 3) if fps else None,
@@ -199,3 +242,13 @@ def import_videos(videos, out: str | Path, settings: ImportSettings, progress: b
             manifest["imports"] = [r for r in manifest["imports"] if r.get("folder") != rec["folder"]] + [rec]
         summary.append(rec)
     return {"out": str(out), "imports": summary, "frames": sum(r["frames"] for r in summary)}
+
+
+def warn_incomplete(roots) -> None:
+    """One warning line per frames folder whose import did not finish (what train and data inspect print)."""
+    import sys
+
+    for root in roots:
+        for folder in incomplete_imports(root):
+            print(f"[trailnav] warning: {Path(root) / folder}: its import did not finish (import.json); rerun "
+                  f"`trailnav data import-video` with the same settings to complete it", file=sys.stderr)
