@@ -192,7 +192,8 @@ def import_videos(videos, out: str | Path, settings: ImportSettings, progress: b
         with _locked_manifest(out) as manifest:  # recorded before the first frame: a killed import is known
             _check_against_earlier(manifest, s, v, out, prints[v])
             earlier = next((r for r in manifest["imports"] if r.get("folder") == rec["folder"]), None)
-            if earlier is not None and earlier.get("complete"):
+            finished = earlier if earlier is not None and earlier.get("complete") else None
+            if finished is not None:
                 rec = {**earlier, "video": rec["video"], "fingerprint": rec["fingerprint"], "complete": False,
                        "rerun": True}  # a failed rerun must not lose the counts of the import that finished
             manifest["imports"] = [r for r in manifest["imports"] if r.get("folder") != rec["folder"]] + [rec]
@@ -225,8 +226,9 @@ def import_videos(videos, out: str | Path, settings: ImportSettings, progress: b
             bar.close()
             cap.release()
         if written + kept == 0:  # nothing imported: no record and no empty folder to bind a retry
-            with _locked_manifest(out) as manifest:
-                manifest["imports"] = [r for r in manifest["imports"] if r.get("folder") != rec["folder"]]
+            with _locked_manifest(out) as manifest:  # (a finished import's record stays as it was)
+                manifest["imports"] = [r for r in manifest["imports"] if r.get("folder") != rec["folder"]] \
+                    + ([finished] if finished is not None else [])
             with contextlib.suppress(OSError):
                 dest.rmdir()
             raise BadInputError(f"{v}: no frame could be decoded")
