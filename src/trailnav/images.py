@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import cv2
@@ -44,25 +43,13 @@ def write_image(path: str | Path, rgb: np.ndarray) -> None:
         raise BadInputError(f"{p}: cannot write image")
 
 
-def encode_jpeg(rgb: np.ndarray, quality: int = 92) -> bytes:
-    """A uint8 HxWx3 RGB array -> JPEG bytes."""
-    ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(rgb[..., ::-1]), [int(cv2.IMWRITE_JPEG_QUALITY), int(quality)])
+def encode_jpeg(image: np.ndarray, quality: int = 92, bgr: bool = False) -> bytes:
+    """A uint8 HxWx3 RGB (or, ``bgr``, OpenCV's BGR: no channel swap) array -> JPEG bytes."""
+    pixels = image if bgr else np.ascontiguousarray(image[..., ::-1])
+    ok, buf = cv2.imencode(".jpg", pixels, [int(cv2.IMWRITE_JPEG_QUALITY), int(quality)])
     if not ok:
         raise TrailnavError("JPEG encoding failed")
     return buf.tobytes()
-
-
-def write_bytes_atomic(path: str | Path, data: bytes) -> None:
-    """Write through a temporary file and a rename, so that a kill never leaves half a file under ``path``."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        with open(tmp, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
 
 
 def open_video(path: str | Path):
@@ -91,3 +78,30 @@ def frame_time_s(cap, index: int, fps: float | None) -> float:
     if np.isfinite(ms) and (ms > 0 or index == 0):
         return ms / 1000.0
     return index / (fps or 30.0)
+
+
+class SampledFrames:
+    """Every ``every``-th decoded frame of an open video as (frame index, BGR array), at most ``limit`` of them;
+    iteration stops at the end or at an undecodable tail. ``decoded`` counts every frame read so far."""
+
+    def __init__(self, cap, every: int = 1, limit: int | None = None):
+        self.cap, self.every, self.limit = cap, every, limit
+        self.decoded = 0
+
+    def expected(self, declared: int | None) -> int | None:
+        """How many frames iteration will give for a video that declares ``declared`` frames (None: unknown)."""
+        if not declared:
+            return None
+        n = -(-declared // self.every)
+        return n if self.limit is None else min(n, self.limit)
+
+    def __iter__(self):
+        taken = 0
+        while self.limit is None or taken < self.limit:
+            ok, bgr = self.cap.read()
+            if not ok or bgr is None:
+                return
+            index, self.decoded = self.decoded, self.decoded + 1
+            if index % self.every == 0:
+                taken += 1
+                yield index, bgr

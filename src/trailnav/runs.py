@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
+import os
 import platform
 import subprocess
 from pathlib import Path
@@ -47,10 +48,21 @@ def start_run(out: str | Path, kind: str, config: dict[str, Any], seed: int | No
 
 def write_json(path: str | Path, data: Any) -> None:
     """Write JSON atomically (temp file + rename), so a kill never leaves half a file."""
+    write_bytes_atomic(path, (json.dumps(data, indent=2, default=str) + "\n").encode())
+
+
+def write_bytes_atomic(path: str | Path, data: bytes) -> None:
+    """Write through a temporary file of this process and a rename, so that a kill never leaves half a file
+    under ``path`` and two writers never share a temporary file."""
     path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2, default=str) + "\n")
-    tmp.replace(path)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def check_output_file(path: str | Path, suffixes: tuple[str, ...] = ()) -> Path:

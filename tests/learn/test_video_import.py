@@ -69,6 +69,7 @@ def test_frames_land_in_the_layouts_training_reads_with_their_labels(tmp_path):
     record = json.loads((out / MANIFEST).read_text())["imports"]
     assert [(x["trail"], x["label"], x["frames"]) for x in record] == [(3, "rc", 5), (3, "left", 12),
                                                                          (4, "centre_lc", 2)]
+    assert record[0]["video_frames_read"] == 23  # every frame is decoded, every fifth kept
 
 
 def test_a_rerun_keeps_what_is_there_and_refuses_other_settings_or_labels(tmp_path):

@@ -27,8 +27,8 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
     from .. import config as cfgmod
     from ..control.live import CameraSource, fly_live, make_backend
     from ..control.pilot import PilotConfig, check_flight_altitude
-    from ..deploy.calib_option import check_calib
     from ..control.teleop import JoystickTeleop
+    from ..deploy.calib_option import check_calib
     from ..errors import TrailnavError
     from ..runs import start_run, write_json
     from ..vehicles.px4 import PX4Vehicle, parse_connection

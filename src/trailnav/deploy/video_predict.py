@@ -21,7 +21,7 @@ import numpy as np
 
 from ..control.steering import SteeringConfig, turn_angle
 from ..errors import BadInputError, TrailnavError
-from ..images import frame_time_s, open_video, video_info
+from ..images import SampledFrames, frame_time_s, open_video, video_info
 from ..runs import write_json
 
 COLUMNS = ("frame", "time_s", "vo_left", "vo_centre", "vo_right", "lo_left", "lo_centre", "lo_right", "turn_deg",
@@ -86,24 +86,16 @@ def predict_video(backend, video, out, *, every: int = 1, max_frames: int | None
     out.mkdir(parents=True, exist_ok=True)
     for name in OUTPUTS:
         (out / name).unlink(missing_ok=True)
-    goal = -(-total // every) if total else None
-    if goal is not None and max_frames is not None:
-        goal = min(goal, max_frames)
+    frames = SampledFrames(cap, every, max_frames)
     writer = OnboardVideo(out / "overlay.mp4", fps=(fps or 30.0) / every) if overlay else None
-    rows, unusable, latencies, index = [], 0, [], 0
+    rows, unusable, latencies = [], 0, []
     t0 = time.perf_counter()
-    bar = tqdm(total=goal, desc=f"{video.name}", unit="frame", disable=not progress)
+    bar = tqdm(total=frames.expected(total), desc=f"{video.name}", unit="frame", disable=not progress)
     try:
         with open(out / "predictions.csv", "w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(COLUMNS)
-            while max_frames is None or len(rows) < max_frames:
-                ok, bgr = cap.read()
-                if not ok or bgr is None:
-                    break
-                if index % every:
-                    index += 1
-                    continue
+            for index, bgr in frames:
                 t = frame_time_s(cap, index, fps)
                 rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
                 est, turn = None, float("nan")
@@ -113,20 +105,19 @@ def predict_video(backend, video, out, *, every: int = 1, max_frames: int | None
                     latencies.append(est.latency_s * 1000.0)
                 except (ValueError, TrailnavError):  # NaN probabilities or a backend error: the pilot hovers
                     unusable += 1
+                usable = math.isfinite(turn)
                 probs = est.raw if est is not None else (float("nan"),) * 6
-                row = [index, round(t, 4), *(round(float(p), 6) for p in probs),
-                       round(math.degrees(turn), 3) if math.isfinite(turn) else "",
-                       round(est.latency_s * 1000.0, 2) if est is not None else ""]
-                w.writerow(row)
+                w.writerow([index, round(t, 4), *(round(float(p), 6) for p in probs),
+                            round(math.degrees(turn), 3) if usable else "",
+                            round(est.latency_s * 1000.0, 2) if est is not None else ""])
                 fh.flush()
                 rows.append((t, probs, turn))
                 if writer is not None:
-                    label = f"{t:7.2f} s  turn {math.degrees(turn):+5.1f} deg" if math.isfinite(turn) \
+                    label = f"{t:7.2f} s  turn {math.degrees(turn):+5.1f} deg" if usable \
                         else f"{t:7.2f} s  no usable prediction: hover"
-                    writer.add(draw_overlay(_overlay_frame(rgb), est if math.isfinite(turn) else None,
-                                            turn_rad=turn if math.isfinite(turn) else None, text=label))
+                    writer.add(draw_overlay(_overlay_frame(rgb), est if usable else None,
+                                            turn_rad=turn if usable else None, text=label))
                 bar.update(1)
-                index += 1
     finally:
         bar.close()
         cap.release()
@@ -135,7 +126,7 @@ def predict_video(backend, video, out, *, every: int = 1, max_frames: int | None
     if not rows:
         raise BadInputError(f"{video}: no frame could be decoded")
     lateral = getattr(backend, "outputs", 6) == 6
-    summary = _summary(video, backend, rows, unusable, latencies, fps, every, total, index,
+    summary = _summary(video, backend, rows, unusable, latencies, fps, every, total, frames.decoded,
                        time.perf_counter() - t0, lateral)
     files = ["predictions.csv"] + (["overlay.mp4"] if overlay else [])
     if len(rows) > 1:

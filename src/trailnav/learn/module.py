@@ -61,6 +61,11 @@ def trainable_names(model: nn.Module, stage: str) -> set[str]:
     return names
 
 
+def _inference_of(meta: dict) -> dict | None:
+    inference = meta.get("inference")
+    return dict(inference) if isinstance(inference, dict) else None
+
+
 def init_inference(init: str | None) -> dict | None:
     """The ``"inference"`` metadata of an init weights file, None if it has none or cannot be read any more."""
     if not init:
@@ -68,10 +73,9 @@ def init_inference(init: str | None) -> dict | None:
     from ..deploy.weights import read_header
 
     try:
-        inference = read_header(init)[1].get("inference")
+        return _inference_of(read_header(init)[1])
     except BadInputError:
         return None
-    return dict(inference) if isinstance(inference, dict) else None
 
 
 class TrailNetTask(L.LightningModule):
@@ -99,8 +103,7 @@ class TrailNetTask(L.LightningModule):
             if meta.get("arch") != arch:
                 raise BadInputError(f"{init}: holds {meta.get('arch')} weights, but --arch is {arch}")
             self.model.load_state_dict(src.state_dict())
-            if isinstance(meta.get("inference"), dict):
-                self.inference = dict(meta["inference"])
+            self.inference = _inference_of(meta)
         self.aux_head = None
         self.loss_cfg, self.aug_cfg = check_recipe(stage, aux_geometry, augment, loss)
         if aux_geometry:

@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import BadInputError
-from ..images import encode_jpeg, open_video, video_info, write_bytes_atomic
-from ..runs import write_json
+from ..images import SampledFrames, encode_jpeg, open_video, video_info
+from ..runs import write_bytes_atomic, write_json
 from .datasets import LO_CLASSES, VO_CLASSES
 
 MANIFEST = "import.json"
@@ -121,8 +121,9 @@ def _has_frames(out: Path, rec: dict) -> bool:
     return folder.is_dir() and any(folder.glob("frame*.jpg"))
 
 
-def _same_video(rec: dict, v: Path, print_: str) -> bool:
-    return rec.get("fingerprint") == print_ if rec.get("fingerprint") else rec.get("video") == str(v.resolve())
+def _put(manifest: dict, folder: str, rec: dict | None) -> None:
+    """Replace (``rec``) or drop (None) the record of one frames folder."""
+    manifest["imports"] = [r for r in manifest["imports"] if r.get("folder") != folder] + ([rec] if rec else [])
 
 
 def _check_against_earlier(manifest: dict, s: ImportSettings, v: Path, out: Path, print_: str) -> None:
@@ -130,13 +131,13 @@ def _check_against_earlier(manifest: dict, s: ImportSettings, v: Path, out: Path
     for rec in manifest["imports"]:
         if not _has_frames(out, rec):  # a record whose frames are gone (or never came) binds nothing
             continue
-        if rec.get("folder") == folder and not _same_video(rec, v, print_):
+        if rec.get("folder") == folder and rec.get("fingerprint") != print_:
             raise BadInputError(f"{v}: {folder} holds the frames of another video of the same name, "
                                 f"{rec.get('video')}; rename one of them, or import it as another --trail")
         if rec.get("folder") == folder and rec.get("settings") != s.recorded():
             raise BadInputError(f"{v}: already imported to {folder} with {rec.get('settings')}; rerun with those "
                                 f"settings to finish it, or delete {out / folder} to redo it")
-        if _same_video(rec, v, print_) and rec.get("trail") == s.trail and rec.get("label") != s.label:
+        if rec.get("fingerprint") == print_ and rec.get("trail") == s.trail and rec.get("label") != s.label:
             raise BadInputError(f"{v}: already imported as {rec.get('label')!r} of trail {s.trail:03d} "
                                 f"({rec.get('folder')}); one camera, one label")
 
@@ -153,12 +154,12 @@ def incomplete_imports(root: str | Path) -> list[str]:
     return [str(r.get("folder")) for r in manifest["imports"] if not r.get("complete") and _has_frames(root, r)]
 
 
-def _resized(frame_bgr: np.ndarray, size: tuple[int, int] | None) -> np.ndarray:
+def _resized(frame: np.ndarray, size: tuple[int, int] | None) -> np.ndarray:
     import cv2
 
-    if size is None or (frame_bgr.shape[1], frame_bgr.shape[0]) == tuple(size):
-        return frame_bgr
-    return cv2.resize(frame_bgr, tuple(size), interpolation=cv2.INTER_AREA)  # area: no aliasing when shrinking
+    if size is None or (frame.shape[1], frame.shape[0]) == tuple(size):
+        return frame
+    return cv2.resize(frame, tuple(size), interpolation=cv2.INTER_AREA)  # area: no aliasing when shrinking
 
 
 def import_videos(videos, out: str | Path, settings: ImportSettings, progress: bool = True) -> dict:
@@ -191,44 +192,35 @@ def import_videos(videos, out: str | Path, settings: ImportSettings, progress: b
                "layout": s.layout, "folder": str(dest.relative_to(out)), "settings": s.recorded(), "complete": False}
         with _locked_manifest(out) as manifest:  # recorded before the first frame: a killed import is known
             _check_against_earlier(manifest, s, v, out, prints[v])
-            earlier = next((r for r in manifest["imports"] if r.get("folder") == rec["folder"]), None)
-            finished = earlier if earlier is not None and earlier.get("complete") else None
+            finished = next((r for r in manifest["imports"] if r.get("folder") == rec["folder"] and r.get("complete")),
+                            None)
             if finished is not None:
-                rec = {**earlier, "video": rec["video"], "fingerprint": rec["fingerprint"], "complete": False,
+                rec = {**finished, "video": rec["video"], "fingerprint": rec["fingerprint"], "complete": False,
                        "rerun": True}  # a failed rerun must not lose the counts of the import that finished
-            manifest["imports"] = [r for r in manifest["imports"] if r.get("folder") != rec["folder"]] + [rec]
+            _put(manifest, rec["folder"], rec)
         cap = open_video(v)
         fps, total = video_info(cap)
         dest.mkdir(parents=True, exist_ok=True)
-        goal = -(-total // s.every) if total else None
-        if goal is not None and s.max_frames is not None:
-            goal = min(goal, s.max_frames)
-        written = kept = read = 0
-        bar = tqdm(total=goal, desc=f"{v.name} -> {dest.relative_to(out)}", unit="frame", disable=not progress)
+        frames = SampledFrames(cap, s.every, s.max_frames)
+        written = kept = 0
+        bar = tqdm(total=frames.expected(total), desc=f"{v.name} -> {dest.relative_to(out)}", unit="frame",
+                   disable=not progress)
         try:
-            index = 0
-            while s.max_frames is None or written + kept < s.max_frames:
-                ok, frame = cap.read()
-                if not ok or frame is None:
-                    break  # the end, or an undecodable tail: what was read stays
-                read += 1
-                if index % s.every == 0:
-                    path = dest / f"frame{index:06d}.jpg"
-                    if path.is_file():
-                        kept += 1
-                    else:
-                        write_bytes_atomic(path, encode_jpeg(np.ascontiguousarray(_resized(frame, s.size)[..., ::-1]),
-                                                             s.quality))
-                        written += 1
-                    bar.update(1)
-                index += 1
+            for index, bgr in frames:
+                path = dest / f"frame{index:06d}.jpg"
+                if path.is_file():
+                    kept += 1
+                else:
+                    write_bytes_atomic(path, encode_jpeg(_resized(bgr, s.size), s.quality, bgr=True))
+                    written += 1
+                bar.update(1)
         finally:
             bar.close()
             cap.release()
+        read = frames.decoded
         if written + kept == 0:  # nothing imported: no record and no empty folder to bind a retry
             with _locked_manifest(out) as manifest:  # (a finished import's record stays as it was)
-                manifest["imports"] = [r for r in manifest["imports"] if r.get("folder") != rec["folder"]] \
-                    + ([finished] if finished is not None else [])
+                _put(manifest, rec["folder"], finished)
             with contextlib.suppress(OSError):
                 dest.rmdir()
             raise BadInputError(f"{v}: no frame could be decoded")
@@ -241,7 +233,7 @@ def import_videos(videos, out: str | Path, settings: ImportSettings, progress: b
             rec["warning"] = f"decoded {read} of the {total} frames the video declares (a damaged end?)"
             print(f"[trailnav] warning: {v}: {rec['warning']}")
         with _locked_manifest(out) as manifest:  # re-read: another camera's import may have added its records
-            manifest["imports"] = [r for r in manifest["imports"] if r.get("folder") != rec["folder"]] + [rec]
+            _put(manifest, rec["folder"], rec)
         summary.append(rec)
     return {"out": str(out), "imports": summary, "frames": sum(r["frames"] for r in summary)}
 

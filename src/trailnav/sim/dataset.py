@@ -32,6 +32,7 @@ import numpy as np
 
 from ..config import override, to_dict
 from ..errors import BadInputError, TrailnavError
+from ..runs import write_bytes_atomic
 from .camera import CameraConfig, CameraResponse, camera_rotation
 from .labels import ground_truth
 from .rigs import RIGS, camera_pose, rig_cameras, rig_poses
@@ -107,7 +108,7 @@ def images_per_pose(rig: str) -> int:
 
 def render_trail(out: Path, cfg: DatasetConfig, i: int, progress=None) -> int:
     """Render trail i into out/NNN; returns the number of images. Idempotent: redoes an unfinished trail."""
-    from ..images import encode_jpeg, write_bytes_atomic
+    from ..images import encode_jpeg
     from .render import WorldRenderer
 
     tdir = out / f"{i:03d}"
