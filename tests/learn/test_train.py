@@ -1,5 +1,6 @@
 """Training stages, resume, bad images during an epoch, and a tiny end-to-end run that learns."""
 
+import csv
 import json
 import os
 import shutil
@@ -262,10 +263,18 @@ def test_an_epoch_that_decoded_nothing_stops_without_weights(tmp_path, monkeypat
     assert not (tmp_path / "r/model.safetensors").exists()
     assert len((tmp_path / "r/bad_images.txt").read_text().split()) == 24
     assert not list((tmp_path / "r/checkpoints").glob("*.ckpt"))  # no checkpoint of nothing to --resume from
+    assert list((tmp_path / "r/logs").glob("session*"))  # the failed session's log is there to be cleared
     monkeypatch.undo()  # the images read again: the same --out starts afresh, no --resume needed
     run = T.train(T.TrainConfig(stage="vo", data=(str(data),), arch="giusti", out=str(tmp_path / "r"), epochs=1,
                                 **FAST), progress=False)
     assert (run / "model.safetensors").is_file()
+    # nothing of the failed run is mixed into the fresh one: one session of logs, no stale bad-image list
+    assert [p.name for p in (run / "logs").glob("session*")] == ["session0"]
+    assert not (run / "bad_images.txt").exists()
+    with open(run / "metrics.csv") as f:
+        rows = list(csv.DictReader(f))
+    steps = [int(r["step"]) for r in rows if r.get("train/loss")]
+    assert steps and len(steps) == len(set(steps))  # each step once (a stale session would repeat step 0)
 
 
 def test_resumable_sampler_shards_disjointly_under_ddp_and_skips_per_rank():

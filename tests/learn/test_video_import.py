@@ -16,11 +16,11 @@ from trailnav.learn.video_import import MANIFEST, ImportSettings, import_videos
 BAR = 20  # frame i shows a white bar at columns 10 i .. 10 i + BAR on black
 
 
-def _video(path, frames=23, size=(320, 180)):
+def _video(path, frames=23, size=(320, 180), start=0):
     w = iio.get_writer(str(path), fps=10, macro_block_size=1)
     for i in range(frames):
         f = np.zeros((size[1], size[0], 3), np.uint8)
-        f[:, 10 * i:10 * i + BAR] = 255
+        f[:, 10 * (i + start):10 * (i + start) + BAR] = 255
         w.append_data(f)
     w.close()
     return path
@@ -183,11 +183,23 @@ def test_a_killed_import_is_recorded_so_other_settings_cannot_mix_into_it(tmp_pa
     assert {read_image(p).shape for p in out.rglob("*.jpg")} == {(180, 320, 3)}
 
 
-def test_imports_of_several_cameras_side_by_side_keep_every_record(tmp_path):
+def test_imports_of_several_cameras_side_by_side_keep_every_record(tmp_path, monkeypatch):
     import threading
+    import time
 
+    from trailnav.learn import video_import as VI
+
+    read = VI._read_manifest
+
+    def slow_read(out):  # widen the read-modify-write window, so that only the lock keeps every record
+        manifest = read(out)
+        time.sleep(0.02)
+        return manifest
+
+    monkeypatch.setattr(VI, "_read_manifest", slow_read)
     out = tmp_path / "ds"
-    vids = {lab: _video(tmp_path / f"{lab}.mp4", frames=15) for lab in ("lc", "sc", "rc")}
+    # three cameras, three different videos (identical files would be one camera under three labels)
+    vids = {lab: _video(tmp_path / f"{lab}.mp4", frames=15, start=k) for k, lab in enumerate(("lc", "sc", "rc"))}
     errors = []
 
     def run(lab):

@@ -40,6 +40,7 @@ def bench_infer_cmd(
         os.execve(sys.executable, [sys.executable, "-m", "trailnav", *sys.argv[1:]], env)
     from ..deploy.backends import BACKENDS
     from ..deploy.bench import bench_infer
+    from ..deploy.calib_option import INT8_BACKEND, check_calib_with
 
     from ..errors import BadInputError
     from ..runs import check_output_file
@@ -52,6 +53,7 @@ def bench_infer_cmd(
     if out is not None:
         check_output_file(out, (".json",))  # before the minutes of measuring
     names = list(BACKENDS) if backends == "all" else [b.strip() for b in backends.split(",") if b.strip()]
+    check_calib_with(calib, INT8_BACKEND in names, f"a --backends list that holds {INT8_BACKEND}")
     result = bench_infer(names, model, iters=iters, rounds=rounds, threads=threads, calib=calib, mirror=mirror)
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)

@@ -25,6 +25,7 @@ def export_cmd(
     """Export a network with its softmax (redtail's deploy form: input `data` BGR 0..255, output `out`)."""
     from .. import nets
     from ..deploy import export
+    from ..deploy.calib_option import check_calib_with
     from ..deploy.weights import default_model_path, load_for_inference
 
     if to not in ("onnx", "openvino"):
@@ -33,6 +34,7 @@ def export_cmd(
         raise BadInputError("--int8 needs --to openvino")
     if int8 and calib is None:
         raise BadInputError("--int8 needs --calib DIR (a folder of frames)")
+    check_calib_with(calib, int8, "--int8")  # not an fp32 export when int8 was meant; a missing folder now
     if calib_limit < 1:
         raise BadInputError(f"--calib-limit must be >= 1, got {calib_limit}")
     if to == "onnx" and out.suffix.lower() != ".onnx" or to == "openvino" and out.suffix.lower() != ".xml":

@@ -17,6 +17,7 @@ import dataclasses
 import json
 import math
 import os
+import shutil
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -260,6 +261,8 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
         except (OSError, ValueError):
             prev = {"unreadable": str(out / "run.json")}  # it is rewritten below; the checkpoints hold the run
         (out / f"run.resume-{int(time.time())}.json").write_text(json.dumps(prev, indent=2) + "\n")
+    if not cfg.resume:
+        _clear_failed_run(out)
     start_run(out, "train", cfglib.to_dict(cfg), seed=cfg.seed)
     write_json(out / "data.json", info)
     L.seed_everything(cfg.seed, workers=True, verbose=False)
@@ -304,6 +307,24 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
         _write_summary(out, task, trainer, time.time() - t0, train_samples)
         refresh_metrics(out)
     return out
+
+
+def _clear_failed_run(out: Path) -> None:
+    """A training run folder without a checkpoint holds a run that stopped before its first one (every image
+    failed to decode, or a kill in the first steps): its logs, metrics and bad-image list would otherwise be
+    merged into, or mistaken for, those of the fresh run started in the same folder."""
+    if not (out / "run.json").is_file():
+        return  # not a run folder (or a new one): nothing of ours to clear
+    try:
+        kind = json.loads((out / "run.json").read_text()).get("kind")
+    except (OSError, ValueError, AttributeError):
+        kind = None
+    if kind != "train" or any((out / "checkpoints").glob("*.ckpt")):
+        return  # another command's folder, or a run that can still be resumed: leave it as it is
+    for folder in ("logs", "tb"):
+        shutil.rmtree(out / folder, ignore_errors=True)
+    for name in ("metrics.csv", "curves.png", "bad_images.txt", "summary.json"):
+        (out / name).unlink(missing_ok=True)
 
 
 def refresh_metrics(out: Path) -> None:
