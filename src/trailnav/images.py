@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import cv2
@@ -57,6 +58,9 @@ def open_video(path: str | Path):
     p = Path(path)
     if not p.is_file():
         raise BadInputError(f"{p}: no such video file" if not p.exists() else f"{p}: not a file")
+    # FFmpeg's own lines ("moov atom not found") would come before our one-line error and say less; a user who
+    # wants them sets OPENCV_FFMPEG_LOGLEVEL (e.g. 24) themselves
+    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
     cap = cv2.VideoCapture(str(p))
     if not cap.isOpened():
         raise BadInputError(f"{p}: cannot open as a video (corrupt, or a format OpenCV's FFmpeg cannot read)")

@@ -65,6 +65,7 @@ def test_every_frame_is_predicted_steered_and_drawn(footage, tmp_path):
     assert read_video_frames(tmp_path / "out" / "overlay.mp4") == (len(ORDER), (640, 360))
     assert cv2.imread(str(tmp_path / "out" / "timeline.png")) is not None
     assert summary["frames_predicted"] == len(ORDER) and summary["frames_unusable"] == 0
+    assert (summary["backend"], summary["mirror_average"]) == ("torch-fp32", True)  # a name, not a repr
     assert summary["winning_class_share"]["lo"]["left"] == pytest.approx(lo_wins.count(0) / len(ORDER), abs=1e-4)
     assert json.loads((tmp_path / "out" / "summary.json").read_text()) == summary
     assert summary["files"] == ["predictions.csv", "overlay.mp4", "timeline.png", "summary.json"]
@@ -114,6 +115,7 @@ def test_bad_videos_and_options_are_one_line_errors(footage, tmp_path):
     r = subprocess.run([sys.executable, "-m", "trailnav", "predict-video", str(bad), "--out", str(tmp_path / "x")],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 1 and r.stderr.strip().splitlines()[-1].startswith(f"error: {bad}: cannot open as a video")
+    assert len(r.stderr.strip().splitlines()) == 1, r.stderr  # FFmpeg's own complaint is not printed before it
     assert not (tmp_path / "x").exists()
     r = subprocess.run([sys.executable, "-m", "trailnav", "predict-video", str(footage), "--out", str(tmp_path / "z"),
                         "--every", "0", "--backend", "openvino-int8", "--calib", str(tmp_path)],
@@ -131,3 +133,9 @@ def test_bad_videos_and_options_are_one_line_errors(footage, tmp_path):
     (tmp_path / "f").write_text("x")
     with pytest.raises(BadInputError, match="is a file; --out names a folder"):
         predict_video(be, footage, tmp_path / "f", progress=False)
+    # a file OpenCV opens but cannot decode (a text file named .jpg): an error, and no empty outputs left behind
+    junk = tmp_path / "junk.jpg"
+    junk.write_text("garbage\n")
+    with pytest.raises(BadInputError, match="no frame could be decoded"):
+        predict_video(be, junk, tmp_path / "j", progress=False)
+    assert not (tmp_path / "j").exists()

@@ -192,3 +192,11 @@ def test_inference_mirror_averaging_follows_the_metadata_unless_overridden(tmp_p
     assert not isinstance(weights.load_for_inference(mirrored, mirror=False)[0], nets.MirrorAveraged)
     bare, meta = load_weights(mirrored)  # what training and calibration get: the network itself
     assert not isinstance(bare, nets.MirrorAveraged) and meta["inference"] == {"mirror_average": True}
+
+
+def test_a_training_checkpoint_given_for_weights_says_which_file_to_use(tmp_path):
+    ckpt = tmp_path / "last.ckpt"
+    torch.save({"state_dict": {"w": torch.zeros(3)}}, ckpt)
+    with pytest.raises(BadInputError, match=r"last\.ckpt: a training checkpoint, not a weights file; use the run's "
+                                            r"model\.safetensors"):
+        load_weights(ckpt)

@@ -83,6 +83,13 @@ def test_train_cli_writes_a_run_folder(tmp_path):
     assert r.exit_code == 0, r.output
     assert (tmp_path / "run" / "model.safetensors").is_file()
     assert json.loads((tmp_path / "run" / "summary.json").read_text())["global_step"] == 1
+    # --resume takes the network, stage and optimiser from the run: none of them needs repeating
+    r = runner.invoke(app, ["train", "--data", str(data), "--out", str(tmp_path / "run"), "--resume", "--max-steps", "2",
+                            "--batch-size", "6", "--workers", "0", "--no-progress"])
+    assert r.exit_code == 0, r.output
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["global_step"] == 2
+    assert json.loads((tmp_path / "run" / "run.json").read_text())["config"]["arch"] == "giusti"
 
 
 def test_augment_preview_and_inspect(tmp_path):
@@ -111,3 +118,21 @@ def test_augment_preview_skips_an_unreadable_frame_and_checks_its_counts(tmp_pat
         f.write_bytes(b"junk")
     with pytest.raises(BadInputError, match="none of the 6 images could be read"):
         augment_preview(data, tmp_path / "q.png", n=2)
+
+
+def test_eval_names_the_plot_by_run_and_a_folder_of_unreadable_frames_in_one_line(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # the default plot goes under ./runs/eval
+    data = make_idsia(tmp_path / "d", trails=("001",), n=2)
+    for run in ("a", "b"):
+        (tmp_path / run).mkdir()
+        save_weights(tmp_path / run / "model.safetensors", nets.build("giusti", seed=0), "giusti", provenance={})
+        r = runner.invoke(app, ["eval", "--model", str(tmp_path / run / "model.safetensors"), "--data", str(data),
+                                "--json", "--workers", "0"])
+        assert r.exit_code == 0, r.output
+    assert sorted(p.name for p in (tmp_path / "runs/eval").iterdir()) == ["calibration-a-model.png",
+                                                                         "calibration-b-model.png"]
+    for f in data.rglob("*.jpg"):
+        f.write_bytes(b"not a jpeg")
+    r = runner.invoke(app, ["eval", "--model", str(tmp_path / "a/model.safetensors"), "--data", str(data), "--json",
+                            "--workers", "0"])
+    assert "none of the 6 images to evaluate could be read (first: " in str(r.exception), r.output

@@ -3,6 +3,7 @@
 import csv
 import json
 import os
+import re
 import shutil
 
 import lightning.pytorch as pl
@@ -24,7 +25,10 @@ def _states_equal(a, b, keys):
     return all(torch.equal(a[k], b[k]) for k in keys)
 
 
-def test_stage_lo_trains_only_head_lo_and_leaves_the_rest_bit_identical(tmp_path):
+def test_stage_lo_trains_only_head_lo_and_leaves_the_rest_bit_identical(tmp_path, capsys):
+    with pytest.raises(BadInputError):  # (no such data: it stops right after the option checks)
+        T.train(T.TrainConfig(stage="lo", data=(str(tmp_path / "none"),), out=str(tmp_path / "x")), progress=False)
+    assert "without --init is random" in capsys.readouterr().out  # a head fitted to a random trunk is a mistake
     data = make_lateral(tmp_path / "lat", n=3)
     init = save_weights(tmp_path / "init.safetensors", nets.build("trailnet", seed=3), "trailnet",
                         provenance={"test": True})
@@ -38,6 +42,7 @@ def test_stage_lo_trains_only_head_lo_and_leaves_the_rest_bit_identical(tmp_path
     assert len(frozen) > 40 and _states_equal(before, after, frozen)
     assert not torch.equal(before["head_lo.weight"], after["head_lo.weight"])
     assert meta["provenance"]["stage"] == "lo"
+    assert "without --init" not in capsys.readouterr().out
 
 
 def test_a_fine_tune_inherits_its_inits_inference_settings_also_after_a_resume(tmp_path, monkeypatch):
@@ -178,6 +183,32 @@ def test_resume_after_a_kill_continues_from_the_last_checkpoint_exactly(tmp_path
         T.train(T.TrainConfig(out=str(tmp_path / "fresh"), resume=True, **cfg), progress=False)
 
 
+def test_a_run_stopped_by_max_steps_mid_epoch_resumes_inside_that_epoch(tmp_path, monkeypatch):
+    # Lightning saves an epoch cut short by max_steps (or max_minutes) as finished; resumed as such, the rest of
+    # the epoch was never trained and the epoch limit came early (found by an audit, session 24).
+    data = make_idsia(tmp_path / "d", n=8)  # 48 frames, 6 batches per epoch
+    seen = []
+    real_iter = T.D.ResumableSampler.__iter__
+
+    def logged(self):
+        idx = list(real_iter(self))
+        seen.append((self.epoch, idx))
+        return iter(idx)
+    monkeypatch.setattr(T.D.ResumableSampler, "__iter__", logged)
+    cfg = dict(stage="vo", data=(str(data),), arch="giusti", epochs=2, **FAST)
+    T.train(T.TrainConfig(out=str(tmp_path / "r"), max_steps=4, **cfg), progress=False)
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert (summary["epoch"], summary["epochs_trained"]) == (0, round(4 / 6, 4))  # not "epoch 1" after 4 of 6
+    first = [i for _, idx in seen for i in idx[:4 * 8]]
+    seen.clear()
+    T.train(T.TrainConfig(out=str(tmp_path / "r"), resume=True, **cfg), progress=False)
+    assert seen[0][0] == 0  # back inside epoch 0 ...
+    assert sorted(first + seen[0][1]) == list(range(48))  # ... for exactly the frames it had not trained on
+    assert [e for e, _ in seen] == [0, 1]
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert (summary["global_step"], summary["epoch"], summary["epochs_trained"]) == (12, 2, 2.0)  # 2 whole epochs
+
+
 def test_sigterm_saves_a_checkpoint_of_its_own_and_resume_finishes_the_run(tmp_path):
     import signal
     import subprocess
@@ -197,6 +228,8 @@ def test_sigterm_saves_a_checkpoint_of_its_own_and_resume_finishes_the_run(tmp_p
     p.send_signal(signal.SIGTERM)  # a few steps after the first periodic checkpoint
     log = p.communicate(timeout=120)[0]
     assert "SIGTERM: saved" in log, log[-2000:]
+    assert p.returncode == 143  # a script can tell a stopped run from a finished one ...
+    assert json.loads((out / "summary.json").read_text())["stopped"].startswith("SIGTERM")  # ... and so can a reader
     assert last.is_file() and not last.is_symlink()  # the stop's own state, not written into an older checkpoint
     stopped = torch.load(last, weights_only=False)["global_step"]
     assert 0 < stopped < 60
@@ -204,7 +237,8 @@ def test_sigterm_saves_a_checkpoint_of_its_own_and_resume_finishes_the_run(tmp_p
         assert torch.load(step_file, weights_only=False)["global_step"] == int(step_file.stem[4:])
     r = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
-    assert json.loads((out / "summary.json").read_text())["global_step"] == 60
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["global_step"] == 60 and "stopped" not in summary
     assert last.is_symlink()  # after the resumed run's next checkpoint, a link again
 
 
@@ -402,10 +436,16 @@ def test_aux_geometry_errors_before_training(tmp_path):
     (dict(devices="abc"), "--devices must be auto"),
     (dict(accelerator="bogus"), "--accelerator must be"),
     (dict(strategy="bogus"), "--strategy must be auto or one of Lightning's .*ddp"),  # was Lightning's traceback
+    # the network's options, before the data scan and the run folder (session 24's audit)
+    (dict(arch="foo"), "unknown network 'foo'; choose one of trailnet"),
+    (dict(optimizer="foo"), "unknown optimizer 'foo'"),
+    (dict(init="nope.safetensors"), "nope.safetensors: no such weights file"),
+    (dict(stage="lo", arch="giusti"), "stage lo needs a 6-output network; giusti has only"),
 ])
 def test_numeric_options_fail_before_any_data_or_weights(tmp_path, change, msg):
     # --epochs 0 used to "train", write untrained weights and exit 0; the others were tracebacks minutes in.
-    cfg = T.TrainConfig(stage="vo", data=(str(tmp_path / "no-such-data"),), out=str(tmp_path / "run"), **change)
+    cfg = T.TrainConfig(**{"stage": "vo", "data": (str(tmp_path / "no-such-data"),), "out": str(tmp_path / "run"),
+                           **change})
     with pytest.raises(BadInputError, match=msg):
         T.train(cfg, progress=False)
     assert not (tmp_path / "run").exists()
@@ -427,3 +467,25 @@ def test_resume_from_a_broken_last_checkpoint_names_an_intact_one(tmp_path, dama
     with pytest.raises(BadInputError, match=r"last\.ckpt: cannot resume, the checkpoint does not load .*"
                                             r"ln -sfn epoch000\.ckpt"):
         T.check_checkpoint(ckpts / "last.ckpt")
+
+
+def test_resume_with_another_network_stage_or_optimiser_is_one_line_and_leaves_the_run_as_it_was(tmp_path):
+    data = make_idsia(tmp_path / "d", n=2)
+    cfg = dict(stage="vo", data=(str(data),), arch="giusti", out=str(tmp_path / "r"), max_steps=1,
+               **{**FAST, "checkpoint_every_steps": 100})
+    T.train(T.TrainConfig(**cfg), progress=False)
+    # shorter than --checkpoint-every: last.ckpt still links to the one checkpoint instead of copying it
+    ckpts = tmp_path / "r" / "checkpoints"
+    assert (ckpts / "last.ckpt").is_symlink() and [p.name for p in ckpts.iterdir() if not p.is_symlink()] == \
+        ["epoch000.ckpt"]
+    before = (tmp_path / "r" / "run.json").read_text()
+    for change, msg in [({"arch": "trailnet"}, "started with --arch giusti (not trailnet)"),
+                        ({"stage": "lo"}, "started with --stage vo (not lo)"),
+                        ({"optimizer": "sgd"}, "--optimizer adamw (not sgd)"),
+                        ({"aux_geometry": 0.5}, "--aux-geometry off (not on)")]:
+        with pytest.raises(BadInputError, match=re.escape(msg) + ".*resume it with the same"):
+            T.train(T.TrainConfig(**{**cfg, **change, "resume": True, "max_steps": 2}), progress=False)
+    assert (tmp_path / "r" / "run.json").read_text() == before  # found before anything was rewritten
+    assert not list((tmp_path / "r").glob("run.resume-*.json"))
+    T.train(T.TrainConfig(**{**cfg, "resume": True, "max_steps": 2, "lr": 1e-4}), progress=False)  # others may change
+    assert json.loads((tmp_path / "r" / "summary.json").read_text())["global_step"] == 2

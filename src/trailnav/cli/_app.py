@@ -22,7 +22,8 @@ model_app = typer.Typer(help="The networks: list them, inspect one.", no_args_is
 bench_app = typer.Typer(help="Speed benchmarks that print JSON.", no_args_is_help=True)
 sim_app = typer.Typer(help="The forest-trail simulator: previews, datasets, benchmarks, a PX4 stand-in.",
                       no_args_is_help=True)
-data_app = typer.Typer(help="Training data: inspect and preview augmentation.", no_args_is_help=True)
+data_app = typer.Typer(help="Training data: import your own videos, inspect a folder, preview augmentation.",
+                       no_args_is_help=True)
 experiment_app = typer.Typer(help="The paper's experiments (disturbance, Table I, the 1 km flight).",
                              no_args_is_help=True)
 

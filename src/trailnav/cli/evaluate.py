@@ -17,7 +17,8 @@ def eval_cmd(
     model: Optional[Path] = typer.Option(None, "--model", help="weights (.safetensors); default: the shipped model"),
     as_json: bool = typer.Option(False, "--json", help="print one JSON line"),
     plot: Optional[Path] = typer.Option(None, "--plot", help="calibration plot PNG (default: "
-                                                             "runs/eval/calibration-<model>.png)"),
+                                                             "runs/eval/calibration-<model>.png; a run's "
+                                                             "model.safetensors: calibration-<run>-model.png)"),
     split: Optional[str] = typer.Option(None, help="evaluate only this preset's test trails (paper | redtail)"),
     filelist: Optional[Path] = typer.Option(None, help="IDSIA '<path> <label>' list for paths without lc/sc/rc"),
     max_per_class: Optional[int] = typer.Option(None, help="evaluate at most N frames per class (quicker)"),
@@ -50,7 +51,9 @@ def eval_cmd(
     if batch_size < 1 or workers < 0 or (max_per_class is not None and max_per_class < 1):
         raise BadInputError("--batch-size and --max-per-class must be >= 1, --workers >= 0")
     suffix = f"-{backend}" if backend else ""
-    out_plot = plot or Path("runs/eval") / f"calibration-{Path(path).stem}{suffix}.png"  # never models/ or the cwd
+    # never in models/ or the cwd; a run's model.safetensors is named by its run folder, so runs do not share a plot
+    name = f"{Path(path).parent.name}-{Path(path).stem}" if Path(path).stem == "model" else Path(path).stem
+    out_plot = plot or Path("runs/eval") / f"calibration-{name}{suffix}.png"
     check_output_file(out_plot, (".png",))  # before the evaluation, whose numbers a bad path would lose
     check_calib(backend, calib)
     if backend is not None:

@@ -83,6 +83,7 @@ def predict_video(backend, video, out, *, every: int = 1, max_frames: int | None
     video, out = Path(video), Path(out)
     cap = open_video(video)
     fps, total = video_info(cap)
+    made = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
     for name in OUTPUTS:
         (out / name).unlink(missing_ok=True)
@@ -123,7 +124,11 @@ def predict_video(backend, video, out, *, every: int = 1, max_frames: int | None
         cap.release()
         if writer is not None:
             writer.close()
-    if not rows:
+    if not rows:  # nothing to show: leave no empty outputs (and no folder this run made) behind
+        for name in OUTPUTS:
+            (out / name).unlink(missing_ok=True)
+        if made and not any(out.iterdir()):
+            out.rmdir()
         raise BadInputError(f"{video}: no frame could be decoded")
     lateral = getattr(backend, "outputs", 6) == 6
     summary = _summary(video, backend, rows, unusable, latencies, fps, every, total, frames.decoded,
@@ -146,7 +151,7 @@ def _summary(video, backend, rows, unusable, latencies, fps, every, total, read,
                        for i, c in enumerate(("left", "centre", "right"))}
     turns = np.degrees([turn for _, turn in good]) if good else np.array([])
     return {
-        "kind": KIND, "video": str(video), "backend": repr(backend), "fps": round(fps, 3) if fps else None, "every": every,
+        "kind": KIND, "video": str(video), "backend": backend.name, "mirror_average": bool(getattr(backend, "mirror", False)), "fps": round(fps, 3) if fps else None, "every": every,
         "frames_predicted": len(rows), "frames_unusable": unusable, "video_frames_read": read,
         "video_frames_said": total, "duration_s": round(rows[-1][0] - rows[0][0], 3),
         "winning_class_share": share,

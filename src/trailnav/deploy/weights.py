@@ -112,6 +112,9 @@ def read_header(path: str | Path) -> tuple[dict, dict]:
     p = Path(path)
     if not p.is_file():
         raise BadInputError(f"{p}: no such weights file" if not p.exists() else f"{p}: not a file")
+    if p.suffix == ".ckpt":  # the commonest mix-up: a Lightning checkpoint of `trailnav train` for its weights
+        raise BadInputError(f"{p}: a training checkpoint, not a weights file; use the run's model.safetensors "
+                            f"(written every epoch), or trailnav.learn.train.export_checkpoint for an older one")
     size = p.stat().st_size
     with open(p, "rb") as f:
         head = f.read(8)

@@ -187,7 +187,10 @@ def scan(root: str | Path, *, trails: Iterable[str] | None = None, rigs: Iterabl
             if f.suffix.lower() not in IMAGE_SUFFIXES or f.name.startswith(".") or not f.is_file():
                 continue  # hidden files: macOS's ._x.jpg resource forks are no frames
             rel = f.relative_to(base).as_posix()
-            trail, rig, vo, lo, video, frame = parse_rig_path(rel)
+            try:
+                trail, rig, vo, lo, video, frame = parse_rig_path(rel)
+            except BadInputError as e:  # the path parser knows the trail-relative path; the user, the folder
+                raise BadInputError(f"{base}/{e}") from None
             if want_rigs is not None and rig not in want_rigs:
                 other_rigs[rig] += 1
                 continue

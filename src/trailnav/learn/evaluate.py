@@ -56,7 +56,8 @@ def predict(model, samples: Sequence[D.Sample], batch_size: int = 32, workers: i
         vo.append(batch["vo"])
         lo.append(batch["lo"])
     if not probs:
-        raise BadInputError("no readable images to evaluate")
+        first = f" (first: {samples[bad[0]].path})" if bad and bad[0] < len(samples) else ""
+        raise BadInputError(f"none of the {len(samples)} images to evaluate could be read{first}")
     return torch.cat(probs).numpy(), torch.cat(vo).numpy(), torch.cat(lo).numpy(), bad
 
 

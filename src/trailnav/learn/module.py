@@ -34,6 +34,23 @@ STAGE_HEADS = {"vo": ("vo",), "lo": ("lo",), "joint": ("vo", "lo")}
 GEOMETRY_SCALE = (0.5, 0.5)
 
 
+def check_network(arch: str, stage: str, optimizer: str = "adamw", init: str | None = None) -> None:
+    """The network options, checked from the table and the init's header (nothing built, no tensor read) before
+    a run folder is written; TrailNetTask checks the same again when it is made."""
+    if arch not in nets.ARCHS:
+        raise BadInputError(f"unknown network {arch!r}; choose one of {', '.join(nets.ARCHS)}")
+    if stage in ("lo", "joint") and nets.PAPER_TABLE_I.get(arch, {}).get("outputs", 6) != 6:
+        raise BadInputError(f"stage {stage} needs a 6-output network; {arch} has only the orientation head")
+    if optimizer not in ("adamw", "sgd"):
+        raise BadInputError(f"unknown optimizer {optimizer!r}; choose adamw or sgd")
+    if init:
+        from ..deploy.weights import read_header
+
+        _, meta = read_header(init)
+        if meta.get("arch") != arch:
+            raise BadInputError(f"{init}: holds {meta.get('arch')} weights, but --arch is {arch}")
+
+
 def check_recipe(stage: str, aux_geometry: float = 0.0, augment: str = "paper", loss: str = "paper"):
     """Every option of a training stage that can be wrong, checked before a run folder is written. Returns the
     (loss, augmentation) presets."""
@@ -121,6 +138,7 @@ class TrailNetTask(L.LightningModule):
         self.bad_indices: set[int] = set()
         self.train_sampler = None  # set by trailnav.learn.train: a ResumableSampler
         self._epoch_start_step = 0
+        self._data_epoch = 0
         self._batch_size = 1
 
     # -- modes ------------------------------------------------------------------------------------------
@@ -139,12 +157,32 @@ class TrailNetTask(L.LightningModule):
 
     # -- mid-epoch resume: the sampler skips what this epoch already trained ----------------------------------
     def on_train_epoch_start(self) -> None:
+        self._data_epoch = int(self.current_epoch)  # the epoch whose data is being read (see on_save_checkpoint)
         self._epoch_start_step = int(self.global_step) - getattr(self, "_resumed_batches", 0)
         self._resumed_batches = 0
 
+    def _batches(self) -> float:
+        return getattr(self._trainer, "num_training_batches", math.inf) if self._trainer is not None else math.inf
+
+    def epochs_trained(self) -> float:
+        """Epochs of data trained so far, a fraction where --max-steps or --max-minutes cut one short (Lightning's
+        current_epoch counts that one as whole)."""
+        done, batches = int(self.global_step) - self._epoch_start_step, self._batches()
+        return self._data_epoch + (min(1.0, done / batches) if 0 < batches < math.inf else 0.0)
+
     def on_save_checkpoint(self, checkpoint: dict) -> None:
-        checkpoint["trailnav"] = {"epoch": int(self.current_epoch),
-                                  "batches_done": int(self.global_step) - self._epoch_start_step,
+        epoch, done = self._data_epoch, int(self.global_step) - self._epoch_start_step
+        batches = self._batches()
+        progress = checkpoint.get("loops", {}).get("fit_loop", {}).get("epoch_progress")
+        if progress and done < batches:
+            # An epoch cut short by --max-steps or --max-minutes is saved at its end (and again at the end of
+            # training) as if finished: Lightning would resume at the next epoch and the rest of this one would
+            # never be trained. Marked unfinished, a resume goes on inside it, as from a mid-epoch checkpoint.
+            for part in ("current", "total"):
+                for key in ("processed", "completed"):
+                    progress[part][key] = min(progress[part][key], epoch)
+        checkpoint["trailnav"] = {"epoch": epoch,
+                                  "batches_done": done,
                                   "batch_size": self._batch_size, "bad_images": self.bad_images,
                                   "good_images": self.good_images, "inference": self.inference}
 

@@ -60,8 +60,9 @@ def augment_preview(data: str | Path, out: str | Path, n: int = 6, per_image: in
         aug, vo2, lo2 = A.apply(base, vo, lo, p)
         tiles = [_tile(x, "original " + _label(s.vo, s.lo))]
         for j in range(per_image):
-            yaw = f" y{p.yaw_deg[j]:+.0f}" if p.yaw_deg is not None and s.vo < 0 else ""  # lateral frames only
-            cap = (f"{_label(int(vo2[j]), int(lo2[j]))} s{p.scale[j]:.2f} r{p.angle_deg[j]:+.0f}{yaw}"
+            # whole degrees as integers: "+0", never "-0" (lateral frames only: the virtual yaw)
+            yaw = f" y{round(float(p.yaw_deg[j])):+d}" if p.yaw_deg is not None and s.vo < 0 else ""
+            cap = (f"{_label(int(vo2[j]), int(lo2[j]))} s{p.scale[j]:.2f} r{round(float(p.angle_deg[j])):+d}{yaw}"
                    f"{' flip' if p.flip[j] else ''}{' blur' if p.blur[j] else ''}")
             tiles.append(_tile(aug[j].numpy(), cap))
         rows.append(np.concatenate(tiles, axis=1))

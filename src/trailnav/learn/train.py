@@ -30,7 +30,7 @@ from ..cpu import training_precision, warn_if_bf16_emulated
 from ..errors import BadInputError
 from ..runs import start_run, write_json
 from . import datasets as D
-from .module import STAGE_HEADS, STAGES, TrailNetTask, check_recipe, init_inference
+from .module import STAGE_HEADS, STAGES, TrailNetTask, check_network, check_recipe, init_inference
 from .video_import import warn_incomplete
 
 STAGE_RIGS = {"vo": ("idsia", "nine"), "lo": ("lateral", "nine"), "joint": ("idsia", "lateral", "nine")}
@@ -171,7 +171,8 @@ def check_numbers(cfg: TrainConfig) -> None:
         if not (finite(v) and (0 < v <= 1 or (v > 1 and float(v).is_integer()))):
             problems.append(f"--{name.replace('_', '-')} must be a fraction in (0, 1] or a batch count, got {v}")
     if cfg.checkpoint_every_steps < 1 or cfg.log_every_steps < 1:
-        problems.append("--checkpoint-every-steps and --log-every-steps must be >= 1")
+        problems.append(f"--checkpoint-every and --log-every must be >= 1, got {cfg.checkpoint_every_steps} and "
+                        f"{cfg.log_every_steps}")
     devices = _devices(cfg.devices)
     if not (devices == "auto" or (isinstance(devices, int) and (devices >= 1 or devices == -1))):
         problems.append(f"--devices must be auto, a count >= 1 or -1 (all), got {cfg.devices!r}")
@@ -206,9 +207,28 @@ def check_readable(samples, where: str, probe: int = 64) -> None:
                             f"(first: {picked[0].path}); check the files")
 
 
-def check_checkpoint(path: Path) -> None:
+# What a resumed run cannot change: the network's and the optimiser's shapes (Lightning would fail with a
+# traceback over the state dict or the parameter groups). Other settings given again take effect.
+# (--aux-geometry: on or off, which adds or removes its head; its weight may change.)
+RESUME_FIXED = {"arch": ("--arch", str), "stage": ("--stage", str), "optimizer": ("--optimizer", str),
+                "aux_geometry": ("--aux-geometry", lambda w: "on" if w else "off")}
+
+
+def resumed_settings(out: str | Path) -> dict:
+    """The RESUME_FIXED settings a run in ``out`` was started with, from its last checkpoint ({} if there is none
+    or it does not load: ``train`` then says why), so that ``--resume`` needs none of them repeated."""
+    try:
+        ckpt = torch.load(Path(out) / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False, mmap=True)
+        hp = ckpt.get("hyper_parameters") or {}
+    except Exception:  # noqa: BLE001 - check_checkpoint reports a broken checkpoint in one line
+        return {}
+    return {k: hp[k] for k in RESUME_FIXED if k in hp}
+
+
+def check_checkpoint(path: Path, cfg: TrainConfig | None = None) -> None:
     """A checkpoint to resume from must load (a kill during a write, a full disk); if it does not, say which
-    intact checkpoints lie beside it, rather than Lightning's traceback after the data is read."""
+    intact checkpoints lie beside it, rather than Lightning's traceback after the data is read. With ``cfg``,
+    the settings the run cannot change (RESUME_FIXED) must be those it was started with."""
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=False, mmap=True)
         if not isinstance(ckpt, dict) or "state_dict" not in ckpt:
@@ -221,6 +241,13 @@ def check_checkpoint(path: Path) -> None:
                 else "; no other checkpoint in the folder")
         raise BadInputError(f"{path}: cannot resume, the checkpoint does not load ({type(e).__name__}){hint}") \
             from None
+    hp = ckpt.get("hyper_parameters") or {}
+    if cfg is not None:
+        changed = [f"{flag} {shown(hp[k])} (not {shown(getattr(cfg, k))})"
+                   for k, (flag, shown) in RESUME_FIXED.items() if k in hp and shown(hp[k]) != shown(getattr(cfg, k))]
+        if changed:
+            raise BadInputError(f"{path.parent.parent}: this run was started with {', '.join(changed)}; resume it "
+                                f"with the same, or start a new run in another --out")
 
 
 def _devices(value: str):
@@ -250,7 +277,11 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
     if not cfg.resume and last.is_file():
         raise BadInputError(f"{out}: already holds a run; pass --resume to continue it or choose another --out")
     if cfg.resume:
-        check_checkpoint(last)
+        check_checkpoint(last, cfg)  # before anything in the run folder is rewritten
+    check_network(cfg.arch, cfg.stage, cfg.optimizer, None if cfg.resume else cfg.init)
+    if cfg.stage == "lo" and not cfg.init and not cfg.resume:
+        print("[trailnav] warning: stage lo trains only the lateral head, on a frozen trunk that without --init is "
+              "random; pass --init with stage vo's model.safetensors (the paper's second stage)")
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     train_samples, val_samples, info = prepare_data(cfg)
@@ -273,7 +304,12 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
                         init=None if cfg.resume else cfg.init, aux_geometry=cfg.aux_geometry)
     # A checkpoint every N steps and at every epoch end, so a kill loses little; last.ckpt is a link to the newer
     # of the two (a copy would be a third file of the size of the network and its optimiser, 135 MB for TrailNet).
-    every_steps = ModelCheckpoint(dirpath=ckpt_dir, filename="step{step:07d}", save_last="link", save_top_k=1,
+    class StepCheckpoint(ModelCheckpoint):
+        def on_train_end(self, trainer, pl_module) -> None:
+            """Lightning writes a full last.ckpt here when this callback has saved nothing (a run shorter than
+            --checkpoint-every), replacing the epoch callback's link with a 135 MB copy of what it links to."""
+
+    every_steps = StepCheckpoint(dirpath=ckpt_dir, filename="step{step:07d}", save_last="link", save_top_k=1,
                                   every_n_train_steps=cfg.checkpoint_every_steps, auto_insert_metric_name=False,
                                   enable_version_counter=False)
     every_epoch = ModelCheckpoint(dirpath=ckpt_dir, filename="epoch{epoch:03d}", every_n_epochs=1, save_last="link",
@@ -302,7 +338,15 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
     # The ResumableSampler makes mid-epoch resume exact, which Lightning cannot see from the DataLoader.
     warnings.filterwarnings("ignore", message=".*your dataloader is not resumable.*")
     warnings.filterwarnings("ignore", message=".*litlogger.*")
-    trainer.fit(task, train_loader, val_loader, ckpt_path=str(last) if cfg.resume else None)
+    from lightning.pytorch.utilities.exceptions import SIGTERMException
+
+    try:
+        trainer.fit(task, train_loader, val_loader, ckpt_path=str(last) if cfg.resume else None)
+    except SIGTERMException:  # saved by ExportWeights.on_exception; a SystemExit of status 0 unless we say so
+        if trainer.global_rank == 0:
+            _write_summary(out, task, trainer, time.time() - t0, train_samples, stopped="SIGTERM")
+            refresh_metrics(out)
+        raise SystemExit(128 + 15) from None  # the shell's status for a SIGTERM: a script sees it did not finish
     if trainer.global_rank == 0:  # under DDP the other ranks ran the same script: one writer
         _write_summary(out, task, trainer, time.time() - t0, train_samples)
         refresh_metrics(out)
@@ -360,11 +404,14 @@ def merge_metrics(out: Path) -> Path | None:
     return dest
 
 
-def _write_summary(out: Path, task, trainer, seconds: float, samples) -> None:
+def _write_summary(out: Path, task, trainer, seconds: float, samples, stopped: str | None = None) -> None:
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
-    summary = {"global_step": int(trainer.global_step), "epoch": int(trainer.current_epoch),
+    summary = {"global_step": int(trainer.global_step), "epoch": math.floor(task.epochs_trained()),
+               "epochs_trained": round(task.epochs_trained(), 4),
                "seconds_this_session": round(seconds, 1), "bad_images": task.bad_images,
                "device": _device_name(trainer), "metrics": metrics}
+    if stopped:
+        summary["stopped"] = f"{stopped} (continue with --resume)"
     write_json(out / "summary.json", summary)
 
 
@@ -398,7 +445,8 @@ class ExportWeights(_Callback):
 
         model = task.model.to(memory_format=torch.contiguous_format)
         prov = {"trained_by": "trailnav train", "stage": self.cfg.stage, "data": list(self.cfg.data),
-                "init": self.cfg.init, "global_step": int(trainer.global_step), "epoch": int(trainer.current_epoch),
+                "init": self.cfg.init, "global_step": int(trainer.global_step), "epoch": math.floor(task.epochs_trained()),
+                "epochs_trained": round(task.epochs_trained(), 4),
                 "seed": self.cfg.seed, "run": str(self.out),
                 # how it was trained, so that a weights file handed on without its run folder still says so
                 "recipe": {k: getattr(self.cfg, k) for k in ("augment", "loss", "lr", "batch_size", "epochs",
@@ -483,4 +531,4 @@ def config_from_args(**kw) -> TrainConfig:
     return TrainConfig(**{k: v for k, v in kw.items() if k in names and v is not None})
 
 
-__all__ = ["TrainConfig", "train", "prepare_data", "config_from_args", "field"]
+__all__ = ["TrainConfig", "train", "prepare_data", "config_from_args", "field", "resumed_settings"]
