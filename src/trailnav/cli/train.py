@@ -22,27 +22,27 @@ def _split_paths(values: list[str] | None) -> tuple[str, ...]:
 @app.command("train")
 def train_cmd(
     stage: Optional[str] = typer.Option(None, help="vo: trunk + orientation head; lo: only the lateral head (rest "
-                                                   "frozen); joint: fine-tune all [default: vo; with --resume: the "
-                                                   "run's]"),
+                                                   "frozen); joint: fine-tune all (default vo; with --resume: the "
+                                                   "run's)"),
     data: list[str] = typer.Option(..., "--data", help="dataset folder(s); repeat or comma-separate"),
     out: Path = typer.Option(..., "--out", help="run folder (checkpoints, metrics, config, model.safetensors)"),
-    arch: Optional[str] = typer.Option(None, help="network (trailnav model list) [default: trailnet; with --resume: "
-                                                  "the run's]"),
+    arch: Optional[str] = typer.Option(None, help="network (trailnav model list) (default trailnet; with --resume: "
+                                                  "the run's)"),
     init: Optional[Path] = typer.Option(None, help="start from these weights (.safetensors), e.g. stage vo's model"),
     val_data: list[str] = typer.Option([], "--val-data", help="validation folder(s), never balanced"),
     epochs: int = typer.Option(10),
     batch_size: int = typer.Option(32),
     lr: float = typer.Option(3e-4),
     weight_decay: float = typer.Option(1e-4),
-    optimizer: Optional[str] = typer.Option(None, help="adamw | sgd (momentum 0.9) [default: adamw; with --resume: "
-                                                       "the run's]"),
+    optimizer: Optional[str] = typer.Option(None, help="adamw | sgd, momentum 0.9 (default adamw; with --resume: "
+                                                       "the run's)"),
     warmup_steps: int = typer.Option(100),
     loss: str = typer.Option("paper", help="loss constants preset: paper | redtail"),
     augment: str = typer.Option("paper", help="augmentation preset, e.g. paper | photometric | none "
                                               "(an unknown name lists them all)"),
     aux_geometry: Optional[float] = typer.Option(None, help="weight of an auxiliary regression of each frame's "
                                                            "lateral offset and yaw error (simulator data; not the "
-                                                           "paper's) [default: 0, off; with --resume: the run's]"),
+                                                           "paper's; default 0, off; with --resume: the run's)"),
     balance: str = typer.Option("undersample", help="undersample | oversample | none (per trail and class)"),
     max_items: Optional[int] = typer.Option(None, help="cap on balanced training items (redtail max_train_items)"),
     split: Optional[str] = typer.Option(None, help="trail split preset: paper | redtail (train trails; test for val)"),
