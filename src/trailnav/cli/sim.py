@@ -26,7 +26,7 @@ def dataset(
     out: Path = typer.Option(..., help="Output folder (created; an unfinished one is resumed)."),
     rig: str = typer.Option("idsia", help="idsia (lc/sc/rc views), lateral (1 m bar) or nine (both)."),
     trails: int = typer.Option(1, help="Number of trails (folders 001..NNN)."),
-    seed: int = typer.Option(0, help="Dataset seed; trail i uses world seed SeedSequence([seed, i])."),
+    seed: int = typer.Option(0, help="Dataset seed; trail i uses world seed SeedSequence((seed, i))."),
     frames_per_trail: int = typer.Option(300, help="Rig poses per trail (each gives one image per camera)."),
     workers: int = typer.Option(0, help="Processes (0 = one per core)."),
     size: str = typer.Option("320x180", help="Image size WxH (loaders resize to 320x180 anyway)."),
