@@ -209,6 +209,48 @@ def test_a_run_stopped_by_max_steps_mid_epoch_resumes_inside_that_epoch(tmp_path
     assert (summary["global_step"], summary["epoch"], summary["epochs_trained"]) == (12, 2, 2.0)  # 2 whole epochs
 
 
+@pytest.mark.parametrize("sessions,total", [
+    ("4,9,-1", -1),  # two --max-steps stops, the second inside epoch 1
+    ("-1@6,-1@9,-1", -1),  # kills: the second session resumed from a whole epoch's checkpoint
+    ("15@7,15", 15),  # --max-steps (Lightning then always "restarts"), killed after a whole epoch's checkpoint
+    ("6,15", 15),  # stopped exactly at an epoch's end, resumed with more steps
+])
+def test_any_chain_of_stops_and_resumes_trains_the_frames_of_one_uninterrupted_run(tmp_path, monkeypatch, sessions,
+                                                                                    total):
+    # Found by the session-24 review: the epoch counters went wrong from the second session on, and a resume
+    # with --max-steps from an epoch's end trained a batch twice over and cut the next epoch short.
+    data = make_idsia(tmp_path / "d", n=8)  # 48 frames, 6 batches per epoch
+    trained = []  # (global step, frames) of every step run
+    real_step = TrailNetTask.training_step
+
+    def logged(self, batch, i):
+        trained.append((int(self.global_step), tuple(sorted(batch["index"].tolist()))))
+        return real_step(self, batch, i)
+    monkeypatch.setattr(TrailNetTask, "training_step", logged)
+    cfg = dict(stage="vo", data=(str(data),), arch="giusti", epochs=3, **{**FAST, "checkpoint_every_steps": 100})
+    T.train(T.TrainConfig(out=str(tmp_path / "straight"), max_steps=total, **cfg), progress=False)
+    want, trained[:] = list(trained), []
+    real_fit = pl.Trainer.fit
+    for session in sessions.split(","):
+        steps, _, kill = session.partition("@")
+
+        def fit(self, *a, **k):
+            if kill:
+                self.callbacks.append(_Kill(at=int(kill)))
+            return real_fit(self, *a, **k)
+        monkeypatch.setattr(pl.Trainer, "fit", fit)
+        resume = (tmp_path / "r" / "checkpoints" / "last.ckpt").exists()
+        try:
+            T.train(T.TrainConfig(out=str(tmp_path / "r"), max_steps=int(steps), resume=resume, **cfg),
+                    progress=False)
+        except RuntimeError as e:
+            assert "simulated kill" in str(e)
+    got = dict(trained)  # a step run again after a kill counts once, as its last run
+    assert sorted(got.items()) == want  # every step on the same frames as the run never stopped
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert (summary["global_step"], summary["epochs_trained"]) == (len(want), round(len(want) / 6, 4))
+
+
 def test_sigterm_saves_a_checkpoint_of_its_own_and_resume_finishes_the_run(tmp_path):
     import signal
     import subprocess

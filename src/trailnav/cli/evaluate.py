@@ -52,7 +52,7 @@ def eval_cmd(
         raise BadInputError("--batch-size and --max-per-class must be >= 1, --workers >= 0")
     suffix = f"-{backend}" if backend else ""
     # never in models/ or the cwd; a run's model.safetensors is named by its run folder, so runs do not share a plot
-    name = f"{Path(path).parent.name}-{Path(path).stem}" if Path(path).stem == "model" else Path(path).stem
+    name = f"{Path(path).resolve().parent.name}-model" if Path(path).stem == "model" else Path(path).stem
     out_plot = plot or Path("runs/eval") / f"calibration-{name}{suffix}.png"
     check_output_file(out_plot, (".png",))  # before the evaluation, whose numbers a bad path would lose
     check_calib(backend, calib)

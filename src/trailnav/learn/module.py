@@ -34,6 +34,22 @@ STAGE_HEADS = {"vo": ("vo",), "lo": ("lo",), "joint": ("vo", "lo")}
 GEOMETRY_SCALE = (0.5, 0.5)
 
 
+def _zero_epoch_counters(fit_loop: dict) -> None:
+    """The per-epoch ("current") counters of Lightning's training epoch loop, as at the start of an epoch."""
+    def zero(node):
+        if isinstance(node, dict):
+            for key, value in node.items():
+                if key == "current" and isinstance(value, dict):
+                    node[key] = {k: 0 for k in value}
+                else:
+                    zero(value)
+    for key in ("epoch_loop.batch_progress", "epoch_loop.scheduler_progress",
+                "epoch_loop.automatic_optimization.optim_progress"):
+        zero(fit_loop.get(key))
+    if isinstance(fit_loop.get("epoch_loop.batch_progress"), dict):
+        fit_loop["epoch_loop.batch_progress"]["is_last_batch"] = False
+
+
 def check_network(arch: str, stage: str, optimizer: str = "adamw", init: str | None = None) -> None:
     """The network options, checked from the table and the init's header (nothing built, no tensor read) before
     a run folder is written; TrailNetTask checks the same again when it is made."""
@@ -157,9 +173,10 @@ class TrailNetTask(L.LightningModule):
 
     # -- mid-epoch resume: the sampler skips what this epoch already trained ----------------------------------
     def on_train_epoch_start(self) -> None:
+        # Lightning calls this for an epoch begun afresh, not for one it resumes inside (on_load_checkpoint then
+        # restores the two counters from the checkpoint's own record)
         self._data_epoch = int(self.current_epoch)  # the epoch whose data is being read (see on_save_checkpoint)
-        self._epoch_start_step = int(self.global_step) - getattr(self, "_resumed_batches", 0)
-        self._resumed_batches = 0
+        self._epoch_start_step = int(self.global_step)
 
     def _batches(self) -> float:
         return getattr(self._trainer, "num_training_batches", math.inf) if self._trainer is not None else math.inf
@@ -181,6 +198,14 @@ class TrailNetTask(L.LightningModule):
             for part in ("current", "total"):
                 for key in ("processed", "completed"):
                     progress[part][key] = min(progress[part][key], epoch)
+        elif progress:
+            # A whole epoch saved at its end is "processed" but not yet "completed", and its batch counters are
+            # full. Resumed with --max-steps (which Lightning always treats as a restart), that trained one more
+            # batch counted in the old epoch and then cut the next epoch short. Saved as a finished epoch with
+            # the counters of a new one, a resume begins the next epoch cleanly.
+            for part in ("current", "total"):
+                progress[part]["completed"] = max(progress[part]["completed"], progress[part]["processed"])
+            _zero_epoch_counters(checkpoint["loops"]["fit_loop"])
         checkpoint["trailnav"] = {"epoch": epoch,
                                   "batches_done": done,
                                   "batch_size": self._batch_size, "bad_images": self.bad_images,
@@ -194,7 +219,8 @@ class TrailNetTask(L.LightningModule):
         self.good_images = int(state.get("good_images", 1))  # older checkpoints: they trained on something
         self.inference = state["inference"] if "inference" in state else \
             init_inference(checkpoint.get("hyper_parameters", {}).get("init"))  # checkpoints before session 23
-        self._resumed_batches = int(state["batches_done"])
+        self._data_epoch = int(state["epoch"])
+        self._epoch_start_step = int(checkpoint.get("global_step", 0)) - int(state["batches_done"])
         if self.train_sampler is not None:
             self.train_sampler.skip(int(state["epoch"]), int(state["batches_done"]) * int(state["batch_size"]))
 

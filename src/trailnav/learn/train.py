@@ -279,6 +279,8 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
     if cfg.resume:
         check_checkpoint(last, cfg)  # before anything in the run folder is rewritten
     check_network(cfg.arch, cfg.stage, cfg.optimizer, None if cfg.resume else cfg.init)
+    if cfg.resume and cfg.init:
+        print("[trailnav] note: --init is not read on --resume; the run's checkpoint holds its weights")
     if cfg.stage == "lo" and not cfg.init and not cfg.resume:
         print("[trailnav] warning: stage lo trains only the lateral head, on a frozen trunk that without --init is "
               "random; pass --init with stage vo's model.safetensors (the paper's second stage)")
@@ -496,8 +498,10 @@ class ExportWeights(_Callback):
 
         if isinstance(exception, SIGTERMException) and trainer.global_step > 0:
             last = self.out / "checkpoints" / "last.ckpt"
-            if last.is_symlink():  # a file of its own, not written through the link into an older checkpoint
-                last.unlink()
+            # a file of its own, not written through the link into an older checkpoint (rank 0 writes it; under
+            # DDP the other ranks must not race it to the unlink and miss the save's barrier)
+            if trainer.global_rank == 0 and last.is_symlink():
+                last.unlink(missing_ok=True)
             trainer.save_checkpoint(str(last))
             self._export(trainer, task)
             print(f"[trailnav] SIGTERM: saved {self.out / 'checkpoints' / 'last.ckpt'}; continue with --resume")
