@@ -198,7 +198,7 @@ class TrailNetTask(L.LightningModule):
             for part in ("current", "total"):
                 for key in ("processed", "completed"):
                     progress[part][key] = min(progress[part][key], epoch)
-        elif progress:
+        elif progress and progress["current"]["processed"] > progress["current"]["completed"]:
             # A whole epoch saved at its end is "processed" but not yet "completed", and its batch counters are
             # full. Resumed with --max-steps (which Lightning always treats as a restart), that trained one more
             # batch counted in the old epoch and then cut the next epoch short. Saved as a finished epoch with
