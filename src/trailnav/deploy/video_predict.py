@@ -70,6 +70,11 @@ def _check_outputs_are_ours(out: Path) -> None:
                 raise BadInputError(f"{out}: holds a predictions.csv of something else; choose another --out")
 
 
+def _remove_outputs(out: Path) -> None:
+    for name in OUTPUTS:
+        (out / name).unlink(missing_ok=True)
+
+
 def predict_video(backend, video, out, *, every: int = 1, max_frames: int | None = None,
                   steering: SteeringConfig = SteeringConfig(), overlay: bool = True, progress: bool = True) -> dict:
     """Run ``backend`` on every ``every``-th frame of ``video``; write OUT/ as the module says; return the summary
@@ -85,8 +90,7 @@ def predict_video(backend, video, out, *, every: int = 1, max_frames: int | None
     fps, total = video_info(cap)
     made = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
-    for name in OUTPUTS:
-        (out / name).unlink(missing_ok=True)
+    _remove_outputs(out)
     frames = SampledFrames(cap, every, max_frames)
     writer = OnboardVideo(out / "overlay.mp4", fps=(fps or 30.0) / every) if overlay else None
     rows, unusable, latencies = [], 0, []
@@ -125,8 +129,7 @@ def predict_video(backend, video, out, *, every: int = 1, max_frames: int | None
         if writer is not None:
             writer.close()
     if not rows:  # nothing to show: leave no empty outputs (and no folder this run made) behind
-        for name in OUTPUTS:
-            (out / name).unlink(missing_ok=True)
+        _remove_outputs(out)
         if made and not any(out.iterdir()):
             out.rmdir()
         raise BadInputError(f"{video}: no frame could be decoded")
@@ -151,7 +154,9 @@ def _summary(video, backend, rows, unusable, latencies, fps, every, total, read,
                        for i, c in enumerate(("left", "centre", "right"))}
     turns = np.degrees([turn for _, turn in good]) if good else np.array([])
     return {
-        "kind": KIND, "video": str(video), "backend": backend.name, "mirror_average": bool(getattr(backend, "mirror", False)), "fps": round(fps, 3) if fps else None, "every": every,
+        "kind": KIND, "video": str(video), "backend": backend.name,
+        "mirror_average": bool(getattr(backend, "mirror", False)), "fps": round(fps, 3) if fps else None,
+        "every": every,
         "frames_predicted": len(rows), "frames_unusable": unusable, "video_frames_read": read,
         "video_frames_said": total, "duration_s": round(rows[-1][0] - rows[0][0], 3),
         "winning_class_share": share,

@@ -51,11 +51,12 @@ def _zero_epoch_counters(fit_loop: dict) -> None:
 
 
 def check_network(arch: str, stage: str, optimizer: str = "adamw", init: str | None = None) -> None:
-    """The network options, checked from the table and the init's header (nothing built, no tensor read) before
-    a run folder is written; TrailNetTask checks the same again when it is made."""
-    if arch not in nets.ARCHS:
-        raise BadInputError(f"unknown network {arch!r}; choose one of {', '.join(nets.ARCHS)}")
-    if stage in ("lo", "joint") and nets.PAPER_TABLE_I.get(arch, {}).get("outputs", 6) != 6:
+    """The network options, from the network's shapes and the init's header (no weights built or read): what
+    TrailNetTask is made with, and what `train` checks before it writes a run folder."""
+    if stage not in STAGES:
+        raise BadInputError(f"unknown stage {stage!r}; choose one of {', '.join(STAGES)}")
+    outputs = nets.arch_info(arch)["outputs"]  # an unknown network is an error that lists the known ones
+    if stage in ("lo", "joint") and outputs != 6:
         raise BadInputError(f"stage {stage} needs a 6-output network; {arch} has only the orientation head")
     if optimizer not in ("adamw", "sgd"):
         raise BadInputError(f"unknown optimizer {optimizer!r}; choose adamw or sgd")
@@ -117,24 +118,17 @@ class TrailNetTask(L.LightningModule):
                  min_lr_ratio: float = 0.05, loss: str = "paper", augment: str = "paper", seed: int = 0,
                  channels_last: bool = True, init: str | None = None, aux_geometry: float = 0.0):
         super().__init__()
-        if stage not in STAGES:
-            raise BadInputError(f"unknown stage {stage!r}; choose one of {', '.join(STAGES)}")
-        if optimizer not in ("adamw", "sgd"):
-            raise BadInputError(f"unknown optimizer {optimizer!r}; choose adamw or sgd")
+        check_network(arch, stage, optimizer, init)
         self.save_hyperparameters()
         self.model = nets.build(arch, seed=seed).train()  # build() returns eval mode
         self.arch = arch
-        if stage in ("lo", "joint") and getattr(self.model, "outputs", 6) != 6:
-            raise BadInputError(f"stage {stage} needs a 6-output network; {arch} has only the orientation head")
         # the init's "inference" metadata (e.g. mirror averaging): the weights this run writes carry it, and so
         # does every checkpoint, for a resume (which loads no init) and for train.export_checkpoint
         self.inference: dict | None = None
         if init:
             from ..deploy.weights import load_weights
 
-            src, meta = load_weights(init)
-            if meta.get("arch") != arch:
-                raise BadInputError(f"{init}: holds {meta.get('arch')} weights, but --arch is {arch}")
+            src, meta = load_weights(init)  # (its network checked above)
             self.model.load_state_dict(src.state_dict())
             self.inference = _inference_of(meta)
         self.aux_head = None
@@ -190,7 +184,8 @@ class TrailNetTask(L.LightningModule):
     def on_save_checkpoint(self, checkpoint: dict) -> None:
         epoch, done = self._data_epoch, int(self.global_step) - self._epoch_start_step
         batches = self._batches()
-        progress = checkpoint.get("loops", {}).get("fit_loop", {}).get("epoch_progress")
+        fit_loop = checkpoint.get("loops", {}).get("fit_loop", {})
+        progress = fit_loop.get("epoch_progress")
         if progress and done < batches:
             # An epoch cut short by --max-steps or --max-minutes is saved at its end (and again at the end of
             # training) as if finished: Lightning would resume at the next epoch and the rest of this one would
@@ -205,7 +200,7 @@ class TrailNetTask(L.LightningModule):
             # the counters of a new one, a resume begins the next epoch cleanly.
             for part in ("current", "total"):
                 progress[part]["completed"] = max(progress[part]["completed"], progress[part]["processed"])
-            _zero_epoch_counters(checkpoint["loops"]["fit_loop"])
+            _zero_epoch_counters(fit_loop)
         checkpoint["trailnav"] = {"epoch": epoch,
                                   "batches_done": done,
                                   "batch_size": self._batch_size, "bad_images": self.bad_images,

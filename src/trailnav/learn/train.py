@@ -408,13 +408,17 @@ def merge_metrics(out: Path) -> Path | None:
 
 def _write_summary(out: Path, task, trainer, seconds: float, samples, stopped: str | None = None) -> None:
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
-    summary = {"global_step": int(trainer.global_step), "epoch": math.floor(task.epochs_trained()),
-               "epochs_trained": round(task.epochs_trained(), 4),
-               "seconds_this_session": round(seconds, 1), "bad_images": task.bad_images,
-               "device": _device_name(trainer), "metrics": metrics}
+    summary = {"global_step": int(trainer.global_step), **_epochs(task), "seconds_this_session": round(seconds, 1),
+               "bad_images": task.bad_images, "device": _device_name(trainer), "metrics": metrics}
     if stopped:
         summary["stopped"] = f"{stopped} (continue with --resume)"
     write_json(out / "summary.json", summary)
+
+
+def _epochs(task) -> dict:
+    """The epochs a run has trained, whole and as a fraction (summary.json and the weights' provenance)."""
+    trained = task.epochs_trained()
+    return {"epoch": math.floor(trained), "epochs_trained": round(trained, 4)}
 
 
 def _device_name(trainer) -> str:
@@ -447,8 +451,7 @@ class ExportWeights(_Callback):
 
         model = task.model.to(memory_format=torch.contiguous_format)
         prov = {"trained_by": "trailnav train", "stage": self.cfg.stage, "data": list(self.cfg.data),
-                "init": self.cfg.init, "global_step": int(trainer.global_step), "epoch": math.floor(task.epochs_trained()),
-                "epochs_trained": round(task.epochs_trained(), 4),
+                "init": self.cfg.init, "global_step": int(trainer.global_step), **_epochs(task),
                 "seed": self.cfg.seed, "run": str(self.out),
                 # how it was trained, so that a weights file handed on without its run folder still says so
                 "recipe": {k: getattr(self.cfg, k) for k in ("augment", "loss", "lr", "batch_size", "epochs",
