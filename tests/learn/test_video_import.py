@@ -218,3 +218,63 @@ def test_imports_of_several_cameras_side_by_side_keep_every_record(tmp_path, mon
     assert sorted((r["label"], r["frames"], r["complete"]) for r in record) == [("lc", 15, True), ("rc", 15, True),
                                                                                  ("sc", 15, True)]
     assert D.summary(D.scan(out))["vo"] == {0: 15, 1: 15, 2: 15}
+
+
+def test_one_video_imported_under_two_labels_side_by_side_is_refused_once(tmp_path, monkeypatch):
+    import threading
+    import time
+
+    from trailnav.learn import video_import as VI
+
+    real = VI.write_bytes_atomic
+
+    def slow_write(path, data):  # the first import is still before its frames when the second one checks
+        time.sleep(0.03)
+        real(path, data)
+
+    monkeypatch.setattr(VI, "write_bytes_atomic", slow_write)
+    v, out, errors = _video(tmp_path / "cam.mp4", frames=12), tmp_path / "ds", []
+
+    def run(lab):
+        try:
+            import_videos([v], out, ImportSettings(trail=1, label=lab), progress=False)
+        except BadInputError as e:
+            errors.append(str(e))
+
+    threads = [threading.Thread(target=run, args=(lab,)) for lab in ("lc", "rc")]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(errors) == 1 and "one camera, one label" in errors[0]
+    (rec,) = json.loads((out / MANIFEST).read_text())["imports"]
+    assert rec["complete"] and rec["frames"] == 12 and "owner" not in rec
+
+
+def test_a_record_without_frames_binds_only_while_its_import_process_lives(tmp_path, monkeypatch):
+    import subprocess
+    import sys
+
+    v, out = _video(tmp_path / "cam.mp4", frames=6), tmp_path / "ds"
+    _killed_import(monkeypatch, v, out, ImportSettings(trail=1, label="lc"), at_frame=1)  # killed before a frame
+    manifest = json.loads((out / MANIFEST).read_text())
+    (rec,) = manifest["imports"]
+    assert rec["complete"] is False and "owner" not in rec  # stopped in this process: no longer held
+    live = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        rec["owner"] = {**_owner_of_this_host(), "pid": live.pid}
+        (out / MANIFEST).write_text(json.dumps(manifest))
+        with pytest.raises(BadInputError, match=r"as 'lc' of trail 001 .*\(being imported now\); one camera"):
+            import_videos([v], out, ImportSettings(trail=1, label="rc"), progress=False)
+    finally:
+        live.kill()
+        live.wait()
+    # the same record once its process is gone (a killed import that wrote nothing) binds nothing
+    r = import_videos([v], out, ImportSettings(trail=1, label="rc"), progress=False)["imports"][0]
+    assert r["complete"] and r["label"] == "rc" and r["frames"] == 6
+
+
+def _owner_of_this_host():
+    import socket
+
+    return {"host": socket.gethostname(), "call": "another"}

@@ -17,7 +17,10 @@ import contextlib
 import datetime as _dt
 import hashlib
 import json
+import os
 import re
+import socket
+import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -126,10 +129,34 @@ def _put(manifest: dict, folder: str, rec: dict | None) -> None:
     manifest["imports"] = [r for r in manifest["imports"] if r.get("folder") != folder] + ([rec] if rec else [])
 
 
-def _check_against_earlier(manifest: dict, s: ImportSettings, v: Path, out: Path, print_: str) -> None:
+def _owner() -> dict:
+    """Who is importing: a record carries it until it is complete, so a side-by-side import can see it is live."""
+    return {"host": socket.gethostname(), "pid": os.getpid(), "call": uuid.uuid4().hex[:12]}
+
+
+def _running(rec: dict, me: dict | None) -> bool:
+    """Whether another import call is writing ``rec`` now (same host, its process alive, not this call)."""
+    o = rec.get("owner")
+    if rec.get("complete") or not isinstance(o, dict) or o.get("host") != socket.gethostname():
+        return False
+    if me is not None and o.get("call") == me.get("call"):
+        return False
+    try:
+        os.kill(int(o.get("pid")), 0)
+    except PermissionError:
+        return True  # alive, another user's
+    except (OSError, TypeError, ValueError, OverflowError):
+        return False  # gone: a killed import, whose record binds only through its frames
+    return True
+
+
+def _check_against_earlier(manifest: dict, s: ImportSettings, v: Path, out: Path, print_: str,
+                           me: dict | None = None) -> None:
     folder = str(frames_folder(out, s, v).relative_to(out))
     for rec in manifest["imports"]:
-        if not _has_frames(out, rec):  # a record whose frames are gone (or never came) binds nothing
+        # a record whose frames are gone (or never came) binds nothing, unless its import is running now (it
+        # has not written a frame yet): two imports of one video under two labels side by side must not both pass
+        if not _has_frames(out, rec) and not _running(rec, me):
             continue
         if rec.get("folder") == folder and rec.get("fingerprint") != print_:
             raise BadInputError(f"{v}: {folder} holds the frames of another video of the same name, "
@@ -138,8 +165,9 @@ def _check_against_earlier(manifest: dict, s: ImportSettings, v: Path, out: Path
             raise BadInputError(f"{v}: already imported to {folder} with {rec.get('settings')}; rerun with those "
                                 f"settings to finish it, or delete {out / folder} to redo it")
         if rec.get("fingerprint") == print_ and rec.get("trail") == s.trail and rec.get("label") != s.label:
+            now = " (being imported now)" if not rec.get("complete") and _running(rec, me) else ""
             raise BadInputError(f"{v}: already imported as {rec.get('label')!r} of trail {s.trail:03d} "
-                                f"({rec.get('folder')}); one camera, one label")
+                                f"({rec.get('folder')}){now}; one camera, one label")
 
 
 def incomplete_imports(root: str | Path) -> list[str]:
@@ -181,31 +209,34 @@ def import_videos(videos, out: str | Path, settings: ImportSettings, progress: b
     for v in videos:  # every video opens before anything is written
         open_video(v).release()
     prints = {v: fingerprint(v) for v in videos}
+    me = _owner()
     if (out / MANIFEST).is_file():
         manifest = _read_manifest(out)
         for v in videos:
-            _check_against_earlier(manifest, s, v, out, prints[v])
+            _check_against_earlier(manifest, s, v, out, prints[v], me)
     summary = []
     for v in videos:
         dest = frames_folder(out, s, v)
         rec = {"video": str(v.resolve()), "fingerprint": prints[v], "trail": s.trail, "label": s.label,
-               "layout": s.layout, "folder": str(dest.relative_to(out)), "settings": s.recorded(), "complete": False}
+               "layout": s.layout, "folder": str(dest.relative_to(out)), "settings": s.recorded(), "complete": False,
+               "owner": me}
         with _locked_manifest(out) as manifest:  # recorded before the first frame: a killed import is known
-            _check_against_earlier(manifest, s, v, out, prints[v])
+            _check_against_earlier(manifest, s, v, out, prints[v], me)
             finished = next((r for r in manifest["imports"] if r.get("folder") == rec["folder"] and r.get("complete")),
                             None)
             if finished is not None:
                 rec = {**finished, "video": rec["video"], "fingerprint": rec["fingerprint"], "complete": False,
-                       "rerun": True}  # a failed rerun must not lose the counts of the import that finished
+                       "owner": me, "rerun": True}  # a failed rerun must not lose the counts of the import that finished
             _put(manifest, rec["folder"], rec)
-        cap = open_video(v)
-        fps, total = video_info(cap)
-        dest.mkdir(parents=True, exist_ok=True)
-        frames = SampledFrames(cap, s.every, s.max_frames)
-        written = kept = 0
-        bar = tqdm(total=frames.expected(total), desc=f"{v.name} -> {dest.relative_to(out)}", unit="frame",
-                   disable=not progress)
+        cap = bar = None
         try:
+            cap = open_video(v)
+            fps, total = video_info(cap)
+            dest.mkdir(parents=True, exist_ok=True)
+            frames = SampledFrames(cap, s.every, s.max_frames)
+            written = kept = 0
+            bar = tqdm(total=frames.expected(total), desc=f"{v.name} -> {dest.relative_to(out)}", unit="frame",
+                       disable=not progress)
             for index, bgr in frames:
                 path = dest / f"frame{index:06d}.jpg"
                 if path.is_file():
@@ -214,9 +245,17 @@ def import_videos(videos, out: str | Path, settings: ImportSettings, progress: b
                     write_bytes_atomic(path, encode_jpeg(_resized(bgr, s.size), s.quality, bgr=True))
                     written += 1
                 bar.update(1)
+        except BaseException:  # stopped (Ctrl-C, a full disk): the record stays, no longer held by a live import
+            with contextlib.suppress(Exception), _locked_manifest(out) as manifest:
+                for r in manifest["imports"]:
+                    if r.get("folder") == rec["folder"]:
+                        r.pop("owner", None)
+            raise
         finally:
-            bar.close()
-            cap.release()
+            if bar is not None:
+                bar.close()
+            if cap is not None:
+                cap.release()
         read = frames.decoded
         if written + kept == 0:  # nothing imported: no record and no empty folder to bind a retry
             with _locked_manifest(out) as manifest:  # (a finished import's record stays as it was)
@@ -225,6 +264,7 @@ def import_videos(videos, out: str | Path, settings: ImportSettings, progress: b
                 dest.rmdir()
             raise BadInputError(f"{v}: no frame could be decoded")
         rec.pop("rerun", None)
+        rec.pop("owner", None)
         rec.update({"complete": True, "frames": written + kept, "frames_written": written, "frames_kept": kept,
                     "video_frames_read": read, "video_frames_said": total,
                     "fps": round(fps, 3) if fps else None,
