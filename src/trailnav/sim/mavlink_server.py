@@ -41,16 +41,26 @@ log = logging.getLogger("trailnav.sim.mavlink")
 PEER_TIMEOUT_S = 5.0
 
 
-def parse_address(address: str) -> tuple[str, int]:
-    """``udp:HOST:PORT`` (or ``udpout:``, or plain ``HOST:PORT``) -> (host, port)."""
+def parse_address(address: str, resolve: bool = False) -> tuple[str, int]:
+    """``udp:HOST:PORT`` (or ``udpout:``, or plain ``HOST:PORT``) -> (host, port). ``resolve``: the host as an
+    IPv4 address, looked up once here (a name that does not resolve is an error now, not a DNS lookup that stalls
+    every telemetry send)."""
     a = address.strip()
     for prefix in ("udpout:", "udp:"):
         if a.startswith(prefix):
             a = a[len(prefix):]
             break
+    if a.split(":", 1)[0] in ("tcp", "tcpin", "tcpout", "udpin", "serial"):
+        raise BadInputError(f"--mavlink {address!r}: the simulator sends its telemetry over UDP only, like PX4 "
+                            "SITL; give udp:HOST:PORT, e.g. udp:127.0.0.1:14540")
     host, _, port = a.rpartition(":")
     if not host or not port.isdigit() or not 0 < int(port) < 65536:
         raise BadInputError(f"--mavlink {address!r}: expected udp:HOST:PORT, e.g. udp:127.0.0.1:14540")
+    if resolve:
+        try:
+            host = socket.getaddrinfo(host, int(port), socket.AF_INET, socket.SOCK_DGRAM)[0][4][0]
+        except (OSError, UnicodeError) as e:
+            raise BadInputError(f"--mavlink {address!r}: cannot resolve {host!r} ({e})") from None
     return host, int(port)
 
 
@@ -93,7 +103,7 @@ class MavlinkServer:
         self.config = cfg = config or ServerConfig()
         self.sim = sim
         self.autopilot = AutopilotEmulator(sim, cfg.autopilot)
-        self.target = parse_address(cfg.target)
+        self.target = parse_address(cfg.target, resolve=True)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.bind((cfg.bind_host, cfg.bind_port))
@@ -151,7 +161,7 @@ class MavlinkServer:
             if now - last >= period * 0.5:
                 last = now
                 if lag > 0.2:  # stalled for long: let the simulated clock slip rather than run fast
-                    sim0 += lag - 0.05
+                    sim0 -= lag - 0.05  # (the lag is wall minus simulated time: move the origin back)
                     lag = 0.05
                 try:
                     with self._lock:
