@@ -59,3 +59,21 @@ def test_a_pilot_configs_own_checks_become_one_line_errors():
         override(PilotConfig(), ["takeoff_altitude_m=-5"])
     with pytest.raises(ValueError, match="takeoff_altitude_m"):
         PilotConfig(takeoff_altitude_m=float("nan"))
+
+
+def test_a_list_setting_takes_any_number_of_values_of_its_type():
+    # redtail's exact object-stop rule is one class: tuple[str, ...] is not held to its default's length
+    assert override(PilotConfig(), ['object_stop_classes=["person"]']).object_stop_classes == ("person",)
+    assert override(PilotConfig(), ["object_stop_classes=[]"]).object_stop_classes == ()
+    with pytest.raises(BadInputError, match="expected a string"):
+        override(PilotConfig(), ["object_stop_classes=[1]"])
+    with pytest.raises(BadInputError, match="expected a list like"):
+        override(PilotConfig(), ["object_stop_classes=person"])
+
+
+def test_an_optional_setting_takes_none_as_python_prints_it():
+    assert override(WorldConfig(turns=6), ["turns=None"]).turns is None
+    assert override(WorldConfig(turns=6), ["turns=null"]).turns is None
+    with pytest.raises(BadInputError, match="expected a string"):  # a non-optional string keeps "None" a string
+        override(PilotConfig(), ["control_mode=5"])
+    assert override(PilotConfig(), ["control_mode=None"]).control_mode == "None"

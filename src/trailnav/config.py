@@ -92,10 +92,18 @@ def _set(cfg, path: list[str], value, key: str):
     if len(path) > 1:
         return dataclasses.replace(cfg, **{name: _set(getattr(cfg, name), path[1:], value, key)})
     current = getattr(cfg, name)
+    hint = typing.get_type_hints(type(cfg)).get(name)
+    if value in ("None", "none") and type(None) in typing.get_args(hint):
+        value = None  # Python's spelling of JSON's null, as the defaults print it
     if current is None:  # an optional setting: check against its declared type (``int | None``), if there is one
-        args = [a for a in typing.get_args(typing.get_type_hints(type(cfg)).get(name)) if a is not type(None)]
+        args = [a for a in typing.get_args(hint) if a is not type(None)]
         current = args[0]() if len(args) == 1 and args[0] in (bool, int, float, str) else None
-    value = value if value is None else _like(current, value, key)
+    if typing.get_origin(hint) is tuple and typing.get_args(hint)[-1:] == (Ellipsis,) and \
+            isinstance(value, (list, tuple)):  # ``tuple[str, ...]``: any number of values, each of its type
+        item = typing.get_args(hint)[0]
+        value = tuple(_like(item() if item in (bool, int, float, str) else None, v, key) for v in value)
+    elif value is not None:
+        value = _like(current, value, key)
     try:
         return dataclasses.replace(cfg, **{name: value})
     except (ValueError, TypeError) as e:  # the config's own checks (__post_init__)

@@ -158,3 +158,75 @@ def test_the_pilot_benchs_int8_needs_no_frames_and_leaves_nothing_a_flight_would
     assert [p.name for p in (tmp_path / "cache").glob("*/openvino-int8-*")][0].count("latency-only") == 1
     with pytest.raises(BadInputError, match="needs calibration frames"):  # a flight would have to calibrate
         make_backend("openvino-int8", weights)
+
+
+def test_a_link_lost_while_landing_ends_the_flight_soon_and_not_as_a_success(video, model_file, tmp_path,
+                                                                              monkeypatch):
+    """Nothing sent arrives once the link is gone: the flight is left to PX4's failsafe after LAND_LINK_LOST_S,
+    not after the 60 s landing wait, and it ends in 'land' with the fault named."""
+    from trailnav.control import live
+    from trailnav.sim.mavlink_server import MavlinkServer, ServerConfig
+    from trailnav.sim.quadrotor import QuadrotorSim
+    from trailnav.vehicles.px4 import PX4Vehicle
+
+    monkeypatch.setattr(live, "LAND_LINK_LOST_S", 2.0)
+    port = free_port()
+    server = MavlinkServer(QuadrotorSim(seed=0), ServerConfig(target=f"udp:127.0.0.1:{port}",
+                                                              bind_host="127.0.0.1")).start()
+    vehicle = PX4Vehicle(f"udp:127.0.0.1:{port}")
+    cam = CameraSource(str(video))
+    cut = []
+
+    def on_status(pilot, state, worker):
+        if pilot.mode == "land" and not cut:
+            server.set_link(False)  # the radio dies as the landing begins
+            cut.append(time.monotonic())
+
+    try:
+        assert vehicle.wait_connected(5.0)
+        net = make_backend("torch-fp32", model_file)
+        res = fly_live(vehicle, cam, net, pilot_config=PilotConfig(takeoff_altitude_m=1.0), duration_s=2.0,
+                       on_status=on_status)
+        ended = time.monotonic()
+    finally:
+        cam.close()
+        vehicle.close()
+        server.stop()
+    assert cut, "the flight never began to land"
+    assert res.final_mode == "land" and res.fault == "vehicle link lost"
+    # link loss is noticed after 1 s, then 2 s without it: well before the 60 s landing wait
+    assert ended - cut[0] < 2.0 + 1.0 + 2.5
+
+
+def test_fly_connect_refuses_settings_a_drone_cannot_fly_and_leaves_no_run_folder(video, tmp_path):
+    base = [sys.executable, "-m", "trailnav", "fly", "--connect", f"udp:127.0.0.1:{free_port()}",
+            "--camera", str(video), "--backend", "torch-fp32"]
+    for setting, message in (("takeoff_altitude_m=0", "error: takeoff_altitude_m must be between 0.3 and 30 m"),
+                             ("control_mode=FOO", "error: control_mode='FOO': a PX4 drone flies")):
+        r = subprocess.run(base + ["--out", str(tmp_path / "run"), "--set", setting], capture_output=True,
+                           text=True, timeout=120)
+        assert r.returncode == 1 and r.stderr.strip().splitlines()[-1].startswith(message), r.stderr[-500:]
+        assert not (tmp_path / "run").exists()
+    # a camera that does not open fails after the run folder was made: the folder goes with the failure
+    r = subprocess.run(base[:-4] + ["--camera", str(tmp_path / "missing.mp4"), "--out", str(tmp_path / "run2")],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1 and "no such video file" in r.stderr.strip().splitlines()[-1]
+    assert not (tmp_path / "run2").exists()
+
+
+def test_a_px4_driven_as_an_ardupilot_rover_is_named_at_once():
+    from types import SimpleNamespace
+
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from trailnav.cli.fly import check_autopilot
+    from trailnav.errors import TrailnavError
+
+    px4, apm = (SimpleNamespace(autopilot_type=a) for a in (mavlink.MAV_AUTOPILOT_PX4,
+                                                             mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA))
+    with pytest.raises(TrailnavError, match="the autopilot is a PX4, not ArduPilot"):
+        check_autopilot(px4, "apmroverrc")
+    with pytest.raises(TrailnavError, match="the autopilot is ArduPilot, not PX4"):
+        check_autopilot(apm, "drone")
+    check_autopilot(px4, "drone")
+    check_autopilot(apm, "apmroverrc")

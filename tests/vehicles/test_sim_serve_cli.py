@@ -74,3 +74,13 @@ def test_serve_bad_address():
                         "--duration", "1"], capture_output=True, text=True, timeout=60)
     assert r.returncode == 1
     assert r.stderr.strip().splitlines()[-1].startswith("error: --mavlink 'udp:nowhere'")
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--duration", "-5"], "error: --duration must be >= 0 s"),
+    (["--mavlink", "tcp:127.0.0.1:5760", "--duration", "1"], "error: --mavlink 'tcp:127.0.0.1:5760': the simulator"),
+])
+def test_serve_bad_options_are_one_line_errors(args, message):
+    r = subprocess.run([sys.executable, "-m", "trailnav", "sim", "serve", *args], capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 1 and r.stderr.strip().splitlines()[-1].startswith(message), r.stderr[-500:]

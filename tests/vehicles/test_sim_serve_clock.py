@@ -1,5 +1,6 @@
-"""`sim serve`'s real-time clock and its telemetry address: after a stall (a paused process, a starved CPU, a
-burst of garbage) simulated time slips and then follows the wall clock again; it never runs ahead of it."""
+"""`sim serve`'s real-time clock (after a stall, a paused process, a starved CPU or a burst of garbage, simulated
+time slips and then follows the wall clock again; it never runs ahead of it), its telemetry address and its
+garbage filter."""
 
 import time
 
@@ -54,3 +55,24 @@ def test_a_telemetry_address_it_cannot_send_to_is_a_one_line_error(address, mess
 def test_a_host_name_is_looked_up_once():
     assert parse_address("udp:localhost:14540", resolve=True) == ("127.0.0.1", 14540)
     assert parse_address("udpout:10.0.0.2:14550") == ("10.0.0.2", 14550)
+
+
+def test_garbage_that_parses_as_an_unknown_message_is_bad_data_and_makes_no_peer():
+    import numpy as np
+    from pymavlink.dialects.v20 import common as mavlink
+
+    parser = mavlink.MAVLink(None)
+    parser.robust_parsing = True
+    rng = np.random.default_rng(1)
+    unknown = None
+    while unknown is None:  # random bytes after a MAVLink 2 magic: now and then a frame of an unknown id
+        for m in parser.parse_buffer(b"\xfd" + rng.integers(0, 256, 40, dtype=np.uint8).tobytes()) or []:
+            if m.get_type().startswith("UNKNOWN_"):
+                unknown = m
+    server = MavlinkServer(QuadrotorSim(world=None, seed=0), ServerConfig(bind_host="127.0.0.1"))
+    try:
+        server._handle(unknown, ("127.0.0.1", 40000))
+        assert server.counters["bad_data"] == 1 and server.counters["received"] == 0
+        assert ("127.0.0.1", 40000) not in server.wire.peers  # telemetry is not sent to a garbage sender
+    finally:
+        server.sock.close()

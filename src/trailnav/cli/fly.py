@@ -50,27 +50,30 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
     else:
         raise TrailnavError("--vehicle-type must be drone or apmroverrc")
     pilot_cfg = cfgmod.override(base, settings or [])
-    out = out or Path("runs") / time.strftime("fly-%Y%m%d-%H%M%S")
+    check_vehicle_settings(pilot_cfg, vehicle_type)
+    out = Path(out) if out else Path("runs") / time.strftime("fly-%Y%m%d-%H%M%S")
+    fresh = not out.exists()
     start_run(out, "fly", {"connect": connect, "camera": camera, "backend": backend,
-                           "model": str(model) if model else None, "pilot": cfgmod.to_dict(pilot_cfg),
-                           "duration_s": duration})
-    frames = CameraSource(camera)
+                           "model": str(model) if model else None, "calib": str(calib) if calib else None,
+                           "vehicle_type": vehicle_type, "rover_preset": rover_preset if vehicle_type != "drone"
+                           else None, "joystick": joystick, "joy_type": joy_type if joystick else None,
+                           "land": land, "pilot": cfgmod.to_dict(pilot_cfg), "duration_s": duration})
+    frames = net = teleop = vehicle = None
+    flying = False
     try:
+        frames = CameraSource(camera)
         net = make_backend(backend, model, calib=calib)
-    except BaseException:
-        frames.close()
-        raise
-    teleop = JoystickTeleop(joystick, joy_type) if joystick else None
-    if vehicle_type == "apmroverrc":
-        from ..control.rover import PRESETS
-        from ..vehicles.apm_rover import APMRoverRC
-        vehicle = APMRoverRC(connect, rc=PRESETS[rover_preset], baud=baud)
-    else:
-        vehicle = PX4Vehicle(connect, baud=baud)
-    try:
+        teleop = JoystickTeleop(joystick, joy_type) if joystick else None
+        if vehicle_type == "apmroverrc":
+            from ..control.rover import PRESETS
+            from ..vehicles.apm_rover import APMRoverRC
+            vehicle = APMRoverRC(connect, rc=PRESETS[rover_preset], baud=baud)
+        else:
+            vehicle = PX4Vehicle(connect, baud=baud)
         print(f"waiting for PX4 on {connect} ...", flush=True)
         if not vehicle.wait_connected(10.0):
             raise TrailnavError(f"no PX4 telemetry on {connect} within 10 s (check the link and the port)")
+        check_autopilot(vehicle, vehicle_type)
         st = vehicle.state()
         print(f"connected to system {vehicle.target_system}: {st.mode}, {'armed' if st.armed else 'disarmed'}",
               flush=True)
@@ -83,6 +86,7 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
             print(f"{pilot.mode:<9} {'' if s is None else s.mode:<12} turn {turn} pos {pos} "
                   f"{pilot.fault or pilot.reason}", flush=True)
 
+        flying = True  # from here on the run folder holds the flight's log
         try:
             result = fly_live(vehicle, frames, net, pilot_config=pilot_cfg, duration_s=duration, teleop=teleop,
                               land_at_end=land, log_path=out / "flight.jsonl", on_status=status, stop=stop)
@@ -97,12 +101,49 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
                    "requests": result.requests, "link_events": result.events, "counters": vehicle.counters,
                    "log": result.log_path}
         write_json(out / "summary.json", summary)
+        if land and result.fault and result.final_mode != "landed":  # e.g. the link lost while landing
+            raise TrailnavError(f"the flight ended in {result.final_mode!r}, not landed: {result.fault} "
+                                f"(summary: {out / 'summary.json'})")
         return summary
+    except BaseException:
+        if fresh and not flying:  # nothing flew: no half-made run folder (only its run.json) is left behind
+            import shutil
+            shutil.rmtree(out, ignore_errors=True)
+        raise
     finally:
-        vehicle.close()
-        frames.close()
-        if teleop is not None:
-            teleop.close()
+        for part in (vehicle, frames, teleop):
+            if part is not None:
+                part.close()
+
+
+def check_vehicle_settings(cfg, vehicle_type: str) -> None:
+    """What --set may change but a vehicle cannot fly: checked before anything connects (one line each)."""
+    from ..control.pilot import check_flight_altitude
+    from ..errors import TrailnavError
+
+    if vehicle_type == "drone":
+        check_flight_altitude(cfg.takeoff_altitude_m, "above the take-off point", "takeoff_altitude_m")
+        if cfg.control_mode != "OFFBOARD":
+            raise TrailnavError(f"control_mode={cfg.control_mode!r}: a PX4 drone flies the pilot's setpoints in "
+                                "OFFBOARD only (MANUAL is --vehicle-type apmroverrc's)")
+    elif cfg.control_mode != "MANUAL":
+        raise TrailnavError(f"control_mode={cfg.control_mode!r}: the APM rover is driven by RC override in MANUAL "
+                            "only (redtail's rover)")
+
+
+def check_autopilot(vehicle, vehicle_type: str) -> None:
+    """A PX4 driven as an ArduPilot rover (or the other way round) fails late and in the wrong words: say it."""
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from ..errors import TrailnavError
+
+    found = getattr(vehicle, "autopilot_type", None)
+    if vehicle_type == "apmroverrc" and found == mavlink.MAV_AUTOPILOT_PX4:
+        raise TrailnavError("the autopilot is a PX4, not ArduPilot: --vehicle-type apmroverrc drives ArduPilot "
+                            "Rover by RC override; use --vehicle-type drone for PX4")
+    if vehicle_type == "drone" and found == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA:
+        raise TrailnavError("the autopilot is ArduPilot, not PX4: --vehicle-type drone flies PX4's OFFBOARD "
+                            "mode; ArduPilot Rover is --vehicle-type apmroverrc")
 
 
 @app.command("fly")
@@ -120,7 +161,9 @@ def fly(
     joystick: Optional[str] = typer.Option(None, help="Gamepad for teleoperation, e.g. /dev/input/js0."),
     joy_type: str = typer.Option("shield", help="shield, xbox_wireless, xbox_wired or shield_2017."),
     baud: int = typer.Option(921600, help="Serial baud rate (redtail's TX1 link: 921600)."),
-    set_: list[str] = typer.Option([], "--set", help="Pilot setting KEY=VALUE (e.g. steering.beta1_deg=15)."),
+    set_: list[str] = typer.Option([], "--set", help="KEY=VALUE: a pilot setting with --connect "
+                                                    "(steering.beta1_deg=15), a flight setting in simulation "
+                                                    "(beta1_deg=15)."),
     out: Optional[Path] = typer.Option(None, help="Run folder (default runs/fly-<time>)."),
     no_land: bool = typer.Option(False, help="Do not land at the end (leave the vehicle to PX4's failsafe)."),
     vehicle_type: str = typer.Option("drone", help="drone (PX4 OFFBOARD setpoints) or apmroverrc (ArduPilot "
@@ -139,8 +182,8 @@ def fly(
     """Fly TrailNet. Without --connect: the simulated quadrotor along a freshly generated held-out forest trail
     (writes summary.json, topdown.png, onboard.mp4 and flight.mcap to the run folder). With --connect: a PX4
     vehicle (stream setpoints, enter OFFBOARD, arm, take off, follow the trail at 20 Hz: teleop > object stop >
-    obstacle stop > TrailNet, land). --set takes pilot settings with --connect, flight settings in simulation
-    (e.g. beta1_deg=15, safety.corridor_margin_m=0.2)."""
+    obstacle stop > TrailNet, land). --set takes pilot settings with --connect (e.g. steering.beta1_deg=15),
+    flight settings in simulation (e.g. beta1_deg=15, safety.corridor_margin_m=0.2)."""
     from ..deploy.backends import BACKENDS
     from ..errors import TrailnavError
 
@@ -175,9 +218,11 @@ def joystick_check(
     """Print what the pilot would get from a gamepad (redtail's mapping, dead zone 0.3), to check it before
     a flight."""
     from ..control.teleop import JoystickTeleop
+    from ..errors import TrailnavError
 
     js = JoystickTeleop(device, joy_type)
     start = time.monotonic()
+    error = None
     try:
         while not seconds or time.monotonic() - start < seconds:
             t = time.monotonic() - start
@@ -186,11 +231,13 @@ def joystick_check(
                 flags = [n for n in ("enable_dnn", "disable_dnn", "debug_left", "debug_right") if getattr(cmd, n)]
                 print(f"t={t:6.2f} linear {cmd.linear:+.2f} angular {cmd.angular:+.2f} altitude {cmd.altitude:+.2f} "
                       f"yaw {cmd.yaw:+.2f} {' '.join(flags)}", flush=True)
-            if js.error:
-                print(js.error)
+            if js.error:  # unplugged, or not a joystick: the check failed (a script must see it)
+                error = f"{device}: {js.error}"
                 break
             time.sleep(0.05)
     except KeyboardInterrupt:
         pass
     finally:
         js.close()
+    if error:
+        raise TrailnavError(error)

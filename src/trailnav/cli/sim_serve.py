@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Optional
 
@@ -34,6 +35,8 @@ def serve(
         raise BadInputError("--failsafe must be hold or land")
     if not 1 <= system_id <= 255:
         raise BadInputError("--system-id must be 1..255")
+    if not (math.isfinite(duration) and duration >= 0):
+        raise BadInputError(f"--duration must be >= 0 s (0 = until Ctrl-C), got {duration}")
     if not 0 <= bind_port <= 65535:
         raise BadInputError(f"--bind-port must be 0-65535, got {bind_port}")
     world = None

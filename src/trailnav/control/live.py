@@ -193,6 +193,8 @@ class FlightResult:
 
 
 TAKEOFF_TIMEOUT_S = 60.0  # arming and the climb take seconds; past this (beyond --duration) the flight ends
+LAND_TIMEOUT_S = 60.0  # a landing from trail height takes seconds; past this the flight ends unconfirmed
+LAND_LINK_LOST_S = 10.0  # no link this long while landing: nothing we send arrives; PX4's own failsafe lands it
 
 
 def fly_live(vehicle, frames, backend, *, pilot_config: PilotConfig | None = None, duration_s: float = 60.0,
@@ -208,7 +210,7 @@ def fly_live(vehicle, frames, backend, *, pilot_config: PilotConfig | None = Non
     logf = open(log_path, "w") if log_path else None
     t_start = time.monotonic()
     last_status = 0.0
-    landing_since = None
+    landing_since = link_down_since = None
     following_since = None  # the duration counts trail following, not arming and the climb
     interrupted = False
     try:
@@ -253,8 +255,13 @@ def fly_live(vehicle, frames, backend, *, pilot_config: PilotConfig | None = Non
                 on_status(pilot, st, worker)
             if pilot.mode == LANDED:  # our landing, or a failsafe's / the operator's
                 break
-            if landing_since is not None and t - landing_since > 60.0:
-                log.warning("not landed 60 s after the land command; giving up")
+            if landing_since is not None and t - landing_since > LAND_TIMEOUT_S:
+                log.warning("not landed %.0f s after the land command; giving up", LAND_TIMEOUT_S)
+                break
+            link_down_since = (link_down_since or t) if st is not None and not st.connected else None
+            if landing_since is not None and link_down_since is not None and t - link_down_since > LAND_LINK_LOST_S:
+                log.warning("vehicle link lost for %.0f s while landing: left to PX4's offboard-loss failsafe",
+                            LAND_LINK_LOST_S)
                 break
     finally:
         worker.close()

@@ -90,10 +90,10 @@ MAX_ALTITUDE_M = 30.0  # a trail follower flies below the canopy; more is a typo
 MIN_FLIGHT_ALTITUDE_M = 0.3  # a drone's climb: lower and the ground effect and the undergrowth are in the way
 
 
-def check_flight_altitude(altitude_m: float, where: str) -> None:
+def check_flight_altitude(altitude_m: float, where: str, name: str = "--altitude") -> None:
     """--altitude for a drone, one line if out of range (a rover's 0 m climb is PilotConfig's business)."""
     if not (math.isfinite(altitude_m) and MIN_FLIGHT_ALTITUDE_M <= altitude_m <= MAX_ALTITUDE_M):
-        raise BadInputError(f"--altitude must be between {MIN_FLIGHT_ALTITUDE_M:g} and {MAX_ALTITUDE_M:g} m "
+        raise BadInputError(f"{name} must be between {MIN_FLIGHT_ALTITUDE_M:g} and {MAX_ALTITUDE_M:g} m "
                             f"{where}, got {altitude_m}")
 
 

@@ -218,7 +218,7 @@ class MavlinkServer:
 
     def _handle(self, m, addr) -> None:
         mtype = m.get_type()
-        if mtype == "BAD_DATA":
+        if mtype == "BAD_DATA" or mtype.startswith("UNKNOWN_"):  # garbage that parsed as an unknown id: no peer
             self.counters["bad_data"] += 1
             return
         self.counters["received"] += 1

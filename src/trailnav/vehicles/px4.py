@@ -119,6 +119,7 @@ class PX4Vehicle(Vehicle):
         self._pos_ms = self._att_ms = -1
         self._pos_t = self._att_t = 0.0
         self._armed, self._mode, self._landed_state = False, "UNKNOWN", 0
+        self.autopilot_type: int | None = None
         self._last_rx: float | None = None  # last message from the autopilot
         self._connected = False
         self._hb_fresh = False
@@ -219,14 +220,15 @@ class PX4Vehicle(Vehicle):
 
     def _handle(self, msg, now: float) -> None:
         mtype = msg.get_type()
-        if mtype == "BAD_DATA":
-            self.counters["bad_data"] += 1
+        if mtype == "BAD_DATA" or mtype.startswith("UNKNOWN_"):  # (garbage that parses as an unknown message id
+            self.counters["bad_data"] += 1                          # carries a random sender: not a system's)
             return
         src, comp = msg.get_srcSystem(), msg.get_srcComponent()
         if self.target_system is None:
             if mtype == "HEARTBEAT" and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID and \
                     msg.type != mavlink.MAV_TYPE_GCS:
                 self.target_system, self.target_component = src, comp
+                self.autopilot_type = int(msg.autopilot)  # MAV_AUTOPILOT_*: PX4 or ArduPilot (fly checks it)
                 self._event(f"found autopilot: system {src} component {comp}")
                 self._on_autopilot_found()
             else:
