@@ -189,3 +189,25 @@ def test_dataset_numbers_out_of_range_are_one_line_errors(tmp_path):
     with pytest.raises(BadInputError, match="workers must be >= 0"):
         write_dataset(tmp_path / "ds", _small("idsia"), workers=-3, progress=False)
     assert not (tmp_path / "ds").exists()
+
+
+def test_smaller_trails_on_a_finished_set_is_refused_and_its_record_kept(tmp_path):
+    # --trails 1 on a finished 2-trail set once rewrote dataset.json as config.trails=1, one world seed, while
+    # trails_done and per_trail still counted 2 trails.
+    import json
+
+    from trailnav.errors import BadInputError
+
+    write_dataset(tmp_path, _small("idsia", trails=2, k=1), workers=1, progress=False)
+    before = (tmp_path / "dataset.json").read_text()
+    with pytest.raises(BadInputError, match="up to 002; --trails 1 would drop them: use --trails 2 or more"):
+        write_dataset(tmp_path, _small("idsia", trails=1, k=1), workers=1, progress=False)
+    assert (tmp_path / "dataset.json").read_text() == before
+    # An unfinished larger plan (trail 3 killed before its .done) may still shrink to the finished trails.
+    write_dataset(tmp_path, _small("idsia", trails=3, k=1), workers=1, progress=False)
+    (tmp_path / "003" / ".done").unlink()
+    summary = write_dataset(tmp_path, _small("idsia", trails=2, k=1), workers=1, progress=False)
+    meta = json.loads((tmp_path / "dataset.json").read_text())
+    for rec in (summary, meta):
+        assert rec["config"]["trails"] == rec["trails_done"] == 2
+        assert set(rec["per_trail"]) == set(rec["world_seeds"]) == {"001", "002"}

@@ -19,19 +19,24 @@ def _pose(world, s, yaw_offset=0.0, lateral=0.0, height=1.5, pitch_deg=12.0):
     return p + lateral * normal + [0, 0, height], camera_rotation(yaw + yaw_offset, math.radians(pitch_deg))
 
 
-def _trail_pixel_columns(world, out, pos, R, cam=CAM):
-    """Columns of pixels whose back-projected ground point lies on the trail (from the rendered depth)."""
+def _ground_edge(world, out, pos, R, cam=CAM):
+    """(mask of ground and trail pixels, their ground point's distance outside the trail edge: centre-line
+    distance minus half-width, < 0 on the trail), back-projected from the rendered depth."""
     depth = out["depth"]
     K = cam.K
     v, u = np.mgrid[0:cam.height, 0:cam.width]
-    ok = np.isfinite(depth) & (out["seg_class"] == CLASS_ID["ground"])
+    ok = np.isfinite(depth) & np.isin(out["seg_class"], [CLASS_ID["ground"], CLASS_ID["trail"]])
     x = (u[ok] + 0.5 - K[0, 2]) / K[0, 0] * depth[ok]
     y = -(v[ok] + 0.5 - K[1, 2]) / K[1, 1] * depth[ok]
     pts = pos + np.column_stack([x, y, -depth[ok]]) @ R.T
     d, s = world.trail.distance_field(pts[:, :2])
-    half = np.interp(s, world.trail.s, world.trail.widths) / 2
-    on = d < half - 0.1
-    return u[ok][on]
+    return ok, d - np.interp(s, world.trail.s, world.trail.widths) / 2
+
+
+def _trail_pixel_columns(world, out, pos, R, cam=CAM):
+    """Columns of pixels whose back-projected ground point lies on the trail (from the rendered depth)."""
+    ok, edge = _ground_edge(world, out, pos, R, cam)
+    return np.mgrid[0:cam.height, 0:cam.width][1][ok][edge < -0.1]
 
 
 def test_same_seed_identical_frames(tiny_world):
@@ -71,6 +76,27 @@ def test_camera_shifted_left_sees_centre_line_to_its_right(tiny_world):
     pos, R = _pose(tiny_world, 8.0, lateral=-1.2)
     out = r.render(pos, R, depth=True, segmentation=True)
     assert _trail_pixel_columns(tiny_world, out, pos, R).mean() < CAM.width / 2 - 5
+
+
+def test_segmentation_labels_the_trail(tiny_world):
+    # The trail is only painted into the ground textures; its pixels are labelled "trail" (they once all
+    # came out "ground": class 2 never appeared), by the same ragged edge as the texture (+-0.3 m of noise).
+    r = WorldRenderer(tiny_world, CAM)
+    pos, R = _pose(tiny_world, 8.0, pitch_deg=25)
+    out = r.render(pos, R, depth=True, segmentation=True)
+    trail = out["seg_class"] == CLASS_ID["trail"]
+    assert trail.mean() > 0.15 and (out["seg_class"] == CLASS_ID["ground"]).mean() > 0.02
+    ok, edge = _ground_edge(tiny_world, out, pos, R)
+    on = trail[ok]
+    assert on[edge < -0.35].all() and not on[edge > 0.3].any()
+    # Looking down the trail its pixels are under the camera, straddling the image centre.
+    cols = np.nonzero(trail[-CAM.height // 4:])[1]
+    assert abs(cols.mean() - CAM.width / 2) < CAM.width / 8
+    # The labels do not depend on asking for depth, and trail pixels look different from the forest floor.
+    again = r.render(pos, R, segmentation=True)
+    assert np.array_equal(again["seg_class"], out["seg_class"])
+    rgb = out["rgb"].astype(float)
+    assert abs(rgb[trail].mean() - rgb[out["seg_class"] == CLASS_ID["ground"]].mean()) > 10
 
 
 def test_depth_is_metric_on_flat_ground():

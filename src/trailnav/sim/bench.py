@@ -32,6 +32,10 @@ def _fps(renderer, world, n: int, depth: bool) -> tuple[float, float]:
 
 
 def run_bench(seed: int = 0, frames: int = 60, threads: int | None = 1, physics_seconds: float = 4.0) -> dict:
+    from ..errors import BadInputError
+
+    if threads is not None and threads < 0:  # llvmpipe would get LP_NUM_THREADS=-1
+        raise BadInputError(f"--threads must be at least 1 (or 0 = all cores), got {threads}")
     if threads:
         os.environ["LP_NUM_THREADS"] = str(threads)
     os.environ.setdefault("MUJOCO_GL", "egl")

@@ -14,7 +14,8 @@ N or the worker count, and a held-out set is just another S.
 
 Crash safety: every file is written to a temporary name and renamed into place; a trail's labels.csv and .done
 marker are written only after all its images. A rerun skips trails with .done and redoes any other trail from
-scratch (same names, so nothing is duplicated), after removing its stray temporary files.
+scratch (same names, so nothing is duplicated), after removing its stray temporary files. A rerun with fewer
+trails than the highest finished one is refused (see ``_check_trails``).
 """
 
 from __future__ import annotations
@@ -271,6 +272,16 @@ def _check_existing(out: Path, cfg: DatasetConfig):
                             f"{', '.join(map(str, older))}; now {WORLD_REVISION}); use another --out or delete it")
 
 
+def _check_trails(out: Path, cfg: DatasetConfig):
+    """A smaller --trails than the finished trails in ``out`` is refused: dataset.json would record N trails (and
+    their world seeds) while counting the finished ones beyond N. Shrinking an unfinished plan is fine."""
+    done = [int(t) for t in _done_markers(out)]
+    if done and max(done) > cfg.trails:
+        raise BadInputError(f"{out} holds {len(done)} finished trail(s), up to {max(done):03d}; --trails "
+                            f"{cfg.trails} would drop them: use --trails {max(done)} or more to resume or extend it, "
+                            f"or another --out")
+
+
 def _done_markers(out: Path) -> dict[str, dict | None]:
     """Each finished trail's ``.done`` contents (None if unreadable), by trail folder name."""
     markers = {}
@@ -316,6 +327,7 @@ def write_dataset(out: str | Path, cfg: DatasetConfig, workers: int = 0, progres
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     _check_existing(out, cfg)
+    _check_trails(out, cfg)
     from ..runs import write_json
 
     write_json(out / "dataset.json", summarize(out, cfg))

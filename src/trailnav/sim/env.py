@@ -6,9 +6,9 @@ Action: a setpoint. By default relative to the vehicle, in its heading frame: [f
 yaw change rad] (bounded to +-3 m, +-3 m, +-1 m, +-pi/4), which the PX4-like controller tracks for one control
 period. With ``absolute=True`` the action is an ENU position and yaw [x, y, z, yaw].
 Reward: metres of trail progress per step, minus 0.1 per metre of lateral offset, minus 10 on a collision.
-Episodes end on a collision or when the vehicle is more than ``max_offset_m`` from the trail centre;
-they are truncated after ``max_steps``. ``info`` holds the ground-truth labels.
-"""
+Episodes end on a collision, when the vehicle is more than ``max_offset_m`` from the trail centre or within
+3 m of the trail's end; they are truncated after ``max_steps``. ``info`` holds the ground-truth labels.
+The default camera is 320x180 (not ``CameraConfig()``'s 640x360)."""
 
 from __future__ import annotations
 

@@ -17,7 +17,7 @@ from scipy.spatial import cKDTree
 from .camera import CameraConfig
 from .controller import rot_to_quat
 from .scene import CAMERA_BODY, ChunkScene, SceneOptions, TileCache, build_scene
-from .world import World
+from .world import CLASS_ID, World
 
 SKY_OBJECT = 0
 
@@ -108,14 +108,16 @@ class WorldRenderer:
         r.update_scene(data, camera="cam")
         self._flags(r.scene, scene)
         out["rgb"] = r.render()
-        if depth:
+        trail_labels = segmentation and self.world is not None  # needs the depth, to find each pixel's ground point
+        if depth or trail_labels:
             r.enable_depth_rendering()
             r.update_scene(data, camera="cam")
             self._flags(r.scene, scene)
             d = r.render().astype(np.float32)
             r.disable_depth_rendering()
             d[d >= 0.98 * self.opts.far_m] = np.inf
-            out["depth"] = d
+            if depth:
+                out["depth"] = d
         if segmentation:
             r.enable_segmentation_rendering()
             r.update_scene(data, camera="cam")
@@ -124,9 +126,27 @@ class WorldRenderer:
             gid = seg[..., 0]
             is_geom = (seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)) & (gid >= 0)
             safe = np.where(is_geom, gid, 0)
-            out["seg_class"] = np.where(is_geom, scene.geom_class[safe], 0).astype(np.uint8)
+            cls = np.where(is_geom, scene.geom_class[safe], 0).astype(np.uint8)
+            if trail_labels:
+                self._label_trail(cls, d, position, np.asarray(R_wc, dtype=float), cam)
+            out["seg_class"] = cls
             out["seg_object"] = np.where(is_geom, scene.geom_object[safe], SKY_OBJECT).astype(np.int32)
         return out
+
+    def _label_trail(self, cls: np.ndarray, depth: np.ndarray, position, R_wc, cam: CameraConfig):
+        """Relabel ground pixels that show the trail (in place). The trail is only painted into the ground
+        textures, so it is found from geometry: each pixel's ground point (depth along the optical axis, back
+        through the pinhole) tested against the trail's textured edge."""
+        v, u = np.nonzero((cls == CLASS_ID["ground"]) & np.isfinite(depth))
+        if not len(v):
+            return
+        K = cam.K
+        z = depth[v, u]
+        x = (u + 0.5 - K[0, 2]) / K[0, 0] * z  # camera frame: x right, y up, z backward
+        y = -(v + 0.5 - K[1, 2]) / K[1, 1] * z
+        xy = position[:2] + np.column_stack([x, y, -z]) @ R_wc[:2].T
+        on = self._tiles.on_trail(xy)
+        cls[v[on], u[on]] = CLASS_ID["trail"]
 
     def _cull(self, scene: ChunkScene, position, R_wc, cam: CameraConfig):
         """Hide geoms (alpha 0: MuJoCo skips them) whose bounding sphere is outside the view or beyond fog."""

@@ -135,18 +135,50 @@ class TileCache:
         self.world, self.opts = world, opts
         self._tex: dict[tuple[int, int], np.ndarray] = {}
         self._texturer: GroundTexturer | None = None
+        self._masks: dict[tuple[int, int], np.ndarray] = {}
+
+    def _get_texturer(self) -> GroundTexturer:
+        if self._texturer is None:
+            self._texturer = GroundTexturer(self.world.trail, self.world.look, self.opts.tile_m,
+                                            self.opts.tile_px, seed=(self.world.seed * 7919 + 17) % 100003,
+                                            occluders=_occluders(self.world))
+        return self._texturer
 
     def texture(self, i: int, j: int) -> np.ndarray:
         key = (i, j)
         if key not in self._tex:
-            if self._texturer is None:
-                self._texturer = GroundTexturer(self.world.trail, self.world.look, self.opts.tile_m,
-                                                self.opts.tile_px, seed=(self.world.seed * 7919 + 17) % 100003,
-                                                occluders=_occluders(self.world))
-            self._tex[key] = self._texturer.tile(i, j)
+            self._tex[key] = self._get_texturer().tile(i, j)
             if len(self._tex) > 160:  # bounded memory on long trails
                 self._tex.pop(next(iter(self._tex)))
         return self._tex[key]
+
+    def trail_mask(self, i: int, j: int) -> np.ndarray:
+        """Tile (i, j)'s texels (as ``texture``) that show the trail (``GroundTexturer.trail_texels``)."""
+        key = (i, j)
+        if key not in self._masks:
+            self._masks[key] = self._get_texturer().trail_texels(i, j)
+            if len(self._masks) > 64:  # 256 kB each
+                self._masks.pop(next(iter(self._masks)))
+        return self._masks[key]
+
+    def on_trail(self, xy: np.ndarray) -> np.ndarray:
+        """Which ground points (N x 2 ENU) the ground textures show as trail (see ``trail_mask``)."""
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        T, px = self.opts.tile_m, self.opts.tile_px
+        ij = np.floor(xy / T).astype(np.int64)
+        col = np.clip(((xy[:, 0] - ij[:, 0] * T) * px / T).astype(int), 0, px - 1)
+        row = np.clip((((ij[:, 1] + 1) * T - xy[:, 1]) * px / T).astype(int), 0, px - 1)  # row 0 = the +y edge
+        out = np.zeros(len(xy), bool)
+        if not len(xy):
+            return out
+        lo = ij.min(0)
+        key = (ij[:, 0] - lo[0]) * (ij[:, 1].max() - lo[1] + 1) + ij[:, 1] - lo[1]  # one int per tile: fast grouping
+        order = np.argsort(key, kind="stable")
+        bounds = np.flatnonzero(np.diff(key[order])) + 1
+        for sel in np.split(order, bounds):
+            i, j = ij[sel[0]]
+            out[sel] = self.trail_mask(int(i), int(j))[row[sel], col[sel]]
+        return out
 
 
 def region_samples(world: World, s_range: tuple[float, float]) -> np.ndarray:

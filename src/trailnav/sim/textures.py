@@ -136,22 +136,38 @@ class GroundTexturer:
         return cv2.warpAffine(fbm(xs, ys, cell_m, seed, octaves), M, (out_px, out_px),
                               flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
 
+    # the trail / forest-floor blend of ``tile``: smoothstep(EDGE_LO, EDGE_HI, edge + edge_noise)
+    EDGE_LO, EDGE_HI = -0.25, 0.2
+
+    def edge_field(self, i: int, j: int) -> np.ndarray:
+        """Per texel of tile (i, j): distance outside the trail's edge in metres (< 0 on the trail), from a coarse
+        grid (65 x 65) of exact distances, interpolated. Row 0 is the +y edge."""
+        import cv2
+
+        T, px = self.T, self.px
+        n_c = 65
+        cxs = i * T + np.arange(n_c) * T / (n_c - 1)
+        cys = j * T + T - np.arange(n_c) * T / (n_c - 1)
+        CX, CY = np.meshgrid(cxs, cys)
+        d, s = self.trail.distance_field(np.column_stack([CX.ravel(), CY.ravel()]))
+        half = np.interp(s, self.trail.s, self.trail.widths).reshape(n_c, n_c) / 2
+        edge_c = (d.reshape(n_c, n_c) - half).astype(np.float32)
+        k = (n_c - 1) / px
+        return cv2.warpAffine(edge_c, np.array([[k, 0, 0.5 * k], [0, k, 0.5 * k]]), (px, px),
+                              flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
+
+    def trail_texels(self, i: int, j: int) -> np.ndarray:
+        """Which texels of tile (i, j) show the trail: where ``tile`` blends less than half-way to the floor."""
+        mid = (self.EDGE_LO + self.EDGE_HI) / 2  # smoothstep is 1/2 half-way between its edges
+        return self.edge_field(i, j) + self.edge_noise < mid
+
     def tile(self, i: int, j: int) -> np.ndarray:
         """RGB uint8 texture of tile (i, j) = [i*T, (i+1)*T) x [j*T, (j+1)*T). Row 0 is the +y edge."""
         import cv2
 
         T, px, look, seed = self.T, self.px, self.look, self.seed
         x0, y0 = i * T, j * T
-        n_c = 65
-        cxs = x0 + np.arange(n_c) * T / (n_c - 1)
-        cys = y0 + T - np.arange(n_c) * T / (n_c - 1)
-        CX, CY = np.meshgrid(cxs, cys)
-        d, s = self.trail.distance_field(np.column_stack([CX.ravel(), CY.ravel()]))
-        half = np.interp(s, self.trail.s, self.trail.widths).reshape(n_c, n_c) / 2
-        edge_c = (d.reshape(n_c, n_c) - half).astype(np.float32)  # < 0 on the trail
-        k = (n_c - 1) / px
-        edge = cv2.warpAffine(edge_c, np.array([[k, 0, 0.5 * k], [0, k, 0.5 * k]]), (px, px),
-                              flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
+        edge = self.edge_field(i, j)
         # Large-scale colour at a quarter of the resolution (it varies over metres).
         q = max(px // 4, 8)
         mid = self._coarse(x0, y0, 1.5, seed + 2, 3, out_px=q)
@@ -174,7 +190,7 @@ class GroundTexturer:
         floor = up(floor_c) * self.floor_detail
         tex = self.trail_tex * up(trail_mod)[..., None]
         # Soft, ragged edge where litter and moss creep onto the path.
-        blend = _smoothstep(-0.25, 0.2, edge + self.edge_noise)[..., None]
+        blend = _smoothstep(self.EDGE_LO, self.EDGE_HI, edge + self.edge_noise)[..., None]
         img = (tex + (floor - tex) * blend) * up(light)[..., None]
         return (np.clip(img, 0, 1) * 255).astype(np.uint8)
 
