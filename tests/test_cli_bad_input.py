@@ -19,6 +19,8 @@ def _trailnav(*args, cwd):
     (["bench", "infer", "--rounds", "0"], "--rounds"),
     (["bench", "infer", "--iters", "3", "--rounds", "5"], "--iters (3) must be at least --rounds (5)"),
     (["bench", "infer", "--out", "afolder"], "afolder: is a folder"),
+    (["bench", "infer", "--omp-wait-policy", "FOO"], "--omp-wait-policy must be PASSIVE or ACTIVE, got 'FOO'"),
+    (["bench", "infer", "--backends", ""], "--backends '' names no backend"),
     (["eval", "--data", "nowhere", "--plot", "afolder"], "afolder: is a folder"),
     (["eval", "--data", "nowhere", "--precision", "nonsense"], "--precision must be 32 or bf16"),
     (["demo", "--photos", "--photos-dir", "badphotos", "--out", "d"], "none of the 1 photos could be read"),

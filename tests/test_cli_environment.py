@@ -34,3 +34,17 @@ def test_openmp_threads_sleep_by_default_before_torch_starts():
 
 def test_an_explicit_wait_policy_wins():
     assert _policy_seen_by_torch(OMP_WAIT_POLICY="ACTIVE") == "ACTIVE"
+
+
+def test_our_warnings_print_as_one_line_and_other_libraries_keep_pythons_format(monkeypatch):
+    import warnings
+
+    import trailnav.cpu
+    from trailnav.cli import _one_line_warnings
+
+    monkeypatch.setattr(warnings, "formatwarning", warnings.formatwarning)  # restored after the test
+    _one_line_warnings()
+    assert warnings.formatwarning("no native bf16", RuntimeWarning, trailnav.cpu.__file__, 23,
+                                  "warnings.warn(...)") == "warning: no native bf16\n"
+    other = warnings.formatwarning("deprecated", DeprecationWarning, "/usr/lib/python3/x.py", 7, "x()")
+    assert other.startswith("/usr/lib/python3/x.py:7: DeprecationWarning: deprecated")

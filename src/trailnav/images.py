@@ -10,6 +10,10 @@ import numpy as np
 
 from .errors import BadInputError, TrailnavError
 
+# what a folder of photos is searched for (predict, the photo demo, calibration frames); read_image reads any
+# format OpenCV decodes when a file is named directly
+PHOTO_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".webp")
+
 
 def read_image(path: str | Path) -> np.ndarray:
     """An image file -> uint8 HxWx3 RGB. Decodes like redtail's tests (``cv::imread``, colour, 8 bit).
@@ -90,7 +94,14 @@ class SampledFrames:
 
     def __init__(self, cap, every: int = 1, limit: int | None = None):
         self.cap, self.every, self.limit = cap, every, limit
-        self.decoded = 0
+        self.decoded = self.taken = 0
+
+    def short_read(self, declared: int | None) -> str | None:
+        """After iteration: a warning if the video ended well before the frames its container declares (a
+        damaged or cut-off end), unless ``limit`` stopped it first; else None."""
+        if not declared or (self.limit is not None and self.taken >= self.limit) or self.decoded >= declared * 0.98:
+            return None
+        return f"decoded {self.decoded} of the {declared} frames the video declares (a damaged end?)"
 
     def expected(self, declared: int | None) -> int | None:
         """How many frames iteration will give for a video that declares ``declared`` frames (None: unknown)."""
@@ -100,12 +111,12 @@ class SampledFrames:
         return n if self.limit is None else min(n, self.limit)
 
     def __iter__(self):
-        taken = 0
-        while self.limit is None or taken < self.limit:
+        self.taken = 0
+        while self.limit is None or self.taken < self.limit:
             ok, bgr = self.cap.read()
             if not ok or bgr is None:
                 return
             index, self.decoded = self.decoded, self.decoded + 1
             if index % self.every == 0:
-                taken += 1
+                self.taken += 1
                 yield index, bgr

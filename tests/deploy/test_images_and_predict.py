@@ -97,7 +97,12 @@ def test_predict_files_in_process_and_encodings(model_file, tmp_path):
     assert np.allclose(folder[[r.image for r in folder].index(str(PHOTOS[0]))].estimate.raw, res[0].estimate.raw)
     (tmp_path / "notes.txt").write_text("no images here")
     (tmp_path / "._hidden.jpg").write_bytes(b"AppleDouble")  # a macOS resource fork: not an image of the folder
-    assert "a folder without .jpg, .jpeg or .png images" in predict_files(be, [tmp_path])[0].error
+    assert "a folder without images (.jpg, .jpeg, .png, .bmp, .webp)" in predict_files(be, [tmp_path])[0].error
+    for suffix in (".bmp", ".webp"):  # what predict reads when named, it finds in a folder too
+        cv2.imwrite(str(tmp_path / f"photo{suffix}"), cv2.imread(str(PHOTOS[0])))
+    found = predict_files(be, [tmp_path])
+    assert [Path(r.image).name for r in found] == ["photo.bmp", "photo.webp"] and all(r.error is None for r in found)
+    assert np.allclose(found[0].estimate.raw, res[0].estimate.raw, atol=1e-6)  # bmp is lossless
     assert format_result(res[0]).startswith(PHOTOS[0].name + ": orientation L ")
     bgr = cv2.imread(str(PHOTOS[0]))  # the same photo as a bgr8 frame gives the same answer (as redtail's test)
     assert np.allclose(be.predict(bgr, "bgr8").raw, res[0].estimate.raw, atol=1e-6)

@@ -8,11 +8,13 @@ import numpy as np
 import pytest
 
 from trailnav.deploy.photo_demo import run_photo_demo
+from trailnav.deploy import weights
 from trailnav.errors import BadInputError
 
 
 def test_photo_demo_on_a_folder(tmp_path, monkeypatch):
-    monkeypatch.setenv("TRAILNAV_MODEL", str(tmp_path / "absent.safetensors"))
+    monkeypatch.delenv("TRAILNAV_MODEL", raising=False)
+    monkeypatch.setattr(weights, "SHIPPED_MODEL", tmp_path / "absent.safetensors")  # a checkout without the model
     photos = tmp_path / "photos"
     photos.mkdir()
     rng = np.random.default_rng(0)
@@ -34,3 +36,13 @@ def test_photo_demo_on_a_folder(tmp_path, monkeypatch):
 def test_photo_demo_empty_folder_is_a_clear_error(tmp_path):
     with pytest.raises(BadInputError, match="no photos"):
         run_photo_demo(tmp_path, tmp_path / "out", warn=lambda m: None)
+
+
+def test_a_folder_of_unreadable_photos_is_one_error_and_leaves_no_run_folder(tmp_path):
+    photos = tmp_path / "photos"
+    photos.mkdir()
+    for name in ("a.jpg", "b.png"):
+        (photos / name).write_bytes(b"\xff\xd8 not a picture")
+    with pytest.raises(BadInputError, match="none of the 2 photos could be read"):
+        run_photo_demo(photos, tmp_path / "out", warn=lambda m: None)
+    assert not (tmp_path / "out").exists()

@@ -71,8 +71,27 @@ def test_every_frame_is_predicted_steered_and_drawn(footage, tmp_path):
     assert summary["files"] == ["predictions.csv", "overlay.mp4", "timeline.png", "summary.json"]
     # a rerun into the same folder without the overlay leaves no earlier overlay behind to mislead
     again = predict_video(be, footage, tmp_path / "out", max_frames=1, overlay=False, progress=False)
-    assert again["files"] == ["predictions.csv", "summary.json"]
-    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["predictions.csv", "summary.json"]
+    assert again["files"] == ["predictions.csv", "timeline.png", "summary.json"]  # one frame: a timeline of a point
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["predictions.csv", "summary.json", "timeline.png"]
+    assert "warning" not in again  # --max-frames stopped it, not a damaged end
+
+
+def test_a_video_that_ends_before_the_frames_it_declares_is_a_warning(tmp_path):
+    video = tmp_path / "walk.avi"
+    w = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 10.0, (320, 180))
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        w.write(rng.integers(0, 255, (180, 320, 3), np.uint8))
+    w.release()
+    cut = tmp_path / "cut.avi"  # a card pulled mid-recording: the header says 40 frames, the data holds fewer
+    cut.write_bytes(video.read_bytes()[:video.stat().st_size * 4 // 10])
+    r = subprocess.run([sys.executable, "-m", "trailnav", "predict-video", str(cut), "--out", str(tmp_path / "o"),
+                        "--backend", "torch-fp32", "--no-overlay"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-1000:]
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["video_frames_said"] == 40 and summary["frames_predicted"] < 30
+    assert summary["warning"].startswith(f"decoded {summary['frames_predicted']} of the 40 frames")
+    assert f"warning: {cut}: decoded" in r.stderr
 
 
 def test_an_orientation_only_network_reports_no_lateral_answer(footage, tmp_path):

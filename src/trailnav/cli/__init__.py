@@ -22,7 +22,24 @@ for _mod in sorted(m.name for m in pkgutil.iter_modules(__path__)):
         importlib.import_module(f"{__name__}.{_mod}")
 
 
+def _one_line_warnings() -> None:
+    """Our own warnings as one ``warning:`` line, like our errors (Python's format adds the file, the line
+    number and the source line, which say nothing to a user); other libraries' keep Python's format."""
+    import warnings
+
+    python_format = warnings.formatwarning
+    ours = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+    def formatwarning(message, category, filename, lineno, line=None):
+        if os.path.abspath(filename).startswith(ours + os.sep):
+            return f"warning: {message}\n"
+        return python_format(message, category, filename, lineno, line)
+
+    warnings.formatwarning = formatwarning
+
+
 def main() -> None:
+    _one_line_warnings()
     try:
         app()
     except TrailnavError as e:

@@ -35,6 +35,9 @@ def bench_infer_cmd(
     The policy must be set before torch starts, hence the re-exec.
     """
     policy = omp_wait_policy.upper()
+    if policy not in ("PASSIVE", "ACTIVE"):  # checked before the re-exec: OpenMP ignores a value it does not know
+        from ..errors import BadInputError
+        raise BadInputError(f"--omp-wait-policy must be PASSIVE or ACTIVE, got {omp_wait_policy!r}")
     if os.environ.get("OMP_WAIT_POLICY", "").upper() != policy:
         env = dict(os.environ, OMP_WAIT_POLICY=policy)
         os.execve(sys.executable, [sys.executable, "-m", "trailnav", *sys.argv[1:]], env)
@@ -53,6 +56,8 @@ def bench_infer_cmd(
     if out is not None:
         check_output_file(out, (".json",))  # before the minutes of measuring
     names = list(BACKENDS) if backends == "all" else [b.strip() for b in backends.split(",") if b.strip()]
+    if not names:
+        raise BadInputError(f"--backends {backends!r} names no backend; give 'all' or some of {', '.join(BACKENDS)}")
     check_calib_with(calib, INT8_BACKEND in names, f"a --backends list that holds {INT8_BACKEND}")
     result = bench_infer(names, model, iters=iters, rounds=rounds, threads=threads, calib=calib, mirror=mirror)
     if out is not None:

@@ -16,7 +16,8 @@ from ._app import app
 def predict(
     images: list[Path] = typer.Argument(..., help="Image files (JPEG, PNG, ...), any size, or folders of them."),
     model: Path = typer.Option(None, "--model", "-m", help="Weights (.safetensors). Default: the shipped model."),
-    json_out: bool = typer.Option(False, "--json", help='One JSON line per image: {"image", "vo", "lo"}.'),
+    json_out: bool = typer.Option(False, "--json", help='One JSON line per image: {"image", "vo", "lo"} ("lo" '
+                                                        'only for a network with a lateral head).'),
     backend: str = typer.Option("torch-fp32", "--backend", "-b",
                                 help="torch-fp32, torch-bf16, onnxruntime-fp32, openvino-bf16, openvino-int8."),
     calib: Path = typer.Option(None, "--calib", help="Frames to calibrate openvino-int8 on (first use only)."),
@@ -77,12 +78,18 @@ def predict_video_cmd(
     kw = {"calib": calib} if calib is not None else {}
     be = create_backend(backend, model, mirror=mirror, **kw)
     summary = predict_video(be, video, out, every=every, max_frames=max_frames, overlay=overlay)
+    if summary.get("warning"):
+        print(f"warning: {video}: {summary['warning']}", file=sys.stderr)
     if json_out:
         print(json.dumps(summary))
     else:
         share = summary["winning_class_share"]
-        lateral = f", lateral {share['lo']}" if share["lo"] else " (no lateral head)"
+
+        def wins(head):  # {"left": 0.1, ...} as "left 10 %, centre 80 %, right 10 %"
+            return ", ".join(f"{c} {100 * v:.0f} %" for c, v in share[head].items() if v is not None)
+
+        lateral = f"; lateral {wins('lo')}" if share["lo"] else " (no lateral head)"
         print(f"{summary['frames_predicted']} frames ({summary['frames_unusable']} unusable), "
-              f"{summary['duration_s']} s; orientation wins {share['vo']}{lateral}; "
+              f"{summary['duration_s']} s; orientation {wins('vo')}{lateral}; "
               f"mean turn {summary['turn_deg']['mean']} deg")
         print("wrote " + ", ".join(str(out / f) for f in summary["files"]))

@@ -19,10 +19,9 @@ from torch import nn
 
 from .. import nets
 from ..errors import BadInputError
-from ..images import read_image
+from ..images import PHOTO_SUFFIXES, read_image
 from ..perception.trail import preprocess
 
-IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".bmp"}
 
 
 @contextlib.contextmanager
@@ -61,9 +60,9 @@ def load_calibration_frames(folder: str | Path, limit: int = 300) -> np.ndarray:
     root = Path(folder)
     if not root.is_dir():
         raise BadInputError(f"{root}: calibration folder does not exist")
-    files = sorted(p for p in root.rglob("*") if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file())
+    files = sorted(p for p in root.rglob("*") if p.suffix.lower() in PHOTO_SUFFIXES and p.is_file())
     if not files:
-        raise BadInputError(f"{root}: no images (.jpg/.png/.bmp) to calibrate on")
+        raise BadInputError(f"{root}: no images ({', '.join(PHOTO_SUFFIXES)}) to calibrate on")
     if len(files) > limit:
         files = [files[int(i)] for i in np.linspace(0, len(files) - 1, limit)]
     frames, skipped = [], []

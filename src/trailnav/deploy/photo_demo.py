@@ -14,7 +14,7 @@ import numpy as np
 
 from .. import nets
 from ..errors import BadInputError
-from ..images import read_image
+from ..images import PHOTO_SUFFIXES, read_image
 from ..runs import start_run, write_json
 from .backends import create_backend
 from .weights import REPO_ROOT, shipped_model_or_none
@@ -40,9 +40,10 @@ def run_photo_demo(photos_dir=None, out_dir="runs/demo", model_path=None, backen
                    warn=print) -> dict:
     """Predict every photo, draw the grid, write ``photos.png`` + ``predictions.json`` (+ ``run.json``)."""
     photos_dir = Path(photos_dir) if photos_dir else default_photos_dir()
-    photos = sorted(p for p in photos_dir.glob("*") if p.suffix.lower() in (".jpg", ".jpeg", ".png"))
+    photos = sorted(p for p in photos_dir.glob("*") if p.suffix.lower() in PHOTO_SUFFIXES and p.is_file()
+                    and not p.name.startswith("."))
     if not photos:
-        raise BadInputError(f"{photos_dir}: no photos (.jpg/.png) found; pass --photos-dir DIR")
+        raise BadInputError(f"{photos_dir}: no photos ({', '.join(PHOTO_SUFFIXES)}) found; pass --photos-dir DIR")
     if model_path is None:
         model_path = shipped_model_or_none()
     if model_path is None:
@@ -54,8 +55,6 @@ def run_photo_demo(photos_dir=None, out_dir="runs/demo", model_path=None, backen
     else:
         be = create_backend(backend, model_path)
         model_label = f"{be.arch} from {model_path}"
-    out = start_run(out_dir, "photo-demo", {"photos_dir": str(photos_dir), "model": str(model_path),
-                                            "backend": backend}, seed=0)
     rows, images = [], []
     for p in photos:
         try:
@@ -69,8 +68,10 @@ def run_photo_demo(photos_dir=None, out_dir="runs/demo", model_path=None, backen
                      "ms": round((time.perf_counter() - t0) * 1e3, 2),
                      "redtail_reference": REDTAIL_EXPECTED.get(p.name)})
         images.append(img)
-    if not rows:
+    if not rows:  # (before the run folder is made: a failed demo leaves none)
         raise BadInputError(f"{photos_dir}: none of the {len(photos)} photos could be read")
+    out = start_run(out_dir, "photo-demo", {"photos_dir": str(photos_dir), "model": str(model_path),
+                                            "backend": backend}, seed=0)
     result = {"model": model_label, "trained": model_path is not None, "backend": backend,
               "provenance": be.meta.get("provenance"), "predictions": rows,
               "note": "redtail_reference = redtail's outputs with its released trained weights (not available "

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import TrailnavError
-from ..images import read_image
+from ..images import PHOTO_SUFFIXES, read_image
 from ..messages import TrailEstimate
 
 
@@ -27,14 +27,12 @@ class FileResult:
 
 
 def expand_folders(paths) -> list:
-    """Each folder -> the images directly inside it (.jpg, .jpeg, .png, in name order, hidden files left out);
-    files stay as they are.
+    """Each folder -> the images directly inside it (.jpg, .jpeg, .png, .bmp, .webp, in name order, hidden files
+    left out); files stay as they are.
     A folder without images stays too, so that it gets its own error line."""
-    from ..learn.datasets import IMAGE_SUFFIXES
-
     out = []
     for p in map(Path, paths):
-        found = sorted(f for f in p.iterdir() if f.suffix.lower() in IMAGE_SUFFIXES and f.is_file()
+        found = sorted(f for f in p.iterdir() if f.suffix.lower() in PHOTO_SUFFIXES and f.is_file()
                        and not f.name.startswith(".")) if p.is_dir() else []  # not macOS's ._x.jpg
         out.extend(found or [p])
     return out
@@ -46,7 +44,7 @@ def predict_files(backend, paths) -> list[FileResult]:
     results = []
     for p in expand_folders(paths):
         if p.is_dir():
-            results.append(FileResult(str(p), error=f"{p}: a folder without .jpg, .jpeg or .png images"))
+            results.append(FileResult(str(p), error=f"{p}: a folder without images ({', '.join(PHOTO_SUFFIXES)})"))
             continue
         try:
             est = backend.predict(read_image(p), "rgb8")

@@ -136,11 +136,12 @@ def predict_video(backend, video, out, *, every: int = 1, max_frames: int | None
     lateral = getattr(backend, "outputs", 6) == 6
     summary = _summary(video, backend, rows, unusable, latencies, fps, every, total, frames.decoded,
                        time.perf_counter() - t0, lateral)
-    files = ["predictions.csv"] + (["overlay.mp4"] if overlay else [])
-    if len(rows) > 1:
-        _timeline(rows, out / "timeline.png", title=f"{video.name}: {backend!r}", lateral=lateral)
-        files.append("timeline.png")
-    summary["files"] = files + ["summary.json"]
+    short = frames.short_read(total)
+    if short:
+        summary["warning"] = short
+    mirrored = ", mirror-averaged" if getattr(backend, "mirror", False) else ""
+    _timeline(rows, out / "timeline.png", title=f"{video.name}: {backend.name}{mirrored}", lateral=lateral)
+    summary["files"] = ["predictions.csv"] + (["overlay.mp4"] if overlay else []) + ["timeline.png", "summary.json"]
     write_json(out / "summary.json", summary)
     return summary
 
@@ -182,11 +183,11 @@ def _timeline(rows, path: Path, title: str, lateral: bool = True) -> None:
         axes[1].set_title("lateral offset (lo): this network has no lateral head")
     for ax, head, off in ((axes[0], "orientation (vo)", 0), (axes[1], "lateral offset (lo)", 3))[:2 if lateral else 1]:
         for i, (c, name) in enumerate(zip(colours, ("left", "centre", "right"))):
-            ax.plot(t, p[:, off + i], color=c, lw=1.0, label=name)
+            ax.plot(t, p[:, off + i], color=c, lw=1.0, label=name, marker="o" if len(t) == 1 else None)
         ax.set(ylabel="probability", ylim=(-0.02, 1.02), title=head)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="upper right", ncol=3)
-    axes[2].plot(t, turn, color="k", lw=1.0)
+    axes[2].plot(t, turn, color="k", lw=1.0, marker="o" if len(t) == 1 else None)  # one frame: a point
     axes[2].axhline(0, color="0.6", lw=0.8)
     axes[2].set(xlabel="time (s)", ylabel="deg, + = left", title="raw turn angle (redtail's steering formula)")
     axes[2].grid(alpha=0.3)

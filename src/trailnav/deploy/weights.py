@@ -44,7 +44,10 @@ def default_model_path() -> Path:
 
 
 def shipped_model_or_none() -> Path | None:
-    """The shipped model if there is one, else None (for commands that fall back to a random-init net)."""
+    """The shipped model if there is one, else None (for commands that fall back to a random-init net). A
+    TRAILNAV_MODEL that names no file is an error here too: a typo must not time or show a random network."""
+    if os.environ.get("TRAILNAV_MODEL"):
+        return default_model_path()
     try:
         return default_model_path()
     except TrailnavError:

@@ -269,9 +269,10 @@ def import_videos(videos, out: str | Path, settings: ImportSettings, progress: b
                     "video_frames_read": read, "video_frames_said": total,
                     "fps": round(fps, 3) if fps else None,
                     "imported": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")})
-        if total and read < total * 0.98 and (s.max_frames is None or written + kept < s.max_frames):
-            rec["warning"] = f"decoded {read} of the {total} frames the video declares (a damaged end?)"
-            print(f"[trailnav] warning: {v}: {rec['warning']}")
+        short = frames.short_read(total)
+        if short:
+            rec["warning"] = short
+            print(f"[trailnav] warning: {v}: {short}")
         with _locked_manifest(out) as manifest:  # re-read: another camera's import may have added its records
             _put(manifest, rec["folder"], rec)
         summary.append(rec)
