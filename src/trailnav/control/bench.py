@@ -56,6 +56,7 @@ def bench_pilot(backend: str | None = "openvino-bf16", seconds: float = 20.0, ve
                 seed: int = 0) -> dict:
     proc = None
     worker = None
+    load_before = os.getloadavg()  # the tail of every number here is other processes' doing: record how busy
     if vehicle == "serve":
         from ..vehicles.px4 import PX4Vehicle
 
@@ -109,6 +110,8 @@ def bench_pilot(backend: str | None = "openvino-bf16", seconds: float = 20.0, ve
             "modes": modes, "pilot_fault_at_end": pilot.fault,
             "machine": {"cpus": os.cpu_count(), "processor": platform.processor() or platform.machine(),
                         "python": platform.python_version()},
+            "load_avg_before": [round(v, 2) for v in load_before],
+            "load_avg_after": [round(v, 2) for v in os.getloadavg()],
         }
     finally:
         if worker is not None:
