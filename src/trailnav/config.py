@@ -92,7 +92,10 @@ def _set(cfg, path: list[str], value, key: str):
     if len(path) > 1:
         return dataclasses.replace(cfg, **{name: _set(getattr(cfg, name), path[1:], value, key)})
     current = getattr(cfg, name)
-    hint = typing.get_type_hints(type(cfg)).get(name)
+    try:
+        hint = typing.get_type_hints(type(cfg)).get(name)
+    except (NameError, TypeError):  # an annotation that does not resolve at run time: go by the value alone
+        hint = None
     if value in ("None", "none") and type(None) in typing.get_args(hint):
         value = None  # Python's spelling of JSON's null, as the defaults print it
     if current is None:  # an optional setting: check against its declared type (``int | None``), if there is one
