@@ -278,3 +278,23 @@ def _owner_of_this_host():
     import socket
 
     return {"host": socket.gethostname(), "call": "another"}
+
+
+def test_inspect_tells_a_running_import_from_a_killed_one(tmp_path, monkeypatch):
+    import subprocess
+    import sys
+
+    v, out = _video(tmp_path / "cam.mp4", frames=6), tmp_path / "ds"
+    _killed_import(monkeypatch, v, out, ImportSettings(trail=1, label="sc"), at_frame=3)  # 2 frames written
+    r = CliRunner().invoke(app, ["data", "inspect", str(out)])
+    assert "cam.mp4.frames: its import did not finish" in r.output
+    manifest = json.loads((out / MANIFEST).read_text())
+    live = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        manifest["imports"][0]["owner"] = {**_owner_of_this_host(), "pid": live.pid}
+        (out / MANIFEST).write_text(json.dumps(manifest))
+        r = CliRunner().invoke(app, ["data", "inspect", str(out)])
+        assert "cam.mp4.frames: is being imported now" in r.output and "did not finish" not in r.output
+    finally:
+        live.kill()
+        live.wait()

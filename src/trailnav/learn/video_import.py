@@ -182,6 +182,15 @@ def incomplete_imports(root: str | Path) -> list[str]:
     return [str(r.get("folder")) for r in manifest["imports"] if not r.get("complete") and _has_frames(root, r)]
 
 
+def running_imports(root: str | Path) -> set[str]:
+    """Frames folders under ``root`` that a live import is writing now (a subset of ``incomplete_imports``)."""
+    try:
+        manifest = _read_manifest(Path(root))
+    except BadInputError:
+        return set()
+    return {str(r.get("folder")) for r in manifest["imports"] if _running(r, None)}
+
+
 def _resized(frame: np.ndarray, size: tuple[int, int] | None) -> np.ndarray:
     import cv2
 
@@ -284,6 +293,11 @@ def warn_incomplete(roots) -> None:
     import sys
 
     for root in roots:
+        running = running_imports(root)
         for folder in incomplete_imports(root):
-            print(f"[trailnav] warning: {Path(root) / folder}: its import did not finish (import.json); rerun "
-                  f"`trailnav data import-video` with the same settings to complete it", file=sys.stderr)
+            if folder in running:
+                print(f"[trailnav] warning: {Path(root) / folder}: is being imported now (import.json); its frames "
+                      f"are not all there yet", file=sys.stderr)
+            else:
+                print(f"[trailnav] warning: {Path(root) / folder}: its import did not finish (import.json); rerun "
+                      f"`trailnav data import-video` with the same settings to complete it", file=sys.stderr)
