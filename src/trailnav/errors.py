@@ -7,3 +7,11 @@ class TrailnavError(Exception):
 
 class BadInputError(TrailnavError):
     """A file or message that cannot be used: corrupt image, truncated checkpoint, malformed folder."""
+
+
+class Interrupted(TrailnavError):
+    """Stopped by the user (Ctrl-C) or the system (SIGTERM) after saving what was done; exits 128 + the signal."""
+
+    def __init__(self, message: str, signal_number: int):
+        super().__init__(message)
+        self.exit_code = 128 + signal_number

@@ -90,3 +90,73 @@ def test_an_int8_flight_quantizes_on_its_calib_folder_and_records_the_temperatur
     assert abs(sum(est.raw[:3]) - 1) < 1e-3
     # the next flight of these weights reuses the quantized model without the folder
     assert make_estimator(FlightConfig(backend="openvino-int8", model=str(weights)))[1]["int8_temperatures"]
+
+
+@pytest.mark.parametrize("sig,code", [("SIGINT", 130), ("SIGTERM", 143)])
+def test_a_stopped_flight_ends_between_ticks_with_its_files_whole(tmp_path, sig, code):
+    """Ctrl-C or SIGTERM mid-flight: the flight ends as any flight does (summary, trace, a readable MCAP, the
+    video closed), says it was interrupted, and exits 128 + the signal."""
+    import signal
+    import time
+
+    from trailnav.flight.mcaplog import read_log
+
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "trailnav", "fly", "--backend", "oracle", "--trail", "straight",
+                             "--distance", "200", "--sim-camera", "160x90", "--out", str(out)],
+                            env={**os.environ, "MUJOCO_GL": "egl"}, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not (out / "onboard.mp4").exists() and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.2)
+        time.sleep(3.0)  # flying
+        proc.send_signal(getattr(signal, sig))
+        _, err = proc.communicate(timeout=120)
+    finally:
+        proc.kill()
+    assert proc.returncode == code, err[-1500:]
+    assert err.strip().splitlines()[-1].startswith(f"interrupted: {sig}: the flight stopped at t = "), err[-500:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["end_reason"] == f"interrupted ({sig})" and not summary["completed"]
+    assert (out / "trace.csv").is_file() and (out / "topdown.png").is_file()
+    log = read_log(out / "flight.mcap")  # closed properly: a reader finds its summary section
+    assert log and all(len(msgs) > 0 for msgs in log.values())
+
+
+def test_a_run_folder_holds_one_flight_and_no_leftovers(tmp_path, monkeypatch, capsys):
+    from trailnav.flight.command import FLIGHT_OUTPUTS, prepare_flight_folder
+    from trailnav.errors import TrailnavError
+
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "onboard.mp4").write_bytes(b"a killed flight's video")  # no summary: what a killed flight leaves
+    (out / "notes.txt").write_text("the user's own file")
+    prepare_flight_folder(out)
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
+    (out / "summary.json").write_text("{}")
+    with pytest.raises(TrailnavError, match="already holds a flight"):
+        prepare_flight_folder(out)
+    prepare_flight_folder(out, replace=True)  # the demo's own folder, on every `make demo`
+    assert not any((out / n).exists() for n in FLIGHT_OUTPUTS) and (out / "notes.txt").is_file()
+    (tmp_path / "afile").write_text("x")
+    with pytest.raises(TrailnavError, match="afile: is a file; --out names a folder"):
+        prepare_flight_folder(tmp_path / "afile")
+    # experiment long refuses a finished flight too (it used to overwrite its summary and keep its video)
+    (out / "summary.json").write_text("{}")
+    code, err = main_in_process(monkeypatch, capsys, "experiment", "long", "--backend", "oracle", "--distance", "5",
+                                "--out", str(out))
+    assert code == 1 and "already holds a flight" in err
+
+
+def test_options_of_the_other_kind_of_flight_are_refused_not_ignored(tmp_path, monkeypatch, capsys):
+    code, err = main_in_process(monkeypatch, capsys, "fly", "--backend", "oracle", "--duration", "-5",
+                                "--joystick", "/dev/nonexistent", "--out", str(tmp_path / "a"))
+    assert code == 1 and "--duration, --joystick: only for a real vehicle (--connect)" in err
+    code, err = main_in_process(monkeypatch, capsys, "fly", "--connect", "udp:127.0.0.1:14599", "--trail", "straight",
+                                "--distance", "30", "--out", str(tmp_path / "b"))
+    assert code == 1 and "--trail, --distance: only for a simulated flight (no --connect)" in err
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+    code, err = main_in_process(monkeypatch, capsys, "fly", "--backend", "oracle", "--distance", "inf",
+                                "--out", str(tmp_path / "c"))
+    assert code == 1 and "--distance must be > 0 and at most" in err and "Traceback" not in err

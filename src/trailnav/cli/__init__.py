@@ -7,7 +7,7 @@ import os
 import pkgutil
 import sys
 
-from ..errors import TrailnavError
+from ..errors import Interrupted, TrailnavError
 from ._app import app
 
 # Headless rendering by default (MuJoCo needs a GL platform; EGL works without a display).
@@ -42,6 +42,9 @@ def main() -> None:
     _one_line_warnings()
     try:
         app()
+    except Interrupted as e:  # what was done is saved; the status says which signal stopped it
+        print(f"interrupted: {e}", file=sys.stderr)
+        sys.exit(e.exit_code)
     except TrailnavError as e:
         print(f"error: {e}", file=sys.stderr)
         sys.exit(1)

@@ -21,7 +21,8 @@ def demo(
                                          "or $TRAILNAV_REALDATA/redtail_tests)."),
     model: Path = typer.Option(None, "--model", "-m", help="Weights. Default: the shipped model if present."),
     out: Path = typer.Option(Path("runs/demo"), "--out", "-o", help="Output folder."),
-    backend: str = typer.Option("torch-fp32", "--backend", "-b", help="Inference backend."),
+    backend: str = typer.Option(None, "--backend", "-b", help="Inference backend (default: openvino-bf16 for "
+                                                            "the flight, torch-fp32 for --photos)."),
 ):
     """Fly the shipped TrailNet along a held-out 250 m simulated forest zigzag (run folder runs/demo: summary.json,
     topdown.png, onboard.mp4, flight.mcap); --photos runs TrailNet on real trail photos (runs/demo/photos.png)."""
@@ -30,11 +31,10 @@ def demo(
     if not photos:
         from ..flight.command import demo_flight
 
-        flight_backend = "openvino-bf16" if backend == "torch-fp32" else backend  # the flight's fast default
-        demo_flight(out, backend=flight_backend, model=model, distance=distance,
+        demo_flight(out, backend=backend or "openvino-bf16", model=model, distance=distance,  # the flight's fast one
                     warn=lambda m: print(m, file=sys.stderr))
         return
-    res = run_photo_demo(photos_dir, out, model, backend, warn=lambda m: print(m, file=sys.stderr))
+    res = run_photo_demo(photos_dir, out, model, backend or "torch-fp32", warn=lambda m: print(m, file=sys.stderr))
     for row in res["predictions"]:
         vo, lo = row["vo"], row["lo"] or [float("nan")] * 3
         print(f"{Path(row['image']).name:12s} vo L {vo[0]:.3f} C {vo[1]:.3f} R {vo[2]:.3f} | "

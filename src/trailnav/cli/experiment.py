@@ -15,40 +15,49 @@ def _print_json(data) -> None:
     print(json.dumps(data, indent=2, default=str))
 
 
-def _parse_contender(text: str):
-    """LABEL=PATH[:3class] -> a Contender (a 3-class network steers with its orientation head only)."""
+def _parse_contender(text: str, backend: str):
+    """LABEL=PATH[:3class] -> a Contender (a 3-class network steers with its orientation head only), on
+    ``backend`` unless that is an oracle (a network cannot run on ground truth)."""
     from ..errors import BadInputError
     from ..flight.experiments import Contender
 
     if "=" not in text:
         raise BadInputError(f"--net {text!r}: expected LABEL=PATH")
     label, path = text.split("=", 1)
-    return Contender(label.strip(), model=path.strip())
+    on = {} if backend.startswith("oracle") else {"backend": backend}
+    return Contender(label.strip(), model=path.strip(), **on)
 
 
 @experiment_app.command("disturbance")
 def disturbance(
     out: Path = typer.Option(Path("runs/disturbance"), help="Output folder (plot + JSON table)."),
     model: Optional[Path] = typer.Option(None, help="TrailNet weights (default: the shipped model)."),
-    backend: str = typer.Option("openvino-bf16", help="Inference backend."),
+    backend: str = typer.Option("openvino-bf16", help="Inference backend; oracle: no network, only the "
+                                                       "ground-truth controllers (and any --net)."),
     net: list[str] = typer.Option([], help="Another network to compare, LABEL=PATH (repeatable), "
                                            "e.g. 'Giusti 3-class=models/giusti.safetensors'."),
     seed: int = typer.Option(900_500, help="World seed (held out from training)."),
-    length: float = typer.Option(100.0, help="Trail length in metres."),
+    length: float = typer.Option(100.0, help="Trail length in metres (at least 50); the disturbances are at 20, "
+                                             "50 and 80 % of it."),
     no_oracle: bool = typer.Option(False, help="Leave out the ground-truth reference controllers."),
 ):
     """A straight 2 m wide trail at 2 m/s and 2 m altitude; a 2 s rotation injected left or right at three
-    points; 6-class TrailNet against 3-class (orientation-only) control. Writes disturbance.png and
-    disturbance.json (recovery time and largest deviation per disturbance)."""
+    points (20, 50 and 80 % of --length); 6-class TrailNet against 3-class (orientation-only) control. Writes
+    disturbance.png and disturbance.json (recovery time and largest deviation per disturbance)."""
     from ..errors import BadInputError
+    from ..flight.command import resolve_model
     from ..flight.experiments import DisturbanceConfig, default_contenders, run_disturbance
     from ..flight.progress import flight_progress
 
     if not length > 0:
         raise BadInputError(f"--length must be > 0 m, got {length}")
-    contenders = default_contenders(str(model) if model else None, backend, [_parse_contender(n) for n in net])
+    model_path, _ = resolve_model(model, backend)  # no shipped model: one line now, not after the folder
+    contenders = default_contenders(model_path, backend, [_parse_contender(n, backend) for n in net])
     if no_oracle:
         contenders = [c for c in contenders if not c.backend.startswith("oracle")]
+    if not contenders:  # an empty list would mean the defaults to run_disturbance
+        raise BadInputError(f"--backend {backend} flies no network and --no-oracle leaves out the ground-truth "
+                            f"controllers: nothing to fly (add --net LABEL=WEIGHTS)")
     cfg = DisturbanceConfig(seed=seed, length_m=length, contenders=contenders)
     table = run_disturbance(cfg, out, progress_ctx=lambda label, goal: flight_progress(label[:28], goal))
     for r in table["results"]:
@@ -69,7 +78,7 @@ def long_flight(
     json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
 ):
     """The paper's longest flight: a 1 km zigzag over hilly terrain."""
-    from ..flight.command import resolve_model
+    from ..flight.command import prepare_flight_folder, resolve_model
     from ..flight.progress import flight_progress
     from ..flight.simflight import FlightConfig, SimFlight
 
@@ -77,7 +86,9 @@ def long_flight(
     cfg = FlightConfig(seed=seed, trail="long", distance_m=distance, backend=backend, model=model_path, video=video,
                        calib=str(calib) if calib is not None else None)
     cfg.validate()  # before the progress bar
-    with flight_progress("1 km trail", distance, enabled=not json_out) as cb:
+    prepare_flight_folder(out)  # a finished flight there is refused, a killed one's leftovers removed
+    label = f"{distance / 1000:g} km trail" if distance >= 1000 else f"{distance:g} m trail"
+    with flight_progress(label, distance, enabled=not json_out) as cb:
         summary = SimFlight(cfg, out, progress=cb).run()
     _report(summary, out, json_out)
 

@@ -164,7 +164,8 @@ def fly(
     set_: list[str] = typer.Option([], "--set", help="KEY=VALUE: a pilot setting with --connect "
                                                     "(steering.beta1_deg=15), a flight setting in simulation "
                                                     "(beta1_deg=15)."),
-    out: Optional[Path] = typer.Option(None, help="Run folder (default runs/fly-<time>)."),
+    out: Optional[Path] = typer.Option(None, help="Run folder (default runs/fly-<trail>-<time> in simulation, "
+                                                  "runs/fly-<time> with --connect)."),
     no_land: bool = typer.Option(False, help="Do not land at the end (leave the vehicle to PX4's failsafe)."),
     vehicle_type: str = typer.Option("drone", help="drone (PX4 OFFBOARD setpoints) or apmroverrc (ArduPilot "
                                                    "Rover by RC override, redtail's rover)."),
@@ -189,6 +190,16 @@ def fly(
 
     if out is not None and (out / "summary.json").is_file():  # a flight's record is not overwritten silently
         raise TrailnavError(f"{out}: already holds a flight (summary.json); choose another --out or remove it")
+    # an option of the other kind of flight would be ignored without a word: say so instead
+    real_only = {"--camera": camera != "0", "--duration": duration != 60.0, "--joystick": joystick is not None,
+                 "--joy-type": joy_type != "shield", "--baud": baud != 921600, "--no-land": no_land,
+                 "--vehicle-type": vehicle_type != "drone", "--rover-preset": rover_preset != "nomad"}
+    sim_only = {"--seed": seed != 900_001, "--trail": trail != "zigzag", "--distance": distance is not None,
+                "--no-video": not video, "--sim-camera": sim_camera != "320x180", "--json": json_out}
+    given = [k for k, v in (real_only if connect is None else sim_only).items() if v]
+    if given:
+        kind = "a real vehicle (--connect)" if connect is None else "a simulated flight (no --connect)"
+        raise TrailnavError(f"{', '.join(given)}: only for {kind}; see trailnav fly --help")
     valid = BACKENDS
     if connect is None:  # ground truth is only known in simulation (and the simulator only imported there)
         from ..flight.simflight import ORACLE_BACKENDS

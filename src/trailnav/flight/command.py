@@ -11,6 +11,8 @@ from ..errors import TrailnavError
 from .progress import flight_progress
 from .simflight import HELD_OUT_SEED_BASE, FlightConfig, SimFlight
 
+# what a simulated flight writes into its run folder (SimFlight.run and write_reports)
+FLIGHT_OUTPUTS = ("run.json", "summary.json", "events.json", "trace.csv", "topdown.png", "onboard.mp4", "flight.mcap")
 HEADLINE = ("distance_m", "mean_speed_mps", "autonomy_pct", "overrides", "mean_abs_lateral_m", "max_abs_lateral_m",
             "collisions", "realtime_factor")
 
@@ -29,12 +31,34 @@ def resolve_model(model: str | Path | None, backend: str) -> tuple[str | None, s
         raise TrailnavError(f"{e} (or pass --model WEIGHTS, or --backend oracle to fly on ground truth)") from None
 
 
+def prepare_flight_folder(out: Path, replace: bool = False) -> Path:
+    """Make ``out`` ready for one flight, in one line if it cannot be, before the world is built: a finished
+    flight there is refused (``replace``: removed, as the demo's own folder is on every `make demo`); what an
+    unfinished one left (a killed run) is removed, so no earlier video or log lies beside the new summary."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise TrailnavError(f"{out}: is a file; --out names a folder")
+    if (out / "summary.json").is_file() and not replace:
+        raise TrailnavError(f"{out}: already holds a flight (summary.json); choose another --out or remove it")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with open(out / ".write-test", "wb"):  # really write: permission bits say nothing to root, /sys refuses
+            pass
+        (out / ".write-test").unlink()
+        for name in FLIGHT_OUTPUTS:
+            (out / name).unlink(missing_ok=True)
+    except OSError as e:
+        raise TrailnavError(f"{out}: cannot write the run folder ({e.strerror or e})") from None
+    return out
+
+
 def fly_simulated(*, seed: int = HELD_OUT_SEED_BASE + 1, trail: str = "zigzag", distance: float | None = None,
                   out: Path | None = None, model: Path | None = None, backend: str = "openvino-bf16",
                   video: bool = True, mcap: bool = True, camera: str = "320x180", threads: int | None = None,
                   json_out: bool = False, settings: list[str] | None = None, altitude: float = 1.5,
-                  calib: Path | None = None) -> dict:
-    """Fly the simulated quadrotor along a freshly generated held-out trail and write the run folder."""
+                  calib: Path | None = None, replace: bool = False) -> dict:
+    """Fly the simulated quadrotor along a freshly generated held-out trail and write the run folder
+    (``replace``: over a finished flight there, see ``prepare_flight_folder``)."""
     from .. import config as config_io
 
     w, h = _parse_size(camera)
@@ -46,6 +70,7 @@ def fly_simulated(*, seed: int = HELD_OUT_SEED_BASE + 1, trail: str = "zigzag", 
         cfg = config_io.override(cfg, settings)
     out = Path(out) if out is not None else Path("runs") / time.strftime(f"fly-{trail}-%Y%m%d-%H%M%S")
     cfg.validate()  # before the progress bar: a bad setting is one line, not a bar and then an error
+    prepare_flight_folder(out, replace)
     goal = cfg.resolved_distance()
     label = f"{trail} seed {seed}"
     with flight_progress(label, goal, enabled=not json_out) as cb:
@@ -63,12 +88,15 @@ def print_report(summary: dict, out: Path) -> None:
     for k in HEADLINE:
         print(f"{k:>20}: {summary.get(k)}")
     print(f"{'end':>20}: {summary.get('end_reason')}")
-    print(f"{'model':>20}: {summary.get('model')} ({summary.get('backend')}, {summary.get('model_note', '')})")
+    note = summary.get("model_note", "")
+    extra = ", ".join(x for x in (summary.get("backend"), note if note != summary.get("model") else "") if x)
+    print(f"{'model':>20}: {summary.get('model')} ({extra})")
     mods = summary.get("modules", {})
     rates = ", ".join(f"{n} {m['achieved_rate_hz']:.0f} Hz/{m.get('inference_ms', m['latency_ms'])['p50']:.1f} ms"
                       for n, m in mods.items())
     print(f"{'modules':>20}: {rates}")
-    print(f"run folder: {out} (summary.json, topdown.png, onboard.mp4, flight.mcap, trace.csv)")
+    written = [n for n in FLIGHT_OUTPUTS if n not in ("run.json", "events.json") and (out / n).is_file()]
+    print(f"run folder: {out} ({', '.join(written)})")
 
 
 def _parse_size(text: str) -> tuple[int, int]:
@@ -91,4 +119,4 @@ def demo_flight(out: Path = Path("runs/demo"), *, backend: str = "openvino-bf16"
         except TrailnavError as e:
             warn(f"note: {e}; the demo flies on ground-truth perception instead (--backend oracle)")
             backend = "oracle"
-    return fly_simulated(out=out, backend=backend, model=model, distance=distance)
+    return fly_simulated(out=out, backend=backend, model=model, distance=distance, replace=True)

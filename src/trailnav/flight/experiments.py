@@ -40,7 +40,7 @@ class DisturbanceConfig:
     trail_width_m: float = 2.0  # the paper: a 2 m wide trail
     altitude_m: float = 2.0  # at 2 m altitude
     waypoint_distance_m: float = 4.0  # 2 m/s: MPC_XY_P 0.5 x 4 m, at MPC_XY_VEL_MAX 2.0
-    marks: tuple = ((20.0, "left"), (50.0, "right"), (80.0, "left"))  # three points, as the paper's figure
+    marks: tuple = ()  # (s in m, side); empty: the paper's three points, scaled to the length (default_marks)
     duration_s: float = 2.0  # a 2 s rotation
     rate_dps: float = 15.0
     recover_lateral_m: float = 0.3  # recovered: back within this of the centre ...
@@ -49,6 +49,19 @@ class DisturbanceConfig:
     camera_width: int = 320
     camera_height: int = 180
     contenders: list[Contender] = field(default_factory=list)
+
+
+MIN_LENGTH_M = 50.0  # 15 m between marks: the 2 s rotation, TrailNet's ~3 s recovery and the 1 s hold at 2 m/s
+
+
+def default_marks(length_m: float) -> tuple:
+    """The paper's three disturbances (20, 50 and 80 m of its 100 m trail) at the same fractions of the length,
+    so that a shorter or longer trail still gets all three, evenly spaced."""
+    return tuple((round(f * length_m, 2), side) for f, side in ((0.2, "left"), (0.5, "right"), (0.8, "left")))
+
+
+def _and(items: list[str]) -> str:
+    return ", ".join(items[:-1]) + " and " + items[-1] if len(items) > 1 else "".join(items)
 
 
 def disturbance_metrics(arrays: dict, disturbances: list[dict], *, recover_lateral_m: float = 0.3,
@@ -84,9 +97,13 @@ def disturbance_metrics(arrays: dict, disturbances: list[dict], *, recover_later
 def default_contenders(model: str | None = None, backend: str = "openvino-bf16",
                        extra: list[Contender] | None = None) -> list[Contender]:
     """The shipped 6-class TrailNet, the same net steering with its orientation head only (3-class control),
-    any 3-class networks given, and the ground-truth oracle for reference."""
-    out = [Contender("TrailNet 6-class", backend, model, True),
-           Contender("TrailNet, orientation head only (3-class control)", backend, model, False)]
+    any 3-class networks given, and the ground-truth oracle for reference. With an oracle ``backend`` no network
+    flies: the TrailNet pair would be the two references again under a network's name, so it is left out."""
+    from .simflight import ORACLE_BACKENDS
+
+    out = [] if backend in ORACLE_BACKENDS else [
+        Contender("TrailNet 6-class", backend, model, True),
+        Contender("TrailNet, orientation head only (3-class control)", backend, model, False)]
     out += list(extra or [])
     out += [Contender("oracle 6-class (ground truth)", "oracle", None, True),
             Contender("oracle 3-class (ground truth)", "oracle-3class", None, False)]
@@ -98,8 +115,20 @@ def run_disturbance(cfg: DisturbanceConfig, out: str | Path, progress_ctx: Calla
     returns a context manager yielding a progress callback (see ``trailnav.flight.progress``)."""
     out = Path(out)
     contenders = cfg.contenders or default_contenders()
+    from ..deploy.backends import BACKENDS
     from ..deploy.weights import read_header
+    from .simflight import ORACLE_BACKENDS
 
+    # every check before the run folder and the first progress bar: one line, not a folder holding run.json
+    if not cfg.length_m >= MIN_LENGTH_M:
+        raise BadInputError(f"--length must be at least {MIN_LENGTH_M:g} m (the disturbances at 20, 50 and 80 % of "
+                            f"it need {0.3 * MIN_LENGTH_M:g} m between them), got {cfg.length_m:g}")
+    cfg = dataclasses.replace(cfg, marks=tuple(cfg.marks) or default_marks(cfg.length_m))  # recorded as flown
+    if any(not 0 < s < cfg.length_m for s, _ in cfg.marks):
+        raise BadInputError(f"disturbance marks {[s for s, _ in cfg.marks]} must lie within the {cfg.length_m:g} m")
+    bad = sorted({c.backend for c in contenders} - set(BACKENDS) - set(ORACLE_BACKENDS))
+    if bad:
+        raise BadInputError(f"--backend {', '.join(bad)}: choose from {', '.join((*BACKENDS, *ORACLE_BACKENDS))}")
     for c in contenders:  # a bad weights file is one line now, not after minutes of flying the others
         if c.model is not None:
             read_header(c.model)
@@ -129,14 +158,17 @@ def run_disturbance(cfg: DisturbanceConfig, out: str | Path, progress_ctx: Calla
                                                                                   default=None),
             "collisions": summary["collisions"], "end_reason": summary["end_reason"],
             "mean_speed_mps": summary["mean_speed_mps"], "distance_m": summary["distance_m"]})
+        short = f" ({len(rows)} of {len(cfg.marks)} injected)" if len(rows) < len(cfg.marks) else ""
         panels.append({"label": f"{c.label}: recovery "
-                                + ", ".join("-" if r is None else f"{r:.1f}s" for r in rec), "s": arrays["s"],
-                       "lateral": arrays["lateral"]})
+                                + ", ".join("-" if r is None else f"{r:.1f}s" for r in rec) + short,
+                       "s": arrays["s"], "lateral": arrays["lateral"]})
     table = {"experiment": "disturbance", "config": dataclasses.asdict(cfg), "results": results}
     write_json(out / "disturbance.json", table)
     plot_disturbance(out / "disturbance.png", panels, trail_width=cfg.trail_width_m,
                      marks=list(cfg.marks),
-                     title="2 s rotation injected at three points (straight 2 m trail, 2 m altitude, ~2 m/s)")
+                     title=f"{cfg.duration_s:g} s rotation injected at {_and([f'{m:g}' for m, _ in cfg.marks])} m "
+                           f"({', '.join(side for _, side in cfg.marks)}); straight {cfg.trail_width_m:g} m trail, "
+                           f"{cfg.length_m:g} m, {cfg.altitude_m:g} m altitude, ~2 m/s")
     return table
 
 

@@ -52,6 +52,22 @@ class SafetyConfig:
     obstacle_slowdown: float = 0.5  # stick scale while an obstacle is what triggered the override
     enabled: bool = True
 
+    def validate(self) -> None:
+        """One line per setting that would make the safety pilot meaningless (a negative clearance never takes
+        over; a NaN compares false everywhere)."""
+        from ..errors import BadInputError
+
+        for name in ("default_half_width_m", "min_clearance_m", "clearance_hysteresis_m", "ttc_s", "ttc_range_m",
+                     "hand_back_lateral_m", "hand_back_yaw_deg", "settle_s", "min_override_s", "lookahead_m",
+                     "max_turn_deg", "obstacle_slowdown"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise BadInputError(f"safety.{name} must be a finite number >= 0, got {v}")
+        if not math.isfinite(self.corridor_margin_m):
+            raise BadInputError(f"safety.corridor_margin_m must be finite, got {self.corridor_margin_m}")
+        if self.max_lateral_m is not None and not (math.isfinite(self.max_lateral_m) and self.max_lateral_m > 0):
+            raise BadInputError(f"safety.max_lateral_m must be > 0 m, got {self.max_lateral_m}")
+
 
 @dataclass(frozen=True)
 class Situation:

@@ -29,11 +29,12 @@ from .. import config as config_io
 from ..control.pilot import check_flight_altitude
 from ..cpu import native_bf16
 from ..deploy.calib_option import check_calib
-from ..errors import BadInputError
+from ..errors import BadInputError, Interrupted
 from ..messages import CameraFrame, TeleopCommand, TrailEstimate, VehicleState
 from ..runs import start_run, write_json
-from ..sim.world import WORLD_REVISION, check_seed
+from ..sim.world import MAX_LENGTH_M, WORLD_REVISION, check_seed
 from .bus import Bus
+from .interrupt import graceful_stop
 from .mcaplog import McapLog
 from .oracle import OracleConfig, oracle_estimate
 from .plots import plot_top_down
@@ -115,8 +116,10 @@ class FlightConfig:
         check_seed(self.seed, "--seed")  # the world's own check, before any progress bar or run folder
         if self.trail not in TRAILS:
             raise BadInputError(f"--trail must be one of {', '.join(TRAILS)}, got {self.trail!r}")
-        if not self.resolved_distance() > 0:
-            raise BadInputError(f"--distance must be > 0 m, got {self.distance_m}")
+        longest = MAX_LENGTH_M - self.start_s - self.end_margin_m  # the world holds the run-up and the margin
+        if not 0 < self.resolved_distance() <= longest:
+            raise BadInputError(f"--distance must be > 0 and at most {longest:g} m (the longest world), "
+                                f"got {self.distance_m}")
         if self.camera_width < 16 or self.camera_height < 16:
             raise BadInputError(f"camera size {self.camera_width}x{self.camera_height} is too small")
         check_flight_altitude(self.altitude_m, "above the ground")
@@ -133,6 +136,7 @@ class FlightConfig:
             raise BadInputError(f"start_lateral_m must be within +-5 m of the centre line, got {self.start_lateral_m}")
         if not (math.isfinite(self.start_yaw_deg) and abs(self.start_yaw_deg) <= 90.0):
             raise BadInputError(f"start_yaw_deg must be within +-90 deg of the trail, got {self.start_yaw_deg}")
+        self.safety.validate()
         check_calib(self.backend, self.calib)
         for s, side in self.disturbances:
             if side not in ("left", "right"):
@@ -423,7 +427,8 @@ class SimFlight:
         runner = Runner(self.tasks(), advance=self.link.advance, keep_latencies=True, start_t=self.link.sim.t,
                         realtime=cfg.realtime)
         try:
-            stats = runner.run(stop=lambda: self.end_t is not None)
+            with graceful_stop() as stop:  # Ctrl-C / SIGTERM end the flight between ticks, its files whole
+                stats = runner.run(stop=lambda: self.end_t is not None or stop.signal_number is not None)
         finally:
             if self._pool is not None:
                 self._pool.shutdown(wait=True)
@@ -431,6 +436,8 @@ class SimFlight:
                 self.mcap.close()
             if self.video is not None:
                 self.video.close()
+        if stop.signal_number is not None and self.end_t is None:
+            self._end(runner.t, f"interrupted ({stop.name})")
         t_end = self.end_t if self.end_t is not None else runner.t
         self.safety.finish(t_end)
         t0 = self.nav_t0 if self.nav_t0 is not None else t_end
@@ -450,6 +457,9 @@ class SimFlight:
         self.summary = summary
         if self.out is not None:
             self.write_reports(summary)
+        if stop.signal_number is not None:
+            where = f"; {self.out} holds what was flown (summary.json, end_reason)" if self.out is not None else ""
+            raise Interrupted(f"{stop.name}: the flight stopped at t = {t_end:.1f} s{where}", stop.signal_number)
         return summary
 
     def _module_stats(self, stats) -> dict:

@@ -1,7 +1,8 @@
 """The paper's Table I on this machine: for each network, parameters, run time per frame (per backend),
 accuracy on held-out synthetic trails, and autonomy on held-out 250 m zigzags.
 
-Steps (each cached in the output folder, so a killed run continues where it stopped):
+Steps (each cached in the output folder, so a killed run continues where it stopped; a rerun must keep the settings
+that made the cached numbers, ``settings``):
 1. data: synthetic IDSIA-rig (orientation) and lateral-rig datasets from the simulator, plus held-out ones from
    seeds never used for training (or folders you give);
 2. training: stage ``vo`` and, for 6-output networks, stage ``lo`` (the paper's two-stage transfer learning),
@@ -72,7 +73,8 @@ class Table1Config:
         bad_skip = [s for s in self.skip if s not in SKIPPABLE]
         if bad_skip:
             raise BadInputError(f"--skip {', '.join(bad_skip)}: choose from {', '.join(SKIPPABLE)}")
-        for name, value, least in (("--budget", self.budget_steps, 1), ("--flights", self.flights, 0),
+        least_flights = 0 if "autonomy" in self.skip else 1  # not after hours of training (flight_seeds)
+        for name, value, least in (("--budget", self.budget_steps, 1), ("--flights", self.flights, least_flights),
                                    ("--trails", self.train_trails, 1), ("--frames", self.frames_per_trail, 1),
                                    ("batch size", self.batch_size, 1)):
             if int(value) < least:
@@ -130,6 +132,13 @@ def train_arch(arch: str, cfg: Table1Config, train_dirs: list[str], out: Path, p
     from ..learn.train import TrainConfig, train
 
     final = out / "models" / f"{arch}.safetensors"
+    # stamped before training: a rerun under other settings must not pick up these (or half-trained) weights
+    stamp, mine = out / "train" / f"{arch}.json", json.loads(json.dumps(settings(cfg, arch)["weights"]))
+    if stamp.is_file():
+        _refuse_other(out, arch, "weights", json.loads(stamp.read_text()), mine)
+    else:
+        stamp.parent.mkdir(parents=True, exist_ok=True)
+        write_json(stamp, mine)
     if final.is_file():
         meta = json.loads((out / "models" / f"{arch}.json").read_text()) if (out / "models" / f"{arch}.json").is_file() else {}
         return str(final), float(meta.get("train_s", 0.0))
@@ -233,15 +242,83 @@ def _fly_all(row: dict, cfg: Table1Config, progress, progress_ctx, save) -> None
     row["flight"] = aggregate_flights(chosen)
 
 
+def settings(cfg: Table1Config, arch: str) -> dict:
+    """What made each cached part of ``arch``'s row, by the option that sets it: its weights, its held-out
+    accuracy (and the weights), its flights (and the weights). Run time depends on neither."""
+    gen_train, gen_held = not cfg.train_data, not cfg.heldout_data
+    if arch in cfg.nets:
+        weights = {"--net": str(cfg.nets[arch])}
+    else:
+        weights = {"--net": None, "--budget": cfg.budget_steps, "batch size": cfg.batch_size,
+                   "--lr": cfg.lr.get(arch), "--data": list(cfg.train_data) or None,
+                   "--trails": cfg.train_trails if gen_train else None,
+                   "--frames": cfg.frames_per_trail if gen_train else None,
+                   "data seed": cfg.data_seed if gen_train else None}
+    held = {"--heldout": list(cfg.heldout_data) or None, "held-out trails": cfg.heldout_trails if gen_held else None,
+            "--frames": cfg.frames_per_trail if gen_held else None,
+            "held-out seed": cfg.heldout_seed if gen_held else None}
+    return {"weights": weights, "accuracy": held,
+            "flights": {"--distance": cfg.flight_distance_m, "flight backend": cfg.flight_backend}}
+
+
+def _legacy_settings(arch: str, row: dict, old: dict) -> dict:
+    """A row written before rows kept their settings: its table's config, with what the row itself recorded."""
+    names = {f.name for f in dataclasses.fields(Table1Config)}
+    c = Table1Config(**{k: v for k, v in old.items() if k in names})
+    if "weights" in row and row.get("train_s") is None:
+        c.nets = {arch: row["weights"]}
+    else:
+        c.nets, c.lr = {}, ({arch: row["lr"]} if "lr" in row else {})
+        c.budget_steps = row.get("budget_steps", c.budget_steps)
+    return settings(c, arch)
+
+
+_PARTS = {"weights": "weights were made", "accuracy": "held-out accuracy was measured", "flights": "flights were flown"}
+
+
+def _refuse_other(out, arch: str, part: str, old: dict, new: dict, keys=None, weights=None) -> None:
+    def show(v):
+        return "unset" if v is None else f"{v:g}" if isinstance(v, float) else v
+
+    # measuring the same weights anew needs no retraining: say how to take them along
+    reuse = f" (with --net {arch}={weights})" if part != "weights" and weights else ""
+    for k in keys if keys is not None else {**old, **new}:
+        if old.get(k) != new.get(k):
+            raise BadInputError(f"{out}: {arch}'s {_PARTS[part]} with {k} {show(old.get(k))}, not "
+                                f"{show(new.get(k))}; a rerun continues only under the same settings: use another "
+                                f"--out{reuse}, or delete {out} to start afresh")
+
+
+def _check_rerun(rows: dict, old_cfg: dict, cfg: Table1Config, out: Path) -> None:
+    """Every cached part of every row must have been made under this run's settings (one line naming the first that
+    differs), so that table1.json's config describes all of it. A network not in this run keeps its own --net
+    and --lr (they may not be given for it), but not the shared settings."""
+    for arch, row in rows.items():
+        row["settings"] = row.get("settings") or _legacy_settings(arch, row, old_cfg)
+        new = json.loads(json.dumps(settings(cfg, arch)))  # as read back from JSON: lists, not tuples
+        for part, done in (("weights", "weights" in row), ("accuracy", "accuracy" in row),
+                           ("flights", bool(row.get("flights")))):
+            old = row["settings"].get(part, {})
+            keys = None if arch in cfg.archs else [k for k in old if k in new[part] and k not in ("--net", "--lr")]
+            if done:
+                _refuse_other(out, arch, part, old, new[part], keys, row.get("weights"))
+
+
 def run_table1(cfg: Table1Config, out: str | Path, progress: Callable[[str], None] | None = None,
                progress_ctx=None) -> dict:
     from .. import nets
 
     out = Path(out)
     cfg.validate()
-    start_run(out, "experiment-table1", {"experiment": dataclasses.asdict(cfg)}, seed=cfg.data_seed)
     table_path = out / "table1.json"
-    rows: dict = json.loads(table_path.read_text())["rows"] if table_path.is_file() else {}
+    old = json.loads(table_path.read_text()) if table_path.is_file() else {}
+    rows: dict = old.get("rows", {})
+    _check_rerun(rows, old.get("config", {}), cfg, out)  # before run.json is rewritten or any work
+    start_run(out, "experiment-table1", {"experiment": dataclasses.asdict(cfg)}, seed=cfg.data_seed)
+
+    def save():  # after each step and flight: a kill or a later failure loses at most the step in progress
+        write_json(table_path, {"experiment": "table1", "config": dataclasses.asdict(cfg), "rows": rows})
+
     need_data = ("accuracy" not in cfg.skip) or any(a not in cfg.nets for a in cfg.archs)
     train_dirs, held = make_datasets(cfg, out, progress) if need_data else ([], [])
     for arch in cfg.archs:
@@ -249,9 +326,7 @@ def run_table1(cfg: Table1Config, out: str | Path, progress: Callable[[str], Non
         info = nets.arch_info(arch)
         row.update({"arch": arch, "outputs": info["outputs"], "params": info["params"],
                     "paper": nets.PAPER_TABLE_I.get(arch, {})})
-        if "weights" in row and arch not in cfg.nets and row.get("lr") != cfg.lr.get(arch):
-            raise BadInputError(f"{out}: {arch} was trained with lr {row.get('lr', 'default')}, not "
-                                f"{cfg.lr.get(arch, 'default')}; use another --out")
+        row["settings"] = settings(cfg, arch)  # _check_rerun: any part already here was made under these
         if "weights" not in row:
             if arch in cfg.nets:
                 row["weights"], row["train_s"] = str(cfg.nets[arch]), None
@@ -261,16 +336,16 @@ def run_table1(cfg: Table1Config, out: str | Path, progress: Callable[[str], Non
                 row["budget_steps"] = cfg.budget_steps
                 if arch in cfg.lr:
                     row["lr"] = cfg.lr[arch]
-        if "runtime" not in cfg.skip and "runtime_ms" not in row:
+            save()
+        # timings depend on the backends, iterations and threads only: a backend not yet timed is timed now
+        if "runtime" not in cfg.skip and any(b not in row.get("runtime_ms", {}) for b in cfg.backends):
             _log(progress, f"run time {arch}")
-            row["runtime_ms"] = runtime_ms(arch, cfg)
+            row["runtime_ms"] = {**row.get("runtime_ms", {}), **runtime_ms(arch, cfg)}
+            save()
         if "accuracy" not in cfg.skip and "accuracy" not in row:
             _log(progress, f"held-out accuracy {arch}")
             row["accuracy"] = accuracy(row["weights"], held)
-
-        def save():  # after each flight too: a kill loses at most the flight in progress
-            write_json(table_path, {"experiment": "table1", "config": dataclasses.asdict(cfg), "rows": rows})
-
+            save()
         if "autonomy" not in cfg.skip:
             _fly_all(row, cfg, progress, progress_ctx, save)
         save()
@@ -278,9 +353,15 @@ def run_table1(cfg: Table1Config, out: str | Path, progress: Callable[[str], Non
     return {"experiment": "table1", "config": dataclasses.asdict(cfg), "rows": rows}
 
 
+def _train_cell(seconds: float, steps) -> str:
+    took = "< 0.1 s" if seconds < 0.1 else f"{seconds:.1f} s" if seconds < 10 else f"{seconds:.0f} s"
+    return f"{took} ({steps} step{'' if steps == 1 else 's'})"
+
+
 def markdown(rows: dict, cfg: Table1Config) -> str:
     head = ("| network | classes | params | train | " + " | ".join(f"{b} ms" for b in cfg.backends)
-            + " | held-out acc (vo / lo) | autonomy | paper: params, runtime, acc, autonomy |")
+            + f" | held-out acc (vo / lo) | autonomy ({cfg.flight_distance_m:g} m zigzags) "
+              f"| paper: params, runtime, acc, autonomy |")
     sep = "|" + "---|" * (7 + len(cfg.backends))
     lines = [head, sep]
     paper_acc = {"giusti": ("79 %", "80 %"), "resnet18": ("92 %", "88 %"), "mini-alexnet": ("81 %", "97 %"),
@@ -292,8 +373,9 @@ def markdown(rows: dict, cfg: Table1Config) -> str:
         accs = " / ".join(f"{100 * acc[h]['accuracy']:.0f} %" for h in ("vo", "lo") if h in acc) or "-"
         auto = "-" if "autonomy_pct" not in fl else f"{fl['autonomy_pct']} %"
         if fl.get("n"):
-            auto += f" ({fl['n']} flights, min {fl['min_autonomy_pct']} %, {fl['overrides']} overrides)"
-        train = f"{r['train_s']:.0f} s ({r.get('budget_steps')} steps)" if r.get("train_s") else "given"
+            auto += (f" ({fl['n']} flight{'' if fl['n'] == 1 else 's'}, min {fl['min_autonomy_pct']} %, "
+                     f"{fl['overrides']} overrides)")
+        train = "given" if r.get("train_s") is None else _train_cell(r["train_s"], r.get("budget_steps"))
         p = r.get("paper", {})
         pa = paper_acc.get(arch, ("-", "-"))
         lines.append(f"| {arch} | {r['outputs']} | {r['params'] / 1e6:.2f}M | {train} | "

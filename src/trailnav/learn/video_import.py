@@ -233,9 +233,9 @@ def import_videos(videos, out: str | Path, settings: ImportSettings, progress: b
             _check_against_earlier(manifest, s, v, out, prints[v], me)
             finished = next((r for r in manifest["imports"] if r.get("folder") == rec["folder"] and r.get("complete")),
                             None)
-            if finished is not None:
+            if finished is not None:  # a failed rerun must not lose the counts of the import that finished
                 rec = {**finished, "video": rec["video"], "fingerprint": rec["fingerprint"], "complete": False,
-                       "owner": me, "rerun": True}  # a failed rerun must not lose the counts of the import that finished
+                       "owner": me, "rerun": True}
             _put(manifest, rec["folder"], rec)
         cap = bar = None
         try:
