@@ -77,3 +77,14 @@ def test_an_optional_setting_takes_none_as_python_prints_it():
     with pytest.raises(BadInputError, match="expected a string"):  # a non-optional string keeps "None" a string
         override(PilotConfig(), ["control_mode=5"])
     assert override(PilotConfig(), ["control_mode=None"]).control_mode == "None"
+
+
+def test_null_only_for_a_setting_that_may_be_none_and_a_bare_tuple_takes_any_length():
+    from trailnav.flight.simflight import FlightConfig
+
+    with pytest.raises(BadInputError, match=r"safety\.min_clearance_m=null: this setting needs a value"):
+        override(FlightConfig(), ["safety.min_clearance_m=null"])  # was a TypeError deep in the checks
+    assert override(FlightConfig(max_time_s=30.0), ["max_time_s=null"]).max_time_s is None  # float | None
+    assert override(FlightConfig(), ["safety.detour_deg=[30, 60]"]).safety.detour_deg == (30.0, 60.0)
+    with pytest.raises(BadInputError, match="expected a number"):
+        override(FlightConfig(), ['safety.detour_deg=["a"]'])

@@ -26,3 +26,23 @@ def test_paths_that_cannot_hold_the_result(tmp_path, name, msg):
     target = tmp_path / name if name != "adir" else tmp_path / "adir"
     with pytest.raises(TrailnavError, match=msg):
         check_output_file(target, (".png",) if name != "adir" else ())
+
+
+def test_a_run_knows_whether_the_process_that_made_it_still_runs(tmp_path):
+    import json
+    import os
+    import subprocess
+    import sys
+
+    from trailnav.runs import process_alive, process_identity, start_run
+
+    me = json.loads((start_run(tmp_path / "r", "test", {}) / "run.json").read_text())["process"]
+    assert me == process_identity() and process_alive(me)
+    if me["pid_start"] is not None:  # Linux: a pid reused by a later process is not the run's
+        assert not process_alive({**me, "pid_start": me["pid_start"] - 1})
+    assert not process_alive({**me, "host": "another-machine"})
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()
+    assert not process_alive({**me, "pid": gone.pid, "pid_start": None})
+    assert not process_alive(None) and not process_alive({"host": me["host"], "pid": "x"})
+    assert os.getpid() == me["pid"]

@@ -98,6 +98,8 @@ def _set(cfg, path: list[str], value, key: str):
         hint = None
     if value in ("None", "none") and type(None) in typing.get_args(hint):
         value = None  # Python's spelling of JSON's null, as the defaults print it
+    if value is None and current is not None and hint is not None and type(None) not in typing.get_args(hint):
+        raise BadInputError(f"{key}=null: this setting needs a value (its default is {current!r})")
     if current is None:  # an optional setting: check against its declared type (``int | None``), if there is one
         args = [a for a in typing.get_args(hint) if a is not type(None)]
         current = args[0]() if len(args) == 1 and args[0] in (bool, int, float, str) else None
@@ -105,6 +107,10 @@ def _set(cfg, path: list[str], value, key: str):
             isinstance(value, (list, tuple)):  # ``tuple[str, ...]``: any number of values, each of its type
         item = typing.get_args(hint)[0]
         value = tuple(_like(item() if item in (bool, int, float, str) else None, v, key) for v in value)
+    elif hint is tuple and isinstance(value, (list, tuple)):  # a bare ``tuple``: a list, like its default's items
+        kinds = {type(c) for c in current or ()}
+        like = next(iter(kinds))() if len(kinds) == 1 and next(iter(kinds)) in (bool, int, float, str) else None
+        value = tuple(_like(like, v, key) for v in value)
     elif value is not None:
         value = _like(current, value, key)
     try:

@@ -29,6 +29,40 @@ def code_version() -> str:
     return f"{__version__}+{sha}{'.dirty' if dirty else ''}" if sha else __version__
 
 
+def _start_ticks(pid: int) -> int | None:
+    """When process ``pid`` started (clock ticks since boot, /proc/PID/stat field 22), or None where unknown."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+        return int(stat[stat.rindex(")") + 2:].split()[19])  # after "pid (comm) ": state is field 3
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def process_identity() -> dict:
+    """Who this process is, for a record another process reads to ask "is it still running?"."""
+    import socket
+
+    return {"host": socket.gethostname(), "pid": os.getpid(), "pid_start": _start_ticks(os.getpid())}
+
+
+def process_alive(identity) -> bool:
+    """Whether the process a ``process_identity()`` names still runs: on this host, its pid alive, and (where the
+    system says) started when it did, so a pid reused by another process does not count."""
+    import socket
+
+    if not isinstance(identity, dict) or identity.get("host") != socket.gethostname():
+        return False
+    try:
+        pid = int(identity.get("pid"))
+        os.kill(pid, 0)
+    except PermissionError:
+        pass  # alive, another user's
+    except (OSError, TypeError, ValueError, OverflowError):
+        return False
+    started, now = identity.get("pid_start"), _start_ticks(pid)
+    return started is None or now is None or started == now
+
+
 def start_run(out: str | Path, kind: str, config: dict[str, Any], seed: int | None = None) -> Path:
     """Create (or reuse) the run folder and write ``run.json`` describing it."""
     out = Path(out)
@@ -41,6 +75,7 @@ def start_run(out: str | Path, kind: str, config: dict[str, Any], seed: int | No
         "started": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "machine": {"python": platform.python_version(), "platform": platform.platform(),
                     "processor": platform.processor() or platform.machine()},
+        "process": process_identity(),  # so that another command can tell a running run from a killed one
     }
     (out / "run.json").write_text(json.dumps(meta, indent=2, default=str) + "\n")
     return out

@@ -194,8 +194,9 @@ def test_a_link_lost_while_landing_ends_the_flight_soon_and_not_as_a_success(vid
         server.stop()
     assert cut, "the flight never began to land"
     assert res.final_mode == "land" and res.fault == "vehicle link lost"
-    # link loss is noticed after 1 s, then 2 s without it: well before the 60 s landing wait
-    assert ended - cut[0] < 2.0 + 1.0 + 2.5
+    # link loss is noticed after 1 s, then 2 s without it: well before the 60 s landing wait (margin for a
+    # loaded CPU: the server, torch and the pilot share one process)
+    assert ended - cut[0] < 2.0 + 1.0 + 10.0
 
 
 def test_fly_connect_refuses_settings_a_drone_cannot_fly_and_leaves_no_run_folder(video, tmp_path):

@@ -131,7 +131,7 @@ def test_joystick_check_command(tmp_path):
         with open(fifo, "wb", buffering=0) as f:
             f.write(encode_js_event(1, -32767, JS_EVENT_AXIS, 3) + encode_js_event(2, 1, JS_EVENT_BUTTON, 0))
             import time
-            time.sleep(4.0)  # the gamepad stays plugged in past --seconds
+            time.sleep(10.0)  # the gamepad stays plugged in well past --seconds (a loaded CPU stalls the child)
 
     th = threading.Thread(target=gamepad, daemon=True)
     th.start()
@@ -140,7 +140,6 @@ def test_joystick_check_command(tmp_path):
     assert r.returncode == 0, r.stderr
     lines = r.stdout.splitlines()
     assert any("linear +1.00" in line and "enable_dnn" in line for line in lines)
-    th.join()
     # a stream that ends (unplugged, or a file that is no gamepad) fails the check, in one line
     r = subprocess.run([sys.executable, "-m", "trailnav", "joystick", "--device", os.devnull, "--seconds", "3"],
                        capture_output=True, text=True, timeout=60)

@@ -137,8 +137,26 @@ def test_a_run_folder_holds_one_flight_and_no_leftovers(tmp_path, monkeypatch, c
     (out / "summary.json").write_text("{}")
     with pytest.raises(TrailnavError, match="already holds a flight"):
         prepare_flight_folder(out)
-    prepare_flight_folder(out, replace=True)  # the demo's own folder, on every `make demo`
+    with pytest.raises(TrailnavError, match="already holds a flight"):  # `demo -o` never replaces a `fly` flight
+        prepare_flight_folder(out, replace=True)
+    (out / "summary.json").write_text('{"made_by": "demo"}')
+    prepare_flight_folder(out, replace=True)  # a demo's folder, on every `make demo`
     assert not any((out / n).exists() for n in FLIGHT_OUTPUTS) and (out / "notes.txt").is_file()
+    # a flight still running there (run.json, no summary yet, its process alive) is not taken for a killed one
+    import subprocess
+    from trailnav.runs import process_identity
+
+    live = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        (out / "run.json").write_text(json.dumps({"process": {**process_identity(), "pid": live.pid,
+                                                              "pid_start": None}}))
+        with pytest.raises(TrailnavError, match=f"a flight is running there now \\(process {live.pid}\\)"):
+            prepare_flight_folder(out)
+    finally:
+        live.kill()
+        live.wait()
+    prepare_flight_folder(out)  # its process gone: a killed flight's leftovers, removed
+    assert not (out / "run.json").exists()
     (tmp_path / "afile").write_text("x")
     with pytest.raises(TrailnavError, match="afile: is a file; --out names a folder"):
         prepare_flight_folder(tmp_path / "afile")

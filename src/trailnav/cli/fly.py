@@ -101,8 +101,10 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
                    "requests": result.requests, "link_events": result.events, "counters": vehicle.counters,
                    "log": result.log_path}
         write_json(out / "summary.json", summary)
-        if land and result.fault and result.final_mode != "landed":  # e.g. the link lost while landing
-            raise TrailnavError(f"the flight ended in {result.final_mode!r}, not landed: {result.fault} "
+        # a drone that was to land and did not (the link lost, or not down within the landing wait) is no success
+        if land and vehicle_type == "drone" and result.final_mode != "landed":
+            why = result.fault or "not landed within the landing wait"
+            raise TrailnavError(f"the flight ended in {result.final_mode!r}, not landed: {why} "
                                 f"(summary: {out / 'summary.json'})")
         return summary
     except BaseException:

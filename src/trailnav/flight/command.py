@@ -4,13 +4,16 @@ a short report. Kept here so the CLI files stay thin."""
 from __future__ import annotations
 
 import json
+import os
 import time
 from pathlib import Path
 
 from ..errors import TrailnavError
+from ..runs import process_alive, write_json
 from .progress import flight_progress
 from .simflight import HELD_OUT_SEED_BASE, FlightConfig, SimFlight
 
+DEMO_OUT = Path("runs/demo")
 # what a simulated flight writes into its run folder (SimFlight.run and write_reports)
 FLIGHT_OUTPUTS = ("run.json", "summary.json", "events.json", "trace.csv", "topdown.png", "onboard.mp4", "flight.mcap")
 HEADLINE = ("distance_m", "mean_speed_mps", "autonomy_pct", "overrides", "mean_abs_lateral_m", "max_abs_lateral_m",
@@ -38,8 +41,17 @@ def prepare_flight_folder(out: Path, replace: bool = False) -> Path:
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise TrailnavError(f"{out}: is a file; --out names a folder")
-    if (out / "summary.json").is_file() and not replace:
+    summary = out / "summary.json"
+    if summary.is_file() and not (replace and _made_by_demo(out)):
         raise TrailnavError(f"{out}: already holds a flight (summary.json); choose another --out or remove it")
+    if not summary.is_file() and (out / "run.json").is_file():  # no summary yet: killed, or still flying?
+        try:
+            owner = json.loads((out / "run.json").read_text()).get("process")
+        except (OSError, ValueError, AttributeError):
+            owner = None
+        if process_alive(owner) and owner.get("pid") != os.getpid():
+            raise TrailnavError(f"{out}: a flight is running there now (process {owner.get('pid')}); wait for it "
+                                "or choose another --out")
     try:
         out.mkdir(parents=True, exist_ok=True)
         with open(out / ".write-test", "wb"):  # really write: permission bits say nothing to root, /sys refuses
@@ -50,6 +62,16 @@ def prepare_flight_folder(out: Path, replace: bool = False) -> Path:
     except OSError as e:
         raise TrailnavError(f"{out}: cannot write the run folder ({e.strerror or e})") from None
     return out
+
+
+def _made_by_demo(out: Path) -> bool:
+    """Whether the finished flight in ``out`` is a demo's, which the next demo may replace (the default runs/demo
+    always: its flights from before this mark were demos too); never a `fly` or `experiment long` flight."""
+    try:
+        return json.loads((out / "summary.json").read_text()).get("made_by") == "demo" or \
+            out.resolve() == DEMO_OUT.resolve()
+    except (OSError, ValueError, AttributeError):
+        return False
 
 
 def fly_simulated(*, seed: int = HELD_OUT_SEED_BASE + 1, trail: str = "zigzag", distance: float | None = None,
@@ -76,6 +98,9 @@ def fly_simulated(*, seed: int = HELD_OUT_SEED_BASE + 1, trail: str = "zigzag", 
     with flight_progress(label, goal, enabled=not json_out) as cb:
         summary = SimFlight(cfg, out, progress=cb).run()
     summary["model_note"] = note
+    if replace:  # the demo's flight: the next demo may replace it (_made_by_demo)
+        summary["made_by"] = "demo"
+        write_json(out / "summary.json", {**json.loads((out / "summary.json").read_text()), "made_by": "demo"})
     if json_out:
         print(json.dumps({k: v for k, v in summary.items() if k not in ("modules", "override_events",
                                                                           "collision_events")}, default=str))
@@ -109,7 +134,7 @@ def _parse_size(text: str) -> tuple[int, int]:
     return w, h
 
 
-def demo_flight(out: Path = Path("runs/demo"), *, backend: str = "openvino-bf16", model: Path | None = None,
+def demo_flight(out: Path = DEMO_OUT, *, backend: str = "openvino-bf16", model: Path | None = None,
                 distance: float | None = None, warn=print) -> dict:
     """`trailnav demo`: the main job on built-in defaults, the held-out 250 m zigzag with the shipped model.
     Without a shipped model (and no --model) it flies on ground-truth perception and says so."""

@@ -26,7 +26,10 @@ def graceful_stop():
     if threading.current_thread() is not threading.main_thread():
         yield request
         return
-    previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    # a signal the shell made the process ignore (a background job's Ctrl-C) stays ignored; one whose handler was
+    # set outside Python (getsignal None) cannot be restored, so it is left alone
+    previous = {s: h for s in (signal.SIGINT, signal.SIGTERM)
+                if (h := signal.getsignal(s)) is not None and h is not signal.SIG_IGN}
 
     def handler(signum, frame):
         request.signal_number = signum

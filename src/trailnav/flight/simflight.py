@@ -412,30 +412,32 @@ class SimFlight:
     # ------------------------------------------------------------------ the flight
     def run(self) -> dict:
         cfg = self.cfg
-        if self.out is not None:
-            start_run(self.out, "flight", {"flight": config_io.to_dict(cfg), **self.estimator_info}, seed=cfg.seed)
-            if cfg.mcap:
-                self.mcap = McapLog(self.out / "flight.mcap", image_every=cfg.mcap_image_every)
-                self.bus.subscribe(self.mcap.log)
-                self.mcap.log_path("/trail/centreline", 0.0, self.trail.points[::4])
-            if cfg.video and self.render:
-                self.video = OnboardVideo(self.out / "onboard.mp4", fps=cfg.video_fps, background=True)
-        if self.render:
-            self.link.render(self.link.sim.t)  # build the renderer now, so the real-time factor is the flight's
-        self._wall0 = time.perf_counter()
-        self.pilot.start()
-        runner = Runner(self.tasks(), advance=self.link.advance, keep_latencies=True, start_t=self.link.sim.t,
-                        realtime=cfg.realtime)
-        try:
-            with graceful_stop() as stop:  # Ctrl-C / SIGTERM end the flight between ticks, its files whole
+        # Ctrl-C / SIGTERM end the flight between ticks, its files whole: from before the first file is opened
+        with graceful_stop() as stop:
+            try:
+                if self.out is not None:
+                    start_run(self.out, "flight", {"flight": config_io.to_dict(cfg), **self.estimator_info},
+                              seed=cfg.seed)
+                    if cfg.mcap:
+                        self.mcap = McapLog(self.out / "flight.mcap", image_every=cfg.mcap_image_every)
+                        self.bus.subscribe(self.mcap.log)
+                        self.mcap.log_path("/trail/centreline", 0.0, self.trail.points[::4])
+                    if cfg.video and self.render:
+                        self.video = OnboardVideo(self.out / "onboard.mp4", fps=cfg.video_fps, background=True)
+                if self.render:
+                    self.link.render(self.link.sim.t)  # build the renderer now: the real-time factor is the flight's
+                self._wall0 = time.perf_counter()
+                self.pilot.start()
+                runner = Runner(self.tasks(), advance=self.link.advance, keep_latencies=True,
+                                start_t=self.link.sim.t, realtime=cfg.realtime)
                 stats = runner.run(stop=lambda: self.end_t is not None or stop.signal_number is not None)
-        finally:
-            if self._pool is not None:
-                self._pool.shutdown(wait=True)
-            if self.mcap is not None:
-                self.mcap.close()
-            if self.video is not None:
-                self.video.close()
+            finally:
+                if self._pool is not None:
+                    self._pool.shutdown(wait=True)
+                if self.mcap is not None:
+                    self.mcap.close()
+                if self.video is not None:
+                    self.video.close()
         if stop.signal_number is not None and self.end_t is None:
             self._end(runner.t, f"interrupted ({stop.name})")
         t_end = self.end_t if self.end_t is not None else runner.t

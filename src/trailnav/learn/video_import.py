@@ -17,9 +17,7 @@ import contextlib
 import datetime as _dt
 import hashlib
 import json
-import os
 import re
-import socket
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,7 +26,7 @@ import numpy as np
 
 from ..errors import BadInputError
 from ..images import SampledFrames, encode_jpeg, open_video, video_info
-from ..runs import write_bytes_atomic, write_json
+from ..runs import process_alive, process_identity, write_bytes_atomic, write_json
 from .datasets import LO_CLASSES, VO_CLASSES
 
 MANIFEST = "import.json"
@@ -131,23 +129,18 @@ def _put(manifest: dict, folder: str, rec: dict | None) -> None:
 
 def _owner() -> dict:
     """Who is importing: a record carries it until it is complete, so a side-by-side import can see it is live."""
-    return {"host": socket.gethostname(), "pid": os.getpid(), "call": uuid.uuid4().hex[:12]}
+    return {**process_identity(), "call": uuid.uuid4().hex[:12]}
 
 
 def _running(rec: dict, me: dict | None) -> bool:
-    """Whether another import call is writing ``rec`` now (same host, its process alive, not this call)."""
+    """Whether another import call is writing ``rec`` now (its process alive, not this call); a killed import's
+    record binds only through its frames."""
     o = rec.get("owner")
-    if rec.get("complete") or not isinstance(o, dict) or o.get("host") != socket.gethostname():
+    if rec.get("complete") or not isinstance(o, dict):
         return False
     if me is not None and o.get("call") == me.get("call"):
         return False
-    try:
-        os.kill(int(o.get("pid")), 0)
-    except PermissionError:
-        return True  # alive, another user's
-    except (OSError, TypeError, ValueError, OverflowError):
-        return False  # gone: a killed import, whose record binds only through its frames
-    return True
+    return process_alive(o)
 
 
 def _check_against_earlier(manifest: dict, s: ImportSettings, v: Path, out: Path, print_: str,
