@@ -105,7 +105,10 @@ def test_a_stopped_flight_ends_between_ticks_with_its_files_whole(tmp_path, sig,
     proc = subprocess.Popen([sys.executable, "-m", "trailnav", "fly", "--backend", "oracle", "--trail", "straight",
                              "--distance", "200", "--sim-camera", "160x90", "--out", str(out)],
                             env={**os.environ, "MUJOCO_GL": "egl"}, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+                            text=True,
+                            # as from a terminal: a background job (CI under nohup, `cmd &`) inherits an ignored
+                            # SIGINT, which the flight rightly leaves ignored
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         deadline = time.monotonic() + 120
         while not (out / "onboard.mp4").exists() and time.monotonic() < deadline and proc.poll() is None:
