@@ -103,14 +103,13 @@ def _set(cfg, path: list[str], value, key: str):
     if current is None:  # an optional setting: check against its declared type (``int | None``), if there is one
         args = [a for a in typing.get_args(hint) if a is not type(None)]
         current = args[0]() if len(args) == 1 and args[0] in (bool, int, float, str) else None
-    if typing.get_origin(hint) is tuple and typing.get_args(hint)[-1:] == (Ellipsis,) and \
-            isinstance(value, (list, tuple)):  # ``tuple[str, ...]``: any number of values, each of its type
-        item = typing.get_args(hint)[0]
+    variadic = typing.get_origin(hint) is tuple and typing.get_args(hint)[-1:] == (Ellipsis,)
+    if (variadic or hint is tuple) and isinstance(value, (list, tuple)):
+        # ``tuple[str, ...]`` or a bare ``tuple``: any number of values, each of the declared type (bare: that of
+        # the default's items, where they share one)
+        kinds = {typing.get_args(hint)[0]} if variadic else {type(c) for c in current or ()}
+        item = next(iter(kinds)) if len(kinds) == 1 else None
         value = tuple(_like(item() if item in (bool, int, float, str) else None, v, key) for v in value)
-    elif hint is tuple and isinstance(value, (list, tuple)):  # a bare ``tuple``: a list, like its default's items
-        kinds = {type(c) for c in current or ()}
-        like = next(iter(kinds))() if len(kinds) == 1 and next(iter(kinds)) in (bool, int, float, str) else None
-        value = tuple(_like(like, v, key) for v in value)
     elif value is not None:
         value = _like(current, value, key)
     try:

@@ -158,7 +158,7 @@ def _check_against_earlier(manifest: dict, s: ImportSettings, v: Path, out: Path
             raise BadInputError(f"{v}: already imported to {folder} with {rec.get('settings')}; rerun with those "
                                 f"settings to finish it, or delete {out / folder} to redo it")
         if rec.get("fingerprint") == print_ and rec.get("trail") == s.trail and rec.get("label") != s.label:
-            now = " (being imported now)" if not rec.get("complete") and _running(rec, me) else ""
+            now = " (being imported now)" if _running(rec, me) else ""
             raise BadInputError(f"{v}: already imported as {rec.get('label')!r} of trail {s.trail:03d} "
                                 f"({rec.get('folder')}){now}; one camera, one label")
 
