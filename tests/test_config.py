@@ -88,3 +88,17 @@ def test_null_only_for_a_setting_that_may_be_none_and_a_bare_tuple_takes_any_len
     assert override(FlightConfig(), ["safety.detour_deg=[30, 60]"]).safety.detour_deg == (30.0, 60.0)
     with pytest.raises(BadInputError, match="expected a number"):
         override(FlightConfig(), ['safety.detour_deg=["a"]'])
+
+
+def test_infinity_is_spelt_as_python_prints_it_where_a_setting_allows_it():
+    # an optional limit (default None) takes inf as "no limit": JSON's spelling and Python's
+    assert override(FlightConfig(), ["max_time_s=Infinity"]).max_time_s == float("inf")
+    assert override(FlightConfig(), ["max_time_s=inf"]).max_time_s == float("inf")
+    with pytest.raises(BadInputError, match="max_time_s must be > 0"):
+        override(FlightConfig(), ["max_time_s=-inf"]).validate()
+    with pytest.raises(BadInputError, match="expected a finite number"):
+        override(FlightConfig(), ["max_time_s=NaN"])
+    # a setting whose default is finite still refuses it, whichever the spelling
+    for spelling in ("inf", "-inf", "Infinity", "+INF"):
+        with pytest.raises(BadInputError, match="expected a finite number"):
+            override(WorldConfig(), [f"length_m={spelling}"])

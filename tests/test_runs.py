@@ -46,3 +46,16 @@ def test_a_run_knows_whether_the_process_that_made_it_still_runs(tmp_path):
     assert not process_alive({**me, "pid": gone.pid, "pid_start": None})
     assert not process_alive(None) and not process_alive({"host": me["host"], "pid": "x"})
     assert os.getpid() == me["pid"]
+
+
+def test_records_are_read_back_or_named_in_one_line_when_torn(tmp_path):
+    from trailnav.errors import BadInputError
+    from trailnav.runs import read_json, write_json
+
+    assert read_json(tmp_path / "none.json", {"x": 1}) == {"x": 1}
+    write_json(tmp_path / "a.json", {"steps": 3})
+    assert read_json(tmp_path / "a.json") == {"steps": 3}
+    assert not list(tmp_path.glob(".a.json.tmp*"))  # durable and atomic: no temporary left
+    (tmp_path / "torn.json").write_bytes(b"")  # what a power cut can leave of a file renamed into place
+    with pytest.raises(BadInputError, match=r"torn.json: unreadable .*empty or corrupt"):
+        read_json(tmp_path / "torn.json")

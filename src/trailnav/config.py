@@ -103,6 +103,8 @@ def _set(cfg, path: list[str], value, key: str):
     if current is None:  # an optional setting: check against its declared type (``int | None``), if there is one
         args = [a for a in typing.get_args(hint) if a is not type(None)]
         current = args[0]() if len(args) == 1 and args[0] in (bool, int, float, str) else None
+        if isinstance(current, float):
+            current = math.inf  # an optional limit (max_time_s): inf is a meaningful "none", as null is
     variadic = typing.get_origin(hint) is tuple and typing.get_args(hint)[-1:] == (Ellipsis,)
     if (variadic or hint is tuple) and isinstance(value, (list, tuple)):
         # ``tuple[str, ...]`` or a bare ``tuple``: any number of values, each of the declared type (bare: that of
@@ -136,6 +138,8 @@ def _like(current, value, name: str):
             raise bad("a whole number")
         return int(value)
     if isinstance(current, float):
+        if isinstance(value, str) and value.strip().lower().lstrip("+-") in ("inf", "infinity"):
+            value = float(value)  # Python's spelling, as the defaults print (JSON has only Infinity)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise bad("a number")
         if math.isnan(value) or (math.isinf(value) and not math.isinf(current)):

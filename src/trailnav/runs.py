@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from . import __version__
-from .errors import TrailnavError
+from .errors import BadInputError, TrailnavError
 
 
 def code_version() -> str:
@@ -77,27 +77,60 @@ def start_run(out: str | Path, kind: str, config: dict[str, Any], seed: int | No
                     "processor": platform.processor() or platform.machine()},
         "process": process_identity(),  # so that another command can tell a running run from a killed one
     }
-    (out / "run.json").write_text(json.dumps(meta, indent=2, default=str) + "\n")
+    write_json(out / "run.json", meta)
     return out
 
 
+def read_json(path: str | Path, missing: Any = None) -> Any:
+    """A JSON record, ``missing`` if there is none, or a one-line error for an empty or corrupt one."""
+    p = Path(path)
+    if not p.is_file():
+        return missing
+    try:
+        return json.loads(p.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        raise BadInputError(f"{p}: unreadable ({type(e).__name__}: empty or corrupt; a kill or power cut while "
+                            "it was written?); move it away to start that part again") from None
+
+
 def write_json(path: str | Path, data: Any) -> None:
-    """Write JSON atomically (temp file + rename), so a kill never leaves half a file."""
-    write_bytes_atomic(path, (json.dumps(data, indent=2, default=str) + "\n").encode())
+    """Write JSON atomically (temp file + rename), so a kill never leaves half a file, and durably: a record
+    (summary, run.json) written just before a power cut is there after it, not an empty file."""
+    write_bytes_atomic(path, (json.dumps(data, indent=2, default=str) + "\n").encode(), durable=True)
 
 
-def write_bytes_atomic(path: str | Path, data: bytes) -> None:
+def write_bytes_atomic(path: str | Path, data: bytes, durable: bool = False) -> None:
     """Write through a temporary file of this process and a rename, so that a kill never leaves half a file
-    under ``path`` and two writers never share a temporary file."""
+    under ``path`` and two writers never share a temporary file. ``durable``: fsync the file and its folder
+    too, so that a power cut cannot leave it empty or missing (ext4 may otherwise; costs a few ms)."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     try:
         with open(tmp, "wb") as f:
             f.write(data)
+            if durable:
+                f.flush()
+                os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+    if durable:
+        fsync_dir(path.parent)
+
+
+def fsync_dir(folder: str | Path) -> None:
+    """Make a rename in ``folder`` durable (best effort: some file systems refuse to open a folder)."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
 
 
 def check_output_file(path: str | Path, suffixes: tuple[str, ...] = ()) -> Path:

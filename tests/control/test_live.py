@@ -126,6 +126,19 @@ def test_fly_connect_cli_end_to_end(video, model_file, tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["final_mode"] == "landed" and summary["counters"]["setpoints_sent"] > 80
+    # the flight in MCAP for Foxglove, on the wall clock (epoch times, not seconds since boot)
+    from trailnav.flight.mcaplog import read_log
+
+    log = read_log(tmp_path / "run" / "flight.mcap")
+    assert summary["mcap_messages"] == sum(len(v) for v in log.values()) and summary["mcap_dropped"] == 0
+    for topic in ("/camera/image", "/trail/estimate", "/pilot/setpoint", "/pilot/setpoint/pose", "/vehicle/state",
+                  "/vehicle/state/pose", "/events"):
+        assert log.get(topic), f"{topic} missing: {sorted(log)}"
+    assert abs(log["/pilot/setpoint"][0][1] / 1e9 - time.time()) < 300
+    modes = [m[2]["detail"]["mode"] for m in log["/events"] if m[2]["kind"] == "pilot_mode"]
+    assert modes[0] in ("idle", "arming") and "takeoff" in modes and "navigate" in modes and modes[-1] == "landed"
+    img = log["/camera/image"][0]
+    assert img[0] == "foxglove.CompressedImage" and img[2]["format"] == "jpeg"
     run = json.loads((tmp_path / "run" / "run.json").read_text())
     assert run["config"]["pilot"]["steering"]["beta1_deg"] == 12
     assert "connected to system 1: AUTO.LOITER" in r.stdout
@@ -213,6 +226,17 @@ def test_fly_connect_refuses_settings_a_drone_cannot_fly_and_leaves_no_run_folde
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 1 and "no such video file" in r.stderr.strip().splitlines()[-1]
     assert not (tmp_path / "run2").exists()
+    # a killed real flight's folder (run.json of a dead process, its per-tick log, no summary): its files are
+    # moved aside, not emptied by the next flight's `open("w")`
+    run3 = tmp_path / "run3"
+    run3.mkdir()
+    (run3 / "run.json").write_text(json.dumps({"kind": "fly", "process": {"host": "elsewhere", "pid": 1}}))
+    (run3 / "flight.jsonl").write_text('{"t": 0.0, "mode": "navigate"}\n')
+    r = subprocess.run(base[:-4] + ["--camera", str(tmp_path / "missing.mp4"), "--out", str(run3)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1 and "moved to" in r.stderr and "no such video file" in r.stderr
+    kept = list(run3.glob("killed-*/flight.jsonl"))
+    assert len(kept) == 1 and kept[0].read_text() == '{"t": 0.0, "mode": "navigate"}\n'
 
 
 def test_a_px4_driven_as_an_ardupilot_rover_is_named_at_once():

@@ -135,8 +135,11 @@ def test_a_run_folder_holds_one_flight_and_no_leftovers(tmp_path, monkeypatch, c
     out.mkdir()
     (out / "onboard.mp4").write_bytes(b"a killed flight's video")  # no summary: what a killed flight leaves
     (out / "notes.txt").write_text("the user's own file")
-    prepare_flight_folder(out)
-    assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
+    with pytest.warns(UserWarning, match="held a killed flight's files \\(onboard.mp4\\): moved to .*killed-"):
+        prepare_flight_folder(out)
+    kept = [p for p in out.iterdir() if p.name.startswith("killed-")]
+    assert sorted(p.name for p in out.iterdir() if p not in kept) == ["notes.txt"]  # nothing beside a new flight
+    assert len(kept) == 1 and (kept[0] / "onboard.mp4").read_bytes() == b"a killed flight's video"  # nor lost
     (out / "summary.json").write_text("{}")
     with pytest.raises(TrailnavError, match="already holds a flight"):
         prepare_flight_folder(out)
@@ -158,8 +161,9 @@ def test_a_run_folder_holds_one_flight_and_no_leftovers(tmp_path, monkeypatch, c
     finally:
         live.kill()
         live.wait()
-    prepare_flight_folder(out)  # its process gone: a killed flight's leftovers, removed
-    assert not (out / "run.json").exists()
+    with pytest.warns(UserWarning, match="killed flight's files \\(run.json\\)"):
+        prepare_flight_folder(out)  # its process gone: a killed flight's leftovers, moved aside
+    assert not (out / "run.json").exists() and len(list(out.glob("killed-*/run.json"))) == 1
     (tmp_path / "afile").write_text("x")
     with pytest.raises(TrailnavError, match="afile: is a file; --out names a folder"):
         prepare_flight_folder(tmp_path / "afile")

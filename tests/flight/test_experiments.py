@@ -141,10 +141,11 @@ def test_table1_trains_each_network_at_its_learning_rate(monkeypatch, tmp_path):
 
     seen = {}
 
-    def train(tc, progress=False):  # records the stage's config and leaves a model file, as training does
+    def train(tc, progress=False):  # records the stage's config and leaves what a finished training leaves
         seen[(tc.arch, tc.stage)] = tc.lr
         Path(tc.out).mkdir(parents=True)
         (Path(tc.out) / "model.safetensors").write_bytes(b"weights")
+        (Path(tc.out) / "summary.json").write_text(json.dumps({"global_step": tc.max_steps}))
 
     monkeypatch.setattr(L, "train", train)
     cfg = Table1Config(budget_steps=10, lr={"squeezenet": 1e-4})
@@ -152,6 +153,41 @@ def test_table1_trains_each_network_at_its_learning_rate(monkeypatch, tmp_path):
     T.train_arch("giusti", cfg, ["idsia", "lateral"], tmp_path)
     assert seen == {("squeezenet", "vo"): 1e-4, ("squeezenet", "lo"): 1e-4, ("giusti", "vo"): L.TrainConfig.lr}
     assert json.loads((tmp_path / "models" / "squeezenet.json").read_text())["lr"] == 1e-4
+
+
+def test_table1_resumes_a_killed_training_instead_of_taking_its_half_trained_weights(monkeypatch, tmp_path):
+    """Training rewrites model.safetensors at every epoch's end: a kill after the first epoch left a file that
+    a rerun took for the finished network (400 steps reported, 56 trained)."""
+    import trailnav.learn.train as L
+    import trailnav.flight.table1 as T
+
+    calls = []
+
+    def train(tc, progress=False):
+        run = Path(tc.out)
+        calls.append((tc.stage, tc.resume))
+        if not tc.resume:  # the first call is killed after an epoch: weights and a checkpoint, no summary
+            (run / "checkpoints").mkdir(parents=True)
+            (run / "checkpoints" / "last.ckpt").write_bytes(b"ckpt")
+            (run / "model.safetensors").write_bytes(b"half-trained")
+            raise KeyboardInterrupt
+        (run / "model.safetensors").write_bytes(b"trained")
+        (run / "summary.json").write_text(json.dumps({"global_step": tc.max_steps}))
+
+    monkeypatch.setattr(L, "train", train)
+    cfg = Table1Config(budget_steps=10)
+    with pytest.raises(KeyboardInterrupt):
+        T.train_arch("giusti", cfg, ["idsia"], tmp_path)
+    assert not (tmp_path / "models" / "giusti.safetensors").exists()
+    path, _ = T.train_arch("giusti", cfg, ["idsia"], tmp_path)  # the rerun continues it
+    assert calls == [("vo", False), ("vo", True)] and Path(path).read_bytes() == b"trained"
+    # a stage stopped by SIGTERM (summary says so) or short of the budget is not done either
+    (tmp_path / "train" / "giusti-vo" / "summary.json").write_text(json.dumps({"global_step": 10,
+                                                                               "stopped": "SIGTERM"}))
+    assert not T._trained(tmp_path / "train" / "giusti-vo", 10)
+    (tmp_path / "train" / "giusti-vo" / "summary.json").write_text(json.dumps({"global_step": 7}))
+    assert not T._trained(tmp_path / "train" / "giusti-vo", 10)
+    assert T._trained(tmp_path / "train" / "giusti-vo", 7)
 
 
 def test_heldout_reflies_only_missing_seeds_and_those_flown_under_older_revisions(tmp_path, monkeypatch):

@@ -3,6 +3,7 @@
 import csv
 import json
 import os
+import sys
 import re
 import shutil
 
@@ -531,3 +532,32 @@ def test_resume_with_another_network_stage_or_optimiser_is_one_line_and_leaves_t
     assert not list((tmp_path / "r").glob("run.resume-*.json"))
     T.train(T.TrainConfig(**{**cfg, "resume": True, "max_steps": 2, "lr": 1e-4}), progress=False)  # others may change
     assert json.loads((tmp_path / "r" / "summary.json").read_text())["global_step"] == 2
+
+
+def test_a_dangling_last_checkpoint_or_a_live_training_is_never_taken_for_an_empty_folder(tmp_path):
+    """Lightning re-points last.ckpt by delete-then-link: a kill between leaves it pointing at nothing. A plain
+    `train` then started over in that folder and `--resume` said "nothing to resume"; and a second training
+    started beside a live one in the same folder."""
+    import subprocess
+
+    from trailnav.runs import process_identity
+
+    run = tmp_path / "r"
+    ckpts = run / "checkpoints"
+    ckpts.mkdir(parents=True)
+    torch.save({"state_dict": {"w": torch.zeros(10)}, "global_step": 3}, ckpts / "epoch000.ckpt")
+    os.symlink("step0000009.ckpt", ckpts / "last.ckpt")  # its target deleted
+    cfg = dict(stage="vo", data=(str(tmp_path / "no-data"),), arch="giusti", out=str(run), max_steps=1)
+    with pytest.raises(BadInputError, match="already holds a run; pass --resume"):
+        T.train(T.TrainConfig(**cfg), progress=False)
+    with pytest.raises(BadInputError, match=r"does not load .*ln -sfn epoch000\.ckpt"):
+        T.train(T.TrainConfig(**cfg, resume=True), progress=False)
+    live = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        (run / "run.json").write_text(json.dumps({"process": {**process_identity(), "pid": live.pid,
+                                                              "pid_start": None}}))
+        with pytest.raises(BadInputError, match=f"a training is running there now \\(process {live.pid}\\)"):
+            T.train(T.TrainConfig(**cfg, resume=True), progress=False)
+    finally:
+        live.kill()
+        live.wait()

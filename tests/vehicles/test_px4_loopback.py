@@ -227,3 +227,29 @@ def test_ground_station_handshake(link):
     assert vehicle.wait_ack(mavlink.MAV_CMD_REQUEST_MESSAGE, t, 2.0).name == "UNSUPPORTED"
     t = vehicle.command(mavlink.MAV_CMD_DO_REPOSITION, 0.0)  # something PX4 does but the simulator does not
     assert vehicle.wait_ack(mavlink.MAV_CMD_DO_REPOSITION, t, 2.0).name == "UNSUPPORTED"
+
+
+def test_a_stranger_that_sends_to_our_port_gets_none_of_our_setpoints(link):
+    """pymavlink, listening, answers every address that ever sent it a datagram; ours answers the autopilot."""
+    server, vehicle, port = link
+    pilot, loop = navigating(server, vehicle)
+    stranger = hostile_socket()
+    stranger.settimeout(0.05)
+    stranger.sendto(np.random.default_rng(1).integers(0, 256, 64, dtype=np.uint8).tobytes(), ("127.0.0.1", port))
+    impostor = mavlink.MAVLink(None, srcSystem=42, srcComponent=1)
+    stranger.sendto(impostor.heartbeat_encode(2, 12, 129, 0, 4).pack(impostor), ("127.0.0.1", port))
+    sent_before = server.counters["setpoints"]
+    received = 0
+    timer = RateTimer(20)
+    end = time.monotonic() + 1.5
+    while time.monotonic() < end:
+        t = timer.wait()
+        loop.tick(t, trail=TrailEstimate.from_raw(t, STRAIGHT))
+        try:
+            while stranger.recv(2048):
+                received += 1
+        except (socket.timeout, BlockingIOError):
+            pass
+    stranger.close()
+    assert server.counters["setpoints"] - sent_before > 20  # the autopilot still gets them all
+    assert received == 0 and pilot.mode == NAVIGATE

@@ -26,9 +26,12 @@ data_app = typer.Typer(help="Training data: import your own videos, inspect a fo
                        no_args_is_help=True)
 experiment_app = typer.Typer(help="The paper's experiments (disturbance, Table I, the 1 km flight).",
                              no_args_is_help=True)
+log_app = typer.Typer(help="Flight logs (MCAP): what one holds, and rescuing one whose writer was killed.",
+                      no_args_is_help=True)
 
 app.add_typer(model_app, name="model")
 app.add_typer(bench_app, name="bench")
 app.add_typer(sim_app, name="sim")
 app.add_typer(data_app, name="data")
 app.add_typer(experiment_app, name="experiment")
+app.add_typer(log_app, name="log")

@@ -17,6 +17,8 @@ def bench_pilot(
     vehicle: str = typer.Option("serve", help="serve: PX4Vehicle against a `trailnav sim serve` subprocess "
                                               "over loopback UDP; null: no vehicle I/O."),
     no_trailnet: bool = typer.Option(False, help="Measure the loop alone (baseline)."),
+    mcap: bool = typer.Option(False, "--mcap", help="Also write the flight log as `fly --connect` does (frames, "
+                                                    "estimates, setpoints, states; a temporary file)."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON line only."),
 ):
     """Loop period p50/p99 and jitter (|period - 50 ms|) of the pilot loop, TrailNet inference latency."""
@@ -25,7 +27,7 @@ def bench_pilot(
 
     if not (math.isfinite(seconds) and seconds >= 1.0):
         raise BadInputError(f"--seconds must be at least 1, got {seconds}")
-    result = run(backend=None if no_trailnet else backend, seconds=seconds, vehicle=vehicle)
+    result = run(backend=None if no_trailnet else backend, seconds=seconds, vehicle=vehicle, mcap=mcap)
     if as_json:
         print(json.dumps(result))
     else:

@@ -86,7 +86,7 @@ def long_flight(
     cfg = FlightConfig(seed=seed, trail="long", distance_m=distance, backend=backend, model=model_path, video=video,
                        calib=str(calib) if calib is not None else None)
     cfg.validate()  # before the progress bar
-    prepare_flight_folder(out)  # a finished flight there is refused, a killed one's leftovers removed
+    prepare_flight_folder(out)  # a finished flight there is refused, a killed one's leftovers moved aside
     label = f"{distance / 1000:g} km trail" if distance >= 1000 else f"{distance:g} m trail"
     with flight_progress(label, distance, enabled=not json_out) as cb:
         summary = SimFlight(cfg, out, progress=cb).run()

@@ -53,6 +53,9 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
     check_vehicle_settings(pilot_cfg, vehicle_type)
     out = Path(out) if out else Path("runs") / time.strftime("fly-%Y%m%d-%H%M%S")
     fresh = not out.exists()
+    from ..flight.folder import prepare_flight_folder
+
+    prepare_flight_folder(out)  # a finished flight refused, one running refused, a killed one's files moved aside
     start_run(out, "fly", {"connect": connect, "camera": camera, "backend": backend,
                            "model": str(model) if model else None, "calib": str(calib) if calib else None,
                            "vehicle_type": vehicle_type, "rover_preset": rover_preset if vehicle_type != "drone"
@@ -89,7 +92,8 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
         flying = True  # from here on the run folder holds the flight's log
         try:
             result = fly_live(vehicle, frames, net, pilot_config=pilot_cfg, duration_s=duration, teleop=teleop,
-                              land_at_end=land, log_path=out / "flight.jsonl", on_status=status, stop=stop)
+                              land_at_end=land, log_path=out / "flight.jsonl", on_status=status, stop=stop,
+                              mcap_path=out / "flight.mcap")
         except KeyboardInterrupt:
             raise TrailnavError("aborted: the vehicle was left to PX4's offboard-loss failsafe") from None
         if result.final_mode == "idle" and result.fault:
@@ -99,7 +103,8 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
                    "loop": result.loop,
                    "inference_ms_p50": result.inference_ms_p50, "estimates": result.estimates,
                    "requests": result.requests, "link_events": result.events, "counters": vehicle.counters,
-                   "log": result.log_path}
+                   "log": result.log_path, "mcap": result.mcap_path, "mcap_messages": result.mcap_messages,
+                   "mcap_dropped": result.mcap_dropped}
         write_json(out / "summary.json", summary)
         # a drone that was to land and did not (the link lost, or not down within the landing wait) is no success
         if land and vehicle_type == "drone" and result.final_mode != "landed":
@@ -185,7 +190,7 @@ def fly(
     """Fly TrailNet. Without --connect: the simulated quadrotor along a freshly generated held-out forest trail
     (writes summary.json, topdown.png, onboard.mp4 and flight.mcap to the run folder). With --connect: a PX4
     vehicle (stream setpoints, enter OFFBOARD, arm, take off, follow the trail at 20 Hz: teleop > object stop >
-    obstacle stop > TrailNet, land). --set takes pilot settings with --connect (e.g. steering.beta1_deg=15),
+    obstacle stop > TrailNet, land; writes run.json, flight.jsonl, flight.mcap and summary.json). --set takes pilot settings with --connect (e.g. steering.beta1_deg=15),
     flight settings in simulation (e.g. beta1_deg=15, safety.corridor_margin_m=0.2)."""
     from ..deploy.backends import BACKENDS
     from ..errors import TrailnavError

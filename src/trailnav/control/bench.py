@@ -13,6 +13,7 @@ import socket
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -53,9 +54,15 @@ def _free_port() -> int:
 
 
 def bench_pilot(backend: str | None = "openvino-bf16", seconds: float = 20.0, vehicle: str = "serve",
-                seed: int = 0) -> dict:
+                seed: int = 0, mcap: bool = False) -> dict:
+    """``mcap``: also write the flight log as ``fly --connect`` does (frames, estimates, setpoints, states) to a
+    temporary file, to measure what it costs the loop."""
+    import tempfile
+
     proc = None
     worker = None
+    log = None
+    tmpdir = tempfile.TemporaryDirectory(prefix="trailnav-bench-") if mcap else None
     load_before = os.getloadavg()  # the tail of every number here is other processes' doing: record how busy
     if vehicle == "serve":
         from ..vehicles.px4 import PX4Vehicle
@@ -75,11 +82,21 @@ def bench_pilot(backend: str | None = "openvino-bf16", seconds: float = 20.0, ve
         raise TrailnavError("--vehicle must be serve or null")
     try:
         label = None
+        if mcap:
+            from ..flight.mcaplog import BackgroundMcapLog
+
+            log = BackgroundMcapLog(Path(tmpdir.name) / "flight.mcap", time_offset_s=time.time() - time.monotonic(),
+                                    max_image_width=640)
         if backend is not None:
             net, label = make_timing_backend(backend)
             image = np.random.default_rng(seed).integers(0, 256, (360, 640, 3), dtype=np.uint8)
             net.predict(image)  # warm-up (first-call compilation) outside the measurement
-            worker = TrailWorker(net, SyntheticFrames(image, 30.0))
+            on_estimate = None
+            if log is not None:
+                def on_estimate(frame, est):
+                    log.log("/camera/image", frame)
+                    log.log("/trail/estimate", est)
+            worker = TrailWorker(net, SyntheticFrames(image, 30.0), on_estimate=on_estimate)
         pilot = Pilot(PilotConfig(takeoff_altitude_m=1.0, trail_timeout_s=0.5))
         pilot.start()
         loop = PilotLoop(pilot, veh)
@@ -94,11 +111,19 @@ def bench_pilot(backend: str | None = "openvino-bf16", seconds: float = 20.0, ve
             if trail is None and worker is None:
                 from ..messages import TrailEstimate
                 trail = TrailEstimate.from_raw(t, [0, 1, 0, 0, 1, 0])
-            loop.tick(t, trail=trail)
+            sp = loop.tick(t, trail=trail)
+            if log is not None:
+                st = veh.state()
+                if sp is not None:
+                    log.log("/pilot/setpoint", sp)
+                if st is not None:
+                    log.log("/vehicle/state", st)
             step_ms.append((time.perf_counter() - t0) * 1000.0)
             modes[pilot.mode] = modes.get(pilot.mode, 0) + 1
         stats = timer.stats()
         lat = worker.latencies_ms if worker is not None else []
+        if log is not None:
+            log.close()  # its counts and size complete (closing twice is harmless)
         return {
             "bench": "pilot", "seconds": seconds, "vehicle": vehicle, "backend": backend, "model": label,
             **{k: (round(v, 3) if isinstance(v, float) else v) for k, v in stats.items()},
@@ -108,6 +133,9 @@ def bench_pilot(backend: str | None = "openvino-bf16", seconds: float = 20.0, ve
             "inference_p99_ms": round(float(np.percentile(lat, 99)), 2) if lat else None,
             "estimates_per_s": round(len(lat) / seconds, 1) if lat else None,
             "modes": modes, "pilot_fault_at_end": pilot.fault,
+            "mcap": None if log is None else {"messages": log.messages, "dropped": log.dropped,
+                                              "bytes": (Path(tmpdir.name) / "flight.mcap").stat().st_size,
+                                              "error": log.error},
             "machine": {"cpus": os.cpu_count(), "processor": platform.processor() or platform.machine(),
                         "python": platform.python_version()},
             "load_avg_before": [round(v, 2) for v in load_before],
@@ -116,6 +144,10 @@ def bench_pilot(backend: str | None = "openvino-bf16", seconds: float = 20.0, ve
     finally:
         if worker is not None:
             worker.close()
+        if log is not None:
+            log.close()
+        if tmpdir is not None:
+            tmpdir.cleanup()
         veh.close()
         if proc is not None:
             proc.terminate()

@@ -92,10 +92,11 @@ class CameraSource:
 
 
 class TrailWorker:
-    """Runs ``backend.predict`` on every new frame of ``frames`` (anything with ``wait_newer``)."""
+    """Runs ``backend.predict`` on every new frame of ``frames`` (anything with ``wait_newer``); ``on_estimate``
+    (frame, estimate), if given, sees each one (the flight log)."""
 
-    def __init__(self, backend, frames):
-        self.backend, self.frames = backend, frames
+    def __init__(self, backend, frames, on_estimate=None):
+        self.backend, self.frames, self.on_estimate = backend, frames, on_estimate
         self.latest: TrailEstimate | None = None
         self.latencies_ms: list[float] = []
         self.error: str | None = None
@@ -122,6 +123,8 @@ class TrailWorker:
             # stamped with the capture time: the pilot's staleness check covers capture + inference
             self.latest = TrailEstimate(t=f.t, vo=est.vo, lo=est.lo, has_lateral=est.has_lateral, frame_t=f.t,
                                         latency_s=dt)
+            if self.on_estimate is not None:
+                self.on_estimate(f, self.latest)
 
     def close(self) -> None:
         self._stop.set()
@@ -190,6 +193,9 @@ class FlightResult:
     requests: list
     events: list
     log_path: str | None
+    mcap_path: str | None = None
+    mcap_messages: int = 0
+    mcap_dropped: int = 0
 
 
 TAKEOFF_TIMEOUT_S = 60.0  # arming and the climb take seconds; past this (beyond --duration) the flight ends
@@ -199,20 +205,32 @@ LAND_LINK_LOST_S = 10.0  # no link this long while landing: nothing we send arri
 
 def fly_live(vehicle, frames, backend, *, pilot_config: PilotConfig | None = None, duration_s: float = 60.0,
              teleop=None, land_at_end: bool = True, log_path: str | Path | None = None, on_status=None,
-             stop: threading.Event | None = None) -> FlightResult:
+             stop: threading.Event | None = None, mcap_path: str | Path | None = None) -> FlightResult:
     """Take off, follow the trail for ``duration_s`` seconds counted from the end of the climb (or until ``stop``
-    is set), then land."""
+    is set), then land. ``log_path``: a JSON line per tick; ``mcap_path``: the flight in MCAP for Foxglove (frames,
+    TrailNet's estimates, setpoints, the vehicle's state, teleop, pilot mode changes), on the wall clock."""
+    from ..flight.mcaplog import BackgroundMcapLog
+
     pilot = Pilot(pilot_config or PilotConfig())
     loop = PilotLoop(pilot, vehicle)
-    worker = TrailWorker(backend, frames)
+    mcap = None
+    if mcap_path is not None:
+        mcap = BackgroundMcapLog(mcap_path, time_offset_s=time.time() - time.monotonic(), max_image_width=640)
+
+    def log_estimate(frame, est):
+        mcap.log("/camera/image", frame)
+        mcap.log("/trail/estimate", est)
+
+    worker = TrailWorker(backend, frames, on_estimate=log_estimate if mcap is not None else None)
     timer = RateTimer(pilot.config.rate_hz)
     stop = stop or threading.Event()
-    logf = open(log_path, "w") if log_path else None
+    logf = open(log_path, "w", buffering=1) if log_path else None  # a line at a time: a kill loses no tick
     t_start = time.monotonic()
     last_status = 0.0
     landing_since = link_down_since = None
     following_since = None  # the duration counts trail following, not arming and the climb
     interrupted = False
+    last_mode = None
     try:
         pilot.start()
         while True:
@@ -242,6 +260,17 @@ def fly_live(vehicle, frames, backend, *, pilot_config: PilotConfig | None = Non
             cmd = teleop.poll(t) if teleop is not None else None
             sp = loop.tick(t, trail=worker.latest, teleop=cmd)
             st = vehicle.state()
+            if mcap is not None:
+                if pilot.mode != last_mode:
+                    mcap.log("/events", {"t": t, "kind": "pilot_mode", "mode": pilot.mode, "fault": pilot.fault,
+                                         "reason": pilot.reason})
+                    last_mode = pilot.mode
+                if cmd is not None:
+                    mcap.log("/teleop", cmd)
+                if sp is not None:
+                    mcap.log("/pilot/setpoint", sp)
+                if st is not None:
+                    mcap.log("/vehicle/state", st)
             if logf is not None:
                 logf.write(json.dumps({
                     "t": round(elapsed, 3), "mode": pilot.mode, "fault": pilot.fault, "reason": pilot.reason,
@@ -267,10 +296,16 @@ def fly_live(vehicle, frames, backend, *, pilot_config: PilotConfig | None = Non
         worker.close()
         if logf is not None:
             logf.close()
+        if mcap is not None:
+            mcap.close()
+            if mcap.error:
+                log.warning(mcap.error)
     lat = worker.latencies_ms
     return FlightResult(seconds=time.monotonic() - t_start, final_mode=pilot.mode, fault=pilot.fault,
                         loop=timer.stats(),
                         inference_ms_p50=float(np.median(lat)) if lat else None, estimates=len(lat),
                         requests=[(round(t - t_start, 2), r, res) for t, r, res in loop.requests],
                         events=[e for _, e in getattr(vehicle, "events", [])],
-                        log_path=str(log_path) if log_path else None)
+                        log_path=str(log_path) if log_path else None,
+                        mcap_path=str(mcap_path) if mcap_path else None,
+                        mcap_messages=mcap.messages if mcap else 0, mcap_dropped=mcap.dropped if mcap else 0)

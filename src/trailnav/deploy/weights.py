@@ -22,6 +22,7 @@ from torch import nn
 
 from .. import nets
 from ..errors import BadInputError, TrailnavError
+from ..runs import fsync_dir
 
 FORMAT = "trailnav-weights"
 VERSION = 1
@@ -89,7 +90,10 @@ def save_weights(path: str | Path, model: nn.Module, arch: str, *, provenance: d
     try:
         save_file(tensors, str(tmp), metadata={"trailnav": json.dumps(meta, default=str)})
         tmp.chmod(0o666 & ~_umask())  # safetensors writes 0600: weights are for sharing (a deploy user, a copy)
+        with open(tmp, "rb+") as f:  # on disk before it replaces the old weights (a power cut keeps one or the other)
+            os.fsync(f.fileno())
         tmp.replace(path)
+        fsync_dir(path.parent)
     except BaseException:
         tmp.unlink(missing_ok=True)  # no 22 MB half-file left beside a path that could not be written
         raise

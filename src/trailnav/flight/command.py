@@ -4,18 +4,15 @@ a short report. Kept here so the CLI files stay thin."""
 from __future__ import annotations
 
 import json
-import os
 import time
 from pathlib import Path
 
 from ..errors import TrailnavError
-from ..runs import process_alive, write_json
+from ..runs import write_json
+from .folder import DEMO_OUT, FLIGHT_OUTPUTS, prepare_flight_folder  # noqa: F401 (the CLI's and tests' names)
 from .progress import flight_progress
 from .simflight import HELD_OUT_SEED_BASE, FlightConfig, SimFlight
 
-DEMO_OUT = Path("runs/demo")
-# what a simulated flight writes into its run folder (SimFlight.run and write_reports)
-FLIGHT_OUTPUTS = ("run.json", "summary.json", "events.json", "trace.csv", "topdown.png", "onboard.mp4", "flight.mcap")
 HEADLINE = ("distance_m", "mean_speed_mps", "autonomy_pct", "overrides", "mean_abs_lateral_m", "max_abs_lateral_m",
             "collisions", "realtime_factor")
 
@@ -32,46 +29,6 @@ def resolve_model(model: str | Path | None, backend: str) -> tuple[str | None, s
         return str(default_model_path()), "shipped model"
     except TrailnavError as e:
         raise TrailnavError(f"{e} (or pass --model WEIGHTS, or --backend oracle to fly on ground truth)") from None
-
-
-def prepare_flight_folder(out: Path, replace: bool = False) -> Path:
-    """Make ``out`` ready for one flight, in one line if it cannot be, before the world is built: a finished
-    flight there is refused (``replace``: removed, as the demo's own folder is on every `make demo`); what an
-    unfinished one left (a killed run) is removed, so no earlier video or log lies beside the new summary."""
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise TrailnavError(f"{out}: is a file; --out names a folder")
-    summary = out / "summary.json"
-    if summary.is_file() and not (replace and _made_by_demo(out)):
-        raise TrailnavError(f"{out}: already holds a flight (summary.json); choose another --out or remove it")
-    if not summary.is_file() and (out / "run.json").is_file():  # no summary yet: killed, or still flying?
-        try:
-            owner = json.loads((out / "run.json").read_text()).get("process")
-        except (OSError, ValueError, AttributeError):
-            owner = None
-        if process_alive(owner) and owner.get("pid") != os.getpid():
-            raise TrailnavError(f"{out}: a flight is running there now (process {owner.get('pid')}); wait for it "
-                                "or choose another --out")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        with open(out / ".write-test", "wb"):  # really write: permission bits say nothing to root, /sys refuses
-            pass
-        (out / ".write-test").unlink()
-        for name in FLIGHT_OUTPUTS:
-            (out / name).unlink(missing_ok=True)
-    except OSError as e:
-        raise TrailnavError(f"{out}: cannot write the run folder ({e.strerror or e})") from None
-    return out
-
-
-def _made_by_demo(out: Path) -> bool:
-    """Whether the finished flight in ``out`` is a demo's, which the next demo may replace (the default runs/demo
-    always: its flights from before this mark were demos too); never a `fly` or `experiment long` flight."""
-    try:
-        return json.loads((out / "summary.json").read_text()).get("made_by") == "demo" or \
-            out.resolve() == DEMO_OUT.resolve()
-    except (OSError, ValueError, AttributeError):
-        return False
 
 
 def fly_simulated(*, seed: int = HELD_OUT_SEED_BASE + 1, trail: str = "zigzag", distance: float | None = None,

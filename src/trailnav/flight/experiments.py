@@ -15,7 +15,7 @@ from typing import Callable
 import numpy as np
 
 from ..errors import BadInputError
-from ..runs import start_run, write_json
+from ..runs import read_json, start_run, write_json
 from .plots import plot_disturbance
 from .safety import SafetyConfig
 from .simflight import HELD_OUT_SEED_BASE, FlightConfig, SimFlight, flown_under_current_revisions
@@ -194,7 +194,10 @@ def run_heldout(out: str | Path, *, seeds: list[int], distance_m: float = 250.0,
     rows = []
     for seed in seeds:
         run_dir = out / f"seed-{seed}"
-        s = json.loads((run_dir / "summary.json").read_text()) if (run_dir / "summary.json").is_file() else {}
+        try:
+            s = read_json(run_dir / "summary.json", {})
+        except BadInputError:  # torn by a power cut: that flight is flown again
+            s = {}
         if not flown_under_current_revisions(s):  # not flown yet, or by an older safety pilot or world
             fc = FlightConfig(seed=seed, trail=trail, distance_m=distance_m, backend=backend, model=model,
                               threads=threads, calib=calib, video=False, mcap=False)

@@ -4,6 +4,11 @@ Frames go out as ``foxglove.CompressedImage`` (JPEG, base64 in JSON as Foxglove'
 as ``foxglove.PoseInFrame``, the trail centre line as ``foxglove.PosesInFrame``; TrailNet's predictions,
 setpoints, teleop and safety-pilot events get trailnav JSON schemas of their own. The `mcap` reader (and
 Foxglove, and the `mcap` CLI) read the file back.
+
+A process killed outright (SIGKILL, the OOM killer, a crash, a drone's computer losing power) cannot write the
+summary section at the end. The log is therefore flushed as a complete chunk about once a second, so such a
+file holds all but its last second, and ``recover_log`` (``trailnav log recover``) rewrites what it holds as a
+closed MCAP that any reader opens.
 """
 
 from __future__ import annotations
@@ -11,6 +16,7 @@ from __future__ import annotations
 import base64
 import json
 import math
+import time
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +24,7 @@ import cv2
 import numpy as np
 from mcap.writer import CompressionType, Writer
 
+from ..errors import BadInputError
 from ..messages import CameraFrame, Setpoint, TeleopCommand, TrailEstimate, VehicleState
 
 _TIME = {"type": "object", "title": "time",
@@ -86,12 +93,18 @@ def _finite(v: float) -> float | None:
 
 class McapLog:
     """Writes messages to an MCAP file. Use ``log(topic, msg)`` as a bus listener; frames are decimated to
-    ``image_every``-th (JPEG quality ``jpeg_quality``) to keep the log small."""
+    ``image_every``-th (JPEG quality ``jpeg_quality``) to keep the log small. What was logged reaches the file
+    every ``flush_every_s`` seconds (wall clock) as a complete chunk, so a killed process loses at most that."""
 
-    def __init__(self, path, *, image_every: int = 3, jpeg_quality: int = 75) -> None:
+    def __init__(self, path, *, image_every: int = 3, jpeg_quality: int = 75, flush_every_s: float = 1.0,
+                 time_offset_s: float = 0.0, max_image_width: int | None = None) -> None:
         self.path = Path(path)
+        self.time_offset_s = float(time_offset_s)  # added to message times (a live flight's monotonic -> epoch)
+        self.max_image_width = max_image_width  # wider frames are scaled down before JPEG
         self._f = open(self.path, "wb")
         self._w = Writer(self._f, compression=CompressionType.LZ4)
+        self.flush_every_s = float(flush_every_s)
+        self._flushed_at = time.monotonic()
         self._w.start(profile="", library="trailnav")
         self._schema_ids: dict[str, int] = {}
         self._channels: dict[str, int] = {}
@@ -109,11 +122,18 @@ class McapLog:
                                                              schema_id=self._schema_ids[schema])
         return self._channels[topic]
 
+    def _stamp(self, t: float) -> dict:
+        return stamp(t + self.time_offset_s)
+
     def write(self, topic: str, schema: str, t: float, payload: dict) -> None:
-        ns = max(0, int(round(t * 1e9)))
+        ns = max(0, int(round((t + self.time_offset_s) * 1e9)))
         self._w.add_message(self._channel(topic, schema), log_time=ns, publish_time=ns,
                             data=json.dumps(payload, separators=(",", ":")).encode())
         self.messages += 1
+        now = time.monotonic()
+        if now - self._flushed_at >= self.flush_every_s:
+            self._w.flush()  # the chunk so far, whole, to the OS (it survives the process; no fsync: the loop
+            self._flushed_at = now  # must not wait on a slow SD card)
 
     def log(self, topic: str, msg: Any) -> None:
         """Log one bus message, picking the schema from its type (unknown types are skipped)."""
@@ -123,35 +143,38 @@ class McapLog:
                 return
             img = msg.image
             bgr = img[..., ::-1] if msg.encoding == "rgb8" else img[..., :3]
+            if self.max_image_width and bgr.shape[1] > self.max_image_width:
+                h = max(1, round(bgr.shape[0] * self.max_image_width / bgr.shape[1]))
+                bgr = cv2.resize(np.ascontiguousarray(bgr), (self.max_image_width, h), interpolation=cv2.INTER_AREA)
             ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(bgr), [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
             if ok:
                 self.write(topic, "foxglove.CompressedImage", msg.t,
-                           {"timestamp": stamp(msg.t), "frame_id": "camera", "format": "jpeg",
+                           {"timestamp": self._stamp(msg.t), "frame_id": "camera", "format": "jpeg",
                             "data": base64.b64encode(buf.tobytes()).decode("ascii")})
         elif isinstance(msg, TrailEstimate):
             self.write(topic, "trailnav.TrailEstimate", msg.t,
-                       {"timestamp": stamp(msg.t), "vo": list(msg.vo), "lo": list(msg.lo),
+                       {"timestamp": self._stamp(msg.t), "vo": list(msg.vo), "lo": list(msg.lo),
                         "has_lateral": msg.has_lateral, "frame_t": msg.frame_t, "latency_ms": msg.latency_s * 1e3})
         elif isinstance(msg, Setpoint):
             self.write(topic, "trailnav.Setpoint", msg.t,
-                       {"timestamp": stamp(msg.t), "position": [float(v) for v in msg.position],
+                       {"timestamp": self._stamp(msg.t), "position": [float(v) for v in msg.position],
                         "yaw": float(msg.yaw), "source": msg.source, "reason": msg.reason})
             self.write(topic + "/pose", "foxglove.PoseInFrame", msg.t,
-                       {"timestamp": stamp(msg.t), "frame_id": "world", "pose": _pose(msg.position, yaw_quat(msg.yaw))})
+                       {"timestamp": self._stamp(msg.t), "frame_id": "world", "pose": _pose(msg.position, yaw_quat(msg.yaw))})
         elif isinstance(msg, VehicleState):
             self.write(topic, "trailnav.VehicleState", msg.t,
-                       {"timestamp": stamp(msg.t), "position": [float(v) for v in msg.position],
+                       {"timestamp": self._stamp(msg.t), "position": [float(v) for v in msg.position],
                         "velocity": [float(v) for v in msg.velocity], "yaw": float(msg.yaw), "armed": msg.armed,
                         "mode": msg.mode, "landed": msg.landed})
             self.write(topic + "/pose", "foxglove.PoseInFrame", msg.t,
-                       {"timestamp": stamp(msg.t), "frame_id": "world", "pose": _pose(msg.position, msg.attitude)})
+                       {"timestamp": self._stamp(msg.t), "frame_id": "world", "pose": _pose(msg.position, msg.attitude)})
         elif isinstance(msg, TeleopCommand):
             self.write(topic, "trailnav.TeleopCommand", msg.t,
-                       {"timestamp": stamp(msg.t), "linear": msg.linear, "angular": msg.angular,
+                       {"timestamp": self._stamp(msg.t), "linear": msg.linear, "angular": msg.angular,
                         "altitude": msg.altitude, "yaw": msg.yaw})
         elif isinstance(msg, dict) and "kind" in msg and "t" in msg:
             self.write(topic, "trailnav.Event", msg["t"],
-                       {"timestamp": stamp(msg["t"]), "kind": msg["kind"],
+                       {"timestamp": self._stamp(msg["t"]), "kind": msg["kind"],
                         "detail": {k: v for k, v in msg.items() if k not in ("t", "kind")}})
 
     def log_path(self, topic: str, t: float, points: np.ndarray, yaws: np.ndarray | None = None) -> None:
@@ -161,7 +184,7 @@ class McapLog:
             d = np.gradient(pts[:, :2], axis=0)
             yaws = np.arctan2(d[:, 1], d[:, 0])
         poses = [_pose(p if len(p) == 3 else (*p, 0.0), yaw_quat(float(y))) for p, y in zip(pts, yaws)]
-        self.write(topic, "foxglove.PosesInFrame", t, {"timestamp": stamp(t), "frame_id": "world", "poses": poses})
+        self.write(topic, "foxglove.PosesInFrame", t, {"timestamp": self._stamp(t), "frame_id": "world", "poses": poses})
 
     def close(self) -> None:
         if self._f is not None:
@@ -170,13 +193,167 @@ class McapLog:
             self._f = None
 
 
-def read_log(path) -> dict[str, list[tuple[str, int, dict]]]:
-    """Read an MCAP log back: {topic: [(schema name, log_time ns, decoded JSON)]}."""
+_MAGIC = b"\x89MCAP0\r\n"
+
+
+def is_closed(path) -> bool:
+    """Whether an MCAP file was finished (ends with the magic after its footer); a killed writer's is not."""
+    p = Path(path)
+    with open(p, "rb") as f:
+        if p.stat().st_size < 2 * len(_MAGIC) or f.read(len(_MAGIC)) != _MAGIC:
+            raise BadInputError(f"{p}: not an MCAP file")
+        f.seek(-len(_MAGIC), 2)
+        return f.read() == _MAGIC
+
+
+def _stream_messages(path):
+    """(schema, channel, message) of every whole record of a possibly unfinished MCAP file, in file order; the
+    records after the first damaged or missing byte are dropped (chunk CRCs checked, so no garbage gets in)."""
+    from mcap.exceptions import McapError
+    from mcap.records import Channel, Message, Schema
+    from mcap.stream_reader import StreamReader
+
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    with open(path, "rb") as f:
+        records = StreamReader(f, validate_crcs=True, record_size_limit=1 << 30).records
+        while True:
+            try:
+                rec = next(records)
+            except StopIteration:
+                return
+            except (McapError, ValueError, EOFError, OSError):  # the writer stopped mid-record here
+                return
+            if isinstance(rec, Schema):
+                schemas[rec.id] = rec
+            elif isinstance(rec, Channel):
+                channels[rec.id] = rec
+            elif isinstance(rec, Message) and rec.channel_id in channels:
+                ch = channels[rec.channel_id]
+                yield schemas.get(ch.schema_id), ch, rec
+
+
+def iter_log(path, *, unfinished_ok: bool = False):
+    """(schema, channel, message) of an MCAP log. An unfinished file (its writer was killed) is an error naming
+    ``trailnav log recover``, or with ``unfinished_ok`` read up to where it stops."""
     from mcap.reader import make_reader
 
+    p = Path(path)
+    if not p.is_file():
+        raise BadInputError(f"{p}: no such file")
+    if not is_closed(p):
+        if not unfinished_ok:
+            raise BadInputError(f"{p}: unfinished MCAP (its writer was killed before closing it); "
+                                f"`trailnav log recover {p}` rescues what it holds")
+        yield from _stream_messages(p)
+        return
+    with open(p, "rb") as f:
+        yield from make_reader(f).iter_messages()
+
+
+class BackgroundMcapLog:
+    """A ``McapLog`` written on its own thread, for a loop on the wall clock: ``log`` only queues (JPEG, JSON,
+    compression and the disk happen elsewhere); when the writer falls behind, messages are dropped and counted,
+    never waited for. ``error`` holds the first failure (a full disk): the flight goes on without its log."""
+
+    def __init__(self, path, *, queue_size: int = 512, **kw) -> None:
+        import queue
+        import threading
+
+        self._log = McapLog(path, **kw)
+        self.path = self._log.path
+        self._q: queue.Queue = queue.Queue(queue_size)
+        self._full = queue.Full
+        self.dropped = 0
+        self.error: str | None = None
+        self._thread = threading.Thread(target=self._run, name="mcap", daemon=True)
+        self._thread.start()
+
+    def log(self, topic: str, msg: Any) -> None:
+        if self.error is not None:
+            return
+        try:
+            self._q.put_nowait((topic, msg))
+        except self._full:
+            self.dropped += 1
+
+    def _run(self) -> None:
+        while (item := self._q.get()) is not None:
+            if self.error is None:
+                try:
+                    self._log.log(*item)
+                except Exception as e:  # noqa: BLE001 - the log must never take the flight down
+                    self.error = f"{self.path}: flight log stopped ({e})"
+
+    @property
+    def messages(self) -> int:
+        return self._log.messages
+
+    def close(self) -> None:
+        if self._thread.is_alive():
+            self._q.put(None)
+            self._thread.join(timeout=30.0)
+        try:
+            self._log.close()
+        except Exception as e:  # noqa: BLE001
+            self.error = self.error or f"{self.path}: flight log not closed ({e})"
+
+
+def read_log(path, *, unfinished_ok: bool = False) -> dict[str, list[tuple[str, int, dict]]]:
+    """Read an MCAP log back: {topic: [(schema name, log_time ns, decoded JSON)]}."""
     out: dict[str, list] = {}
-    with open(path, "rb") as f:
-        for schema, channel, message in make_reader(f).iter_messages():
-            out.setdefault(channel.topic, []).append((schema.name if schema else "", message.log_time,
-                                                      json.loads(message.data)))
+    for schema, channel, message in iter_log(path, unfinished_ok=unfinished_ok):
+        out.setdefault(channel.topic, []).append((schema.name if schema else "", message.log_time,
+                                                  json.loads(message.data)))
     return out
+
+
+def log_info(path) -> dict:
+    """What an MCAP log holds: whether it was closed, messages per topic (with schema), first and last time."""
+    p = Path(path)
+    closed = is_closed(p)
+    topics: dict[str, dict] = {}
+    first = last = None
+    for schema, channel, message in iter_log(p, unfinished_ok=True):
+        t = topics.setdefault(channel.topic, {"schema": schema.name if schema else "", "messages": 0})
+        t["messages"] += 1
+        first = message.log_time if first is None else min(first, message.log_time)
+        last = message.log_time if last is None else max(last, message.log_time)
+    return {"path": str(p), "closed": closed, "messages": sum(t["messages"] for t in topics.values()),
+            "start_s": None if first is None else first / 1e9, "end_s": None if last is None else last / 1e9,
+            "duration_s": None if first is None else (last - first) / 1e9, "topics": topics}
+
+
+def recover_log(path, out=None) -> dict:
+    """Rewrite an unfinished MCAP log's whole records as a closed file (default ``NAME.recovered.mcap`` beside
+    it; the original is left as it is). Returns ``log_info`` of the new file."""
+    p = Path(path)
+    if not p.is_file():
+        raise BadInputError(f"{p}: no such file")
+    if is_closed(p):
+        raise BadInputError(f"{p}: already a closed MCAP file, nothing to recover")
+    dst = Path(out) if out is not None else p.with_name(p.stem + ".recovered.mcap")
+    if dst.resolve() == p.resolve():
+        raise BadInputError(f"{dst}: the output must not be the file being recovered")
+    tmp = dst.with_name(dst.name + ".tmp")
+    schema_ids: dict[int, int] = {}
+    channel_ids: dict[int, int] = {}
+    with open(tmp, "wb") as f:
+        w = Writer(f, compression=CompressionType.LZ4)
+        w.start(profile="", library="trailnav (recovered)")
+        for schema, channel, message in _stream_messages(p):
+            sid = 0
+            if schema is not None:
+                if schema.id not in schema_ids:
+                    schema_ids[schema.id] = w.register_schema(name=schema.name, encoding=schema.encoding,
+                                                              data=schema.data)
+                sid = schema_ids[schema.id]
+            if channel.id not in channel_ids:
+                channel_ids[channel.id] = w.register_channel(topic=channel.topic,
+                                                             message_encoding=channel.message_encoding,
+                                                             schema_id=sid, metadata=dict(channel.metadata))
+            w.add_message(channel_ids[channel.id], log_time=message.log_time, publish_time=message.publish_time,
+                          data=message.data, sequence=message.sequence)
+        w.finish()
+    tmp.replace(dst)
+    return log_info(dst)

@@ -476,15 +476,17 @@ class SimFlight:
 
     def write_reports(self, summary: dict) -> None:
         out = self.out
-        write_json(out / "summary.json", summary)
         write_json(out / "events.json", self.events)
         self.trace.save_csv(out / "trace.csv")
         n = summary["overrides"]
         title = (f"{self.cfg.trail} trail, seed {self.cfg.seed}: {summary['distance_m']:.0f} m, autonomy "
                  f"{summary['autonomy_pct']:.1f}%, {n} override{'' if n == 1 else 's'} "
                  f"({self.estimator_info.get('backend')})")
-        plot_top_down(out / "topdown.png", self.trail.points, self.trail.widths, self.trace.arrays(), title=title,
-                      trees=self.link.trees_xyr())
+        try:
+            plot_top_down(out / "topdown.png", self.trail.points, self.trail.widths, self.trace.arrays(),
+                          title=title, trees=self.link.trees_xyr())
+        finally:  # last: summary.json marks the folder's flight finished (a kill before it leaves a killed one)
+            write_json(out / "summary.json", summary)
 
 
 def fly(cfg: FlightConfig, out: str | Path | None = None, progress=None) -> dict:

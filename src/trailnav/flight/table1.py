@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Callable
 
 from ..errors import BadInputError
-from ..runs import start_run, write_json
+from ..runs import read_json, start_run, write_bytes_atomic, write_json
 from .simflight import HELD_OUT_SEED_BASE, REVISIONS, FlightConfig, SimFlight, flown_under_current_revisions
 
 TABLE_I_ARCHS = ("giusti", "resnet18", "mini-alexnet", "squeezenet", "trailnet")
@@ -140,7 +140,7 @@ def train_arch(arch: str, cfg: Table1Config, train_dirs: list[str], out: Path, p
         stamp.parent.mkdir(parents=True, exist_ok=True)
         write_json(stamp, mine)
     if final.is_file():
-        meta = json.loads((out / "models" / f"{arch}.json").read_text()) if (out / "models" / f"{arch}.json").is_file() else {}
+        meta = read_json(out / "models" / f"{arch}.json", {})
         return str(final), float(meta.get("train_s", 0.0))
     final.parent.mkdir(parents=True, exist_ok=True)
     vo_dirs, lo_dirs = _split_by_rig(train_dirs)
@@ -152,21 +152,38 @@ def train_arch(arch: str, cfg: Table1Config, train_dirs: list[str], out: Path, p
                   workers=1, threads=cfg.threads)
     _log(progress, f"train {arch}: stage vo, {cfg.budget_steps} steps")
     vo_run = out / "train" / f"{arch}-vo"
-    if not (vo_run / "model.safetensors").is_file():
-        train(TrainConfig(stage="vo", data=tuple(vo_dirs), out=str(vo_run), **common), progress=False)
+    if not _trained(vo_run, cfg.budget_steps):
+        train(TrainConfig(stage="vo", data=tuple(vo_dirs), out=str(vo_run), resume=_resumable(vo_run), **common),
+              progress=False)
     weights = vo_run / "model.safetensors"
     if outputs == 6:
         _log(progress, f"train {arch}: stage lo, {cfg.budget_steps} steps")
         lo_run = out / "train" / f"{arch}-lo"
-        if not (lo_run / "model.safetensors").is_file():
-            train(TrainConfig(stage="lo", data=tuple(lo_dirs), out=str(lo_run), init=str(weights), **common),
-                  progress=False)
+        if not _trained(lo_run, cfg.budget_steps):
+            train(TrainConfig(stage="lo", data=tuple(lo_dirs), out=str(lo_run), init=str(weights),
+                              resume=_resumable(lo_run), **common), progress=False)
         weights = lo_run / "model.safetensors"
     train_s = time.time() - t0
-    final.write_bytes(weights.read_bytes())
+    write_bytes_atomic(final, weights.read_bytes())  # a kill mid-copy must not leave weights a rerun takes
     write_json(out / "models" / f"{arch}.json", {"train_s": round(train_s, 1), "budget_steps": cfg.budget_steps,
                                                   "from": str(weights), **lr})
     return str(final), train_s
+
+
+def _trained(run: Path, steps: int) -> bool:
+    """Whether a training stage finished its budget: its weights are written at every epoch's end, so only the
+    summary of a run that was not stopped and reached ``steps`` says it is done (not the file's existence)."""
+    try:
+        summary = json.loads((run / "summary.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(summary, dict) and "stopped" not in summary and int(summary.get("global_step", 0)) >= steps \
+        and (run / "model.safetensors").is_file()
+
+
+def _resumable(run: Path) -> bool:
+    """A killed stage continues from its checkpoint (``train --resume``) instead of being refused."""
+    return (run / "checkpoints" / "last.ckpt").is_file()
 
 
 def runtime_ms(arch: str, cfg: Table1Config) -> dict:
@@ -311,7 +328,7 @@ def run_table1(cfg: Table1Config, out: str | Path, progress: Callable[[str], Non
     out = Path(out)
     cfg.validate()
     table_path = out / "table1.json"
-    old = json.loads(table_path.read_text()) if table_path.is_file() else {}
+    old = read_json(table_path, {})
     rows: dict = old.get("rows", {})
     _check_rerun(rows, old.get("config", {}), cfg, out)  # before run.json is rewritten or any work
     start_run(out, "experiment-table1", {"experiment": dataclasses.asdict(cfg)}, seed=cfg.data_seed)

@@ -28,7 +28,7 @@ import torch
 from .. import config as cfglib
 from ..cpu import training_precision, warn_if_bf16_emulated
 from ..errors import BadInputError
-from ..runs import start_run, write_json
+from ..runs import process_alive, start_run, write_json
 from . import datasets as D
 from .module import STAGE_HEADS, STAGES, TrailNetTask, check_network, check_recipe, init_inference
 from .video_import import warn_incomplete
@@ -225,6 +225,18 @@ def resumed_settings(out: str | Path) -> dict:
     return {k: hp[k] for k in RESUME_FIXED if k in hp}
 
 
+def _refuse_a_live_run(out: Path) -> None:
+    """A second training in a folder whose run is still going (its run.json's process alive) would train beside
+    it and rewrite its records: one line instead."""
+    try:
+        owner = json.loads((out / "run.json").read_text()).get("process")
+    except (OSError, ValueError, AttributeError):
+        return
+    if process_alive(owner) and owner.get("pid") != os.getpid():
+        raise BadInputError(f"{out}: a training is running there now (process {owner.get('pid')}); wait for it, "
+                            "stop it (SIGTERM saves a checkpoint), or choose another --out")
+
+
 def check_checkpoint(path: Path, cfg: TrainConfig | None = None) -> None:
     """A checkpoint to resume from must load (a kill during a write, a full disk); if it does not, say which
     intact checkpoints lie beside it, rather than Lightning's traceback after the data is read. With ``cfg``,
@@ -234,7 +246,8 @@ def check_checkpoint(path: Path, cfg: TrainConfig | None = None) -> None:
         if not isinstance(ckpt, dict) or "state_dict" not in ckpt:
             raise ValueError("no state_dict")
     except Exception as e:  # torch raises RuntimeError, pickle errors, EOFError, KeyError ... for a broken file
-        others = sorted((p for p in path.parent.glob("*.ckpt") if p.resolve() != path.resolve()),
+        others = sorted((p for p in path.parent.glob("*.ckpt")  # (last.ckpt may be a link to nothing)
+                         if p.name != path.name and p.exists() and p.resolve() != path.resolve()),
                         key=lambda p: p.stat().st_mtime)
         hint = (f"; to resume from the newest other, point last.ckpt at it: ln -sfn {others[-1].name} {path}"
                 if others
@@ -272,9 +285,11 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
     out = Path(cfg.out)
     ckpt_dir = out / "checkpoints"
     last = ckpt_dir / "last.ckpt"
-    if cfg.resume and not last.is_file():
+    _refuse_a_live_run(out)
+    started = last.is_symlink() or last.exists() or any(ckpt_dir.glob("*.ckpt"))
+    if cfg.resume and not started:
         raise BadInputError(f"{out}: nothing to resume (no checkpoints/last.ckpt)")
-    if not cfg.resume and last.is_file():
+    if not cfg.resume and started:
         raise BadInputError(f"{out}: already holds a run; pass --resume to continue it or choose another --out")
     if cfg.resume:
         check_checkpoint(last, cfg)  # before anything in the run folder is rewritten

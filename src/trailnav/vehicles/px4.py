@@ -15,6 +15,7 @@
 
 from __future__ import annotations
 
+import errno
 import logging
 import math
 import os
@@ -112,6 +113,7 @@ class PX4Vehicle(Vehicle):
         self._ack_cond = threading.Condition(self._state_lock)
         self._t0 = time.monotonic()
         self._conn = None
+        self._rx_addr = self._peer = None  # (UDP listen) last datagram's sender; the autopilot's address
         self._open()
         # telemetry
         self._pos = self._vel = None
@@ -136,6 +138,26 @@ class PX4Vehicle(Vehicle):
         except Exception as e:  # pymavlink raises many kinds (OSError, SerialException, ...)
             self._conn = None
             raise TrailnavError(f"cannot open MAVLink connection {self.connection}: {e}") from None
+        if getattr(self._conn, "udp_server", False) and hasattr(self._conn, "port"):
+            self._track_senders(self._conn)
+
+    def _track_senders(self, conn) -> None:
+        """On a listening UDP port pymavlink sends to every address that ever sent it a datagram, garbage and
+        impostors included; record each datagram's sender so that, once the autopilot is known, ``_send`` goes
+        to the autopilot's address alone (the latest one it spoke from: a restarted PX4 may use another)."""
+        def recv_tracked(n=None):
+            try:
+                data, addr = conn.port.recvfrom(mavutil.UDP_MAX_PACKET_LEN)
+            except OSError as e:
+                if e.errno in (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED):
+                    return ""
+                raise
+            self._rx_addr = addr
+            conn.clients.add(addr)
+            conn.clients_last_alive[addr] = time.time()
+            return data
+
+        conn.recv = recv_tracked
 
     def _reopen(self, why: str) -> None:
         self._event(f"link error ({why}); reopening {self.connection}")
@@ -163,6 +185,9 @@ class PX4Vehicle(Vehicle):
             return False
         try:
             with self._send_lock:
+                if self._peer is not None and getattr(conn, "udp_server", False):
+                    conn.clients.intersection_update({self._peer})
+                    conn.clients.add(self._peer)
                 build(conn.mav)
             return True
         except Exception as e:  # a dead serial port: the receiver thread will reopen it
@@ -237,6 +262,8 @@ class PX4Vehicle(Vehicle):
             self.counters["wrong_system"] += 1
             return
         self.counters["received"] += 1
+        if self._rx_addr is not None:
+            self._peer = self._rx_addr  # where the autopilot speaks from: our only destination from now on
         with self._state_lock:
             self._last_rx = now
             if mtype == "HEARTBEAT":

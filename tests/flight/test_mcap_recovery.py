@@ -1,0 +1,126 @@
+"""A flight log whose writer is killed outright (SIGKILL, a crash, a power cut) keeps all but its last second,
+and `trailnav log recover` turns it into a closed MCAP that the standard reader opens."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from trailnav.errors import BadInputError
+from trailnav.flight.mcaplog import is_closed, log_info, read_log, recover_log
+
+WRITER = r"""
+import sys, time
+from trailnav.flight.mcaplog import McapLog
+log = McapLog(sys.argv[1], flush_every_s=0.2)
+i = 0
+while True:  # ~100 events a second until killed
+    log.write("/events", "trailnav.Event", i * 0.01, {"timestamp": {"sec": 0, "nsec": 0}, "kind": "tick",
+                                                      "detail": {"i": i}})
+    if i == 150:
+        print("ready", flush=True)
+    i += 1
+    time.sleep(0.01)
+"""
+
+
+def _killed_log(path):
+    proc = subprocess.Popen([sys.executable, "-c", WRITER, str(path)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "ready"
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+    finally:
+        proc.kill()
+    return proc.returncode
+
+
+def test_a_killed_writer_leaves_all_but_its_last_flush_and_recover_closes_it(tmp_path, capsys):
+    path = tmp_path / "flight.mcap"
+    assert _killed_log(path) == -signal.SIGKILL
+    assert not is_closed(path)
+    with pytest.raises(BadInputError, match="unfinished MCAP.*trailnav log recover"):
+        read_log(path)
+    partial = read_log(path, unfinished_ok=True)["/events"]
+    n = len(partial)
+    assert n >= 150  # written at least up to "ready" (flushed every 0.2 s; ~0.5 s more were running)
+    assert [m[2]["detail"]["i"] for m in partial] == list(range(n))  # in order, none garbled, none missing
+
+    from typer.testing import CliRunner
+
+    from trailnav.cli import app
+
+    res = CliRunner().invoke(app, ["log", "recover", str(path)])
+    assert res.exit_code == 0, res.output
+    fixed = tmp_path / "flight.recovered.mcap"
+    assert f"wrote {fixed}: {n} messages on 1 topics" in res.output
+    assert is_closed(fixed) and path.is_file()  # the original is kept
+
+    from mcap.reader import make_reader
+
+    with open(fixed, "rb") as f:  # the standard (seeking) reader: summary, statistics, every message
+        reader = make_reader(f)
+        assert reader.get_summary().statistics.message_count == n
+        assert [json.loads(m.data)["detail"]["i"] for _, _, m in reader.iter_messages()] == list(range(n))
+    info = log_info(fixed)
+    assert info["closed"] and info["topics"] == {"/events": {"schema": "trailnav.Event", "messages": n}}
+    with pytest.raises(BadInputError, match="already a closed MCAP"):
+        recover_log(fixed)
+
+
+def test_damaged_tails_and_non_mcap_files_are_clear_errors_or_cut(tmp_path):
+    from trailnav.flight.mcaplog import McapLog
+
+    path = tmp_path / "f.mcap"
+    log = McapLog(path, flush_every_s=0.0)  # a chunk per message
+    for i in range(50):
+        log.write("/events", "trailnav.Event", i, {"timestamp": {"sec": i, "nsec": 0}, "kind": "k", "detail": {}})
+    log._w.flush()
+    log._f.flush()
+    whole = path.read_bytes()
+    # a power cut can leave zeros (or anything) where the last chunk was being written
+    path.write_bytes(whole + b"\x00" * 4096)
+    assert len(read_log(path, unfinished_ok=True)["/events"]) == 50
+    # a chunk cut in the middle: the messages before it survive, the cut one is dropped whole
+    path.write_bytes(whole[:-40])
+    assert len(read_log(path, unfinished_ok=True)["/events"]) == 49
+    # a flipped byte inside the last chunk fails its CRC: that chunk is dropped, nothing garbled gets through
+    bad = bytearray(whole)
+    bad[-60] ^= 0xFF
+    path.write_bytes(bytes(bad))
+    assert 48 <= len(read_log(path, unfinished_ok=True)["/events"]) <= 49
+    (tmp_path / "x.mcap").write_bytes(b"not an mcap file at all")
+    with pytest.raises(BadInputError, match="not an MCAP file"):
+        log_info(tmp_path / "x.mcap")
+    with pytest.raises(BadInputError, match="no such file"):
+        recover_log(tmp_path / "missing.mcap")
+    log._f.close()
+
+
+def test_a_simulated_flight_killed_outright_is_recovered_to_its_last_second(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "trailnav", "fly", "--backend", "oracle", "--trail", "straight",
+                             "--distance", "200", "--sim-camera", "160x90", "--out", str(out)],
+                            env={**os.environ, "MUJOCO_GL": "egl"}, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        while not (out / "onboard.mp4").exists() and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.2)
+        time.sleep(4.0)  # flying
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        proc.kill()
+    log = out / "flight.mcap"
+    assert not is_closed(log)
+    info = recover_log(log)
+    topics = info["topics"]
+    for topic in ("/camera/image", "/trail/estimate", "/vehicle/state"):
+        assert topics.get(topic, {}).get("messages", 0) > 0, topics
+    assert info["duration_s"] > 1.0  # seconds of flight, not just the first chunk
