@@ -2,6 +2,7 @@
 --flights 0, sub-second training times, disturbance marks against the length, oracle labels, the long flight's bar."""
 
 import contextlib
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -196,3 +197,35 @@ def test_long_flight_progress_bar_names_its_distance(tmp_path, monkeypatch, caps
                                     "--distance", distance, "--out", str(tmp_path / f"l{distance}"))
         assert code in (0, None), err
         assert labels[-1] == label
+
+
+def test_a_killed_disturbance_experiment_keeps_its_flown_contenders(tmp_path, monkeypatch):
+    """Each contender's result is saved as it lands: a rerun after a kill flies only the ones left (it used to
+    write everything at the end, so a kill during the last flight lost them all)."""
+    import trailnav.flight.experiments as E
+
+    monkeypatch.setattr(E, "plot_disturbance", lambda path, panels, **kw: None)
+    flown, kill = [], [True]
+    real_run = E.SimFlight.run
+
+    def run(self):
+        flown.append(self.cfg.backend)
+        if self.cfg.backend == "oracle-3class" and kill.pop() if kill else False:
+            raise KeyboardInterrupt  # killed during the second contender's flight, once
+        return real_run(self)
+
+    monkeypatch.setattr(E.SimFlight, "run", run)
+    cfg = E.DisturbanceConfig(length_m=50.0, contenders=[E.Contender("six", "oracle"),
+                                                         E.Contender("three", "oracle-3class", use_lateral=False)])
+    with pytest.raises(KeyboardInterrupt):
+        E.run_disturbance(cfg, tmp_path / "d")
+    assert (tmp_path / "d" / "contenders" / "six.json").is_file()
+    table = E.run_disturbance(cfg, tmp_path / "d")
+    assert flown == ["oracle", "oracle-3class", "oracle-3class"]  # the first contender was not flown again
+    assert [r["label"] for r in table["results"]] == ["six", "three"]
+    first = json.loads((tmp_path / "d" / "contenders" / "six.json").read_text())["result"]
+    assert table["results"][0] == first
+    # other settings fly everything again
+    flown.clear()
+    E.run_disturbance(dataclasses.replace(cfg, recover_hold_s=cfg.recover_hold_s + 0.5), tmp_path / "d")
+    assert flown == ["oracle", "oracle-3class"]

@@ -102,7 +102,7 @@ def test_damaged_tails_and_non_mcap_files_are_clear_errors_or_cut(tmp_path):
     log._f.close()
 
 
-def test_a_simulated_flight_killed_outright_is_recovered_to_its_last_second(tmp_path):
+def test_a_simulated_flight_killed_outright_keeps_its_trace_and_its_log_to_the_last_second(tmp_path):
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "trailnav", "fly", "--backend", "oracle", "--trail", "straight",
                              "--distance", "200", "--sim-camera", "160x90", "--out", str(out)],
@@ -124,3 +124,7 @@ def test_a_simulated_flight_killed_outright_is_recovered_to_its_last_second(tmp_
     for topic in ("/camera/image", "/trail/estimate", "/vehicle/state"):
         assert topics.get(topic, {}).get("messages", 0) > 0, topics
     assert info["duration_s"] > 1.0  # seconds of flight, not just the first chunk
+    # the trace is written a line at a time: ground truth up to the kill, whole lines only
+    lines = (out / "trace.csv").read_text().splitlines()
+    assert lines[0].startswith("t,x,y,z,yaw") and len(lines) > 20
+    assert all(len(line.split(",")) == len(lines[0].split(",")) for line in lines[1:])

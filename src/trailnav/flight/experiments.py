@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -15,10 +16,10 @@ from typing import Callable
 import numpy as np
 
 from ..errors import BadInputError
-from ..runs import read_json, start_run, write_json
+from ..runs import code_version, read_json, start_run, write_json
 from .plots import plot_disturbance
 from .safety import SafetyConfig
-from .simflight import HELD_OUT_SEED_BASE, FlightConfig, SimFlight, flown_under_current_revisions
+from .simflight import HELD_OUT_SEED_BASE, REVISIONS, FlightConfig, SimFlight, flown_under_current_revisions
 
 
 # ---------------------------------------------------------------------- disturbance recovery (Fig. 7)
@@ -135,6 +136,16 @@ def run_disturbance(cfg: DisturbanceConfig, out: str | Path, progress_ctx: Calla
     start_run(out, "experiment-disturbance", {"experiment": dataclasses.asdict(cfg)}, seed=cfg.seed)
     results, panels = [], []
     for c in contenders:
+        record_path, key = out / "contenders" / f"{_slug(c.label)}.json", _contender_key(cfg, c)
+        try:
+            record = read_json(record_path, {})
+        except BadInputError:  # torn by a power cut: that contender flies again
+            record = {}
+        if record.get("key") == key:  # flown by a killed or earlier run under the same settings and code
+            results.append(record["result"])
+            panels.append({**record["panel"], "s": np.asarray(record["panel"]["s"]),
+                           "lateral": np.asarray(record["panel"]["lateral"])})
+            continue
         fc = FlightConfig(seed=cfg.seed, trail="straight", distance_m=cfg.length_m, trail_width_m=cfg.trail_width_m,
                           altitude_m=cfg.altitude_m, waypoint_distance_m=cfg.waypoint_distance_m,
                           backend=c.backend, model=c.model, beta2_deg=10.0 if c.use_lateral else 0.0,
@@ -162,6 +173,10 @@ def run_disturbance(cfg: DisturbanceConfig, out: str | Path, progress_ctx: Calla
         panels.append({"label": f"{c.label}: recovery "
                                 + ", ".join("-" if r is None else f"{r:.1f}s" for r in rec) + short,
                        "s": arrays["s"], "lateral": arrays["lateral"]})
+        record_path.parent.mkdir(exist_ok=True)
+        write_json(record_path, {"key": key, "result": results[-1],  # each contender kept as it lands
+                                 "panel": {"label": panels[-1]["label"], "s": arrays["s"].tolist(),
+                                           "lateral": arrays["lateral"].tolist()}})
     table = {"experiment": "disturbance", "config": dataclasses.asdict(cfg), "results": results}
     write_json(out / "disturbance.json", table)
     plot_disturbance(out / "disturbance.png", panels, trail_width=cfg.trail_width_m,
@@ -170,6 +185,21 @@ def run_disturbance(cfg: DisturbanceConfig, out: str | Path, progress_ctx: Calla
                            f"({', '.join(side for _, side in cfg.marks)}); straight {cfg.trail_width_m:g} m trail, "
                            f"{cfg.length_m:g} m, {cfg.altitude_m:g} m altitude, ~2 m/s")
     return table
+
+
+def _slug(label: str) -> str:
+    return "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in label) or "contender"
+
+
+def _contender_key(cfg: "DisturbanceConfig", c: Contender) -> dict:
+    """What a contender's flight depends on: the experiment's settings, the contender, its weights file (size and
+    time, so a retrained file flies again), the simulator's revisions and the code."""
+    model = None
+    if c.model is not None:
+        st = Path(c.model).stat()
+        model = {"path": str(Path(c.model).resolve()), "bytes": st.st_size, "mtime_ns": st.st_mtime_ns}
+    return json.loads(json.dumps({"experiment": dataclasses.asdict(cfg), "contender": dataclasses.asdict(c),
+                                  "model_file": model, "code": code_version(), **REVISIONS}, default=str))
 
 
 # ---------------------------------------------------------------------- several held-out flights

@@ -418,6 +418,7 @@ class SimFlight:
                 if self.out is not None:
                     start_run(self.out, "flight", {"flight": config_io.to_dict(cfg), **self.estimator_info},
                               seed=cfg.seed)
+                    self.trace.stream(self.out / "trace.csv")
                     if cfg.mcap:
                         self.mcap = McapLog(self.out / "flight.mcap", image_every=cfg.mcap_image_every)
                         self.bus.subscribe(self.mcap.log)
@@ -432,6 +433,7 @@ class SimFlight:
                                 start_t=self.link.sim.t, realtime=cfg.realtime)
                 stats = runner.run(stop=lambda: self.end_t is not None or stop.signal_number is not None)
             finally:
+                self.trace.close_stream()
                 if self._pool is not None:
                     self._pool.shutdown(wait=True)
                 if self.mcap is not None:

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
+from ..runs import write_bytes_atomic
 from .safety import Override, autonomy_pct, overridden_time
 
 COLUMNS = ("t", "x", "y", "z", "yaw", "s", "lateral", "yaw_error", "overriding", "turn_deg")
@@ -17,12 +19,29 @@ class FlightTrace:
     """Ground-truth samples of one flight (true pose, trail progress, lateral offset, who was flying)."""
 
     rows: list[tuple] = field(default_factory=list)
+    _stream: Any = field(default=None, repr=False)
+
+    def stream(self, path) -> None:
+        """Also write each sample to ``path`` as it comes (a line at a time), so a flight killed outright keeps
+        its trace up to the kill; ``save_csv`` at the end writes the same file whole."""
+        self._stream = open(path, "w", buffering=1)
+        self._stream.write(",".join(COLUMNS) + "\n")
+        for row in self.rows:
+            self._stream.write(_csv_line(row))
+
+    def close_stream(self) -> None:
+        if self._stream is not None:
+            self._stream.close()
+            self._stream = None
 
     def add(self, t: float, position, yaw: float, s: float, lateral: float, yaw_error: float,
             overriding: bool, turn_deg: float = math.nan) -> None:
         p = np.asarray(position, dtype=np.float64)
-        self.rows.append((float(t), float(p[0]), float(p[1]), float(p[2]), float(yaw), float(s), float(lateral),
-                          float(yaw_error), 1.0 if overriding else 0.0, float(turn_deg)))
+        row = (float(t), float(p[0]), float(p[1]), float(p[2]), float(yaw), float(s), float(lateral),
+               float(yaw_error), 1.0 if overriding else 0.0, float(turn_deg))
+        self.rows.append(row)
+        if self._stream is not None:
+            self._stream.write(_csv_line(row))
 
     def __len__(self) -> int:
         return len(self.rows)
@@ -32,8 +51,12 @@ class FlightTrace:
         return {name: a[:, i] for i, name in enumerate(COLUMNS)}
 
     def save_csv(self, path) -> None:
-        a = np.asarray(self.rows, dtype=np.float64).reshape(-1, len(COLUMNS))
-        np.savetxt(path, a, delimiter=",", header=",".join(COLUMNS), comments="", fmt="%.6g")
+        self.close_stream()
+        write_bytes_atomic(path, ("".join([",".join(COLUMNS) + "\n", *map(_csv_line, self.rows)])).encode())
+
+
+def _csv_line(row) -> str:
+    return ",".join(f"{v:.6g}" for v in row) + "\n"
 
 
 def path_length(x: np.ndarray, y: np.ndarray) -> float:
