@@ -34,10 +34,55 @@ def read_image(path: str | Path) -> np.ndarray:
     if data[:2] == b"\xff\xd8" and b"\xff\xd9" not in data[-1024:]:
         # OpenCV decodes a truncated JPEG with a grey bottom and only a warning; refuse it instead.
         raise BadInputError(f"{p}: truncated JPEG (no end-of-image marker)")
-    bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    bgr, complaint = decode_bgr(data)
+    if complaint:
+        raise BadInputError(f"{p}: damaged JPEG ({complaint.removeprefix('Corrupt JPEG data: ')})")
     if bgr is None:
         raise BadInputError(f"{p}: not an image OpenCV can decode (corrupt or unknown format)")
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+
+# libjpeg's complaints about damaged data, which it prints on the process's stderr and decodes past (garbage
+# or grey where the damage is); libjpeg-turbo's wording
+_LIBJPEG_DAMAGE = ("Corrupt JPEG data", "Premature end of JPEG file", "Invalid SOS parameters",
+                   "Unsupported marker type", "Bogus ")
+
+
+def decode_bgr(data: bytes | np.ndarray) -> tuple[np.ndarray | None, str | None]:
+    """OpenCV's colour decode -> (BGR uint8 or None, libjpeg's complaint or None).
+
+    A damaged JPEG often decodes, with garbage where the damage is and a line from libjpeg on the C-level stderr
+    (before our own one-line error, and saying nothing to a user). For JPEG data, that stream is caught here for
+    the decode's few milliseconds and a complaint is returned instead; anything else written there meanwhile is
+    passed on."""
+    buf = np.frombuffer(data, np.uint8) if isinstance(data, (bytes, bytearray)) else data
+    if buf.size < 2 or buf[0] != 0xFF or buf[1] != 0xD8:
+        return cv2.imdecode(buf, cv2.IMREAD_COLOR), None
+    import sys
+    import tempfile
+
+    try:
+        sys.stderr.flush()
+    except (AttributeError, OSError, ValueError):
+        pass
+    with tempfile.TemporaryFile() as caught:
+        try:
+            saved = os.dup(2)
+        except OSError:  # no stderr at all (a daemon): nothing to catch
+            return cv2.imdecode(buf, cv2.IMREAD_COLOR), None
+        try:
+            os.dup2(caught.fileno(), 2)
+            img = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        caught.seek(0)
+        text = caught.read().decode("utf-8", "replace")
+    damage = [line for line in text.splitlines() if line.startswith(_LIBJPEG_DAMAGE)]
+    rest = "".join(line + "\n" for line in text.splitlines() if line and line not in damage)
+    if rest:
+        os.write(2, rest.encode())
+    return img, ("; ".join(damage) if damage else None)
 
 
 def write_image(path: str | Path, rgb: np.ndarray) -> None:

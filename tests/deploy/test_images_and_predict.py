@@ -53,6 +53,34 @@ def test_read_image_errors(tmp_path):
         assert str(e.value).startswith(str(path))
 
 
+def _damaged_jpegs(tmp_path):
+    """JPEGs libjpeg decodes past their damage (garbage or grey where it is), with a line on the C stderr."""
+    ok, buf = cv2.imencode(".jpg", np.random.default_rng(0).integers(0, 255, (90, 160, 3)).astype(np.uint8))
+    data = buf.tobytes()
+    (tmp_path / "junk_before_eoi.jpg").write_bytes(data[:-2] + b"\x12\x34\x56" + data[-2:])
+    mid = bytearray(data)
+    mid[len(mid) // 2:len(mid) // 2 + 2] = b"\xff\xd3"  # a restart marker in the middle of the scan
+    (tmp_path / "bad_marker.jpg").write_bytes(bytes(mid))
+    return [tmp_path / "junk_before_eoi.jpg", tmp_path / "bad_marker.jpg"]
+
+
+def test_a_jpeg_decoded_past_its_damage_is_an_error_and_libjpeg_says_nothing(tmp_path, capfd):
+    from trailnav.images import decode_bgr
+    from trailnav.learn.datasets import decode_image
+
+    for path in _damaged_jpegs(tmp_path):
+        assert cv2.imdecode(np.fromfile(str(path), np.uint8), cv2.IMREAD_COLOR) is not None  # OpenCV: "fine"
+        capfd.readouterr()
+        with pytest.raises(BadInputError, match=r"damaged JPEG \(.+\)") as e:
+            read_image(path)
+        assert str(e.value).startswith(str(path))
+        assert decode_image(path) is None  # training skips and counts it
+        assert capfd.readouterr().err == ""  # libjpeg's own line no longer comes before ours
+    ok, buf = cv2.imencode(".jpg", np.zeros((8, 8, 3), np.uint8))
+    img, complaint = decode_bgr(buf.tobytes())  # a sound one: decoded, no complaint
+    assert img.shape == (8, 8, 3) and complaint is None
+
+
 @pytest.fixture(scope="module")
 def model_file(tmp_path_factory):
     path = tmp_path_factory.mktemp("m") / "tn.safetensors"

@@ -27,11 +27,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Sequence
 
-import cv2
 import numpy as np
 import torch
 
 from ..errors import BadInputError
+from ..images import decode_bgr
 from .loss import IGNORE
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
@@ -318,8 +318,8 @@ def decode_image(path: str | Path) -> np.ndarray | None:
         tail = data[-64:].tobytes().rstrip(b"\x00\r\n ")
         if not tail.endswith(b"\xff\xd9"):  # libjpeg decodes a truncated file with only a warning
             return None
-    img = cv2.imdecode(data, cv2.IMREAD_COLOR)
-    if img is None or img.ndim != 3 or img.shape[0] < 2 or img.shape[1] < 2:
+    img, complaint = decode_bgr(data)  # a JPEG libjpeg decodes past damage is corrupt too: skipped, counted
+    if complaint or img is None or img.ndim != 3 or img.shape[0] < 2 or img.shape[1] < 2:
         return None
     return img
 
