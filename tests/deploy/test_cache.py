@@ -50,3 +50,18 @@ def test_an_infinite_cache_limit_keeps_everything(tmp_path, monkeypatch):
     for digest in ("aaa", "bbb", "ccc"):
         cached(digest, "onnx", "model.onnx", _build(100_000), root=tmp_path)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["aaa", "bbb", "ccc"]
+
+
+def test_a_killed_builds_temporary_folder_is_removed_by_the_next_build_of_its_kind(tmp_path):
+    from trailnav.deploy.cache import STALE_BUILD_S
+
+    entry = tmp_path / "eee"
+    (entry / ".openvino-killed").mkdir(parents=True)  # what a SIGKILL mid-build leaves
+    (entry / ".openvino-killed" / "model.bin").write_bytes(b"x" * 1000)
+    old = time.time() - STALE_BUILD_S - 60
+    os.utime(entry / ".openvino-killed", (old, old))
+    (entry / ".openvino-building").mkdir()  # another process's build, still going
+    (entry / ".onnx-other").mkdir()  # another kind's
+    os.utime(entry / ".onnx-other", (old, old))
+    cached("eee", "openvino", "model.xml", lambda folder: (folder / "model.xml").write_text("<net/>"), root=tmp_path)
+    assert sorted(p.name for p in entry.iterdir()) == [".onnx-other", ".openvino-building", "openvino"]

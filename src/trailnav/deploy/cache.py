@@ -16,6 +16,7 @@ import contextvars
 import os
 import shutil
 import tempfile
+import time
 from pathlib import Path
 from typing import Callable
 
@@ -90,6 +91,21 @@ def note_used(entry: Path) -> None:
         used.append(entry)
 
 
+STALE_BUILD_S = 6 * 3600  # a build (an int8 quantization included) takes minutes; older temp folders are a kill's
+
+
+def _remove_stale_builds(folder: Path, kind: str) -> None:
+    """A build killed outright leaves its temporary folder (an IR of tens of MB); the next build removes those
+    of its kind that no build can still be writing."""
+    now = time.time()
+    for d in folder.glob(f".{kind}-*"):
+        try:
+            if d.is_dir() and now - d.stat().st_mtime > STALE_BUILD_S:
+                shutil.rmtree(d, ignore_errors=True)
+        except OSError:
+            pass
+
+
 def cached(digest: str, kind: str, filename: str, build: Callable[[Path], None],
            root: str | Path | None = None) -> Path:
     """The path of ``filename`` in the cache entry (digest, kind); ``build(folder)`` creates it if absent."""
@@ -102,6 +118,7 @@ def cached(digest: str, kind: str, filename: str, build: Callable[[Path], None],
         return target
     limit = cache_limit_bytes()  # a bad setting fails before the (slow) conversion, not after it
     entry.parent.mkdir(parents=True, exist_ok=True)
+    _remove_stale_builds(entry.parent, kind)
     tmp = Path(tempfile.mkdtemp(prefix=f".{kind}-", dir=entry.parent))
     try:
         build(tmp)
