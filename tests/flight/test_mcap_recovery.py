@@ -128,3 +128,46 @@ def test_a_simulated_flight_killed_outright_keeps_its_trace_and_its_log_to_the_l
     lines = (out / "trace.csv").read_text().splitlines()
     assert lines[0].startswith("t,x,y,z,yaw") and len(lines) > 20
     assert all(len(line.split(",")) == len(lines[0].split(",")) for line in lines[1:])
+
+
+def test_the_background_log_never_holds_many_frames_nor_hangs_the_flight_on_a_stuck_disk(tmp_path):
+    import threading
+
+    import numpy as np
+
+    from trailnav.flight.mcaplog import BackgroundMcapLog
+    from trailnav.messages import CameraFrame, TrailEstimate
+
+    log = BackgroundMcapLog(tmp_path / "f.mcap", image_every=3, max_frames_queued=4)
+    stuck = threading.Event()
+    real_log = log._log.log
+    log._log.log = lambda topic, msg: (stuck.wait(10), real_log(topic, msg))  # a disk that hangs
+    frame = np.zeros((360, 640, 3), np.uint8)
+    for i in range(300):
+        log.log("/camera/image", CameraFrame(t=i / 30, image=frame, encoding="bgr8", seq=i))
+        log.log("/trail/estimate", TrailEstimate.from_raw(i / 30, [0, 1, 0, 0, 1, 0]))
+    # 100 frames pass the decimation; one is being written, 4 wait: the rest are dropped, not held
+    assert log._frames_queued <= 4 and log.dropped >= 100 - 5
+    t0 = time.monotonic()
+    log.close(timeout_s=0.5)
+    assert time.monotonic() - t0 < 2.0 and "writer stuck" in log.error
+    stuck.set()
+
+
+def test_the_background_log_writes_everything_it_was_given_in_time(tmp_path):
+    import numpy as np
+
+    from trailnav.flight.mcaplog import BackgroundMcapLog
+    from trailnav.messages import CameraFrame, TrailEstimate
+
+    log = BackgroundMcapLog(tmp_path / "f.mcap", image_every=3, time_offset_s=1_700_000_000.0)
+    frame = np.zeros((720, 1280, 3), np.uint8)
+    for i in range(30):
+        log.log("/camera/image", CameraFrame(t=i / 30, image=frame, encoding="bgr8", seq=i))
+        log.log("/trail/estimate", TrailEstimate.from_raw(i / 30, [0, 1, 0, 0, 1, 0]))
+        time.sleep(0.005)
+    log.close()
+    assert log.error is None and log.dropped == 0
+    msgs = read_log(tmp_path / "f.mcap")
+    assert len(msgs["/camera/image"]) == 10 and len(msgs["/trail/estimate"]) == 30
+    assert msgs["/trail/estimate"][0][1] == 1_700_000_000 * 10**9  # on the epoch clock given

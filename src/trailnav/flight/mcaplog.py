@@ -254,16 +254,24 @@ def iter_log(path, *, unfinished_ok: bool = False):
 class BackgroundMcapLog:
     """A ``McapLog`` written on its own thread, for a loop on the wall clock: ``log`` only queues (JPEG, JSON,
     compression and the disk happen elsewhere); when the writer falls behind, messages are dropped and counted,
-    never waited for. ``error`` holds the first failure (a full disk): the flight goes on without its log."""
+    never waited for. Camera frames are decimated (``image_every``) before they are queued and at most
+    ``max_frames_queued`` wait at a time, so a stalled disk never holds more than a few frames in memory.
+    ``error`` holds the first failure (a full disk): the flight goes on without its log."""
 
-    def __init__(self, path, *, queue_size: int = 512, **kw) -> None:
+    def __init__(self, path, *, queue_size: int = 512, image_every: int = 3, max_frames_queued: int = 8,
+                 **kw) -> None:
         import queue
         import threading
 
-        self._log = McapLog(path, **kw)
+        self._log = McapLog(path, image_every=1, **kw)
         self.path = self._log.path
         self._q: queue.Queue = queue.Queue(queue_size)
         self._full = queue.Full
+        self.image_every = max(1, int(image_every))
+        self.max_frames_queued = int(max_frames_queued)
+        self._frames_seen = 0
+        self._frames_queued = 0  # frames in the queue now (the writer thread takes them off)
+        self._count_lock = threading.Lock()
         self.dropped = 0
         self.error: str | None = None
         self._thread = threading.Thread(target=self._run, name="mcap", daemon=True)
@@ -272,13 +280,29 @@ class BackgroundMcapLog:
     def log(self, topic: str, msg: Any) -> None:
         if self.error is not None:
             return
+        frame = isinstance(msg, CameraFrame)
+        if frame:
+            self._frames_seen += 1
+            if (self._frames_seen - 1) % self.image_every:
+                return
+            with self._count_lock:
+                if self._frames_queued >= self.max_frames_queued:
+                    self.dropped += 1
+                    return
+                self._frames_queued += 1
         try:
             self._q.put_nowait((topic, msg))
         except self._full:
             self.dropped += 1
+            if frame:
+                with self._count_lock:
+                    self._frames_queued -= 1
 
     def _run(self) -> None:
         while (item := self._q.get()) is not None:
+            if isinstance(item[1], CameraFrame):
+                with self._count_lock:
+                    self._frames_queued -= 1
             if self.error is None:
                 try:
                     self._log.log(*item)
@@ -289,10 +313,23 @@ class BackgroundMcapLog:
     def messages(self) -> int:
         return self._log.messages
 
-    def close(self) -> None:
+    def close(self, timeout_s: float = 30.0) -> None:
+        """Write what is queued and close the file; a writer still stuck after ``timeout_s`` (a hung disk) is
+        left behind, the file unfinished (``trailnav log recover`` reads it), rather than the flight's end hang."""
+        import time as _time
+
+        deadline = _time.monotonic() + timeout_s
+        while self._thread.is_alive():
+            try:
+                self._q.put(None, timeout=0.1)
+                break
+            except self._full:
+                if _time.monotonic() > deadline:
+                    break
+        self._thread.join(timeout=max(0.0, deadline - _time.monotonic()))
         if self._thread.is_alive():
-            self._q.put(None)
-            self._thread.join(timeout=30.0)
+            self.error = self.error or f"{self.path}: flight log writer stuck; the file was left unfinished"
+            return
         try:
             self._log.close()
         except Exception as e:  # noqa: BLE001
