@@ -161,9 +161,18 @@ def test_a_run_folder_holds_one_flight_and_no_leftovers(tmp_path, monkeypatch, c
     finally:
         live.kill()
         live.wait()
-    with pytest.warns(UserWarning, match="killed flight's files \\(run.json\\)"):
+    (out / "flight.mcap").write_bytes(b"a killed flight's log")
+    with pytest.warns(UserWarning, match="killed flight's files \\(run.json, flight.mcap\\)"):
         prepare_flight_folder(out)  # its process gone: a killed flight's leftovers, moved aside
     assert not (out / "run.json").exists() and len(list(out.glob("killed-*/run.json"))) == 1
+    # a run.json alone (a flight that failed before it flew) is not worth a folder: removed without a word
+    (out / "run.json").write_text("{}")
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        prepare_flight_folder(out)
+    assert not (out / "run.json").exists() and len(list(out.glob("killed-*"))) == 2
     (tmp_path / "afile").write_text("x")
     with pytest.raises(TrailnavError, match="afile: is a file; --out names a folder"):
         prepare_flight_folder(tmp_path / "afile")

@@ -188,6 +188,12 @@ def test_table1_resumes_a_killed_training_instead_of_taking_its_half_trained_wei
     (tmp_path / "train" / "giusti-vo" / "summary.json").write_text(json.dumps({"global_step": 7}))
     assert not T._trained(tmp_path / "train" / "giusti-vo", 10)
     assert T._trained(tmp_path / "train" / "giusti-vo", 7)
+    # a last.ckpt that links to nothing (a kill while Lightning re-pointed it) is still a run to resume, so
+    # train's one line names the intact checkpoint to link, instead of "pass --resume" that table1 cannot
+    ckpts = tmp_path / "train" / "giusti-lo" / "checkpoints"
+    ckpts.mkdir(parents=True)
+    (ckpts / "last.ckpt").symlink_to("step0000009.ckpt")
+    assert T._resumable(tmp_path / "train" / "giusti-lo")
 
 
 def test_heldout_reflies_only_missing_seeds_and_those_flown_under_older_revisions(tmp_path, monkeypatch):

@@ -171,3 +171,52 @@ def test_the_background_log_writes_everything_it_was_given_in_time(tmp_path):
     msgs = read_log(tmp_path / "f.mcap")
     assert len(msgs["/camera/image"]) == 10 and len(msgs["/trail/estimate"]) == 30
     assert msgs["/trail/estimate"][0][1] == 1_700_000_000 * 10**9  # on the epoch clock given
+
+
+def test_zeros_or_a_cut_inside_the_last_chunk_are_cut_not_a_traceback(tmp_path):
+    """A power cut can leave zeros in the pages of the last chunk (LZ4 then fails before any CRC is checked) or
+    cut a record's header: recover keeps what is whole and leaves no temporary file."""
+    from trailnav.flight.mcaplog import McapLog
+
+    path = tmp_path / "f.mcap"
+    log = McapLog(path, flush_every_s=0.0)
+    for i in range(40):
+        log.write("/events", "trailnav.Event", i, {"timestamp": {"sec": i, "nsec": 0}, "kind": "k",
+                                                   "detail": {"pad": "x" * 300}})
+    log._w.flush()
+    log._f.flush()
+    whole = path.read_bytes()
+    counts = set()
+    for cut in range(len(whole) - 600, len(whole), 7):  # every few bytes through the last chunks
+        for tail in (b"", b"\x00" * 300):
+            damaged = bytearray(whole[:cut] + tail)
+            path.write_bytes(bytes(damaged))
+            info = recover_log(path)
+            counts.add(info["messages"])
+            assert 35 <= info["messages"] <= 40
+    zeroed = bytearray(whole)
+    zeroed[-200:-20] = b"\x00" * 180  # zeros inside the last chunk's compressed records
+    path.write_bytes(bytes(zeroed))
+    assert 38 <= recover_log(path)["messages"] <= 39
+    assert not list(tmp_path.glob("*.tmp")) and len(counts) > 1
+    log._f.close()
+
+
+def test_a_full_disk_stops_the_per_tick_log_not_the_flight(tmp_path):
+    import numpy as np
+
+    from trailnav.control.bench import NullVehicle
+    from trailnav.control.live import SyntheticFrames, fly_live
+    from trailnav.messages import TrailEstimate
+
+    class Straight:
+        def predict(self, image, encoding="rgb8", t=0.0):
+            return TrailEstimate.from_raw(t, [0, 1, 0, 0, 1, 0])
+
+    import threading
+
+    stop = threading.Event()
+    threading.Timer(1.0, stop.set).start()  # the flight's end, a second in: every tick before it writes a line
+    res = fly_live(NullVehicle(), SyntheticFrames(np.zeros((36, 64, 3), np.uint8)), Straight(), duration_s=60,
+                   land_at_end=False, log_path="/dev/full", mcap_path="/dev/full", stop=stop)
+    assert 1.0 <= res.seconds < 10 and res.estimates > 5  # flew on to its end

@@ -253,3 +253,57 @@ def test_a_stranger_that_sends_to_our_port_gets_none_of_our_setpoints(link):
     stranger.close()
     assert server.counters["setpoints"] - sent_before > 20  # the autopilot still gets them all
     assert received == 0 and pilot.mode == NAVIGATE
+
+
+@pytest.mark.parametrize("attack", ["fragments", "spoofed_id"])
+def test_fragments_or_a_spoofed_autopilot_id_neither_starve_the_state_nor_draw_our_setpoints(link, attack):
+    """MAVLink never spans datagrams, but pymavlink's parser joined a stranger's 2-byte fragment to the
+    autopilot's next datagram (the pilot hovered: "no vehicle state"); and a stranger speaking as system 1
+    drew our setpoints to itself (the autopilot's offboard-loss failsafe would fire)."""
+    server, vehicle, port = link
+    pilot, loop = navigating(server, vehicle)
+    stranger = hostile_socket()
+    stranger.setblocking(False)
+    spoof = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    got = 0
+    sent_before = server.counters["setpoints"]
+    timer = RateTimer(20)
+    end = time.monotonic() + 2.0
+    while time.monotonic() < end:
+        t = timer.wait()
+        for _ in range(5):  # spread over the tick, so that some land just before the autopilot's datagrams
+            stranger.sendto(b"\xfd\x10" if attack == "fragments" else
+                            spoof.statustext_encode(6, b"hi").pack(spoof), ("127.0.0.1", port))
+            time.sleep(0.008)
+        loop.tick(t, trail=TrailEstimate.from_raw(t, STRAIGHT))
+        try:
+            while stranger.recv(4096):
+                got += 1
+        except BlockingIOError:
+            pass
+    stranger.close()
+    assert got == 0 and server.counters["setpoints"] - sent_before >= 30
+    assert pilot.mode == NAVIGATE and pilot.fault is None and vehicle.connected
+
+
+def test_each_message_is_credited_to_the_datagram_it_came_in():
+    """pymavlink reads the next datagram before it parses the rest of the last one: the autopilot's second
+    message of a datagram was credited to whoever sent next, who then got our setpoints."""
+    port = free_udp_port()
+    vehicle = PX4Vehicle(f"udp:127.0.0.1:{port}")
+    ap, stranger = hostile_socket(), hostile_socket()
+    m = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    try:
+        peers = set()
+        for i in range(60):
+            ap.sendto(m.heartbeat_encode(2, 12, 129, 0, 4).pack(m) + m.attitude_encode(i, 0, 0, 0, 0, 0, 0).pack(m),
+                      ("127.0.0.1", port))
+            stranger.sendto(b"hello garbage", ("127.0.0.1", port))
+            time.sleep(0.01)
+            peers.add(vehicle._peer)
+        assert peers - {None} == {ap.getsockname()}
+        assert vehicle.counters["received"] >= 100  # both messages of each datagram were read
+    finally:
+        vehicle.close()
+        ap.close()
+        stranger.close()

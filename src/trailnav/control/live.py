@@ -203,6 +203,21 @@ LAND_TIMEOUT_S = 60.0  # a landing from trail height takes seconds; past this th
 LAND_LINK_LOST_S = 10.0  # no link this long while landing: nothing we send arrives; PX4's own failsafe lands it
 
 
+def _write_line(logf, path, record: dict):
+    """One JSON line of the per-tick log; a failing disk (full, gone) stops that log with a warning, never the
+    flight. Returns the file, or None once it has failed."""
+    try:
+        logf.write(json.dumps(record) + "\n")
+        return logf
+    except (OSError, ValueError) as e:
+        log.warning("%s: per-tick log stopped (%s); the flight goes on", path, e)
+        try:
+            logf.close()
+        except OSError:
+            pass
+        return None
+
+
 def fly_live(vehicle, frames, backend, *, pilot_config: PilotConfig | None = None, duration_s: float = 60.0,
              teleop=None, land_at_end: bool = True, log_path: str | Path | None = None, on_status=None,
              stop: threading.Event | None = None, mcap_path: str | Path | None = None) -> FlightResult:
@@ -272,13 +287,13 @@ def fly_live(vehicle, frames, backend, *, pilot_config: PilotConfig | None = Non
                 if st is not None:
                     mcap.log("/vehicle/state", st)
             if logf is not None:
-                logf.write(json.dumps({
+                logf = _write_line(logf, log_path, {
                     "t": round(elapsed, 3), "mode": pilot.mode, "fault": pilot.fault, "reason": pilot.reason,
                     "sp": None if sp is None else [round(float(v), 3) for v in sp.position] + [round(sp.yaw, 3)],
                     "source": None if sp is None else sp.source,
                     "pos": None if st is None else [round(float(v), 3) for v in st.position],
                     "vehicle_mode": None if st is None else st.mode,
-                    "trail": None if worker.latest is None else [round(v, 4) for v in worker.latest.raw]}) + "\n")
+                    "trail": None if worker.latest is None else [round(v, 4) for v in worker.latest.raw]})
             if on_status is not None and t - last_status >= 1.0:
                 last_status = t
                 on_status(pilot, st, worker)
@@ -295,7 +310,10 @@ def fly_live(vehicle, frames, backend, *, pilot_config: PilotConfig | None = Non
     finally:
         worker.close()
         if logf is not None:
-            logf.close()
+            try:
+                logf.close()
+            except OSError as e:
+                log.warning("%s: per-tick log not closed (%s)", log_path, e)
         if mcap is not None:
             mcap.close()
             if mcap.error:

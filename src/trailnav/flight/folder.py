@@ -44,8 +44,8 @@ def prepare_flight_folder(out: Path, replace: bool = False) -> Path:
             pass
         (out / ".write-test").unlink()
         left = [out / n for n in FLIGHT_OUTPUTS if (out / n).is_file()]
-        if left and not summary.is_file():
-            _keep_killed(out, left)
+        if left and not summary.is_file() and [f.name for f in left] != ["run.json"]:
+            _keep_killed(out, left)  # (a run.json alone: a flight that failed before it flew, nothing to keep)
         for name in FLIGHT_OUTPUTS:
             (out / name).unlink(missing_ok=True)
     except OSError as e:

@@ -209,7 +209,7 @@ def is_closed(path) -> bool:
 def _stream_messages(path):
     """(schema, channel, message) of every whole record of a possibly unfinished MCAP file, in file order; the
     records after the first damaged or missing byte are dropped (chunk CRCs checked, so no garbage gets in)."""
-    from mcap.exceptions import McapError
+    from mcap.exceptions import McapError  # noqa: F401 (named below for the usual case)
     from mcap.records import Channel, Message, Schema
     from mcap.stream_reader import StreamReader
 
@@ -223,6 +223,8 @@ def _stream_messages(path):
             except StopIteration:
                 return
             except (McapError, ValueError, EOFError, OSError):  # the writer stopped mid-record here
+                return
+            except Exception:  # noqa: BLE001 - damage the reader trips on (LZ4 of zeros, a cut header): cut there
                 return
             if isinstance(rec, Schema):
                 schemas[rec.id] = rec
@@ -293,9 +295,9 @@ class BackgroundMcapLog:
         try:
             self._q.put_nowait((topic, msg))
         except self._full:
-            self.dropped += 1
-            if frame:
-                with self._count_lock:
+            with self._count_lock:
+                self.dropped += 1
+                if frame:
                     self._frames_queued -= 1
 
     def _run(self) -> None:
@@ -340,8 +342,11 @@ def read_log(path, *, unfinished_ok: bool = False) -> dict[str, list[tuple[str, 
     """Read an MCAP log back: {topic: [(schema name, log_time ns, decoded JSON)]}."""
     out: dict[str, list] = {}
     for schema, channel, message in iter_log(path, unfinished_ok=unfinished_ok):
-        out.setdefault(channel.topic, []).append((schema.name if schema else "", message.log_time,
-                                                  json.loads(message.data)))
+        try:
+            data = json.loads(message.data)
+        except ValueError:
+            raise BadInputError(f"{path}: a message on {channel.topic} is not JSON (a damaged log?)") from None
+        out.setdefault(channel.topic, []).append((schema.name if schema else "", message.log_time, data))
     return out
 
 
@@ -373,6 +378,16 @@ def recover_log(path, out=None) -> dict:
     if dst.resolve() == p.resolve():
         raise BadInputError(f"{dst}: the output must not be the file being recovered")
     tmp = dst.with_name(dst.name + ".tmp")
+    try:
+        _rewrite(p, tmp)
+        tmp.replace(dst)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return log_info(dst)
+
+
+def _rewrite(p: Path, tmp: Path) -> None:
+    """Every whole message of ``p`` into a new, closed MCAP file ``tmp``."""
     schema_ids: dict[int, int] = {}
     channel_ids: dict[int, int] = {}
     with open(tmp, "wb") as f:
@@ -392,5 +407,3 @@ def recover_log(path, out=None) -> dict:
             w.add_message(channel_ids[channel.id], log_time=message.log_time, publish_time=message.publish_time,
                           data=message.data, sequence=message.sequence)
         w.finish()
-    tmp.replace(dst)
-    return log_info(dst)

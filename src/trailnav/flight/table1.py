@@ -182,8 +182,11 @@ def _trained(run: Path, steps: int) -> bool:
 
 
 def _resumable(run: Path) -> bool:
-    """A killed stage continues from its checkpoint (``train --resume``) instead of being refused."""
-    return (run / "checkpoints" / "last.ckpt").is_file()
+    """A killed stage continues from its checkpoint (``train --resume``) instead of being refused (a broken
+    last.ckpt then says which intact one to link)."""
+    from ..learn.train import run_started
+
+    return run_started(run)
 
 
 def runtime_ms(arch: str, cfg: Table1Config) -> dict:

@@ -225,6 +225,14 @@ def resumed_settings(out: str | Path) -> dict:
     return {k: hp[k] for k in RESUME_FIXED if k in hp}
 
 
+def run_started(out: str | Path) -> bool:
+    """Whether a run folder holds a training to resume: a last.ckpt, even one linking to nothing (Lightning
+    re-points it by delete-then-link), or any checkpoint."""
+    ckpt_dir = Path(out) / "checkpoints"
+    last = ckpt_dir / "last.ckpt"
+    return last.is_symlink() or last.exists() or any(ckpt_dir.glob("*.ckpt"))
+
+
 def _refuse_a_live_run(out: Path) -> None:
     """A second training in a folder whose run is still going (its run.json's process alive) would train beside
     it and rewrite its records: one line instead."""
@@ -286,7 +294,7 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
     ckpt_dir = out / "checkpoints"
     last = ckpt_dir / "last.ckpt"
     _refuse_a_live_run(out)
-    started = last.is_symlink() or last.exists() or any(ckpt_dir.glob("*.ckpt"))
+    started = run_started(out)
     if cfg.resume and not started:
         raise BadInputError(f"{out}: nothing to resume (no checkpoints/last.ckpt)")
     if not cfg.resume and started:

@@ -143,9 +143,22 @@ class PX4Vehicle(Vehicle):
 
     def _track_senders(self, conn) -> None:
         """On a listening UDP port pymavlink sends to every address that ever sent it a datagram, garbage and
-        impostors included; record each datagram's sender so that, once the autopilot is known, ``_send`` goes
-        to the autopilot's address alone (the latest one it spoke from: a restarted PX4 may use another)."""
+        impostors included. Here each message is credited to the datagram it came in (what one datagram holds is
+        parsed before the next is read: pymavlink reads first, so a second message in a datagram was credited to
+        the next sender), so that ``_send`` can go to the autopilot's address alone once it is known."""
+        pending_before = [None]
+
         def recv_tracked(n=None):
+            mav = conn.mav
+            pending = mav.buf_len()
+            if pending > 0 and pending != pending_before[0]:  # the last datagram's rest first (stops when no
+                pending_before[0] = pending  # progress is made: a fragment waiting for bytes that never come)
+                return ""
+            pending_before[0] = None
+            if pending > 0:  # a fragment: a MAVLink message never spans datagrams, and prefixed to the next one
+                mav.buf, mav.buf_index = bytearray(), 0  # it turned the autopilot's messages into garbage
+                mav.expected_length, mav.have_prefix_error = mavlink.HEADER_LEN_V1 + 2, False
+                self.counters["bad_data"] += 1
             try:
                 data, addr = conn.port.recvfrom(mavutil.UDP_MAX_PACKET_LEN)
             except OSError as e:
@@ -153,8 +166,10 @@ class PX4Vehicle(Vehicle):
                     return ""
                 raise
             self._rx_addr = addr
-            conn.clients.add(addr)
-            conn.clients_last_alive[addr] = time.time()
+            if self._peer is None or addr == self._peer:
+                with self._send_lock:  # pymavlink's write iterates over the clients
+                    conn.clients.add(addr)
+                    conn.clients_last_alive[addr] = time.time()
             return data
 
         conn.recv = recv_tracked
@@ -262,8 +277,11 @@ class PX4Vehicle(Vehicle):
             self.counters["wrong_system"] += 1
             return
         self.counters["received"] += 1
-        if self._rx_addr is not None:
-            self._peer = self._rx_addr  # where the autopilot speaks from: our only destination from now on
+        if self._rx_addr is not None and mtype == "HEARTBEAT" and (self._peer is None or not self._connected):
+            # where the autopilot speaks from, our only destination from now on: taken from its HEARTBEAT and
+            # kept while the link is up (a spoofer using its id cannot draw our setpoints away), learnt again
+            # after a loss (a restarted PX4 on another port)
+            self._peer = self._rx_addr
         with self._state_lock:
             self._last_rx = now
             if mtype == "HEARTBEAT":
