@@ -240,7 +240,9 @@ def _refuse_a_live_run(out: Path) -> None:
         owner = json.loads((out / "run.json").read_text()).get("process")
     except (OSError, ValueError, AttributeError):
         return
-    if process_alive(owner) and owner.get("pid") != os.getpid():
+    if os.environ.get("LOCAL_RANK", "0") != "0" or os.environ.get("NODE_RANK", "0") != "0":
+        return  # a DDP worker process of this very run (rank 0 started it and wrote run.json)
+    if process_alive(owner) and owner.get("pid") not in (os.getpid(), os.getppid()):
         raise BadInputError(f"{out}: a training is running there now (process {owner.get('pid')}); wait for it, "
                             "stop it (SIGTERM saves a checkpoint), or choose another --out")
 
