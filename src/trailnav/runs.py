@@ -63,6 +63,18 @@ def process_alive(identity) -> bool:
     return started is None or now is None or started == now
 
 
+def live_owner(out: str | Path) -> dict | None:
+    """The identity of another live process that owns the run folder ``out`` (its run.json's ``process``), or
+    None: no run.json, an unreadable one, a process gone, or this process or its parent (a DDP worker's)."""
+    try:
+        owner = json.loads((Path(out) / "run.json").read_text()).get("process")
+    except (OSError, ValueError, AttributeError):
+        return None
+    if process_alive(owner) and owner.get("pid") not in (os.getpid(), os.getppid()):
+        return owner
+    return None
+
+
 def start_run(out: str | Path, kind: str, config: dict[str, Any], seed: int | None = None) -> Path:
     """Create (or reuse) the run folder and write ``run.json`` describing it."""
     out = Path(out)

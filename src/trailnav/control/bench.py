@@ -19,7 +19,7 @@ import numpy as np
 
 from ..errors import TrailnavError
 from ..messages import VehicleState
-from .live import SyntheticFrames, TrailWorker, make_timing_backend
+from .live import FlightLog, SyntheticFrames, TrailWorker, make_timing_backend
 from .loop import PilotLoop, RateTimer
 from .pilot import Pilot, PilotConfig
 
@@ -83,20 +83,13 @@ def bench_pilot(backend: str | None = "openvino-bf16", seconds: float = 20.0, ve
     try:
         label = None
         if mcap:
-            from ..flight.mcaplog import BackgroundMcapLog
-
-            log = BackgroundMcapLog(Path(tmpdir.name) / "flight.mcap", time_offset_s=time.time() - time.monotonic(),
-                                    max_image_width=640)
+            log = FlightLog(Path(tmpdir.name) / "flight.mcap")
         if backend is not None:
             net, label = make_timing_backend(backend)
             image = np.random.default_rng(seed).integers(0, 256, (360, 640, 3), dtype=np.uint8)
             net.predict(image)  # warm-up (first-call compilation) outside the measurement
-            on_estimate = None
-            if log is not None:
-                def on_estimate(frame, est):
-                    log.log("/camera/image", frame)
-                    log.log("/trail/estimate", est)
-            worker = TrailWorker(net, SyntheticFrames(image, 30.0), on_estimate=on_estimate)
+            worker = TrailWorker(net, SyntheticFrames(image, 30.0),
+                                 on_estimate=log.on_estimate if log is not None else None)
         pilot = Pilot(PilotConfig(takeoff_altitude_m=1.0, trail_timeout_s=0.5))
         pilot.start()
         loop = PilotLoop(pilot, veh)
@@ -113,11 +106,7 @@ def bench_pilot(backend: str | None = "openvino-bf16", seconds: float = 20.0, ve
                 trail = TrailEstimate.from_raw(t, [0, 1, 0, 0, 1, 0])
             sp = loop.tick(t, trail=trail)
             if log is not None:
-                st = veh.state()
-                if sp is not None:
-                    log.log("/pilot/setpoint", sp)
-                if st is not None:
-                    log.log("/vehicle/state", st)
+                log.on_tick(t, pilot, None, sp, veh.state())
             step_ms.append((time.perf_counter() - t0) * 1000.0)
             modes[pilot.mode] = modes.get(pilot.mode, 0) + 1
         stats = timer.stats()
@@ -133,9 +122,9 @@ def bench_pilot(backend: str | None = "openvino-bf16", seconds: float = 20.0, ve
             "inference_p99_ms": round(float(np.percentile(lat, 99)), 2) if lat else None,
             "estimates_per_s": round(len(lat) / seconds, 1) if lat else None,
             "modes": modes, "pilot_fault_at_end": pilot.fault,
-            "mcap": None if log is None else {"messages": log.messages, "dropped": log.dropped,
+            "mcap": None if log is None else {"messages": log.log.messages, "dropped": log.log.dropped,
                                               "bytes": (Path(tmpdir.name) / "flight.mcap").stat().st_size,
-                                              "error": log.error},
+                                              "error": log.log.error},
             "machine": {"cpus": os.cpu_count(), "processor": platform.processor() or platform.machine(),
                         "python": platform.python_version()},
             "load_avg_before": [round(v, 2) for v in load_before],

@@ -203,6 +203,36 @@ LAND_TIMEOUT_S = 60.0  # a landing from trail height takes seconds; past this th
 LAND_LINK_LOST_S = 10.0  # no link this long while landing: nothing we send arrives; PX4's own failsafe lands it
 
 
+class FlightLog:
+    """What a wall-clock flight writes to MCAP (``fly --connect``, and ``bench pilot --mcap`` to time it): frames
+    and estimates from the TrailNet worker (``on_estimate``), the tick's teleop, setpoint, state and pilot mode
+    changes (``on_tick``), on the epoch clock, through a ``BackgroundMcapLog`` (the loop only queues)."""
+
+    def __init__(self, path):
+        from ..flight.mcaplog import BackgroundMcapLog
+
+        self.log = BackgroundMcapLog(path, time_offset_s=time.time() - time.monotonic(), max_image_width=640)
+        self._mode = None
+
+    def on_estimate(self, frame, est) -> None:
+        self.log.log("/camera/image", frame)
+        self.log.log("/trail/estimate", est)
+
+    def on_tick(self, t: float, pilot, teleop, setpoint, state) -> None:
+        if pilot.mode != self._mode:
+            self.log.log("/events", {"t": t, "kind": "pilot_mode", "mode": pilot.mode, "fault": pilot.fault,
+                                     "reason": pilot.reason})
+            self._mode = pilot.mode
+        for topic, msg in (("/teleop", teleop), ("/pilot/setpoint", setpoint), ("/vehicle/state", state)):
+            if msg is not None:
+                self.log.log(topic, msg)
+
+    def close(self) -> None:
+        self.log.close()
+        if self.log.error:
+            log.warning(self.log.error)
+
+
 def _write_line(logf, path, record: dict):
     """One JSON line of the per-tick log; a failing disk (full, gone) stops that log with a warning, never the
     flight. Returns the file, or None once it has failed."""
@@ -224,19 +254,10 @@ def fly_live(vehicle, frames, backend, *, pilot_config: PilotConfig | None = Non
     """Take off, follow the trail for ``duration_s`` seconds counted from the end of the climb (or until ``stop``
     is set), then land. ``log_path``: a JSON line per tick; ``mcap_path``: the flight in MCAP for Foxglove (frames,
     TrailNet's estimates, setpoints, the vehicle's state, teleop, pilot mode changes), on the wall clock."""
-    from ..flight.mcaplog import BackgroundMcapLog
-
     pilot = Pilot(pilot_config or PilotConfig())
     loop = PilotLoop(pilot, vehicle)
-    mcap = None
-    if mcap_path is not None:
-        mcap = BackgroundMcapLog(mcap_path, time_offset_s=time.time() - time.monotonic(), max_image_width=640)
-
-    def log_estimate(frame, est):
-        mcap.log("/camera/image", frame)
-        mcap.log("/trail/estimate", est)
-
-    worker = TrailWorker(backend, frames, on_estimate=log_estimate if mcap is not None else None)
+    mcap = FlightLog(mcap_path) if mcap_path is not None else None
+    worker = TrailWorker(backend, frames, on_estimate=mcap.on_estimate if mcap is not None else None)
     timer = RateTimer(pilot.config.rate_hz)
     stop = stop or threading.Event()
     logf = open(log_path, "w", buffering=1) if log_path else None  # a line at a time: a kill loses no tick
@@ -245,7 +266,6 @@ def fly_live(vehicle, frames, backend, *, pilot_config: PilotConfig | None = Non
     landing_since = link_down_since = None
     following_since = None  # the duration counts trail following, not arming and the climb
     interrupted = False
-    last_mode = None
     try:
         pilot.start()
         while True:
@@ -276,16 +296,7 @@ def fly_live(vehicle, frames, backend, *, pilot_config: PilotConfig | None = Non
             sp = loop.tick(t, trail=worker.latest, teleop=cmd)
             st = vehicle.state()
             if mcap is not None:
-                if pilot.mode != last_mode:
-                    mcap.log("/events", {"t": t, "kind": "pilot_mode", "mode": pilot.mode, "fault": pilot.fault,
-                                         "reason": pilot.reason})
-                    last_mode = pilot.mode
-                if cmd is not None:
-                    mcap.log("/teleop", cmd)
-                if sp is not None:
-                    mcap.log("/pilot/setpoint", sp)
-                if st is not None:
-                    mcap.log("/vehicle/state", st)
+                mcap.on_tick(t, pilot, cmd, sp, st)
             if logf is not None:
                 logf = _write_line(logf, log_path, {
                     "t": round(elapsed, 3), "mode": pilot.mode, "fault": pilot.fault, "reason": pilot.reason,
@@ -316,8 +327,6 @@ def fly_live(vehicle, frames, backend, *, pilot_config: PilotConfig | None = Non
                 log.warning("%s: per-tick log not closed (%s)", log_path, e)
         if mcap is not None:
             mcap.close()
-            if mcap.error:
-                log.warning(mcap.error)
     lat = worker.latencies_ms
     return FlightResult(seconds=time.monotonic() - t_start, final_mode=pilot.mode, fault=pilot.fault,
                         loop=timer.stats(),
@@ -326,4 +335,4 @@ def fly_live(vehicle, frames, backend, *, pilot_config: PilotConfig | None = Non
                         events=[e for _, e in getattr(vehicle, "events", [])],
                         log_path=str(log_path) if log_path else None,
                         mcap_path=str(mcap_path) if mcap_path else None,
-                        mcap_messages=mcap.messages if mcap else 0, mcap_dropped=mcap.dropped if mcap else 0)
+                        mcap_messages=mcap.log.messages if mcap else 0, mcap_dropped=mcap.log.dropped if mcap else 0)

@@ -6,12 +6,11 @@ Light on imports (no simulator), so a companion computer's `fly --connect` uses 
 from __future__ import annotations
 
 import json
-import os
 import time
 from pathlib import Path
 
 from ..errors import TrailnavError
-from ..runs import process_alive
+from ..runs import live_owner
 
 DEMO_OUT = Path("runs/demo")
 # what a flight writes into its run folder: simulated (SimFlight.run, write_reports) or real (fly --connect)
@@ -30,14 +29,10 @@ def prepare_flight_folder(out: Path, replace: bool = False) -> Path:
     summary = out / "summary.json"
     if summary.is_file() and not (replace and _made_by_demo(out)):
         raise TrailnavError(f"{out}: already holds a flight (summary.json); choose another --out or remove it")
-    if not summary.is_file() and (out / "run.json").is_file():  # no summary yet: killed, or still flying?
-        try:
-            owner = json.loads((out / "run.json").read_text()).get("process")
-        except (OSError, ValueError, AttributeError):
-            owner = None
-        if process_alive(owner) and owner.get("pid") != os.getpid():
-            raise TrailnavError(f"{out}: a flight is running there now (process {owner.get('pid')}); wait for it "
-                                "or choose another --out")
+    owner = None if summary.is_file() else live_owner(out)  # no summary yet: killed, or still flying?
+    if owner is not None:
+        raise TrailnavError(f"{out}: a flight is running there now (process {owner.get('pid')}); wait for it "
+                            "or choose another --out")
     try:
         out.mkdir(parents=True, exist_ok=True)
         with open(out / ".write-test", "wb"):  # really write: permission bits say nothing to root, /sys refuses

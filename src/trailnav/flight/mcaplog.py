@@ -209,7 +209,6 @@ def is_closed(path) -> bool:
 def _stream_messages(path):
     """(schema, channel, message) of every whole record of a possibly unfinished MCAP file, in file order; the
     records after the first damaged or missing byte are dropped (chunk CRCs checked, so no garbage gets in)."""
-    from mcap.exceptions import McapError  # noqa: F401 (named below for the usual case)
     from mcap.records import Channel, Message, Schema
     from mcap.stream_reader import StreamReader
 
@@ -222,10 +221,8 @@ def _stream_messages(path):
                 rec = next(records)
             except StopIteration:
                 return
-            except (McapError, ValueError, EOFError, OSError):  # the writer stopped mid-record here
-                return
-            except Exception:  # noqa: BLE001 - damage the reader trips on (LZ4 of zeros, a cut header): cut there
-                return
+            except Exception:  # noqa: BLE001 - where the writer stopped (EndOfFile, a cut header, LZ4 of zeros,
+                return  # a failed CRC): the file is cut there
             if isinstance(rec, Schema):
                 schemas[rec.id] = rec
             elif isinstance(rec, Channel):
@@ -318,17 +315,15 @@ class BackgroundMcapLog:
     def close(self, timeout_s: float = 30.0) -> None:
         """Write what is queued and close the file; a writer still stuck after ``timeout_s`` (a hung disk) is
         left behind, the file unfinished (``trailnav log recover`` reads it), rather than the flight's end hang."""
-        import time as _time
-
-        deadline = _time.monotonic() + timeout_s
+        deadline = time.monotonic() + timeout_s
         while self._thread.is_alive():
             try:
                 self._q.put(None, timeout=0.1)
                 break
             except self._full:
-                if _time.monotonic() > deadline:
+                if time.monotonic() > deadline:
                     break
-        self._thread.join(timeout=max(0.0, deadline - _time.monotonic()))
+        self._thread.join(timeout=max(0.0, deadline - time.monotonic()))
         if self._thread.is_alive():
             self.error = self.error or f"{self.path}: flight log writer stuck; the file was left unfinished"
             return

@@ -28,7 +28,7 @@ import torch
 from .. import config as cfglib
 from ..cpu import training_precision, warn_if_bf16_emulated
 from ..errors import BadInputError
-from ..runs import process_alive, start_run, write_json
+from ..runs import live_owner, start_run, write_json
 from . import datasets as D
 from .module import STAGE_HEADS, STAGES, TrailNetTask, check_network, check_recipe, init_inference
 from .video_import import warn_incomplete
@@ -236,13 +236,10 @@ def run_started(out: str | Path) -> bool:
 def _refuse_a_live_run(out: Path) -> None:
     """A second training in a folder whose run is still going (its run.json's process alive) would train beside
     it and rewrite its records: one line instead."""
-    try:
-        owner = json.loads((out / "run.json").read_text()).get("process")
-    except (OSError, ValueError, AttributeError):
-        return
     if os.environ.get("LOCAL_RANK", "0") != "0" or os.environ.get("NODE_RANK", "0") != "0":
         return  # a DDP worker process of this very run (rank 0 started it and wrote run.json)
-    if process_alive(owner) and owner.get("pid") not in (os.getpid(), os.getppid()):
+    owner = live_owner(out)
+    if owner is not None:
         raise BadInputError(f"{out}: a training is running there now (process {owner.get('pid')}); wait for it, "
                             "stop it (SIGTERM saves a checkpoint), or choose another --out")
 

@@ -146,15 +146,15 @@ class PX4Vehicle(Vehicle):
         impostors included. Here each message is credited to the datagram it came in (what one datagram holds is
         parsed before the next is read: pymavlink reads first, so a second message in a datagram was credited to
         the next sender), so that ``_send`` can go to the autopilot's address alone once it is known."""
-        pending_before = [None]
+        self._pending_before = None
 
         def recv_tracked(n=None):
             mav = conn.mav
             pending = mav.buf_len()
-            if pending > 0 and pending != pending_before[0]:  # the last datagram's rest first (stops when no
-                pending_before[0] = pending  # progress is made: a fragment waiting for bytes that never come)
+            if pending > 0 and pending != self._pending_before:  # the last datagram's rest first (stops when
+                self._pending_before = pending  # no progress is made: a fragment waiting for bytes never coming)
                 return ""
-            pending_before[0] = None
+            self._pending_before = None
             if pending > 0:  # a fragment: a MAVLink message never spans datagrams, and prefixed to the next one
                 mav.buf, mav.buf_index = bytearray(), 0  # it turned the autopilot's messages into garbage
                 mav.expected_length, mav.have_prefix_error = mavlink.HEADER_LEN_V1 + 2, False
