@@ -154,3 +154,46 @@ def test_too_close_to_a_trunk_side_steps_away_and_waits_for_clearance():
     s3 = Situation(t=0.1, lateral_offset=0.0, yaw_error=0.0, centre_ahead=np.array([1.0, 0.0]), trail_width=1.5,
                    obstacle_distance=0.7, obstacle_heading=math.radians(90))
     assert p.update(state(0.1), s3, altitude=2.0) is None and len(p.overrides) == 1
+
+
+def _watch_progress(pilot, progress_of_t, duration=20.0, rate=20.0, stop_expected_of_t=None):
+    acts = []
+    for k in range(int(duration * rate) + 1):
+        t = k / rate
+        s = Situation(t=t, lateral_offset=0.0, yaw_error=0.0, centre_ahead=np.array([progress_of_t(t) + 1.0, 0.0]),
+                      trail_width=1.5, progress_s=progress_of_t(t),
+                      stop_expected=bool(stop_expected_of_t and stop_expected_of_t(t)))
+        acts.append((t, pilot.update(state(t, x=progress_of_t(t)), s, altitude=2.0)))
+    pilot.finish(duration)
+    return acts
+
+
+def test_a_drone_that_hovers_on_the_centre_line_is_taken_over():
+    # on the centre line, aligned, but stuck at 10 m: the old metric scored this 100 %
+    p = SafetyPilot(SafetyConfig(no_progress_s=5.0))
+    _watch_progress(p, lambda t: min(t, 10.0))
+    assert [o.reason for o in p.overrides] == ["no progress"]
+    assert p.overrides[0].start_t == pytest.approx(15.05, abs=0.06)  # 5 s after the last metre gained at t = 10
+    assert autonomy_pct(p.overrides, 0.0, 20.0) < 80.0
+
+
+def test_a_no_progress_override_hands_back_only_once_the_drone_is_going_again():
+    # stuck from t = 2 to 12 (taken over at ~7), then moving at 1 m/s
+    p = SafetyPilot(SafetyConfig(no_progress_s=5.0, hand_back_progress_m=2.0, settle_s=0.5, min_override_s=1.0))
+    _watch_progress(p, lambda t: min(t, 2.0) + max(0.0, t - 12.0))
+    (ov,) = p.overrides
+    assert ov.reason == "no progress" and ov.start_t == pytest.approx(7.05, abs=0.06)
+    assert ov.end_t == pytest.approx(14.5, abs=0.06)  # 2 m gained at t = 14, then settle_s
+
+
+def test_an_accepted_stop_is_not_an_intervention():
+    # holding for a person on the trail from t = 3 to 15: no takeover; the clock restarts after it
+    p = SafetyPilot(SafetyConfig(no_progress_s=5.0))
+    _watch_progress(p, lambda t: min(t, 3.0) + max(0.0, t - 15.0), stop_expected_of_t=lambda t: 3.0 <= t < 15.0)
+    assert p.overrides == []
+
+
+def test_without_progress_information_nothing_is_watched():
+    p = SafetyPilot(SafetyConfig(no_progress_s=1.0))
+    fly_scripted(p, lambda t: 0.0, duration=10.0)
+    assert p.overrides == []

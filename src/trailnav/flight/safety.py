@@ -1,10 +1,19 @@
 """The virtual safety pilot and the autonomy metric (the paper's Table I: % of flight time without an override).
 
 In the paper a human watched every flight and took over "to prevent collision with trees/bushes on either side
-of the trail". In simulation this module plays that human: it knows the ground truth (where the trail centre is,
-how far the nearest obstacle is), takes over when the vehicle leaves the trail corridor or is about to hit
-something, flies it back to the trail centre and hands control back. Every override is recorded with its
-start, end and reason; autonomy = 100 * (1 - overridden time / flight time).
+of the trail"; the metric is the share of time in which nobody had to take over to keep the drone going safely
+along the trail. In simulation this module plays that human: it knows the ground truth (where the trail centre
+is, how far the nearest obstacle is, how far along the trail the drone has come) and takes over when the vehicle
+
+- leaves the trail corridor ("left corridor"),
+- is about to hit something ("obstacle close", "collision imminent"), or
+- makes no progress along the trail for ``no_progress_s`` ("no progress": a network that hovers or circles
+  would otherwise score 100 % until the flight gave up),
+
+flies it back to the trail centre (and, after "no progress", on along the trail) and hands control back. Every
+override is recorded with its start, end and reason; autonomy = 100 * (1 - overridden time / flight time). A
+collision that happens anyway is not an override: it ends the flight, which then did not complete
+(``trailnav.flight.simflight``).
 
 It acts like the human in redtail: through the teleop channel (a ``TeleopCommand`` whose non-zero sticks take
 precedence over the network in the pilot), so the pilot's arbitration is exercised. A direct ``Setpoint`` with
@@ -21,8 +30,8 @@ import numpy as np
 from ..messages import Setpoint, TeleopCommand, VehicleState
 
 # Bumped when what the safety pilot sees or does changes, so cached autonomy results are flown again
-# (2: obstacle distances on the leaning trunk at flight height, 2026-12-15).
-SAFETY_REVISION = 2
+# (3: the no-progress takeover; a collision ends the flight).
+SAFETY_REVISION = 3
 
 
 def wrap_angle(a: float) -> float:
@@ -50,6 +59,9 @@ class SafetyConfig:
     detour_deg: tuple = (20.0, 40.0, 60.0, 90.0)  # when that way is blocked, try headings turned this much
     max_turn_deg: float = 60.0  # largest turn commanded in one step
     obstacle_slowdown: float = 0.5  # stick scale while an obstacle is what triggered the override
+    no_progress_s: float = 5.0  # take over after this long without progress_m of progress along the trail ...
+    progress_m: float = 1.0
+    hand_back_progress_m: float = 2.0  # ... and hand such an override back only once it has gained this much
     enabled: bool = True
 
     def validate(self) -> None:
@@ -59,10 +71,12 @@ class SafetyConfig:
 
         for name in ("default_half_width_m", "min_clearance_m", "clearance_hysteresis_m", "ttc_s", "ttc_range_m",
                      "hand_back_lateral_m", "hand_back_yaw_deg", "settle_s", "min_override_s", "lookahead_m",
-                     "max_turn_deg", "obstacle_slowdown"):
+                     "max_turn_deg", "obstacle_slowdown", "no_progress_s", "progress_m", "hand_back_progress_m"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise BadInputError(f"safety.{name} must be a finite number >= 0, got {v}")
+        if not self.no_progress_s > 0 or not self.progress_m > 0:
+            raise BadInputError("safety.no_progress_s and safety.progress_m must be > 0")
         if not math.isfinite(self.corridor_margin_m):
             raise BadInputError(f"safety.corridor_margin_m must be finite, got {self.corridor_margin_m}")
         if self.max_lateral_m is not None and not (math.isfinite(self.max_lateral_m) and self.max_lateral_m > 0):
@@ -82,6 +96,8 @@ class Situation:
     time_to_collision: float | None = None  # s, on the current velocity (None: estimate from the distance)
     clearance: object = None  # callable(heading ENU rad) -> free distance in m, to steer around obstacles
     obstacle_heading: float | None = None  # ENU heading from the vehicle to the nearest obstacle, if known
+    progress_s: float | None = None  # m along the trail (None: progress is not watched)
+    stop_expected: bool = False  # the drone holds for a reason a human would accept (a person on the trail)
 
 
 @dataclass
@@ -121,6 +137,8 @@ class SafetyPilot:
         self._last_obstacle: tuple[float, float] | None = None
         self._closing_mps = 0.0
         self._last_t: float | None = None
+        self._progress_mark: tuple[float, float] | None = None  # (t, s) when progress_m was last gained
+        self._override_s0: float | None = None  # progress when the active override began
 
     @property
     def active(self) -> bool:
@@ -149,7 +167,21 @@ class SafetyPilot:
                 return "collision imminent"
         elif d < c.ttc_range_m and self.time_to_collision() < c.ttc_s:
             return "collision imminent"
+        if (self._progress_mark is not None and not s.stop_expected
+                and s.t - self._progress_mark[0] > c.no_progress_s + 1e-9):
+            return "no progress"
         return None
+
+    def _update_progress(self, s: Situation) -> None:
+        """The no-progress clock: restarted whenever progress_m more of the trail is gained, and held while the
+        drone stops for a reason a human would accept."""
+        if s.progress_s is None:
+            return
+        mark = self._progress_mark
+        if mark is None or s.progress_s >= mark[1] + self.config.progress_m:
+            self._progress_mark = (s.t, s.progress_s)
+        elif s.stop_expected:
+            self._progress_mark = (s.t, mark[1])
 
     def _update_closing_speed(self, s: Situation) -> None:
         d = s.obstacle_distance
@@ -168,6 +200,7 @@ class SafetyPilot:
         if not self.config.enabled:
             return None
         self._update_closing_speed(s)
+        self._update_progress(s)
         reason = self._trigger(s)
         if self._active is None:
             if reason is None:
@@ -175,11 +208,14 @@ class SafetyPilot:
             self._active = Override(start_t=s.t, reason=reason)
             self.overrides.append(self._active)
             self._settled_since = None
+            self._override_s0 = s.progress_s
         ov = self._active
         ov.max_abs_lateral_m = max(ov.max_abs_lateral_m, abs(s.lateral_offset))
         if self._may_hand_back(s, reason):
             ov.end_t = s.t
             self._active = None
+            if s.progress_s is not None:  # the network gets no_progress_s from here, not from before the override
+                self._progress_mark = (s.t, s.progress_s)
             return None
         return self._command(state, s, altitude, ov.reason)
 
@@ -188,6 +224,9 @@ class SafetyPilot:
         settled = (reason is None and s.obstacle_distance >= c.min_clearance_m + c.clearance_hysteresis_m
                    and abs(s.lateral_offset) <= c.hand_back_lateral_m
                    and abs(s.yaw_error) <= math.radians(c.hand_back_yaw_deg))
+        if settled and self._active.reason == "no progress" and s.progress_s is not None:
+            # handed back only once the drone is going again, so the override is not a hover of its own
+            settled = s.progress_s - (self._override_s0 or 0.0) >= c.hand_back_progress_m - 1e-9
         if not settled:
             self._settled_since = None
             return False
@@ -210,7 +249,7 @@ class SafetyPilot:
         turn = wrap_angle(heading - state.yaw)
         lim = math.radians(c.max_turn_deg)
         turn = max(-lim, min(lim, turn))
-        scale = c.obstacle_slowdown if reason != "left corridor" else 1.0
+        scale = c.obstacle_slowdown if reason in ("obstacle close", "collision imminent") else 1.0
         teleop = TeleopCommand(t=s.t, linear=scale * math.cos(turn), angular=scale * math.sin(turn))
         yaw = wrap_angle(state.yaw + turn)
         dist = c.lookahead_m * scale
