@@ -1,5 +1,6 @@
 """The networks: exact parameter counts, redtail's shapes, SReLU, heads, init."""
 
+import json
 import math
 
 import pytest
@@ -15,6 +16,7 @@ EXPECTED_PARAMS = {
     "trailnet-gap": 11_174_790,
     "giusti": 922_019,
     "resnet18": 11_179_590,
+    "resnet18-3class": 11_178_051,  # resnet18 less its 512->3 lateral head (1,539)
     "mini-alexnet": 27_521_414,
     "squeezenet": 738_502,
 }
@@ -26,7 +28,37 @@ def test_parameter_counts_and_info(arch):
     assert info["params"] == EXPECTED_PARAMS[arch]
     assert count_params(nets.build(arch)) == EXPECTED_PARAMS[arch]
     assert info["input"] == [3, 180, 320]
-    assert info["outputs"] == (3 if arch == "giusti" else 6)
+    assert info["outputs"] == (3 if arch in ("giusti", "resnet18-3class") else 6)
+
+
+def test_resnet18_3class_is_resnet18_with_the_orientation_head_only(tmp_path):
+    """The disturbance experiment's 3-class ResNet-18 (Fig. 7): the same trunk as resnet18 (same state-dict keys
+    and shapes but the missing lateral head), one 512->3 head, 3 logits per frame, and its weights file loads
+    back as a 3-output network."""
+    from trailnav.deploy.weights import load_for_inference, save_weights
+
+    m3, m6 = nets.build("resnet18-3class", seed=0), nets.build("resnet18", seed=0)
+    s3, s6 = m3.state_dict(), m6.state_dict()
+    assert set(s6) - set(s3) == {"head_lo.weight", "head_lo.bias"} and set(s3) <= set(s6)
+    assert all(s3[k].shape == s6[k].shape for k in s3)
+    assert m3.head_lo is None and tuple(m3.head_vo.weight.shape) == (3, 512)
+    assert any(isinstance(mod, torch.nn.BatchNorm2d) for mod in m3.modules())
+    with torch.no_grad():
+        assert m3(torch.rand(4, 3, 180, 320) * 255).shape == (4, 3)
+    p = save_weights(tmp_path / "r3.safetensors", m3, "resnet18-3class", provenance={"source": "test"})
+    back, meta = load_for_inference(p)
+    assert meta["arch"] == "resnet18-3class" and back.outputs == 3 and meta["outputs"] == 3
+
+
+def test_model_list_shows_the_3class_resnet18():
+    from typer.testing import CliRunner
+
+    from trailnav.cli import app
+
+    r = CliRunner().invoke(app, ["model", "list", "--json"])
+    assert r.exit_code == 0, r.output
+    rows = {json.loads(line)["arch"]: json.loads(line) for line in r.output.splitlines() if line.strip()}
+    assert rows["resnet18-3class"]["outputs"] == 3 and rows["resnet18-3class"]["params"] == 11_178_051
 
 
 def test_trailnet_stage1_and_conv_counts():

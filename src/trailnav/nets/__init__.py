@@ -12,6 +12,7 @@ only). ``model.head_vo`` makes the 3 orientation logits, ``model.head_lo`` (6-ou
 | trailnet-gap | redtail's training template (global pool, 512->3 heads) | 11,174,790 | 10M |
 | giusti | Giusti et al. 2016, ReLU instead of tanh, 3 outputs | 922,019 | 0.6M |
 | resnet18 | standard ResNet-18 with batch norm and ReLU | 11,179,590 | 10M |
+| resnet18-3class | the same, orientation head only (the paper's Fig. 7 baseline) | 11,178,051 | (Fig. 7) |
 | mini-alexnet | AlexNet without fc7, fc6 = 3072 | 27,521,414 | 28M |
 | squeezenet | SqueezeNet 1.0 | 738,502 | 1.2M |
 """
@@ -26,7 +27,7 @@ from torch import nn
 from .alexnet import mini_alexnet
 from .giusti import giusti
 from .layers import SReLU, count_params
-from .resnet import resnet18, trailnet, trailnet_gap
+from .resnet import resnet18, resnet18_3class, trailnet, trailnet_gap
 from .squeezenet import squeezenet
 
 INPUT_SHAPE = (3, 180, 320)
@@ -36,15 +37,18 @@ _BUILDERS: dict[str, Callable[..., nn.Module]] = {
     "trailnet-gap": trailnet_gap,
     "giusti": giusti,
     "resnet18": resnet18,
+    "resnet18-3class": resnet18_3class,
     "mini-alexnet": mini_alexnet,
     "squeezenet": squeezenet,
 }
 ARCHS: tuple[str, ...] = tuple(_BUILDERS)
 
-# Table I of the paper: (parameters as printed, outputs, layers, runtime on the TX1).
+# Table I of the paper: (parameters as printed, outputs, layers, runtime on the TX1). The 3-class ResNet-18 is
+# not in Table I: it is one of the three networks of the disturbance experiment (Fig. 7), with no printed numbers.
 PAPER_TABLE_I = {
     "giusti": {"params": "0.6M", "outputs": 3, "layers": 6, "runtime": "2 ms"},
     "resnet18": {"params": "10M", "outputs": 6, "layers": 18, "runtime": "19 ms (FP32)"},
+    "resnet18-3class": {"params": "-", "outputs": 3, "layers": 18, "runtime": "-"},
     "mini-alexnet": {"params": "28M", "outputs": 6, "layers": 7, "runtime": "8 ms"},
     "squeezenet": {"params": "1.2M", "outputs": 6, "layers": 19, "runtime": "3 ms"},
     "trailnet": {"params": "10M", "outputs": 6, "layers": 18, "runtime": "11 ms (FP16)"},
@@ -56,6 +60,7 @@ _DESCRIPTIONS = {
     "trailnet-gap": "TrailNet training template: global avg pool, two 512->3 heads",
     "giusti": "Giusti et al. 2016 (4 conv 4x4x32 + FC 200), ReLU instead of tanh, orientation only",
     "resnet18": "standard ResNet-18 (batch norm, ReLU), two 512->3 heads",
+    "resnet18-3class": "standard ResNet-18 (batch norm, ReLU), one 512->3 orientation head (Fig. 7's 3-class)",
     "mini-alexnet": "AlexNet (grouped, LRN) without fc7, fc6 8192->3072, two 3-way heads",
     "squeezenet": "SqueezeNet 1.0, two 3-way heads after global pooling",
 }

@@ -179,3 +179,9 @@ def resnet18(outputs: int = 6) -> ResNet:
     """Standard ResNet-18 (He et al. 2016; torchvision layout, batch norm + ReLU) with two 512->3 heads:
     11,179,590 parameters (paper, Table I: "10M")."""
     return ResNet(RESNET18, outputs)
+
+
+def resnet18_3class(outputs: int = 3) -> ResNet:
+    """The paper's Fig. 7 baseline: a 3-class view-orientation-only standard ResNet-18, one 512->3 head
+    (11,178,051 parameters), trained on the orientation stage alone."""
+    return ResNet(RESNET18, outputs)
