@@ -298,8 +298,20 @@ def test_ai_score():
     assert p.ai_score == pytest.approx(0.75)
 
 
-def test_reclaims_offboard_only_after_a_link_loss():
+def test_no_reclaim_after_a_link_loss_by_default():
+    """PX4's failsafe owns the vehicle after a link loss: the pilot only mirrors it."""
     p = flying()
+    p.step(0.1, S(0.1), trail(0.1))
+    p.step(0.15, S(0.15, connected=False), trail(0.15))
+    assert p.fault == "vehicle link lost"
+    for i in range(40):  # two seconds of the failsafe's hold after the link came back
+        t = 1.5 + 0.05 * i
+        sp = p.step(t, S(t, pos=(1, 0, 1.5), mode="AUTO.LOITER"), trail(t))
+        assert p.request is None and sp.source == "mirror" and sp.position == pytest.approx([1, 0, 1.5])
+
+
+def test_reclaims_offboard_only_after_a_link_loss():
+    p = flying(PilotConfig(reclaim_offboard_after_link_loss=True))
     p.step(0.1, S(0.1), trail(0.1))
     sp = p.step(0.15, S(0.15, connected=False), trail(0.15))
     assert p.fault == "vehicle link lost" and sp.source == "hover"
@@ -388,3 +400,84 @@ def test_object_stop_on_the_yolo_test_image_reports_the_first_person():
     det = H(0.1, [[14, 0.290, 184, 128, 72, 158], [14, 0.660, 529, 84, 105, 239]], H=374)
     sp = p.step(0.1, S(0.1), trail(0.1), det)
     assert sp.source == "hover" and sp.reason == f"person ahead (box {158 / 374:.2f} of frame height)"
+
+
+# ---------------------------------------------------------------- no new estimate (redtail 5.5 step 4c)
+
+def test_without_a_new_estimate_the_setpoint_stays_and_nothing_is_counted():
+    p = flying()
+    first = p.step(0.1, S(0.1), trail(0.1))
+    assert first.source == "trail" and p.has_command and p.counters["dnn_commands"] == 1
+    command = p.command
+    for i in range(1, 6):  # 0.25 s on the same estimate while the vehicle moves on
+        t = 0.1 + 0.05 * i
+        sp = p.step(t, S(t, pos=(0.3 * i, 0.0, 1.5)), trail(0.1))
+        assert sp.position == pytest.approx(first.position) and sp.yaw == pytest.approx(first.yaw)
+        assert sp.source == "trail" and sp.reason == "no new estimate" and p.mode == NAVIGATE
+        assert not p.has_command and p.command == command  # the last command stays in force
+        assert p.fault is None
+    assert p.counters["dnn_commands"] == 1
+    sp = p.step(0.45, S(0.45, pos=(1.5, 0.0, 1.5)), trail(0.42))  # a new estimate: re-planned from here
+    assert sp.position[0] == pytest.approx(1.5 + first.position[0], abs=1e-6) and p.has_command
+    assert p.counters["dnn_commands"] == 2
+    sp = p.step(1.0, S(1.0, pos=(2.0, 0.0, 1.5)))  # the stale rule still hovers
+    assert p.fault == "no trail estimate for 0.58 s" and sp.source == "hover" and p.mode == HOVER
+    assert p.command == (0.0, 0.0) and not p.has_command
+
+
+def test_ai_score_counts_estimates_not_steps():
+    p = flying()
+    for i in range(20):  # 1 s at 20 Hz, an estimate every other step (10 Hz inference)
+        t = 0.1 + 0.05 * i
+        p.step(t, S(t), trail(0.1 + 0.1 * (i // 2)))
+    p.step(1.1, S(1.1), trail(1.1), teleop=TeleopCommand(1.1, linear=1.0))
+    assert p.counters["dnn_commands"] == 10 and p.counters["joy_commands"] == 1
+    assert p.ai_score == pytest.approx(10 / 11)
+
+
+def test_replan_option_carries_the_carrot_on_the_last_turn_angle():
+    p = flying(PilotConfig(replan_without_new_estimate=True))
+    first = p.step(0.1, S(0.1), trail(0.1))
+    sp = p.step(0.15, S(0.15, pos=(0.5, 0.2, 1.5)), trail(0.1))
+    offset = np.asarray(first.position) - np.array([0.0, 0.0, 1.5])
+    assert sp.position == pytest.approx(np.array([0.5, 0.2, 1.5]) + offset)  # 2 m ahead of the new position
+    assert sp.source == "trail" and sp.reason == "re-planned on the last estimate" and p.has_command
+    assert p.counters["dnn_commands"] == 1  # still one command per estimate
+
+
+def test_a_stop_without_a_new_estimate_still_stops():
+    p = flying()
+    p.step(0.1, S(0.1), trail(0.1))
+    sp = p.step(0.15, S(0.15, pos=(0.3, 0, 1.5)), trail(0.1), obstacles=Obstacles(0.15, 1.0))
+    assert sp.source == "hover" and sp.position == pytest.approx([0.3, 0, 1.5]) and p.command == (0.0, 0.0)
+    sp = p.step(0.2, S(0.2, pos=(0.35, 0, 1.5)), trail(0.1), obstacles=Obstacles(0.2, 3.0))
+    assert sp.source == "hover" and sp.position == pytest.approx([0.3, 0, 1.5])  # resumes on a new estimate
+    assert p.step(0.25, S(0.25, pos=(0.35, 0, 1.5)), trail(0.25)).source == "trail"
+
+
+def test_an_estimate_that_cannot_be_normalised_keeps_the_vehicle_hovering():
+    p = flying()
+    p.step(0.1, S(0.1), trail(0.1))
+    zero = TrailEstimate.from_raw(0.15, [0, 0, 0, 0, 1, 0])
+    for t in (0.15, 0.2, 0.25):
+        sp = p.step(t, S(t, pos=(0.3, 0, 1.5)), zero)
+        assert sp.source == "hover" and p.fault == "trail estimate cannot be normalised"
+        assert sp.position == pytest.approx([0.3, 0, 1.5])
+    assert p.step(0.3, S(0.3), trail(0.3)).source == "trail"
+
+
+def test_the_network_starts_off_when_configured_and_a_during_the_climb_switches_it_on():
+    p = Pilot(PilotConfig(dnn_enabled_at_start=False, offboard_warmup_s=0.0))
+    p.start()
+    p.step(0.0, S(0.0, pos=(0, 0, 0), mode="OFFBOARD", armed=True))
+    assert p.mode == TAKEOFF and not p.dnn_enabled
+    p.step(0.05, S(0.05, pos=(0, 0, 1.5)))
+    sp = p.step(0.1, S(0.1, pos=(0, 0, 1.5)), trail(0.1))
+    assert sp.source == "hover" and sp.reason == "network off" and p.counters["dnn_commands"] == 0
+    q = Pilot(PilotConfig(dnn_enabled_at_start=False, offboard_warmup_s=0.0))
+    q.start()
+    q.step(0.0, S(0.0, pos=(0, 0, 0), mode="OFFBOARD", armed=True))
+    q.step(0.05, S(0.05, pos=(0, 0, 0.7)), teleop=TeleopCommand(0.05, enable_dnn=True))  # A while climbing
+    assert q.mode == TAKEOFF and q.dnn_enabled
+    q.step(0.1, S(0.1, pos=(0, 0, 1.5)))
+    assert q.step(0.15, S(0.15, pos=(0, 0, 1.5)), trail(0.15)).source == "trail"

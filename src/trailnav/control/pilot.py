@@ -7,7 +7,8 @@ Each ``step`` in navigate/hover picks one command, in this order:
   2. object stop: a detected person/animal whose box is taller than a set fraction of the frame -> hover
      (latched until A is pressed again, as redtail; configurable),
   3. obstacle stop: an obstacle in the flight corridor closer than a set distance -> hover (with hysteresis),
-  4. TrailNet steering (the turn angle of ``steering``).
+  4. TrailNet steering (the turn angle of ``steering``), once per new estimate: a step without a new estimate
+     leaves the setpoint where it is (redtail spec 5.5 step 4c), so the vehicle flies on to the last waypoint.
 Stale or broken input is a fault with a stated reason (``pilot.fault``) and makes the vehicle hover: no trail
 estimate for over 0.5 s, no (or an old) vehicle state, a NaN in any input.
 
@@ -47,7 +48,12 @@ class PilotConfig:
     takeoff_altitude_m: float = 1.5  # climb above the start point (redtail altitude_gain in the drone launches)
     position_tolerance_m: float = 0.3  # takeoff is done within this 3D distance (redtail)
     arm_timeout_s: float = 30.0  # redtail wait_for_arming_sec
-    dnn_enabled_at_start: bool = True  # redtail waits for the A button; autonomous runs start with it on
+    # redtail starts with the network off and waits for the A button; simulated flights start with it on
+    # (`trailnav fly --connect` passes False unless --auto-start)
+    dnn_enabled_at_start: bool = True
+    # A step without a new trail estimate: False keeps the setpoint (redtail); True re-plans the waypoint
+    # 2 m ahead of the current position with the last turn angle, every step (a carrot that never runs out)
+    replan_without_new_estimate: bool = False
     # stale input
     trail_timeout_s: float = 0.5
     state_timeout_s: float = 0.5
@@ -69,9 +75,10 @@ class PilotConfig:
     obstacles_max_age_s: float = 1.0
     # landing
     land_descent_mps: float = 0.5
-    # after a link loss the autopilot's failsafe holds position; ask for OFFBOARD again once the link is back
-    # (never after an operator's switch to another mode, which is not preceded by a link loss)
-    reclaim_offboard_after_link_loss: bool = True
+    # After a link loss PX4's failsafe owns the vehicle (it holds position or returns). True: ask for OFFBOARD
+    # again once the link is back, while the failsafe holds position in AUTO.LOITER (never after an operator's
+    # switch to another mode, which is not preceded by a link loss).
+    reclaim_offboard_after_link_loss: bool = False
     reclaim_window_s: float = 60.0
     offboard_warmup_s: float = 1.0  # stream setpoints this long before the first OFFBOARD request
 
@@ -113,10 +120,14 @@ class Pilot:
         self.turn_angle = 0.0  # last filtered turn angle (rad)
         self.altitude: float | None = None  # held altitude (ENU z) while navigating
         self.counters = {"dnn_commands": 0, "joy_commands": 0, "steps": 0}
-        # this step's body command (linear, angular) and whether there was one (redtail has_command); the
-        # rover RC drive (spec 5.10) sends it instead of the setpoint
+        # the body command (linear, angular) in force after this step, and whether this step gave a new one
+        # (redtail has_command: a new teleop message or a new trail estimate); the rover RC drive (spec 5.10)
+        # sends it instead of the setpoint. Between estimates the last trail command stays in force with
+        # has_command False; while hovering or stopped it is (0, 0).
         self.command: tuple[float, float] = (0.0, 0.0)
         self.has_command = False
+        self._previous_command: tuple[float, float] = (0.0, 0.0)
+        self._trail_bad: str | None = None  # why the estimate last taken could not be used
         self._goto_pos: np.ndarray | None = None
         self._goto_yaw = 0.0
         self._moving = False
@@ -157,6 +168,7 @@ class Pilot:
              teleop: TeleopCommand | None = None) -> Setpoint | None:
         """One loop iteration. Returns the setpoint to send (None only before any vehicle state was ever seen)."""
         self.counters["steps"] += 1
+        self._previous_command = self.command  # still in force if this step gives none
         self.command, self.has_command = (0.0, 0.0), False
         self.fault = None
         self.reason = ""
@@ -183,6 +195,7 @@ class Pilot:
             teleop = None  # one command per message
         if teleop is not None:
             self._teleop_t = teleop.t
+            self._network_buttons(teleop)
 
         if state is None:  # nothing trustworthy about where we are now
             self.fault = faults[0]
@@ -320,12 +333,6 @@ class Pilot:
         lin = ang = yaw = alt = 0.0
         source, reason = "", ""
         if teleop is not None:
-            if teleop.enable_dnn:  # A: network on, filter state reset (redtail initAutopilot)
-                self.dnn_enabled = True
-                self._object_latched = False
-                self.filter.reset()
-            if teleop.disable_dnn:
-                self.dnn_enabled = False
             if teleop.debug_left or teleop.debug_right:
                 probs = DEBUG_LEFT_PROBS if teleop.debug_left else DEBUG_RIGHT_PROBS
                 a = self.filter.update(turn_angle(TrailEstimate.from_raw(t, probs), cfg.steering))
@@ -353,18 +360,34 @@ class Pilot:
                     faults.append("no trail estimate yet" if self._trail is None
                                   else f"no trail estimate for {age:.2f} s")
                     source, reason = "hover", faults[-1]
-                else:
-                    if self._trail.t != self._trail_t_used:  # filter once per new estimate
-                        try:
-                            self.turn_angle = self.filter.update(turn_angle(self._trail, cfg.steering))
-                        except ValueError:
-                            faults.append("trail estimate cannot be normalised")
-                            source, reason = "hover", faults[-1]
-                        self._trail_t_used = self._trail.t
+                elif self._trail.t != self._trail_t_used:  # a new estimate: one command, one count
+                    self._trail_t_used = self._trail.t
+                    try:
+                        self.turn_angle = self.filter.update(turn_angle(self._trail, cfg.steering))
+                        self._trail_bad = None
+                    except ValueError:
+                        self._trail_bad = "trail estimate cannot be normalised"
+                        faults.append(self._trail_bad)
+                        source, reason = "hover", self._trail_bad
                     if not source:
                         self.counters["dnn_commands"] += 1
                         lin, ang = body_command(self.turn_angle)
                         source = "trail"
+                elif self._trail_bad:  # the newest estimate is unusable: keep hovering
+                    faults.append(self._trail_bad)
+                    source, reason = "hover", self._trail_bad
+                elif cfg.replan_without_new_estimate:
+                    lin, ang = body_command(self.turn_angle)
+                    source, reason = "trail", "re-planned on the last estimate"
+                else:
+                    # redtail 5.5 step 4c: no new estimate, no command; the setpoint stays where it is
+                    self.fault = None
+                    self.command = self._previous_command
+                    self._goto_yaw = wrap_angle(self._goto_yaw)
+                    if self._goto_pos is None:
+                        self._hover_here(state)
+                    self.mode = NAVIGATE if self._moving else HOVER
+                    return self._setpoint(t, "trail" if self._moving else "hover", "no new estimate")
         self.fault = faults[0] if faults else None
         self.command, self.has_command = (lin, ang), source in ("trail", "teleop")
 
@@ -392,6 +415,16 @@ class Pilot:
         self.mode = NAVIGATE if self._moving else HOVER
         self._goto_yaw = wrap_angle(self._goto_yaw)
         return self._setpoint(t, source or "hover", reason)
+
+    def _network_buttons(self, teleop: TeleopCommand) -> None:
+        """A and B count in every mode, as redtail's joystick callback does: A pressed during the climb has the
+        network on when the climb ends."""
+        if teleop.enable_dnn:  # A: network on, filter state and object-stop latch reset (redtail initAutopilot)
+            self.dnn_enabled = True
+            self._object_latched = False
+            self.filter.reset()
+        if teleop.disable_dnn:
+            self.dnn_enabled = False
 
     # ------------------------------------------------------------------ stops
     def _object_stop(self, t) -> str:
