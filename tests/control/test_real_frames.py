@@ -2,13 +2,14 @@
 right, rot_r left; tran_l (shifted left of the centre) right, tran_r left. Skipped until a model is shipped."""
 
 import math
-from pathlib import Path
 
 import pytest
 
 from trailnav.control.steering import SteeringConfig, turn_angle
 
-REAL = Path("/work/shared/realdata/redtail_tests")
+from shared_data import shared_path
+
+PHOTOS = ("rot_l.jpg", "rot_r.jpg", "tran_l.jpg", "tran_r.jpg")
 
 
 @pytest.fixture(scope="module")
@@ -21,9 +22,7 @@ def backend():
         path = default_model_path()
     except TrailnavError:
         pytest.skip("no shipped model (models/trailnet.safetensors)")
-    if not REAL.is_dir():
-        pytest.skip("redtail's test images are not on this machine")
-    return create_backend("torch-fp32", path)
+    return create_backend("torch-fp32", path), shared_path("realdata/redtail_tests", *PHOTOS)
 
 
 @pytest.mark.parametrize("name,head,sign", [("rot_l", "vo", -1), ("rot_r", "vo", +1), ("tran_l", "lo", -1),
@@ -31,7 +30,8 @@ def backend():
 def test_real_photo_turns_the_right_way(backend, name, head, sign):
     from trailnav.images import read_image
 
-    est = backend.predict(read_image(REAL / f"{name}.jpg"), "rgb8", 0.0)
+    be, real = backend
+    est = be.predict(read_image(real / f"{name}.jpg"), "rgb8", 0.0)
     # the relevant head alone (the other head's gain set to 0), as the README holds a re-implementation to
     cfg = SteeringConfig(beta1_deg=10.0, beta2_deg=0.0) if head == "vo" else SteeringConfig(beta1_deg=0.0)
     a = turn_angle(est, cfg)

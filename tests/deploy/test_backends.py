@@ -17,12 +17,13 @@ from trailnav.deploy.backends import BACKENDS, create_backend
 from trailnav.deploy.weights import save_weights
 from trailnav.errors import BadInputError
 
+from shared_data import shared_path
+
 # Max |p - p_fp32| per backend over all 6 probabilities. bf16 keeps 8 mantissa bits (relative error ~4e-3 per
 # op, ~20 layers deep); int8 has ~1% steps per tensor, amplified here by the 8x heads (redtail's own int8 test
 # allows 0.1 and its int8 outputs differ from fp32 by up to 0.25). ONNX Runtime computes the same fp32 graph.
 TOLERANCE = {"torch-fp32": 0.0, "torch-bf16": 0.06, "onnxruntime-fp32": 1e-5, "openvino-bf16": 0.06,
              "openvino-int8": 0.15}
-REAL = Path(__file__).resolve().parents[3] / "shared" / "realdata" / "redtail_tests"
 
 
 def smooth_frames(seed, n, hw=(180, 320)):
@@ -49,7 +50,8 @@ def setup(tmp_path_factory):
     for i, f in enumerate(smooth_frames(1, 8)):
         cv2.imwrite(str(calib / f"frame{i}.png"), f[..., ::-1])
     frames = smooth_frames(2, 5, (360, 640))
-    frames += [cv2.imread(str(p))[..., ::-1].copy() for p in sorted(REAL.glob("*.jpg"))]
+    real = shared_path("realdata/redtail_tests", optional=True)  # real photos widen the frames (CI: required)
+    frames += [cv2.imread(str(p))[..., ::-1].copy() for p in sorted(real.glob("*.jpg"))] if real else []
     small = save_weights(root / "giusti.safetensors", nets.build("giusti", seed=0), "giusti", provenance={})
     return {"path": path, "small": small, "calib": calib, "frames": frames, "cache": root / "cache"}
 

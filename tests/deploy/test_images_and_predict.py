@@ -14,8 +14,13 @@ from trailnav.deploy.weights import save_weights
 from trailnav.errors import BadInputError
 from trailnav.images import read_image
 
-REAL = Path(__file__).resolve().parents[3] / "shared" / "realdata" / "redtail_tests"
-PHOTOS = sorted(REAL.glob("*.jpg"))
+from shared_data import shared_path
+
+
+@pytest.fixture(scope="module")
+def photos():
+    """redtail's real test photos (../shared/realdata/redtail_tests)."""
+    return sorted(shared_path("realdata/redtail_tests", "rot_l.jpg").glob("*.jpg"))
 
 
 def test_read_image_is_rgb(tmp_path):
@@ -93,17 +98,16 @@ def _predict(*args):
                           capture_output=True, text=True, timeout=120)
 
 
-@pytest.mark.skipif(not PHOTOS, reason="../shared/realdata/redtail_tests is not present")
-def test_predict_real_photos_json_and_per_file_errors(model_file, tmp_path):
+def test_predict_real_photos_json_and_per_file_errors(model_file, photos, tmp_path):
     bad = tmp_path / "corrupt.jpg"
     bad.write_bytes(b"\xff\xd8\xff\xe0 not really a jpeg")
     missing = tmp_path / "missing.png"
-    r = _predict(*PHOTOS[:2], bad, *PHOTOS[2:], missing, "--model", model_file, "--json")
+    r = _predict(*photos[:2], bad, *photos[2:], missing, "--model", model_file, "--json")
     assert r.returncode == 1
     rows = [json.loads(line) for line in r.stdout.splitlines()]
-    assert [row["image"] for row in rows] == [str(p) for p in (*PHOTOS[:2], bad, *PHOTOS[2:], missing)]
+    assert [row["image"] for row in rows] == [str(p) for p in (*photos[:2], bad, *photos[2:], missing)]
     good = [row for row in rows if "error" not in row]
-    assert len(good) == len(PHOTOS)
+    assert len(good) == len(photos)
     for row in good:  # values need redtail's trained weights: only check they are two distributions
         for head in ("vo", "lo"):
             assert len(row[head]) == 3 and abs(sum(row[head]) - 1) < 1e-4 and min(row[head]) >= 0
@@ -111,28 +115,27 @@ def test_predict_real_photos_json_and_per_file_errors(model_file, tmp_path):
     assert f"{bad}:" in r.stderr and f"{missing}: no such file" in r.stderr
 
 
-@pytest.mark.skipif(not PHOTOS, reason="../shared/realdata/redtail_tests is not present")
-def test_predict_files_in_process_and_encodings(model_file, tmp_path):
+def test_predict_files_in_process_and_encodings(model_file, photos, tmp_path):
     from trailnav.deploy.backends import create_backend
     from trailnav.deploy.predict import format_result, predict_files
 
     be = create_backend("torch-fp32", model_file)
-    res = predict_files(be, [PHOTOS[0], PHOTOS[0].with_name("absent.jpg")])
+    res = predict_files(be, [photos[0], photos[0].with_name("absent.jpg")])
     assert res[0].error is None and "no such file" in res[1].error
-    folder = predict_files(be, [PHOTOS[0].parent])  # a folder: its images, in name order
-    assert [r.image for r in folder] == [str(p) for p in sorted(PHOTOS[0].parent.glob("*")) if p.suffix in
+    folder = predict_files(be, [photos[0].parent])  # a folder: its images, in name order
+    assert [r.image for r in folder] == [str(p) for p in sorted(photos[0].parent.glob("*")) if p.suffix in
                                          (".jpg", ".png")]
-    assert np.allclose(folder[[r.image for r in folder].index(str(PHOTOS[0]))].estimate.raw, res[0].estimate.raw)
+    assert np.allclose(folder[[r.image for r in folder].index(str(photos[0]))].estimate.raw, res[0].estimate.raw)
     (tmp_path / "notes.txt").write_text("no images here")
     (tmp_path / "._hidden.jpg").write_bytes(b"AppleDouble")  # a macOS resource fork: not an image of the folder
     assert "a folder without images (.jpg, .jpeg, .png, .bmp, .webp)" in predict_files(be, [tmp_path])[0].error
     for suffix in (".bmp", ".webp"):  # what predict reads when named, it finds in a folder too
-        cv2.imwrite(str(tmp_path / f"photo{suffix}"), cv2.imread(str(PHOTOS[0])))
+        cv2.imwrite(str(tmp_path / f"photo{suffix}"), cv2.imread(str(photos[0])))
     found = predict_files(be, [tmp_path])
     assert [Path(r.image).name for r in found] == ["photo.bmp", "photo.webp"] and all(r.error is None for r in found)
     assert np.allclose(found[0].estimate.raw, res[0].estimate.raw, atol=1e-6)  # bmp is lossless
-    assert format_result(res[0]).startswith(PHOTOS[0].name + ": orientation L ")
-    bgr = cv2.imread(str(PHOTOS[0]))  # the same photo as a bgr8 frame gives the same answer (as redtail's test)
+    assert format_result(res[0]).startswith(photos[0].name + ": orientation L ")
+    bgr = cv2.imread(str(photos[0]))  # the same photo as a bgr8 frame gives the same answer (as redtail's test)
     assert np.allclose(be.predict(bgr, "bgr8").raw, res[0].estimate.raw, atol=1e-6)
     bgra = cv2.cvtColor(bgr, cv2.COLOR_BGR2BGRA)
     assert np.allclose(be.predict(bgra, "bgra8").raw, res[0].estimate.raw, atol=1e-6)

@@ -18,19 +18,19 @@ from trailnav.errors import BadInputError
 from trailnav.flight.video import read_video_frames
 from trailnav.messages import TrailEstimate
 
-REAL = Path(__file__).resolve().parents[3] / "shared" / "realdata" / "redtail_tests"
+from shared_data import shared_path
+
 ORDER = ("tran_l.jpg", "tran_l.jpg", "tran_l.jpg", "tran_r.jpg", "tran_r.jpg", "tran_r.jpg", "rot_c.jpg")
-pytestmark = pytest.mark.skipif(not all((REAL / n).is_file() for n in set(ORDER)),
-                                reason="../shared/realdata/redtail_tests is not present")
 
 
 @pytest.fixture(scope="module")
 def footage(tmp_path_factory):
     """Seven frames of real trail photos as an H.264 mp4 at 5 fps (frame 3 onwards: the other side)."""
+    real = shared_path("realdata/redtail_tests", *sorted(set(ORDER)))
     path = tmp_path_factory.mktemp("video") / "walk.mp4"
     w = iio.get_writer(str(path), fps=5, macro_block_size=1, quality=9)
     for name in ORDER:
-        w.append_data(cv2.resize(cv2.imread(str(REAL / name))[..., ::-1], (640, 360), interpolation=cv2.INTER_AREA))
+        w.append_data(cv2.resize(cv2.imread(str(real / name))[..., ::-1], (640, 360), interpolation=cv2.INTER_AREA))
     w.close()
     return path
 

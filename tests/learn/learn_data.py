@@ -7,7 +7,6 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-REAL_LISTS = Path("/work/shared/realdata/idsia_filelists")
 
 
 def trail_image(cls: int, kind: str = "vo", size=(96, 54), seed: int = 0) -> np.ndarray:

@@ -12,13 +12,13 @@ from trailnav.errors import BadInputError
 from trailnav.learn import datasets as D
 from trailnav.learn.loss import IGNORE
 
-from learn_data import REAL_LISTS, make_idsia, make_lateral, trail_image, write_frames
+from learn_data import make_idsia, make_lateral, trail_image, write_frames
+from shared_data import shared_path
 
 
-@pytest.mark.skipif(not REAL_LISTS.is_dir(), reason="IDSIA file lists not present")
 def test_every_published_idsia_path_parses_to_its_label():
     seen_styles = Counter()
-    for lst in sorted(REAL_LISTS.glob("*.txt")):
+    for lst in sorted(shared_path("realdata/idsia_filelists", "train.txt", "val.txt", "test.txt").glob("*.txt")):
         for line in lst.read_text().splitlines():
             path, label = line.split()
             trail, cls, video, frame = D.parse_idsia_path(path)
