@@ -11,7 +11,6 @@ breakdown.
 
 from __future__ import annotations
 
-import csv
 import math
 from pathlib import Path
 from typing import Sequence
@@ -21,6 +20,8 @@ import numpy as np
 from ..errors import BadInputError
 from ..sim.rigs import POS_LABEL, POS_OFFSET, VIEW_LABEL, VIEW_YAW
 from . import datasets as D
+from .datasets import read_labels_file
+from .loss import HEAD_SLICES, IGNORE
 
 # Each class's nominal value of its own axis, by class index (the rig geometry): orientation cameras aimed
 # +30 / 0 / -30 deg (CCW), lateral cameras 0.5 m left / 0 / 0.5 m right of the rig centre.
@@ -44,40 +45,13 @@ CATEGORIES = ("trail_kind", "hills", "surface")  # per-world groups, from the re
 TURN_AHEAD_M = 6.0  # how far ahead of the frame's trail point the trail's heading change is measured
 
 
-LABEL_COLUMNS = ("path", "yaw_error_rad", "lateral_offset_m", "pitch")
-OPTIONAL_COLUMNS = ("roll",)  # binned when every row has it
-
-
-def read_labels_file(lf: Path, hint: str = "run eval without --breakdown") -> list[dict]:
-    """One NNN/labels.csv -> its rows, with the label columns as floats; a clear error for a file that is not
-    a trailnav sim labels file or has an unreadable number (``hint`` says what to do instead)."""
-    try:
-        with open(lf, newline="") as f:
-            reader = csv.DictReader(f)
-            missing = set(LABEL_COLUMNS) - set(reader.fieldnames or ())
-            if missing:
-                raise BadInputError(f"{lf}: no column(s) {', '.join(sorted(missing))}; not a trailnav sim "
-                                    f"dataset? ({hint})")
-            rows = []
-            for line, r in enumerate(reader, start=2):
-                try:
-                    for k in LABEL_COLUMNS[1:] + tuple(c for c in OPTIONAL_COLUMNS if c in r):
-                        r[k] = float(r[k])
-                except (TypeError, ValueError):
-                    raise BadInputError(f"{lf}:{line}: unreadable number in {k!r}") from None
-                rows.append(r)
-    except (OSError, UnicodeDecodeError, csv.Error) as e:
-        raise BadInputError(f"{lf}: unreadable labels file ({e})") from None
-    return rows
-
-
 def read_frame_labels(roots: Sequence[str | Path]) -> dict[Path, dict]:
     """Every NNN/labels.csv row under the roots, keyed by the image's resolved path; ``_trail`` names the
     trail as ROOT/NNN."""
     rows: dict[Path, dict] = {}
     for root in map(Path, roots):
         for lf in sorted(root.glob("*/labels.csv")):
-            for r in read_labels_file(lf):
+            for r in read_labels_file(lf, hint="run eval without --breakdown"):
                 r["_trail"] = f"{root.name}/{lf.parent.name}"
                 r["_root"], r["_trail_id"] = root, lf.parent.name
                 rows[(root / r["path"]).resolve()] = r
@@ -297,8 +271,6 @@ def breakdown(samples: Sequence[D.Sample], probs: np.ndarray, labels: dict[str, 
     """{head: breakdown} for the heads in ``labels`` (name -> per-sample class, IGNORE where absent);
     ``samples`` are the frames ``probs`` rows belong to. Frames without a labels.csv row are left out and
     counted under ``"no_labels"``."""
-    from .evaluate import HEAD_SLICES
-
     if table is None:
         table = read_frame_labels(roots)
     rows, keep = [], []
@@ -313,7 +285,7 @@ def breakdown(samples: Sequence[D.Sample], probs: np.ndarray, labels: dict[str, 
     keep_a = np.array(keep)
     for head, y in labels.items():
         y = y[keep_a]
-        has = y != D.IGNORE
+        has = y != IGNORE
         if not has.any():
             continue
         pred = probs[keep_a][:, HEAD_SLICES[head]].argmax(1)

@@ -12,7 +12,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .loss import IGNORE
+from .loss import HEAD_SLICES, IGNORE
 
 
 def fit_temperature(probs: np.ndarray, labels: np.ndarray) -> float:
@@ -87,7 +87,7 @@ def calibrate_weights(weights, data, out, *, target_confidence: float | None = N
     averaging flag (None keeps what ``weights`` says)."""
     from ..deploy.weights import load_weights, save_weights
     from . import datasets as D
-    from .evaluate import HEAD_SLICES, predict
+    from .evaluate import predict
 
     model, meta = load_weights(weights)
     samples = D.scan_many([str(d) for d in data])

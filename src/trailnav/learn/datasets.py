@@ -19,6 +19,7 @@ a class missing) are a ``BadInputError`` before training starts.
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import math
 import re
@@ -141,11 +142,38 @@ def _trail_roots(root: Path) -> list[Path]:
     return sorted(d for d in root.iterdir() if d.is_dir() and any((d / n).is_dir() for n in layout_names))
 
 
+# The columns of the simulator's NNN/labels.csv (trailnav.sim.dataset.LABEL_COLUMNS) that its readers need
+# (the auxiliary geometry targets here, the error breakdown); roll is read where present.
+LABELS_FILE_COLUMNS = ("path", "yaw_error_rad", "lateral_offset_m", "pitch")
+LABELS_FILE_OPTIONAL = ("roll",)
+
+
+def read_labels_file(lf: Path, hint: str) -> list[dict]:
+    """One NNN/labels.csv -> its rows, with the label columns as floats; a clear error for a file that is not
+    a trailnav sim labels file or has an unreadable number (``hint`` says what to do instead)."""
+    try:
+        with open(lf, newline="") as f:
+            reader = csv.DictReader(f)
+            missing = set(LABELS_FILE_COLUMNS) - set(reader.fieldnames or ())
+            if missing:
+                raise BadInputError(f"{lf}: no column(s) {', '.join(sorted(missing))}; not a trailnav sim "
+                                    f"dataset? ({hint})")
+            rows = []
+            for line, r in enumerate(reader, start=2):
+                try:
+                    for k in LABELS_FILE_COLUMNS[1:] + tuple(c for c in LABELS_FILE_OPTIONAL if c in r):
+                        r[k] = float(r[k])
+                except (TypeError, ValueError):
+                    raise BadInputError(f"{lf}:{line}: unreadable number in {k!r}") from None
+                rows.append(r)
+    except (OSError, UnicodeDecodeError, csv.Error) as e:
+        raise BadInputError(f"{lf}: unreadable labels file ({e})") from None
+    return rows
+
+
 def read_geometry(trail_dir: Path) -> dict[str, tuple[float, float]]:
     """A simulator trail folder's labels.csv -> {image path relative to the dataset root: (lateral_offset_m,
     yaw_error_rad)}; {} when the folder has none (real footage)."""
-    from .breakdown import read_labels_file  # it imports this module
-
     f = trail_dir / "labels.csv"
     if not f.is_file():
         return {}

@@ -17,9 +17,8 @@ from .. import nets
 from ..cpu import warn_if_bf16_emulated
 from ..errors import BadInputError
 from . import datasets as D
-from .loss import IGNORE
-
-HEAD_SLICES = {"vo": slice(0, 3), "lo": slice(3, 6)}
+from .breakdown import breakdown as error_breakdown, read_frame_labels
+from .loss import HEAD_SLICES, IGNORE
 
 
 @torch.inference_mode()
@@ -97,8 +96,6 @@ def evaluate_model(model, data: Sequence[str | Path], *, trails: Sequence[str] |
     outputs = int(getattr(model, "outputs", 6))
     label_table = None
     if breakdown:  # read (and check) every labels.csv before the inference pass, not after it
-        from .breakdown import read_frame_labels
-
         label_table = read_frame_labels(list(data))
     probs, vo, lo, bad = predict(model, samples, batch_size, workers, precision, progress)
     result: dict = {}
@@ -111,8 +108,6 @@ def evaluate_model(model, data: Sequence[str | Path], *, trails: Sequence[str] |
         raise BadInputError(f"{', '.join(map(str, data))}: no labels this model has a head for")
     result["bad_images"] = len(bad)
     if breakdown:
-        from .breakdown import breakdown as error_breakdown
-
         dropped = set(bad)
         kept = [s for i, s in enumerate(samples) if i not in dropped]
         heads = {h: y for h, y in (("vo", vo), ("lo", lo)) if h in result}

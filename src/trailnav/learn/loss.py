@@ -19,6 +19,8 @@ import torch
 import torch.nn.functional as F
 
 IGNORE = -1  # label value of a head a sample has no label for
+# Columns of each 3-way head in a network's output (redtail's order: orientation, then lateral offset)
+HEAD_SLICES = {"vo": slice(0, 3), "lo": slice(3, 6)}
 
 
 @dataclass(frozen=True)
@@ -101,12 +103,12 @@ def trailnet_loss(logits: torch.Tensor, vo: torch.Tensor, lo: torch.Tensor, cfg:
     out: dict[str, torch.Tensor] = {}
     total = logits.sum() * 0.0
     if "vo" in heads:
-        out["loss_vo"] = head_loss(logits[:, 0:3], vo, cfg.vo)
+        out["loss_vo"] = head_loss(logits[:, HEAD_SLICES["vo"]], vo, cfg.vo)
         total = total + out["loss_vo"]
     if "lo" in heads:
         if logits.shape[1] < 6:
             raise ValueError("the lateral-offset head needs a 6-output network")
-        out["loss_lo"] = head_loss(logits[:, 3:6], lo, cfg.lo)
+        out["loss_lo"] = head_loss(logits[:, HEAD_SLICES["lo"]], lo, cfg.lo)
         total = total + out["loss_lo"]
     out["loss"] = total
     return out

@@ -26,7 +26,7 @@ from torch import nn
 from .. import nets
 from ..errors import BadInputError
 from .augment import apply as apply_augment, augment_preset, sample_params
-from .loss import loss_preset, trailnet_loss
+from .loss import HEAD_SLICES, loss_preset, trailnet_loss
 
 STAGES = ("vo", "lo", "joint")
 STAGE_HEADS = {"vo": ("vo",), "lo": ("lo",), "joint": ("vo", "lo")}
@@ -273,7 +273,7 @@ class TrailNetTask(L.LightningModule):
             acc, k = _accuracy(logits, labels, head)
             if k:
                 probs = nets.probabilities(logits.float())
-                sl = slice(0, 3) if head == "vo" else slice(3, 6)
+                sl = HEAD_SLICES[head]
                 self.log(f"val/acc_{head}", acc, prog_bar=True, batch_size=k)
                 self.log(f"val/mean_max_prob_{head}", probs[labels >= 0, sl].max(1).values.mean(), batch_size=k)
 
@@ -323,6 +323,6 @@ def _accuracy(logits: torch.Tensor, labels: torch.Tensor, head: str) -> tuple[to
     k = int(keep.sum())
     if not k:
         return torch.tensor(0.0), 0
-    sl = slice(0, 3) if head == "vo" else slice(3, 6)
+    sl = HEAD_SLICES[head]
     pred = logits[keep, sl].argmax(1)
     return (pred == labels[keep]).float().mean(), k
