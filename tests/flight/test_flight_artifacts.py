@@ -12,6 +12,7 @@ pytest.importorskip("trailnav.sim.render")
 
 from trailnav.flight.mcaplog import read_log  # noqa: E402
 from trailnav.flight.simflight import FlightConfig, SimFlight  # noqa: E402
+from trailnav.flight.compute import LatencyConfig  # noqa: E402
 from trailnav.flight.video import read_video_frames  # noqa: E402
 
 
@@ -57,9 +58,15 @@ def test_short_flight_writes_every_artefact_and_they_read_back(tmp_path, random_
     img = cv2.imdecode(np.frombuffer(base64.b64decode(frames[-1][2]["data"]), np.uint8), cv2.IMREAD_COLOR)
     assert img.shape == (54, 96, 3)
     est = log["/trail/estimate"]
-    # pipelined: the first TrailNet tick has no finished frame yet, every later one publishes one estimate
-    assert len(est) == summary["modules"]["trailnet"]["ticks"] - 1
-    assert all(m[2]["frame_t"] < m[1] / 1e9 for m in est)  # each estimate is of an earlier frame
+    # TrailNet takes the newest frame whenever it is free: one estimate per computed frame, the rest dropped
+    tn = summary["modules"]["trailnet"]
+    assert len(est) == tn["outputs"] and 0 < tn["outputs"] <= summary["modules"]["camera"]["ticks"]
+    # (at most keep=4 frames waiting and one computing when the flight ends)
+    assert tn["outputs"] + tn["dropped_inputs"] >= summary["modules"]["camera"]["ticks"] - 5
+    # stamped with the capture time, logged when delivered (its compute time later)
+    assert all(m[2]["timestamp"]["sec"] + m[2]["timestamp"]["nsec"] / 1e9 == pytest.approx(m[2]["frame_t"])
+               for m in est)
+    assert all(m[2]["frame_t"] < m[1] / 1e9 for m in est)
     assert summary["modules"]["trailnet"]["inference_ms"]["p50"] > 0
     assert all(abs(sum(m[2]["vo"]) - 1) < 1e-3 and abs(sum(m[2]["lo"]) - 1) < 1e-3 for m in est)
     assert log["/vehicle/state/pose"][0][0] == "foxglove.PoseInFrame"
@@ -83,7 +90,7 @@ def test_missing_model_is_a_clear_error(tmp_path):
 
 def test_rendered_pipelined_flight_is_deterministic(random_trailnet):
     def once():
-        cfg = FlightConfig(trail="zigzag", distance_m=2.0, end_margin_m=5.0, seed=900_202, backend="openvino-bf16",
+        cfg = FlightConfig(trail="zigzag", distance_m=2.0, end_margin_m=5.0, seed=900_202, backend="openvino-bf16", latency=LatencyConfig(trailnet_ms=40.0),
                            model=str(random_trailnet), threads=1, camera_width=96, camera_height=54,
                            video=False, mcap=False, max_time_s=30.0)
         f = SimFlight(cfg, None)

@@ -173,8 +173,9 @@ def test_a_drone_that_hovers_on_the_centre_line_is_taken_over():
     p = SafetyPilot(SafetyConfig(no_progress_s=5.0))
     _watch_progress(p, lambda t: min(t, 10.0))
     assert [o.reason for o in p.overrides] == ["no progress"]
-    assert p.overrides[0].start_t == pytest.approx(15.05, abs=0.06)  # 5 s after the last metre gained at t = 10
-    assert autonomy_pct(p.overrides, 0.0, 20.0) < 80.0
+    # taken over 5 s after the last metre was gained (t = 10), counted from then
+    assert p.overrides[0].start_t == pytest.approx(10.0)
+    assert autonomy_pct(p.overrides, 0.0, 20.0) == pytest.approx(50.0)
 
 
 def test_a_no_progress_override_hands_back_only_once_the_drone_is_going_again():
@@ -182,7 +183,7 @@ def test_a_no_progress_override_hands_back_only_once_the_drone_is_going_again():
     p = SafetyPilot(SafetyConfig(no_progress_s=5.0, hand_back_progress_m=2.0, settle_s=0.5, min_override_s=1.0))
     _watch_progress(p, lambda t: min(t, 2.0) + max(0.0, t - 12.0))
     (ov,) = p.overrides
-    assert ov.reason == "no progress" and ov.start_t == pytest.approx(7.05, abs=0.06)
+    assert ov.reason == "no progress" and ov.start_t == pytest.approx(2.0)
     assert ov.end_t == pytest.approx(14.5, abs=0.06)  # 2 m gained at t = 14, then settle_s
 
 

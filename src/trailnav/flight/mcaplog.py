@@ -152,7 +152,8 @@ class McapLog:
                            {"timestamp": self._stamp(msg.t), "frame_id": "camera", "format": "jpeg",
                             "data": base64.b64encode(buf.tobytes()).decode("ascii")})
         elif isinstance(msg, TrailEstimate):
-            self.write(topic, "trailnav.TrailEstimate", msg.t,
+            # logged when it was delivered (capture + compute latency); its timestamp is the frame's capture time
+            self.write(topic, "trailnav.TrailEstimate", msg.t + max(0.0, msg.latency_s),
                        {"timestamp": self._stamp(msg.t), "vo": list(msg.vo), "lo": list(msg.lo),
                         "has_lateral": msg.has_lateral, "frame_t": msg.frame_t, "latency_ms": msg.latency_s * 1e3})
         elif isinstance(msg, Setpoint):

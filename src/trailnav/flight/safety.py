@@ -8,7 +8,7 @@ is, how far the nearest obstacle is, how far along the trail the drone has come)
 - leaves the trail corridor ("left corridor"),
 - is about to hit something ("obstacle close", "collision imminent"), or
 - makes no progress along the trail for ``no_progress_s`` ("no progress": a network that hovers or circles
-  would otherwise score 100 % until the flight gave up),
+  would otherwise score 100 % until the flight gave up; the override counts from when progress stopped),
 
 flies it back to the trail centre (and, after "no progress", on along the trail) and hands control back. Every
 override is recorded with its start, end and reason; autonomy = 100 * (1 - overridden time / flight time). A
@@ -205,7 +205,10 @@ class SafetyPilot:
         if self._active is None:
             if reason is None:
                 return None
-            self._active = Override(start_t=s.t, reason=reason)
+            # a no-progress override counts from when progress stopped: the drone was not going along the trail
+            # for those seconds either, a human would just have waited a little before taking over
+            start = self._progress_mark[0] if reason == "no progress" else s.t
+            self._active = Override(start_t=start, reason=reason)
             self.overrides.append(self._active)
             self._settled_since = None
             self._override_s0 = s.progress_s

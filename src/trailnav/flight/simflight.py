@@ -4,7 +4,9 @@ The modules run on the runner at their own rates, in simulated time (lockstep):
 
     physics (advanced to every tick)
     camera    30 Hz  render the onboard camera                       -> /camera/image     CameraFrame
-    trailnet  30 Hz  the inference backend on the newest frame       -> /trail/estimate   TrailEstimate
+    trailnet  30 Hz  the inference backend on the newest frame when  -> /trail/estimate   TrailEstimate
+                     free; each estimate delivered after its compute time (``flight.compute``), stamped with
+                     its frame's capture time, as on a drone
     safety    20 Hz  the virtual safety pilot looks at ground truth  -> /teleop           TeleopCommand
     pilot     20 Hz  trailnav.control.pilot.Pilot: state -> setpoint -> /pilot/setpoint   Setpoint
     recorder  20 Hz  ground-truth trace, end conditions, progress
@@ -32,22 +34,24 @@ from ..deploy.calib_option import check_calib
 from ..errors import BadInputError, Interrupted
 from ..messages import CameraFrame, TeleopCommand, TrailEstimate, VehicleState
 from ..runs import start_run, write_json
+from .. import splits
 from ..sim.world import MAX_LENGTH_M, WORLD_REVISION, check_seed
 from .bus import Bus
+from .compute import DelayedCompute, LatencyConfig
 from .interrupt import graceful_stop
 from .mcaplog import McapLog
 from .oracle import OracleConfig, oracle_estimate
 from .plots import plot_top_down
 from .runner import Runner, Task
-from .safety import SAFETY_REVISION, SafetyConfig, SafetyPilot, Situation, wrap_angle
+from .safety import SAFETY_REVISION, SafetyConfig, SafetyPilot, Situation, autonomy_pct, wrap_angle
 from .trace import FlightTrace, summarize
 from .video import OnboardVideo, draw_overlay
 
 TRAILS = ("straight", "zigzag", "long")
 DEFAULT_DISTANCE = {"straight": 100.0, "zigzag": 250.0, "long": 1000.0}
 ORACLE_BACKENDS = ("oracle", "oracle-3class")
-# Flights use world seeds from here on; training data must stay below (see docs/flight.md).
-HELD_OUT_SEED_BASE = 900_000
+# Flights and experiments fly test worlds by default (``trailnav.splits``): HELD_OUT_SEED_BASE + k is test world k.
+HELD_OUT_SEED_BASE = splits.BASES["test"]
 
 
 # What a flight was flown under; a cached result whose revisions differ (a missing one counts as 1) is stale.
@@ -99,9 +103,11 @@ class FlightConfig:
     # Physics (and the rate/attitude loops) at 250 Hz instead of the simulator's 500 Hz: half the cost, same
     # flight (PX4's rate loop ran at 250 Hz on the Pixhawk of the paper's time).
     physics_timestep_s: float = 0.004
-    # Pipelined perception: TrailNet runs on frame k in a worker thread while the physics and the next render go
-    # on (both release the GIL), and its estimate is published one camera period later, with that latency.
-    # Deterministic either way; False: frame and estimate in the same instant, sequentially.
+    # Compute latency (flight.compute): each module's output arrives after its measured compute time, or after a
+    # fixed latency (``latency.trailnet_ms``; a fixed one makes a network's flight repeatable to the bit).
+    latency: LatencyConfig = field(default_factory=LatencyConfig)
+    # TrailNet computes in a worker thread while the physics and the next render go on (both release the GIL);
+    # False: in the simulation's own thread. The delivery times are the same either way.
     pipeline: bool = True
     realtime: bool = False  # run on the wall clock (the simulator as a stand-in for a real vehicle) instead of lockstep
     render: bool | None = None  # None: render only when the backend, video or log needs frames
@@ -114,6 +120,8 @@ class FlightConfig:
 
     def validate(self) -> None:
         check_seed(self.seed, "--seed")  # the world's own check, before any progress bar or run folder
+        splits.split_of(self.seed)  # a seed outside every split is one line
+        self.latency.validate()
         if self.trail not in TRAILS:
             raise BadInputError(f"--trail must be one of {', '.join(TRAILS)}, got {self.trail!r}")
         longest = MAX_LENGTH_M - self.start_s - self.end_margin_m  # the world holds the run-up and the margin
@@ -180,6 +188,7 @@ def make_estimator(cfg: FlightConfig) -> tuple[Callable | None, dict]:
         c0 = time.perf_counter()
         est = backend.predict(frame.image, frame.encoding, t=t)
         return dataclasses.replace(est, t=t, frame_t=frame.t, latency_s=time.perf_counter() - c0)
+    # measured compute time: the wall time of the backend's call (what the pilot would wait on a drone)
 
     return estimate, info
 
@@ -240,15 +249,16 @@ class SimFlight:
         self._teleop_msg: TeleopCommand | None = None
         self.max_time = cfg.max_time_s if cfg.max_time_s is not None else self.distance / 0.4 + 60.0
         self.mcap: McapLog | None = None
-        self._pending = None
         self._pool = None
-        self._inference_s: list[float] = []
         if cfg.pipeline and self.estimator is not None:
-            if abs(cfg.trailnet_hz - cfg.camera_hz) > 1e-9:
-                raise BadInputError("a pipelined flight runs TrailNet at the camera rate (set pipeline=false)")
             from concurrent.futures import ThreadPoolExecutor
 
             self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="trailnet")
+        fixed = cfg.latency.trailnet_ms
+        if self.estimator is not None:
+            self.trailnet = DelayedCompute(self._infer, None if fixed is None else fixed / 1e3, self._pool)
+        else:  # ground truth takes no compute: no latency unless one is set
+            self.trailnet = DelayedCompute(self._oracle, (fixed or 0.0) / 1e3)
         self.video: OnboardVideo | None = None
 
     # ------------------------------------------------------------------ ground truth
@@ -257,7 +267,7 @@ class SimFlight:
         ahead, _ = self.trail.pose_at(tp.s + self.cfg.safety.lookahead_m)
         obstacle, obstacle_heading = self.link.nearest_obstacle(state)
         return Situation(t=t, lateral_offset=tp.lateral_offset, yaw_error=wrap_angle(state.yaw - tp.tangent_yaw),
-                         centre_ahead=np.asarray(ahead[:2]), trail_width=tp.width,
+                         centre_ahead=np.asarray(ahead[:2]), trail_width=tp.width, progress_s=self._best_s,
                          obstacle_distance=obstacle, obstacle_heading=obstacle_heading,
                          time_to_collision=self.link.time_to_collision(state),
                          clearance=lambda heading: self.link.clearance(state.position, heading)), tp
@@ -267,27 +277,28 @@ class SimFlight:
         frame = self.link.render(t)
         self._last_frame = frame
         self.bus.publish("/camera/image", frame)
+        if self.estimator is not None:
+            self.trailnet.offer(frame)
+
+    def _infer(self, frame: CameraFrame) -> tuple[TrailEstimate, float]:
+        est = self.estimator(frame, frame.t)
+        return est, est.latency_s
+
+    def _oracle(self, truth: "_TruthSample") -> tuple[TrailEstimate, float]:
+        return oracle_estimate(truth.t, truth.yaw_error, truth.lateral_offset, self.oracle_cfg), 0.0
 
     def _trailnet(self, t: float) -> None:
-        if self._pool is not None:
-            # collect the estimate of the previous frame (inferred while this one was rendered), then start this
-            # frame's inference, which overlaps with the rest of this tick, the physics and the next render
-            est, self._pending = (self._pending.result() if self._pending is not None else None), None
-            if self._last_frame is not None:
-                self._pending = self._pool.submit(self.estimator, self._last_frame, t)
-            if est is None:
-                return
-            est = dataclasses.replace(est, t=t)
-        elif self.estimator is not None:
-            if self._last_frame is None:
-                return
-            est = self.estimator(self._last_frame, t)
-        else:
+        if self.estimator is None:  # the oracle "sees" the ground truth of this instant
             truth = self.link.true_state()
             tp = self.trail.nearest(truth.position[:2])
-            est = oracle_estimate(t, wrap_angle(truth.yaw - tp.tangent_yaw), tp.lateral_offset, self.oracle_cfg)
-        self._inference_s.append(est.latency_s)
-        self.bus.publish("/trail/estimate", est)
+            self.trailnet.offer(_TruthSample(t, wrap_angle(truth.yaw - tp.tangent_yaw), tp.lateral_offset))
+        self._deliver(t)
+
+    def _deliver(self, t: float) -> None:
+        """Publish the estimates whose compute has finished by ``t``, each stamped with its frame's capture time."""
+        for done, item, est in self.trailnet.poll(t):
+            self.bus.publish("/trail/estimate", dataclasses.replace(est, t=item.t, frame_t=item.t,
+                                                                    latency_s=done - item.t))
 
     def _safety(self, t: float) -> None:
         if self.pilot.mode not in ("navigate", "hover"):
@@ -329,6 +340,7 @@ class SimFlight:
         return TeleopCommand(t=t, linear=math.cos(a), angular=math.sin(a))
 
     def _pilot(self, t: float) -> None:
+        self._deliver(t)
         sp = self.pilot_loop.tick(t, trail=self.bus.latest("/trail/estimate"), teleop=self._teleop_msg)
         self.bus.publish("/vehicle/state", self.link.last_state)
         self._teleop_msg = None
@@ -360,6 +372,9 @@ class SimFlight:
             self._end(t, f"no progress for {self.cfg.stuck_s:.0f} s")
         elif self.link.crashed(self.nav_t0):
             self._end(t, "crashed")
+        elif self._obstacle_collisions():
+            c = self._obstacle_collisions()[0]
+            self._end(t, f"collision with {c.cls} {c.what}")
         if self.progress is not None and len(self.trace) % 10 == 0:
             self.progress(self._progress_info(t))
 
@@ -384,6 +399,11 @@ class SimFlight:
         self.events.append(ev)
         self.bus.publish("/events", ev)
 
+    def _obstacle_collisions(self) -> list:
+        """What the drone hit during the flight (a tree, a person...): a real drone would be down."""
+        t0 = self.nav_t0 if self.nav_t0 is not None else math.inf
+        return [c for c in self.link.sim.collisions if c.t >= t0 and c.cls != "ground"]
+
     def _end(self, t: float, reason: str) -> None:
         if self.end_t is None:
             self.end_t, self.end_reason = t, reason
@@ -392,8 +412,7 @@ class SimFlight:
         t0 = self.nav_t0 if self.nav_t0 is not None else t
         return {"t": t, "distance_m": self._best_s - self.cfg.start_s, "goal_m": self.distance,
                 "overrides": len(self.safety.overrides),
-                "autonomy_pct": 100.0 * (1 - sum(o.duration_s if o.end_t else t - o.start_t
-                                                 for o in self.safety.overrides) / max(t - t0, 1e-9)),
+                "autonomy_pct": autonomy_pct(self.safety.overrides, t0, t),
                 "mode": self.pilot.mode, "wall_s": time.perf_counter() - self._wall0}
 
     def tasks(self) -> list[Task]:
@@ -428,6 +447,7 @@ class SimFlight:
                 if self.render:
                     self.link.render(self.link.sim.t)  # build the renderer now: the real-time factor is the flight's
                 self._wall0 = time.perf_counter()
+                self._t_start = self.link.sim.t
                 self.pilot.start()
                 runner = Runner(self.tasks(), advance=self.link.advance, keep_latencies=True,
                                 start_t=self.link.sim.t, realtime=cfg.realtime)
@@ -447,15 +467,20 @@ class SimFlight:
         t0 = self.nav_t0 if self.nav_t0 is not None else t_end
         summary = summarize(self.trace, self.safety.overrides, t0, t_end, collisions=self.link.collision_count(t0),
                             realtime_factor=stats.realtime_factor, s_start=cfg.start_s)
+        completed = self._best_s >= self.s_goal and not self._obstacle_collisions()
         summary.update({
-            "end_reason": self.end_reason or stats.stopped_by, "completed": self._best_s >= self.s_goal,
-            "goal_m": self.distance, "trail": cfg.trail, "seed": cfg.seed,
+            "end_reason": self.end_reason or stats.stopped_by, "completed": completed,
+            # a pass: the whole distance, nothing hit, and nobody had to take over
+            "passed": completed and summary["overrides"] == 0,
+            "goal_m": self.distance, "trail": cfg.trail, **splits.describe(cfg.seed),
             "trail_width_m": round(float(np.mean(self.trail.widths)), 3), **self.estimator_info,
             "sim_time_s": round(t_end, 3), "wall_s": round(stats.wall_s, 3),
             "override_events": [o.to_dict() for o in self.safety.overrides],
             "modules": self._module_stats(stats),
             "collision_events": self.link.collisions(),
             "camera": f"{cfg.camera_width}x{cfg.camera_height}" if self.render else "off",
+            "latency": {"trailnet": cfg.latency.describe("trailnet")},
+            "oracle": self.oracle_inputs(),
             **REVISIONS,
         })
         self.summary = summary
@@ -466,14 +491,27 @@ class SimFlight:
             raise Interrupted(f"{stop.name}: the flight stopped at t = {t_end:.1f} s{where}", stop.signal_number)
         return summary
 
+    def oracle_inputs(self) -> list[str]:
+        """What this flight's modules got that a real drone would not have (empty: only its own sensors)."""
+        out = []
+        if self.estimator is None:
+            out.append(f"trail estimate from ground truth ({self.cfg.backend} backend: no camera, no network)")
+        out += list(getattr(self.link, "oracle_inputs", lambda: [])())
+        return out
+
     def _module_stats(self, stats) -> dict:
         mods = stats.summary()["modules"]
-        if "trailnet" in mods and self.estimator is not None and self._inference_s:
-            ms = np.asarray(self._inference_s) * 1e3
-            mods["trailnet"]["inference_ms"] = {"mean": round(float(ms.mean()), 3),
-                                                "p50": round(float(np.percentile(ms, 50)), 3),
-                                                "p95": round(float(np.percentile(ms, 95)), 3)}
-            mods["trailnet"]["pipelined"] = self._pool is not None
+        if "trailnet" in mods:
+            m = mods["trailnet"]
+            m.update(self.trailnet.stats())
+            elapsed = (self.end_t if self.end_t is not None else self.link.sim.t) - self._t_start
+            m["estimates_per_s"] = round(len(self.trailnet.delays_s) / elapsed, 3) if elapsed > 0 else 0.0
+            if self.estimator is not None and self.trailnet.compute_s:
+                ms = np.asarray(self.trailnet.compute_s) * 1e3
+                m["inference_ms"] = {"mean": round(float(ms.mean()), 3),
+                                     "p50": round(float(np.percentile(ms, 50)), 3),
+                                     "p95": round(float(np.percentile(ms, 95)), 3)}
+                m["pipelined"] = self._pool is not None
         return mods
 
     def write_reports(self, summary: dict) -> None:
@@ -494,3 +532,12 @@ class SimFlight:
 def fly(cfg: FlightConfig, out: str | Path | None = None, progress=None) -> dict:
     """Fly once in the simulator; with ``out``, write the run folder. Returns the summary."""
     return SimFlight(cfg, out, progress=progress).run()
+
+
+@dataclass(frozen=True)
+class _TruthSample:
+    """What the ground-truth oracle "sees" at one instant (its stand-in for a camera frame)."""
+
+    t: float
+    yaw_error: float
+    lateral_offset: float
