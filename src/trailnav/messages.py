@@ -125,6 +125,9 @@ class VehicleState:
     mode: str = "MANUAL"  # PX4 main mode name, e.g. "OFFBOARD", "POSCTL"
     connected: bool = True
     landed: bool = True
+    # Downward range finder (the paper's Lidar Lite V3): distance (m) from the sensor to the ground along its beam,
+    # which tilts with the vehicle; None when there is no fresh reading (no return, out of range, no sensor).
+    range_m: float | None = None
 
     @property
     def yaw(self) -> float:

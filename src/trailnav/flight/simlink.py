@@ -5,7 +5,10 @@ This is the one place that knows the simulator's API, so the rest of ``trailnav.
 
 Terrain following: over hills PX4 holds height above ground (MPC_ALT_MODE 1 with the Lidar-Lite, as the paper's
 vehicle does). When the world has hills the link plays that autopilot role: the pilot sees and commands
-heights relative to the take-off ground level, and the link adds the terrain height under the vehicle.
+heights relative to the take-off ground level, and the link shifts them by its estimate of the ground under the
+vehicle, made only from the vehicle's own sensors (``trailnav.sim.rangefinder``): the odometry's height minus the
+downward range finder's reading along the tilted beam, held while the sensor has no return. Ground truth serves
+the safety pilot, the scoring and the set-up before the flight, never the control.
 """
 
 from __future__ import annotations
@@ -55,7 +58,9 @@ class SimLink:
 
     def __init__(self, world, *, seed: int, camera_size: tuple[int, int] = (320, 180), with_camera: bool = True,
                  terrain_following: bool | None = None, px4: dict | None = None,
-                 timestep_s: float | None = None) -> None:
+                 timestep_s: float | None = None, rangefinder=None) -> None:
+        """``rangefinder``: a ``trailnav.sim.rangefinder.RangeFinderConfig`` or a dict of its fields (default: the
+        Lidar Lite V3-like defaults)."""
         from ..sim.camera import CameraConfig
         from ..sim.controller import ControllerConfig
         from ..sim.quadrotor import QuadrotorConfig, QuadrotorSim
@@ -72,7 +77,9 @@ class SimLink:
         self.with_camera = with_camera
         hills = float(getattr(world.config, "hill_amplitude_m", 0.0) or 0.0)
         self.terrain_following = hills > 0 if terrain_following is None else terrain_following
+        self.rangefinder_config = _rangefinder_config(rangefinder)
         self._ground0 = 0.0
+        self.terrain = None  # the ground estimate under the vehicle (trailnav.sim.rangefinder.TerrainEstimate)
         self.last_state: VehicleState | None = None  # the last state handed to the pilot
         self._timestep = float(self.sim.cfg.timestep_s)
         self._obstacles = None
@@ -81,12 +88,17 @@ class SimLink:
 
     # ------------------------------------------------------------------ vehicle (the Vehicle interface)
     def reset(self, position, yaw: float) -> None:
+        from ..sim.rangefinder import TerrainEstimate
         from ..vehicles.sim import SimulatedVehicle
 
         p = np.asarray(position, dtype=np.float64).copy()
         self.sim.reset(p, yaw)
-        self.vehicle = SimulatedVehicle(self.sim)  # PX4's commander rules: offboard stream, arming, failsafes
+        # PX4's commander rules (offboard stream, arming, failsafes) and the downward range finder
+        self.vehicle = SimulatedVehicle(self.sim, rangefinder=self.rangefinder_config)
+        # The take-off point's ground is where the pilot's heights count from (set up before the flight, as the
+        # operator places the vehicle); the autopilot starts its ground estimate there.
         self._ground0 = self.sim.ground_height(p[0], p[1])
+        self.terrain = TerrainEstimate(self._ground0, self.rangefinder_config.mount_m)
 
     def settle(self, seconds: float) -> None:
         """Step the disarmed vehicle so it rests on the ground before the flight starts."""
@@ -102,20 +114,42 @@ class SimLink:
         if dt >= 0.5 * self._timestep:
             self.vehicle.step(dt)
 
-    def _terrain_offset(self, x: float, y: float) -> float:
-        return self.sim.ground_height(x, y) - self._ground0 if self.terrain_following else 0.0
+    def _terrain_offset(self) -> float:
+        """How far the estimated ground under the vehicle is above the take-off ground (0 without terrain
+        following)."""
+        return self.terrain.ground_z - self._ground0 if self.terrain_following else 0.0
 
     def _as_pilot_sees(self, s: VehicleState) -> VehicleState:
         if not self.terrain_following:
             return s
+        self.terrain.update(s.position, s.attitude, s.range_m)
         p = s.position.copy()
-        p[2] -= self._terrain_offset(p[0], p[1])
+        p[2] -= self._terrain_offset()
         return dataclasses.replace(s, position=p)
 
     def state(self) -> VehicleState:
-        """What the pilot gets: the noisy odometry (PX4FLOW + EKF role) with PX4's mode and arming state."""
+        """What the pilot gets: the noisy odometry (PX4FLOW + EKF role) with PX4's mode and arming state and the
+        range finder's reading; with terrain following, heights above the take-off ground as the autopilot
+        estimates the ground under the vehicle (the estimate is renewed here, from this state)."""
         self.last_state = self._as_pilot_sees(self.vehicle.state())
         return self.last_state
+
+    def sensor_stats(self) -> dict:
+        """The range finder's in-flight counters (readings, dropouts, out of range, longest gap without a return)
+        and how often the ground estimate was held for want of a reading; for the flight's summary."""
+        out = {"terrain_following": bool(self.terrain_following)}
+        rf = getattr(getattr(self, "vehicle", None), "rangefinder", None)
+        if rf is not None:
+            out.update(rf.stats())
+        if self.terrain is not None and self.terrain_following:
+            out.update(estimate_updates=self.terrain.updates, estimate_held=self.terrain.held)
+        return out
+
+    def oracle_inputs(self) -> list[str]:
+        """What the flight loop gets from ground truth through this link rather than from the vehicle's sensors
+        (empty: terrain following uses the range finder, the pilot the odometry)."""
+        v = getattr(self, "vehicle", None)
+        return ["vehicle state is the true pose (odometry off)"] if v is not None and not v.odometry else []
 
     def true_state(self) -> VehicleState:
         return self.sim.true_state()
@@ -123,9 +157,9 @@ class SimLink:
     def send(self, sp: Setpoint | None) -> None:
         if sp is None:
             return
-        if self.terrain_following:
+        if self.terrain_following:  # the setpoint's height is above the ground under the vehicle, as PX4 holds it
             p = np.asarray(sp.position, dtype=np.float64).copy()
-            p[2] += self._terrain_offset(p[0], p[1])
+            p[2] += self._terrain_offset()
             sp = dataclasses.replace(sp, position=p)
         self.vehicle.send(sp)
 
@@ -222,6 +256,19 @@ class SimLink:
         """Hit the ground, or sitting on it while armed, after ``since_t`` (the flight cannot go on)."""
         return any(c.cls == "ground" and c.t >= since_t for c in self.sim.collisions) or \
             (self.sim.armed and self.sim.landed)
+
+
+def _rangefinder_config(value):
+    from ..sim.rangefinder import RangeFinderConfig
+
+    if value is None or isinstance(value, RangeFinderConfig):
+        return (value or RangeFinderConfig()).validate()
+    if isinstance(value, dict):
+        try:
+            return RangeFinderConfig(**value).validate()
+        except TypeError as e:
+            raise BadInputError(f"unknown range finder setting: {e}") from None
+    raise BadInputError(f"rangefinder must be a RangeFinderConfig or a dict, got {type(value).__name__}")
 
 
 def _trunk_radius(obj) -> float:

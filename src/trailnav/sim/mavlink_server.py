@@ -6,7 +6,10 @@ address (PX4 SITL's offboard link: 127.0.0.1:14540) and answers whoever talks to
 offboard entry and loss) are ``trailnav.vehicles.autopilot``; this module is the wire:
 
 - telemetry at PX4's usual rates: HEARTBEAT 1 Hz (MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_PX4, custom_mode in PX4's
-  encoding), ATTITUDE 50 Hz, LOCAL_POSITION_NED 30 Hz, EXTENDED_SYS_STATE 5 Hz, SYS_STATUS 1 Hz, STATUSTEXT;
+  encoding), ATTITUDE 50 Hz, LOCAL_POSITION_NED 30 Hz, EXTENDED_SYS_STATE 5 Hz, SYS_STATUS 1 Hz, STATUSTEXT,
+  DISTANCE_SENSOR 10 Hz (PX4's onboard-link rate) from the downward range finder (``trailnav.sim.rangefinder``,
+  sampled at its own 100 Hz from the true pose: orientation PITCH_270, centimetres; a sample with no return is sent
+  as max_distance + 1 cm with signal_quality 1, invalid);
 - COMMAND_LONG: COMPONENT_ARM_DISARM, DO_SET_MODE, NAV_LAND, NAV_TAKEOFF, REQUEST_AUTOPILOT_CAPABILITIES
   (others: UNSUPPORTED), each answered with COMMAND_ACK; SET_MODE; SET_POSITION_TARGET_LOCAL_NED
   (LOCAL_NED and BODY_NED frames, position / velocity / yaw / yaw-rate fields per type_mask);
@@ -32,6 +35,7 @@ from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 from ..control.frames import (enu_to_ned, euler_from_quat, ned_to_enu, quat_enu_flu_to_ned_frd, rotate_z,  # noqa: E402
                               yaw_enu_to_ned, yaw_ned_to_enu)
 from ..errors import BadInputError  # noqa: E402
+from .rangefinder import RangeFinder, RangeFinderConfig, quadrotor_ground_cast  # noqa: E402
 from ..vehicles.autopilot import (MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED,  # noqa: E402
                                   AutopilotConfig, AutopilotEmulator, FORCE_DISARM_MAGIC)
 from ..vehicles.px4_modes import base_mode, custom_mode, decode_custom_mode, mode_name  # noqa: E402
@@ -72,9 +76,11 @@ class ServerConfig:
     system_id: int = 1
     component_id: int = 1
     rates_hz: dict = field(default_factory=lambda: {"HEARTBEAT": 1.0, "ATTITUDE": 50.0, "LOCAL_POSITION_NED": 30.0,
-                                                    "EXTENDED_SYS_STATE": 5.0, "SYS_STATUS": 1.0})
+                                                    "EXTENDED_SYS_STATE": 5.0, "SYS_STATUS": 1.0,
+                                                    "DISTANCE_SENSOR": 10.0})
     tick_hz: float = 200.0  # physics/scheduler rate of the real-time loop
     autopilot: AutopilotConfig = field(default_factory=AutopilotConfig)
+    rangefinder: RangeFinderConfig | None = field(default_factory=RangeFinderConfig)  # None: no range finder
 
 
 class _Wire:
@@ -103,6 +109,9 @@ class MavlinkServer:
         self.config = cfg = config or ServerConfig()
         self.sim = sim
         self.autopilot = AutopilotEmulator(sim, cfg.autopilot)
+        self.rangefinder = None if cfg.rangefinder is None else \
+            RangeFinder(cfg.rangefinder, seed=getattr(sim, "seed", 0))
+        self._ground_cast = None if self.rangefinder is None else quadrotor_ground_cast(sim)
         self.target = parse_address(cfg.target, resolve=True)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
@@ -167,6 +176,7 @@ class MavlinkServer:
                     with self._lock:
                         if lag > 0:
                             self.autopilot.step(min(lag, 0.05))
+                        self._sample_range()
                 except Exception as e:  # the physics must not take the server down
                     self.counters["errors"] += 1
                     log.warning("simulation step failed: %s", e)
@@ -339,7 +349,8 @@ class MavlinkServer:
     _STREAM_IDS = {mavlink.MAVLINK_MSG_ID_HEARTBEAT: "HEARTBEAT", mavlink.MAVLINK_MSG_ID_ATTITUDE: "ATTITUDE",
                    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: "LOCAL_POSITION_NED",
                    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: "EXTENDED_SYS_STATE",
-                   mavlink.MAVLINK_MSG_ID_SYS_STATUS: "SYS_STATUS"}
+                   mavlink.MAVLINK_MSG_ID_SYS_STATUS: "SYS_STATUS",
+                   mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR: "DISTANCE_SENSOR"}
 
     def _set_interval(self, msg_id: int, interval_us: float) -> int:
         """param2: microseconds between messages, -1 = stop, 0 = PX4's default rate."""
@@ -347,7 +358,7 @@ class MavlinkServer:
         if name is None or not math.isfinite(interval_us):
             return MAV_RESULT_DENIED
         if interval_us == 0:
-            self.rates_hz[name] = self.config.rates_hz[name]
+            self.rates_hz[name] = self.config.rates_hz.get(name, 0.0)
         elif interval_us < 0:
             self.rates_hz[name] = 0.0
         else:
@@ -363,6 +374,27 @@ class MavlinkServer:
         self.mav.autopilot_version_send(caps, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0)
 
     # ------------------------------------------------------------------ output
+    def _sample_range(self) -> None:
+        """The range finder takes its sample when one is due (its own rate; the loop runs faster)."""
+        rf = self.rangefinder
+        if rf is None or not rf.due(self.sim.t):
+            return
+        s = self.sim.true_state()
+        if all(math.isfinite(v) for v in s.position):
+            rf.measure(s.t, s.position, s.attitude, self._ground_cast, in_flight=self.sim.armed and not self.sim.landed)
+
+    def _distance_sensor(self) -> None:
+        rf = self.rangefinder
+        if rf is None or rf.reading is None:
+            return
+        cfg = rf.cfg
+        lo, hi = int(round(cfg.min_range_m * 100)), min(int(round(cfg.max_range_m * 100)), 65534)
+        r = rf.reading.range_m
+        current, quality = (hi + 1, 1) if r is None else (min(max(int(round(r * 100)), lo), hi), 100)
+        variance_cm2 = min(254, int(round((cfg.noise_m * 100) ** 2)))
+        self.mav.distance_sensor_send(self._ms(), lo, hi, current, mavlink.MAV_DISTANCE_SENSOR_LASER, 0,
+                                      mavlink.MAV_SENSOR_ROTATION_PITCH_270, variance_cm2, signal_quality=quality)
+
     def _ms(self) -> int:
         return int((time.monotonic() - self._t0) * 1000) & 0xFFFFFFFF
 
@@ -370,9 +402,9 @@ class MavlinkServer:
         for severity, text in self._drain_messages():
             self.mav.statustext_send(severity, text.encode()[:50])
         for name, hz in self.rates_hz.items():
-            if hz <= 0 or now < self._next_due[name]:
+            if hz <= 0 or now < self._next_due.get(name, 0.0):
                 continue
-            due = self._next_due[name] + 1.0 / hz
+            due = self._next_due.get(name, 0.0) + 1.0 / hz
             self._next_due[name] = due if due > now else now + 1.0 / hz  # behind after a stall: no burst
             try:
                 self._send_one(name)
@@ -394,6 +426,9 @@ class MavlinkServer:
             status = mavlink.MAV_STATE_ACTIVE if armed else mavlink.MAV_STATE_STANDBY
             self.mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
                                     base_mode(ap.mode, armed), custom_mode(ap.mode), status)
+            return
+        if name == "DISTANCE_SENSOR":
+            self._distance_sensor()
             return
         s = ap.state(odometry=True)
         if name == "ATTITUDE":

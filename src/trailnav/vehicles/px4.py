@@ -7,8 +7,11 @@
 - Commands (COMMAND_LONG) never block the caller: arming (MAV_CMD_COMPONENT_ARM_DISARM), OFFBOARD
   (MAV_CMD_DO_SET_MODE with base_mode CUSTOM and PX4 main mode 6), landing (MAV_CMD_NAV_LAND). Their
   COMMAND_ACKs are kept in ``acks``; ``wait_ack`` blocks when a caller wants to.
-- A receiver thread reads HEARTBEAT, LOCAL_POSITION_NED, ATTITUDE, EXTENDED_SYS_STATE, COMMAND_ACK and
-  STATUSTEXT. Out-of-order telemetry (older time_boot_ms) is dropped; garbage never stops the thread.
+- A receiver thread reads HEARTBEAT, LOCAL_POSITION_NED, ATTITUDE, EXTENDED_SYS_STATE, DISTANCE_SENSOR,
+  COMMAND_ACK and STATUSTEXT. Out-of-order telemetry (older time_boot_ms) is dropped; garbage never stops the thread.
+- The downward range finder (DISTANCE_SENSOR with orientation MAV_SENSOR_ROTATION_PITCH_270; others, e.g. a
+  forward-looking one, are ignored) is ``state().range_m`` in metres: None for a reading outside the sensor's
+  min/max, one flagged invalid (signal_quality 1), or none for ``RANGE_STALE_S``.
 - Link loss (no message from the autopilot for ``link_timeout_s``) is reported in ``events`` and in
   ``state().connected``; the link comes back by itself when messages do; a broken port is reopened.
 """
@@ -44,6 +47,8 @@ TYPE_MASK_POSITION_YAW = 2552  # ignore velocity, acceleration and yaw rate: 0b0
 MAV_COMP_ID_AUTOPILOT1 = 1
 MAV_COMP_ID_ONBOARD_COMPUTER = 191
 REBOOT_JUMP_MS = 5000  # a timestamp this far back means the autopilot restarted, not a reordered packet
+RANGE_STALE_S = 0.5  # a range reading older than this is no reading (PX4 streams DISTANCE_SENSOR at 10 Hz or more)
+RANGE_QUALITY_INVALID = 1  # DISTANCE_SENSOR.signal_quality: 0 unknown, 1 invalid, 100 perfect
 
 ACK_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
              5: "IN_PROGRESS", 6: "CANCELLED"}
@@ -101,7 +106,8 @@ class PX4Vehicle(Vehicle):
         self.heartbeat_period = 1.0 / heartbeat_hz
         self.telemetry_rates_hz = {mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 30.0,
                                    mavlink.MAVLINK_MSG_ID_ATTITUDE: 50.0,
-                                   mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0}
+                                   mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
+                                   mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR: 20.0}
         self.events: deque[tuple[float, str]] = deque(maxlen=500)
         self.statustext: deque[tuple[float, int, str]] = deque(maxlen=200)
         self.acks: dict[int, Ack] = {}
@@ -118,8 +124,9 @@ class PX4Vehicle(Vehicle):
         # telemetry
         self._pos = self._vel = None
         self._att: np.ndarray | None = None
-        self._pos_ms = self._att_ms = -1
+        self._pos_ms = self._att_ms = self._range_ms = -1
         self._pos_t = self._att_t = 0.0
+        self._range: tuple[float, float | None] | None = None  # (receipt time, metres or None) of the downward sensor
         self._armed, self._mode, self._landed_state = False, "UNKNOWN", 0
         self.autopilot_type: int | None = None
         self._last_rx: float | None = None  # last message from the autopilot
@@ -251,7 +258,7 @@ class PX4Vehicle(Vehicle):
                 self._hb_fresh = False
                 self._mode = "UNKNOWN"
                 # whatever comes back may be a restarted autopilot whose clock began again at 0
-                self._pos_ms = self._att_ms = -1
+                self._pos_ms = self._att_ms = self._range_ms = -1
         if alive:
             self._event(f"link to system {self.target_system} up")
         else:
@@ -309,6 +316,8 @@ class PX4Vehicle(Vehicle):
                 else:
                     self._att_ms, self._att_t = msg.time_boot_ms, now
                     self._att = quat_ned_frd_to_enu_flu(quat_from_euler(*vals))
+            elif mtype == "DISTANCE_SENSOR":
+                self._distance_sensor(msg, now)
             elif mtype == "PARAM_VALUE":
                 pid = msg.param_id if isinstance(msg.param_id, str) else bytes(msg.param_id).decode("ascii", "replace")
                 if math.isfinite(msg.param_value):
@@ -324,6 +333,18 @@ class PX4Vehicle(Vehicle):
             self.statustext.append((now, int(msg.severity), text.rstrip("\x00")))
         elif mtype == "COMMAND_ACK" and int(msg.result) != 0:
             self._event(f"command {int(msg.command)} {ACK_NAMES.get(int(msg.result), msg.result)}")
+
+    def _distance_sensor(self, msg, now: float) -> None:
+        """The downward range finder's reading (caller holds the state lock)."""
+        if int(msg.orientation) != mavlink.MAV_SENSOR_ROTATION_PITCH_270:
+            return
+        if self._is_stale(msg.time_boot_ms, self._range_ms):
+            self.counters["out_of_order"] += 1
+            return
+        self._range_ms = msg.time_boot_ms
+        cm, lo, hi = int(msg.current_distance), int(msg.min_distance), int(msg.max_distance)
+        ok = lo <= cm <= hi and hi > 0 and int(getattr(msg, "signal_quality", 0)) != RANGE_QUALITY_INVALID
+        self._range = (now, cm / 100.0 if ok else None)
 
     def _on_autopilot_found(self) -> None:
         self._request_rates()
@@ -351,9 +372,11 @@ class PX4Vehicle(Vehicle):
                 return None
             landed = self._landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND if self._landed_state else \
                 not self._armed
+            rng = self._range
+            range_m = rng[1] if rng is not None and time.monotonic() - rng[0] <= RANGE_STALE_S else None
             return VehicleState(t=min(self._pos_t, self._att_t), position=self._pos.copy(),
                                 velocity=self._vel.copy(), attitude=self._att.copy(), armed=self._armed,
-                                mode=self._mode, connected=self._connected, landed=landed)
+                                mode=self._mode, connected=self._connected, landed=landed, range_m=range_m)
 
     @property
     def connected(self) -> bool:
