@@ -6,6 +6,7 @@ import os
 import socket
 import subprocess
 import sys
+import threading
 import time
 
 import cv2
@@ -108,24 +109,112 @@ def test_fly_live_against_sim_serve(video, model_file, tmp_path):
     assert res.loop["jitter_p50_ms"] < 10.0
 
 
+def test_fly_live_keeps_the_network_off_until_a_is_pressed(video, model_file, tmp_path):
+    """redtail's start on a real vehicle: it climbs and hovers until the operator's A (here a line 'a' on the
+    terminal), then follows the trail. (A loose staleness limit: a CPU shared with other work can take over
+    0.5 s per frame, and this test is about the switch, not about staleness.)"""
+    from trailnav.control.teleop import KeyboardTeleop
+    from trailnav.sim.mavlink_server import MavlinkServer, ServerConfig
+    from trailnav.sim.quadrotor import QuadrotorSim
+    from trailnav.vehicles.px4 import PX4Vehicle
+
+    port = free_port()
+    server = MavlinkServer(QuadrotorSim(seed=0), ServerConfig(target=f"udp:127.0.0.1:{port}",
+                                                              bind_host="127.0.0.1")).start()
+    vehicle = PX4Vehicle(f"udp:127.0.0.1:{port}")
+    cam = CameraSource(str(video))
+    r, w = os.pipe()
+    keys = KeyboardTeleop(os.fdopen(r, "r"))
+    typer = os.fdopen(w, "w", buffering=1)
+    hovered = []
+    stop = threading.Event()
+
+    def on_status(pilot, state, worker):
+        if pilot.mode == "hover" and pilot.reason == "network off":
+            hovered.append(pilot.counters["dnn_commands"])
+            if len(hovered) == 2:  # two seconds of hovering with the network off
+                typer.write("a\n")
+        if pilot.counters["dnn_commands"] >= 5:  # it follows the network: land (a slow CPU infers slowly)
+            stop.set()
+
+    try:
+        assert vehicle.wait_connected(5.0)
+        net = make_backend("torch-fp32", model_file)
+        res = fly_live(vehicle, cam, net, pilot_config=PilotConfig(takeoff_altitude_m=1.0,
+                                                                   dnn_enabled_at_start=False,
+                                                                   trail_timeout_s=5.0),
+                       duration_s=30.0, teleop=keys, log_path=tmp_path / "flight.jsonl", on_status=on_status,
+                       stop=stop)
+    finally:
+        typer.close()
+        cam.close()
+        vehicle.close()
+        server.stop()
+    assert res.final_mode == LANDED and hovered[:2] == [0, 0] and stop.is_set()
+    rows = [json.loads(line) for line in (tmp_path / "flight.jsonl").read_text().splitlines()]
+    on = next(i for i, row in enumerate(rows) if row["dnn"])
+    assert all(row["source"] != "trail" for row in rows[:on])
+    assert any(row["mode"] == "hover" and row["reason"] == "network off" for row in rows[:on])
+    assert rows[on]["t"] > 1.5 and any(row["source"] == "trail" for row in rows[on:])
+    assert res.network == [[0.0, "off"], [pytest.approx(rows[on]["t"], abs=0.06), "on"]]
+    assert res.ai_score == 1.0  # network commands only, no stick
+
+
+def run_fly_connect(port, video, model_file, out, *extra, on_line=None):
+    """`trailnav fly --connect` as a user runs it, stdin a pipe (the terminal); ``on_line(line, stdin)`` sees
+    each line it prints. Returns (returncode, stdout lines, stderr)."""
+    env = {**os.environ, "MAVLINK20": "1"}
+    proc = subprocess.Popen([sys.executable, "-m", "trailnav", "fly", "--connect", f"udp:127.0.0.1:{port}",
+                             "--camera", str(video), "--backend", "torch-fp32", "--model", str(model_file),
+                             "--altitude", "1.0", "--out", str(out), *extra], env=env, text=True, bufsize=1,
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    lines, err = [], []
+    errs = threading.Thread(target=lambda: err.append(proc.stderr.read()), daemon=True)
+    errs.start()
+    try:
+        for line in proc.stdout:
+            lines.append(line.rstrip("\n"))
+            if on_line is not None:
+                on_line(line, proc.stdin)
+        proc.wait(120)
+    finally:
+        proc.kill()
+        proc.wait()
+    errs.join(10)
+    return proc.returncode, lines, "".join(err)
+
+
+def sim_serve(port):
+    return subprocess.Popen([sys.executable, "-m", "trailnav", "sim", "serve", "--mavlink", f"udp:127.0.0.1:{port}",
+                             "--bind-host", "127.0.0.1", "--duration", "90", "--quiet"],
+                            env={**os.environ, "MAVLINK20": "1"}, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+
+
 def test_fly_connect_cli_end_to_end(video, model_file, tmp_path):
     port = free_port()
-    env = {**os.environ, "MAVLINK20": "1"}
-    serve = subprocess.Popen([sys.executable, "-m", "trailnav", "sim", "serve", "--mavlink", f"udp:127.0.0.1:{port}",
-                              "--bind-host", "127.0.0.1", "--duration", "90", "--quiet"], env=env,
-                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    serve = sim_serve(port)
+    pressed = []
+
+    def press_a_once_hovering(line, stdin):  # the operator sees it hover with the network off, types a
+        if line.startswith("hover") and line.rstrip().endswith("network off") and not pressed:
+            pressed.append(line)
+            stdin.write("a\n")
+            stdin.flush()
+
     try:
-        r = subprocess.run([sys.executable, "-m", "trailnav", "fly", "--connect", f"udp:127.0.0.1:{port}",
-                            "--camera", str(video), "--backend", "torch-fp32", "--model", str(model_file),
-                            "--altitude", "1.0", "--duration", "4", "--out", str(tmp_path / "run"),
-                            "--set", "steering.beta1_deg=12"],
-                           capture_output=True, text=True, timeout=120, env=env)
+        code, lines, err = run_fly_connect(port, video, model_file, tmp_path / "run", "--duration", "4",
+                                           "--set", "steering.beta1_deg=12", on_line=press_a_once_hovering)
     finally:
         serve.terminate()
         serve.wait(10)
-    assert r.returncode == 0, r.stderr[-2000:]
+    assert code == 0, err[-2000:]
+    r = subprocess.CompletedProcess([], code, "\n".join(lines), err)
+    assert "network off: type a + Enter here to start it (B / b switches it off again)" in r.stdout
+    assert pressed and "network on" in r.stdout
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["final_mode"] == "landed" and summary["counters"]["setpoints_sent"] > 80
+    assert summary["auto_start"] is False and [s for _, s in summary["network"]] == ["off", "on"]
+    assert summary["network"][1][0] > 0.0
     # the flight in MCAP for Foxglove, on the wall clock (epoch times, not seconds since boot)
     from trailnav.flight.mcaplog import read_log
 
@@ -139,9 +228,42 @@ def test_fly_connect_cli_end_to_end(video, model_file, tmp_path):
     assert modes[0] in ("idle", "arming") and "takeoff" in modes and "navigate" in modes and modes[-1] == "landed"
     img = log["/camera/image"][0]
     assert img[0] == "foxglove.CompressedImage" and img[2]["format"] == "jpeg"
+    network = [m[2]["detail"]["on"] for m in log["/events"] if m[2]["kind"] == "network"]
+    assert network == [False, True]
     run = json.loads((tmp_path / "run" / "run.json").read_text())
     assert run["config"]["pilot"]["steering"]["beta1_deg"] == 12
+    assert run["config"]["auto_start"] is False and run["config"]["pilot"]["dnn_enabled_at_start"] is False
     assert "connected to system 1: AUTO.LOITER" in r.stdout
+
+
+def test_fly_connect_auto_start_follows_the_trail_from_the_climb(video, model_file, tmp_path):
+    port = free_port()
+    serve = sim_serve(port)
+    try:
+        code, lines, err = run_fly_connect(port, video, model_file, tmp_path / "run", "--duration", "3",
+                                           "--auto-start", "--set", "trail_timeout_s=5")
+    finally:
+        serve.terminate()
+        serve.wait(10)
+    assert code == 0, err[-2000:]
+    assert any(line.startswith("network ON from the start (--auto-start)") for line in lines)
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["auto_start"] is True and summary["network"] == [[0.0, "on"]]
+    rows = [json.loads(line) for line in (tmp_path / "run" / "flight.jsonl").read_text().splitlines()]
+    following = [row for row in rows if row["mode"] in ("navigate", "hover")]
+    assert all(row["dnn"] for row in rows) and any(row["source"] == "trail" for row in following)
+    assert json.loads((tmp_path / "run" / "run.json").read_text())["config"]["auto_start"] is True
+
+
+def test_the_operator_is_told_how_the_network_starts():
+    from trailnav.cli.fly import network_notice
+
+    assert network_notice(False, True, True) == ("network off: press A on the gamepad or type a + Enter here to "
+                                                 "start it (B / b switches it off again)")
+    assert network_notice(False, False, False).startswith("warning: network off, and no --joystick and no "
+                                                          "terminal to switch it on: the vehicle will take off and "
+                                                          "hover")
+    assert network_notice(True, False, False).startswith("network ON from the start (--auto-start)")
 
 
 def test_fly_connect_bad_link():

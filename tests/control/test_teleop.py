@@ -144,3 +144,63 @@ def test_joystick_check_command(tmp_path):
     r = subprocess.run([sys.executable, "-m", "trailnav", "joystick", "--device", os.devnull, "--seconds", "3"],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 1 and r.stderr.strip().splitlines()[-1] == f"error: {os.devnull}: joystick stream ended"
+
+
+def _wait(pred, timeout=2.0):
+    import time
+
+    end = time.monotonic() + timeout
+    while not pred() and time.monotonic() < end:
+        time.sleep(0.005)
+    return pred()
+
+
+def test_keyboard_a_and_b_lines_are_the_network_buttons():
+    from trailnav.control.teleop import KeyboardTeleop
+
+    r, w = os.pipe()
+    keys = KeyboardTeleop(os.fdopen(r, "r"))
+    try:
+        assert keys.poll(0.0) is None
+        with os.fdopen(w, "w", buffering=1) as out:
+            out.write("hello\nA\n")
+            assert _wait(lambda: keys.lines == 1)
+            cmd = keys.poll(0.05)
+            assert cmd.enable_dnn and not cmd.disable_dnn and not cmd.moves and cmd.t == 0.05
+            assert keys.poll(0.1) is None  # one command per line
+            out.write(" b \n")
+            assert _wait(lambda: keys.lines == 2)
+            assert keys.poll(0.15).disable_dnn
+        assert _wait(lambda: keys.error is not None)
+        assert keys.error == "keyboard input ended" and keys.poll(0.2) is None
+    finally:
+        keys.close()
+
+
+def test_merged_teleop_takes_the_gamepad_sticks_and_a_from_either():
+    from trailnav.control.teleop import KeyboardTeleop, MergedTeleop
+
+    pad = ScriptedTeleop([(0.0, 1.0, {"linear": 0.5})])
+    keys = KeyboardTeleop(io.StringIO("a\n"))
+    assert _wait(lambda: keys.lines == 1)
+    both = MergedTeleop([pad, None, keys])
+    cmd = both.poll(0.1)
+    assert cmd.linear == 0.5 and cmd.enable_dnn
+    cmd = both.poll(0.2)
+    assert cmd.linear == 0.5 and not cmd.enable_dnn
+    assert both.poll(1.5) is None
+    assert MergedTeleop([None]).poll(0.0) is None
+
+
+def test_terminal_input_usable(tmp_path):
+    from trailnav.control.teleop import terminal_input_usable
+
+    with open(os.devnull) as null:  # what a service or nohup gives: no line ever comes
+        assert not terminal_input_usable(null.fileno())
+    r, w = os.pipe()
+    try:
+        assert terminal_input_usable(r)
+    finally:
+        os.close(r)
+        os.close(w)
+    assert not terminal_input_usable(r)  # closed

@@ -194,3 +194,11 @@ def test_options_of_the_other_kind_of_flight_are_refused_not_ignored(tmp_path, m
     code, err = main_in_process(monkeypatch, capsys, "fly", "--backend", "oracle", "--distance", "inf",
                                 "--out", str(tmp_path / "c"))
     assert code == 1 and "--distance must be > 0 and at most" in err and "Traceback" not in err
+
+
+def test_auto_start_is_for_a_connected_flight_only(tmp_path, monkeypatch, capsys):
+    """A simulated flight always starts with the network on; --auto-start there would be a no-op: refused."""
+    code, err = main_in_process(monkeypatch, capsys, "fly", "--backend", "oracle", "--auto-start",
+                                "--out", str(tmp_path / "a"))
+    assert code == 1 and "--auto-start: only for a real vehicle (--connect)" in err
+    assert not (tmp_path / "a").exists()

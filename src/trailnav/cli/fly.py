@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import threading
 import time
 from pathlib import Path
@@ -22,12 +23,18 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
                   altitude: float = 1.5, duration: float = 60.0, joystick: Optional[str] = None,
                   joy_type: str = "shield", settings: Optional[list[str]] = None, baud: int = 921600,
                   out: Optional[Path] = None, land: bool = True, vehicle_type: str = "drone",
-                  rover_preset: str = "nomad", calib: Optional[Path] = None) -> dict:
-    """Connect to PX4, take off to ``altitude``, follow the trail for ``duration`` s, land. Returns a summary."""
+                  rover_preset: str = "nomad", calib: Optional[Path] = None, auto_start: bool = False,
+                  keyboard=None) -> dict:
+    """Connect to PX4, take off to ``altitude``, follow the trail for ``duration`` s, land. Returns a summary.
+
+    The network starts off, as in redtail: the operator switches it on with the gamepad's A button or a line
+    ``a`` on ``keyboard`` (default: stdin; B / ``b`` switches it off). ``auto_start`` (or ``--set
+    dnn_enabled_at_start=true``) has it on from the start: the vehicle then flies on the network's word the
+    moment the climb ends."""
     from .. import config as cfgmod
     from ..control.live import CameraSource, fly_live, make_backend
     from ..control.pilot import PilotConfig, check_flight_altitude
-    from ..control.teleop import JoystickTeleop
+    from ..control.teleop import JoystickTeleop, KeyboardTeleop, MergedTeleop
     from ..deploy.calib_option import check_calib
     from ..errors import TrailnavError
     from ..runs import start_run, write_json
@@ -39,18 +46,21 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
         raise TrailnavError(f"--duration must be > 0 s, got {duration}")
     if vehicle_type == "drone":
         check_flight_altitude(altitude, "above the take-off point")
-        base = PilotConfig(takeoff_altitude_m=altitude)
+        base = PilotConfig(takeoff_altitude_m=altitude, dnn_enabled_at_start=auto_start)
     elif vehicle_type == "apmroverrc":  # redtail's rover launches: MANUAL, no climb, beta1 = beta2 = 15
         from ..control.rover import PRESETS
         from ..control.steering import SteeringConfig
         if rover_preset not in PRESETS:
             raise TrailnavError(f"--rover-preset must be one of {sorted(PRESETS)}")
-        base = PilotConfig(control_mode="MANUAL", takeoff_altitude_m=0.0,
+        base = PilotConfig(control_mode="MANUAL", takeoff_altitude_m=0.0, dnn_enabled_at_start=auto_start,
                            steering=SteeringConfig(beta1_deg=15.0, beta2_deg=15.0))
     else:
         raise TrailnavError("--vehicle-type must be drone or apmroverrc")
     pilot_cfg = cfgmod.override(base, settings or [])
     check_vehicle_settings(pilot_cfg, vehicle_type)
+    auto_start = pilot_cfg.dnn_enabled_at_start
+    if keyboard is None:
+        keyboard = _stdin_for_keys()
     out = Path(out) if out else Path("runs") / time.strftime("fly-%Y%m%d-%H%M%S")
     fresh = not out.exists()
     from ..flight.folder import prepare_flight_folder
@@ -60,13 +70,15 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
                            "model": str(model) if model else None, "calib": str(calib) if calib else None,
                            "vehicle_type": vehicle_type, "rover_preset": rover_preset if vehicle_type != "drone"
                            else None, "joystick": joystick, "joy_type": joy_type if joystick else None,
-                           "land": land, "pilot": cfgmod.to_dict(pilot_cfg), "duration_s": duration})
+                           "land": land, "auto_start": auto_start, "pilot": cfgmod.to_dict(pilot_cfg),
+                           "duration_s": duration})
     frames = net = teleop = vehicle = None
     flying = False
     try:
         frames = CameraSource(camera)
         net = make_backend(backend, model, calib=calib)
-        teleop = JoystickTeleop(joystick, joy_type) if joystick else None
+        keys = KeyboardTeleop(keyboard) if keyboard else None
+        teleop = MergedTeleop([JoystickTeleop(joystick, joy_type) if joystick else None, keys])
         if vehicle_type == "apmroverrc":
             from ..control.rover import PRESETS
             from ..vehicles.apm_rover import APMRoverRC
@@ -81,8 +93,19 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
         print(f"connected to system {vehicle.target_system}: {st.mode}, {'armed' if st.armed else 'disarmed'}",
               flush=True)
         stop = threading.Event()
+        notice = network_notice(auto_start, joystick is not None, keys is not None)
+        print(notice, file=sys.stderr if notice.startswith("warning:") else sys.stdout, flush=True)
+        shown = {"network": auto_start, "keys_ended": False}
 
         def status(pilot, s, worker):
+            if pilot.dnn_enabled != shown["network"]:
+                shown["network"] = pilot.dnn_enabled
+                print(f"network {'on' if pilot.dnn_enabled else 'off'}", flush=True)
+            if keys is not None and keys.error and not shown["keys_ended"]:
+                shown["keys_ended"] = True
+                if not joystick and not pilot.dnn_enabled:
+                    print(f"warning: {keys.error}: the network can no longer be switched on; the vehicle "
+                          "hovers until the flight ends", file=sys.stderr, flush=True)
             est = worker.latest
             turn = f"{pilot.turn_angle * 57.2958:+5.1f} deg" if est is not None else "  -  "
             pos = "-" if s is None else f"({s.position[0]:.1f}, {s.position[1]:.1f}, {s.position[2]:.1f})"
@@ -102,6 +125,7 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
         summary = {"seconds": round(result.seconds, 1), "final_mode": result.final_mode, "fault": result.fault,
                    "loop": result.loop,
                    "inference_ms_p50": result.inference_ms_p50, "estimates": result.estimates,
+                   "auto_start": auto_start, "network": result.network, "ai_score": result.ai_score,
                    "requests": result.requests, "link_events": result.events, "counters": vehicle.counters,
                    "log": result.log_path, "mcap": result.mcap_path, "mcap_messages": result.mcap_messages,
                    "mcap_dropped": result.mcap_dropped}
@@ -121,6 +145,29 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
         for part in (vehicle, frames, teleop):
             if part is not None:
                 part.close()
+
+
+def _stdin_for_keys():
+    """stdin if a KeyboardTeleop can read lines from it, else False."""
+    from ..control.teleop import terminal_input_usable
+
+    try:
+        return sys.stdin if sys.stdin is not None and terminal_input_usable(sys.stdin.fileno()) else False
+    except (OSError, ValueError, AttributeError):  # replaced by an object without a file descriptor
+        return False
+
+
+def network_notice(auto_start: bool, joystick: bool, keyboard: bool) -> str:
+    """What the operator must know at the start: who switches the network on, and how."""
+    if auto_start:
+        return ("network ON from the start (--auto-start): the vehicle follows the network the moment the climb "
+                "ends" + ("; B on the gamepad" if joystick else "") + ("; b + Enter here" if keyboard else "")
+                + (" switches it off" if joystick or keyboard else ""))
+    ways = [w for w, ok in (("press A on the gamepad", joystick), ("type a + Enter here", keyboard)) if ok]
+    if not ways:
+        return ("warning: network off, and no --joystick and no terminal to switch it on: the vehicle will take "
+                "off and hover until the flight ends (use --joystick, or --auto-start)")
+    return f"network off: {' or '.join(ways)} to start it (B / b switches it off again)"
 
 
 def check_vehicle_settings(cfg, vehicle_type: str) -> None:
@@ -167,6 +214,9 @@ def fly(
     duration: float = typer.Option(60.0, help="Seconds of trail following before landing."),
     joystick: Optional[str] = typer.Option(None, help="Gamepad for teleoperation, e.g. /dev/input/js0."),
     joy_type: str = typer.Option("shield", help="shield, xbox_wireless, xbox_wired or shield_2017."),
+    auto_start: bool = typer.Option(False, "--auto-start", help="With --connect: switch the network on at the "
+                                    "start instead of waiting for the A button (or a + Enter). WARNING: the "
+                                    "vehicle then flies on the network's word the moment it is airborne."),
     baud: int = typer.Option(921600, help="Serial baud rate (redtail's TX1 link: 921600)."),
     set_: list[str] = typer.Option([], "--set", help="KEY=VALUE: a pilot setting with --connect "
                                                     "(steering.beta1_deg=15), a flight setting in simulation "
@@ -190,8 +240,10 @@ def fly(
     """Fly TrailNet. Without --connect: the simulated quadrotor along a freshly generated held-out forest trail
     (writes summary.json, topdown.png, onboard.mp4 and flight.mcap to the run folder). With --connect: a PX4
     vehicle (stream setpoints, enter OFFBOARD, arm, take off, follow the trail at 20 Hz: teleop > object stop >
-    obstacle stop > TrailNet, land; writes run.json, flight.jsonl, flight.mcap and summary.json). --set takes pilot settings with --connect (e.g. steering.beta1_deg=15),
-    flight settings in simulation (e.g. beta1_deg=15, safety.corridor_margin_m=0.2)."""
+    obstacle stop > TrailNet, land; writes run.json, flight.jsonl, flight.mcap and summary.json). With --connect
+    the network starts off: the gamepad's A button (or a + Enter in the terminal) switches it on, B (b + Enter)
+    off; --auto-start has it on from the start. --set takes pilot settings with --connect (e.g.
+    steering.beta1_deg=15), flight settings in simulation (e.g. beta1_deg=15, safety.corridor_margin_m=0.2)."""
     from ..deploy.backends import BACKENDS
     from ..errors import TrailnavError
 
@@ -200,7 +252,8 @@ def fly(
     # an option of the other kind of flight would be ignored without a word: say so instead
     real_only = {"--camera": camera != "0", "--duration": duration != 60.0, "--joystick": joystick is not None,
                  "--joy-type": joy_type != "shield", "--baud": baud != 921600, "--no-land": no_land,
-                 "--vehicle-type": vehicle_type != "drone", "--rover-preset": rover_preset != "nomad"}
+                 "--vehicle-type": vehicle_type != "drone", "--rover-preset": rover_preset != "nomad",
+                 "--auto-start": auto_start}
     sim_only = {"--seed": seed != 900_001, "--trail": trail != "zigzag", "--distance": distance is not None,
                 "--no-video": not video, "--sim-camera": sim_camera != "320x180", "--json": json_out}
     given = [k for k, v in (real_only if connect is None else sim_only).items() if v]
@@ -223,7 +276,7 @@ def fly(
         return
     summary = fly_connected(connect, camera, backend, model, altitude, duration, joystick, joy_type, set_, baud,
                             out, land=not no_land, vehicle_type=vehicle_type, rover_preset=rover_preset,
-                            calib=calib)
+                            calib=calib, auto_start=auto_start)
     print(json.dumps(summary, indent=2, default=str))
 
 

@@ -15,7 +15,7 @@ import logging
 import tempfile
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -196,6 +196,8 @@ class FlightResult:
     mcap_path: str | None = None
     mcap_messages: int = 0
     mcap_dropped: int = 0
+    network: list = field(default_factory=list)  # [seconds since the start, "on" / "off"] at each switch
+    ai_score: float = 0.0  # redtail's dnn / (dnn + joystick) commands
 
 
 TAKEOFF_TIMEOUT_S = 60.0  # arming and the climb take seconds; past this (beyond --duration) the flight ends
@@ -213,6 +215,7 @@ class FlightLog:
 
         self.log = BackgroundMcapLog(path, time_offset_s=time.time() - time.monotonic(), max_image_width=640)
         self._mode = None
+        self._network = None
 
     def on_estimate(self, frame, est) -> None:
         self.log.log("/camera/image", frame)
@@ -223,6 +226,9 @@ class FlightLog:
             self.log.log("/events", {"t": t, "kind": "pilot_mode", "mode": pilot.mode, "fault": pilot.fault,
                                      "reason": pilot.reason})
             self._mode = pilot.mode
+        if pilot.dnn_enabled != self._network:
+            self.log.log("/events", {"t": t, "kind": "network", "on": pilot.dnn_enabled})
+            self._network = pilot.dnn_enabled
         for topic, msg in (("/teleop", teleop), ("/pilot/setpoint", setpoint), ("/vehicle/state", state)):
             if msg is not None:
                 self.log.log(topic, msg)
@@ -266,6 +272,7 @@ def fly_live(vehicle, frames, backend, *, pilot_config: PilotConfig | None = Non
     landing_since = link_down_since = None
     following_since = None  # the duration counts trail following, not arming and the climb
     interrupted = False
+    network = [[0.0, "on" if pilot.dnn_enabled else "off"]]
     try:
         pilot.start()
         while True:
@@ -295,11 +302,15 @@ def fly_live(vehicle, frames, backend, *, pilot_config: PilotConfig | None = Non
             cmd = teleop.poll(t) if teleop is not None else None
             sp = loop.tick(t, trail=worker.latest, teleop=cmd)
             st = vehicle.state()
+            if pilot.dnn_enabled != (network[-1][1] == "on"):  # A / B (or an object stop's latch)
+                network.append([round(elapsed, 2), "on" if pilot.dnn_enabled else "off"])
+                log.info("network %s at %.1f s", network[-1][1], elapsed)
             if mcap is not None:
                 mcap.on_tick(t, pilot, cmd, sp, st)
             if logf is not None:
                 logf = _write_line(logf, log_path, {
                     "t": round(elapsed, 3), "mode": pilot.mode, "fault": pilot.fault, "reason": pilot.reason,
+                    "dnn": pilot.dnn_enabled,
                     "sp": None if sp is None else [round(float(v), 3) for v in sp.position] + [round(sp.yaw, 3)],
                     "source": None if sp is None else sp.source,
                     "pos": None if st is None else [round(float(v), 3) for v in st.position],
@@ -335,4 +346,5 @@ def fly_live(vehicle, frames, backend, *, pilot_config: PilotConfig | None = Non
                         events=[e for _, e in getattr(vehicle, "events", [])],
                         log_path=str(log_path) if log_path else None,
                         mcap_path=str(mcap_path) if mcap_path else None,
-                        mcap_messages=mcap.log.messages if mcap else 0, mcap_dropped=mcap.log.dropped if mcap else 0)
+                        mcap_messages=mcap.log.messages if mcap else 0, mcap_dropped=mcap.log.dropped if mcap else 0,
+                        network=network, ai_score=round(pilot.ai_score, 4))

@@ -224,3 +224,75 @@ class JoystickTeleop:
             except OSError:
                 pass
             self._fd = None
+
+
+class KeyboardTeleop:
+    """The network switch from a terminal, for an operator without a gamepad: a line ``a`` is the A button
+    (network on), a line ``b`` the B button (network off); other lines are ignored. ``stream`` is a text stream
+    (``sys.stdin``). A reader thread waits for lines; ``poll(t)`` returns one command per line read. When the
+    stream ends, ``error`` is set and poll returns None from then on."""
+
+    KEYS = {"a": "enable_dnn", "b": "disable_dnn"}
+
+    def __init__(self, stream):
+        self._stream = stream
+        self._pending: list[str] = []
+        self._lock = threading.Lock()
+        self.error: str | None = None
+        self.lines = 0
+        self._thread = threading.Thread(target=self._read_loop, name="keyboard", daemon=True)
+        self._thread.start()
+
+    def _read_loop(self) -> None:
+        while True:
+            try:
+                line = self._stream.readline()
+            except (OSError, ValueError) as e:  # closed under us
+                self.error = f"keyboard read failed: {e}"
+                return
+            if not line:
+                self.error = "keyboard input ended"
+                return
+            field = self.KEYS.get(line.strip().lower())
+            if field is not None:
+                with self._lock:
+                    self._pending.append(field)
+                    self.lines += 1
+
+    def poll(self, t: float) -> TeleopCommand | None:
+        with self._lock:
+            if not self._pending:
+                return None
+            field = self._pending.pop(0)
+        return TeleopCommand(t=t, **{field: True})
+
+    def close(self) -> None:
+        """The reader thread is a daemon blocked in readline; it ends with the process."""
+
+
+class MergedTeleop:
+    """Several teleop sources as one: the first source's sticks win; A/B from any source count."""
+
+    def __init__(self, sources):
+        self.sources = [s for s in sources if s is not None]
+
+    def poll(self, t: float) -> TeleopCommand | None:
+        cmds = [c for c in (s.poll(t) for s in self.sources) if c is not None]
+        if not cmds:
+            return None
+        return replace(cmds[0], enable_dnn=any(c.enable_dnn for c in cmds),
+                       disable_dnn=any(c.disable_dnn for c in cmds))
+
+    def close(self) -> None:
+        for s in self.sources:
+            s.close()
+
+
+def terminal_input_usable(fd: int = 0) -> bool:
+    """Whether a KeyboardTeleop on ``fd`` can ever read a line: a terminal, a pipe, a socket or a file, but not
+    a character device that is not a terminal (``/dev/null``, what a service or ``nohup`` gives) or a closed fd."""
+    try:
+        st = os.fstat(fd)
+    except OSError:
+        return False
+    return not (stat.S_ISCHR(st.st_mode) and not os.isatty(fd))
