@@ -34,7 +34,10 @@ def test_lateral_errors_are_binned_by_distance_from_the_class_offset():
     assert off[(None, 0.05)] == (3, 0.0) and off[(0.2, 0.25)] == (3, 1.0)
     yaw = {(x["from"], x["to"]): (x["n"], x["error"]) for x in b["abs_yaw_error_deg"]}
     assert yaw[(None, 2.0)] == (3, 0.0) and yaw[(6.0, 10.0)] == (3, 1.0)
-    assert b["trail"] == {"d/001": {"n": 4, "error": 0.25}, "d/002": {"n": 2, "error": 1.0}}
+    # rows not read from a dataset carry no world split: counted as real footage
+    assert b["trail"] == {"d/001": {"n": 4, "error": 0.25, "split": "real"},
+                          "d/002": {"n": 2, "error": 1.0, "split": "real"}}
+    assert b["split"] == {"real": {"n": 6, "error": 0.5}}
 
 
 def test_roll_is_binned_by_its_size_when_every_row_has_it():

@@ -33,13 +33,19 @@ def inspect_cmd(
     data: Path = typer.Argument(..., help="dataset folder"),
     balance: str = typer.Option("none", help="show counts after undersample | oversample | none"),
 ):
-    """Counts per trail, rig and class (what `trailnav train` would use), as JSON."""
+    """Counts per trail, rig and class (what `trailnav train` would use) and the trails per world split (train,
+    val, test) or footage (real, video), as JSON."""
     from ..learn import datasets as D
+    from ..learn.origins import split_counts, trail_origins
     from ..learn.video_import import warn_incomplete
 
     samples = D.balance(D.scan(data), balance)
     warn_incomplete([data])
-    typer.echo(json.dumps(D.summary(samples), indent=1))
+    origins = trail_origins(data)
+    report = D.summary(samples)
+    report["splits"] = split_counts(origins)
+    report["trail_splits"] = {t: o["split"] for t, o in origins.items()}
+    typer.echo(json.dumps(report, indent=1))
 
 
 @data_app.command("import-video")

@@ -43,6 +43,7 @@ def eval_cmd(
     from ..learn import datasets as D
     from ..learn.breakdown import format_breakdown
     from ..learn.evaluate import calibration_plot, evaluate_model
+    from ..learn.origins import describe_splits
     from ..runs import check_output_file
 
     path = model or default_model_path()
@@ -69,7 +70,8 @@ def eval_cmd(
                             filelist=D.read_filelist(filelist) if filelist else None, batch_size=batch_size,
                             workers=workers, precision=precision, max_per_class=max_per_class,
                             progress=not as_json, breakdown=breakdown)
-    calibration_plot(result, out_plot, title=f"{path.name}{suffix} on {', '.join(paths)}")
+    worlds = describe_splits(result["splits"])  # which worlds (or footage) every number below was measured on
+    calibration_plot(result, out_plot, title=f"{path.name}{suffix} on {worlds}")
     if as_json:
         slim = {k: ({kk: vv for kk, vv in v.items() if kk != "reliability"} if isinstance(v, dict) else v)
                 for k, v in result.items()}
@@ -80,6 +82,7 @@ def eval_cmd(
             slim["int8_temperatures"] = net.temperatures
         typer.echo(json.dumps(slim))
     else:
+        typer.echo(f"data: {worlds}")
         for head in ("vo", "lo"):
             if head in result:
                 r = result[head]

@@ -26,7 +26,10 @@ def dataset(
     out: Path = typer.Option(..., help="Output folder (created; an unfinished one is resumed)."),
     rig: str = typer.Option("idsia", help="idsia (lc/sc/rc views), lateral (1 m bar) or nine (both)."),
     trails: int = typer.Option(1, help="Number of trails (folders 001..NNN)."),
-    seed: int = typer.Option(0, help="Dataset seed; trail i uses world seed SeedSequence((seed, i))."),
+    seed: int = typer.Option(0, help="Dataset seed; trail i uses world seed BASES[split] + SeedSequence((seed, i))."),
+    split: str = typer.Option("train", help="Which worlds: train (training data), val (choosing between "
+                                            "candidates) or test (measuring a released model once); the three "
+                                            "never share a world (trailnav.splits, docs/training.md)."),
     frames_per_trail: int = typer.Option(300, help="Rig poses per trail (each gives one image per camera)."),
     workers: int = typer.Option(0, help="Processes (0 = one per core)."),
     size: str = typer.Option("320x180", help="Image size WxH (loaders resize to 320x180 anyway)."),
@@ -44,11 +47,12 @@ def dataset(
     w, h = parse_size(size)
     overrides = dict(override(WorldConfig(), set_).__dict__) if set_ else {}
     keys = [a.split("=", 1)[0].strip() for a in set_]
-    cfg = DatasetConfig(rig=rig, trails=trails, seed=seed, frames_per_trail=frames_per_trail, width=w, height=h,
+    cfg = DatasetConfig(rig=rig, trails=trails, seed=seed, split=split, frames_per_trail=frames_per_trail,
+                        width=w, height=h,
                         hfov_deg=hfov, world_preset=preset,
                         world_overrides={k: overrides[k] for k in keys}).validate()
     summary = write_dataset(out, cfg, workers=workers, progress=not quiet)
-    print(json.dumps({k: summary[k] for k in ("rig", "seed", "trails_done", "images", "last_run_s")}))
+    print(json.dumps({k: summary[k] for k in ("rig", "seed", "split", "trails_done", "images", "last_run_s")}))
 
 
 @sim_app.command("preview")

@@ -134,8 +134,10 @@ def read_filelist(path: str | Path) -> dict[str, int]:
     return out
 
 
-def _trail_roots(root: Path) -> list[Path]:
+def trail_folders(root: Path) -> list[Path]:
     """The trail folders under ``root``; ``root`` itself if it is one (holds videos/, lateral/ or nine/)."""
+    if not root.is_dir():
+        raise BadInputError(f"{root}: no such data folder")
     layout_names = ("videos", "lateral", "nine")
     if any((root / n).is_dir() for n in layout_names):
         return [root]
@@ -200,7 +202,7 @@ def scan(root: str | Path, *, trails: Iterable[str] | None = None, rigs: Iterabl
         raise BadInputError(f"{root}: no such data folder")
     want = set(trails) if trails is not None else None
     want_rigs = set(rigs) if rigs is not None else None
-    roots = _trail_roots(root)
+    roots = trail_folders(root)
     if not roots:
         raise BadInputError(f"{root}: no trail folders (want NNN/videos/, NNN/lateral/ or NNN/nine/ inside)")
     samples: list[Sample] = []

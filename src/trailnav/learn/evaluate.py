@@ -2,6 +2,8 @@
 
 The folder is scanned like training data; whatever heads it has labels for are reported (IDSIA-layout
 orientation data -> "vo", lateral-rig data -> "lo", nine-view data -> both). No balancing: every frame counts.
+The result's ``splits`` says where each folder's trails come from (``trailnav.learn.origins``: train, val or
+test worlds, or real / video footage), so a number is never quoted without the worlds it was measured on.
 The paper found 0.9-0.99 winning-class probability made the drone turn too late; the target is 0.6-0.85.
 """
 
@@ -17,6 +19,7 @@ from .. import nets
 from ..cpu import warn_if_bf16_emulated
 from ..errors import BadInputError
 from . import datasets as D
+from . import origins as O
 from .breakdown import breakdown as error_breakdown, read_frame_labels
 from .loss import HEAD_SLICES, IGNORE
 
@@ -87,10 +90,12 @@ def evaluate_model(model, data: Sequence[str | Path], *, trails: Sequence[str] |
                    filelist: dict | None = None, batch_size: int = 32, workers: int = 2, precision: str = "32",
                    max_per_class: int | None = None, seed: int = 0, progress: bool = False,
                    breakdown: bool = False) -> dict:
-    """Evaluate on folders; returns {"vo": report, "lo": report, "bad_images": k} for the heads present.
+    """Evaluate on folders; returns {"vo": report, "lo": report, "bad_images": k, "splits": {folder: {origin:
+    trails}}} for the heads present (origins: ``trailnav.learn.origins``).
     ``breakdown`` adds ``result["breakdown"]``: error rates by the frames' continuous labels (simulator
     datasets; see trailnav.learn.breakdown)."""
     samples = D.scan_many(list(data), trails=trails, filelist=filelist)
+    splits = O.data_splits(list(data), trails)
     if max_per_class:
         samples = _subsample(samples, max_per_class, seed)
     outputs = int(getattr(model, "outputs", 6))
@@ -107,6 +112,7 @@ def evaluate_model(model, data: Sequence[str | Path], *, trails: Sequence[str] |
     if not result:
         raise BadInputError(f"{', '.join(map(str, data))}: no labels this model has a head for")
     result["bad_images"] = len(bad)
+    result["splits"] = splits
     if breakdown:
         dropped = set(bad)
         kept = [s for i, s in enumerate(samples) if i not in dropped]

@@ -2,7 +2,8 @@
 
 RUN_DIR/
   run.json              config, seed, code version, machine (trailnav.runs.start_run)
-  data.json             what was found and used: counts per trail / rig / class, balancing, bad images
+  data.json             what was found and used: counts per trail / rig / class, balancing, bad images, and the
+                        origin of every data folder's trails (world split, or real / video footage)
   checkpoints/          step*.ckpt (every ``checkpoint_every_steps`` steps), epoch*.ckpt (every epoch), and
                         last.ckpt, a link to the newer (a file of its own after a SIGTERM)
   metrics.csv           Lightning CSV logger (appended across resumes)
@@ -29,7 +30,9 @@ from .. import config as cfglib
 from ..cpu import training_precision, warn_if_bf16_emulated
 from ..errors import BadInputError
 from ..runs import live_owner, start_run, write_json
+from ..splits import require_split
 from . import datasets as D
+from . import origins as O
 from .module import STAGE_HEADS, STAGES, TrailNetTask, check_network, check_recipe, init_inference
 from .video_import import warn_incomplete
 
@@ -84,10 +87,53 @@ def _loader(samples, cfg: TrainConfig, shuffle: bool, seed: int):
         persistent_workers=cfg.workers > 0, drop_last=False, pin_memory=torch.cuda.is_available())
 
 
-def prepare_data(cfg: TrainConfig) -> tuple[list, list, dict]:
-    """Scan, check and balance the data -- every folder problem is an error here, before any training."""
+def check_data_splits(cfg: TrainConfig) -> dict:
+    """The held-out protocol (trailnav.splits, docs/training.md), from the datasets' records before any image is
+    read. Refused, in one line: training or validation data holding any test-split world (the test worlds
+    measure a released model once; choosing checkpoints on them spends them), and a world in both the training
+    and the validation data (validation would score worlds the network trained on). Warned about: training
+    data holding val-split worlds (a final fit on train + val worlds once a candidate is chosen; nothing
+    validates it afterwards) and validation data holding train-split worlds (other train worlds measure
+    little of what choosing on val worlds measures). Data without world seeds (real photos, imported video)
+    has no world split: it passes, recorded as "real" / "video". Returns what data.json records."""
     if not cfg.data:
         raise BadInputError("no training data: pass --data DIR (one or more)")
+    found = {"data": {r: O.trail_origins(r, D.resolve_split(cfg.split, "train")) for r in cfg.data},
+             "val_data": {r: O.trail_origins(r, D.resolve_split(cfg.split, "test")) for r in cfg.val_data}}
+    hints = {"data": "make training data with `trailnav sim dataset --split train`",
+             "val_data": "make validation data with `trailnav sim dataset --split val`"}
+    for part, what in (("data", "training data"), ("val_data", "validation data (--val-data)")):
+        for root, origins in found[part].items():
+            try:
+                require_split(O.world_seeds(origins), ("train", "val"), f"{what} {root}")
+            except BadInputError as e:
+                raise BadInputError(f"{e}; {hints[part]}") from None
+    seen = {s: r for r, o in found["data"].items() for s in O.world_seeds(o)}
+    shared = [(s, seen[s], r) for r, o in found["val_data"].items() for s in O.world_seeds(o) if s in seen]
+    if shared:
+        s, a, b = shared[0]
+        raise BadInputError(f"{len(shared)} world(s) are in both the training and the validation data (e.g. world "
+                            f"seed {s} in {a} and {b}); validate on other worlds: `trailnav sim dataset --split val`")
+    warnings = []
+    for part, other, what in (("data", "val", "training data"), ("val_data", "train", "validation data")):
+        for root, origins in found[part].items():
+            n = sum(o["split"] == other for o in origins.values())
+            if n:
+                warnings.append(f"{what} {root} holds {n} {other}-split world(s) (trailnav.splits); "
+                                + (hints[part] if part == "val_data" else "the val worlds no longer measure this "
+                                   "model"))
+    for w in warnings:
+        print(f"[trailnav] warning: {w}")
+    record = {part: {r: O.split_counts(o) for r, o in roots.items()} for part, roots in found.items()}
+    record["warnings"] = warnings
+    return record
+
+
+def prepare_data(cfg: TrainConfig, splits: dict | None = None) -> tuple[list, list, dict]:
+    """Scan, check and balance the data -- every folder problem is an error here, before any training.
+    ``splits``: what ``check_data_splits`` returned, when the caller checked it already."""
+    if splits is None:
+        splits = check_data_splits(cfg)
     heads = STAGE_HEADS[cfg.stage]
     filelist = D.read_filelist(cfg.filelist) if cfg.filelist else None
     rigs = STAGE_RIGS[cfg.stage]
@@ -111,7 +157,7 @@ def prepare_data(cfg: TrainConfig) -> tuple[list, list, dict]:
         D.check_for_stage(val, heads, where=", ".join(cfg.val_data))
         check_readable(val, ", ".join(cfg.val_data))
     info = {"found": D.summary(found), "train": D.summary(train), "val": D.summary(val) if val else None,
-            "balance": cfg.balance, "max_items": cfg.max_items}
+            "balance": cfg.balance, "max_items": cfg.max_items, "splits": splits}
     if cfg.aux_geometry:
         info["with_geometry"] = sum(s.geometry is not None for s in train)
     return train, val, info
@@ -286,6 +332,7 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
     if cfg.stage not in STAGES:
         raise BadInputError(f"unknown stage {cfg.stage!r}; choose one of {', '.join(STAGES)}")
     check_numbers(cfg)
+    splits = check_data_splits(cfg)  # before anything else reads or writes: a refused run does no work
     max_time = _max_time(cfg.max_minutes)
     check_recipe(cfg.stage, cfg.aux_geometry, cfg.augment, cfg.loss)
     cfg = dataclasses.replace(cfg, precision=_precision(cfg))  # run.json and the weights record what ran
@@ -308,7 +355,7 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
               "random; pass --init with stage vo's model.safetensors (the paper's second stage)")
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
-    train_samples, val_samples, info = prepare_data(cfg)
+    train_samples, val_samples, info = prepare_data(cfg, splits)
 
     if cfg.resume:
         try:
@@ -339,7 +386,7 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
     every_epoch = ModelCheckpoint(dirpath=ckpt_dir, filename="epoch{epoch:03d}", every_n_epochs=1, save_last="link",
                                   save_top_k=-1 if cfg.keep_epoch_checkpoints else 1, auto_insert_metric_name=False,
                                   save_on_train_epoch_end=True, enable_version_counter=False)
-    callbacks = [every_steps, every_epoch, ExportWeights(out, cfg, train_samples)]
+    callbacks = [every_steps, every_epoch, ExportWeights(out, cfg, train_samples, splits)]
     if progress:
         callbacks.append(TQDMProgressBar(refresh_rate=10 if os.isatty(1) else 50))
     # One CSV per session (Lightning's CSV logger rewrites its file on resume), merged into metrics.csv.
@@ -463,8 +510,8 @@ except ImportError:  # pragma: no cover
 class ExportWeights(_Callback):
     """At every epoch end and at the end of training: RUN_DIR/model.safetensors and bad_images.txt."""
 
-    def __init__(self, out: Path, cfg: TrainConfig, samples):
-        self.out, self.cfg, self.samples = out, cfg, samples
+    def __init__(self, out: Path, cfg: TrainConfig, samples, splits: dict | None = None):
+        self.out, self.cfg, self.samples, self.splits = out, cfg, samples, splits
 
     def _export(self, trainer, task) -> None:
         if trainer.global_rank != 0:
@@ -475,6 +522,7 @@ class ExportWeights(_Callback):
         prov = {"trained_by": "trailnav train", "stage": self.cfg.stage, "data": list(self.cfg.data),
                 "init": self.cfg.init, "global_step": int(trainer.global_step), **_epochs(task),
                 "seed": self.cfg.seed, "run": str(self.out),
+                "data_splits": {k: v for k, v in (self.splits or {}).items() if k != "warnings"},
                 # how it was trained, so that a weights file handed on without its run folder still says so
                 "recipe": {k: getattr(self.cfg, k) for k in ("augment", "loss", "lr", "batch_size", "epochs",
                                                              "max_steps", "balance", "aux_geometry", "precision")}}
@@ -560,4 +608,4 @@ def config_from_args(**kw) -> TrainConfig:
     return TrainConfig(**{k: v for k, v in kw.items() if k in names and v is not None})
 
 
-__all__ = ["TrainConfig", "train", "prepare_data", "config_from_args", "field", "resumed_settings"]
+__all__ = ["TrainConfig", "train", "prepare_data", "check_data_splits", "config_from_args", "field", "resumed_settings"]

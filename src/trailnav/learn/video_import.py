@@ -294,3 +294,13 @@ def warn_incomplete(roots) -> None:
             else:
                 print(f"[trailnav] warning: {Path(root) / folder}: its import did not finish (import.json); rerun "
                       f"`trailnav data import-video` with the same settings to complete it", file=sys.stderr)
+
+
+def imported_trails(root: str | Path) -> set[str] | None:
+    """The trail folders (NNN) under ``root`` that import.json records footage for: an empty set without
+    import.json, None when it exists but cannot be read (every trail of the root may be footage then)."""
+    try:
+        manifest = _read_manifest(Path(root))
+    except BadInputError:
+        return None
+    return {str(r.get("folder", "")).split("/")[0] for r in manifest["imports"] if isinstance(r, dict)}

@@ -8,9 +8,12 @@ Layout under DIR (see docs/simulator.md):
   DIR/NNN/labels.csv                                one row per image (continuous labels)
   DIR/NNN/.done                                     written last: the trail is complete
 
-Seeds: trail i (1-based, folder NNN = i) of a dataset with seed S uses world seed
-``trail_world_seed(S, i) = SeedSequence([S, i]).generate_state(1)[0]``, so trail i is the same world whatever
-N or the worker count, and a held-out set is just another S.
+Seeds: trail i (1-based, folder NNN = i) of a dataset with seed S and split X (train, val or test) uses world
+seed ``trail_world_seed(S, i, X) = BASES[X] + SeedSequence([S, i]).generate_state(1)[0]`` (trailnav.splits:
+train worlds start at 0, so a train dataset keeps the worlds it had before splits were recorded), so trail i is
+the same world whatever N or the worker count, and a validation or test set can never share a world with a
+training set, whatever S. dataset.json and every trail's ``.done`` record the split; ``recorded_world_seed``
+reads a trail's world seed back (also from datasets made before the split was recorded: the seed says it).
 
 Crash safety: every file is written to a temporary name and renamed into place; a trail's labels.csv and .done
 marker are written only after all its images. A rerun skips trails with .done and redoes any other trail from
@@ -34,6 +37,7 @@ import numpy as np
 from ..config import override, to_dict
 from ..errors import BadInputError, TrailnavError
 from ..runs import write_bytes_atomic
+from ..splits import BASES, SPAN, check_split, split_of
 from .camera import CameraConfig, CameraResponse, camera_rotation
 from .labels import ground_truth
 from .rigs import RIGS, camera_pose, rig_cameras, rig_poses
@@ -60,6 +64,11 @@ class DatasetConfig:
     randomize_trail: bool = True  # vary kind, turns, width, hills and density per trail
     world_overrides: dict = dataclasses.field(default_factory=dict)  # WorldConfig key -> value, applied last
     camera_response: bool = True  # random exposure / gamma / white balance per trail (CameraResponse.random)
+    split: str = "train"  # which world seeds the trails draw (trailnav.splits): train, val or test
+
+    def world_seed(self, i: int) -> int:
+        """The world seed of trail i (1-based)."""
+        return trail_world_seed(self.seed, i, self.split)
 
     def validate(self) -> "DatasetConfig":
         if self.rig not in RIGS:
@@ -76,14 +85,18 @@ class DatasetConfig:
                                 f"at most {MAX_LENGTH_M / 1000:g} km), got {self.frames_per_trail}")
         if self.seed < 0:
             raise BadInputError("seed must be non-negative")
+        if self.seed >= SPAN:  # a world seed of the val / test range passed as the dataset seed draws train worlds
+            raise BadInputError(f"seed is the dataset's seed (below {SPAN:,}), not a world seed, got {self.seed}; "
+                                f"the split (--split train | val | test) picks which worlds its trails use")
+        check_split(self.split, "split")
         CameraConfig(self.width, self.height, self.hfov_deg).validate()
         trail_world_config(self, 1)  # unknown or bad world overrides fail here, before any work
         return self
 
 
-def trail_world_seed(seed: int, i: int) -> int:
-    """The world seed of trail i (1-based) in a dataset with seed ``seed``."""
-    return int(np.random.SeedSequence([int(seed), int(i)]).generate_state(1)[0])
+def trail_world_seed(seed: int, i: int, split: str = "train") -> int:
+    """The world seed of trail i (1-based) in a dataset with seed ``seed`` drawing ``split`` worlds."""
+    return BASES[check_split(split, "split")] + int(np.random.SeedSequence([int(seed), int(i)]).generate_state(1)[0])
 
 
 def trail_world_config(cfg: DatasetConfig, world_seed: int) -> WorldConfig:
@@ -118,7 +131,7 @@ def render_trail(out: Path, cfg: DatasetConfig, i: int, progress=None) -> int:
     tdir.mkdir(parents=True, exist_ok=True)
     for stray in tdir.rglob(".*.tmp*"):
         stray.unlink(missing_ok=True)
-    wseed = trail_world_seed(cfg.seed, i)
+    wseed = cfg.world_seed(i)
     world = generate_world(wseed, trail_world_config(cfg, wseed))
     cam_cfg = CameraConfig(cfg.width, cfg.height, cfg.hfov_deg)
     renderer = WorldRenderer(world, cam_cfg)
@@ -153,8 +166,9 @@ def render_trail(out: Path, cfg: DatasetConfig, i: int, progress=None) -> int:
     w.writerow(LABEL_COLUMNS)
     w.writerows(rows)
     write_bytes_atomic(tdir / "labels.csv", buf.getvalue().encode())
-    write_bytes_atomic(tdir / DONE, json.dumps({"images": n, "world_seed": wseed, "world_revision": WORLD_REVISION,
-                                           "camera_response": dataclasses.asdict(response)}).encode())
+    write_bytes_atomic(tdir / DONE, json.dumps({"images": n, "world_seed": wseed, "split": cfg.split,
+                                                "world_revision": WORLD_REVISION,
+                                                "camera_response": dataclasses.asdict(response)}).encode())
     return n
 
 
@@ -311,10 +325,12 @@ def summarize(out: Path, cfg: DatasetConfig) -> dict:
     revisions = sorted(set(_world_revisions(markers).values()))
     return {"config": to_dict(cfg), "seed": cfg.seed, "rig": cfg.rig,
             "cameras": [c.name for c in rig_cameras(cfg.rig)],
-            "world_seeds": {f"{i:03d}": trail_world_seed(cfg.seed, i) for i in range(1, cfg.trails + 1)},
+            "split": cfg.split,
+            "world_seeds": {f"{i:03d}": cfg.world_seed(i) for i in range(1, cfg.trails + 1)},
             "trails_done": len(markers), "images": int(sum(v or 0 for v in counts.values())), "per_trail": counts,
             "world_revisions": revisions,
-            "seed_rule": "trail i uses numpy SeedSequence([seed, i]).generate_state(1)[0]"}
+            "seed_rule": "trail i uses world seed BASES[split] + numpy SeedSequence([seed, i]).generate_state(1)[0] "
+                         "(trailnav.splits.BASES: train 0, val 10,000,000,000, test 20,000,000,000)"}
 
 
 def write_dataset(out: str | Path, cfg: DatasetConfig, workers: int = 0, progress: bool = True) -> dict:
@@ -356,3 +372,37 @@ def write_dataset(out: str | Path, cfg: DatasetConfig, workers: int = 0, progres
 
 
 
+
+
+def _json_or_none(path: Path):
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def recorded_world_seed(trail_dir: str | Path) -> int | None:
+    """The world seed a dataset records for its trail folder ``trail_dir`` (DIR/NNN): the trail's ``.done``
+    marker's (written with its images), else the plan in DIR/dataset.json (a trail still being rendered); None
+    when neither records one (real or imported footage). A seed that is no integer or lies outside every split,
+    or a recorded split that the seed contradicts, is a one-line error: such a record was edited by hand."""
+    tdir = Path(trail_dir)
+    marker = _json_or_none(tdir / DONE)
+    if isinstance(marker, dict) and "world_seed" in marker:
+        where, seed, split = tdir / DONE, marker["world_seed"], marker.get("split")
+    else:
+        meta = _json_or_none(tdir.parent / "dataset.json")
+        seeds = meta.get("world_seeds") if isinstance(meta, dict) else None
+        if not isinstance(seeds, dict) or tdir.name not in seeds:
+            return None
+        where, seed, split = tdir.parent / "dataset.json", seeds[tdir.name], meta.get("split")
+    if isinstance(seed, bool) or not isinstance(seed, int):
+        raise BadInputError(f"{where}: the world seed of trail {tdir.name} is {seed!r}, not an integer")
+    try:
+        actual = split_of(seed)
+    except BadInputError as e:
+        raise BadInputError(f"{where}: trail {tdir.name}: {e}") from None
+    if split is not None and split != actual:
+        raise BadInputError(f"{where}: records split {split!r}, but world seed {seed} of trail {tdir.name} is a "
+                            f"{actual} world (trailnav.splits)")
+    return seed
