@@ -377,3 +377,56 @@ def test_a_px4_driven_as_an_ardupilot_rover_is_named_at_once():
         check_autopilot(apm, "drone")
     check_autopilot(px4, "drone")
     check_autopilot(apm, "apmroverrc")
+
+
+@pytest.mark.parametrize("reclaim", [False, True])
+def test_after_a_link_loss_px4s_failsafe_keeps_the_vehicle_unless_reclaim_is_asked(reclaim):
+    """The real link against sim serve: the radio dies mid-flight, PX4's offboard-loss failsafe holds position
+    (AUTO.LOITER); when the link comes back the pilot leaves it there by default, and takes OFFBOARD back only
+    with reclaim_offboard_after_link_loss=True."""
+    from trailnav.control.loop import PilotLoop, RateTimer
+    from trailnav.control.pilot import NAVIGATE, Pilot
+    from trailnav.sim.mavlink_server import MavlinkServer, ServerConfig
+    from trailnav.sim.quadrotor import QuadrotorSim
+    from trailnav.messages import TrailEstimate
+    from trailnav.vehicles.px4 import PX4Vehicle
+
+    port = free_port()
+    server = MavlinkServer(QuadrotorSim(world=None, seed=0), ServerConfig(target=f"udp:127.0.0.1:{port}",
+                                                                         bind_host="127.0.0.1")).start()
+    vehicle = PX4Vehicle(f"udp:127.0.0.1:{port}")
+    asked = {"reclaim_offboard_after_link_loss": True} if reclaim else {}  # False: the default
+    pilot = Pilot(PilotConfig(takeoff_altitude_m=1.0, **asked))
+    loop = PilotLoop(pilot, vehicle)
+    timer = RateTimer(20)
+
+    def run(seconds, until=lambda: False):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            t = timer.wait()
+            loop.tick(t, trail=TrailEstimate.from_raw(t, [0, 1, 0, 0, 1, 0]))
+            if until():
+                return True
+        return False
+
+    try:
+        assert vehicle.wait_connected(5.0)
+        pilot.start()
+        assert run(15.0, lambda: pilot.mode == NAVIGATE), (pilot.mode, pilot.reason)
+        server.set_link(False)
+        assert run(3.0, lambda: not vehicle.connected)
+        time.sleep(0.8)  # no setpoints arrive: PX4's failsafe takes over
+        server.set_link(True)
+        assert run(3.0, lambda: vehicle.connected)
+        back = run(5.0, lambda: vehicle.state().mode == "OFFBOARD")
+        requests = [r for _, r, _ in loop.requests]
+        if reclaim:
+            assert back and requests.count("offboard") >= 2
+            assert run(3.0, lambda: pilot.mode == NAVIGATE and pilot.fault is None)
+        else:
+            assert not back and requests.count("offboard") == 1  # the take-off's only
+            state = vehicle.state()
+            assert state.mode == "AUTO.LOITER" and state.armed and pilot.reason == "vehicle in AUTO.LOITER"
+    finally:
+        vehicle.close()
+        server.stop()
