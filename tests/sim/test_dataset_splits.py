@@ -36,10 +36,11 @@ def test_val_and_test_trails_draw_their_own_worlds_for_any_seed():
     assert DatasetConfig(split="test", seed=5).world_seed(2) == trail_world_seed(5, 2, "test")
     with pytest.raises(BadInputError, match="split must be one of train, val, test"):
         DatasetConfig(split="heldout").validate()
-    # a test world's seed given as the dataset seed would draw train worlds: the split picks the worlds
-    with pytest.raises(BadInputError, match="not a world seed"):
+    # a test world's number given as the dataset seed of a default (train) dataset would draw train worlds
+    with pytest.raises(BadInputError, match="does not pick its worlds: the split does"):
         DatasetConfig(seed=splits.world_seed("test", 777)).validate()
-    DatasetConfig(seed=splits.SPAN - 1, split="test").validate()
+    big = DatasetConfig(seed=splits.world_seed("test", 777), split="test").validate()  # any seed, with the split
+    assert splits.split_of(big.world_seed(1)) == "test"
 
 
 def test_a_dataset_records_its_split_in_dataset_json_and_each_trails_done_record(tmp_path):

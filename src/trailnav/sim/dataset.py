@@ -85,10 +85,11 @@ class DatasetConfig:
                                 f"at most {MAX_LENGTH_M / 1000:g} km), got {self.frames_per_trail}")
         if self.seed < 0:
             raise BadInputError("seed must be non-negative")
-        if self.seed >= SPAN:  # a world seed of the val / test range passed as the dataset seed draws train worlds
-            raise BadInputError(f"seed is the dataset's seed (below {SPAN:,}), not a world seed, got {self.seed}; "
-                                f"the split (--split train | val | test) picks which worlds its trails use")
         check_split(self.split, "split")
+        if self.seed >= SPAN and self.split == "train":  # e.g. splits.world_seed("test", k) taken for a test set
+            raise BadInputError(f"seed {self.seed} is no train world's number, but a dataset's seed does not pick its "
+                                f"worlds: the split does (--split val | test); train datasets take seeds below "
+                                f"{SPAN:,}")
         CameraConfig(self.width, self.height, self.hfov_deg).validate()
         trail_world_config(self, 1)  # unknown or bad world overrides fail here, before any work
         return self
