@@ -1,6 +1,7 @@
 """The photo demo: TrailNet on redtail's real test photos -> a PNG grid with the six probabilities + JSON.
 
-The photos are redtail's unit-test images (../shared/realdata/redtail_tests/). redtail's expected outputs need
+The photos are redtail's unit-test images, shipped in the package (``trailnav/assets/redtail_photos``, with
+redtail's BSD-3 licence), so an installed wheel runs the demo without a checkout. redtail's expected outputs need
 its trained weights, which we do not have; they are shown beside ours for reference, never asserted.
 """
 
@@ -8,6 +9,7 @@ from __future__ import annotations
 
 import os
 import time
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +19,7 @@ from ..errors import BadInputError
 from ..images import PHOTO_SUFFIXES, read_image
 from ..runs import start_run, write_json
 from .backends import create_backend
-from .weights import REPO_ROOT, shipped_model_or_none
+from .weights import shipped_model_or_none
 
 # redtail's tests.cpp expectations with its released TrailNet weights (FP32), realdata/README.md.
 REDTAIL_EXPECTED = {
@@ -30,10 +32,16 @@ REDTAIL_EXPECTED = {
 LABELS = ("vo L", "vo C", "vo R", "lo L", "lo C", "lo R")
 
 
+def packaged_photos_dir() -> Path:
+    """redtail's five trail photos as installed with the package."""
+    return Path(str(resources.files("trailnav") / "assets" / "redtail_photos"))
+
+
 def default_photos_dir() -> Path:
+    """``$TRAILNAV_REALDATA/redtail_tests`` when that is set (a full copy of the real data), else the photos the
+    package ships."""
     env = os.environ.get("TRAILNAV_REALDATA")
-    base = Path(env) if env else REPO_ROOT.parent / "shared" / "realdata"
-    return base / "redtail_tests"
+    return Path(env) / "redtail_tests" if env else packaged_photos_dir()
 
 
 def run_photo_demo(photos_dir=None, out_dir="runs/demo", model_path=None, backend: str = "torch-fp32",
