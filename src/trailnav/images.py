@@ -85,14 +85,6 @@ def decode_bgr(data: bytes | np.ndarray) -> tuple[np.ndarray | None, str | None]
     return img, ("; ".join(damage) if damage else None)
 
 
-def write_image(path: str | Path, rgb: np.ndarray) -> None:
-    """Write a uint8 HxWx3 RGB array (format from the suffix)."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(p), cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR)):
-        raise BadInputError(f"{p}: cannot write image")
-
-
 def encode_jpeg(image: np.ndarray, quality: int = 92, bgr: bool = False) -> bytes:
     """A uint8 HxWx3 RGB (or, ``bgr``, OpenCV's BGR: no channel swap) array -> JPEG bytes."""
     pixels = image if bgr else np.ascontiguousarray(image[..., ::-1])

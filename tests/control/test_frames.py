@@ -41,6 +41,20 @@ def test_wrap_angle():
     assert fr.wrap_angle(math.pi) == pytest.approx(math.pi)
     assert fr.wrap_angle(-math.pi) == pytest.approx(math.pi)
     assert fr.wrap_angle(3 * math.pi / 2) == pytest.approx(-math.pi / 2)
+    assert fr.wrap_angle(np.float64(-7.0)) == pytest.approx(-7.0 + 2 * math.pi)  # numpy scalars, as sim passes
+
+
+@given(st.floats(-1e3, 1e3, allow_nan=False))
+def test_wrap_angle_lands_in_the_half_open_interval_on_the_same_angle(a):
+    w = fr.wrap_angle(a)
+    assert -math.pi < w <= math.pi
+    assert math.cos(w) == pytest.approx(math.cos(a), abs=1e-9) and math.sin(w) == pytest.approx(math.sin(a), abs=1e-9)
+
+
+def test_the_simulator_wraps_angles_with_the_one_definition():
+    from trailnav.sim import labels, trail
+
+    assert trail.wrap_angle is fr.wrap_angle and labels.wrap_angle is fr.wrap_angle
 
 
 @settings(max_examples=60)

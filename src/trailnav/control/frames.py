@@ -21,7 +21,8 @@ _Q_FLU_FRD = np.array([0.0, 1.0, 0.0, 0.0])  # rotates FRD vectors into FLU: fli
 
 
 def wrap_angle(a: float) -> float:
-    """Wrap to (-pi, pi]."""
+    """Wrap to (-pi, pi]: the one definition, for the pilot, the simulator's labels and the safety pilot alike
+    (-pi maps to +pi, so a yaw error has one value)."""
     a = math.fmod(float(a) + math.pi, 2.0 * math.pi)
     if a <= 0.0:
         a += 2.0 * math.pi
@@ -73,11 +74,6 @@ def rotate_z(v, angle: float) -> np.ndarray:
 
 def quat_from_yaw(yaw: float) -> np.ndarray:
     return np.array([math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0)])
-
-
-def yaw_from_quat(q) -> float:
-    w, x, y, z = (float(v) for v in q)
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
 def quat_from_euler(roll: float, pitch: float, yaw: float) -> np.ndarray:

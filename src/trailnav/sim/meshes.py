@@ -110,12 +110,6 @@ def _template(kind: str, size, detail: int) -> tuple[tuple, np.ndarray, np.ndarr
     raise ValueError(f"no mesh for primitive {kind!r}")
 
 
-def prim_mesh(kind: str, size, detail: int = 1) -> tuple[np.ndarray, np.ndarray]:
-    """Vertices (local frame, MuJoCo size semantics) and faces of one primitive (faces point outwards)."""
-    _, v, f, scale = _template(kind, size, detail)
-    return v * scale, f
-
-
 def _quats_to_rots(q: np.ndarray) -> np.ndarray:
     w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
     return np.stack([

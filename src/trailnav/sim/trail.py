@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ..control.frames import wrap_angle  # noqa: F401  (the one definition; sim.labels imports it from here)
 from ..errors import BadInputError
 
 TRAIL_KINDS = ("straight", "gentle", "zigzag", "mixed")
@@ -31,13 +32,6 @@ class TrailPoint:
     tangent_yaw: float
     lateral_offset: float
     width: float
-
-
-def wrap_angle(a):
-    """Wrap to (-pi, pi]."""
-    w = np.mod(np.asarray(a, dtype=np.float64) + np.pi, 2 * np.pi) - np.pi
-    w = np.where(w == -np.pi, np.pi, w)
-    return float(w) if np.ndim(w) == 0 else w
 
 
 class Trail:
