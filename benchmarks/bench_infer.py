@@ -1,4 +1,6 @@
-"""Inference latency of TrailNet on every backend; prints one JSON line (same as `trailnav bench infer --json`).
+"""Inference latency of TrailNet on every backend; prints one JSON line (same as `trailnav bench infer --json`):
+per frame as the model ships (mirror-averaged: two passes) and one pass of the bare network, on the CPU and
+instruction set named in the JSON's "machine".
 
 Usage: python benchmarks/bench_infer.py [--model PATH] [--iters N] [--backends a,b]
 """

@@ -4,9 +4,55 @@ slower than fp32, inference 7x, measured on an AVX2-only EPYC; docs/training.md,
 
 from __future__ import annotations
 
+import os
+import platform
 import warnings
 
 import torch
+
+# The instruction-set extensions that decide which inference backend and precision is fast, lowest first, as
+# /proc/cpuinfo's flags name them: AVX2 (fp32 / emulated bf16), AVX-512, VNNI (int8 dot products), AVX-512
+# BF16 and AMX (native bf16 / int8 tiles). A speed is only comparable between machines with the same set.
+ISA_FLAGS = (("avx2", "AVX2"), ("avx512f", "AVX-512"), ("avx_vnni", "AVX-VNNI"), ("avx512_vnni", "AVX-512 VNNI"),
+             ("avx512_bf16", "AVX-512 BF16"), ("amx_tile", "AMX"), ("amx_bf16", "AMX-BF16"),
+             ("amx_int8", "AMX-INT8"))
+
+
+def _cpuinfo_field(name: str, path: str = "/proc/cpuinfo") -> str | None:
+    try:
+        with open(path) as f:
+            for line in f:
+                if line.split(":", 1)[0].strip() == name:
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return None
+
+
+def cpu_model(path: str = "/proc/cpuinfo") -> str:
+    """The CPU's model name (e.g. "AMD EPYC 7B13"), or what the platform module knows where there is no cpuinfo."""
+    return _cpuinfo_field("model name", path) or platform.processor() or platform.machine() or "unknown CPU"
+
+
+def cpu_flags(path: str = "/proc/cpuinfo") -> list[str]:
+    """The ISA flags of ``ISA_FLAGS`` that this CPU has, in /proc/cpuinfo's spelling (empty where unreadable)."""
+    have = set((_cpuinfo_field("flags", path) or "").split())
+    return [flag for flag, _ in ISA_FLAGS if flag in have]
+
+
+def isa_summary(flags: list[str]) -> str:
+    """One readable line for ``cpu_flags``: e.g. "AVX2 only" or "AVX2, AVX-512, AVX-512 VNNI, AVX-512 BF16, AMX"."""
+    names = [label for flag, label in ISA_FLAGS if flag in flags]
+    if not names:
+        return "no AVX2 (or flags unknown)"
+    return "AVX2 only" if names == ["AVX2"] else ", ".join(names)
+
+
+def machine(path: str = "/proc/cpuinfo") -> dict:
+    """What a benchmark records about the CPU it ran on: model, logical cores, ISA flags and their summary."""
+    flags = cpu_flags(path)
+    return {"cpu": cpu_model(path), "cores": os.cpu_count(), "isa": isa_summary(flags), "flags": flags,
+            "native_bf16": native_bf16(), "gpu": None}
 
 
 def native_bf16() -> bool:

@@ -21,6 +21,36 @@ def test_bench_schema_and_speedups(monkeypatch, tmp_path):
     assert ov["speedup"] == pytest.approx(fp32["median_ms"] / ov["median_ms"], rel=0.01)
     assert 0 < ov["median_ms"] <= ov["p90_ms"]
     assert len(res["load_avg_before"]) == 3 and res["machine"]["cores"] >= 1
+    # the shipped configuration's per-frame cost (2 passes) beside one pass of the bare network
+    for row in res["backends"].values():
+        assert row["passes_per_frame"] == 2 and 0 < row["single_pass_ms"] <= row["single_pass_p90_ms"]
+    assert fp32["single_pass_ms"] < fp32["median_ms"]  # torch runs the batch of 2 at about twice one pass's cost
+    one = bare["backends"]["torch-fp32"]
+    assert one["passes_per_frame"] == 1 and one["single_pass_ms"] == one["median_ms"]
+    # the CPU and its instruction set, since the speeds hold for that ISA only
+    from trailnav import cpu
+
+    m = res["machine"]
+    assert m["cpu"] == cpu.cpu_model() and m["flags"] == cpu.cpu_flags() and m["isa"] == cpu.isa_summary(m["flags"])
+    assert "paper" not in res  # no other chip's number beside this one's
+
+
+def test_bench_cli_prints_the_cpu_its_isa_and_both_figures(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    out = tmp_path / "bench.json"
+    r = subprocess.run([sys.executable, "-m", "trailnav", "bench", "infer", "--backends", "torch-fp32", "--iters", "2",
+                        "--rounds", "1", "--out", str(out)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    res = json.loads(out.read_text())
+    m, row = res["machine"], res["backends"]["torch-fp32"]
+    header = r.stdout.splitlines()[1]
+    assert m["cpu"] in header and f"ISA {m['isa']}" in header
+    line = next(s for s in r.stdout.splitlines() if s.strip().startswith("torch-fp32"))
+    assert f"{row['median_ms']:.2f}" in line and f"{row['single_pass_ms']:.2f}" in line
+    assert "TX1" not in r.stdout and "paper" not in r.stdout
 
 
 def test_bench_unknown_backend():

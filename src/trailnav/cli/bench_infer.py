@@ -28,7 +28,8 @@ def bench_infer_cmd(
     out: Path = typer.Option(None, "--out", help="Also write the JSON here."),
     omp_wait_policy: str = typer.Option("PASSIVE", help="OpenMP wait policy for torch (PASSIVE or ACTIVE)."),
 ):
-    """Median and p90 ms per frame at batch 1, and the speedup over torch-fp32 measured in the same run.
+    """Median and p90 ms per frame at batch 1 as the model ships (mirror-averaged: two passes per frame), the
+    single-pass ms beside it, and the speedup over torch-fp32 measured in the same run, on this CPU.
 
     torch's OpenMP threads spin by default; on a shared CPU that makes 2-thread torch several times slower
     than 1 thread, so the bench runs torch with OMP_WAIT_POLICY=PASSIVE (a fairer, conservative baseline).
@@ -66,9 +67,13 @@ def bench_infer_cmd(
     if json_out:
         print(json.dumps(result))
         return
-    mirrored = ", mirror-averaged (2 passes)" if result["mirror_average"] else ""
-    print(f"{result['model']} ({result['weights']}{mirrored}), batch 1, {threads} threads, {result['machine']['cpu']}, "
-          f"load {result['load_avg_before'][0]}")
+    m = result["machine"]
+    mirrored = ", mirror-averaged (2 passes per frame)" if result["mirror_average"] else ""
+    print(f"{result['model']} ({result['weights']}{mirrored}), batch 1, {threads} threads, load "
+          f"{result['load_avg_before'][0]}")
+    print(f"CPU: {m['cpu']}, {m['cores']} logical cores, ISA {m['isa']} (these speeds hold for this instruction set "
+          f"only)")
+    print(f"  {'backend':18s} {'per frame (median / p90)':>26s}  {'single pass':>11s}  vs torch-fp32")
     for name, r in result["backends"].items():
-        print(f"  {name:18s} median {r['median_ms']:7.2f} ms  p90 {r['p90_ms']:7.2f} ms  x{r['speedup']:.2f}")
-    print(f"  (paper: TrailNet {result['paper']['trailnet_ms']} ms on a {result['paper']['where']})")
+        print(f"  {name:18s} {r['median_ms']:9.2f} / {r['p90_ms']:7.2f} ms  {r['single_pass_ms']:8.2f} ms  "
+              f"x{r['speedup']:.2f}")

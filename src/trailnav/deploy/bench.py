@@ -1,21 +1,26 @@
 """Inference latency of each backend: batch 1, fixed threads, median and p90 ms, speedup over torch-fp32.
 
-All backends run in one process on the same preprocessed frame, in interleaved rounds (torch-fp32 first in each
-round), each block after a few warm-up calls: host noise then spreads over all backends alike, and a runtime's
-lingering worker threads only hit the next one's warm-up. Timing does not depend on the weights' values, so
-without a trained model a fixed-seed random TrailNet is timed (and the JSON says so).
+Each backend row gives the cost per frame of the configuration that ships (``median_ms``, ``p90_ms``): the
+shipped model is mirror-averaged, two passes per frame in one batch of 2 (``weights.mirror_average_of``), so
+that is what a flight pays. Beside it, ``single_pass_ms`` times one pass of the bare network, the figure to
+set against other networks or runs without mirror averaging. All backends run in one process on the same
+preprocessed frame, in interleaved rounds (torch-fp32 first in each round), each block after a few warm-up
+calls: host noise then spreads over all backends alike, and a runtime's lingering worker threads only hit the
+next one's warm-up. Timing does not depend on the weights' values, so without a trained model a fixed-seed
+random TrailNet is timed (and the JSON says so). Speeds depend on the CPU's instruction set (AVX2 against
+AVX-512 / AMX changes bf16 and int8 by several times), so the JSON names it; compare only runs on one CPU.
 """
 
 from __future__ import annotations
 
 import os
-import platform
 import time
 
 import cv2
 import numpy as np
 
 from .. import nets
+from ..cpu import machine
 from ..errors import TrailnavError
 from ..perception.trail import preprocess
 from .backends import BACKENDS, create_backend
@@ -38,32 +43,11 @@ def latency_only_int8() -> dict:
     return {"calib_frames": np.stack([preprocess(f) for f in synthetic_frames(16, seed=1)]), "latency_only": True}
 
 
-def cpu_name() -> str:
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
-def _flags() -> list[str]:
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("flags"):
-                have = set(line.split(":", 1)[1].split())
-                return sorted(have & {"avx2", "avx512f", "avx512_bf16", "avx512_vnni", "avx_vnni", "amx_bf16",
-                                      "amx_int8", "amx_tile"})  # what decides which backend is fast
-    except OSError:
-        pass
-    return []
-
-
 def bench_infer(backends=BACKENDS, model_path=None, *, iters: int = 60, rounds: int = 5, warmup: int = 3,
                 threads: int = 2, calib=None, cache_dir=None, progress=None, mirror: bool | None = None) -> dict:
-    """Time each backend; returns {"backends": {NAME: {"median_ms", "p90_ms", "speedup", ...}}, ...}.
-    ``mirror``: test-time mirror averaging (two passes per frame); None = as the weights' metadata says."""
+    """Time each backend; returns {"backends": {NAME: {"median_ms", "p90_ms", "speedup", "single_pass_ms",
+    "passes_per_frame", ...}}, "machine": {"cpu", "isa", ...}, ...}. ``mirror``: test-time mirror averaging
+    (two passes per frame); None = as the weights' metadata says (the shipped configuration)."""
     import torch
 
     backends = list(backends)
@@ -87,7 +71,7 @@ def bench_infer(backends=BACKENDS, model_path=None, *, iters: int = 60, rounds: 
     load_before = os.getloadavg()
     torch.set_num_threads(threads)
     calib_note = None
-    made = {}
+    made, bare = {}, {}
     for name in backends:
         kw = {}
         if name == "openvino-int8":
@@ -100,6 +84,9 @@ def bench_infer(backends=BACKENDS, model_path=None, *, iters: int = 60, rounds: 
         made[name] = create_backend(name, model=model, meta=meta, threads=threads, cache_dir=cache_dir,
                                     mirror=mirror, **kw)
         made[name].setup_s = time.perf_counter() - t0
+        # the bare network beside the shipped one: one pass per frame (the same object when nothing is mirrored)
+        bare[name] = (create_backend(name, model=model, meta=meta, threads=threads, cache_dir=cache_dir,
+                                     mirror=False, **kw) if made[name].mirror else made[name])
 
     frame = synthetic_frames(1, seed=2)[0]
     x = preprocess(frame)[None]
@@ -108,27 +95,35 @@ def bench_infer(backends=BACKENDS, model_path=None, *, iters: int = 60, rounds: 
         preprocess(frame)
     preprocess_ms = (time.perf_counter() - t0) / 20 * 1e3
 
+    def timed(be, into):
+        for _ in range(warmup):
+            be.infer(x)
+        for _ in range(per_round):
+            t0 = time.perf_counter()
+            be.infer(x)
+            into.append((time.perf_counter() - t0) * 1e3)
+
     samples = {name: [] for name in backends}
+    single = {name: samples[name] if bare[name] is made[name] else [] for name in backends}
     per_round = max(1, iters // rounds)
     for r in range(rounds):
         for name in backends:
-            be = made[name]
-            for _ in range(warmup):
-                be.infer(x)
-            for _ in range(per_round):
-                t0 = time.perf_counter()
-                be.infer(x)
-                samples[name].append((time.perf_counter() - t0) * 1e3)
+            timed(made[name], samples[name])
+            if bare[name] is not made[name]:
+                timed(bare[name], single[name])
             if progress:
                 progress(r, name)
 
     ref = float(np.median(samples["torch-fp32"]))
     out = {}
     for name in backends:
-        s = np.asarray(samples[name])
+        s, one = np.asarray(samples[name]), np.asarray(single[name])
         med = float(np.median(s))
         out[name] = {"median_ms": round(med, 3), "p90_ms": round(float(np.percentile(s, 90)), 3),
                      "speedup": round(ref / med, 2), "min_ms": round(float(s.min()), 3), "n": int(s.size),
+                     "passes_per_frame": 2 if made[name].mirror else 1,
+                     "single_pass_ms": round(float(np.median(one)), 3),
+                     "single_pass_p90_ms": round(float(np.percentile(one, 90)), 3),
                      "setup_s": round(made[name].setup_s, 2)}
     import onnxruntime
     import openvino
@@ -141,12 +136,13 @@ def bench_infer(backends=BACKENDS, model_path=None, *, iters: int = 60, rounds: 
         "mirror_average": any(be.mirror for be in made.values()),
         "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY", "default (spinning)"),
         "timed": "network only (preprocessed frame in, probabilities out)",
+        "per_frame": "median_ms / p90_ms: one frame as configured (mirror-averaged: 2 passes in a batch of 2); "
+                     "single_pass_ms: one pass of the bare network",
         "preprocess_ms": round(preprocess_ms, 3),
         "int8_calibration": calib_note,
-        "machine": {"cpu": cpu_name(), "cores": os.cpu_count(), "flags": _flags(), "gpu": None},
+        "machine": machine(),
         "load_avg_before": [round(v, 2) for v in load_before],
         "load_avg_after": [round(v, 2) for v in os.getloadavg()],
         "versions": {"torch": torch.__version__, "openvino": openvino.__version__,
                      "onnxruntime": onnxruntime.__version__},
-        "paper": {"trailnet_ms": 11.0, "where": "Jetson TX1 GPU, TensorRT FP16 (Table I)"},
     }
