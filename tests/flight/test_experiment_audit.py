@@ -10,12 +10,15 @@ from pathlib import Path
 import pytest
 
 from trailnav.errors import BadInputError
-from trailnav.flight.simflight import HELD_OUT_SEED_BASE, REVISIONS
+from trailnav.flight.simflight import REVISIONS
+from trailnav.splits import world_seed
+
+HELD_OUT_SEED_BASE = world_seed("test", 0)  # table1's flights are test worlds #1, #2, ...
 
 
 def _flight(pct=100.0):
     return {"autonomy_pct": pct, "overrides": 0, "distance_m": 5.0, "mean_abs_lateral_m": 0.1, "collisions": 0,
-            "completed": True, "end_reason": "end", "realtime_factor": 1.0, **REVISIONS}
+            "completed": True, "passed": True, "end_reason": "end", "realtime_factor": 1.0, **REVISIONS}
 
 
 @pytest.fixture
@@ -40,7 +43,8 @@ def fake_table1(monkeypatch):
         return _flight()
 
     monkeypatch.setattr(L, "train", train)
-    monkeypatch.setattr(T, "make_datasets", lambda cfg, out, progress=None: (["d/train-idsia"], ["d/heldout-idsia"]))
+    monkeypatch.setattr(T, "make_datasets",
+                        lambda cfg, out, progress=None, **kw: (["d/train-idsia"], ["d/heldout-idsia"]))
     monkeypatch.setattr(T, "accuracy", accuracy)
     monkeypatch.setattr(T, "autonomy", fly)
     return calls
@@ -162,7 +166,7 @@ def test_disturbance_labels_an_oracle_backend_honestly_and_checks_the_backend_fi
 
     labels = [c.label for c in default_contenders(None, "oracle")]
     assert not any("TrailNet" in label for label in labels) and len(labels) == 2  # the two references, once each
-    assert [c.label for c in default_contenders(None, "torch-fp32")][0] == "TrailNet 6-class"
+    assert [c.label for c in default_contenders(None, "torch-fp32")][0] == "TrailNet 6-class (shipped model)"
     code, err = main_in_process(monkeypatch, capsys, "experiment", "disturbance", "--backend", "nope",
                                 "--out", str(tmp_path / "d"))
     assert code == 1 and "--backend nope: choose from" in err and err.strip().count("\n") == 0, err
@@ -205,6 +209,7 @@ def test_a_killed_disturbance_experiment_keeps_its_flown_contenders(tmp_path, mo
     import trailnav.flight.experiments as E
 
     monkeypatch.setattr(E, "plot_disturbance", lambda path, panels, **kw: None)
+    monkeypatch.setattr(E, "code_version", lambda: "0+test")  # others commit to this checkout between the runs
     flown, kill = [], [True]
     real_run = E.SimFlight.run
 
@@ -229,3 +234,83 @@ def test_a_killed_disturbance_experiment_keeps_its_flown_contenders(tmp_path, mo
     flown.clear()
     E.run_disturbance(dataclasses.replace(cfg, recover_hold_s=cfg.recover_hold_s + 0.5), tmp_path / "d")
     assert flown == ["oracle", "oracle-3class"]
+
+
+def test_disturbance_contenders_are_separately_trained_3class_networks_labelled_with_their_budget(tmp_path):
+    """The paper's Fig. 7 compares TrailNet with a 3-class Giusti et al. network and a 3-class ResNet-18, each
+    trained as such; the experiment compared TrailNet with itself, its lateral head switched off. Trained here
+    (tiny data, one step), from a table1 folder, or given with --net; the ablation only when asked."""
+    import trailnav.flight.experiments as E
+    from trailnav.deploy.weights import read_header
+
+    out = tmp_path / "d"
+    tiny = {"train_trails": 1, "frames_per_trail": 2, "batch_size": 2}
+    cs = E.disturbance_contenders(out, None, "torch-fp32", budget=1, table1=tiny)
+    assert [c.label for c in cs] == [
+        "TrailNet 6-class (shipped model)",
+        "Giusti et al. 3-class (trained here, 1 step, table1 recipe)",
+        "ResNet-18 3-class (trained here, 1 step, table1 recipe)",
+        "oracle 6-class (ground truth)", "oracle 3-class (ground truth)"]
+    assert [c.role for c in cs] == ["network", "network", "network", "reference", "reference"]
+    giusti, resnet = cs[1], cs[2]
+    assert [read_header(c.model)[1]["arch"] for c in (giusti, resnet)] == ["giusti", "resnet18-3class"]
+    assert giusti.classes == resnet.classes == 3 and not giusti.use_lateral and not resnet.use_lateral
+    assert cs[0].use_lateral and cs[0].classes == 6 and not any("ablation" in c.label for c in cs)
+    assert not (out / "baselines" / "data" / "train-lateral").exists()  # 3-class networks train on one rig
+    from trailnav.splits import split_of
+
+    record = json.loads((out / "baselines" / "data" / "train-idsia" / "dataset.json").read_text())
+    assert {split_of(s) for s in record["world_seeds"].values()} == {"train"}  # trained on train worlds only
+    # a rerun takes the cached weights; the same folder as --baselines says who trained them
+    stamp = [Path(c.model).stat().st_mtime_ns for c in (giusti, resnet)]
+    again = E.disturbance_contenders(out, None, "torch-fp32", budget=1, table1=tiny)
+    assert [Path(c.model).stat().st_mtime_ns for c in again[1:3]] == stamp
+    given = E.disturbance_contenders(tmp_path / "e", None, "torch-fp32", baselines=out / "baselines")
+    assert given[1].label == f"Giusti et al. 3-class (trained by table1 in {out / 'baselines'}, 1 step)"
+    assert not (tmp_path / "e").exists()  # nothing trained
+    with pytest.raises(BadInputError, match="with --budget 1, not 2"):
+        E.disturbance_contenders(out, None, "torch-fp32", budget=2, table1=tiny)  # cached under budget 1
+    # --net: the class count comes from the file; the ablation is labelled as one
+    cs = E.disturbance_contenders(tmp_path / "f", None, "torch-fp32", nets=(("mine", resnet.model),),
+                                  ablation=True)
+    assert [c.label for c in cs][1:3] == [
+        "mine 3-class (weights resnet18-3class.safetensors)",
+        "ablation: TrailNet 6-class steering with its orientation head only (shipped model)"]
+    assert cs[2].role == "ablation" and not cs[2].use_lateral
+    # an oracle backend flies no network: nothing is trained
+    assert [c.role for c in E.disturbance_contenders(tmp_path / "g", None, "oracle")] == ["reference"] * 2
+    assert not (tmp_path / "g").exists()
+
+
+def test_disturbance_baselines_folder_without_a_3class_resnet_is_one_line(tmp_path):
+    import trailnav.flight.experiments as E
+
+    (tmp_path / "t1").mkdir()
+    (tmp_path / "t1" / "table1.json").write_text(json.dumps({"rows": {"giusti": {"weights": "x", "train_s": 1.0}}}))
+    with pytest.raises(BadInputError, match="no giusti weights"):  # listed, but its file is not there
+        E.baselines_from_table1(tmp_path / "t1")
+    with pytest.raises(BadInputError, match="--budget must be"):
+        E.disturbance_contenders(tmp_path / "d", None, "torch-fp32", budget=0)
+
+
+def test_disturbance_results_say_class_count_training_and_role_and_3class_steers_without_lateral(tmp_path,
+                                                                                                monkeypatch):
+    import trailnav.flight.experiments as E
+
+    panels, beta2 = [], {}
+    monkeypatch.setattr(E, "plot_disturbance", lambda path, runs, **kw: panels.extend(runs))
+    real_run = E.SimFlight.run
+
+    def run(self):
+        beta2[self.cfg.backend] = self.cfg.beta2_deg
+        return real_run(self)
+
+    monkeypatch.setattr(E.SimFlight, "run", run)
+    cfg = E.DisturbanceConfig(length_m=50.0, contenders=E.default_contenders(None, "oracle"))
+    table = E.run_disturbance(cfg, tmp_path / "d")
+    assert beta2 == {"oracle": 10.0, "oracle-3class": 0.0}  # redtail's dnn_class_count 3: no lateral term
+    r = table["results"][1]
+    assert (r["classes"], r["training"], r["role"]) == (3, "ground truth", "reference")
+    assert r["completed"] is True and r["passed"] is True and table["world"] == "test #500"
+    assert [p["role"] for p in panels] == ["reference", "reference"]
+    assert panels[1]["label"].startswith("oracle 3-class (ground truth): recovery ")

@@ -8,8 +8,10 @@ import numpy as np
 import pytest
 
 from trailnav.flight.experiments import disturbance_metrics, held_out_seeds
-from trailnav.flight.simflight import HELD_OUT_SEED_BASE
 from trailnav.errors import BadInputError
+from trailnav.splits import split_of, world_seed
+
+HELD_OUT_SEED_BASE = world_seed("test", 0)  # the held-out zigzags are test worlds #1, #2, ...
 from trailnav.flight.table1 import Table1Config, aggregate_flights, flight_seeds, markdown
 
 
@@ -58,9 +60,11 @@ def test_held_out_seeds_and_table_markdown():
     assert "| giusti | 3 | 0.92M |" in md[2] and "93.5 %" in md[2] and "81 %" in md[2]
 
 
-def _flight(pct, overrides=0):
-    return {"autonomy_pct": pct, "overrides": overrides, "distance_m": 250.0, "mean_abs_lateral_m": 0.1,
-            "collisions": 0, "completed": True, "end_reason": "end", "realtime_factor": 1.5}
+def _flight(pct, overrides=0, completed=True, collisions=0):
+    return {"autonomy_pct": pct, "overrides": overrides, "distance_m": 250.0 if completed else 40.0,
+            "mean_abs_lateral_m": 0.1, "collisions": collisions, "completed": completed,
+            "passed": completed and collisions == 0, "end_reason": "end" if completed else "collision with a tree",
+            "realtime_factor": 1.5}
 
 
 def test_table1_autonomy_is_the_mean_over_its_flights():
@@ -224,3 +228,81 @@ def test_heldout_reflies_only_missing_seeds_and_those_flown_under_older_revision
     assert [r["autonomy_pct"] for r in table["rows"]] == [90.0, 100.0, 100.0]
     E.run_heldout(tmp_path, seeds=seeds)
     assert flown == seeds[1:]  # a rerun flies nothing
+
+
+def test_an_uncompleted_flight_is_not_a_pass_at_100pct_in_table1_whatever_its_autonomy():
+    """A flight that stopped short of its distance (a collision ends it) flew 100 % autonomously over the part it
+    flew; the table used to count it as a 100 % flight. It is not a pass, and the table says why."""
+    from trailnav.flight.experiments import flight_at_100pct, flight_passed
+
+    crashed = _flight(100.0, completed=False, collisions=1)
+    # a summary that records no "passed" is judged from completed and collisions (one definition)
+    short = {k: v for k, v in _flight(100.0, completed=False).items() if k != "passed"}
+    hit = {k: v for k, v in _flight(100.0, collisions=2).items() if k != "passed"}  # reached the end, hit twice
+    assert not flight_passed(crashed) and not flight_passed(short) and not flight_passed(hit)
+    assert not any(map(flight_at_100pct, (crashed, short, hit))) and flight_at_100pct(_flight(100.0))
+    agg = aggregate_flights({"1": _flight(100.0), "2": crashed, "3": _flight(98.0, 1)})
+    assert agg["flights_at_100pct"] == 1 and agg["completed"] == 2 and agg["collisions"] == 1
+    assert agg["failed_seeds"] == [2, 3]
+    cfg = Table1Config(backends=("torch-fp32",))
+    md = markdown({"giusti": {"arch": "giusti", "outputs": 3, "params": 922019, "flight": agg}}, cfg).splitlines()
+    head, row = [c.strip() for c in md[0].split("|")], [c.strip() for c in md[2].split("|")]
+    cell = dict(zip(head, row))
+    assert cell["at 100 % (completed, no collision)"] == "1/3" and cell["completed"] == "2/3"
+    assert cell["collisions"] == "1"
+
+
+def test_heldout_counts_only_passes_at_100pct(tmp_path, monkeypatch):
+    """run_heldout's flights_at_100pct counted every flight with 100 % autonomy, a crashed one too."""
+    import trailnav.flight.experiments as E
+    from trailnav.flight.simflight import REVISIONS
+
+    class CrashingFlight:  # the flight's summary as SimFlight writes it; seed 2 ends in a tree at 40 m
+        def __init__(self, cfg, out, progress=None):
+            self.cfg, self.out = cfg, out
+
+        def run(self):
+            crash = self.cfg.seed == seeds[1]
+            s = {**_flight(100.0, completed=not crash, collisions=int(crash)), "seed": self.cfg.seed, **REVISIONS}
+            self.out.mkdir(parents=True, exist_ok=True)
+            (self.out / "summary.json").write_text(json.dumps(s))
+            return s
+
+    monkeypatch.setattr(E, "SimFlight", CrashingFlight)
+    seeds = held_out_seeds(3)
+    table = E.run_heldout(tmp_path, seeds=seeds)
+    assert table["mean_autonomy_pct"] == 100.0  # the measured autonomy, as flown ...
+    assert table["flights_at_100pct"] == 2 and table["completed"] == 2 and table["collisions"] == 1  # ... not passes
+    assert [r["at_100pct"] for r in table["rows"]] == [True, False, True]
+    assert [r["world"] for r in table["rows"]] == ["test #1", "test #2", "test #3"]
+    assert E.counts_text(table) == "2/3 at 100 % (completed 2/3, 1 collision)"
+    # a cached summary without what the table reads (no "completed") is flown again
+    old = json.loads((tmp_path / f"seed-{seeds[0]}" / "summary.json").read_text())
+    del old["completed"]
+    (tmp_path / f"seed-{seeds[0]}" / "summary.json").write_text(json.dumps(old))
+    assert not E.reusable(old)
+    E.run_heldout(tmp_path, seeds=seeds)
+    assert "completed" in json.loads((tmp_path / f"seed-{seeds[0]}" / "summary.json").read_text())
+
+
+def test_experiment_default_worlds_are_disjoint_test_worlds():
+    from trailnav.flight.experiments import DisturbanceConfig, LONG_K, seed_name
+
+    flights = set(flight_seeds(Table1Config(flights=400)))
+    assert {split_of(s) for s in flights | {DisturbanceConfig().seed, world_seed("test", LONG_K)}} == {"test"}
+    assert held_out_seeds(10) == [world_seed("test", k) for k in range(1, 11)] == flight_seeds(Table1Config(flights=10))
+    assert DisturbanceConfig().seed not in flights and world_seed("test", LONG_K) not in flights
+    assert seed_name(DisturbanceConfig().seed) == "test #500" and seed_name(3) == "train #3"
+    assert seed_name(-1) == "-1"
+
+
+def test_table1_heldout_datasets_are_rendered_from_test_worlds(tmp_path):
+    """The held-out sets came from train-range worlds (another dataset seed, the same namespace as training)."""
+    from trailnav.flight.table1 import make_datasets
+
+    cfg = Table1Config(heldout_trails=1, frames_per_trail=1)
+    train, held = make_datasets(cfg, tmp_path, train=False)
+    assert train == [] and [Path(d).name for d in held] == ["heldout-idsia", "heldout-lateral"]
+    for d in held:
+        record = json.loads((Path(d) / "dataset.json").read_text())
+        assert record["split"] == "test" and {split_of(s) for s in record["world_seeds"].values()} == {"test"}

@@ -15,61 +15,78 @@ def _print_json(data) -> None:
     print(json.dumps(data, indent=2, default=str))
 
 
-def _parse_contender(text: str, backend: str):
-    """LABEL=PATH[:3class] -> a Contender (a 3-class network steers with its orientation head only), on
-    ``backend`` unless that is an oracle (a network cannot run on ground truth)."""
+def _pairs(items: list[str], what: str) -> list[tuple[str, str]]:
     from ..errors import BadInputError
-    from ..flight.experiments import Contender
 
-    if "=" not in text:
-        raise BadInputError(f"--net {text!r}: expected LABEL=PATH")
-    label, path = text.split("=", 1)
-    on = {} if backend.startswith("oracle") else {"backend": backend}
-    return Contender(label.strip(), model=path.strip(), **on)
+    bad = [t for t in items if "=" not in t]
+    if bad:
+        raise BadInputError(f"--net {bad[0]!r}: expected {what}")
+    return [tuple(part.strip() for part in t.split("=", 1)) for t in items]
 
 
 @experiment_app.command("disturbance")
 def disturbance(
-    out: Path = typer.Option(Path("runs/disturbance"), help="Output folder (plot + JSON table)."),
+    out: Path = typer.Option(Path("runs/disturbance"), help="Output folder (plot + JSON table; the 3-class "
+                                                            "baselines it trains in OUT/baselines)."),
     model: Optional[Path] = typer.Option(None, help="TrailNet weights (default: the shipped model)."),
     backend: str = typer.Option("openvino-bf16", help="Inference backend; oracle: no network, only the "
-                                                       "ground-truth controllers (and any --net)."),
-    net: list[str] = typer.Option([], help="Another network to compare, LABEL=PATH (repeatable), "
-                                           "e.g. 'Giusti 3-class=models/giusti.safetensors'."),
-    seed: int = typer.Option(900_500, help="World seed (held out from training)."),
+                                                       "ground-truth controllers (and any --net / --baselines)."),
+    net: list[str] = typer.Option([], help="A 3-class (or other) network to compare, LABEL=PATH (repeatable), "
+                                           "e.g. 'Giusti et al.=models/giusti.safetensors'; with --net or "
+                                           "--baselines nothing is trained."),
+    baselines: Optional[Path] = typer.Option(None, help="A `trailnav experiment table1` output folder holding "
+                                                        "trained giusti and resnet18-3class weights."),
+    budget: int = typer.Option(200, help="Training steps for the 3-class baselines when neither --net nor "
+                                         "--baselines is given (table1's recipe, cached in OUT/baselines)."),
+    ablation: bool = typer.Option(False, help="Also fly TrailNet steering with its orientation head only "
+                                              "(an ablation, not one of the paper's contenders)."),
+    seed: Optional[int] = typer.Option(None, help="World seed (default: test world #500, 20000000500, held out "
+                                                  "from training; trailnav.splits)."),
     length: float = typer.Option(100.0, help="Trail length in metres (at least 50); the disturbances are at 20, "
                                              "50 and 80 % of it."),
+    threads: Optional[int] = typer.Option(None, help="Threads for training the baselines."),
     no_oracle: bool = typer.Option(False, help="Leave out the ground-truth reference controllers."),
 ):
-    """A straight 2 m wide trail at 2 m/s and 2 m altitude; a 2 s rotation injected left or right at three
-    points (20, 50 and 80 % of --length); 6-class TrailNet against 3-class (orientation-only) control. Writes
-    disturbance.png and disturbance.json (recovery time and largest deviation per disturbance)."""
+    """The paper's Fig. 7: a straight 2 m wide trail at 2 m/s and 2 m altitude; a 2 s rotation injected left or
+    right at three points (20, 50 and 80 % of --length); the 6-class TrailNet against separately trained 3-class
+    networks (Giusti et al. and a view-orientation-only ResNet-18, which steer with their orientation head only).
+    Writes disturbance.png and disturbance.json (recovery time and largest deviation per disturbance)."""
     from ..errors import BadInputError
     from ..flight.command import resolve_model
-    from ..flight.experiments import DisturbanceConfig, default_contenders, run_disturbance
+    from ..flight.experiments import DisturbanceConfig, disturbance_contenders, run_disturbance, seed_name
     from ..flight.progress import flight_progress
 
     if not length > 0:
         raise BadInputError(f"--length must be > 0 m, got {length}")
+    cfg = DisturbanceConfig(length_m=length, **({} if seed is None else {"seed": seed}))
+    cfg.checked()  # bad settings are one line before minutes of training
     model_path, _ = resolve_model(model, backend)  # no shipped model: one line now, not after the folder
-    contenders = default_contenders(model_path, backend, [_parse_contender(n, backend) for n in net])
+    contenders = disturbance_contenders(out, model_path, backend, nets=_pairs(net, "LABEL=PATH"),
+                                        baselines=baselines, budget=budget, ablation=ablation,
+                                        table1={"threads": threads},
+                                        progress=lambda text: print(f"[baselines] {text}", flush=True))
     if no_oracle:
-        contenders = [c for c in contenders if not c.backend.startswith("oracle")]
+        contenders = [c for c in contenders if c.role != "reference"]
     if not contenders:  # an empty list would mean the defaults to run_disturbance
         raise BadInputError(f"--backend {backend} flies no network and --no-oracle leaves out the ground-truth "
                             f"controllers: nothing to fly (add --net LABEL=WEIGHTS)")
-    cfg = DisturbanceConfig(seed=seed, length_m=length, contenders=contenders)
+    cfg.contenders = contenders
+    print(f"world: seed {cfg.seed} ({seed_name(cfg.seed)}), straight {cfg.trail_width_m:g} m trail, {length:g} m")
     table = run_disturbance(cfg, out, progress_ctx=lambda label, goal: flight_progress(label[:28], goal))
+    width = max(len(r["label"]) for r in table["results"])
     for r in table["results"]:
         rec = ", ".join("-" if d["recovery_s"] is None else f"{d['recovery_s']:.1f}s" for d in r["disturbances"])
-        print(f"{r['label']:<55} recovery {rec:<22} max deviation {r['max_deviation_m']} m")
+        ended = "completed" if r.get("completed") else f"not completed ({r['end_reason']})"
+        print(f"{r['label']:<{width}}  recovery {rec:<22} max deviation {r['max_deviation_m']} m, {ended}, "
+              f"{r['collisions']} collisions")
     print(f"wrote {out / 'disturbance.png'} and {out / 'disturbance.json'}")
 
 
 @experiment_app.command("long")
 def long_flight(
     out: Path = typer.Option(Path("runs/long"), help="Run folder."),
-    seed: int = typer.Option(900_900, help="World seed (held out from training)."),
+    seed: Optional[int] = typer.Option(None, help="World seed (default: test world #900, 20000000900, held out "
+                                                  "from training; trailnav.splits)."),
     distance: float = typer.Option(1000.0, help="Trail length in metres."),
     model: Optional[Path] = typer.Option(None, help="TrailNet weights (default: the shipped model)."),
     backend: str = typer.Option("openvino-bf16", help="Inference backend."),
@@ -79,9 +96,12 @@ def long_flight(
 ):
     """The paper's longest flight: a 1 km zigzag over hilly terrain."""
     from ..flight.command import prepare_flight_folder, resolve_model
+    from ..flight.experiments import LONG_K
     from ..flight.progress import flight_progress
     from ..flight.simflight import FlightConfig, SimFlight
+    from ..splits import world_seed
 
+    seed = world_seed("test", LONG_K) if seed is None else seed
     model_path, _ = resolve_model(model, backend)
     cfg = FlightConfig(seed=seed, trail="long", distance_m=distance, backend=backend, model=model_path, video=video,
                        calib=str(calib) if calib is not None else None)
@@ -98,10 +118,16 @@ def _report(summary: dict, out: Path, json_out: bool) -> None:
         _print_json({k: v for k, v in summary.items() if k not in ("modules", "override_events",
                                                                     "collision_events")})
         return
-    keys = ("distance_m", "mean_speed_mps", "autonomy_pct", "overrides", "mean_abs_lateral_m",
-            "max_abs_lateral_m", "collisions", "realtime_factor", "end_reason")
+    from ..flight.experiments import flight_at_100pct, flight_passed, seed_name
+
+    keys = ("distance_m", "completed", "collisions", "autonomy_pct", "overrides", "mean_speed_mps",
+            "mean_abs_lateral_m", "max_abs_lateral_m", "realtime_factor", "end_reason")
+    if summary.get("seed") is not None:
+        print(f"{'world':>20}: seed {summary['seed']} ({seed_name(summary['seed'])})")
     for k in keys:
         print(f"{k:>20}: {summary.get(k)}")
+    print(f"{'passed':>20}: {flight_passed(summary)} (completed, no collision)"
+          f"{'; at 100 % autonomy' if flight_at_100pct(summary) else ''}")
     print(f"run folder: {out}")
 
 
@@ -116,11 +142,12 @@ def table1(
     lr: list[str] = typer.Option([], help="ARCH=LR: that network's learning rate (repeatable); default: "
                                           "trailnav train's."),
     data: list[Path] = typer.Option([], help="Training folders (IDSIA rig and lateral rig); default: generated."),
-    heldout: list[Path] = typer.Option([], help="Held-out folders; default: generated from held-out seeds."),
+    heldout: list[Path] = typer.Option([], help="Held-out folders; default: generated from test worlds."),
     trails: int = typer.Option(4, help="Generated training trails per rig."),
     frames: int = typer.Option(60, help="Rig poses per generated trail."),
     distance: float = typer.Option(250.0, help="Length of the held-out zigzag for the autonomy flights."),
-    flights: int = typer.Option(3, help="Autonomy flights per network, on held-out seeds 900001, 900002, ..."),
+    flights: int = typer.Option(3, help="Autonomy flights per network, on held-out zigzags: test worlds #1, #2, "
+                                        "... (seeds 20000000001, ...; trailnav.splits)."),
     backend: list[str] = typer.Option([], help="Backends to time (default: all)."),
     skip: list[str] = typer.Option([], help="Leave out: runtime, accuracy or autonomy (repeatable)."),
     threads: Optional[int] = typer.Option(None, help="Threads for training and inference."),
@@ -160,7 +187,8 @@ def table1(
 def heldout(
     out: Path = typer.Option(Path("runs/heldout"), help="Output folder (heldout.json, one run folder per seed)."),
     seeds: int = typer.Option(10, help="How many held-out trails."),
-    first_seed: int = typer.Option(900_001, help="First world seed (held out from training)."),
+    first_seed: Optional[int] = typer.Option(None, help="First world seed (default: test world #1, "
+                                                        "20000000001, held out from training; trailnav.splits)."),
     distance: float = typer.Option(250.0, help="Metres per flight."),
     trail: str = typer.Option("zigzag", help="straight, zigzag or long."),
     model: Optional[Path] = typer.Option(None, help="TrailNet weights (default: the shipped model)."),
@@ -170,15 +198,16 @@ def heldout(
 ):
     """Autonomy over several held-out trails (the target: 100 % on at least 10 zigzags of 250 m)."""
     from ..flight.command import resolve_model
-    from ..flight.experiments import held_out_seeds, run_heldout
+    from ..flight.experiments import counts_text, held_out_seeds, run_heldout
     from ..flight.progress import flight_progress
 
     model_path, _ = resolve_model(model, backend)
-    table = run_heldout(out, seeds=held_out_seeds(seeds, first_seed), distance_m=distance, trail=trail,
-                        backend=backend, model=model_path, threads=threads,
-                        calib=str(calib) if calib is not None else None, progress_ctx=lambda label, goal: flight_progress(label, goal))
+    picked = held_out_seeds(seeds) if first_seed is None else held_out_seeds(seeds, first_seed)
+    table = run_heldout(out, seeds=picked, distance_m=distance, trail=trail, backend=backend, model=model_path,
+                        threads=threads, calib=str(calib) if calib is not None else None,
+                        progress_ctx=lambda label, goal: flight_progress(label, goal))
     for r in table["rows"]:
-        print(f"seed {r['seed']}: autonomy {r['autonomy_pct']}% ({r['overrides']} overrides), "
-              f"{r['distance_m']} m, {r['end_reason']}")
-    print(f"mean autonomy {table['mean_autonomy_pct']}%, {table['flights_at_100pct']}/{table['flights']} flights "
-          f"at 100%; wrote {out / 'heldout.json'}")
+        print(f"seed {r['seed']} ({r['world']}): autonomy {r['autonomy_pct']}% ({r['overrides']} overrides), "
+              f"{r['distance_m']} m, {'completed' if r['completed'] else 'not completed'}, {r['collisions']} "
+              f"collisions, {r['end_reason']}{'' if r['at_100pct'] else '  [not a pass]'}")
+    print(f"mean autonomy {table['mean_autonomy_pct']}%, {counts_text(table)}; wrote {out / 'heldout.json'}")

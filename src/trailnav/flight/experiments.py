@@ -17,26 +17,96 @@ import numpy as np
 
 from ..errors import BadInputError
 from ..runs import code_version, read_json, start_run, write_json
+from ..splits import split_of, index_in_split, world_seed
 from .plots import plot_disturbance
 from .safety import SafetyConfig
-from .simflight import HELD_OUT_SEED_BASE, REVISIONS, FlightConfig, SimFlight, flown_under_current_revisions
+from .simflight import REVISIONS, FlightConfig, SimFlight, flown_under_current_revisions
+
+# Default worlds of the experiments: test worlds (trailnav.splits), a separate block of them per use so that no
+# two experiments share a world unless they mean to (table1's autonomy flights and `experiment heldout` fly the
+# same zigzags, test #1, #2, ...).
+HELDOUT_FLIGHTS_K = 1  # held-out zigzags: test #1, #2, ... (table1's autonomy flights, experiment heldout)
+DISTURBANCE_K = 500  # the disturbance experiment's straight trail
+LONG_K = 900  # the long flight's hilly zigzag
+TABLE1_DATA_SEED = 1000  # table1's held-out datasets: this dataset seed drawing test worlds
+
+
+def seed_name(seed: int) -> str:
+    """A world seed as reports print it: 'test #1' (its split and number within it), or the bare number for a
+    seed outside every split."""
+    try:
+        return f"{split_of(seed)} #{index_in_split(seed)}"
+    except BadInputError:
+        return str(seed)
+
+
+# ---------------------------------------------------------------------- what counts as a pass
+RECORD_KEYS = ("autonomy_pct", "completed", "collisions")  # what an aggregate reads from a flight's summary
+
+
+def flight_passed(summary: dict) -> bool:
+    """Whether a flight reached its distance without a collision, and passed by its own verdict where its summary
+    records one (``simflight``'s "passed": completed, nothing hit, no override): the one definition every
+    aggregate uses."""
+    verdict = summary["passed"] if "passed" in summary else summary.get("completed")
+    return bool(verdict) and bool(summary.get("completed")) and int(summary.get("collisions") or 0) == 0
+
+
+def flight_at_100pct(summary: dict) -> bool:
+    """A pass at full autonomy: completed, no collision and 100 % autonomy. A flight that stopped short counts 0
+    towards this whatever its autonomy over the part it flew (a crash at 30 m flown without an override is not a
+    100 % flight)."""
+    return flight_passed(summary) and float(summary.get("autonomy_pct") or 0.0) >= 100.0
+
+
+def flight_counts(summaries: list[dict]) -> dict:
+    """What every experiment table shows beside autonomy: flights, how many completed their distance, collisions
+    summed, and passes (completed, no collision, 100 % autonomy)."""
+    return {"flights": len(summaries), "completed": sum(bool(s.get("completed")) for s in summaries),
+            "collisions": sum(int(s.get("collisions") or 0) for s in summaries),
+            "flights_at_100pct": sum(flight_at_100pct(s) for s in summaries)}
+
+
+def counts_text(c: dict) -> str:
+    """'2/3 at 100 % (completed 3/3, 1 collision)': the pass count first, then why the others fell short."""
+    n = c["flights"]
+    return (f"{c['flights_at_100pct']}/{n} at 100 % (completed {c['completed']}/{n}, {c['collisions']} "
+            f"collision{'' if c['collisions'] == 1 else 's'})")
+
+
+def reusable(summary: dict, also: tuple = ()) -> bool:
+    """A cached flight an aggregate may take: flown under today's safety pilot and world (``simflight.REVISIONS``)
+    and recording what the aggregate reads (``RECORD_KEYS`` and ``also``); anything else is flown again."""
+    return flown_under_current_revisions(summary) and all(k in summary for k in (*RECORD_KEYS, *also))
 
 
 # ---------------------------------------------------------------------- disturbance recovery (Fig. 7)
 @dataclass
 class Contender:
-    """One network in the comparison: a label, a backend (or oracle) and weights; ``use_lateral`` False steers
-    with the orientation head only (a 3-class controller)."""
+    """One controller in the comparison: a label (naming its class count and how it was trained), a backend (or
+    oracle) and weights; ``use_lateral`` False steers with the orientation head only (beta2 = 0, redtail's
+    dnn_class_count 3). ``classes``: the network's outputs as classes (3 or 6); ``training``: how its weights
+    were made; ``role``: "network", "ablation" or "reference" (ground truth)."""
 
     label: str
     backend: str = "openvino-bf16"
     model: str | None = None
     use_lateral: bool = True
+    classes: int | None = None
+    training: str = ""
+    role: str = "network"
+
+
+# The paper's Fig. 7 compares TrailNet with two separately trained 3-class networks: Giusti et al.'s and a
+# view-orientation-only standard ResNet-18.
+BASELINE_ARCHS = ("giusti", "resnet18-3class")
+BASELINE_NAMES = {"giusti": "Giusti et al.", "resnet18-3class": "ResNet-18"}
+DEFAULT_BASELINE_BUDGET = 200  # optimiser steps of their one (orientation) stage when the experiment trains them
 
 
 @dataclass
 class DisturbanceConfig:
-    seed: int = HELD_OUT_SEED_BASE + 500
+    seed: int = world_seed("test", DISTURBANCE_K)
     length_m: float = 100.0
     trail_width_m: float = 2.0  # the paper: a 2 m wide trail
     altitude_m: float = 2.0  # at 2 m altitude
@@ -50,6 +120,18 @@ class DisturbanceConfig:
     camera_width: int = 320
     camera_height: int = 180
     contenders: list[Contender] = field(default_factory=list)
+
+    def checked(self) -> "DisturbanceConfig":
+        """The settings checked (one-line errors), with the default marks filled in."""
+        split_of(self.seed)
+        if not self.length_m >= MIN_LENGTH_M:
+            raise BadInputError(f"--length must be at least {MIN_LENGTH_M:g} m (the disturbances at 20, 50 and 80 % "
+                                f"of it need {0.3 * MIN_LENGTH_M:g} m between them), got {self.length_m:g}")
+        cfg = dataclasses.replace(self, marks=tuple(self.marks) or default_marks(self.length_m))
+        if any(not 0 < s < cfg.length_m for s, _ in cfg.marks):
+            raise BadInputError(f"disturbance marks {[s for s, _ in cfg.marks]} must lie within the "
+                                f"{cfg.length_m:g} m")
+        return cfg
 
 
 MIN_LENGTH_M = 50.0  # 15 m between marks: the 2 s rotation, TrailNet's ~3 s recovery and the 1 s hold at 2 m/s
@@ -95,41 +177,139 @@ def disturbance_metrics(arrays: dict, disturbances: list[dict], *, recover_later
     return rows
 
 
-def default_contenders(model: str | None = None, backend: str = "openvino-bf16",
-                       extra: list[Contender] | None = None) -> list[Contender]:
-    """The shipped 6-class TrailNet, the same net steering with its orientation head only (3-class control),
-    any 3-class networks given, and the ground-truth oracle for reference. With an oracle ``backend`` no network
-    flies: the TrailNet pair would be the two references again under a network's name, so it is left out."""
-    from .simflight import ORACLE_BACKENDS
+def weights_description(model: str | None) -> str:
+    """How a weights file was made, as a contender's label says it: the shipped model, or the file's name."""
+    from ..deploy.weights import shipped_model_or_none
 
-    out = [] if backend in ORACLE_BACKENDS else [
-        Contender("TrailNet 6-class", backend, model, True),
-        Contender("TrailNet, orientation head only (3-class control)", backend, model, False)]
-    out += list(extra or [])
-    out += [Contender("oracle 6-class (ground truth)", "oracle", None, True),
-            Contender("oracle 3-class (ground truth)", "oracle-3class", None, False)]
+    shipped = shipped_model_or_none()
+    if model is None or (shipped is not None and Path(model).resolve() == Path(shipped).resolve()):
+        return "shipped model"
+    return f"weights {Path(model).name}"
+
+
+def net_contender(label: str, path: str, backend: str = "openvino-bf16", training: str | None = None) -> Contender:
+    """A network from a weights file: its class count read from the file (a 3-output network steers with its
+    orientation head only), on ``backend`` unless that is an oracle (a network cannot run on ground truth)."""
+    from ..deploy.weights import read_header
+    from .simflight import ORACLE_BACKENDS
+    from .. import nets
+
+    _, meta = read_header(path)
+    classes = int(meta.get("outputs") or nets.arch_info(meta.get("arch"))["outputs"])
+    training = training or weights_description(path)
+    on = {} if backend in ORACLE_BACKENDS else {"backend": backend}
+    return Contender(f"{label} {classes}-class ({training})", model=str(path), use_lateral=classes == 6,
+                     classes=classes, training=training, **on)
+
+
+def baselines_from_table1(folder: str | Path, backend: str = "openvino-bf16", trained_here: bool = False
+                          ) -> list[Contender]:
+    """The 3-class networks of a `trailnav experiment table1` output folder (``BASELINE_ARCHS``), labelled with
+    their training budget; a one-line error naming the command that adds one the folder lacks."""
+    folder = Path(folder)
+    rows = (read_json(folder / "table1.json", {}) or {}).get("rows", {})
+    out = []
+    for arch in BASELINE_ARCHS:
+        row = rows.get(arch) or {}
+        # weights it trained lie in its models/ (table1.json records the path as the run was given it, which
+        # may be relative to another folder); weights it was given are where --net said
+        path = folder / "models" / f"{arch}.safetensors" if row.get("train_s") is not None else row.get("weights")
+        if not row.get("weights") or not Path(path).is_file():
+            raise BadInputError(
+                f"{folder}: no {arch} weights (table1.json's rows: {', '.join(rows) or 'none'}); add them with "
+                f"`trailnav experiment table1 --out {folder} --arch {arch} --skip runtime --skip accuracy "
+                f"--skip autonomy` (with that table's other settings)")
+        if row.get("train_s") is None:
+            training = weights_description(path)
+        else:
+            steps = row.get("budget_steps")
+            budget = f"{steps} step{'' if steps == 1 else 's'}"
+            training = (f"trained here, {budget}, table1 recipe" if trained_here
+                        else f"trained by table1 in {folder}, {budget}")
+        c = net_contender(BASELINE_NAMES[arch], str(path), backend, training)
+        if c.classes != 3:
+            raise BadInputError(f"{path}: a {c.classes}-class {arch}; the disturbance experiment's baselines are "
+                                f"3-class networks")
+        out.append(c)
     return out
 
 
-def run_disturbance(cfg: DisturbanceConfig, out: str | Path, progress_ctx: Callable | None = None) -> dict:
-    """Fly every contender over the same world with the same disturbances. ``progress_ctx(label, goal_m)``
-    returns a context manager yielding a progress callback (see ``trailnav.flight.progress``)."""
-    out = Path(out)
-    contenders = cfg.contenders or default_contenders()
-    from ..deploy.backends import BACKENDS
-    from ..deploy.weights import read_header
+def train_baselines(folder: str | Path, budget: int = DEFAULT_BASELINE_BUDGET, progress=None, **table1) -> Path:
+    """Train the 3-class baselines with table1's recipe and caching (a killed run continues; a rerun under other
+    settings is refused) into ``folder``, a table1 output folder; ``table1``: other ``Table1Config`` settings
+    (data, threads, ...). Only their training is done: no run time, accuracy or flights."""
+    from .table1 import Table1Config, run_table1
+
+    cfg = Table1Config(archs=BASELINE_ARCHS, budget_steps=int(budget),
+                       skip=("runtime", "accuracy", "autonomy"), **table1)
+    run_table1(cfg, folder, progress=progress)
+    return Path(folder)
+
+
+def default_contenders(model: str | None = None, backend: str = "openvino-bf16",
+                       extra: list[Contender] | None = None, ablation: bool = False) -> list[Contender]:
+    """The 6-class TrailNet, the 3-class networks given (``extra``: the baselines), and the ground-truth oracles
+    for reference; ``ablation`` adds the same TrailNet steering with its orientation head only (a network
+    trained for 6 classes run as a 3-class controller: not one of the paper's contenders). With an oracle
+    ``backend`` no TrailNet flies: it would be the two references again under a network's name."""
     from .simflight import ORACLE_BACKENDS
 
-    # every check before the run folder and the first progress bar: one line, not a folder holding run.json
-    if not cfg.length_m >= MIN_LENGTH_M:
-        raise BadInputError(f"--length must be at least {MIN_LENGTH_M:g} m (the disturbances at 20, 50 and 80 % of "
-                            f"it need {0.3 * MIN_LENGTH_M:g} m between them), got {cfg.length_m:g}")
-    cfg = dataclasses.replace(cfg, marks=tuple(cfg.marks) or default_marks(cfg.length_m))  # recorded as flown
-    if any(not 0 < s < cfg.length_m for s, _ in cfg.marks):
-        raise BadInputError(f"disturbance marks {[s for s, _ in cfg.marks]} must lie within the {cfg.length_m:g} m")
-    bad = sorted({c.backend for c in contenders} - set(BACKENDS) - set(ORACLE_BACKENDS))
+    how = weights_description(model)
+    out = [] if backend in ORACLE_BACKENDS else [
+        Contender(f"TrailNet 6-class ({how})", backend, model, True, classes=6, training=how)]
+    out += list(extra or [])
+    if ablation and backend not in ORACLE_BACKENDS:
+        out.append(Contender(f"ablation: TrailNet 6-class steering with its orientation head only ({how})",
+                             backend, model, False, classes=6, training=how, role="ablation"))
+    out += [Contender("oracle 6-class (ground truth)", "oracle", None, True, 6, "ground truth", "reference"),
+            Contender("oracle 3-class (ground truth)", "oracle-3class", None, False, 3, "ground truth", "reference")]
+    return out
+
+
+def check_backends(backends) -> None:
+    """A one-line error for a backend that is neither an inference backend nor an oracle."""
+    from ..deploy.backends import BACKENDS
+    from .simflight import ORACLE_BACKENDS
+
+    bad = sorted(set(backends) - set(BACKENDS) - set(ORACLE_BACKENDS))
     if bad:
         raise BadInputError(f"--backend {', '.join(bad)}: choose from {', '.join((*BACKENDS, *ORACLE_BACKENDS))}")
+
+
+def disturbance_contenders(out: str | Path, model: str | None = None, backend: str = "openvino-bf16", *,
+                           nets: tuple = (), baselines: str | Path | None = None,
+                           budget: int = DEFAULT_BASELINE_BUDGET, ablation: bool = False, table1: dict | None = None,
+                           progress: Callable[[str], None] | None = None) -> list[Contender]:
+    """The experiment's contenders (``default_contenders``) with their 3-class networks from ``nets`` (LABEL=PATH
+    pairs, as tuples), from ``baselines`` (a table1 output folder), or, when neither is given, trained here with
+    table1's recipe at ``budget`` steps into OUT/baselines (``train_baselines``; ``table1``: other Table1Config
+    settings). An oracle ``backend`` trains nothing: no network of its own flies."""
+    from .simflight import ORACLE_BACKENDS
+
+    if isinstance(budget, bool) or int(budget) != budget or budget < 1:
+        raise BadInputError(f"--budget must be an integer of at least 1, got {budget}")
+    check_backends([backend])  # before minutes of training
+    extra = [net_contender(label, path, backend) for label, path in nets]
+    if baselines is not None:
+        extra += baselines_from_table1(baselines, backend)
+    elif not nets and backend not in ORACLE_BACKENDS:
+        folder = train_baselines(Path(out) / "baselines", budget, progress=progress, **(table1 or {}))
+        extra += baselines_from_table1(folder, backend, trained_here=True)
+    return default_contenders(model, backend, extra, ablation=ablation)
+
+
+def run_disturbance(cfg: DisturbanceConfig, out: str | Path, progress_ctx: Callable | None = None) -> dict:
+    """Fly every contender over the same world with the same disturbances (no contenders: the TrailNet and the
+    references, ``default_contenders``; ``disturbance_contenders`` adds the 3-class networks).
+    ``progress_ctx(label, goal_m)`` returns a context manager yielding a progress callback (see
+    ``trailnav.flight.progress``)."""
+    out = Path(out)
+    contenders = cfg.contenders or default_contenders()
+    from ..deploy.weights import read_header
+
+    # every check before the run folder and the first progress bar: one line, not a folder holding run.json
+    cfg = cfg.checked()  # with its marks, recorded as flown
+    check_backends({c.backend for c in contenders})
     for c in contenders:  # a bad weights file is one line now, not after minutes of flying the others
         if c.model is not None:
             read_header(c.model)
@@ -162,22 +342,25 @@ def run_disturbance(cfg: DisturbanceConfig, out: str | Path, progress_ctx: Calla
                                    recover_yaw_deg=cfg.recover_yaw_deg, recover_hold_s=cfg.recover_hold_s)
         rec = [r["recovery_s"] for r in rows]
         results.append({
-            "label": c.label, "backend": c.backend, "model": summary.get("model"), "steering_heads":
+            "label": c.label, "classes": c.classes, "training": c.training, "role": c.role,
+            "backend": c.backend, "model": summary.get("model"), "steering_heads":
                 "vo+lo" if c.use_lateral else "vo", "disturbances": rows,
             "mean_recovery_s": round(float(np.mean(rec)), 3) if rec and all(r is not None for r in rec) else None,
             "recovered": sum(r is not None for r in rec), "max_deviation_m": max((r["max_deviation_m"] for r in rows),
                                                                                   default=None),
-            "collisions": summary["collisions"], "end_reason": summary["end_reason"],
+            "collisions": summary["collisions"], "completed": bool(summary.get("completed")),
+            "passed": flight_passed(summary), "end_reason": summary["end_reason"],
             "mean_speed_mps": summary["mean_speed_mps"], "distance_m": summary["distance_m"]})
         short = f" ({len(rows)} of {len(cfg.marks)} injected)" if len(rows) < len(cfg.marks) else ""
         panels.append({"label": f"{c.label}: recovery "
                                 + ", ".join("-" if r is None else f"{r:.1f}s" for r in rec) + short,
-                       "s": arrays["s"], "lateral": arrays["lateral"]})
+                       "role": c.role, "s": arrays["s"], "lateral": arrays["lateral"]})
         record_path.parent.mkdir(exist_ok=True)
         write_json(record_path, {"key": key, "result": results[-1],  # each contender kept as it lands
-                                 "panel": {"label": panels[-1]["label"], "s": arrays["s"].tolist(),
+                                 "panel": {"label": panels[-1]["label"], "role": c.role, "s": arrays["s"].tolist(),
                                            "lateral": arrays["lateral"].tolist()}})
-    table = {"experiment": "disturbance", "config": dataclasses.asdict(cfg), "results": results}
+    table = {"experiment": "disturbance", "world": seed_name(cfg.seed), "config": dataclasses.asdict(cfg),
+             "results": results}
     write_json(out / "disturbance.json", table)
     plot_disturbance(out / "disturbance.png", panels, trail_width=cfg.trail_width_m,
                      marks=list(cfg.marks),
@@ -203,9 +386,11 @@ def _contender_key(cfg: "DisturbanceConfig", c: Contender) -> dict:
 
 
 # ---------------------------------------------------------------------- several held-out flights
-def held_out_seeds(n: int, base: int = HELD_OUT_SEED_BASE + 1) -> list[int]:
+def held_out_seeds(n: int, base: int = world_seed("test", HELDOUT_FLIGHTS_K)) -> list[int]:
+    """``n`` consecutive world seeds from ``base`` (default: the held-out zigzags, test #1, #2, ...)."""
     if n < 1:
         raise BadInputError("need at least one seed")
+    split_of(base + n - 1)  # a one-line error for seeds beyond the last split
     return [base + i for i in range(n)]
 
 
@@ -214,9 +399,8 @@ def run_heldout(out: str | Path, *, seeds: list[int], distance_m: float = 250.0,
                 calib: str | None = None, progress_ctx: Callable | None = None) -> dict:
     """Fly the same network over several held-out trails (the autonomy target: 100 % on >= 10 zigzags).
     Each flight is a run folder OUT/seed-N (topdown.png, summary.json; no video); a rerun skips finished ones
-    unless they were flown under older revisions (``simflight.REVISIONS``)."""
-    import json
-
+    unless they were flown under older revisions (``simflight.REVISIONS``) or lack what the table reads
+    (``reusable``). "At 100 %" counts passes only (``flight_at_100pct``)."""
     out = Path(out)
     FlightConfig(backend=backend, calib=calib).validate()  # a bad --calib is one line, before any flight
     start_run(out, "experiment-heldout", {"seeds": seeds, "distance_m": distance_m, "trail": trail,
@@ -228,19 +412,20 @@ def run_heldout(out: str | Path, *, seeds: list[int], distance_m: float = 250.0,
             s = read_json(run_dir / "summary.json", {})
         except BadInputError:  # torn by a power cut: that flight is flown again
             s = {}
-        if not flown_under_current_revisions(s):  # not flown yet, or by an older safety pilot or world
+        if not reusable(s):  # not flown yet, or by an older safety pilot or world
             fc = FlightConfig(seed=seed, trail=trail, distance_m=distance_m, backend=backend, model=model,
                               threads=threads, calib=calib, video=False, mcap=False)
-            ctx = progress_ctx(f"seed {seed}", distance_m) if progress_ctx else contextlib.nullcontext(None)
+            ctx = progress_ctx(seed_name(seed), distance_m) if progress_ctx else contextlib.nullcontext(None)
             with ctx as cb:
                 s = SimFlight(fc, run_dir, progress=cb).run()
-        rows.append({k: s.get(k) for k in ("seed", "autonomy_pct", "overrides", "distance_m", "completed",
-                                           "mean_abs_lateral_m", "max_abs_lateral_m", "collisions",
-                                           "realtime_factor", "end_reason")})
+        rows.append({**{k: s.get(k) for k in ("seed", "autonomy_pct", "overrides", "distance_m", "completed",
+                                              "mean_abs_lateral_m", "max_abs_lateral_m", "collisions",
+                                              "realtime_factor", "end_reason")},
+                     "world": seed_name(seed), "passed": flight_passed(s), "at_100pct": flight_at_100pct(s)})
         write_json(out / "heldout.json", {"rows": rows})
     auto = [r["autonomy_pct"] for r in rows]
     table = {"experiment": "heldout", "trail": trail, "distance_m": distance_m, "backend": backend, "model": model,
-             "flights": len(rows), "mean_autonomy_pct": round(float(np.mean(auto)), 3) if auto else None,
-             "flights_at_100pct": sum(a >= 100.0 for a in auto), "rows": rows}
+             "mean_autonomy_pct": round(float(np.mean(auto)), 3) if auto else None, **flight_counts(rows),
+             "rows": rows}
     write_json(out / "heldout.json", table)
     return table

@@ -68,14 +68,17 @@ def plot_disturbance(path, runs: list[dict], *, trail_width: float, marks: list[
                      title: str = "") -> Path:
     """The paper's Fig. 7: top-down trajectories (along-trail distance vs lateral offset), one panel per net.
 
-    ``runs``: [{"label", "s": array, "lateral": array}]; ``marks``: (s, "left"|"right") of each disturbance.
+    ``runs``: [{"label", "s": array, "lateral": array, "role"}]; ``marks``: (s, "left"|"right") of each
+    disturbance. ``role`` (default "network"): "reference" (ground truth) panels are drawn grey and "ablation"
+    ones orange, so that only the networks compared stand out in blue.
     """
     path = Path(path)
     fig, axes = plt.subplots(len(runs), 1, figsize=(11, 1.9 * len(runs) + 0.6), sharex=True, squeeze=False)
     for ax, run in zip(axes[:, 0], runs):
         ax.axhspan(-trail_width / 2, trail_width / 2, color="#d9c39a", alpha=0.7, lw=0)
         ax.axhline(0, color="#8a6d3b", ls="--", lw=0.6)
-        ax.plot(run["s"], run["lateral"], color="#1f5fbf", lw=1.5)
+        colour = {"reference": "#7f7f7f", "ablation": "#e07b00"}.get(run.get("role", "network"), "#1f5fbf")
+        ax.plot(run["s"], run["lateral"], color=colour, lw=1.5)
         for s, side in marks:
             ax.annotate("", xy=(s, 1.0 if side == "left" else -1.0), xytext=(s, 0.0),
                         arrowprops={"arrowstyle": "->", "color": "#d62728"})

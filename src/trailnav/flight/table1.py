@@ -12,7 +12,7 @@ that made the cached numbers, ``settings``):
 4. accuracy: ``trailnav.learn.evaluate`` on the held-out data, per head;
 5. autonomy: closed-loop flights per network on the same held-out zigzags (``flights`` seeds, the first
    ``flight_seed``), with the virtual safety pilot; the row keeps every flight and their mean. One seed cannot
-   separate networks (every network of a first run flew seed 900001 at 100 %), hence several.
+   separate networks (every network of a first run flew the first held-out zigzag at 100 %), hence several.
 """
 
 from __future__ import annotations
@@ -27,7 +27,10 @@ from typing import Callable
 
 from ..errors import BadInputError
 from ..runs import read_json, start_run, write_bytes_atomic, write_json
-from .simflight import HELD_OUT_SEED_BASE, REVISIONS, FlightConfig, SimFlight, flown_under_current_revisions
+from ..splits import world_seed
+from .experiments import (HELDOUT_FLIGHTS_K, TABLE1_DATA_SEED, flight_at_100pct, flight_counts, flight_passed,
+                          reusable, seed_name)
+from .simflight import REVISIONS, FlightConfig, SimFlight
 
 TABLE_I_ARCHS = ("giusti", "resnet18", "mini-alexnet", "squeezenet", "trailnet")
 SKIPPABLE = ("runtime", "accuracy", "autonomy")
@@ -44,12 +47,12 @@ class Table1Config:
     heldout_trails: int = 2
     frames_per_trail: int = 60
     data_seed: int = 11
-    heldout_seed: int = HELD_OUT_SEED_BASE + 777
+    heldout_seed: int = TABLE1_DATA_SEED  # the held-out datasets' seed; their worlds are test worlds
     nets: dict = field(default_factory=dict)  # arch -> weights to use instead of training
     lr: dict = field(default_factory=dict)  # arch -> learning rate (default: trailnav train's)
     backends: tuple = ("torch-fp32", "torch-bf16", "onnxruntime-fp32", "openvino-bf16", "openvino-int8")
     runtime_iters: int = 30
-    flight_seed: int = HELD_OUT_SEED_BASE + 1  # the first of ``flights`` consecutive held-out world seeds
+    flight_seed: int = world_seed("test", HELDOUT_FLIGHTS_K)  # the first of ``flights`` consecutive test worlds
     flights: int = 3
     flight_distance_m: float = 250.0
     flight_backend: str = "openvino-bf16"
@@ -100,22 +103,27 @@ def _log(progress, text: str) -> None:
         progress(text)
 
 
-def make_datasets(cfg: Table1Config, out: Path, progress=None) -> tuple[list[str], list[str]]:
-    """Training and held-out datasets (IDSIA rig for orientation, lateral rig for offset)."""
+def make_datasets(cfg: Table1Config, out: Path, progress=None, *, train: bool = True, lateral: bool = True,
+                  heldout: bool = True) -> tuple[list[str], list[str]]:
+    """Training and held-out datasets (IDSIA rig for orientation, lateral rig for offset), each generated only
+    where it is asked for and no folder was given: ``train`` (``lateral``: with the lateral-rig set, which only
+    6-output networks train on) from train worlds, ``heldout`` from test worlds (``trailnav.splits``)."""
     from ..sim.dataset import DatasetConfig, write_dataset
 
-    def gen(name, rig, trails, seed):
+    def gen(name, rig, trails, seed, split):
         d = out / "data" / name
         _log(progress, f"dataset {name}: {trails} trails x {cfg.frames_per_trail} poses ({rig} rig)")
-        write_dataset(d, DatasetConfig(rig=rig, trails=trails, seed=seed, frames_per_trail=cfg.frames_per_trail),
-                      progress=False)
+        write_dataset(d, DatasetConfig(rig=rig, trails=trails, seed=seed, frames_per_trail=cfg.frames_per_trail,
+                                       split=split), progress=False)
         return str(d)
 
-    train = list(cfg.train_data) or [gen("train-idsia", "idsia", cfg.train_trails, cfg.data_seed),
-                                     gen("train-lateral", "lateral", cfg.train_trails, cfg.data_seed + 1)]
-    held = list(cfg.heldout_data) or [gen("heldout-idsia", "idsia", cfg.heldout_trails, cfg.heldout_seed),
-                                      gen("heldout-lateral", "lateral", cfg.heldout_trails, cfg.heldout_seed + 1)]
-    return train, held
+    train_dirs = list(cfg.train_data) if cfg.train_data or not train else [
+        gen("train-idsia", "idsia", cfg.train_trails, cfg.data_seed, "train"),
+        *([gen("train-lateral", "lateral", cfg.train_trails, cfg.data_seed + 1, "train")] if lateral else [])]
+    held = list(cfg.heldout_data) if cfg.heldout_data or not heldout else [
+        gen("heldout-idsia", "idsia", cfg.heldout_trails, cfg.heldout_seed, "test"),
+        gen("heldout-lateral", "lateral", cfg.heldout_trails, cfg.heldout_seed + 1, "test")]
+    return train_dirs, held
 
 
 def _split_by_rig(dirs: list[str]) -> tuple[list[str], list[str]]:
@@ -213,7 +221,7 @@ def accuracy(weights: str, heldout: list[str]) -> dict:
 
 
 FLIGHT_KEYS = ("autonomy_pct", "overrides", "distance_m", "mean_abs_lateral_m", "collisions", "completed",
-               "end_reason", "realtime_factor")
+               "end_reason", "realtime_factor")  # kept per flight, with "passed" (experiments.flight_passed)
 
 
 def autonomy(weights: str, cfg: Table1Config, seed: int, progress_ctx=None) -> dict:
@@ -222,11 +230,11 @@ def autonomy(weights: str, cfg: Table1Config, seed: int, progress_ctx=None) -> d
 
     fc = FlightConfig(seed=seed, trail="zigzag", distance_m=cfg.flight_distance_m,
                       backend=cfg.flight_backend, model=weights, threads=cfg.threads, video=False, mcap=False)
-    ctx = progress_ctx(f"{Path(weights).stem} {seed}", cfg.flight_distance_m) if progress_ctx \
+    ctx = progress_ctx(f"{Path(weights).stem} {seed_name(seed)}", cfg.flight_distance_m) if progress_ctx \
         else contextlib.nullcontext(None)
     with ctx as cb:
         s = SimFlight(fc, None, progress=cb).run()
-    return {**{k: s[k] for k in FLIGHT_KEYS}, **REVISIONS}
+    return {**{k: s[k] for k in FLIGHT_KEYS}, "passed": flight_passed(s), **REVISIONS}
 
 
 def flight_seeds(cfg: Table1Config) -> list[int]:
@@ -236,26 +244,32 @@ def flight_seeds(cfg: Table1Config) -> list[int]:
 
 
 def aggregate_flights(flights: dict) -> dict:
-    """Per-seed flight summaries -> the table's autonomy cell: mean autonomy, overrides and collisions summed,
-    the worst flight, and how many flights."""
+    """Per-seed flight summaries -> the table's autonomy cells: mean autonomy, the worst flight, overrides and
+    collisions summed, how many flights completed their distance and how many passed at 100 % (completed, no
+    collision, 100 % autonomy: ``experiments.flight_at_100pct``), and how many flights."""
     if not flights:
         raise BadInputError("no autonomy flights to aggregate")
     rows = list(flights.values())
     pct = [r["autonomy_pct"] for r in rows]
+    counts = flight_counts(rows)
     return {"autonomy_pct": round(sum(pct) / len(pct), 2), "min_autonomy_pct": min(pct), "n": len(rows),
-            "overrides": sum(r["overrides"] for r in rows), "collisions": sum(r["collisions"] for r in rows),
+            "overrides": sum(r["overrides"] for r in rows), "collisions": counts["collisions"],
+            "completed": counts["completed"], "flights_at_100pct": counts["flights_at_100pct"],
             "mean_abs_lateral_m": round(sum(r["mean_abs_lateral_m"] for r in rows) / len(rows), 4),
-            "seeds": [int(k) for k in flights]}
+            "seeds": [int(k) for k in flights], "failed_seeds": [int(k) for k, r in flights.items()
+                                                                 if not flight_at_100pct(r)]}
 
 
 def _fly_all(row: dict, cfg: Table1Config, progress, progress_ctx, save) -> None:
     """Fly every seed not yet in row["flights"], saving after each. A flight judged by an older safety pilot
-    (``SAFETY_REVISION``) or flown in an older world (``WORLD_REVISION``; none recorded = 1) is flown again."""
+    (``SAFETY_REVISION``), flown in an older world (``WORLD_REVISION``; none recorded = 1) or recorded without
+    what the aggregate reads (``experiments.reusable``: whether it completed, its collisions, whether it
+    passed) is flown again."""
     flights = row.setdefault("flights", {})
     for seed in flight_seeds(cfg):
-        if flown_under_current_revisions(flights.get(str(seed), {})):
+        if reusable(flights.get(str(seed), {}), also=("passed",)):
             continue
-        _log(progress, f"autonomy flight {row['arch']} seed {seed}")
+        _log(progress, f"autonomy flight {row['arch']} seed {seed} ({seed_name(seed)})")
         flights[str(seed)] = autonomy(row["weights"], cfg, seed, progress_ctx)
         save()
     chosen = {str(s): flights[str(s)] for s in flight_seeds(cfg)}
@@ -276,7 +290,8 @@ def settings(cfg: Table1Config, arch: str) -> dict:
                    "data seed": cfg.data_seed if gen_train else None}
     held = {"--heldout": list(cfg.heldout_data) or None, "held-out trails": cfg.heldout_trails if gen_held else None,
             "--frames": cfg.frames_per_trail if gen_held else None,
-            "held-out seed": cfg.heldout_seed if gen_held else None}
+            "held-out seed": cfg.heldout_seed if gen_held else None,
+            "held-out worlds": "test" if gen_held else None}
     return {"weights": weights, "accuracy": held,
             "flights": {"--distance": cfg.flight_distance_m, "flight backend": cfg.flight_backend}}
 
@@ -339,8 +354,10 @@ def run_table1(cfg: Table1Config, out: str | Path, progress: Callable[[str], Non
     def save():  # after each step and flight: a kill or a later failure loses at most the step in progress
         write_json(table_path, {"experiment": "table1", "config": dataclasses.asdict(cfg), "rows": rows})
 
-    need_data = ("accuracy" not in cfg.skip) or any(a not in cfg.nets for a in cfg.archs)
-    train_dirs, held = make_datasets(cfg, out, progress) if need_data else ([], [])
+    to_train = [a for a in cfg.archs if a not in cfg.nets and "weights" not in rows.get(a, {})]
+    train_dirs, held = make_datasets(cfg, out, progress, train=bool(to_train),
+                                     lateral=any(nets.arch_info(a)["outputs"] == 6 for a in to_train),
+                                     heldout="accuracy" not in cfg.skip)
     for arch in cfg.archs:
         row = rows.setdefault(arch, {})
         info = nets.arch_info(arch)
@@ -381,8 +398,9 @@ def _train_cell(seconds: float, steps) -> str:
 def markdown(rows: dict, cfg: Table1Config) -> str:
     head = ("| network | classes | params | train | " + " | ".join(f"{b} ms" for b in cfg.backends)
             + f" | held-out acc (vo / lo) | autonomy ({cfg.flight_distance_m:g} m zigzags) "
+              f"| at 100 % (completed, no collision) | completed | collisions "
               f"| paper: params, runtime, acc, autonomy |")
-    sep = "|" + "---|" * (7 + len(cfg.backends))
+    sep = "|" + "---|" * (10 + len(cfg.backends))
     lines = [head, sep]
     paper_acc = {"giusti": ("79 %", "80 %"), "resnet18": ("92 %", "88 %"), "mini-alexnet": ("81 %", "97 %"),
                  "squeezenet": ("86 %", "98 %"), "trailnet": ("84 %", "100 %")}
@@ -395,11 +413,15 @@ def markdown(rows: dict, cfg: Table1Config) -> str:
         if fl.get("n"):
             auto += (f" ({fl['n']} flight{'' if fl['n'] == 1 else 's'}, min {fl['min_autonomy_pct']} %, "
                      f"{fl['overrides']} overrides)")
+        n = fl.get("n")
+        passes = "-" if not n or "flights_at_100pct" not in fl else f"{fl['flights_at_100pct']}/{n}"
+        done = "-" if not n or "completed" not in fl else f"{fl['completed']}/{n}"
+        hits = "-" if not n else str(fl.get("collisions", "-"))
         train = "given" if r.get("train_s") is None else _train_cell(r["train_s"], r.get("budget_steps"))
         p = r.get("paper", {})
         pa = paper_acc.get(arch, ("-", "-"))
         lines.append(f"| {arch} | {r['outputs']} | {r['params'] / 1e6:.2f}M | {train} | "
                      + " | ".join("-" if rt.get(b) is None else f"{rt[b]:.1f}" for b in cfg.backends)
-                     + f" | {accs} | {auto} | {p.get('params', '-')}, "
+                     + f" | {accs} | {auto} | {passes} | {done} | {hits} | {p.get('params', '-')}, "
                        f"{p.get('runtime', '-')}, {pa[0]}, {pa[1]} |")
     return "\n".join(lines) + "\n"
