@@ -43,7 +43,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--distance", type=float, default=250.0)
     ap.add_argument("--trail", default="zigzag")
-    ap.add_argument("--seed", type=int, default=900_001)
+    ap.add_argument("--seed", type=int, default=20_000_000_001)  # test world #1 (trailnav.splits)
     ap.add_argument("--backend", default="openvino-bf16")
     ap.add_argument("--model", default=None)
     ap.add_argument("--threads", type=int, default=None)

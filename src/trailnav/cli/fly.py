@@ -228,7 +228,8 @@ def fly(
                                                    "Rover by RC override, redtail's rover)."),
     rover_preset: str = typer.Option("nomad", help="Rover RC scales: nomad or aion (redtail's launch files)."),
     # simulated flight (no --connect): the flight area's options
-    seed: int = typer.Option(900_001, help="Simulation: world seed (held out from training)."),
+    seed: Optional[int] = typer.Option(None, help="Simulation: world seed (default: test world #1, 20000000001, "
+                                                  "held out from training; trailnav.splits)."),
     trail: str = typer.Option("zigzag", help="Simulation: straight, zigzag (the paper's 250 m with turns) or "
                                              "long (1 km over hills)."),
     distance: Optional[float] = typer.Option(None, help="Simulation: metres to fly (default: straight 100, "
@@ -254,7 +255,7 @@ def fly(
                  "--joy-type": joy_type != "shield", "--baud": baud != 921600, "--no-land": no_land,
                  "--vehicle-type": vehicle_type != "drone", "--rover-preset": rover_preset != "nomad",
                  "--auto-start": auto_start}
-    sim_only = {"--seed": seed != 900_001, "--trail": trail != "zigzag", "--distance": distance is not None,
+    sim_only = {"--seed": seed is not None, "--trail": trail != "zigzag", "--distance": distance is not None,
                 "--no-video": not video, "--sim-camera": sim_camera != "320x180", "--json": json_out}
     given = [k for k, v in (real_only if connect is None else sim_only).items() if v]
     if given:
@@ -270,8 +271,8 @@ def fly(
     if connect is None:
         from ..flight.command import fly_simulated
 
-        fly_simulated(seed=seed, trail=trail, distance=distance, out=out, model=model, backend=backend,
-                      video=video, camera=sim_camera, json_out=json_out, settings=set_, altitude=altitude,
+        fly_simulated(**({} if seed is None else {"seed": seed}), trail=trail, distance=distance, out=out,
+                      model=model, backend=backend, video=video, camera=sim_camera, json_out=json_out, settings=set_, altitude=altitude,
                       calib=calib)
         return
     summary = fly_connected(connect, camera, backend, model, altitude, duration, joystick, joy_type, set_, baud,
