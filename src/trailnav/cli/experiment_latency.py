@@ -19,7 +19,9 @@ def latency(
                                                                 "0, 11, 30, 80, 150."),
     flights: int = typer.Option(3, help="Test worlds per latency."),
     first_seed: Optional[int] = typer.Option(None, help="First world seed (default: test world #1)."),
-    distance: float = typer.Option(250.0, help="Zigzag length in metres."),
+    distance: float = typer.Option(250.0, help="Trail length in metres."),
+    trail: str = typer.Option("zigzag", help="zigzag (the paper's held-out trails) or long (the hilly 1 km "
+                                             "kind; e.g. --trail long --distance 1000 --first-seed 20000000900)."),
     model: Optional[Path] = typer.Option(None, help="TrailNet weights (default: the shipped model)."),
     backend: str = typer.Option("openvino-bf16", help="Inference backend."),
     threads: Optional[int] = typer.Option(None, help="Inference threads."),
@@ -34,7 +36,7 @@ def latency(
     model_path, _ = resolve_model(model, backend)
     cfg = LatencyExperimentConfig(latencies=parse_latencies(latency_ms), flights=flights,
                                   first_seed=HELD_OUT_SEED_BASE + 1 if first_seed is None else first_seed,
-                                  distance_m=distance, backend=backend, model=model_path, threads=threads)
+                                  distance_m=distance, trail=trail, backend=backend, model=model_path, threads=threads)
     cfg.validate()  # before the first progress bar
     table = run_latency(cfg, out, progress_ctx=lambda label, goal: flight_progress(label[:28], goal))
     print(markdown(table), end="")
