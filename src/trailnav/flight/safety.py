@@ -27,19 +27,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..control.frames import wrap_angle
 from ..messages import Setpoint, TeleopCommand, VehicleState
 
 # Bumped when what the safety pilot sees or does changes, so cached autonomy results are flown again
 # (3: the no-progress takeover; a collision ends the flight).
 SAFETY_REVISION = 3
-
-
-def wrap_angle(a: float) -> float:
-    """Wrap to (-pi, pi]."""
-    a = math.fmod(a + math.pi, 2.0 * math.pi)
-    if a <= 0.0:
-        a += 2.0 * math.pi
-    return a - math.pi
 
 
 @dataclass

@@ -28,6 +28,7 @@ from typing import Callable
 import numpy as np
 
 from .. import config as config_io
+from ..control.frames import wrap_angle
 from ..control.pilot import check_flight_altitude
 from ..cpu import native_bf16
 from ..deploy.calib_option import check_calib
@@ -43,7 +44,7 @@ from .mcaplog import McapLog
 from .oracle import OracleConfig, oracle_estimate
 from .plots import plot_top_down
 from .runner import Runner, Task
-from .safety import SAFETY_REVISION, SafetyConfig, SafetyPilot, Situation, autonomy_pct, wrap_angle
+from .safety import SAFETY_REVISION, SafetyConfig, SafetyPilot, Situation, autonomy_pct
 from .trace import FlightTrace, summarize
 from .video import OnboardVideo, draw_overlay
 
