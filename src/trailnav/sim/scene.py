@@ -20,7 +20,7 @@ from scipy.spatial import cKDTree
 
 from .meshes import MeshMerger, grid_mesh, trunk_mesh
 from .textures import GroundTexturer, bark_texture, palette_texture
-from .world import CLASS_ID, MERGEABLE, World
+from .world import CLASS_ID, CLASSES, MERGEABLE, World
 
 TILE_M = 16.0
 MERGE_CELL_M = 8.0  # merged vegetation is split into cells this big, so distant cells can be hidden
@@ -187,6 +187,127 @@ def region_samples(world: World, s_range: tuple[float, float]) -> np.ndarray:
     return np.array([world.trail.pose_at(s)[0][:2] for s in ss]).reshape(-1, 2)
 
 
+def _checker_ground(spec, classes, objects, bounds) -> None:
+    """The ground of a scene with no world: one textured plane with a noisy checker pattern."""
+    yy, xx = np.mgrid[0:256, 0:256]
+    chk = (((xx // 32) + (yy // 32)) % 2).astype(np.float32)
+    noise = np.random.default_rng(0).random((256, 256)).astype(np.float32)
+    img = np.stack([0.30 + 0.08 * chk + 0.05 * noise, 0.36 + 0.08 * chk + 0.05 * noise, 0.22 + 0.04 * chk], -1)
+    _texture(spec, "ground_tex", (img * 255).astype(np.uint8))
+    m = _material(spec, "ground_mat", "ground_tex")
+    m.texrepeat = [0.25, 0.25]
+    m.texuniform = True
+    spec.worldbody.add_geom(name="ground", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[300, 300, 1],
+                            material="ground_mat", contype=0, conaffinity=0)
+    classes.append(CLASS_ID["ground"])
+    objects.append(0)
+    bounds.append((np.zeros(3), np.inf))
+
+
+def _ground_tiles(spec, world: World, opts: SceneOptions, tiles: TileCache, pts: np.ndarray, band: float,
+                  classes, objects, bounds) -> None:
+    """One terrain mesh per ground tile whose centre is within ``band`` (plus a tile's half-diagonal) of ``pts``."""
+    ptree = cKDTree(pts)
+    T = opts.tile_m
+    lo = np.floor((pts.min(0) - band - T) / T).astype(int)
+    hi = np.floor((pts.max(0) + band + T) / T).astype(int)
+    for i in range(lo[0], hi[0] + 1):
+        for j in range(lo[1], hi[1] + 1):
+            centre = np.array([(i + 0.5) * T, (j + 0.5) * T])
+            if ptree.query(centre)[0] > band + 0.71 * T:
+                continue
+            name = f"tile_{i}_{j}"
+            _texture(spec, name, tiles.texture(i, j))
+            _material(spec, name, name, specular=0.0)
+            v, f, uv = grid_mesh(i * T, j * T, T, opts.tile_grid, world.terrain.height)
+            _add_mesh_geom(spec, name, v, f, uv, name, "ground", classes, objects, bounds)
+
+
+def _objects_near(world: World, pts: np.ndarray, reach: float, object_tree: cKDTree | None) -> list:
+    """The world's objects within ``reach`` of any of ``pts``, in object order."""
+    positions = np.array([o.position[:2] for o in world.objects]).reshape(-1, 2)
+    otree = object_tree or (cKDTree(positions) if len(positions) else None)
+    chosen: set[int] = set()
+    if otree is not None:
+        for lst in otree.query_ball_point(pts, reach):
+            chosen.update(lst)
+    return [world.objects[k] for k in sorted(chosen)]
+
+
+def _merge_cell(obj) -> tuple[int, int]:
+    return tuple(int(c) for c in np.floor(obj.position[:2] / MERGE_CELL_M))
+
+
+def _sort_prims(spec, objs: list, classes, objects, bounds) -> tuple[dict, list, dict]:
+    """Add the objects that stay separate geoms (people, animals, vehicles, obstacles) to ``spec`` and sort the
+    mergeable ones' prims into (trunks by (bark bin, cell), other prims to merge, their palette colours)."""
+    colours: dict[tuple[int, int, int], int] = {}
+    pending: list[tuple[str, object, tuple, tuple]] = []  # (class, prim, colour key, cell)
+    trunks: dict[tuple, list] = {}  # (bark bin, cell) -> trunk prims, drawn with the bark texture
+    for obj in objs:
+        if obj.cls in MERGEABLE:
+            for k, p in enumerate(obj.prims):
+                cls = obj.cls
+                if obj.cls == "tree" and k == 0 and p.kind == "cylinder" and p.size[0] >= 0.06:
+                    rgb = np.asarray(p.rgba[:3])
+                    lum = float(rgb.mean())
+                    key = (min(int(lum / 0.08), 5), int(rgb[1] > rgb[0]))  # brightness bin, mossy
+                    trunks.setdefault((key, _merge_cell(obj)), []).append(p)
+                    continue
+                if obj.cls == "tree" and k > 0 and p.kind in ("cone", "ellipsoid", "frond"):
+                    cls = "foliage"
+                key = tuple(int(c) for c in np.round(np.asarray(p.rgba[:3]) * 63))
+                if key not in colours:
+                    colours[key] = len(colours)
+                pending.append((cls, p, key, _merge_cell(obj)))
+        else:
+            for k, p in enumerate(obj.prims):
+                spec.worldbody.add_geom(name=f"{obj.name}_{k}", type=NATIVE[p.kind], pos=list(p.pos),
+                                        quat=list(p.quat), size=list(p.size), rgba=list(p.rgba), contype=0,
+                                        conaffinity=0)
+                classes.append(CLASS_ID[obj.cls])
+                objects.append(obj.id)
+                bounds.append((obj.position + [0, 0, 1.0], obj.radius + 2.0))
+    return trunks, pending, colours
+
+
+def _bark_trunks(spec, world: World, trunks: dict, classes, objects, bounds) -> None:
+    """One bark-textured mesh per (bark bin, cell) of tree trunks, tinted by the bin's mean trunk colour."""
+    _texture(spec, "bark", bark_texture(world.seed % 100003))
+    tints: dict[tuple, np.ndarray] = {}
+    for (key, cell), prims in trunks.items():
+        tints.setdefault(key, []).extend(np.asarray(p.rgba[:3]) for p in prims)
+    for key, cols in tints.items():
+        tint = np.clip(np.mean(cols, axis=0) / 0.78, 0, 1)
+        _material(spec, f"bark_{key[0]}_{key[1]}", "bark", rgba=(*tint, 1.0), specular=0.02)
+    for (key, cell), prims in sorted(trunks.items()):
+        mm = MeshMerger()
+        for p in prims:
+            mm.add_raw(*trunk_mesh(p.pos, p.size[0], p.size[1], p.quat))
+        v, f, uv = mm.arrays()
+        _add_mesh_geom(spec, f"trunks_{key[0]}_{key[1]}_{cell[0]}_{cell[1]}", v, f, uv,
+                       f"bark_{key[0]}_{key[1]}", "tree", classes, objects, bounds)
+
+
+def _merged_vegetation(spec, pending: list, colours: dict, classes, objects, bounds) -> None:
+    """The other mergeable prims as one palette-coloured mesh per class per ground cell."""
+    pal = np.array(sorted(colours, key=colours.get), np.float32) / 63.0
+    tex, uvs = palette_texture(pal)
+    _texture(spec, "palette", tex)
+    _material(spec, "palette_mat", "palette", specular=0.03)
+    # One mesh per class per ground cell, so whole cells can be culled outside the view.
+    mergers: dict[tuple, MeshMerger] = {}
+    for cls, p, key, cell in pending:
+        detail = 0 if cls in ("foliage", "undergrowth") else 1  # icosahedra: faceted clumps read as leaves
+        mergers.setdefault((cls, *cell), MeshMerger()).add(p.kind, p.pos, p.size, p.quat, uvs[colours[key]],
+                                                           detail)
+    for (cls, ci, cj), mm in sorted(mergers.items()):
+        v, f, uv = mm.arrays()
+        if len(v) >= 4:
+            _add_mesh_geom(spec, f"merged_{cls}_{ci}_{cj}", v, f, uv, "palette_mat", cls, classes, objects,
+                           bounds)
+
+
 def build_scene(world: World | None, s_range: tuple[float, float] | None = None, opts: SceneOptions | None = None,
                 tiles: TileCache | None = None, object_tree: cKDTree | None = None) -> ChunkScene:
     """A render-only MjModel of the part of ``world`` near trail arc lengths ``s_range`` (all of it if None)."""
@@ -197,118 +318,26 @@ def build_scene(world: World | None, s_range: tuple[float, float] | None = None,
     classes: list[int] = []
     objects: list[int] = []
     bounds: list[tuple[np.ndarray, float]] = []
-    wb = spec.worldbody
     if world is None:
-        yy, xx = np.mgrid[0:256, 0:256]
-        chk = (((xx // 32) + (yy // 32)) % 2).astype(np.float32)
-        noise = np.random.default_rng(0).random((256, 256)).astype(np.float32)
-        img = np.stack([0.30 + 0.08 * chk + 0.05 * noise, 0.36 + 0.08 * chk + 0.05 * noise, 0.22 + 0.04 * chk], -1)
-        _texture(spec, "ground_tex", (img * 255).astype(np.uint8))
-        m = _material(spec, "ground_mat", "ground_tex")
-        m.texrepeat = [0.25, 0.25]
-        m.texuniform = True
-        wb.add_geom(name="ground", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[300, 300, 1], material="ground_mat",
-                    contype=0, conaffinity=0)
-        classes.append(CLASS_ID["ground"])
-        objects.append(0)
-        bounds.append((np.zeros(3), np.inf))
+        _checker_ground(spec, classes, objects, bounds)
         s_range = (0.0, 0.0)
     else:
         s_range = s_range or (0.0, world.trail.length)
-        tiles = tiles or TileCache(world, opts)
         pts = region_samples(world, s_range)
-        ptree = cKDTree(pts)
         band = world.config.band_m
-        # Ground tiles near the stretch.
-        T = opts.tile_m
-        lo = np.floor((pts.min(0) - band - T) / T).astype(int)
-        hi = np.floor((pts.max(0) + band + T) / T).astype(int)
-        for i in range(lo[0], hi[0] + 1):
-            for j in range(lo[1], hi[1] + 1):
-                centre = np.array([(i + 0.5) * T, (j + 0.5) * T])
-                if ptree.query(centre)[0] > band + 0.71 * T:
-                    continue
-                name = f"tile_{i}_{j}"
-                _texture(spec, name, tiles.texture(i, j))
-                _material(spec, name, name, specular=0.0)
-                v, f, uv = grid_mesh(i * T, j * T, T, opts.tile_grid, world.terrain.height)
-                _add_mesh_geom(spec, name, v, f, uv, name, "ground", classes, objects, bounds)
-        # Objects near the stretch.
-        positions = np.array([o.position[:2] for o in world.objects]).reshape(-1, 2)
-        otree = object_tree or (cKDTree(positions) if len(positions) else None)
-        chosen: set[int] = set()
-        if otree is not None:
-            for lst in otree.query_ball_point(pts, band + 10.0):
-                chosen.update(lst)
-        chosen_objs = [world.objects[k] for k in sorted(chosen)]
-        mergers: dict[str, MeshMerger] = {}
-        colours: dict[tuple[int, int, int], int] = {}
-        pending: list[tuple[str, object, tuple]] = []
-        trunks: dict[tuple, list] = {}  # (bark bin, cell) -> trunk prims, drawn with the bark texture
-        for obj in chosen_objs:
-            if obj.cls in MERGEABLE:
-                for k, p in enumerate(obj.prims):
-                    cls = obj.cls
-                    if obj.cls == "tree" and k == 0 and p.kind == "cylinder" and p.size[0] >= 0.06:
-                        rgb = np.asarray(p.rgba[:3])
-                        lum = float(rgb.mean())
-                        key = (min(int(lum / 0.08), 5), int(rgb[1] > rgb[0]))  # brightness bin, mossy
-                        cell = tuple(int(c) for c in np.floor(obj.position[:2] / MERGE_CELL_M))
-                        trunks.setdefault((key, cell), []).append(p)
-                        continue
-                    if obj.cls == "tree" and k > 0 and p.kind in ("cone", "ellipsoid", "frond"):
-                        cls = "foliage"
-                    key = tuple(int(c) for c in np.round(np.asarray(p.rgba[:3]) * 63))
-                    if key not in colours:
-                        colours[key] = len(colours)
-                    cell = tuple(int(c) for c in np.floor(obj.position[:2] / MERGE_CELL_M))
-                    pending.append((cls, p, key, cell))
-            else:
-                for k, p in enumerate(obj.prims):
-                    wb.add_geom(name=f"{obj.name}_{k}", type=NATIVE[p.kind], pos=list(p.pos), quat=list(p.quat),
-                                size=list(p.size), rgba=list(p.rgba), contype=0, conaffinity=0)
-                    classes.append(CLASS_ID[obj.cls])
-                    objects.append(obj.id)
-                    bounds.append((obj.position + [0, 0, 1.0], obj.radius + 2.0))
+        _ground_tiles(spec, world, opts, tiles or TileCache(world, opts), pts, band, classes, objects, bounds)
+        objs = _objects_near(world, pts, band + 10.0, object_tree)
+        trunks, pending, colours = _sort_prims(spec, objs, classes, objects, bounds)
         if trunks:
-            _texture(spec, "bark", bark_texture(world.seed % 100003))
-            tints: dict[tuple, np.ndarray] = {}
-            for (key, cell), prims in trunks.items():
-                tints.setdefault(key, []).extend(np.asarray(p.rgba[:3]) for p in prims)
-            for key, cols in tints.items():
-                tint = np.clip(np.mean(cols, axis=0) / 0.78, 0, 1)
-                _material(spec, f"bark_{key[0]}_{key[1]}", "bark", rgba=(*tint, 1.0), specular=0.02)
-            for (key, cell), prims in sorted(trunks.items()):
-                mm = MeshMerger()
-                for p in prims:
-                    mm.add_raw(*trunk_mesh(p.pos, p.size[0], p.size[1], p.quat))
-                v, f, uv = mm.arrays()
-                _add_mesh_geom(spec, f"trunks_{key[0]}_{key[1]}_{cell[0]}_{cell[1]}", v, f, uv,
-                               f"bark_{key[0]}_{key[1]}", "tree", classes, objects, bounds)
+            _bark_trunks(spec, world, trunks, classes, objects, bounds)
         if pending:
-            pal = np.array(sorted(colours, key=colours.get), np.float32) / 63.0
-            tex, uvs = palette_texture(pal)
-            _texture(spec, "palette", tex)
-            _material(spec, "palette_mat", "palette", specular=0.03)
-            # One mesh per class per ground cell, so whole cells can be culled outside the view.
-            for cls, p, key, cell in pending:
-                detail = 0 if cls in ("foliage", "undergrowth") else 1  # icosahedra: faceted clumps read as leaves
-                mergers.setdefault((cls, *cell), MeshMerger()).add(p.kind, p.pos, p.size, p.quat, uvs[colours[key]],
-                                                                   detail)
-            for (cls, ci, cj), mm in sorted(mergers.items()):
-                v, f, uv = mm.arrays()
-                if len(v) >= 4:
-                    _add_mesh_geom(spec, f"merged_{cls}_{ci}_{cj}", v, f, uv, "palette_mat", cls, classes, objects,
-                                   bounds)
-    cam = wb.add_body(name=CAMERA_BODY, mocap=True)
+            _merged_vegetation(spec, pending, colours, classes, objects, bounds)
+    cam = spec.worldbody.add_body(name=CAMERA_BODY, mocap=True)
     cam.add_camera(name="cam", fovy=45.0)
     model = spec.compile()
     model.vis.global_.fovy = 45.0
     centres = np.array([b[0] for b in bounds]).reshape(-1, 3)
     radii = np.array([b[1] for b in bounds])
-    from .world import CLASSES
-
     maxdist = np.array([CLASS_MAXDIST.get(CLASSES[c], np.inf) for c in classes])
     return ChunkScene(model, np.array(classes, np.int32), np.array(objects, np.int32), tuple(s_range), centres, radii,
                       bool(fog), maxdist)
-
