@@ -120,6 +120,17 @@ def test_heads_sum_to_one(arch):
     assert torch.allclose(vo, probs[:, :3], atol=1e-6)
 
 
+def test_deploy_wrapper_is_the_per_head_softmax_of_probabilities():
+    m = nets.build("trailnet", seed=1).eval()
+    x = torch.rand(2, 3, 180, 320) * 255
+    with torch.no_grad():
+        assert torch.equal(nets.WithProbabilities(m)(x), nets.probabilities(m(x)))
+        bf16 = nets.probabilities(m(x).bfloat16())  # a bf16 network's logits: the softmax runs in float32
+    assert bf16.dtype == torch.float32
+    with pytest.raises(ValueError, match="3 or 6 columns"):
+        nets.probabilities(torch.zeros(1, 4))
+
+
 def _feat(m, x):
     # The vector the heads read, for the non-ResNet nets: capture it with a hook on head_vo.
     seen = {}

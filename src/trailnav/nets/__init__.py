@@ -97,11 +97,15 @@ def arch_info(arch: str) -> dict:
 
 
 def probabilities(logits: torch.Tensor) -> torch.Tensor:
-    """redtail's output: a softmax over each 3-way head (N, 3 or 6); each head sums to 1."""
+    """redtail's output: a softmax over each 3-way head (N, 3 or 6); each head sums to 1, computed in float32
+    (a bf16 network's logits are widened first). The one home of the per-head softmax: ``WithProbabilities``,
+    and so the ONNX export, use it too."""
     n, k = logits.shape
     if k % 3:
         raise ValueError(f"logits must have 3 or 6 columns, got {k}")
-    return torch.softmax(logits.reshape(n, k // 3, 3).float(), dim=-1).reshape(n, k)
+    if logits.dtype != torch.float32:  # a Python branch, so a float32 export traces no no-op Cast
+        logits = logits.float()
+    return torch.softmax(logits.reshape(n, k // 3, 3), dim=-1).reshape(n, k)
 
 
 def mirror_permutation(outputs: int) -> list[int]:
@@ -131,16 +135,15 @@ class MirrorAveraged(nn.Module):
 
 
 class WithProbabilities(nn.Module):
-    """A network followed by the per-head softmax, like redtail's deploy net (its ONNX export form)."""
+    """A network followed by the per-head softmax (``probabilities``), like redtail's deploy net (its ONNX
+    export form)."""
 
     def __init__(self, model: nn.Module):
         super().__init__()
         self.model = model
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        logits = self.model(x)
-        n, k = logits.shape
-        return torch.softmax(logits.reshape(n, k // 3, 3), dim=-1).reshape(n, k)
+        return probabilities(self.model(x))
 
 
 __all__ = ["ARCHS", "INPUT_SHAPE", "PAPER_TABLE_I", "SReLU", "WithProbabilities", "arch_info", "build",
