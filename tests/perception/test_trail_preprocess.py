@@ -88,10 +88,28 @@ def test_estimate_and_perception_module():
     est = estimate_from_probabilities([0.7, 0.2, 0.1, 0.1, 0.3, 0.6], t=2.0)
     assert est.vo == (0.7, 0.2, 0.1) and est.lo == (0.1, 0.3, 0.6) and est.has_lateral
 
-    class Fixed:
-        def predict(self, image, encoding="rgb8", t=0.0):
-            preprocess(image, encoding)
-            return estimate_from_probabilities([0.2, 0.5, 0.3], t=t)
+    class Fixed:  # a backend: preprocessed frames in, probabilities out
+        def infer(self, batch):
+            assert batch.shape == (1, 3, 180, 320) and batch.dtype == np.float32
+            return np.array([[0.2, 0.5, 0.3]], np.float32)
 
     est = TrailPerception(Fixed())(CameraFrame(t=1.5, image=np.zeros((9, 9, 3), np.uint8)))
     assert est.t == 1.5 and est.frame_t == 1.5 and not est.has_lateral and est.lo == (0.0, 1.0, 0.0)
+    assert est.vo == pytest.approx((0.2, 0.5, 0.3)) and est.latency_s > 0
+    est = TrailPerception(Fixed())(CameraFrame(t=1.5, image=np.zeros((9, 9, 3), np.uint8)), t=2.0)
+    assert est.t == 2.0 and est.frame_t == 1.5
+
+
+@pytest.mark.parametrize("encoding", ["rgb8", "bgr8", "bgra8"])
+def test_a_backend_predicts_through_perceptions_preprocessing_with_the_same_numbers(encoding):
+    """The deployment backends run only the network: a raw frame goes through perception's preprocessing, and
+    the estimate is exactly the network's probabilities on ``preprocess(frame)``."""
+    from trailnav import nets
+    from trailnav.deploy.backends import create_backend
+
+    be = create_backend("torch-fp32", model=nets.build("trailnet", seed=1), mirror=False)
+    image = np.random.default_rng(3).integers(0, 256, (120, 200, 4 if encoding == "bgra8" else 3), np.uint8)
+    reference = be.infer(preprocess(image, encoding)[None])[0]
+    assert np.array_equal(np.array(be.predict(image, encoding, t=0.5).raw), reference)
+    est = TrailPerception(be).estimate(image, encoding, t=0.5)
+    assert np.array_equal(np.array(est.raw), reference) and est.t == 0.5

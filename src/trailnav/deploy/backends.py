@@ -15,7 +15,6 @@ model pays for the export (and calibration).
 from __future__ import annotations
 
 import shutil
-import time
 import warnings
 from pathlib import Path
 
@@ -27,7 +26,7 @@ from .. import nets
 from ..cpu import warn_if_bf16_emulated
 from ..errors import BadInputError, TrailnavError
 from ..messages import TrailEstimate
-from ..perception.trail import estimate_from_probabilities, preprocess
+from ..perception.trail import TrailPerception
 from . import cache, export
 from .weights import default_model_path, for_inference, load_weights, model_digest
 
@@ -36,7 +35,8 @@ BACKENDS = ("torch-fp32", "torch-bf16", "onnxruntime-fp32", "openvino-bf16", "op
 
 class Backend:
     """Runs one network. ``infer`` takes preprocessed (N, 3, 180, 320) float32 frames and returns (N, outputs)
-    probabilities; ``predict`` does a whole raw frame."""
+    probabilities; ``predict`` does a whole raw frame through the perception module
+    (``perception.trail.TrailPerception``), which owns the preprocessing."""
 
     name = "?"
     mirror = False  # set by create_backend: runs nets.MirrorAveraged
@@ -52,9 +52,7 @@ class Backend:
         raise NotImplementedError
 
     def predict(self, image: np.ndarray, encoding: str = "rgb8", t: float = 0.0) -> TrailEstimate:
-        start = time.perf_counter()
-        probs = self.infer(preprocess(image, encoding)[None])[0]
-        return estimate_from_probabilities(probs, t, latency_s=time.perf_counter() - start)
+        return TrailPerception(self).estimate(image, encoding, t)
 
     def __repr__(self) -> str:
         return f"<{self.name} backend, {self.arch}{', mirror-averaged' if self.mirror else ''}>"

@@ -59,6 +59,14 @@ HELD_OUT_SEED_BASE = splits.BASES["test"]
 REVISIONS = {"safety_revision": SAFETY_REVISION, "world_revision": WORLD_REVISION}
 
 
+def latency_rule(cfg: FlightConfig) -> str:
+    """How a flight delays TrailNet's estimates, as its summary records it: a fixed latency, the measured compute
+    times, or none (the ground-truth oracle takes no compute, so it is delayed only by a latency set for it)."""
+    if cfg.backend in ORACLE_BACKENDS and cfg.latency.trailnet_ms is None:
+        return "none (ground truth)"
+    return cfg.latency.describe("trailnet")
+
+
 def flown_under_current_revisions(summary: dict) -> bool:
     return all(summary.get(k, 1) == v for k, v in REVISIONS.items())
 
@@ -158,6 +166,7 @@ def make_estimator(cfg: FlightConfig) -> tuple[Callable | None, dict]:
         return None, {"backend": cfg.backend, "model": "ground truth (no network)"}
     from ..deploy.backends import create_backend
     from ..deploy.weights import mirror_average_of, read_header
+    from ..perception.trail import TrailPerception
 
     model_path = cfg.model
     if model_path is None:
@@ -185,11 +194,13 @@ def make_estimator(cfg: FlightConfig) -> tuple[Callable | None, dict]:
     if isinstance(meta, dict):
         info["model_meta"] = {k: meta[k] for k in ("arch", "provenance") if k in meta}
 
+    perception = TrailPerception(backend)
+
     def estimate(frame: CameraFrame, t: float) -> TrailEstimate:
         c0 = time.perf_counter()
-        est = backend.predict(frame.image, frame.encoding, t=t)
-        return dataclasses.replace(est, t=t, frame_t=frame.t, latency_s=time.perf_counter() - c0)
-    # measured compute time: the wall time of the backend's call (what the pilot would wait on a drone)
+        est = perception(frame, t)
+        return dataclasses.replace(est, latency_s=time.perf_counter() - c0)
+    # measured compute time: the wall time of the perception call (what the pilot would wait on a drone)
 
     return estimate, info
 
@@ -480,7 +491,7 @@ class SimFlight:
             "modules": self._module_stats(stats),
             "collision_events": self.link.collisions(),
             "camera": f"{cfg.camera_width}x{cfg.camera_height}" if self.render else "off",
-            "latency": {"trailnet": cfg.latency.describe("trailnet")},
+            "latency": {"trailnet": latency_rule(cfg)},
             "oracle": self.oracle_inputs(),
             **REVISIONS,
         })

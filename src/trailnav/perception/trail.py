@@ -8,6 +8,9 @@ HWC -> CHW. The network then applies x/256 - 0.5 itself.
 
 from __future__ import annotations
 
+import dataclasses
+import time
+
 import cv2
 import numpy as np
 
@@ -45,11 +48,19 @@ def estimate_from_probabilities(probs, t: float = 0.0, *, frame_t: float | None 
 
 
 class TrailPerception:
-    """The trail module: runs an inference backend on camera frames and publishes TrailEstimate messages."""
+    """The trail module: camera frames in, TrailEstimate messages out. It owns the preprocessing; the backend
+    (``trailnav.deploy.backends``) only runs the network: ``infer`` takes preprocessed (N, 3, 180, 320) float32
+    frames and returns (N, 3 or 6) probabilities."""
 
     def __init__(self, backend):
         self.backend = backend
 
+    def estimate(self, image: np.ndarray, encoding: str = "rgb8", t: float = 0.0) -> TrailEstimate:
+        """One raw frame -> its TrailEstimate stamped ``t``; ``latency_s`` covers preprocessing and inference."""
+        start = time.perf_counter()
+        probs = self.backend.infer(preprocess(image, encoding)[None])[0]
+        return estimate_from_probabilities(probs, t, latency_s=time.perf_counter() - start)
+
     def __call__(self, frame: CameraFrame, t: float | None = None) -> TrailEstimate:
-        est = self.backend.predict(frame.image, frame.encoding, t=frame.t if t is None else t)
-        return TrailEstimate(est.t, est.vo, est.lo, est.has_lateral, frame_t=frame.t, latency_s=est.latency_s)
+        est = self.estimate(frame.image, frame.encoding, frame.t if t is None else t)
+        return dataclasses.replace(est, frame_t=frame.t)
