@@ -177,13 +177,11 @@ def make_estimator(cfg: FlightConfig) -> tuple[Callable | None, dict]:
     if not model_path.exists():
         raise BadInputError(f"{model_path}: no such model file")
     mirror = mirror_average_of(read_header(model_path)[1], cfg.mirror)
-    # The frames render while the previous one is inferred (pipelined), on the same cores. A mirror-averaged
-    # network (two passes per frame) then flies faster on one inference thread (2-core machine, session 14,
-    # 250 m demo: 1.20x against 1.04x with the runtime's default); a bare one faster on the default (1.57x
-    # against 1.32x). That holds where the network is fast next to the render (bf16 on AMX: ~9 ms for both
-    # passes); on a CPU without native bf16 the network runs f32 and is the bottleneck, and the runtime's default
-    # flew faster (AVX2-only EPYC, session 18, 40 m: 0.48x with 2 threads against 0.29x with 1; TrailNet 66 against
-    # 110 ms). ``threads`` set explicitly always wins.
+    # The frames render while the previous one is inferred (pipelined), on the same cores. Where the network is
+    # fast next to the render (native bf16: AVX512-BF16 or AMX), a mirror-averaged network (two passes per
+    # frame) flies faster on one inference thread, which leaves the other cores to the renderer; a bare one
+    # flies faster on the runtime's default. Without native bf16 the network runs f32 and is the bottleneck, and
+    # the runtime's default flies faster. ``threads`` set explicitly always wins.
     threads = cfg.threads if cfg.threads is not None else (1 if mirror and native_bf16() else None)
     backend = create_backend(cfg.backend, model_path, threads=threads, mirror=mirror, calib=cfg.calib)
     info = {"backend": cfg.backend, "model": str(model_path), "mirror_average": backend.mirror,

@@ -253,7 +253,7 @@ class SimLink:
                 for c in self.sim.collisions]
 
     def crashed(self, since_t: float) -> bool:
-        """Hit the ground, or sitting on it while armed, after ``since_t`` (the flight cannot go on)."""
+        """Hit the ground, or resting on it while armed, after ``since_t`` (the flight cannot go on)."""
         return any(c.cls == "ground" and c.t >= since_t for c in self.sim.collisions) or \
             (self.sim.armed and self.sim.landed)
 

@@ -39,7 +39,8 @@ class AugmentConfig:
     blur_sigma: float = 1.0  # PIL GaussianBlur(radius=1)
     # Not the paper's: an extra virtual yaw ~ U(-d, d) deg (a horizontal shift of a camera with ``hfov_deg``)
     # for frames without an orientation label only (lateral-rig frames), whose lateral label a yaw leaves
-    # unchanged. The lateral head reads a small yaw as an offset (model card, session 15).
+    # unchanged: the lateral head reads a small yaw as an offset (model card, "Known failure modes"), and this
+    # teaches it that a yaw alone is no offset.
     lateral_yaw_deg: float = 0.0
     hfov_deg: float = 60.0  # the simulator's rig cameras
 
@@ -50,13 +51,14 @@ AUGMENT_PRESETS: dict[str, AugmentConfig] = {
     "redtail": AugmentConfig(saturation=0.3, integer_angles=True),
     # The paper's, without image rotation: a roll of up to 15 deg moves the trail at the image bottom sideways by
     # up to ~23 px, the size of what a 0.5 m lateral offset moves it (~60 px). The rigs keep their own roll
-    # (normal, std 2 deg). An experiment for the lateral head (model card, session 9), not the paper's recipe.
+    # (normal, std 2 deg). For experiments on the lateral head (model card, "Tried and did not help"), not the
+    # paper's recipe.
     "paper-norotate": AugmentConfig(rotate_deg=0.0),
-    # The paper's plus a virtual yaw of up to 6 deg on lateral-rig frames (session 15 experiment, model card).
+    # The paper's plus a virtual yaw of up to 6 deg on lateral-rig frames (model card, "Tried and did not help").
     "paper-yaw6": AugmentConfig(lateral_yaw_deg=6.0),
     # The paper's without its geometric jitter (scale, crops, rotation): flips with the label swap, the colour
     # enhancers and blur only, so the frames keep the camera's exact geometry. For refitting the lateral head on a
-    # frozen trunk (stage lo), whose readout of where the trail lies the geometric jitter blurs (session 16).
+    # frozen trunk (stage lo), whose readout of where the trail lies the geometric jitter blurs.
     "photometric": AugmentConfig(scale_min=1.0, scale_max=1.0, crop=False, rotate_deg=0.0),
     "none": AugmentConfig(hflip=False, contrast=0.0, brightness=0.0, saturation=0.0, sharpness=0.0,
                           scale_min=1.0, scale_max=1.0, crop=False, rotate_deg=0.0, blur_prob=0.0),

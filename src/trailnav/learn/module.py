@@ -213,7 +213,7 @@ class TrailNetTask(L.LightningModule):
         self.bad_images = int(state.get("bad_images", 0))
         self.good_images = int(state.get("good_images", 1))  # older checkpoints: they trained on something
         self.inference = state["inference"] if "inference" in state else \
-            init_inference(checkpoint.get("hyper_parameters", {}).get("init"))  # checkpoints before session 23
+            init_inference(checkpoint.get("hyper_parameters", {}).get("init"))  # older checkpoints lack the field
         self._data_epoch = int(state["epoch"])
         self._epoch_start_step = int(checkpoint.get("global_step", 0)) - int(state["batches_done"])
         if self.train_sampler is not None:

@@ -118,8 +118,8 @@ def mirror_permutation(outputs: int) -> list[int]:
 class MirrorAveraged(nn.Module):
     """Test-time mirror averaging: the mean of the frame's logits and of its left-right mirror's (left and right
     swapped on both heads), in one batch of 2N. Every network here is trained with random flips, so the mirror
-    is an equally valid view; averaging the two made the lateral head significantly more accurate on fresh
-    worlds (models/trailnet.md, session 14) at the cost of a second pass per frame."""
+    is an equally valid view, and averaging the two gives a frame and its mirror mirrored answers (no left /
+    right bias), at the cost of a second pass per frame (models/trailnet.md, "Beyond the paper's recipe")."""
 
     def __init__(self, model: nn.Module):
         super().__init__()

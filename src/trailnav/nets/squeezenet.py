@@ -46,8 +46,8 @@ class SqueezeNet(nn.Module):
         self.head_vo = nn.Linear(512, 3)
         self.head_lo = nn.Linear(512, 3) if outputs == 6 else None
         # He init, as torchvision's SqueezeNet: without batch norm, PyTorch's default (variance 1/(3 fan_in)) shrinks
-        # the image-dependent signal ~5x per Fire module, so at init every image gave the same logits and 200
-        # training steps left the network at chance (Table I run, 2026-12-15).
+        # the image-dependent signal ~5x per Fire module, so at init every image gives the same logits and a
+        # short training run (the Table I experiment's budget) leaves the network at chance.
         for m in self.features.modules():
             if isinstance(m, nn.Conv2d):
                 nn.init.kaiming_uniform_(m.weight, nonlinearity="relu")

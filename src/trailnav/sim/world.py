@@ -33,8 +33,8 @@ _UP = (0.0, 0.0, 1.0)
 PRESETS = ("default", "tiny", "paper250", "hilly1km", "straight", "zigzag")
 
 # Bumped when the same seed and config give a different world, so cached flights are flown again
-# (2: the trail's curvature noise scaled by its filter's gain, not each sample's spread, 2026-12-15;
-# 3: trails on hills benched level across their width, 2026-12-15; flat worlds are unchanged).
+# (2: the trail's curvature noise scaled by its filter's gain, not each sample's spread;
+# 3: trails on hills benched level across their width; flat worlds are unchanged).
 WORLD_REVISION = 3
 MAX_LENGTH_M = 20000.0  # longest trail a world may have
 
