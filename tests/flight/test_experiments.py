@@ -10,9 +10,11 @@ import pytest
 from trailnav.flight.experiments import disturbance_metrics, held_out_seeds
 from trailnav.errors import BadInputError
 from trailnav.splits import split_of, world_seed
+from trailnav.flight.compute import LatencyConfig
+from trailnav.flight.simflight import FlightConfig, latency_rule
+from trailnav.flight.table1 import Table1Config, aggregate_flights, flight_seeds, markdown
 
 HELD_OUT_SEED_BASE = world_seed("test", 0)  # the held-out zigzags are test worlds #1, #2, ...
-from trailnav.flight.table1 import Table1Config, aggregate_flights, flight_seeds, markdown
 
 
 def scripted(t_end=30.0, rate=20.0):
@@ -212,22 +214,39 @@ def test_heldout_reflies_only_missing_seeds_and_those_flown_under_older_revision
 
         def run(self):
             flown.append(self.cfg.seed)
-            s = {**_flight(100.0), "seed": self.cfg.seed, **REVISIONS}
+            s = {**_flight(100.0), **as_flown(self.cfg), **REVISIONS}
             self.out.mkdir(parents=True, exist_ok=True)
             (self.out / "summary.json").write_text(json.dumps(s))
             return s
+
+    def as_flown(cfg):  # what SimFlight's summary records of its settings
+        return {"seed": cfg.seed, "trail": cfg.trail, "goal_m": cfg.resolved_distance(), "backend": cfg.backend,
+                "model": cfg.model, "latency": {"trailnet": latency_rule(cfg)}}
 
     monkeypatch.setattr(E, "SimFlight", FakeFlight)
     seeds = [HELD_OUT_SEED_BASE + i for i in (1, 2, 3)]
     for seed, revisions in ((seeds[0], REVISIONS), (seeds[1], {**REVISIONS, "world_revision": 1})):
         (tmp_path / f"seed-{seed}").mkdir()
         (tmp_path / f"seed-{seed}" / "summary.json").write_text(
-            json.dumps({**_flight(90.0), "seed": seed, **revisions}))
+            json.dumps({**_flight(90.0), **as_flown(FlightConfig(seed=seed)), **revisions}))
     table = E.run_heldout(tmp_path, seeds=seeds)
     assert flown == seeds[1:]  # seed 1 is current; seed 2 was flown in an older world; seed 3 is new
     assert [r["autonomy_pct"] for r in table["rows"]] == [90.0, 100.0, 100.0]
     E.run_heldout(tmp_path, seeds=seeds)
     assert flown == seeds[1:]  # a rerun flies nothing
+    # the same folder under other settings flies again instead of reporting the old flights
+    table = E.run_heldout(tmp_path, seeds=seeds, latency_ms=80.0)
+    assert flown == seeds[1:] + seeds and table["latency"] == "fixed 80 ms"
+    E.run_heldout(tmp_path, seeds=seeds[:1], latency_ms=80.0, distance_m=100.0)
+    E.run_heldout(tmp_path, seeds=seeds[:1], latency_ms=80.0, distance_m=100.0, backend="oracle")
+    assert flown == seeds[1:] + seeds + seeds[:1] * 2
+
+
+def test_an_oracle_flight_records_no_compute_latency():
+    """The ground-truth oracle is delivered at once unless a latency is set for it; its summary said "measured"."""
+    assert latency_rule(FlightConfig(backend="oracle")) == "none (ground truth)"
+    assert latency_rule(FlightConfig(backend="oracle", latency=LatencyConfig(trailnet_ms=30.0))) == "fixed 30 ms"
+    assert latency_rule(FlightConfig()) == "measured"
 
 
 def test_an_uncompleted_flight_is_not_a_pass_at_100pct_in_table1_whatever_its_autonomy():

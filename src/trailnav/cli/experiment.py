@@ -93,9 +93,13 @@ def long_flight(
     video: bool = typer.Option(True, help="Write the onboard video."),
     calib: Optional[Path] = typer.Option(None, help="openvino-int8: a folder of frames to quantize on (once)."),
     json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
+    latency: Optional[float] = typer.Option(None, help="TrailNet's compute latency in ms, fixed (e.g. 80; a fixed "
+                                                       "one makes the flight repeatable); default: this "
+                                                       "machine's measured compute times."),
 ):
     """The paper's longest flight: a 1 km zigzag over hilly terrain."""
     from ..flight.command import prepare_flight_folder, resolve_model
+    from ..flight.compute import LatencyConfig
     from ..flight.experiments import LONG_K
     from ..flight.progress import flight_progress
     from ..flight.simflight import FlightConfig, SimFlight
@@ -104,7 +108,7 @@ def long_flight(
     seed = world_seed("test", LONG_K) if seed is None else seed
     model_path, _ = resolve_model(model, backend)
     cfg = FlightConfig(seed=seed, trail="long", distance_m=distance, backend=backend, model=model_path, video=video,
-                       calib=str(calib) if calib is not None else None)
+                       calib=str(calib) if calib is not None else None, latency=LatencyConfig(trailnet_ms=latency))
     cfg.validate()  # before the progress bar
     prepare_flight_folder(out)  # a finished flight there is refused, a killed one's leftovers moved aside
     label = f"{distance / 1000:g} km trail" if distance >= 1000 else f"{distance:g} m trail"
@@ -195,6 +199,9 @@ def heldout(
     backend: str = typer.Option("openvino-bf16", help="Inference backend (or oracle)."),
     threads: Optional[int] = typer.Option(None, help="Inference threads."),
     calib: Optional[Path] = typer.Option(None, help="openvino-int8: a folder of frames to quantize on (once)."),
+    latency: Optional[float] = typer.Option(None, help="TrailNet's compute latency in ms, fixed (e.g. 80; a fixed "
+                                                       "one makes the flight repeatable); default: this "
+                                                       "machine's measured compute times."),
 ):
     """Autonomy over several held-out trails (the target: 100 % on at least 10 zigzags of 250 m)."""
     from ..flight.command import resolve_model
@@ -204,7 +211,7 @@ def heldout(
     model_path, _ = resolve_model(model, backend)
     picked = held_out_seeds(seeds) if first_seed is None else held_out_seeds(seeds, first_seed)
     table = run_heldout(out, seeds=picked, distance_m=distance, trail=trail, backend=backend, model=model_path,
-                        threads=threads, calib=str(calib) if calib is not None else None,
+                        threads=threads, calib=str(calib) if calib is not None else None, latency_ms=latency,
                         progress_ctx=lambda label, goal: flight_progress(label, goal))
     for r in table["rows"]:
         print(f"seed {r['seed']} ({r['world']}): autonomy {r['autonomy_pct']}% ({r['overrides']} overrides), "

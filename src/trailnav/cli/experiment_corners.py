@@ -16,7 +16,9 @@ def corners(
     model: list[str] = typer.Option(..., "--model", help="NAME=WEIGHTS (repeatable); NAME=oracle flies the "
                                                          "ground-truth controller."),
     corner: list[str] = typer.Option(..., "--corner", help="SEED:S_M, a 1 km world and the arc length of its "
-                                                           "corner (repeatable), e.g. 900900:718."),
+                                                           "corner (repeatable), e.g. 10000000900:889 (validation world #900's "
+                                                           "tightest corner: trials that choose between "
+                                                           "candidates fly validation worlds)."),
     starts: int = typer.Option(6, help="Trials per corner and model, their starts evenly spaced from 45 to 20 m "
                                        "before the corner."),
     backend: str = typer.Option("openvino-bf16", help="The networks' inference backend."),

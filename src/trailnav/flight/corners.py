@@ -2,8 +2,8 @@
 another start on its approach.
 
 A 1 km flight flies each corner once, and whether the vehicle makes a tight corner depends on where in its small
-weave it arrives: one flight is one draw. Candidates have passed their frame rule and then lost the trail at the
-1 km world's 52 deg corner (seed 900900, s ~718 m; models/trailnet.md). A trial flies that corner again, starting
+weave it arrives: one flight is one draw. A trial flies one corner (e.g. validation world #900's tightest, about
+80 deg in 6 m at s ~889 m: ``10000000900:889``) again, starting
 (from the ground, as a flight does) a few metres further along the approach each time, in the very same world
 (the 1 km world's length is kept), and passes when it needs no safety-pilot override. The pass counts tell a
 real difference at a corner from bad luck; they are information, and a ship rule that uses them names them
@@ -33,7 +33,7 @@ def parse_corner(text: str) -> tuple[int, float]:
     except ValueError:
         corner = None
     if not sep or corner is None:
-        raise BadInputError(f"--corner {text!r}: expected SEED:S_M, e.g. 900900:718")
+        raise BadInputError(f"--corner {text!r}: expected SEED:S_M, e.g. 10000000900:889")
     if not APPROACH_M[0] + LONG_START_S <= corner[1] <= LONG_START_S + DEFAULT_DISTANCE["long"] - PAST_M:
         raise BadInputError(f"--corner {text!r}: the corner must lie {APPROACH_M[0]:g} m to "
                             f"{DEFAULT_DISTANCE['long'] - PAST_M:g} m along the 1 km trail, so that its approach "

@@ -20,7 +20,7 @@ from ..runs import code_version, read_json, start_run, write_json
 from ..splits import split_of, index_in_split, world_seed
 from .plots import plot_disturbance
 from .safety import SafetyConfig
-from .simflight import REVISIONS, FlightConfig, SimFlight, flown_under_current_revisions
+from .simflight import REVISIONS, FlightConfig, SimFlight, flown_under_current_revisions, latency_rule
 
 # Default worlds of the experiments: test worlds (trailnav.splits), a separate block of them per use so that no
 # two experiments share a world unless they mean to (table1's autonomy flights and `experiment heldout` fly the
@@ -394,17 +394,35 @@ def held_out_seeds(n: int, base: int = world_seed("test", HELDOUT_FLIGHTS_K)) ->
     return [base + i for i in range(n)]
 
 
+def same_flight(summary: dict, fc: FlightConfig) -> bool:
+    """Whether a cached flight's summary was flown as ``fc`` asks: the same world, trail, distance, backend,
+    weights (when ``fc`` names them) and latency rule, so a rerun with other settings in the same folder flies
+    again instead of reporting the old flights."""
+    return (summary.get("seed") == fc.seed and summary.get("trail") == fc.trail
+            and summary.get("goal_m") == fc.resolved_distance() and summary.get("backend") == fc.backend
+            and (fc.model is None or summary.get("model") == str(fc.model))
+            and summary.get("latency", {}).get("trailnet") == latency_rule(fc))
+
+
 def run_heldout(out: str | Path, *, seeds: list[int], distance_m: float = 250.0, trail: str = "zigzag",
                 backend: str = "openvino-bf16", model: str | None = None, threads: int | None = None,
-                calib: str | None = None, progress_ctx: Callable | None = None) -> dict:
+                calib: str | None = None, latency_ms: float | None = None,
+                progress_ctx: Callable | None = None) -> dict:
     """Fly the same network over several held-out trails (the autonomy target: 100 % on >= 10 zigzags).
+    ``latency_ms``: TrailNet's compute latency fixed (None: this machine's measured compute times).
     Each flight is a run folder OUT/seed-N (topdown.png, summary.json; no video); a rerun skips finished ones
-    unless they were flown under older revisions (``simflight.REVISIONS``) or lack what the table reads
-    (``reusable``). "At 100 %" counts passes only (``flight_at_100pct``)."""
+    unless they were flown under older revisions (``simflight.REVISIONS``), lack what the table reads
+    (``reusable``) or were flown with other weights, backend, trail, distance or latency (``same_flight``).
+    "At 100 %" counts passes only (``flight_at_100pct``)."""
+    from .compute import LatencyConfig
+
     out = Path(out)
-    FlightConfig(backend=backend, calib=calib).validate()  # a bad --calib is one line, before any flight
+    latency = LatencyConfig(trailnet_ms=latency_ms)
+    # bad settings are one line, before any flight
+    FlightConfig(backend=backend, calib=calib, latency=latency).validate()
     start_run(out, "experiment-heldout", {"seeds": seeds, "distance_m": distance_m, "trail": trail,
-                                          "backend": backend, "model": model}, seed=seeds[0] if seeds else None)
+                                          "backend": backend, "model": model, "latency": latency.describe()},
+              seed=seeds[0] if seeds else None)
     rows = []
     for seed in seeds:
         run_dir = out / f"seed-{seed}"
@@ -412,9 +430,9 @@ def run_heldout(out: str | Path, *, seeds: list[int], distance_m: float = 250.0,
             s = read_json(run_dir / "summary.json", {})
         except BadInputError:  # torn by a power cut: that flight is flown again
             s = {}
-        if not reusable(s):  # not flown yet, or by an older safety pilot or world
-            fc = FlightConfig(seed=seed, trail=trail, distance_m=distance_m, backend=backend, model=model,
-                              threads=threads, calib=calib, video=False, mcap=False)
+        fc = FlightConfig(seed=seed, trail=trail, distance_m=distance_m, backend=backend, model=model,
+                          threads=threads, calib=calib, latency=latency, video=False, mcap=False)
+        if not (reusable(s) and same_flight(s, fc)):  # not flown yet, or otherwise
             ctx = progress_ctx(seed_name(seed), distance_m) if progress_ctx else contextlib.nullcontext(None)
             with ctx as cb:
                 s = SimFlight(fc, run_dir, progress=cb).run()
@@ -425,6 +443,7 @@ def run_heldout(out: str | Path, *, seeds: list[int], distance_m: float = 250.0,
         write_json(out / "heldout.json", {"rows": rows})
     auto = [r["autonomy_pct"] for r in rows]
     table = {"experiment": "heldout", "trail": trail, "distance_m": distance_m, "backend": backend, "model": model,
+             "latency": latency.describe(),
              "mean_autonomy_pct": round(float(np.mean(auto)), 3) if auto else None, **flight_counts(rows),
              "rows": rows}
     write_json(out / "heldout.json", table)

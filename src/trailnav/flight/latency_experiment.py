@@ -25,7 +25,7 @@ from .. import splits
 from ..errors import BadInputError
 from ..runs import read_json, start_run, write_bytes_atomic, write_json
 from .compute import LatencyConfig
-from .simflight import HELD_OUT_SEED_BASE, FlightConfig, SimFlight, flown_under_current_revisions
+from .simflight import HELD_OUT_SEED_BASE, FlightConfig, SimFlight, flown_under_current_revisions, latency_rule
 
 DEFAULT_LATENCIES_MS = (0.0, 11.0, 30.0, 80.0, 150.0)
 MEASURED = "measured"
@@ -84,7 +84,7 @@ def _label(latency) -> str:
 def _is_current(summary: dict, cfg: LatencyExperimentConfig, latency) -> bool:
     fc = cfg.flight_config(summary.get("seed", -1), latency)
     return (flown_under_current_revisions(summary) and bool(summary)
-            and summary.get("latency", {}).get("trailnet") == fc.latency.describe()
+            and summary.get("latency", {}).get("trailnet") == latency_rule(fc)
             and summary.get("goal_m") == cfg.distance_m and summary.get("trail") == cfg.trail
             and summary.get("backend") == cfg.backend
             and (cfg.model is None or summary.get("model") == cfg.model))
