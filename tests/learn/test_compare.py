@@ -45,7 +45,7 @@ def test_mcnemar_is_the_exact_two_sided_binomial_on_discordant_frames():
     assert C.mcnemar(first, first)["p"] == 1.0  # no discordant frame
 
 
-def test_named_sets_report_counts_consistent_with_accuracy_and_no_session10_verdict(tmp_path):
+def test_named_sets_report_counts_consistent_with_accuracy_and_no_ship_rule_verdict(tmp_path):
     make_idsia(tmp_path / "data" / "tiny_idsia", trails=("001",), n=4)
     make_lateral(tmp_path / "data" / "tiny_lateral", n=4)
     a = save_weights(tmp_path / "a.safetensors", nets.build("trailnet", seed=1), "trailnet", provenance={})
@@ -56,14 +56,14 @@ def test_named_sets_report_counts_consistent_with_accuracy_and_no_session10_verd
     assert json.loads(out.read_text()) == res
     assert res["baseline"] == "A"  # files without metadata run bare under --mirror auto
     vs = res["against_baseline"]["B"]
-    assert "ship_by_session10_rule" not in vs  # that rule is defined on its own sets only
+    assert "ship_by_rule" not in vs  # that rule is defined on the default sets only
     for head in ("vo", "lo"):
         diff = (res["variants"]["B"][head] - res["variants"]["A"][head]) * 12
         assert vs[head]["only_second_right"] - vs[head]["only_first_right"] == pytest.approx(diff)
         assert 0.0 < vs[head]["p"] <= 1.0
 
 
-def test_the_default_sets_get_the_session10_verdict_and_a_copy_of_the_baseline_does_not_ship(tmp_path):
+def test_the_default_sets_get_the_ship_rule_verdict_and_a_copy_of_the_baseline_does_not_ship(tmp_path):
     for name in ("choice2_idsia", "diag_zz_h4_idsia"):
         make_idsia(tmp_path / name, trails=("001",), n=1)
     for name in ("choice2_lateral", "diag_zz_h4_lateral"):
@@ -71,7 +71,7 @@ def test_the_default_sets_get_the_session10_verdict_and_a_copy_of_the_baseline_d
     a = save_weights(tmp_path / "a.safetensors", nets.build("trailnet", seed=1), "trailnet", provenance={})
     res = _invoke(["--model", f"A={a}", "--model", f"B={a}", "--data-root", str(tmp_path), "--precision", "32"])
     assert res["sets"] == {h: list(s) for h, s in C.DEFAULT_SETS.items()}
-    assert res["against_baseline"]["B"]["ship_by_session10_rule"] is False  # no gain: lo must gain 0.5 point
+    assert res["against_baseline"]["B"]["ship_by_rule"] is False  # no gain: lo must gain 0.5 point
 
 
 def test_mirror_logits_soups_accuracies_and_cached_logits(tmp_path):

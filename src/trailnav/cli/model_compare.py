@@ -36,7 +36,7 @@ def compare(
 ):
     """Run every model on every frame of the choice sets and its mirror, print each variant's accuracy per set,
     then one JSON object: pooled accuracy per head, an exact McNemar test of every variant against the baseline,
-    and on the default sets the session-10 ship rule's verdict. Never run it on the held-out sets; write the
+    and on the default sets the ship rule's verdict (ship_by_rule). Never run it on the held-out sets; write the
     rule down (commit) before its numbers (docs/training.md)."""
     import torch
 

@@ -5,8 +5,9 @@ orientation and lateral choice sets (never the held-out sets) and on its left-ri
 is scored on the same frames: ``NAME`` is the bare network, ``NAME+mirror`` the mirror-averaged one (the
 mirror's logits with left and right swapped, added to the frame's), as the shipped model runs. Every later
 variant gets an exact two-sided McNemar test against the baseline on the frames one gets right and the other
-wrong; on the default sets also the session-10 ship rule's verdict (pooled lo >= baseline + 0.005, pooled vo >=
-baseline - 0.01, choice2 lo >= baseline - 0.005).
+wrong; on the default sets also the ship rule's verdict (``ship_by_rule``: pooled lo >= baseline + 0.005, pooled
+vo >= baseline - 0.01, choice2 lo >= baseline - 0.005). The rule is written for those sets (it names
+choice2_lateral), so other sets get no verdict, only the McNemar tests.
 
 A candidate is a weights file or ``PATH+PATH+...``, the uniform average of several files of one architecture (a
 weight "soup"). With ``logits_dir`` the plain and mirrored logits are kept per model and set
@@ -200,7 +201,7 @@ def compare(models: Mapping[str, str], data_root: str | Path = "data/sim",
                   "sets": {d: float(right[(v, d)].mean()) for s in sets_by_head.values() for d in s}}
               for v in names}
     against = {}
-    session10 = {h: list(s) for h, s in sets_by_head.items()} == {h: list(s) for h, s in DEFAULT_SETS.items()}
+    default_sets = {h: list(s) for h, s in sets_by_head.items()} == {h: list(s) for h, s in DEFAULT_SETS.items()}
     for v in names:
         if v == base:
             continue
@@ -212,9 +213,9 @@ def compare(models: Mapping[str, str], data_root: str | Path = "data/sim",
                                     f"({len(b)} against {len(a)}): a set changed between runs, or cached logits "
                                     f"are of another set of that name")
             entry[h] = mcnemar(a, b)
-        if session10:  # the session-10 rule is defined on its own sets only
+        if default_sets:  # the ship rule is defined on the default sets only
             a, b = scores[base], scores[v]
-            entry["ship_by_session10_rule"] = bool(
+            entry["ship_by_rule"] = bool(
                 b["lo"] >= a["lo"] + 0.005 and b["vo"] >= a["vo"] - 0.01
                 and b["sets"]["choice2_lateral"] >= a["sets"]["choice2_lateral"] - 0.005)
         against[v] = entry
