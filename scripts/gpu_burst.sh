@@ -63,7 +63,7 @@ tn train "${common[@]}" --init "$INIT" --out "$DATA/run" --max-steps "$STEPS" --
 stamp "trained"
 cp "$DATA/run/summary.json" "$OUT/summary.json"; cp "$DATA/run/metrics.csv" "$OUT/metrics.csv" 2>/dev/null || true
 # Both mirror-averaged, as the shipped model runs; explicit, so that the comparison does not hang on the burst's
-# weights inheriting the init's "inference" metadata (they do since session 23; before, the burst was judged bare).
+# weights inheriting the init's "inference" metadata (weights trained from an init without it run bare).
 for m in init:"$INIT" burst:"$DATA/run/model.safetensors"; do
   tn eval --model "${m#*:}" --data "$DATA/c2_idsia" --data "$DATA/c2_lat" --json --precision bf16 --mirror \
     --plot "$DATA/cal-${m%%:*}.png" | tail -1 > "$OUT/eval_${m%%:*}.json"
