@@ -114,7 +114,7 @@ def test_table1_flies_only_missing_seeds_and_those_flown_under_older_revisions(m
     (dict(archs=("giusti", "vgg16")), "unknown network"),
     (dict(archs=("giusti",), nets={"trailnet": "w.safetensors"}), "not among the networks"),
     (dict(skip=("speed",)), "--skip speed"),
-    # these three were found only after the datasets had been generated (session 20 audit)
+    # these three are checked before the datasets are generated, not after hours of work
     (dict(backends=("torch-fp32", "tensorrt")), "--backend tensorrt: choose from"),
     (dict(archs=("giusti",), lr={"giusti": float("nan")}), "--lr giusti=nan"),
     (dict(train_data=("no/such/folder",)), "--data/--heldout no/such/folder: no such folder"),
