@@ -5,7 +5,7 @@
 | torch-fp32 | PyTorch eager, float32 (the reference) |
 | torch-bf16 | PyTorch eager, weights and activations bfloat16, channels_last |
 | onnxruntime-fp32 | ONNX Runtime CPU on the single-file ONNX export |
-| openvino-bf16 | OpenVINO CPU, bf16 inference precision (AMX on this machine) |
+| openvino-bf16 | OpenVINO CPU, bf16 inference precision (native on AVX512-BF16 / AMX CPUs; f32 elsewhere) |
 | openvino-int8 | OpenVINO CPU on an NNCF post-training int8 model, calibrated on a folder of frames |
 
 Converted models are cached by a hash of the weights (``trailnav.deploy.cache``), so only the first use of a
@@ -73,8 +73,9 @@ class TorchFP32(Backend):
 
 
 class TorchBF16(Backend):
-    """bf16 weights and activations in channels_last: oneDNN's AMX kernels (2-3x over fp32 eager here).
-    ``compile=True`` adds torch.compile (faster still, but 10-30 s to warm up)."""
+    """bf16 weights and activations in channels_last, for oneDNN's native bf16 kernels (AVX512-BF16, AMX); torch
+    emulates bf16 elsewhere, much slower than fp32 (it warns). ``compile=True`` adds torch.compile (faster still,
+    but seconds to warm up)."""
 
     name = "torch-bf16"
 
@@ -114,17 +115,17 @@ class OnnxRuntimeFP32(Backend):
 
         self.path = _onnx_file(model, digest, cache_dir)
         opts = ort.SessionOptions()
-        # Spinning worker threads steal the CPU from the other modules (and engineers) sharing it; on the
-        # loaded 2-core machine not spinning was faster (138 vs 171 ms median).
+        # Spinning worker threads steal the CPU from the other modules sharing it (the renderer, the pilot), so
+        # they sleep between calls unless asked to spin.
         opts.add_session_config_entry("session.intra_op.allow_spinning", "1" if spin else "0")
         if threads:
             opts.intra_op_num_threads = threads
             opts.inter_op_num_threads = 1
         opts.log_severity_level = 3
-        self.session = ort.InferenceSession(str(self.path), opts, providers=["CPUExecutionProvider"])
+        self.runtime = ort.InferenceSession(str(self.path), opts, providers=["CPUExecutionProvider"])
 
     def infer(self, batch):
-        return self.session.run(None, {"data": np.ascontiguousarray(batch, np.float32)})[0]
+        return self.runtime.run(None, {"data": np.ascontiguousarray(batch, np.float32)})[0]
 
 
 class _OpenVINO(Backend):
