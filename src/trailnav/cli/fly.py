@@ -33,45 +33,28 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
     moment the climb ends."""
     from .. import config as cfgmod
     from ..control.live import CameraSource, fly_live, make_backend
-    from ..control.pilot import PilotConfig, check_flight_altitude
     from ..control.teleop import JoystickTeleop, KeyboardTeleop, MergedTeleop
     from ..deploy.calib_option import check_calib
     from ..errors import TrailnavError
-    from ..runs import start_run, write_json
-    from ..vehicles.px4 import PX4Vehicle, parse_connection
+    from ..runs import write_json
+    from ..vehicles.px4 import parse_connection
 
     parse_connection(connect, baud)  # a bad link string fails before anything heavy is loaded
     check_calib(backend, calib)
     if duration is not None and not (math.isfinite(duration) and duration > 0):
         raise TrailnavError(f"--duration must be > 0 s, got {duration}")
-    if vehicle_type == "drone":
-        check_flight_altitude(altitude, "above the take-off point")
-        base = PilotConfig(takeoff_altitude_m=altitude, dnn_enabled_at_start=auto_start)
-    elif vehicle_type == "apmroverrc":  # redtail's rover launches: MANUAL, no climb, beta1 = beta2 = 15
-        from ..control.rover import PRESETS
-        from ..control.steering import SteeringConfig
-        if rover_preset not in PRESETS:
-            raise TrailnavError(f"--rover-preset must be one of {sorted(PRESETS)}")
-        base = PilotConfig(control_mode="MANUAL", takeoff_altitude_m=0.0, dnn_enabled_at_start=auto_start,
-                           steering=SteeringConfig(beta1_deg=15.0, beta2_deg=15.0))
-    else:
-        raise TrailnavError("--vehicle-type must be drone or apmroverrc")
-    pilot_cfg = cfgmod.override(base, settings or [])
-    check_vehicle_settings(pilot_cfg, vehicle_type)
+    pilot_cfg = _pilot_config(vehicle_type, altitude, auto_start, rover_preset, settings or [])
     auto_start = pilot_cfg.dnn_enabled_at_start
     if keyboard is None:
         keyboard = _stdin_for_keys()
     out = Path(out) if out else Path("runs") / time.strftime("fly-%Y%m%d-%H%M%S")
     fresh = not out.exists()
-    from ..flight.folder import prepare_flight_folder
-
-    prepare_flight_folder(out)  # a finished flight refused, one running refused, a killed one's files moved aside
-    start_run(out, "fly", {"connect": connect, "camera": camera, "backend": backend,
-                           "model": str(model) if model else None, "calib": str(calib) if calib else None,
-                           "vehicle_type": vehicle_type, "rover_preset": rover_preset if vehicle_type != "drone"
-                           else None, "joystick": joystick, "joy_type": joy_type if joystick else None,
-                           "land": land, "auto_start": auto_start, "pilot": cfgmod.to_dict(pilot_cfg),
-                           "duration_s": duration})
+    _start_run_folder(out, {"connect": connect, "camera": camera, "backend": backend,
+                            "model": str(model) if model else None, "calib": str(calib) if calib else None,
+                            "vehicle_type": vehicle_type, "rover_preset": rover_preset if vehicle_type != "drone"
+                            else None, "joystick": joystick, "joy_type": joy_type if joystick else None,
+                            "land": land, "auto_start": auto_start, "pilot": cfgmod.to_dict(pilot_cfg),
+                            "duration_s": duration})
     frames = net = teleop = vehicle = None
     flying = False
     try:
@@ -79,39 +62,12 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
         net = make_backend(backend, model, calib=calib)
         keys = KeyboardTeleop(keyboard) if keyboard else None
         teleop = MergedTeleop([JoystickTeleop(joystick, joy_type) if joystick else None, keys])
-        if vehicle_type == "apmroverrc":
-            from ..control.rover import PRESETS
-            from ..vehicles.apm_rover import APMRoverRC
-            vehicle = APMRoverRC(connect, rc=PRESETS[rover_preset], baud=baud)
-        else:
-            vehicle = PX4Vehicle(connect, baud=baud)
-        print(f"waiting for PX4 on {connect} ...", flush=True)
-        if not vehicle.wait_connected(10.0):
-            raise TrailnavError(f"no PX4 telemetry on {connect} within 10 s (check the link and the port)")
-        check_autopilot(vehicle, vehicle_type)
-        st = vehicle.state()
-        print(f"connected to system {vehicle.target_system}: {st.mode}, {'armed' if st.armed else 'disarmed'}",
-              flush=True)
+        vehicle = _make_vehicle(connect, baud, vehicle_type, rover_preset)
+        _wait_for_autopilot(vehicle, connect, vehicle_type)
         stop = threading.Event()
         notice = network_notice(auto_start, joystick is not None, keys is not None)
         print(notice, file=sys.stderr if notice.startswith("warning:") else sys.stdout, flush=True)
-        shown = {"network": auto_start, "keys_ended": False}
-
-        def status(pilot, s, worker):
-            if pilot.dnn_enabled != shown["network"]:
-                shown["network"] = pilot.dnn_enabled
-                print(f"network {'on' if pilot.dnn_enabled else 'off'}", flush=True)
-            if keys is not None and keys.error and not shown["keys_ended"]:
-                shown["keys_ended"] = True
-                if not joystick and not pilot.dnn_enabled:
-                    print(f"warning: {keys.error}: the network can no longer be switched on; the vehicle "
-                          "hovers until the flight ends", file=sys.stderr, flush=True)
-            est = worker.latest
-            turn = f"{pilot.turn_angle * 57.2958:+5.1f} deg" if est is not None else "  -  "
-            pos = "-" if s is None else f"({s.position[0]:.1f}, {s.position[1]:.1f}, {s.position[2]:.1f})"
-            print(f"{pilot.mode:<9} {'' if s is None else s.mode:<12} turn {turn} pos {pos} "
-                  f"{pilot.fault or pilot.reason}", flush=True)
-
+        status = _status_printer(auto_start, keys, joystick)
         flying = True  # from here on the run folder holds the flight's log
         try:
             result = fly_live(vehicle, frames, net, pilot_config=pilot_cfg, duration_s=duration, teleop=teleop,
@@ -122,13 +78,7 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
         if result.final_mode == "idle" and result.fault:
             raise TrailnavError(f"{result.fault} (PX4 said: "
                                 f"{'; '.join(t for _, _, t in list(vehicle.statustext)[-3:]) or 'nothing'})")
-        summary = {"seconds": round(result.seconds, 1), "final_mode": result.final_mode, "fault": result.fault,
-                   "loop": result.loop,
-                   "inference_ms_p50": result.inference_ms_p50, "estimates": result.estimates,
-                   "auto_start": auto_start, "network": result.network, "ai_score": result.ai_score,
-                   "requests": result.requests, "link_events": result.events, "counters": vehicle.counters,
-                   "log": result.log_path, "mcap": result.mcap_path, "mcap_messages": result.mcap_messages,
-                   "mcap_dropped": result.mcap_dropped}
+        summary = _flight_summary(result, vehicle, auto_start)
         write_json(out / "summary.json", summary)
         # a drone that was to land and did not (the link lost, or not down within the landing wait) is no success
         if land and vehicle_type == "drone" and result.final_mode != "landed":
@@ -145,6 +95,96 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
         for part in (vehicle, frames, teleop):
             if part is not None:
                 part.close()
+
+
+def _pilot_config(vehicle_type: str, altitude: float, auto_start: bool, rover_preset: str, settings: list[str]):
+    """The pilot's settings for ``vehicle_type`` with the ``--set`` overrides, checked before anything connects."""
+    from .. import config as cfgmod
+    from ..control.pilot import PilotConfig, check_flight_altitude
+    from ..errors import TrailnavError
+
+    if vehicle_type == "drone":
+        check_flight_altitude(altitude, "above the take-off point")
+        base = PilotConfig(takeoff_altitude_m=altitude, dnn_enabled_at_start=auto_start)
+    elif vehicle_type == "apmroverrc":  # redtail's rover launches: MANUAL, no climb, beta1 = beta2 = 15
+        from ..control.rover import PRESETS
+        from ..control.steering import SteeringConfig
+        if rover_preset not in PRESETS:
+            raise TrailnavError(f"--rover-preset must be one of {sorted(PRESETS)}")
+        base = PilotConfig(control_mode="MANUAL", takeoff_altitude_m=0.0, dnn_enabled_at_start=auto_start,
+                           steering=SteeringConfig(beta1_deg=15.0, beta2_deg=15.0))
+    else:
+        raise TrailnavError("--vehicle-type must be drone or apmroverrc")
+    pilot_cfg = cfgmod.override(base, settings)
+    check_vehicle_settings(pilot_cfg, vehicle_type)
+    return pilot_cfg
+
+
+def _start_run_folder(out: Path, settings: dict) -> None:
+    """Make ``out`` this flight's run folder and write its run.json."""
+    from ..flight.folder import prepare_flight_folder
+    from ..runs import start_run
+
+    prepare_flight_folder(out)  # a finished flight refused, one running refused, a killed one's files moved aside
+    start_run(out, "fly", settings)
+
+
+def _make_vehicle(connect: str, baud: int, vehicle_type: str, rover_preset: str):
+    """The MAVLink link to the vehicle: ArduPilot Rover by RC override, or PX4."""
+    from ..vehicles.px4 import PX4Vehicle
+
+    if vehicle_type == "apmroverrc":
+        from ..control.rover import PRESETS
+        from ..vehicles.apm_rover import APMRoverRC
+        return APMRoverRC(connect, rc=PRESETS[rover_preset], baud=baud)
+    return PX4Vehicle(connect, baud=baud)
+
+
+def _wait_for_autopilot(vehicle, connect: str, vehicle_type: str) -> None:
+    """Wait up to 10 s for telemetry, check the autopilot is the kind ``vehicle_type`` drives, say what is there."""
+    from ..errors import TrailnavError
+
+    print(f"waiting for PX4 on {connect} ...", flush=True)
+    if not vehicle.wait_connected(10.0):
+        raise TrailnavError(f"no PX4 telemetry on {connect} within 10 s (check the link and the port)")
+    check_autopilot(vehicle, vehicle_type)
+    st = vehicle.state()
+    print(f"connected to system {vehicle.target_system}: {st.mode}, {'armed' if st.armed else 'disarmed'}",
+          flush=True)
+
+
+def _status_printer(auto_start: bool, keys, joystick: Optional[str]):
+    """``fly_live``'s ``on_status``: one line per status tick, and a line when the network is switched on or off
+    or the keyboard stops working."""
+    shown = {"network": auto_start, "keys_ended": False}
+
+    def status(pilot, s, worker):
+        if pilot.dnn_enabled != shown["network"]:
+            shown["network"] = pilot.dnn_enabled
+            print(f"network {'on' if pilot.dnn_enabled else 'off'}", flush=True)
+        if keys is not None and keys.error and not shown["keys_ended"]:
+            shown["keys_ended"] = True
+            if not joystick and not pilot.dnn_enabled:
+                print(f"warning: {keys.error}: the network can no longer be switched on; the vehicle "
+                      "hovers until the flight ends", file=sys.stderr, flush=True)
+        est = worker.latest
+        turn = f"{pilot.turn_angle * 57.2958:+5.1f} deg" if est is not None else "  -  "
+        pos = "-" if s is None else f"({s.position[0]:.1f}, {s.position[1]:.1f}, {s.position[2]:.1f})"
+        print(f"{pilot.mode:<9} {'' if s is None else s.mode:<12} turn {turn} pos {pos} "
+              f"{pilot.fault or pilot.reason}", flush=True)
+
+    return status
+
+
+def _flight_summary(result, vehicle, auto_start: bool) -> dict:
+    """summary.json of a flight: ``fly_live``'s result and the link's counters."""
+    return {"seconds": round(result.seconds, 1), "final_mode": result.final_mode, "fault": result.fault,
+            "loop": result.loop,
+            "inference_ms_p50": result.inference_ms_p50, "estimates": result.estimates,
+            "auto_start": auto_start, "network": result.network, "ai_score": result.ai_score,
+            "requests": result.requests, "link_events": result.events, "counters": vehicle.counters,
+            "log": result.log_path, "mcap": result.mcap_path, "mcap_messages": result.mcap_messages,
+            "mcap_dropped": result.mcap_dropped}
 
 
 def _stdin_for_keys():
