@@ -326,9 +326,34 @@ def _devices(value: str):
 def train(cfg: TrainConfig, progress: bool = True) -> Path:
     """Run one stage; returns the run folder. ``cfg.resume`` continues from RUN_DIR/checkpoints/last.ckpt."""
     import lightning as L
-    from lightning.pytorch.callbacks import ModelCheckpoint, TQDMProgressBar
-    from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
 
+    cfg, splits, max_time = _checked_config(cfg)
+    out = Path(cfg.out)
+    ckpt_dir = out / "checkpoints"
+    last = ckpt_dir / "last.ckpt"
+    _check_run_folder(out, last, cfg)
+    check_network(cfg.arch, cfg.stage, cfg.optimizer, None if cfg.resume else cfg.init)
+    _warn_about_init(cfg)
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    train_samples, val_samples, info = prepare_data(cfg, splits)
+
+    _begin_run_folder(out, cfg, info)
+    L.seed_everything(cfg.seed, workers=True, verbose=False)
+
+    task = TrailNetTask(arch=cfg.arch, stage=cfg.stage, lr=cfg.lr, weight_decay=cfg.weight_decay,
+                        optimizer=cfg.optimizer, warmup_steps=cfg.warmup_steps, loss=cfg.loss, augment=cfg.augment,
+                        seed=cfg.seed, channels_last=cfg.channels_last,
+                        init=None if cfg.resume else cfg.init, aux_geometry=cfg.aux_geometry)
+    callbacks = [*_checkpoint_callbacks(cfg, ckpt_dir), ExportWeights(out, cfg, train_samples, splits)]
+    trainer = _make_trainer(cfg, out, callbacks, max_time, progress)
+    _fit(trainer, task, cfg, out, last, train_samples, val_samples)
+    return out
+
+
+def _checked_config(cfg: TrainConfig) -> tuple[TrainConfig, dict, object]:
+    """The options checked before anything reads or writes (a refused run does no work): (the config with the
+    precision that will run, the data splits, Lightning's wall-clock limit)."""
     if cfg.stage not in STAGES:
         raise BadInputError(f"unknown stage {cfg.stage!r}; choose one of {', '.join(STAGES)}")
     check_numbers(cfg)
@@ -336,9 +361,11 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
     max_time = _max_time(cfg.max_minutes)
     check_recipe(cfg.stage, cfg.aux_geometry, cfg.augment, cfg.loss)
     cfg = dataclasses.replace(cfg, precision=_precision(cfg))  # run.json and the weights record what ran
-    out = Path(cfg.out)
-    ckpt_dir = out / "checkpoints"
-    last = ckpt_dir / "last.ckpt"
+    return cfg, splits, max_time
+
+
+def _check_run_folder(out: Path, last: Path, cfg: TrainConfig) -> None:
+    """A run folder in use is refused; --resume needs a run to resume and a fresh run a folder without one."""
     _refuse_a_live_run(out)
     started = run_started(out)
     if cfg.resume and not started:
@@ -347,16 +374,20 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
         raise BadInputError(f"{out}: already holds a run; pass --resume to continue it or choose another --out")
     if cfg.resume:
         check_checkpoint(last, cfg)  # before anything in the run folder is rewritten
-    check_network(cfg.arch, cfg.stage, cfg.optimizer, None if cfg.resume else cfg.init)
+
+
+def _warn_about_init(cfg: TrainConfig) -> None:
+    """Say when --init is ignored (on --resume) or missing (stage lo on a random trunk)."""
     if cfg.resume and cfg.init:
         print("[trailnav] note: --init is not read on --resume; the run's checkpoint holds its weights")
     if cfg.stage == "lo" and not cfg.init and not cfg.resume:
         print("[trailnav] warning: stage lo trains only the lateral head, on a frozen trunk that without --init is "
               "random; pass --init with stage vo's model.safetensors (the paper's second stage)")
-    if cfg.threads:
-        torch.set_num_threads(cfg.threads)
-    train_samples, val_samples, info = prepare_data(cfg, splits)
 
+
+def _begin_run_folder(out: Path, cfg: TrainConfig, info: dict) -> None:
+    """Keep a resumed run's previous run.json beside it (or clear a fresh run's failed predecessor), then write
+    run.json and data.json."""
     if cfg.resume:
         try:
             prev = json.loads((out / "run.json").read_text()) if (out / "run.json").is_file() else {}
@@ -367,14 +398,13 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
         _clear_failed_run(out)
     start_run(out, "train", cfglib.to_dict(cfg), seed=cfg.seed)
     write_json(out / "data.json", info)
-    L.seed_everything(cfg.seed, workers=True, verbose=False)
 
-    task = TrailNetTask(arch=cfg.arch, stage=cfg.stage, lr=cfg.lr, weight_decay=cfg.weight_decay,
-                        optimizer=cfg.optimizer, warmup_steps=cfg.warmup_steps, loss=cfg.loss, augment=cfg.augment,
-                        seed=cfg.seed, channels_last=cfg.channels_last,
-                        init=None if cfg.resume else cfg.init, aux_geometry=cfg.aux_geometry)
-    # A checkpoint every N steps and at every epoch end, so a kill loses little; last.ckpt is a link to the newer
-    # of the two (a copy would be a third file of the size of the network and its optimiser, 135 MB for TrailNet).
+
+def _checkpoint_callbacks(cfg: TrainConfig, ckpt_dir: Path) -> list:
+    """A checkpoint every N steps and at every epoch end, so a kill loses little; last.ckpt is a link to the newer
+    of the two (a copy would be a third file of the size of the network and its optimiser, 135 MB for TrailNet)."""
+    from lightning.pytorch.callbacks import ModelCheckpoint
+
     class StepCheckpoint(ModelCheckpoint):
         def on_train_end(self, trainer, pl_module) -> None:
             """Lightning writes a full last.ckpt here when this callback has saved nothing (a run shorter than
@@ -386,14 +416,22 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
     every_epoch = ModelCheckpoint(dirpath=ckpt_dir, filename="epoch{epoch:03d}", every_n_epochs=1, save_last="link",
                                   save_top_k=-1 if cfg.keep_epoch_checkpoints else 1, auto_insert_metric_name=False,
                                   save_on_train_epoch_end=True, enable_version_counter=False)
-    callbacks = [every_steps, every_epoch, ExportWeights(out, cfg, train_samples, splits)]
+    return [every_steps, every_epoch]
+
+
+def _make_trainer(cfg: TrainConfig, out: Path, callbacks: list, max_time, progress: bool):
+    """The Lightning Trainer of a run: its loggers (a CSV per start, a TensorBoard log) and the config's limits."""
+    import lightning as L
+    from lightning.pytorch.callbacks import TQDMProgressBar
+    from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
+
     if progress:
         callbacks.append(TQDMProgressBar(refresh_rate=10 if os.isatty(1) else 50))
     # One CSV per session (Lightning's CSV logger rewrites its file on resume), merged into metrics.csv.
     session = len(list((out / "logs").glob("session*"))) if (out / "logs").is_dir() else 0
     loggers = [CSVLogger(save_dir=str(out), name="logs", version=f"session{session}"),
                TensorBoardLogger(save_dir=str(out), name="tb", version="", default_hp_metric=False)]
-    trainer = L.Trainer(
+    return L.Trainer(
         max_epochs=cfg.epochs, max_steps=cfg.max_steps, max_time=max_time, precision=cfg.precision,
         accelerator=cfg.accelerator,
         devices=_devices(cfg.devices), num_nodes=cfg.num_nodes, strategy=cfg.strategy, callbacks=callbacks,
@@ -401,6 +439,13 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
         limit_val_batches=cfg.limit_val_batches, log_every_n_steps=cfg.log_every_steps, enable_progress_bar=progress,
         enable_model_summary=False, num_sanity_val_steps=0, deterministic=False,
         use_distributed_sampler=False)  # the ResumableSampler shards itself under DDP (exact resume)
+
+
+def _fit(trainer, task, cfg: TrainConfig, out: Path, last: Path, train_samples, val_samples) -> None:
+    """Train (from ``last`` on --resume), then write summary.json and metrics.csv on rank 0; a SIGTERM still
+    writes them, and exits with the shell's status for it."""
+    from lightning.pytorch.utilities.exceptions import SIGTERMException
+
     train_loader = _loader(train_samples, cfg, shuffle=True, seed=cfg.seed)
     task.train_sampler = train_loader.sampler
     task._batch_size = cfg.batch_size
@@ -409,8 +454,6 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
     # The ResumableSampler makes mid-epoch resume exact, which Lightning cannot see from the DataLoader.
     warnings.filterwarnings("ignore", message=".*your dataloader is not resumable.*")
     warnings.filterwarnings("ignore", message=".*litlogger.*")
-    from lightning.pytorch.utilities.exceptions import SIGTERMException
-
     try:
         trainer.fit(task, train_loader, val_loader, ckpt_path=str(last) if cfg.resume else None)
     except SIGTERMException:  # saved by ExportWeights.on_exception; a SystemExit of status 0 unless we say so
@@ -421,7 +464,6 @@ def train(cfg: TrainConfig, progress: bool = True) -> Path:
     if trainer.global_rank == 0:  # under DDP the other ranks ran the same script: one writer
         _write_summary(out, task, trainer, time.time() - t0, train_samples)
         refresh_metrics(out)
-    return out
 
 
 def _clear_failed_run(out: Path) -> None:
