@@ -312,30 +312,49 @@ class Pilot:
         return self._setpoint(t, "land")
 
     def _navigate(self, t, state, teleop, faults):
-        cfg = self.config
         if not self._in_offboard(state):
-            # The operator (or a failsafe) took the vehicle out of OFFBOARD: follow it, do not fight it,
-            # except to take control back after the autopilot's own link-loss failsafe.
-            self.fault = faults[0] if faults else None
-            self._moving = True  # re-latch the hover point when control comes back
-            if not state.armed and state.landed:  # landed and disarmed under someone else's control
-                self.mode = LANDED
-                return self._mirror(t, state, "idle", f"landed and disarmed in {state.mode}")
-            if (cfg.reclaim_offboard_after_link_loss and self._link_lost_at is not None and state.armed
-                    and not state.landed and state.mode == "AUTO.LOITER"
-                    and t - self._link_lost_at <= cfg.reclaim_window_s):
-                self.request = "offboard"
-            return self._mirror(t, state, "mirror", f"vehicle in {state.mode}{'' if state.armed else ', disarmed'}")
+            return self._follow_outside_offboard(t, state, faults)
         self._link_lost_at = None
         if self.altitude is None:
             self.altitude = float(state.position[2])
 
+        lin, ang, alt, yaw, source, reason = self._teleop_command(t, teleop)
+        if not source:
+            hover = self._hover_reason(t, faults)
+            if hover:
+                source, reason = "hover", hover
+            else:
+                command = self._trail_command(t, faults)
+                if command is None:
+                    return self._keep_setpoint(t, state)
+                lin, ang, source, reason = command
+        self.fault = faults[0] if faults else None
+        self.command, self.has_command = (lin, ang), source in ("trail", "teleop")
+        return self._fly_command(t, state, lin, ang, alt, yaw, source, reason)
+
+    def _follow_outside_offboard(self, t, state, faults):
+        """The operator (or a failsafe) took the vehicle out of OFFBOARD: follow it, do not fight it, except to
+        take control back after the autopilot's own link-loss failsafe."""
+        cfg = self.config
+        self.fault = faults[0] if faults else None
+        self._moving = True  # re-latch the hover point when control comes back
+        if not state.armed and state.landed:  # landed and disarmed under someone else's control
+            self.mode = LANDED
+            return self._mirror(t, state, "idle", f"landed and disarmed in {state.mode}")
+        if (cfg.reclaim_offboard_after_link_loss and self._link_lost_at is not None and state.armed
+                and not state.landed and state.mode == "AUTO.LOITER"
+                and t - self._link_lost_at <= cfg.reclaim_window_s):
+            self.request = "offboard"
+        return self._mirror(t, state, "mirror", f"vehicle in {state.mode}{'' if state.armed else ', disarmed'}")
+
+    def _teleop_command(self, t, teleop):
+        """(linear, angular, altitude, yaw, source, reason) of the operator's command; source "" if none."""
         lin = ang = yaw = alt = 0.0
         source, reason = "", ""
         if teleop is not None:
             if teleop.debug_left or teleop.debug_right:
                 probs = DEBUG_LEFT_PROBS if teleop.debug_left else DEBUG_RIGHT_PROBS
-                a = self.filter.update(turn_angle(TrailEstimate.from_raw(t, probs), cfg.steering))
+                a = self.filter.update(turn_angle(TrailEstimate.from_raw(t, probs), self.config.steering))
                 lin, ang = body_command(a)
                 source, reason = "teleop", "debug turn"
             elif teleop.moves:
@@ -343,54 +362,63 @@ class Pilot:
                 source, reason = "teleop", "operator override"
             if source:
                 self.counters["joy_commands"] += 1
+        return lin, ang, alt, yaw, source, reason
 
-        if not source:
-            stop = self._object_stop(t)
-            if stop:
-                source, reason = "hover", stop
-            elif self._obstacle_stop(t):
-                source, reason = "hover", self._obstacle_reason
-            elif faults:
-                source, reason = "hover", faults[0]
-            elif not self.dnn_enabled:
-                source, reason = "hover", "network off"
-            else:
-                age = math.inf if self._trail is None else max(0.0, t - self._trail.t)
-                if age > cfg.trail_timeout_s:
-                    faults.append("no trail estimate yet" if self._trail is None
-                                  else f"no trail estimate for {age:.2f} s")
-                    source, reason = "hover", faults[-1]
-                elif self._trail.t != self._trail_t_used:  # a new estimate: one command, one count
-                    self._trail_t_used = self._trail.t
-                    try:
-                        self.turn_angle = self.filter.update(turn_angle(self._trail, cfg.steering))
-                        self._trail_bad = None
-                    except ValueError:
-                        self._trail_bad = "trail estimate cannot be normalised"
-                        faults.append(self._trail_bad)
-                        source, reason = "hover", self._trail_bad
-                    if not source:
-                        self.counters["dnn_commands"] += 1
-                        lin, ang = body_command(self.turn_angle)
-                        source = "trail"
-                elif self._trail_bad:  # the newest estimate is unusable: keep hovering
-                    faults.append(self._trail_bad)
-                    source, reason = "hover", self._trail_bad
-                elif cfg.replan_without_new_estimate:
-                    lin, ang = body_command(self.turn_angle)
-                    source, reason = "trail", "re-planned on the last estimate"
-                else:
-                    # redtail 5.5 step 4c: no new estimate, no command; the setpoint stays where it is
-                    self.fault = None
-                    self.command = self._previous_command
-                    self._goto_yaw = wrap_angle(self._goto_yaw)
-                    if self._goto_pos is None:
-                        self._hover_here(state)
-                    self.mode = NAVIGATE if self._moving else HOVER
-                    return self._setpoint(t, "trail" if self._moving else "hover", "no new estimate")
-        self.fault = faults[0] if faults else None
-        self.command, self.has_command = (lin, ang), source in ("trail", "teleop")
+    def _hover_reason(self, t, faults) -> str:
+        """Why the network must not steer now (object stop, obstacle stop, a fault, network off), "" if it may.
+        The obstacle stop is not consulted while an object stop holds."""
+        stop = self._object_stop(t)
+        if stop:
+            return stop
+        if self._obstacle_stop(t):
+            return self._obstacle_reason
+        if faults:
+            return faults[0]
+        if not self.dnn_enabled:
+            return "network off"
+        return ""
 
+    def _trail_command(self, t, faults):
+        """(linear, angular, source, reason) from the trail estimate, or None when there is no new estimate and
+        the setpoint stays where it is. A stale or unusable estimate is a fault (appended to ``faults``)."""
+        cfg = self.config
+        age = math.inf if self._trail is None else max(0.0, t - self._trail.t)
+        if age > cfg.trail_timeout_s:
+            faults.append("no trail estimate yet" if self._trail is None else f"no trail estimate for {age:.2f} s")
+            return 0.0, 0.0, "hover", faults[-1]
+        if self._trail.t != self._trail_t_used:  # a new estimate: one command, one count
+            self._trail_t_used = self._trail.t
+            try:
+                self.turn_angle = self.filter.update(turn_angle(self._trail, cfg.steering))
+                self._trail_bad = None
+            except ValueError:
+                self._trail_bad = "trail estimate cannot be normalised"
+                faults.append(self._trail_bad)
+                return 0.0, 0.0, "hover", self._trail_bad
+            self.counters["dnn_commands"] += 1
+            lin, ang = body_command(self.turn_angle)
+            return lin, ang, "trail", ""
+        if self._trail_bad:  # the newest estimate is unusable: keep hovering
+            faults.append(self._trail_bad)
+            return 0.0, 0.0, "hover", self._trail_bad
+        if cfg.replan_without_new_estimate:
+            lin, ang = body_command(self.turn_angle)
+            return lin, ang, "trail", "re-planned on the last estimate"
+        return None
+
+    def _keep_setpoint(self, t, state):
+        """redtail 5.5 step 4c: no new estimate, no command; the setpoint stays where it is."""
+        self.fault = None
+        self.command = self._previous_command
+        self._goto_yaw = wrap_angle(self._goto_yaw)
+        if self._goto_pos is None:
+            self._hover_here(state)
+        self.mode = NAVIGATE if self._moving else HOVER
+        return self._setpoint(t, "trail" if self._moving else "hover", "no new estimate")
+
+    def _fly_command(self, t, state, lin, ang, alt, yaw, source, reason):
+        """The setpoint of a body command: an altitude step, a yaw in place, a hover, or a waypoint ahead."""
+        cfg = self.config
         if alt != 0.0:
             self.altitude += cfg.joy_altitude_step_m * alt
             if self._goto_pos is not None:
