@@ -1,4 +1,5 @@
 # The README's two commands: `make demo` and `make test`. Both are idempotent on a fresh machine.
+# `make check` is the edit-test loop: every test but those marked slow (docs/architecture.md).
 VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.trailnav-installed
@@ -9,7 +10,7 @@ export OMP_NUM_THREADS ?= 2
 # Idle OpenMP threads sleep instead of spinning: spinning torch threads ran ~9x slower on a shared 2-vCPU machine.
 export OMP_WAIT_POLICY ?= PASSIVE
 
-.PHONY: install demo test clean
+.PHONY: install demo test check clean
 
 $(PY):
 	python3 -m venv $(VENV)
@@ -27,6 +28,9 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest -q
+
+check: $(STAMP)
+	$(PY) -m pytest -q -m "not slow"
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

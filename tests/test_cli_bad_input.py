@@ -13,6 +13,7 @@ def _trailnav(*args, cwd):
                           text=True, timeout=300)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("args,msg", [
     (["sim", "serve", "--bind-port", "70000"], "--bind-port must be 0-65535"),
     (["bench", "pilot", "--seconds", "0"], "--seconds must be at least 1"),

@@ -4,6 +4,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 # Records OMP_WAIT_POLICY at the moment torch is first imported: OpenMP reads it once, when it starts.
 PROBE = """
 import os, sys
@@ -28,10 +30,12 @@ def _policy_seen_by_torch(**env_overrides):
     return out.stdout.strip()
 
 
+@pytest.mark.slow
 def test_openmp_threads_sleep_by_default_before_torch_starts():
     assert _policy_seen_by_torch() == "PASSIVE"
 
 
+@pytest.mark.slow
 def test_an_explicit_wait_policy_wins():
     assert _policy_seen_by_torch(OMP_WAIT_POLICY="ACTIVE") == "ACTIVE"
 

@@ -59,6 +59,7 @@ def test_ci_set_to_no_is_not_ci(fake_shared, monkeypatch, value):
         shared_path("realdata/absent")
 
 
+@pytest.mark.slow
 def test_a_pytest_run_reports_missing_data_as_failed_under_ci_and_skipped_without(tmp_path):
     """The whole path through pytest: the test's outcome, and the run's exit status, that CI sees."""
     (tmp_path / "test_needs_data.py").write_text(

@@ -4,7 +4,10 @@ import json
 import subprocess
 import sys
 
+import pytest
 
+
+@pytest.mark.slow
 def test_the_loop_holds_its_period_and_the_json_says_how_loaded_the_machine_was():
     r = subprocess.run([sys.executable, "-m", "trailnav", "bench", "pilot", "--json", "--seconds", "3",
                         "--no-trailnet"], capture_output=True, text=True, timeout=120)

@@ -74,6 +74,7 @@ def test_camera_source_errors(tmp_path):
         CameraSource(str(bad))
 
 
+@pytest.mark.slow
 def test_fly_live_against_sim_serve(video, model_file, tmp_path):
     from trailnav.sim.mavlink_server import MavlinkServer, ServerConfig
     from trailnav.sim.quadrotor import QuadrotorSim
@@ -109,6 +110,7 @@ def test_fly_live_against_sim_serve(video, model_file, tmp_path):
     assert res.loop["jitter_p50_ms"] < 10.0
 
 
+@pytest.mark.slow
 def test_fly_live_keeps_the_network_off_until_a_is_pressed(video, model_file, tmp_path):
     """redtail's start on a real vehicle: it climbs and hovers until the operator's A (here a line 'a' on the
     terminal), then follows the trail. (A loose staleness limit: a CPU shared with other work can take over
@@ -190,6 +192,7 @@ def sim_serve(port):
                             env={**os.environ, "MAVLINK20": "1"}, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
 
 
+@pytest.mark.slow
 def test_fly_connect_cli_end_to_end(video, model_file, tmp_path):
     port = free_port()
     serve = sim_serve(port)
@@ -236,6 +239,7 @@ def test_fly_connect_cli_end_to_end(video, model_file, tmp_path):
     assert "connected to system 1: AUTO.LOITER" in r.stdout
 
 
+@pytest.mark.slow
 def test_fly_connect_auto_start_follows_the_trail_from_the_climb(video, model_file, tmp_path):
     port = free_port()
     serve = sim_serve(port)
@@ -266,6 +270,7 @@ def test_the_operator_is_told_how_the_network_starts():
     assert network_notice(True, False, False).startswith("network ON from the start (--auto-start)")
 
 
+@pytest.mark.slow
 def test_fly_connect_bad_link():
     r = subprocess.run([sys.executable, "-m", "trailnav", "fly", "--connect", "bluetooth:drone"],
                        capture_output=True, text=True, timeout=120)
@@ -280,6 +285,7 @@ def test_timing_backend_without_weights_costs_what_the_shipped_model_costs(tmp_p
     assert label.startswith("random-init") and backend.mirror  # two passes per frame, as the shipped model runs
 
 
+@pytest.mark.slow
 def test_the_pilot_benchs_int8_needs_no_frames_and_leaves_nothing_a_flight_would_use(tmp_path, monkeypatch):
     from trailnav import nets
     from trailnav.control.live import make_backend, make_timing_backend
@@ -295,6 +301,7 @@ def test_the_pilot_benchs_int8_needs_no_frames_and_leaves_nothing_a_flight_would
         make_backend("openvino-int8", weights)
 
 
+@pytest.mark.slow
 def test_a_link_lost_while_landing_ends_the_flight_soon_and_not_as_a_success(video, model_file, tmp_path,
                                                                               monkeypatch):
     """Nothing sent arrives once the link is gone: the flight is left to PX4's failsafe after LAND_LINK_LOST_S,
@@ -334,6 +341,7 @@ def test_a_link_lost_while_landing_ends_the_flight_soon_and_not_as_a_success(vid
     assert ended - cut[0] < 2.0 + 1.0 + 10.0
 
 
+@pytest.mark.slow
 def test_fly_connect_refuses_settings_a_drone_cannot_fly_and_leaves_no_run_folder(video, tmp_path):
     base = [sys.executable, "-m", "trailnav", "fly", "--connect", f"udp:127.0.0.1:{free_port()}",
             "--camera", str(video), "--backend", "torch-fp32"]
@@ -379,6 +387,7 @@ def test_a_px4_driven_as_an_ardupilot_rover_is_named_at_once():
     check_autopilot(apm, "apmroverrc")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("reclaim", [False, True])
 def test_after_a_link_loss_px4s_failsafe_keeps_the_vehicle_unless_reclaim_is_asked(reclaim):
     """The real link against sim serve: the radio dies mid-flight, PX4's offboard-loss failsafe holds position

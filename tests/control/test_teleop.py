@@ -119,6 +119,7 @@ def test_a_file_that_is_not_a_recording_is_refused_but_a_recording_plays(tmp_pat
     js.close()
 
 
+@pytest.mark.slow
 def test_joystick_check_command(tmp_path):
     import subprocess
     import sys

@@ -62,6 +62,7 @@ def reference(setup):
     return np.array([be.predict(f).raw for f in setup["frames"]])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", BACKENDS[1:])
 def test_backend_agrees_with_torch_fp32(setup, reference, name):
     be = create_backend(name, setup["path"], threads=2, cache_dir=setup["cache"], calib=setup["calib"])
@@ -85,6 +86,7 @@ def test_backend_batch_and_single_agree(setup):
     assert np.allclose(be.infer(x), np.concatenate([be.infer(x[i:i + 1]) for i in range(3)]), atol=1e-6)
 
 
+@pytest.mark.slow
 def test_converted_models_are_cached_by_weights_hash(setup):
     # (a cache hit when the agreement tests ran first)
     create_backend("openvino-int8", setup["path"], cache_dir=setup["cache"], calib=setup["calib"])
@@ -110,6 +112,7 @@ def _kl(ref, got):
     return float((ref * (np.log(np.clip(ref, 1e-12, None)) - np.log(np.clip(got, 1e-12, None)))).sum(1).mean())
 
 
+@pytest.mark.slow
 def test_int8_restores_the_float_networks_confidence_with_a_temperature_per_head(setup):
     from trailnav.deploy.export import load_calibration_frames
 
@@ -128,6 +131,7 @@ def test_int8_restores_the_float_networks_confidence_with_a_temperature_per_head
         assert _kl(ref[:, cols], got[:, cols]) <= _kl(ref[:, cols], raw) + 1e-6, head  # the fit's optimum
 
 
+@pytest.mark.slow
 def test_softmax_temperature_in_an_ir_divides_each_heads_logits():
     import openvino as ov
 
@@ -148,6 +152,7 @@ def test_softmax_temperature_in_an_ir_divides_each_heads_logits():
     assert np.allclose(got, want.numpy(), atol=1e-4)
 
 
+@pytest.mark.slow
 def test_a_benchmarks_latency_only_int8_model_is_never_reused_for_flying(tmp_path):
     from trailnav.deploy.bench import synthetic_frames
     from trailnav.perception.trail import preprocess
@@ -176,6 +181,7 @@ def test_int8_without_calibration_is_a_clear_error(tmp_path):
         create_backend("tensorrt", model=nets.build("giusti", seed=0))
 
 
+@pytest.mark.slow
 def test_export_cli_onnx_has_softmax_and_one_file(setup, tmp_path):
     out = tmp_path / "tn.onnx"
     r = subprocess.run([sys.executable, "-m", "trailnav", "export", "--model", str(setup["small"]), "--to", "onnx",
@@ -196,6 +202,7 @@ def test_export_cli_onnx_has_softmax_and_one_file(setup, tmp_path):
     assert probs.shape == (2, 3) and np.abs(probs - ref).max() < 1e-5
 
 
+@pytest.mark.slow
 def test_export_cli_openvino(setup, tmp_path):
     out = tmp_path / "g.xml"
     r = subprocess.run([sys.executable, "-m", "trailnav", "export", "--model", str(setup["small"]), "--to",
@@ -224,6 +231,7 @@ def test_export_cli_openvino(setup, tmp_path):
     assert bad.returncode == 1 and "--int8 needs --to openvino" in bad.stderr
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["torch-fp32", "onnxruntime-fp32", "openvino-bf16"])
 def test_mirror_averaged_backend_treats_a_mirrored_frame_as_the_mirror_image(setup, tmp_path, name):
     """With the weights' inference.mirror_average flag every backend (exported graphs included) predicts for the
@@ -255,6 +263,7 @@ def test_an_explicit_mirror_off_unwraps_a_model_handed_in_wrapped(setup):
     assert not bare.mirror and np.array_equal(np.array(bare.predict(frame).raw), np.array(ref.predict(frame).raw))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["onnxruntime-fp32", "openvino-bf16"])
 def test_a_corrupt_cached_conversion_is_rebuilt_once_not_a_failure_for_ever(setup, tmp_path, name):
     cache_dir = tmp_path / "cache"

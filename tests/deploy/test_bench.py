@@ -7,6 +7,7 @@ from trailnav.deploy import weights
 from trailnav.errors import TrailnavError
 
 
+@pytest.mark.slow
 def test_bench_schema_and_speedups(monkeypatch, tmp_path):
     monkeypatch.delenv("TRAILNAV_MODEL", raising=False)
     monkeypatch.setattr(weights, "SHIPPED_MODEL", tmp_path / "absent.safetensors")  # a checkout without the model
@@ -35,6 +36,7 @@ def test_bench_schema_and_speedups(monkeypatch, tmp_path):
     assert "paper" not in res  # no other chip's number beside this one's
 
 
+@pytest.mark.slow
 def test_bench_cli_prints_the_cpu_its_isa_and_both_figures(tmp_path):
     import json
     import subprocess

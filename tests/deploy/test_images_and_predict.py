@@ -98,6 +98,7 @@ def _predict(*args):
                           capture_output=True, text=True, timeout=120)
 
 
+@pytest.mark.slow
 def test_predict_real_photos_json_and_per_file_errors(model_file, photos, tmp_path):
     bad = tmp_path / "corrupt.jpg"
     bad.write_bytes(b"\xff\xd8\xff\xe0 not really a jpeg")
@@ -141,6 +142,7 @@ def test_predict_files_in_process_and_encodings(model_file, photos, tmp_path):
     assert np.allclose(be.predict(bgra, "bgra8").raw, res[0].estimate.raw, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_predict_without_a_model_is_a_clear_error(monkeypatch, tmp_path):
     monkeypatch.setenv("TRAILNAV_MODEL", str(tmp_path / "none.safetensors"))
     cv2.imwrite(str(tmp_path / "a.png"), np.zeros((8, 8, 3), np.uint8))

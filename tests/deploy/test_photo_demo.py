@@ -71,6 +71,7 @@ def test_the_package_ships_redtails_photos_with_their_licence(monkeypatch):
     assert sum(len((shipped / n).read_bytes()) for n in PHOTOS) < 1_000_000  # a handful of photos, not a data set
 
 
+@pytest.mark.slow
 def test_the_demo_runs_on_the_shipped_photos_by_default(tmp_path, monkeypatch):
     monkeypatch.delenv("TRAILNAV_MODEL", raising=False)
     monkeypatch.delenv("TRAILNAV_REALDATA", raising=False)

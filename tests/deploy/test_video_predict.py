@@ -45,6 +45,7 @@ def _decoded(path):
         frames.append(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
 
 
+@pytest.mark.slow
 def test_every_frame_is_predicted_steered_and_drawn(footage, tmp_path):
     be = create_backend("torch-fp32")  # the shipped model, mirror-averaged as it asks
     summary = predict_video(be, footage, tmp_path / "out", progress=False)
@@ -76,6 +77,7 @@ def test_every_frame_is_predicted_steered_and_drawn(footage, tmp_path):
     assert "warning" not in again  # --max-frames stopped it, not a damaged end
 
 
+@pytest.mark.slow
 def test_a_video_that_ends_before_the_frames_it_declares_is_a_warning(tmp_path):
     video = tmp_path / "walk.avi"
     w = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 10.0, (320, 180))
@@ -128,6 +130,7 @@ def test_unusable_predictions_hover_and_the_run_goes_on(footage, tmp_path):
     assert read_video_frames(tmp_path / "o" / "overlay.mp4")[0] == 4  # the hover frames are in the video too
 
 
+@pytest.mark.slow
 def test_bad_videos_and_options_are_one_line_errors(footage, tmp_path):
     bad = tmp_path / "bad.mp4"
     bad.write_bytes(b"\x00" * 4000)

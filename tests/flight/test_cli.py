@@ -17,6 +17,7 @@ def run(*args, env=None):
                           timeout=300)
 
 
+@pytest.mark.slow
 def test_fly_simulated_json(tmp_path):
     out = tmp_path / "run"
     r = run("fly", "--backend", "oracle", "--trail", "straight", "--distance", "4", "--seed", "900301",
@@ -63,6 +64,7 @@ def test_fly_errors_are_one_line(tmp_path, monkeypatch, capsys):
         assert not (tmp_path / "u").exists()
 
 
+@pytest.mark.slow
 def test_an_int8_flight_quantizes_on_its_calib_folder_and_records_the_temperatures(tmp_path, monkeypatch):
     import cv2
     import numpy as np
@@ -92,6 +94,7 @@ def test_an_int8_flight_quantizes_on_its_calib_folder_and_records_the_temperatur
     assert make_estimator(FlightConfig(backend="openvino-int8", model=str(weights)))[1]["int8_temperatures"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig,code", [("SIGINT", 130), ("SIGTERM", 143)])
 def test_a_stopped_flight_ends_between_ticks_with_its_files_whole(tmp_path, sig, code):
     """Ctrl-C or SIGTERM mid-flight: the flight ends as any flight does (summary, trace, a readable MCAP, the

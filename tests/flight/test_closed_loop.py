@@ -18,6 +18,7 @@ def short_flight(**kw):
     return f, f.run()
 
 
+@pytest.mark.slow
 def test_same_seed_same_summary_and_trace():
     f1, s1 = short_flight(seed=900_101)
     f2, s2 = short_flight(seed=900_101)
@@ -40,6 +41,7 @@ def test_modules_keep_their_rates_in_simulated_time():
     assert s["flight_time_s"] > 0 and s["mean_speed_mps"] == pytest.approx(s["path_length_m"] / s["flight_time_s"], abs=1e-3)
 
 
+@pytest.mark.slow
 def test_safety_pilot_takes_over_and_hands_back_in_flight():
     # a violent injected rotation (60 deg/s for 2 s) throws the vehicle off the trail: the safety pilot must
     # take over, bring it back, and the network must then finish the trail on its own
@@ -90,6 +92,7 @@ def test_flight_runs_the_network_as_its_weights_ask(tmp_path, monkeypatch):
         torch.set_num_threads(threads)
 
 
+@pytest.mark.slow
 def test_a_take_off_off_the_centre_line_and_turned_comes_back_to_the_trail():
     import math
 

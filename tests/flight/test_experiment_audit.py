@@ -136,6 +136,7 @@ def test_table1_training_times_under_a_second_and_one_step():
     assert train_cell(None, None) == "given"
 
 
+@pytest.mark.slow
 def test_disturbance_marks_follow_the_length_and_the_title_says_where(tmp_path, monkeypatch):
     import trailnav.flight.experiments as E
 
@@ -203,6 +204,7 @@ def test_long_flight_progress_bar_names_its_distance(tmp_path, monkeypatch, caps
         assert labels[-1] == label
 
 
+@pytest.mark.slow
 def test_a_killed_disturbance_experiment_keeps_its_flown_contenders(tmp_path, monkeypatch):
     """Each contender's result is saved as it lands: a rerun after a kill flies only the ones left (it used to
     write everything at the end, so a kill during the last flight lost them all)."""
@@ -236,6 +238,7 @@ def test_a_killed_disturbance_experiment_keeps_its_flown_contenders(tmp_path, mo
     assert flown == ["oracle", "oracle-3class"]
 
 
+@pytest.mark.slow
 def test_disturbance_contenders_are_separately_trained_3class_networks_labelled_with_their_budget(tmp_path):
     """The paper's Fig. 7 compares TrailNet with a 3-class Giusti et al. network and a 3-class ResNet-18, each
     trained as such; the experiment compared TrailNet with itself, its lateral head switched off. Trained here
@@ -293,6 +296,7 @@ def test_disturbance_baselines_folder_without_a_3class_resnet_is_one_line(tmp_pa
         E.disturbance_contenders(tmp_path / "d", None, "torch-fp32", budget=0)
 
 
+@pytest.mark.slow
 def test_disturbance_results_say_class_count_training_and_role_and_3class_steers_without_lateral(tmp_path,
                                                                                                 monkeypatch):
     import trailnav.flight.experiments as E

@@ -315,6 +315,7 @@ def test_experiment_default_worlds_are_disjoint_test_worlds():
     assert seed_name(-1) == "-1"
 
 
+@pytest.mark.slow
 def test_table1_heldout_datasets_are_rendered_from_test_worlds(tmp_path):
     """The held-out sets came from train-range worlds (another dataset seed, the same namespace as training)."""
     from trailnav.flight.table1 import make_datasets

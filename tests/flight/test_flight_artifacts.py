@@ -29,6 +29,7 @@ def random_trailnet(tmp_path_factory):
     return path
 
 
+@pytest.mark.slow
 def test_short_flight_writes_every_artefact_and_they_read_back(tmp_path, random_trailnet):
     cfg = FlightConfig(trail="straight", distance_m=4.0, end_margin_m=6.0, seed=900_201, backend="openvino-bf16",
                        model=str(random_trailnet), threads=1, camera_width=96, camera_height=54, video_fps=10.0,
@@ -88,6 +89,7 @@ def test_missing_model_is_a_clear_error(tmp_path):
         SimFlight(FlightConfig(trail="spiral", backend="oracle"), None)
 
 
+@pytest.mark.slow
 def test_rendered_pipelined_flight_is_deterministic(random_trailnet):
     def once():
         cfg = FlightConfig(trail="zigzag", distance_m=2.0, end_margin_m=5.0, seed=900_202, backend="openvino-bf16", latency=LatencyConfig(trailnet_ms=40.0),

@@ -14,6 +14,7 @@ from trailnav.sim.quadrotor import CollisionEvent  # noqa: E402
 from trailnav import splits  # noqa: E402
 
 
+@pytest.mark.slow
 def test_a_network_that_only_hovers_scores_far_below_100():
     # an estimator whose every estimate is unusable: the pilot hovers on the trail (today's metric: 100 %)
     def broken(frame, t):

@@ -14,6 +14,7 @@ from trailnav.errors import BadInputError  # noqa: E402
 from trailnav.flight import latency_experiment as L  # noqa: E402
 
 
+@pytest.mark.slow
 def test_latency_table_and_resume(tmp_path, monkeypatch):
     cfg = L.LatencyExperimentConfig(latencies=(0.0, 400.0), flights=1, distance_m=6.0, trail="straight",
                                     backend="oracle")
@@ -54,6 +55,7 @@ def test_bad_latencies_and_training_worlds_are_refused():
     assert L.parse_latencies(["0", "measured"]) == (0.0, "measured")
 
 
+@pytest.mark.slow
 def test_cli(tmp_path):
     r = CliRunner().invoke(app, ["experiment", "latency", "--out", str(tmp_path / "o"), "--latency", "0",
                                  "--flights", "1", "--distance", "4", "--backend", "oracle"])

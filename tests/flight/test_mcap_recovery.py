@@ -102,6 +102,7 @@ def test_damaged_tails_and_non_mcap_files_are_clear_errors_or_cut(tmp_path):
     log._f.close()
 
 
+@pytest.mark.slow
 def test_a_simulated_flight_killed_outright_keeps_its_trace_and_its_log_to_the_last_second(tmp_path):
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "trailnav", "fly", "--backend", "oracle", "--trail", "straight",

@@ -58,6 +58,7 @@ def hill_flight():
     return link, pilot, np.array(rows), outage
 
 
+@pytest.mark.slow
 def test_height_above_ground_held_from_the_range_finder(hill_flight):
     link, pilot, rows, outage = hill_flight
     assert pilot.mode == "navigate" and not link.collisions()
@@ -77,6 +78,7 @@ def test_height_above_ground_held_from_the_range_finder(hill_flight):
     assert hag[steady].min() > 0.7
 
 
+@pytest.mark.slow
 def test_estimate_held_through_a_range_finder_outage(hill_flight):
     link, _, rows, outage = hill_flight
     t, est = rows[:, 0], rows[:, 3]
@@ -90,6 +92,7 @@ def test_estimate_held_through_a_range_finder_outage(hill_flight):
     assert s["estimate_held"] >= 30 and s["estimate_updates"] > s["estimate_held"]
 
 
+@pytest.mark.slow
 def test_no_ground_truth_in_the_flight_loop(hill_flight):
     link, _, rows, _ = hill_flight
     assert link.oracle_inputs() == []

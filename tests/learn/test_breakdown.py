@@ -56,6 +56,7 @@ def test_orientation_is_measured_from_each_camera_aim():
     assert [x["n"] for x in b["abs_lateral_m"]] == [2]
 
 
+@pytest.mark.slow
 def test_breakdown_joins_predictions_with_a_rendered_dataset(tmp_path):
     data = tmp_path / "sim"
     write_dataset(data, DatasetConfig(rig="lateral", trails=1, frames_per_trail=3, width=64, height=36, seed=3,
@@ -93,6 +94,7 @@ def _zigzag_set(tmp_path, trails, seed):
     return cfg, data, list(read_frame_labels([data]).values())
 
 
+@pytest.mark.slow
 def test_camera_geometry_and_world_kinds_come_from_the_worlds_rendered(tmp_path):
     import math
 

@@ -1,6 +1,7 @@
 """Temperature scaling: recovers a known temperature and folds it into the head without changing argmax."""
 
 import numpy as np
+import pytest
 import torch
 
 from trailnav import nets
@@ -39,6 +40,7 @@ def test_temperature_for_a_target_mean_confidence():
     assert torch.equal(soft.argmax(1), torch.as_tensor(probs).argmax(1))
 
 
+@pytest.mark.slow
 def test_model_calibrate_command_folds_the_fitted_temperature_and_keeps_every_prediction(tmp_path):
     import json
     import subprocess
@@ -69,6 +71,7 @@ def test_model_calibrate_command_folds_the_fitted_temperature_and_keeps_every_pr
     assert meta["provenance"]["temperature"]["values"] == res["temperatures"]
 
 
+@pytest.mark.slow
 def test_calibrate_to_a_target_mean_confidence(tmp_path):
     from learn_data import make_idsia
     from trailnav.deploy.weights import load_weights, save_weights
@@ -87,6 +90,7 @@ def test_calibrate_to_a_target_mean_confidence(tmp_path):
     assert meta["provenance"]["temperature"]["fit"] == "mean winning probability 0.7"
 
 
+@pytest.mark.slow
 def test_calibrate_keeps_or_sets_the_mirror_averaging_flag(tmp_path):
     from learn_data import make_idsia
     from trailnav.deploy.weights import read_header, save_weights

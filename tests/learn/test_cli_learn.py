@@ -15,6 +15,7 @@ from trailnav.deploy.weights import save_weights
 runner = CliRunner()
 
 
+@pytest.mark.slow
 def test_eval_json_reports_each_head_the_folder_has(tmp_path):
     data = make_idsia(tmp_path / "d", trails=("001",), n=3)
     make_lateral(tmp_path / "d", trails=("002",), n=2)
@@ -45,6 +46,7 @@ def test_eval_runs_mirror_averaged_when_the_weights_ask_unless_told_not_to(tmp_p
     assert on["vo"]["n"] == off["vo"]["n"] == 6
 
 
+@pytest.mark.slow
 def test_eval_a_deployment_backend_scores_the_same_frames(tmp_path, monkeypatch):
     monkeypatch.setenv("TRAILNAV_CACHE", str(tmp_path / "cache"))
     data = make_idsia(tmp_path / "d", trails=("001",), n=3)

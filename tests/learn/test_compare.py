@@ -45,6 +45,7 @@ def test_mcnemar_is_the_exact_two_sided_binomial_on_discordant_frames():
     assert C.mcnemar(first, first)["p"] == 1.0  # no discordant frame
 
 
+@pytest.mark.slow
 def test_named_sets_report_counts_consistent_with_accuracy_and_no_ship_rule_verdict(tmp_path):
     make_idsia(tmp_path / "data" / "tiny_idsia", trails=("001",), n=4)
     make_lateral(tmp_path / "data" / "tiny_lateral", n=4)
@@ -63,6 +64,7 @@ def test_named_sets_report_counts_consistent_with_accuracy_and_no_ship_rule_verd
         assert 0.0 < vs[head]["p"] <= 1.0
 
 
+@pytest.mark.slow
 def test_the_default_sets_get_the_ship_rule_verdict_and_a_copy_of_the_baseline_does_not_ship(tmp_path):
     for name in ("choice2_idsia", "diag_zz_h4_idsia"):
         make_idsia(tmp_path / name, trails=("001",), n=1)
@@ -74,6 +76,7 @@ def test_the_default_sets_get_the_ship_rule_verdict_and_a_copy_of_the_baseline_d
     assert res["against_baseline"]["B"]["ship_by_rule"] is False  # no gain: lo must gain 0.5 point
 
 
+@pytest.mark.slow
 def test_mirror_logits_soups_accuracies_and_cached_logits(tmp_path):
     make_idsia(tmp_path / "data" / "tiny_idsia", trails=("001",), n=4)
     make_lateral(tmp_path / "data" / "tiny_lateral", n=4)
@@ -108,6 +111,7 @@ def test_mirror_logits_soups_accuracies_and_cached_logits(tmp_path):
     assert isinstance(r.exception, BadInputError) and "not of" in str(r.exception)
 
 
+@pytest.mark.slow
 def test_bf16_logits_are_the_fp32_ones_within_bf16_precision(tmp_path):
     """bf16 keeps 8 significant bits, so every rounding of a weight or an activation is off by at most
     u = 2**-8 of its size. Through the network these errors partly cancel; the logits moved by ~2u of the
@@ -127,6 +131,7 @@ def test_bf16_logits_are_the_fp32_ones_within_bf16_precision(tmp_path):
     assert np.array_equal(bf16["lo"], fp32["lo"])
 
 
+@pytest.mark.slow
 def test_an_empty_set_name_skips_that_head(tmp_path):
     make_lateral(tmp_path / "data" / "tiny_lateral", n=4)
     a = save_weights(tmp_path / "a.safetensors", nets.build("trailnet", seed=1), "trailnet", provenance={},

@@ -43,6 +43,7 @@ def _cfg(tmp_path, data, val=(), **kw):
                          max_steps=1, **{**FAST, **kw})
 
 
+@pytest.mark.slow
 def test_training_refuses_test_worlds_in_one_line_before_any_work(worlds, tmp_path):
     for data, val in (((worlds["test"],), ()), ((worlds["real"], worlds["test"]), ()),
                       ((worlds["train"],), (worlds["test"],))):
@@ -63,6 +64,7 @@ def test_training_refuses_test_worlds_in_one_line_before_any_work(worlds, tmp_pa
         T.check_data_splits(_cfg(tmp_path, [old]))
 
 
+@pytest.mark.slow
 def test_val_worlds_in_training_or_train_worlds_in_validation_warn_and_shared_worlds_are_refused(worlds, tmp_path,
                                                                                                    capsys):
     with pytest.raises(BadInputError, match="1 world.* in both the training and the validation data"):
@@ -78,6 +80,7 @@ def test_val_worlds_in_training_or_train_worlds_in_validation_warn_and_shared_wo
     assert "warning" not in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_a_run_records_the_origin_of_its_data_also_in_its_weights(worlds, tmp_path):
     run = T.train(_cfg(tmp_path, [worlds["train"], worlds["real"]], [worlds["val"]]), progress=False)
     want = {"data": {worlds["train"]: {"train": 1}, worlds["real"]: {"real": 1}}, "val_data": {worlds["val"]: {"val": 1}}}
@@ -85,6 +88,7 @@ def test_a_run_records_the_origin_of_its_data_also_in_its_weights(worlds, tmp_pa
     assert load_weights(run / "model.safetensors")[1]["provenance"]["data_splits"] == want
 
 
+@pytest.mark.slow
 def test_eval_names_the_split_of_every_folder_in_its_json_header_and_breakdown(worlds, tmp_path):
     model = save_weights(tmp_path / "m.safetensors", nets.build("trailnet", seed=0), "trailnet", provenance={})
     base = ["eval", "--model", str(model), "--data", f"{worlds['test']},{worlds['real']}", "--workers", "0",
@@ -103,6 +107,7 @@ def test_eval_names_the_split_of_every_folder_in_its_json_header_and_breakdown(w
     assert {k: v["n"] for k, v in lo["split"].items()} == {"test": 9, "val": 9}
 
 
+@pytest.mark.slow
 def test_inspect_tells_simulated_worlds_from_real_photos_and_imported_video(worlds, tmp_path):
     def inspect(path):
         r = runner.invoke(app, ["data", "inspect", str(path)])

@@ -26,6 +26,7 @@ def _states_equal(a, b, keys):
     return all(torch.equal(a[k], b[k]) for k in keys)
 
 
+@pytest.mark.slow
 def test_stage_lo_trains_only_head_lo_and_leaves_the_rest_bit_identical(tmp_path, capsys):
     with pytest.raises(BadInputError):  # (no such data: it stops right after the option checks)
         T.train(T.TrainConfig(stage="lo", data=(str(tmp_path / "none"),), out=str(tmp_path / "x")), progress=False)
@@ -46,6 +47,7 @@ def test_stage_lo_trains_only_head_lo_and_leaves_the_rest_bit_identical(tmp_path
     assert "without --init" not in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_a_fine_tune_inherits_its_inits_inference_settings_also_after_a_resume(tmp_path, monkeypatch):
     data = make_lateral(tmp_path / "lat", n=8)  # 24 frames, 6 batches of 4 per epoch
     mirrored = save_weights(tmp_path / "m.safetensors", nets.build("trailnet", seed=3), "trailnet",
@@ -75,6 +77,7 @@ def test_a_fine_tune_inherits_its_inits_inference_settings_also_after_a_resume(t
         assert got["inference"] == {"mirror_average": True}, ckpt.name
 
 
+@pytest.mark.slow
 def test_checkpoints_from_before_session_23_still_inherit_through_their_init(tmp_path):
     data = make_lateral(tmp_path / "lat", n=3)
     init = save_weights(tmp_path / "m.safetensors", nets.build("trailnet", seed=3), "trailnet",
@@ -126,6 +129,7 @@ def test_wrong_data_for_the_stage_is_an_error_before_training(tmp_path):
         assert not (tmp_path / "r").exists()
 
 
+@pytest.mark.slow
 def test_precision_auto_is_bf16_only_where_the_cpu_has_it(tmp_path, monkeypatch):
     from trailnav import cpu
 
@@ -156,6 +160,7 @@ class _Kill(pl.Callback):
             raise RuntimeError("simulated kill")
 
 
+@pytest.mark.slow
 def test_resume_after_a_kill_continues_from_the_last_checkpoint_exactly(tmp_path, monkeypatch):
     data = make_idsia(tmp_path / "d", n=8)  # 48 frames, 6 batches per epoch
     cfg = dict(stage="vo", data=(str(data),), arch="giusti", epochs=2, **FAST)
@@ -184,6 +189,7 @@ def test_resume_after_a_kill_continues_from_the_last_checkpoint_exactly(tmp_path
         T.train(T.TrainConfig(out=str(tmp_path / "fresh"), resume=True, **cfg), progress=False)
 
 
+@pytest.mark.slow
 def test_a_run_stopped_by_max_steps_mid_epoch_resumes_inside_that_epoch(tmp_path, monkeypatch):
     # Lightning saves an epoch cut short by max_steps (or max_minutes) as finished; resumed as such, the rest of
     # the epoch was never trained and the epoch limit came early (found by an audit, session 24).
@@ -210,6 +216,7 @@ def test_a_run_stopped_by_max_steps_mid_epoch_resumes_inside_that_epoch(tmp_path
     assert (summary["global_step"], summary["epoch"], summary["epochs_trained"]) == (12, 2, 2.0)  # 2 whole epochs
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sessions,total", [
     ("4,9,-1", -1),  # two --max-steps stops, the second inside epoch 1
     ("-1@6,-1@9,-1", -1),  # kills: the second session resumed from a whole epoch's checkpoint
@@ -252,6 +259,7 @@ def test_any_chain_of_stops_and_resumes_trains_the_frames_of_one_uninterrupted_r
     assert (summary["global_step"], summary["epochs_trained"]) == (len(want), round(len(want) / 6, 4))
 
 
+@pytest.mark.slow
 def test_sigterm_saves_a_checkpoint_of_its_own_and_resume_finishes_the_run(tmp_path):
     import signal
     import subprocess
@@ -285,6 +293,7 @@ def test_sigterm_saves_a_checkpoint_of_its_own_and_resume_finishes_the_run(tmp_p
     assert last.is_symlink()  # after the resumed run's next checkpoint, a link again
 
 
+@pytest.mark.slow
 def test_tiny_end_to_end_train_lowers_the_loss_and_skips_corrupt_images(tmp_path):
     data = make_idsia(tmp_path / "d", n=8)
     bad = data / "001/videos/sc/26804210.frames/frame3.jpg"
@@ -328,6 +337,7 @@ def test_data_whose_images_all_fail_to_decode_is_an_error_and_writes_no_weights(
     assert not (tmp_path / "r").exists()  # found before the run folder
 
 
+@pytest.mark.slow
 def test_an_epoch_that_decoded_nothing_stops_without_weights(tmp_path, monkeypatch):
     # The up-front probe samples 64 images; should every image fail later (the disk goes away mid-run), the
     # epoch end stops the run instead of exporting weights trained on nothing.
@@ -369,6 +379,7 @@ def test_resumable_sampler_shards_disjointly_under_ddp_and_skips_per_rank():
     assert list(iter(s)) == s.order(3)  # the skip applies once
 
 
+@pytest.mark.slow
 def test_ddp_on_two_cpu_processes_shards_the_data(tmp_path):
     # The same code path as several GPUs / nodes: Lightning's DDP launcher, gloo backend, 2 processes.
     import subprocess
@@ -389,6 +400,7 @@ def test_ddp_on_two_cpu_processes_shards_the_data(tmp_path):
     assert meta["arch"] == "giusti"
 
 
+@pytest.mark.slow
 def test_max_minutes_stops_on_time_and_still_writes_the_weights(tmp_path):
     data = make_lateral(tmp_path / "lat", n=3)
     with pytest.raises(BadInputError, match="--max-minutes"):
@@ -422,6 +434,7 @@ def test_flip_negates_geometry_and_the_geometry_loss_skips_unknown_frames():
     assert geometry_loss(pred, torch.full((3, 2), float("nan"))).item() == 0.0
 
 
+@pytest.mark.slow
 def test_aux_geometry_trains_the_trunk_and_never_reaches_the_exported_weights(tmp_path):
     from learn_data import write_geometry_labels
 
@@ -512,6 +525,7 @@ def test_resume_from_a_broken_last_checkpoint_names_an_intact_one(tmp_path, dama
         T.check_checkpoint(ckpts / "last.ckpt")
 
 
+@pytest.mark.slow
 def test_resume_with_another_network_stage_or_optimiser_is_one_line_and_leaves_the_run_as_it_was(tmp_path):
     data = make_idsia(tmp_path / "d", n=2)
     cfg = dict(stage="vo", data=(str(data),), arch="giusti", out=str(tmp_path / "r"), max_steps=1,

@@ -10,6 +10,7 @@ from trailnav.errors import BadInputError
 from trailnav.sim.bench import run_bench
 
 
+@pytest.mark.slow
 def test_negative_threads_are_refused():
     # --threads -1 was accepted and set LP_NUM_THREADS=-1 for llvmpipe.
     with pytest.raises(BadInputError, match="--threads must be at least 1"):

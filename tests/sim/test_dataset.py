@@ -81,6 +81,7 @@ def test_existing_folder_with_other_settings_is_refused(tmp_path):
         write_dataset(tmp_path, _small("lateral", k=1), workers=1, progress=False)
 
 
+@pytest.mark.slow
 def test_killed_run_resumes_without_duplicates(tmp_path):
     out = tmp_path / "ds"
     cmd = [sys.executable, "-m", "trailnav", "sim", "dataset", "--out", str(out), "--rig", "idsia", "--trails", "3",
@@ -115,6 +116,7 @@ def test_killed_run_resumes_without_duplicates(tmp_path):
     assert len(list(out.glob("*/.done"))) == 3
 
 
+@pytest.mark.slow
 def test_a_worker_that_dies_is_replaced_and_its_trail_rendered_again(tmp_path, monkeypatch):
     # A native crash (os._exit in the worker, as a GL segfault would) breaks the process pool; the unfinished
     # trail must be rendered again in a fresh pool instead of the parent waiting forever.
@@ -127,6 +129,7 @@ def test_a_worker_that_dies_is_replaced_and_its_trail_rendered_again(tmp_path, m
     assert all((out / f"{i:03d}" / ".done").exists() for i in (1, 2, 3))
 
 
+@pytest.mark.slow
 def test_rare_worker_deaths_never_end_a_long_run(tmp_path, monkeypatch):
     # More crashes than the restart budget, each after some progress (as on a long dataset): all trails finish.
     from trailnav.sim import dataset as D
@@ -140,6 +143,7 @@ def test_rare_worker_deaths_never_end_a_long_run(tmp_path, monkeypatch):
     assert summary["trails_done"] == 6 and summary["images"] == 6 * 3
 
 
+@pytest.mark.slow
 def test_a_trail_that_always_crashes_ends_the_run_with_a_clear_error(tmp_path, monkeypatch):
     # Pools that die without finishing any trail, restarts + 1 in a row: a one-line error, not an endless loop.
     from trailnav.errors import TrailnavError
@@ -191,6 +195,7 @@ def test_dataset_numbers_out_of_range_are_one_line_errors(tmp_path):
     assert not (tmp_path / "ds").exists()
 
 
+@pytest.mark.slow
 def test_smaller_trails_on_a_finished_set_is_refused_and_its_record_kept(tmp_path):
     # --trails 1 on a finished 2-trail set once rewrote dataset.json as config.trails=1, one world seed, while
     # trails_done and per_trail still counted 2 trails.

@@ -19,6 +19,7 @@ def test_same_seed_same_world_and_different_seed_differs():
     assert _signature(generate_world(11, cfg)) != _signature(generate_world(12, cfg))
 
 
+@pytest.mark.slow
 def test_generate_trail_is_the_worlds_trail_without_the_forest():
     from trailnav.sim.world import generate_trail
 

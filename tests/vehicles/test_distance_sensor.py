@@ -108,6 +108,7 @@ def test_range_goes_stale_and_old_readings_are_dropped(fake):
     assert RANGE_STALE_S - 0.05 <= time.monotonic() - t_last <= RANGE_STALE_S + 0.5
 
 
+@pytest.mark.slow
 def test_sim_serve_sends_the_simulated_lidar_end_to_end():
     port = free_udp_port()
     sim = QuadrotorSim(world=None, seed=0)

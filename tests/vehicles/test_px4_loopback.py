@@ -65,6 +65,7 @@ def test_parse_connection():
             parse_connection(bad)
 
 
+@pytest.mark.slow
 def test_offboard_entry_sequence(link):
     server, vehicle, _ = link
     s = vehicle.state()
@@ -98,6 +99,7 @@ def test_refusal_without_setpoints(link):
     assert any("Offboard is currently not available" in text for _, _, text in vehicle.statustext)
 
 
+@pytest.mark.slow
 def test_failsafe_on_silence(link):
     server, vehicle, _ = link
     navigating(server, vehicle)
@@ -116,6 +118,7 @@ def test_failsafe_on_silence(link):
     assert any("offboard signal lost" in text for _, _, text in vehicle.statustext)
 
 
+@pytest.mark.slow
 def test_link_loss_noticed_and_survived(link):
     server, vehicle, _ = link
     pilot, loop = navigating(server, vehicle)
@@ -165,6 +168,7 @@ def hostile_socket():
     return s
 
 
+@pytest.mark.slow
 def test_garbage_wrong_system_and_out_of_order_never_crash(link):
     server, vehicle, port = link
     pilot, loop = navigating(server, vehicle)
@@ -229,6 +233,7 @@ def test_ground_station_handshake(link):
     assert vehicle.wait_ack(mavlink.MAV_CMD_DO_REPOSITION, t, 2.0).name == "UNSUPPORTED"
 
 
+@pytest.mark.slow
 def test_a_stranger_that_sends_to_our_port_gets_none_of_our_setpoints(link):
     """pymavlink, listening, answers every address that ever sent it a datagram; ours answers the autopilot."""
     server, vehicle, port = link
@@ -255,6 +260,7 @@ def test_a_stranger_that_sends_to_our_port_gets_none_of_our_setpoints(link):
     assert received == 0 and pilot.mode == NAVIGATE
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("attack", ["fragments", "spoofed_id"])
 def test_fragments_or_a_spoofed_autopilot_id_neither_starve_the_state_nor_draw_our_setpoints(link, attack):
     """MAVLink never spans datagrams, but pymavlink's parser joined a stranger's 2-byte fragment to the

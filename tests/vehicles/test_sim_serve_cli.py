@@ -17,6 +17,7 @@ from udp_ports import free_udp_port
 pytestmark = pytest.mark.flaky(reruns=2, reruns_delay=1)
 
 
+@pytest.mark.slow
 def test_serve_speaks_px4_at_px4_rates():
     port = free_udp_port()
     env = {**os.environ, "MAVLINK20": "1"}
@@ -69,6 +70,7 @@ def test_serve_speaks_px4_at_px4_rates():
         gcs.close()
 
 
+@pytest.mark.slow
 def test_serve_bad_address():
     r = subprocess.run([sys.executable, "-m", "trailnav", "sim", "serve", "--mavlink", "udp:nowhere",
                         "--duration", "1"], capture_output=True, text=True, timeout=60)
@@ -76,6 +78,7 @@ def test_serve_bad_address():
     assert r.stderr.strip().splitlines()[-1].startswith("error: --mavlink 'udp:nowhere'")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("args,message", [
     (["--duration", "-5"], "error: --duration must be >= 0 s"),
     (["--mavlink", "tcp:127.0.0.1:5760", "--duration", "1"], "error: --mavlink 'tcp:127.0.0.1:5760': the simulator"),
