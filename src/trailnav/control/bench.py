@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import TrailnavError
-from ..messages import VehicleState
+from ..messages import TrailEstimate, VehicleState
 from .live import FlightLog, SyntheticFrames, TrailWorker, make_timing_backend
 from .loop import PilotLoop, RateTimer
 from .pilot import Pilot, PilotConfig
@@ -59,68 +59,26 @@ def bench_pilot(backend: str | None = "openvino-bf16", seconds: float = 20.0, ve
     temporary file, to measure what it costs the loop."""
     import tempfile
 
-    proc = None
     worker = None
     log = None
     tmpdir = tempfile.TemporaryDirectory(prefix="trailnav-bench-") if mcap else None
     load_before = os.getloadavg()  # the tail of every number here is other processes' doing: record how busy
-    if vehicle == "serve":
-        from ..vehicles.px4 import PX4Vehicle
-
-        port = _free_port()
-        proc = subprocess.Popen([sys.executable, "-m", "trailnav", "sim", "serve", "--mavlink",
-                                 f"udp:127.0.0.1:{port}", "--bind-host", "127.0.0.1", "--quiet",
-                                 "--duration", str(seconds + 60)], stdout=subprocess.DEVNULL,
-                                stderr=subprocess.PIPE)
-        veh = PX4Vehicle(f"udp:127.0.0.1:{port}")
-        if not veh.wait_connected(30.0):
-            proc.kill()
-            raise TrailnavError("sim serve did not come up: " + proc.stderr.read().decode()[-500:])
-    elif vehicle == "null":
-        veh = NullVehicle()
-    else:
-        raise TrailnavError("--vehicle must be serve or null")
+    veh, proc = _open_vehicle(vehicle, seconds)
     try:
         label = None
         if mcap:
             log = FlightLog(Path(tmpdir.name) / "flight.mcap")
         if backend is not None:
-            net, label = make_timing_backend(backend)
-            image = np.random.default_rng(seed).integers(0, 256, (360, 640, 3), dtype=np.uint8)
-            net.predict(image)  # warm-up (first-call compilation) outside the measurement
-            worker = TrailWorker(net, SyntheticFrames(image, 30.0),
-                                 on_estimate=log.on_estimate if log is not None else None)
+            worker, label = _start_inference(backend, seed, log)
         pilot = Pilot(PilotConfig(takeoff_altitude_m=1.0, trail_timeout_s=0.5))
         pilot.start()
-        loop = PilotLoop(pilot, veh)
-        timer = RateTimer(pilot.config.rate_hz)
-        step_ms = []
-        end = time.monotonic() + seconds
-        modes = {}
-        while time.monotonic() < end:
-            t = timer.wait()
-            t0 = time.perf_counter()
-            trail = worker.latest if worker is not None else None
-            if trail is None and worker is None:
-                from ..messages import TrailEstimate
-                trail = TrailEstimate.from_raw(t, [0, 1, 0, 0, 1, 0])
-            sp = loop.tick(t, trail=trail)
-            if log is not None:
-                log.on_tick(t, pilot, None, sp, veh.state())
-            step_ms.append((time.perf_counter() - t0) * 1000.0)
-            modes[pilot.mode] = modes.get(pilot.mode, 0) + 1
-        stats = timer.stats()
+        stats, step_ms, modes = _run_loop(pilot, veh, worker, log, seconds)
         lat = worker.latencies_ms if worker is not None else []
         if log is not None:
             log.close()  # its counts and size complete (closing twice is harmless)
         return {
             "bench": "pilot", "seconds": seconds, "vehicle": vehicle, "backend": backend, "model": label,
-            **{k: (round(v, 3) if isinstance(v, float) else v) for k, v in stats.items()},
-            "tick_work_p50_ms": round(float(np.percentile(step_ms, 50)), 3),
-            "tick_work_p99_ms": round(float(np.percentile(step_ms, 99)), 3),
-            "inference_p50_ms": round(float(np.percentile(lat, 50)), 2) if lat else None,
-            "inference_p99_ms": round(float(np.percentile(lat, 99)), 2) if lat else None,
-            "estimates_per_s": round(len(lat) / seconds, 1) if lat else None,
+            **_loop_timings(stats, step_ms, lat, seconds),
             "modes": modes, "pilot_fault_at_end": pilot.fault,
             "mcap": None if log is None else {"messages": log.log.messages, "dropped": log.log.dropped,
                                               "bytes": (Path(tmpdir.name) / "flight.mcap").stat().st_size,
@@ -144,3 +102,68 @@ def bench_pilot(backend: str | None = "openvino-bf16", seconds: float = 20.0, ve
                 proc.wait(5)
             except subprocess.TimeoutExpired:
                 proc.kill()
+
+
+def _open_vehicle(vehicle: str, seconds: float):
+    """(the vehicle, the ``sim serve`` subprocess behind it or None): PX4Vehicle over loopback UDP to a
+    simulator that outlives the benchmark by a minute, or a NullVehicle."""
+    if vehicle == "serve":
+        from ..vehicles.px4 import PX4Vehicle
+
+        port = _free_port()
+        proc = subprocess.Popen([sys.executable, "-m", "trailnav", "sim", "serve", "--mavlink",
+                                 f"udp:127.0.0.1:{port}", "--bind-host", "127.0.0.1", "--quiet",
+                                 "--duration", str(seconds + 60)], stdout=subprocess.DEVNULL,
+                                stderr=subprocess.PIPE)
+        veh = PX4Vehicle(f"udp:127.0.0.1:{port}")
+        if not veh.wait_connected(30.0):
+            proc.kill()
+            raise TrailnavError("sim serve did not come up: " + proc.stderr.read().decode()[-500:])
+        return veh, proc
+    if vehicle == "null":
+        return NullVehicle(), None
+    raise TrailnavError("--vehicle must be serve or null")
+
+
+def _start_inference(backend: str, seed: int, log: FlightLog | None):
+    """(TrailNet in a worker thread on a 30 Hz synthetic camera, the model's label), warmed up first."""
+    net, label = make_timing_backend(backend)
+    image = np.random.default_rng(seed).integers(0, 256, (360, 640, 3), dtype=np.uint8)
+    net.predict(image)  # warm-up (first-call compilation) outside the measurement
+    worker = TrailWorker(net, SyntheticFrames(image, 30.0),
+                         on_estimate=log.on_estimate if log is not None else None)
+    return worker, label
+
+
+def _run_loop(pilot: Pilot, veh, worker: TrailWorker | None, log: FlightLog | None, seconds: float):
+    """The pilot on an absolute 20 Hz schedule for ``seconds``: (the timer's stats, each tick's work in ms, ticks
+    per pilot mode). Without a worker a straight-ahead estimate stands in for the network's."""
+    loop = PilotLoop(pilot, veh)
+    timer = RateTimer(pilot.config.rate_hz)
+    step_ms = []
+    end = time.monotonic() + seconds
+    modes = {}
+    while time.monotonic() < end:
+        t = timer.wait()
+        t0 = time.perf_counter()
+        trail = worker.latest if worker is not None else None
+        if trail is None and worker is None:
+            trail = TrailEstimate.from_raw(t, [0, 1, 0, 0, 1, 0])
+        sp = loop.tick(t, trail=trail)
+        if log is not None:
+            log.on_tick(t, pilot, None, sp, veh.state())
+        step_ms.append((time.perf_counter() - t0) * 1000.0)
+        modes[pilot.mode] = modes.get(pilot.mode, 0) + 1
+    return timer.stats(), step_ms, modes
+
+
+def _loop_timings(stats: dict, step_ms: list, lat: list, seconds: float) -> dict:
+    """The timer's stats, the tick work and the inference latency percentiles, the estimate rate."""
+    return {
+        **{k: (round(v, 3) if isinstance(v, float) else v) for k, v in stats.items()},
+        "tick_work_p50_ms": round(float(np.percentile(step_ms, 50)), 3),
+        "tick_work_p99_ms": round(float(np.percentile(step_ms, 99)), 3),
+        "inference_p50_ms": round(float(np.percentile(lat, 50)), 2) if lat else None,
+        "inference_p99_ms": round(float(np.percentile(lat, 99)), 2) if lat else None,
+        "estimates_per_s": round(len(lat) / seconds, 1) if lat else None,
+    }
