@@ -45,8 +45,8 @@ def run(loop, seconds, until=None, trail=True):
     return until is None
 
 
-def navigating(server, vehicle):
-    pilot = Pilot(PilotConfig(takeoff_altitude_m=1.0))
+def navigating(server, vehicle, **settings):
+    pilot = Pilot(PilotConfig(takeoff_altitude_m=1.0, **settings))
     pilot.start()
     loop = PilotLoop(pilot, vehicle)
     assert run(loop, 15.0, until=lambda: pilot.mode == NAVIGATE), (pilot.mode, pilot.reason, list(vehicle.events))
@@ -120,8 +120,10 @@ def test_failsafe_on_silence(link):
 
 @pytest.mark.slow
 def test_link_loss_noticed_and_survived(link):
+    """With reclaim_offboard_after_link_loss asked for, the pilot takes OFFBOARD back after the link returns
+    (by default PX4's failsafe keeps the vehicle: tests/vehicles/test_sim_serve*.py)."""
     server, vehicle, _ = link
-    pilot, loop = navigating(server, vehicle)
+    pilot, loop = navigating(server, vehicle, reclaim_offboard_after_link_loss=True)
     server.set_link(False)  # the radio goes quiet both ways
     t_cut = time.monotonic()
     assert run(loop, 3.0, until=lambda: not vehicle.connected)
@@ -133,7 +135,7 @@ def test_link_loss_noticed_and_survived(link):
     time.sleep(0.5)  # PX4's failsafe takes over (no setpoints arrive)
     server.set_link(True)
     assert run(loop, 3.0, until=lambda: vehicle.connected)
-    # the pilot takes OFFBOARD back from the link-loss failsafe and flies on
+    # asked to, the pilot takes OFFBOARD back from the link-loss failsafe and flies on
     assert run(loop, 6.0, until=lambda: pilot.mode == NAVIGATE and vehicle.state().mode == "OFFBOARD"
                and pilot.fault is None)
     assert [r for _, r, _ in loop.requests].count("offboard") >= 2
