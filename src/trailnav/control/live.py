@@ -276,25 +276,13 @@ def fly_live(vehicle, frames, backend, *, pilot_config: PilotConfig | None = Non
     try:
         pilot.start()
         while True:
-            try:
-                t = timer.wait()
-            except KeyboardInterrupt:  # first Ctrl-C lands; a second one aborts (PX4's failsafe takes over)
-                if interrupted or landing_since is not None:
-                    raise
-                interrupted = True
-                stop.set()
-                log.warning("interrupted: landing (Ctrl-C again to abort)")
-                t = time.monotonic()
+            t, interrupted = _next_tick(timer, stop, interrupted, landing_since is not None)
             elapsed = t - t_start
             if pilot.mode == IDLE and pilot.fault:  # could not enter OFFBOARD and arm
                 break
             if following_since is None and pilot.mode in (NAVIGATE, HOVER):
                 following_since = t
-            following = t - following_since if following_since is not None else 0.0
-            never_up = landing_since is None and following_since is None and elapsed >= duration_s + TAKEOFF_TIMEOUT_S
-            if never_up:
-                log.warning("not following the trail %.0f s after the start; landing", elapsed)
-            if landing_since is None and (following >= duration_s or stop.is_set() or never_up):
+            if landing_since is None and _time_to_land(t, elapsed, following_since, duration_s, stop):
                 if not land_at_end:
                     break
                 pilot.land()
@@ -302,42 +290,96 @@ def fly_live(vehicle, frames, backend, *, pilot_config: PilotConfig | None = Non
             cmd = teleop.poll(t) if teleop is not None else None
             sp = loop.tick(t, trail=worker.latest, teleop=cmd)
             st = vehicle.state()
-            if pilot.dnn_enabled != (network[-1][1] == "on"):  # A / B (or an object stop's latch)
-                network.append([round(elapsed, 2), "on" if pilot.dnn_enabled else "off"])
-                log.info("network %s at %.1f s", network[-1][1], elapsed)
+            _note_network_switch(network, pilot, elapsed)
             if mcap is not None:
                 mcap.on_tick(t, pilot, cmd, sp, st)
             if logf is not None:
-                logf = _write_line(logf, log_path, {
-                    "t": round(elapsed, 3), "mode": pilot.mode, "fault": pilot.fault, "reason": pilot.reason,
-                    "dnn": pilot.dnn_enabled,
-                    "sp": None if sp is None else [round(float(v), 3) for v in sp.position] + [round(sp.yaw, 3)],
-                    "source": None if sp is None else sp.source,
-                    "pos": None if st is None else [round(float(v), 3) for v in st.position],
-                    "vehicle_mode": None if st is None else st.mode,
-                    "trail": None if worker.latest is None else [round(v, 4) for v in worker.latest.raw]})
+                logf = _write_line(logf, log_path, _tick_record(elapsed, pilot, sp, st, worker))
             if on_status is not None and t - last_status >= 1.0:
                 last_status = t
                 on_status(pilot, st, worker)
             if pilot.mode == LANDED:  # our landing, or a failsafe's / the operator's
                 break
-            if landing_since is not None and t - landing_since > LAND_TIMEOUT_S:
-                log.warning("not landed %.0f s after the land command; giving up", LAND_TIMEOUT_S)
-                break
             link_down_since = (link_down_since or t) if st is not None and not st.connected else None
-            if landing_since is not None and link_down_since is not None and t - link_down_since > LAND_LINK_LOST_S:
-                log.warning("vehicle link lost for %.0f s while landing: left to PX4's offboard-loss failsafe",
-                            LAND_LINK_LOST_S)
+            if landing_since is not None and _landing_given_up(t, landing_since, link_down_since):
                 break
     finally:
-        worker.close()
-        if logf is not None:
-            try:
-                logf.close()
-            except OSError as e:
-                log.warning("%s: per-tick log not closed (%s)", log_path, e)
-        if mcap is not None:
-            mcap.close()
+        _close_flight_logs(worker, logf, log_path, mcap)
+    return _flight_result(pilot, loop, timer, worker, vehicle, t_start, log_path, mcap_path, mcap, network)
+
+
+def _next_tick(timer: RateTimer, stop: threading.Event, interrupted: bool, landing: bool) -> tuple[float, bool]:
+    """(the next 20 Hz tick's time, whether Ctrl-C was pressed). The first Ctrl-C sets ``stop`` (the vehicle
+    lands); a second one, or one while landing, aborts (PX4's failsafe takes over)."""
+    try:
+        return timer.wait(), interrupted
+    except KeyboardInterrupt:
+        if interrupted or landing:
+            raise
+        stop.set()
+        log.warning("interrupted: landing (Ctrl-C again to abort)")
+        return time.monotonic(), True
+
+
+def _time_to_land(t: float, elapsed: float, following_since: float | None, duration_s: float,
+                  stop: threading.Event) -> bool:
+    """Whether the flight should land now: ``duration_s`` of trail following done, ``stop`` set, or still not
+    following the trail ``TAKEOFF_TIMEOUT_S`` past the duration."""
+    following = t - following_since if following_since is not None else 0.0
+    never_up = following_since is None and elapsed >= duration_s + TAKEOFF_TIMEOUT_S
+    if never_up:
+        log.warning("not following the trail %.0f s after the start; landing", elapsed)
+    return following >= duration_s or stop.is_set() or never_up
+
+
+def _note_network_switch(network: list, pilot: Pilot, elapsed: float) -> None:
+    """Append [seconds, "on" / "off"] to ``network`` when the pilot's network switch changed (A / B, or an object
+    stop's latch)."""
+    if pilot.dnn_enabled != (network[-1][1] == "on"):
+        network.append([round(elapsed, 2), "on" if pilot.dnn_enabled else "off"])
+        log.info("network %s at %.1f s", network[-1][1], elapsed)
+
+
+def _tick_record(elapsed: float, pilot: Pilot, sp, st, worker: TrailWorker) -> dict:
+    """One tick of the per-tick JSON log."""
+    return {
+        "t": round(elapsed, 3), "mode": pilot.mode, "fault": pilot.fault, "reason": pilot.reason,
+        "dnn": pilot.dnn_enabled,
+        "sp": None if sp is None else [round(float(v), 3) for v in sp.position] + [round(sp.yaw, 3)],
+        "source": None if sp is None else sp.source,
+        "pos": None if st is None else [round(float(v), 3) for v in st.position],
+        "vehicle_mode": None if st is None else st.mode,
+        "trail": None if worker.latest is None else [round(v, 4) for v in worker.latest.raw]}
+
+
+def _landing_given_up(t: float, landing_since: float, link_down_since: float | None) -> bool:
+    """Whether to stop waiting for the landing: not down ``LAND_TIMEOUT_S`` after the land command, or the link
+    lost for ``LAND_LINK_LOST_S`` (nothing we send arrives)."""
+    if t - landing_since > LAND_TIMEOUT_S:
+        log.warning("not landed %.0f s after the land command; giving up", LAND_TIMEOUT_S)
+        return True
+    if link_down_since is not None and t - link_down_since > LAND_LINK_LOST_S:
+        log.warning("vehicle link lost for %.0f s while landing: left to PX4's offboard-loss failsafe",
+                    LAND_LINK_LOST_S)
+        return True
+    return False
+
+
+def _close_flight_logs(worker: TrailWorker, logf, log_path, mcap: FlightLog | None) -> None:
+    """Stop the TrailNet worker and close the per-tick log and the MCAP log (a failing close is a warning)."""
+    worker.close()
+    if logf is not None:
+        try:
+            logf.close()
+        except OSError as e:
+            log.warning("%s: per-tick log not closed (%s)", log_path, e)
+    if mcap is not None:
+        mcap.close()
+
+
+def _flight_result(pilot: Pilot, loop: PilotLoop, timer: RateTimer, worker: TrailWorker, vehicle, t_start: float,
+                   log_path, mcap_path, mcap: FlightLog | None, network: list) -> FlightResult:
+    """What ``fly_live`` returns: how the flight ended, the loop's timing, inference, requests and logs."""
     lat = worker.latencies_ms
     return FlightResult(seconds=time.monotonic() - t_start, final_mode=pilot.mode, fault=pilot.fault,
                         loop=timer.stats(),
