@@ -427,7 +427,8 @@ def _make_trainer(cfg: TrainConfig, out: Path, callbacks: list, max_time, progre
 
     if progress:
         callbacks.append(TQDMProgressBar(refresh_rate=10 if os.isatty(1) else 50))
-    # One CSV per session (Lightning's CSV logger rewrites its file on resume), merged into metrics.csv.
+    # One CSV per start or resume of the run (Lightning's CSV logger rewrites its file on resume), merged into
+    # metrics.csv.
     session = len(list((out / "logs").glob("session*"))) if (out / "logs").is_dir() else 0
     loggers = [CSVLogger(save_dir=str(out), name="logs", version=f"session{session}"),
                TensorBoardLogger(save_dir=str(out), name="tb", version="", default_hp_metric=False)]
@@ -639,7 +640,7 @@ def export_checkpoint(ckpt: str | Path, dest: str | Path, dtype: str = "float32"
     prov = {"checkpoint": str(ckpt), "stage": hp.get("stage"), "global_step": state.get("global_step"),
             "epoch": state.get("epoch"), **provenance}
     kept = state.get("trailnav") or {}
-    # the init's, as the run's own exports carry it (read from the init itself for checkpoints before session 23)
+    # the init's, as the run's own exports carry it (read from the init itself for older checkpoints that lack it)
     inference = kept["inference"] if "inference" in kept else init_inference(hp.get("init"))
     return save_weights(dest, model.eval(), arch, provenance=prov, dtype=dtype,
                         **({"inference": inference} if inference is not None else {}))
