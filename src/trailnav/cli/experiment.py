@@ -61,6 +61,7 @@ def disturbance(
     cfg = DisturbanceConfig(length_m=length, **({} if seed is None else {"seed": seed}))
     cfg.checked()  # bad settings are one line before minutes of training
     model_path, _ = resolve_model(model, backend)  # no shipped model: one line now, not after the folder
+    out.mkdir(parents=True, exist_ok=True)  # a file where the folder goes: one line before any training
     contenders = disturbance_contenders(out, model_path, backend, nets=_pairs(net, "LABEL=PATH"),
                                         baselines=baselines, budget=budget, ablation=ablation,
                                         table1={"threads": threads},
