@@ -15,6 +15,20 @@ only). ``model.head_vo`` makes the 3 orientation logits, ``model.head_lo`` (6-ou
 | resnet18-3class | the same, orientation head only (the paper's Fig. 7 baseline) | 11,178,051 | (Fig. 7) |
 | mini-alexnet | AlexNet without fc7, fc6 = 3072 | 27,521,414 | 28M |
 | squeezenet | SqueezeNet 1.0 | 738,502 | 1.2M |
+
+The object detectors (``DETECTOR_ARCHS``, ``arch_info(arch)["task"] == "detect"``) take RGB 0..255 frames of
+their own ``input_shape``, apply x/256 themselves, and return one flat vector per frame in redtail's YOLO layout
+(``trailnav.perception.detect`` decodes it into rows [label, prob, x, y, w, h], PASCAL VOC class order):
+
+| arch | what | params | input | grid |
+|---|---|---|---|---|
+| yolo-redtail | redtail's ``yolo-relu``: 24 conv + BN + ReLU, fc 1024->1470 | 61,675,902 | 448x448 | 7x7 |
+| yolo-small | trailnav's detector for a 2-core CPU (``nets/detector.py``: why) | 1,110,446 | 320x192 | 12x20 |
+
+(yolo-redtail's conv + fc parameters, without the batch norms: 61,649,534, redtail-spec A4.)
+
+``ARCHS`` lists the trail networks only: everything that trains, loads or flies a trail network checks its
+name against it, so a detector's name there is an error. ``ALL_ARCHS`` is both kinds.
 """
 
 from __future__ import annotations
@@ -25,10 +39,12 @@ import torch
 from torch import nn
 
 from .alexnet import mini_alexnet
+from .detector import yolo_small
 from .giusti import giusti
 from .layers import SReLU, count_params
 from .resnet import resnet18, resnet18_3class, trailnet, trailnet_gap
 from .squeezenet import squeezenet
+from .yolo import yolo_redtail
 
 INPUT_SHAPE = (3, 180, 320)
 
@@ -41,7 +57,14 @@ _BUILDERS: dict[str, Callable[..., nn.Module]] = {
     "mini-alexnet": mini_alexnet,
     "squeezenet": squeezenet,
 }
-ARCHS: tuple[str, ...] = tuple(_BUILDERS)
+ARCHS: tuple[str, ...] = tuple(_BUILDERS)  # the trail networks
+_DETECTORS: dict[str, Callable[..., nn.Module]] = {
+    "yolo-redtail": yolo_redtail,
+    "yolo-small": yolo_small,
+}
+DETECTOR_ARCHS: tuple[str, ...] = tuple(_DETECTORS)
+ALL_ARCHS: tuple[str, ...] = ARCHS + DETECTOR_ARCHS
+TASKS = {"trail": ARCHS, "detect": DETECTOR_ARCHS}
 
 # Table I of the paper: (parameters as printed, outputs, layers, runtime on the TX1). The 3-class ResNet-18 is
 # not in Table I: it is one of the three networks of the disturbance experiment (Fig. 7), with no printed numbers.
@@ -63,37 +86,63 @@ _DESCRIPTIONS = {
     "resnet18-3class": "standard ResNet-18 (batch norm, ReLU), one 512->3 orientation head (Fig. 7's 3-class)",
     "mini-alexnet": "AlexNet (grouped, LRN) without fc7, fc6 8192->3072, two 3-way heads",
     "squeezenet": "SqueezeNet 1.0, two 3-way heads after global pooling",
+    "yolo-redtail": "redtail's YOLO detector yolo-relu: 24 conv + BN + ReLU, 7x7 avg pool, fc 1024->1470",
+    "yolo-small": "trailnav's detector: 9 conv + BN + ReLU to a 12x20 grid, redtail's output layout",
 }
 
 
-def _check(arch: str) -> None:
-    if arch not in _BUILDERS:
-        from ..errors import BadInputError
+_NOT_IN_TABLE_I = {"params": "-", "outputs": "-", "layers": "-", "runtime": "-"}
+_TASK_NAMES = {"trail": "a trail network", "detect": "an object detector"}
 
-        raise BadInputError(f"unknown network {arch!r}; choose one of {', '.join(ARCHS)}")
+
+def check_task(arch: str, task: str | None = "trail") -> None:
+    """A one-line error unless ``arch`` is a known network of ``task`` ("trail", "detect", or None for any)."""
+    from ..errors import BadInputError
+
+    if arch not in ALL_ARCHS:
+        known = ALL_ARCHS if task is None else TASKS[task]
+        raise BadInputError(f"unknown network {arch!r}; choose one of {', '.join(known)}")
+    if task is not None and arch not in TASKS[task]:
+        other = "detect" if task == "trail" else "trail"
+        raise BadInputError(f"{arch} is {_TASK_NAMES[other]}, and this needs {_TASK_NAMES[task]}: "
+                            f"one of {', '.join(TASKS[task])}")
+
+
+def _builder(arch: str) -> Callable[..., nn.Module]:
+    return _BUILDERS.get(arch) or _DETECTORS[arch]
 
 
 def build(arch: str, *, seed: int | None = None, **kw) -> nn.Module:
-    """A freshly initialised network (in eval mode). ``seed`` makes the initialisation reproducible;
-    other keywords go to the builder (e.g. ``outputs=3``)."""
-    _check(arch)
+    """A freshly initialised network of either kind (in eval mode). ``seed`` makes the initialisation
+    reproducible; other keywords go to the builder (e.g. ``outputs=3``)."""
+    check_task(arch, None)
     if seed is None:
-        model = _BUILDERS[arch](**kw)
+        model = _builder(arch)(**kw)
     else:
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
-            model = _BUILDERS[arch](**kw)
+            model = _builder(arch)(**kw)
     model.arch = arch
     return model.eval()
 
 
-def arch_info(arch: str) -> dict:
-    """{"arch", "params", "outputs", "input": [3, 180, 320]} plus a description and the paper's Table I row."""
-    _check(arch)
+def arch_info(arch: str, task: str | None = "trail") -> dict:
+    """{"arch", "task", "params", "outputs", "input": [3, H, W]} plus a description and the paper's Table I row
+    ("-" for a network not in Table I); a detector also gives its "grid" [rows, cols], "boxes" and "classes".
+
+    ``task`` is the kind of network the caller can use: "trail" (the default, what every trail-network code
+    path asks for), "detect", or None for any; a network of the other kind is a one-line error."""
+    check_task(arch, task)
     with torch.device("meta"):  # shapes only, no memory or init cost
-        model = _BUILDERS[arch]()
-    return {"arch": arch, "params": count_params(model), "outputs": model.outputs, "input": list(INPUT_SHAPE),
-            "description": _DESCRIPTIONS[arch], "paper": PAPER_TABLE_I[arch]}
+        model = _builder(arch)()
+    kind = getattr(model, "task", "trail")
+    info = {"arch": arch, "task": kind, "params": count_params(model), "outputs": model.outputs,
+            "input": list(getattr(model, "input_shape", INPUT_SHAPE)), "description": _DESCRIPTIONS[arch],
+            "paper": PAPER_TABLE_I.get(arch, _NOT_IN_TABLE_I)}
+    if kind == "detect":
+        info.update({"input_format": model.input_format, "grid": list(model.grid), "boxes": model.boxes,
+                     "classes": model.classes})
+    return info
 
 
 def probabilities(logits: torch.Tensor) -> torch.Tensor:
@@ -146,5 +195,5 @@ class WithProbabilities(nn.Module):
         return probabilities(self.model(x))
 
 
-__all__ = ["ARCHS", "INPUT_SHAPE", "PAPER_TABLE_I", "SReLU", "WithProbabilities", "arch_info", "build",
-           "count_params", "probabilities"]
+__all__ = ["ALL_ARCHS", "ARCHS", "DETECTOR_ARCHS", "INPUT_SHAPE", "PAPER_TABLE_I", "SReLU", "WithProbabilities",
+           "arch_info", "build", "check_task", "count_params", "probabilities"]
