@@ -55,7 +55,7 @@ common=(--stage joint --data "$DATA/lat" --data "$DATA/idsia" --balance none --b
 tn train "${common[@]}" --init "$INIT" --out "$DATA/probe" --max-steps 40 --warmup-steps 5 > "$DATA/probe.log" 2>&1
 STEPS=$(python3 -c "
 import json; s = json.load(open('$DATA/probe/summary.json'))
-per_step = s['seconds_this_session'] / max(s['global_step'], 1)  # start-up included: an over-estimate
+per_step = s['seconds_this_attempt'] / max(s['global_step'], 1)  # start-up included: an over-estimate
 print(max(50, int(0.9 * $MINUTES * 60 / per_step)))")
 stamp "probe: $STEPS steps fit in $MINUTES min"
 tn train "${common[@]}" --init "$INIT" --out "$DATA/run" --max-steps "$STEPS" --warmup-steps $(( STEPS / 40 + 1 )) \

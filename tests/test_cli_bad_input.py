@@ -1,4 +1,4 @@
-"""Bad command lines end in one `error:` line and exit 1, before the work (found by a CLI audit, session 20)."""
+"""Bad command lines end in one `error:` line and exit 1, before the work."""
 
 import os
 import subprocess

@@ -111,7 +111,7 @@ def test_a_file_that_is_not_a_recording_is_refused_but_a_recording_plays(tmp_pat
         JoystickTeleop(text)
     with pytest.raises(BadInputError, match="is a folder"):
         JoystickTeleop(tmp_path)
-    rec = tmp_path / "session.js"
+    rec = tmp_path / "recording.js"
     rec.write_bytes(recording())
     js = JoystickTeleop(rec)
     assert js.wait_events(17)

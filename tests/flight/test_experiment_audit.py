@@ -1,4 +1,4 @@
-"""Findings of the new-user audit of the paper's experiments (session 25): a table1 rerun under other settings,
+"""The paper's experiments as a new user meets them: a table1 rerun under other settings,
 --flights 0, sub-second training times, disturbance marks against the length, oracle labels, the long flight's bar."""
 
 import contextlib

@@ -31,8 +31,8 @@ def test_running_mean_is_a_trailing_mean_from_the_first_value():
 
 
 def test_a_plot_that_fails_only_warns(tmp_path, monkeypatch, capsys):
-    (tmp_path / "logs" / "session0").mkdir(parents=True)
-    _metrics(tmp_path / "logs" / "session0" / "metrics.csv", [(0, 1, 1.0, 0.5, "", "")])
+    (tmp_path / "logs" / "attempt0").mkdir(parents=True)
+    _metrics(tmp_path / "logs" / "attempt0" / "metrics.csv", [(0, 1, 1.0, 0.5, "", "")])
 
     def broken(*a, **k):
         raise RuntimeError("no fonts")
@@ -41,3 +41,15 @@ def test_a_plot_that_fails_only_warns(tmp_path, monkeypatch, capsys):
     T.refresh_metrics(tmp_path)
     assert (tmp_path / "metrics.csv").is_file() and not (tmp_path / "curves.png").exists()
     assert "could not draw" in capsys.readouterr().out
+
+
+def test_logs_of_older_run_folders_merge_with_new_ones_in_order(tmp_path):
+    """Run folders written by older versions name each attempt's log session<N>; a resume there adds attempt<N>,
+    and metrics.csv keeps every row in attempt order."""
+    from trailnav.learn.train import merge_metrics
+
+    for name, step in (("session0", 0), ("session1", 1), ("attempt2", 2), ("attempt10", 10)):
+        (tmp_path / "logs" / name).mkdir(parents=True)
+        _metrics(tmp_path / "logs" / name / "metrics.csv", [(0, step, 1.0, 0.5, "", "")])
+    rows = (tmp_path / "metrics.csv").read_text().splitlines() if merge_metrics(tmp_path) else []
+    assert [r.split(",")[1] for r in rows[1:]] == ["0", "1", "2", "10"]

@@ -78,7 +78,7 @@ def test_a_fine_tune_inherits_its_inits_inference_settings_also_after_a_resume(t
 
 
 @pytest.mark.slow
-def test_checkpoints_from_before_session_23_still_inherit_through_their_init(tmp_path):
+def test_checkpoints_of_older_versions_still_inherit_through_their_init(tmp_path):
     data = make_lateral(tmp_path / "lat", n=3)
     init = save_weights(tmp_path / "m.safetensors", nets.build("trailnet", seed=3), "trailnet",
                         provenance={"test": True}, inference={"mirror_average": True})
@@ -184,7 +184,7 @@ def test_resume_after_a_kill_continues_from_the_last_checkpoint_exactly(tmp_path
     assert _states_equal(a.state_dict(), b.state_dict(), a.state_dict())  # nothing lost, nothing repeated
     assert json.loads((tmp_path / "killed" / "summary.json").read_text())["global_step"] == 12
     steps = [int(line.split(",")[1]) for line in (tmp_path / "killed" / "metrics.csv").read_text().splitlines()[1:]]
-    assert steps == list(range(12))  # both sessions' rows, merged
+    assert steps == list(range(12))  # both attempts' rows, merged
     with pytest.raises(BadInputError, match="nothing to resume"):
         T.train(T.TrainConfig(out=str(tmp_path / "fresh"), resume=True, **cfg), progress=False)
 
@@ -192,7 +192,7 @@ def test_resume_after_a_kill_continues_from_the_last_checkpoint_exactly(tmp_path
 @pytest.mark.slow
 def test_a_run_stopped_by_max_steps_mid_epoch_resumes_inside_that_epoch(tmp_path, monkeypatch):
     # Lightning saves an epoch cut short by max_steps (or max_minutes) as finished; resumed as such, the rest of
-    # the epoch was never trained and the epoch limit came early (found by an audit, session 24).
+    # the epoch was never trained and the epoch limit came early.
     data = make_idsia(tmp_path / "d", n=8)  # 48 frames, 6 batches per epoch
     seen = []
     real_iter = T.D.ResumableSampler.__iter__
@@ -217,16 +217,16 @@ def test_a_run_stopped_by_max_steps_mid_epoch_resumes_inside_that_epoch(tmp_path
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("sessions,total", [
+@pytest.mark.parametrize("attempts,total", [
     ("4,9,-1", -1),  # two --max-steps stops, the second inside epoch 1
-    ("-1@6,-1@9,-1", -1),  # kills: the second session resumed from a whole epoch's checkpoint
+    ("-1@6,-1@9,-1", -1),  # kills: the second attempt resumed from a whole epoch's checkpoint
     ("15@7,15", 15),  # --max-steps (Lightning then always "restarts"), killed after a whole epoch's checkpoint
     ("6,15", 15),  # stopped exactly at an epoch's end, resumed with more steps
 ])
-def test_any_chain_of_stops_and_resumes_trains_the_frames_of_one_uninterrupted_run(tmp_path, monkeypatch, sessions,
+def test_any_chain_of_stops_and_resumes_trains_the_frames_of_one_uninterrupted_run(tmp_path, monkeypatch, attempts,
                                                                                     total):
-    # Found by the session-24 review: the epoch counters went wrong from the second session on, and a resume
-    # with --max-steps from an epoch's end trained a batch twice over and cut the next epoch short.
+    # The epoch counters must stay right from the second attempt on, and a resume
+    # with --max-steps from an epoch's end must not train a batch twice over or cut the next epoch short.
     data = make_idsia(tmp_path / "d", n=8)  # 48 frames, 6 batches per epoch
     trained = []  # (global step, frames) of every step run
     real_step = TrailNetTask.training_step
@@ -239,8 +239,8 @@ def test_any_chain_of_stops_and_resumes_trains_the_frames_of_one_uninterrupted_r
     T.train(T.TrainConfig(out=str(tmp_path / "straight"), max_steps=total, **cfg), progress=False)
     want, trained[:] = list(trained), []
     real_fit = pl.Trainer.fit
-    for session in sessions.split(","):
-        steps, _, kill = session.partition("@")
+    for attempt in attempts.split(","):
+        steps, _, kill = attempt.partition("@")
 
         def fit(self, *a, **k):
             if kill:
@@ -350,18 +350,18 @@ def test_an_epoch_that_decoded_nothing_stops_without_weights(tmp_path, monkeypat
     assert not (tmp_path / "r/model.safetensors").exists()
     assert len((tmp_path / "r/bad_images.txt").read_text().split()) == 24
     assert not list((tmp_path / "r/checkpoints").glob("*.ckpt"))  # no checkpoint of nothing to --resume from
-    assert list((tmp_path / "r/logs").glob("session*"))  # the failed session's log is there to be cleared
+    assert list((tmp_path / "r/logs").glob("attempt*"))  # the failed attempt's log is there to be cleared
     monkeypatch.undo()  # the images read again: the same --out starts afresh, no --resume needed
     run = T.train(T.TrainConfig(stage="vo", data=(str(data),), arch="giusti", out=str(tmp_path / "r"), epochs=1,
                                 **FAST), progress=False)
     assert (run / "model.safetensors").is_file()
-    # nothing of the failed run is mixed into the fresh one: one session of logs, no stale bad-image list
-    assert [p.name for p in (run / "logs").glob("session*")] == ["session0"]
+    # nothing of the failed run is mixed into the fresh one: one attempt of logs, no stale bad-image list
+    assert [p.name for p in (run / "logs").glob("attempt*")] == ["attempt0"]
     assert not (run / "bad_images.txt").exists()
     with open(run / "metrics.csv") as f:
         rows = list(csv.DictReader(f))
     steps = [int(r["step"]) for r in rows if r.get("train/loss")]
-    assert steps and len(steps) == len(set(steps))  # each step once (a stale session would repeat step 0)
+    assert steps and len(steps) == len(set(steps))  # each step once (a stale attempt would repeat step 0)
 
 
 def test_resumable_sampler_shards_disjointly_under_ddp_and_skips_per_rank():
@@ -492,7 +492,7 @@ def test_aux_geometry_errors_before_training(tmp_path):
     (dict(devices="abc"), "--devices must be auto"),
     (dict(accelerator="bogus"), "--accelerator must be"),
     (dict(strategy="bogus"), "--strategy must be auto or one of Lightning's .*ddp"),  # was Lightning's traceback
-    # the network's options, before the data scan and the run folder (session 24's audit)
+    # the network's options, before the data scan and the run folder
     (dict(arch="foo"), "unknown network 'foo'; choose one of trailnet"),
     (dict(optimizer="foo"), "unknown optimizer 'foo'"),
     (dict(init="nope.safetensors"), "nope.safetensors: no such weights file"),

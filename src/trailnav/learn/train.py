@@ -429,8 +429,7 @@ def _make_trainer(cfg: TrainConfig, out: Path, callbacks: list, max_time, progre
         callbacks.append(TQDMProgressBar(refresh_rate=10 if os.isatty(1) else 50))
     # One CSV per start or resume of the run (Lightning's CSV logger rewrites its file on resume), merged into
     # metrics.csv.
-    session = len(list((out / "logs").glob("session*"))) if (out / "logs").is_dir() else 0
-    loggers = [CSVLogger(save_dir=str(out), name="logs", version=f"session{session}"),
+    loggers = [CSVLogger(save_dir=str(out), name="logs", version=f"{ATTEMPT_LOG}{len(_attempt_logs(out))}"),
                TensorBoardLogger(save_dir=str(out), name="tb", version="", default_hp_metric=False)]
     return L.Trainer(
         max_epochs=cfg.epochs, max_steps=cfg.max_steps, max_time=max_time, precision=cfg.precision,
@@ -498,12 +497,30 @@ def refresh_metrics(out: Path) -> None:
         print(f"[trailnav] warning: could not draw {out / 'curves.png'} ({type(e).__name__}: {e})")
 
 
+# The log folder of each start or resume of a run: RUN_DIR/logs/attempt<N>/. Run folders written before that name
+# call them session<N>; they are read (and counted) alike, so such a run resumes and merges as before.
+ATTEMPT_LOG = "attempt"
+_LOG_PREFIXES = (ATTEMPT_LOG, "session")
+
+
+def _attempt_logs(out: Path) -> list[Path]:
+    """The run's per-attempt log folders, oldest first."""
+    logs = Path(out) / "logs"
+    found = []
+    for d in (logs.iterdir() if logs.is_dir() else ()):
+        for prefix in _LOG_PREFIXES:
+            tail = d.name[len(prefix):]
+            if d.is_dir() and d.name.startswith(prefix) and (tail == "" or tail.isdigit()):
+                found.append((int(tail or 0), d))
+    return [d for _, d in sorted(found)]
+
+
 def merge_metrics(out: Path) -> Path | None:
-    """RUN_DIR/logs/session*/metrics.csv -> RUN_DIR/metrics.csv (rows in session order, union of columns)."""
+    """RUN_DIR/logs/attempt*/metrics.csv -> RUN_DIR/metrics.csv (rows in attempt order, union of columns)."""
     import csv
 
     rows, keys = [], []
-    for f in sorted((out / "logs").glob("session*/metrics.csv"), key=lambda p: int(p.parent.name[7:] or 0)):
+    for f in (d / "metrics.csv" for d in _attempt_logs(out) if (d / "metrics.csv").is_file()):
         with open(f, newline="") as fh:
             for r in csv.DictReader(fh):
                 rows.append(r)
@@ -520,7 +537,7 @@ def merge_metrics(out: Path) -> Path | None:
 
 def _write_summary(out: Path, task, trainer, seconds: float, samples, stopped: str | None = None) -> None:
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
-    summary = {"global_step": int(trainer.global_step), **_epochs(task), "seconds_this_session": round(seconds, 1),
+    summary = {"global_step": int(trainer.global_step), **_epochs(task), "seconds_this_attempt": round(seconds, 1),
                "bad_images": task.bad_images, "device": _device_name(trainer), "metrics": metrics}
     if stopped:
         summary["stopped"] = f"{stopped} (continue with --resume)"
