@@ -59,6 +59,9 @@ def test_model_list_shows_the_3class_resnet18():
     assert r.exit_code == 0, r.output
     rows = {json.loads(line)["arch"]: json.loads(line) for line in r.output.splitlines() if line.strip()}
     assert rows["resnet18-3class"]["outputs"] == 3 and rows["resnet18-3class"]["params"] == 11_178_051
+    # the detectors are listed too, as task "detect" (redtail's YOLO: 1470 outputs, 7x7x30)
+    assert rows["yolo-redtail"]["task"] == "detect" and rows["yolo-redtail"]["outputs"] == 1470
+    assert rows["trailnet"]["task"] == "trail" and rows["yolo-small"]["task"] == "detect"
 
 
 def test_trailnet_stage1_and_conv_counts():

@@ -15,17 +15,19 @@ from ._app import model_app
 
 @model_app.command("list")
 def list_models(json_out: bool = typer.Option(False, "--json", help="One JSON object per line.")):
-    """The networks of the paper's Table I, with their parameter counts beside the paper's."""
+    """The networks: the paper's Table I trail networks, with their parameter counts beside the paper's, and the
+    object detectors (task "detect")."""
     from .. import nets
 
-    infos = [nets.arch_info(a) for a in nets.ARCHS]
+    infos = [nets.arch_info(a, task=None) for a in nets.ALL_ARCHS]
     if json_out:
         for i in infos:
             print(json.dumps(i))
         return
-    t = Table("arch", "params", "paper (Table I)", "outputs", "description")
+    t = Table("arch", "task", "params", "paper (Table I)", "outputs", "description")
     for i in infos:
-        t.add_row(i["arch"], f"{i['params']:,}", i["paper"]["params"], str(i["outputs"]), i["description"])
+        t.add_row(i["arch"], i["task"], f"{i['params']:,}", i["paper"]["params"], str(i["outputs"]),
+                  i["description"])
     Console(width=max(Console().width, 150)).print(t)
 
 
@@ -35,13 +37,13 @@ def info(arch: str = typer.Argument(..., help="A network name (see `trailnav mod
     """One network: parameters, outputs, input shape."""
     from .. import nets
 
-    i = nets.arch_info(arch)
+    i = nets.arch_info(arch, task=None)
     if json_out:
-        print(json.dumps({k: i[k] for k in ("arch", "params", "outputs", "input")}))
+        print(json.dumps({k: i[k] for k in ("arch", "task", "params", "outputs", "input")}))
         return
     print(f"{i['arch']}: {i['description']}")
     print(f"  parameters {i['params']:,} (paper, Table I: {i['paper']['params']}), outputs {i['outputs']}, "
-          f"input {'x'.join(map(str, i['input']))} BGR 0..255")
+          f"input {'x'.join(map(str, i['input']))} {i.get('input_format', 'BGR 0..255')}")
 
 
 @model_app.command("calibrate")
