@@ -25,6 +25,7 @@ import numpy as np
 
 from ..errors import BadInputError
 from ..messages import Detections, Obstacles, Setpoint, TeleopCommand, TrailEstimate, VehicleState
+from ..perception.detect import STOP_CLASSES
 from .frames import wrap_angle
 from .steering import AngleFilter, SteeringConfig, body_command, turn_angle, waypoint_from_command
 
@@ -37,7 +38,7 @@ DEBUG_LEFT_PROBS = (0.0, 0.0, 1.0, 0.0, 1.0, 0.0)
 DEBUG_RIGHT_PROBS = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0)
 
 # VOC / COCO-style names of people and animals (the paper stops for "people, cars, animals").
-DEFAULT_STOP_CLASSES = ("person", "dog", "cat", "horse", "cow", "sheep", "bird")
+DEFAULT_STOP_CLASSES = STOP_CLASSES  # the detector's stop classes, by the names its decoder gives
 
 
 @dataclass(frozen=True)

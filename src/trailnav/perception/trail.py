@@ -11,29 +11,17 @@ from __future__ import annotations
 import dataclasses
 import time
 
-import cv2
 import numpy as np
 
-from ..errors import BadInputError
 from ..messages import CameraFrame, TrailEstimate
+from .frames import network_input
 
 NET_W, NET_H = 320, 180
-ENCODINGS = {"rgb8": (3, cv2.COLOR_RGB2BGR), "bgr8": (3, None), "bgra8": (4, cv2.COLOR_BGRA2BGR)}
 
 
 def preprocess(image: np.ndarray, encoding: str = "rgb8") -> np.ndarray:
     """A uint8 HxWx3 (HxWx4 for bgra8) frame of any size -> float32 (3, 180, 320), BGR, 0..255 (plus overshoot)."""
-    if encoding not in ENCODINGS:
-        raise BadInputError(f"unsupported image encoding {encoding!r}; redtail accepts {', '.join(ENCODINGS)}")
-    channels, conversion = ENCODINGS[encoding]
-    if not isinstance(image, np.ndarray) or image.dtype != np.uint8:
-        raise BadInputError(f"a {encoding} frame must be a uint8 array, got "
-                            f"{getattr(image, 'dtype', type(image).__name__)}")
-    if image.ndim != 3 or image.shape[2] != channels or image.shape[0] < 1 or image.shape[1] < 1:
-        raise BadInputError(f"a {encoding} frame must be HxWx{channels}, got shape {image.shape}")
-    bgr = image if conversion is None else cv2.cvtColor(image, conversion)
-    resized = cv2.resize(bgr.astype(np.float32), (NET_W, NET_H), interpolation=cv2.INTER_CUBIC)
-    return np.ascontiguousarray(resized.transpose(2, 0, 1))
+    return network_input(image, encoding, (NET_W, NET_H), "bgr")
 
 
 def preprocess_batch(images, encoding: str = "rgb8") -> np.ndarray:
