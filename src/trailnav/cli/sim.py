@@ -24,7 +24,8 @@ def _world_config(preset: str, length: Optional[float], overrides: list[str]):
 @sim_app.command("dataset")
 def dataset(
     out: Path = typer.Option(..., help="Output folder (created; an unfinished one is resumed)."),
-    rig: str = typer.Option("idsia", help="idsia (lc/sc/rc views), lateral (1 m bar) or nine (both)."),
+    rig: str = typer.Option("idsia", help="idsia (lc/sc/rc views), lateral (1 m bar), nine (both) or detect "
+                                          "(people, animals, vehicles; COCO boxes in DIR/annotations.json)."),
     trails: int = typer.Option(1, help="Number of trails (folders 001..NNN)."),
     seed: int = typer.Option(0, help="Dataset seed; trail i uses world seed BASES[split] + SeedSequence((seed, i))."),
     split: str = typer.Option("train", help="Which worlds: train (training data), val (choosing between "
@@ -36,6 +37,9 @@ def dataset(
     hfov: float = typer.Option(60.0, help="Horizontal field of view of each view, degrees."),
     preset: str = typer.Option("default", help="World preset: default, tiny, paper250, hilly1km, straight, zigzag."),
     set_: list[str] = typer.Option([], "--set", help="World config override key=value (repeatable), e.g. people=2."),
+    min_visible: float = typer.Option(0.25, help="--rig detect: an object with a smaller visible share of its "
+                                                 "silhouette gets no box (it is listed in ignored_boxes)."),
+    empty_fraction: float = typer.Option(0.15, help="--rig detect: share of frames aimed where no object is."),
     quiet: bool = typer.Option(False, help="No progress bar."),
 ):
     """Render a labelled rig dataset in the IDSIA-compatible layout (see docs/simulator.md)."""
@@ -50,9 +54,11 @@ def dataset(
     cfg = DatasetConfig(rig=rig, trails=trails, seed=seed, split=split, frames_per_trail=frames_per_trail,
                         width=w, height=h,
                         hfov_deg=hfov, world_preset=preset,
-                        world_overrides={k: overrides[k] for k in keys}).validate()
+                        world_overrides={k: overrides[k] for k in keys}, detect_min_visible=min_visible,
+                        detect_empty_fraction=empty_fraction).validate()
     summary = write_dataset(out, cfg, workers=workers, progress=not quiet)
-    print(json.dumps({k: summary[k] for k in ("rig", "seed", "split", "trails_done", "images", "last_run_s")}))
+    keys = ("rig", "seed", "split", "trails_done", "images", "coco", "last_run_s")
+    print(json.dumps({k: summary[k] for k in keys if k in summary}))
 
 
 @sim_app.command("preview")

@@ -5,7 +5,8 @@ Layout under DIR (see docs/simulator.md):
   DIR/NNN/videos/{lc,sc,rc}/<name>.frames/frame<k>.jpg            rig idsia
   DIR/NNN/lateral/{left,centre,right}/<name>.frames/frame<k>.jpg  rig lateral
   DIR/NNN/nine/<pos>_<view>/<name>.frames/frame<k>.jpg            rig nine
-  DIR/NNN/labels.csv                                one row per image (continuous labels)
+  DIR/images/NNN/frame<k>.jpg, DIR/NNN/coco.json, DIR/annotations.json  rig detect (trailnav.sim.detect_dataset)
+  DIR/NNN/labels.csv                                one row per image (continuous labels; not rig detect)
   DIR/NNN/.done                                     written last: the trail is complete
 
 Seeds: trail i (1-based, folder NNN = i) of a dataset with seed S and split X (train, val or test) uses world
@@ -39,6 +40,7 @@ from ..errors import BadInputError, TrailnavError
 from ..runs import write_bytes_atomic
 from ..splits import BASES, SPAN, check_split, split_of
 from .camera import CameraConfig, CameraResponse, camera_rotation
+from .detect_dataset import DETECT_RIG, object_counts, render_detect_trail, write_coco
 from .labels import ground_truth
 from .rigs import RIGS, camera_pose, rig_cameras, rig_poses
 from .world import MAX_LENGTH_M, WORLD_REVISION, WorldConfig, generate_world
@@ -65,14 +67,20 @@ class DatasetConfig:
     world_overrides: dict = dataclasses.field(default_factory=dict)  # WorldConfig key -> value, applied last
     camera_response: bool = True  # random exposure / gamma / white balance per trail (CameraResponse.random)
     split: str = "train"  # which world seeds the trails draw (trailnav.splits): train, val or test
+    detect_min_visible: float = 0.25  # rig detect: an object less visible than this gets no box (ignored region)
+    detect_empty_fraction: float = 0.15  # rig detect: share of frames aimed where no object is in view
 
     def world_seed(self, i: int) -> int:
         """The world seed of trail i (1-based)."""
         return trail_world_seed(self.seed, i, self.split)
 
     def validate(self) -> "DatasetConfig":
-        if self.rig not in RIGS:
-            raise BadInputError(f"rig {self.rig!r} is not one of {', '.join(RIGS)}")
+        if self.rig not in RIGS + (DETECT_RIG,):
+            raise BadInputError(f"rig {self.rig!r} is not one of {', '.join(RIGS + (DETECT_RIG,))}")
+        if not 0.0 < self.detect_min_visible <= 1.0:
+            raise BadInputError(f"detect_min_visible must be in (0, 1], got {self.detect_min_visible}")
+        if not 0.0 <= self.detect_empty_fraction <= 1.0:
+            raise BadInputError(f"detect_empty_fraction must be in [0, 1], got {self.detect_empty_fraction}")
         if self.trails < 1 or self.trails > 999:
             raise BadInputError("trails must be 1..999 (folders are NNN)")
         if self.frames_per_trail < 1:
@@ -104,6 +112,8 @@ def trail_world_config(cfg: DatasetConfig, world_seed: int) -> WorldConfig:
     """The world of one trail: long enough for the rig walk, with per-trail variety."""
     length = max(30.0, cfg.frames_per_trail * cfg.spacing_m + TRAIL_MARGIN_M)
     wc = WorldConfig.preset(cfg.world_preset, length_m=length)
+    if cfg.rig == DETECT_RIG:  # people, animals and vehicles to look at; --set people=N etc. still win
+        wc = dataclasses.replace(wc, **object_counts(length))
     if not cfg.randomize_trail:
         return override(wc, dict(cfg.world_overrides)).validate()
     r = np.random.default_rng([world_seed, 99])
@@ -118,7 +128,11 @@ def trail_world_config(cfg: DatasetConfig, world_seed: int) -> WorldConfig:
 
 
 def images_per_pose(rig: str) -> int:
-    return len(rig_cameras(rig))
+    return 1 if rig == DETECT_RIG else len(rig_cameras(rig))
+
+
+def _camera_names(rig: str) -> list[str]:
+    return [DETECT_RIG] if rig == DETECT_RIG else [c.name for c in rig_cameras(rig)]
 
 
 def render_trail(out: Path, cfg: DatasetConfig, i: int, progress=None) -> int:
@@ -134,11 +148,17 @@ def render_trail(out: Path, cfg: DatasetConfig, i: int, progress=None) -> int:
         stray.unlink(missing_ok=True)
     wseed = cfg.world_seed(i)
     world = generate_world(wseed, trail_world_config(cfg, wseed))
+    response = CameraResponse.random(np.random.default_rng([wseed, 11])) if cfg.camera_response else CameraResponse()
+    if cfg.rig == DETECT_RIG:
+        n = render_detect_trail(out, cfg, i, world, response, progress)
+        write_bytes_atomic(tdir / DONE, json.dumps({"images": n, "world_seed": wseed, "split": cfg.split,
+                                                    "world_revision": WORLD_REVISION,
+                                                    "camera_response": dataclasses.asdict(response)}).encode())
+        return n
     cam_cfg = CameraConfig(cfg.width, cfg.height, cfg.hfov_deg)
     renderer = WorldRenderer(world, cam_cfg)
     rng = np.random.default_rng([wseed, 7])
     poses = rig_poses(world.trail, cfg.frames_per_trail, rng, cfg.spacing_m)
-    response = CameraResponse.random(np.random.default_rng([wseed, 11])) if cfg.camera_response else CameraResponse()
     cams = rig_cameras(cfg.rig)
     name = f"sim{wseed:010d}"
     for c in cams:
@@ -325,7 +345,7 @@ def summarize(out: Path, cfg: DatasetConfig) -> dict:
     counts = {t: (m or {}).get("images") for t, m in markers.items()}
     revisions = sorted(set(_world_revisions(markers).values()))
     return {"config": to_dict(cfg), "seed": cfg.seed, "rig": cfg.rig,
-            "cameras": [c.name for c in rig_cameras(cfg.rig)],
+            "cameras": _camera_names(cfg.rig),
             "split": cfg.split,
             "world_seeds": {f"{i:03d}": cfg.world_seed(i) for i in range(1, cfg.trails + 1)},
             "trails_done": len(markers), "images": int(sum(v or 0 for v in counts.values())), "per_trail": counts,
@@ -367,6 +387,8 @@ def write_dataset(out: str | Path, cfg: DatasetConfig, workers: int = 0, progres
     finally:
         bar.close()
     summary = summarize(out, cfg)
+    if cfg.rig == DETECT_RIG:
+        summary["coco"] = write_coco(out, summary)
     summary["last_run_s"] = round(time.perf_counter() - t0, 2)
     write_json(out / "dataset.json", summary)
     return summary

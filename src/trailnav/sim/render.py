@@ -133,6 +133,39 @@ class WorldRenderer:
             out["seg_object"] = np.where(is_geom, scene.geom_object[safe], SKY_OBJECT).astype(np.int32)
         return out
 
+    def object_masks(self, position, R_wc: np.ndarray, object_ids, camera: CameraConfig | None = None
+                     ) -> dict[int, np.ndarray]:
+        """Each object's whole silhouette in this view, as if nothing else were there (HxW bool per id): one
+        segmentation pass per object with every other geom hidden. Compared with ``render(...,
+        segmentation=True)``'s ``seg_object`` at the same pose it gives how much of the object is occluded."""
+        cam = camera or self.camera
+        position = np.asarray(position, dtype=float)
+        R_wc = np.asarray(R_wc, dtype=float)
+        scene, data, renderers = self.chunk(position)
+        m = scene.model
+        bid = m.body(CAMERA_BODY).mocapid[0]
+        data.mocap_pos[bid] = position
+        data.mocap_quat[bid] = rot_to_quat(R_wc)
+        m.cam_fovy[0] = cam.vfov_deg
+        mujoco.mj_kinematics(m, data)
+        mujoco.mj_camlight(m, data)
+        self._cull(scene, position, R_wc, cam)
+        shown = m.geom_rgba[:, 3].copy()
+        r = self._renderer(scene, renderers, cam)
+        masks = {}
+        try:
+            r.enable_segmentation_rendering()
+            for oid in object_ids:
+                m.geom_rgba[:, 3] = shown * (scene.geom_object == int(oid))
+                r.update_scene(data, camera="cam")
+                seg = r.render()
+                is_geom = (seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)) & (seg[..., 0] >= 0)
+                masks[int(oid)] = is_geom & (scene.geom_object[np.where(is_geom, seg[..., 0], 0)] == int(oid))
+        finally:
+            r.disable_segmentation_rendering()
+            m.geom_rgba[:, 3] = shown
+        return masks
+
     def _label_trail(self, cls: np.ndarray, depth: np.ndarray, position, R_wc, cam: CameraConfig):
         """Relabel ground pixels that show the trail (in place). The trail is only painted into the ground
         textures, so it is found from geometry: each pixel's ground point (depth along the optical axis, back
