@@ -17,7 +17,10 @@ from ._app import bench_app
 def bench_infer_cmd(
     backends: str = typer.Option("all", "--backends", help="Comma-separated backends, or 'all'."),
     model: Path = typer.Option(None, "--model", "-m",
-                               help="Weights. Default: the shipped model, else a random-init TrailNet."),
+                               help="Weights, a trail network's or an object detector's. Default: the shipped "
+                                    "model, else a random-init TrailNet."),
+    detector: str = typer.Option(None, "--detector", help="Time a random-init object detector of this network "
+                                 "instead (yolo-small, yolo-redtail): speed does not depend on the weights."),
     iters: int = typer.Option(60, help="Timed calls per backend (over all rounds)."),
     rounds: int = typer.Option(5, help="Interleaved rounds over the backends."),
     threads: int = typer.Option(2, help="Intra-op threads for every runtime."),
@@ -29,7 +32,9 @@ def bench_infer_cmd(
     omp_wait_policy: str = typer.Option("PASSIVE", help="OpenMP wait policy for torch (PASSIVE or ACTIVE)."),
 ):
     """Median and p90 ms per frame at batch 1 as the model ships (mirror-averaged: two passes per frame), the
-    single-pass ms beside it, and the speedup over torch-fp32 measured in the same run, on this CPU.
+    single-pass ms beside it, and the speedup over torch-fp32 measured in the same run, on this CPU. An object
+    detector (--model of a detector's weights, or --detector ARCH) is timed on its own input, one pass per
+    frame, with its decode's ms beside it.
 
     torch's OpenMP threads spin by default; on a shared CPU that makes 2-thread torch several times slower
     than 1 thread, so the bench runs torch with OMP_WAIT_POLICY=PASSIVE (a fairer, conservative baseline).
@@ -60,7 +65,12 @@ def bench_infer_cmd(
     if not names:
         raise BadInputError(f"--backends {backends!r} names no backend; give 'all' or some of {', '.join(BACKENDS)}")
     check_calib_with(calib, INT8_BACKEND in names, f"a --backends list that holds {INT8_BACKEND}")
-    result = bench_infer(names, model, iters=iters, rounds=rounds, threads=threads, calib=calib, mirror=mirror)
+    if detector is not None:
+        from .. import nets
+
+        nets.check_task(detector, "detect")  # a typo fails before the minutes of measuring
+    result = bench_infer(names, model, iters=iters, rounds=rounds, threads=threads, calib=calib, mirror=mirror,
+                         detector=detector)
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(result, indent=2) + "\n")
@@ -77,3 +87,6 @@ def bench_infer_cmd(
     for name, r in result["backends"].items():
         print(f"  {name:18s} {r['median_ms']:9.2f} / {r['p90_ms']:7.2f} ms  {r['single_pass_ms']:8.2f} ms  "
               f"x{r['speedup']:.2f}")
+    if "decode_ms" in result:
+        print(f"  decode (redtail's rows, {result['decode_rows']} boxes): {result['decode_ms']:.2f} ms; "
+              f"preprocess: {result['preprocess_ms']:.2f} ms")

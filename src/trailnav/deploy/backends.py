@@ -1,4 +1,5 @@
-"""Inference backends behind one interface: a frame in, redtail's TrailEstimate out.
+"""Inference backends behind one interface: a frame in, redtail's TrailEstimate (a trail network) or
+Detections (an object detector, ``nets.DETECTOR_ARCHS``) out.
 
 | name | what |
 |---|---|
@@ -7,6 +8,9 @@
 | onnxruntime-fp32 | ONNX Runtime CPU on the single-file ONNX export |
 | openvino-bf16 | OpenVINO CPU, bf16 inference precision (native on AVX512-BF16 / AMX CPUs; f32 elsewhere) |
 | openvino-int8 | OpenVINO CPU on an NNCF post-training int8 model, calibrated on a folder of frames |
+
+Every backend runs both kinds of network: a detector's input is its own (3, H, W) RGB frame and its output the
+flat YOLO vector, decoded by ``perception.detect`` with the thresholds its weights file names.
 
 Converted models are cached by a hash of the weights (``trailnav.deploy.cache``), so only the first use of a
 model pays for the export (and calibration).
@@ -25,18 +29,20 @@ from torch import nn
 from .. import nets
 from ..cpu import warn_if_bf16_emulated
 from ..errors import BadInputError, TrailnavError
-from ..messages import TrailEstimate
+from ..messages import CameraFrame, Detections, TrailEstimate
 from ..perception.trail import TrailPerception
 from . import cache, export
-from .weights import default_model_path, for_inference, load_weights, model_digest
+from .weights import default_detector_path, default_model_path, for_inference, load_weights, model_digest
 
 BACKENDS = ("torch-fp32", "torch-bf16", "onnxruntime-fp32", "openvino-bf16", "openvino-int8")
 
 
 class Backend:
-    """Runs one network. ``infer`` takes preprocessed (N, 3, 180, 320) float32 frames and returns (N, outputs)
-    probabilities; ``predict`` does a whole raw frame through the perception module
-    (``perception.trail.TrailPerception``), which owns the preprocessing."""
+    """Runs one network. ``infer`` takes preprocessed (N, *input_shape) float32 frames and returns (N, outputs):
+    a trail network's probabilities ((N, 3, 180, 320) BGR in), or a detector's flat YOLO output (its own RGB
+    input). ``predict`` does a whole raw frame through the perception module, which owns the pre- and
+    post-processing: ``perception.trail.TrailPerception`` (-> TrailEstimate) or, for a detector,
+    ``perception.detect.DetectorPerception`` (-> Detections; ``rows`` gives redtail's N x 6 rows)."""
 
     name = "?"
     mirror = False  # set by create_backend: runs nets.MirrorAveraged
@@ -47,12 +53,42 @@ class Backend:
         self.arch = meta.get("arch", getattr(model, "arch", "?"))
         self.outputs = int(getattr(model, "outputs", meta.get("outputs", 6)))
         self.threads = threads
+        self.task = "detect" if export.is_detector(model) else "trail"
+        self.input_shape = export.input_shape(model)
+        self._detector = None
+        if self.task == "detect":
+            from ..perception.detect import DetectorPerception, layout_of
+
+            self.layout = layout_of(model)
+            self.decode = dict(meta.get("decode") or {})  # the file's thresholds (else perception's defaults)
+            self._detector = DetectorPerception(self.infer, self.layout, self.input_shape[:0:-1], **self.decode)
 
     def infer(self, batch: np.ndarray) -> np.ndarray:
         raise NotImplementedError
 
-    def predict(self, image: np.ndarray, encoding: str = "rgb8", t: float = 0.0) -> TrailEstimate:
+    def _result(self, y: torch.Tensor) -> np.ndarray:
+        """The network's output as the backend returns it: per-head probabilities, or a detector's raw vector."""
+        return y.float().numpy() if self.task == "detect" else nets.probabilities(y).numpy()
+
+    def predict(self, image: np.ndarray, encoding: str = "rgb8", t: float = 0.0) -> TrailEstimate | Detections:
+        if self._detector is not None:
+            return self._detector(CameraFrame(t, image, encoding))
         return TrailPerception(self).estimate(image, encoding, t)
+
+    def detector(self, **options):
+        """This backend's ``DetectorPerception``; ``options`` (prob_threshold, iou_threshold, nms) override the
+        weights file's."""
+        if self._detector is None:
+            raise BadInputError(f"{self.arch} is a trail network, not an object detector")
+        if not options:
+            return self._detector
+        from ..perception.detect import DetectorPerception
+
+        return DetectorPerception(self.infer, self.layout, self.input_shape[:0:-1], **{**self.decode, **options})
+
+    def rows(self, image: np.ndarray, encoding: str = "rgb8") -> np.ndarray:
+        """A detector on one raw frame -> redtail's (N, 6) float32 rows [label, prob, x, y, w, h]."""
+        return self.detector().rows(image, encoding)
 
     def __repr__(self) -> str:
         return f"<{self.name} backend, {self.arch}{', mirror-averaged' if self.mirror else ''}>"
@@ -69,7 +105,7 @@ class TorchFP32(Backend):
 
     def infer(self, batch):
         with torch.inference_mode():
-            return nets.probabilities(self.model(torch.from_numpy(np.asarray(batch, np.float32)))).numpy()
+            return self._result(self.model(torch.from_numpy(np.asarray(batch, np.float32))))
 
 
 class TorchBF16(Backend):
@@ -98,7 +134,7 @@ class TorchBF16(Backend):
         x = torch.from_numpy(np.asarray(batch, np.float32)).to(torch.bfloat16)
         x = x.contiguous(memory_format=torch.channels_last)
         with torch.inference_mode():
-            return nets.probabilities(self.model(x)).numpy()
+            return self._result(self.model(x))
 
 
 def _onnx_file(model: nn.Module, digest: str, cache_dir) -> Path:
@@ -137,7 +173,7 @@ class _OpenVINO(Backend):
         core = ov.Core()
         m = core.read_model(str(xml_or_onnx))
         self.temperatures = export.read_temperatures(m)  # int8: the confidence-restoring temperatures
-        m.reshape([1, *nets.INPUT_SHAPE])  # static batch 1: the latency case
+        m.reshape([1, *self.input_shape])  # static batch 1: the latency case
         config = {"PERFORMANCE_HINT": "LATENCY", "INFERENCE_PRECISION_HINT": self.precision}
         if threads:
             config["INFERENCE_NUM_THREADS"] = int(threads)
@@ -173,7 +209,7 @@ LATENCY_ONLY = "latency-only"  # entries calibrated on synthetic frames (benchma
 
 class OpenVINOInt8(_OpenVINO):
     """NNCF int8. Calibration frames come from ``calib`` (a folder of images) or ``calib_frames`` (an
-    (N, 3, 180, 320) array); without either, the newest cached int8 model of these weights is used.
+    (N, *input_shape) array of network inputs); without either, the newest cached int8 model of these weights is used.
     ``latency_only``: the frames are not the deployment's (a benchmark's synthetic ones), so the model is cached
     apart and never picked up later as "the" int8 model of these weights."""
 
@@ -184,7 +220,7 @@ class OpenVINOInt8(_OpenVINO):
         super().__init__(model, meta, threads)
         root = Path(cache_dir or cache.cache_root())
         if calib is not None and calib_frames is None:
-            calib_frames = export.load_calibration_frames(calib, calib_limit)
+            calib_frames = export.load_calibration_frames(calib, calib_limit, model=model)
         if calib_frames is None:
             previous = sorted((p for p in (root / digest).glob(f"{INT8_RECIPE}-*/model.xml")
                                if LATENCY_ONLY not in p.parent.name), key=lambda p: p.stat().st_mtime)
@@ -212,15 +248,25 @@ _CLASSES = {c.name: c for c in (TorchFP32, TorchBF16, OnnxRuntimeFP32, OpenVINOB
 
 
 def create_backend(name: str, model_path=None, *, model: nn.Module | None = None, meta: dict | None = None,
-                   threads: int | None = None, cache_dir=None, mirror: bool | None = None, **kw) -> Backend:
-    """A backend ``name`` for the weights at ``model_path`` (default: the shipped model), or for an in-memory
-    ``model``. ``threads``: intra-op threads (None = the runtime's default). ``mirror``: test-time mirror
-    averaging on or off (None = as the weights' metadata says; ``weights.for_inference``). Extra keywords go to
-    the backend (``calib=DIR`` / ``calib_frames`` for openvino-int8, ``compile=True`` for torch-bf16)."""
+                   threads: int | None = None, cache_dir=None, mirror: bool | None = None,
+                   task: str | None = None, **kw) -> Backend:
+    """A backend ``name`` for the weights at ``model_path`` (default: the shipped model of ``task``), or for an
+    in-memory ``model``. ``task``: the kind of network expected, "trail" or "detect"; a file (or model) of the
+    other kind is a one-line error; None: a trail network for a file, either for an in-memory model.
+    ``threads``: intra-op threads (None = the runtime's default). ``mirror``: test-time mirror averaging on or
+    off (None = as the weights' metadata says; ``weights.for_inference``; detectors: never). Extra keywords go
+    to the backend (``calib=DIR`` / ``calib_frames`` for openvino-int8, ``compile=True`` for torch-bf16)."""
     if name not in _CLASSES:
         raise BadInputError(f"unknown backend {name!r}; choose one of {', '.join(BACKENDS)}")
     if model is None:
-        model, meta = load_weights(model_path if model_path is not None else default_model_path())
+        task = task or "trail"
+        if model_path is None:
+            model_path = default_detector_path() if task == "detect" else default_model_path()
+        model, meta = load_weights(model_path, task=task)
+    elif task is not None and export.is_detector(model) != (task == "detect"):
+        kind = "an object detector" if export.is_detector(model) else "a trail network"
+        raise BadInputError(f"{getattr(model, 'arch', 'the model')} is {kind}; this needs "
+                            f"{'an object detector' if task == 'detect' else 'a trail network'}")
     meta = dict(meta or {"arch": getattr(model, "arch", "?"), "provenance": {"source": "in-memory model"}})
     if isinstance(model, nets.MirrorAveraged):
         if mirror is False:  # an explicit "off" wins over a model handed in already wrapped

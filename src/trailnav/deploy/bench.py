@@ -7,7 +7,9 @@ set against other networks or runs without mirror averaging. All backends run in
 preprocessed frame, in interleaved rounds (torch-fp32 first in each round), each block after a few warm-up
 calls: host noise then spreads over all backends alike, and a runtime's lingering worker threads only hit the
 next one's warm-up. Timing does not depend on the weights' values, so without a trained model a fixed-seed
-random TrailNet is timed (and the JSON says so). Speeds depend on the CPU's instruction set (AVX2 against
+random TrailNet is timed (and the JSON says so). An object detector is timed the same way (``model_path`` of a
+detector's weights, or ``detector=ARCH`` for a fixed-seed random one): one pass per frame (detectors are never
+mirror-averaged) on its own input, plus ``decode_ms``, redtail's decode of torch-fp32's output. Speeds depend on the CPU's instruction set (AVX2 against
 AVX-512 / AMX changes bf16 and int8 by several times), so the JSON names it; compare only runs on one CPU.
 """
 
@@ -21,9 +23,9 @@ import numpy as np
 
 from .. import nets
 from ..cpu import machine
-from ..errors import TrailnavError
-from ..perception.trail import preprocess
+from ..errors import BadInputError, TrailnavError
 from .backends import BACKENDS, create_backend
+from .export import frame_preprocessor, input_shape, is_detector
 from .weights import shipped_model_or_none, load_weights
 
 
@@ -37,17 +39,22 @@ def synthetic_frames(n: int, seed: int = 0, hw=(360, 640)) -> list[np.ndarray]:
     return frames
 
 
-def latency_only_int8() -> dict:
+def latency_only_int8(model=None) -> dict:
     """openvino-int8 keywords for timing only: quantized on 16 synthetic frames (speed does not depend on them),
-    cached apart so no flight or prediction ever uses that model (``backends.LATENCY_ONLY``)."""
-    return {"calib_frames": np.stack([preprocess(f) for f in synthetic_frames(16, seed=1)]), "latency_only": True}
+    cached apart so no flight or prediction ever uses that model (``backends.LATENCY_ONLY``). ``model``: the
+    network whose input they are made for (default TrailNet's)."""
+    prep = frame_preprocessor(model)
+    return {"calib_frames": np.stack([prep(f) for f in synthetic_frames(16, seed=1)]), "latency_only": True}
 
 
 def bench_infer(backends=BACKENDS, model_path=None, *, iters: int = 60, rounds: int = 5, warmup: int = 3,
-                threads: int = 2, calib=None, cache_dir=None, progress=None, mirror: bool | None = None) -> dict:
+                threads: int = 2, calib=None, cache_dir=None, progress=None, mirror: bool | None = None,
+                detector: str | None = None) -> dict:
     """Time each backend; returns {"backends": {NAME: {"median_ms", "p90_ms", "speedup", "single_pass_ms",
     "passes_per_frame", ...}}, "machine": {"cpu", "isa", ...}, ...}. ``mirror``: test-time mirror averaging
-    (two passes per frame); None = as the weights' metadata says (the shipped configuration)."""
+    (two passes per frame); None = as the weights' metadata says (the shipped configuration). ``model_path``
+    may be a trail network's or a detector's weights; ``detector``: time a fixed-seed random-init detector of
+    that arch instead (``nets.DETECTOR_ARCHS``)."""
     import torch
 
     backends = list(backends)
@@ -58,15 +65,25 @@ def bench_infer(backends=BACKENDS, model_path=None, *, iters: int = 60, rounds: 
         backends.insert(0, "torch-fp32")  # the reference of every speedup
     backends.sort(key=lambda b: b != "torch-fp32")
 
-    if model_path is None:
-        model_path = shipped_model_or_none()
-    if model_path is None:
+    if detector is not None:
+        if model_path is not None:
+            raise BadInputError("give a detector's weights (--model) or a random-init detector (--detector), "
+                                "not both")
+        nets.check_task(detector, "detect")
+        model, weights = nets.build(detector, seed=0), "random-init"
+        meta = {"arch": detector, "task": "detect"}
+    elif model_path is None and (model_path := shipped_model_or_none()) is None:
         # timed as the shipped model runs (mirror-averaged), like the pilot bench's random-init fallback
         model, weights = nets.build("trailnet", seed=0), "random-init"
         meta = {"arch": "trailnet", "inference": {"mirror_average": True}}
     else:
-        model, meta = load_weights(model_path)
+        model, meta = load_weights(model_path, task=None)
         weights = str(model_path)
+    detect = is_detector(model)
+    if detect and mirror:
+        raise BadInputError(f"{meta['arch']} is an object detector: mirror averaging (--mirror) is for trail "
+                            "networks")
+    preprocess = frame_preprocessor(model)
 
     load_before = os.getloadavg()
     torch.set_num_threads(threads)
@@ -78,7 +95,7 @@ def bench_infer(backends=BACKENDS, model_path=None, *, iters: int = 60, rounds: 
             if calib is not None:
                 kw["calib"], calib_note = calib, str(calib)
             else:
-                kw = latency_only_int8()
+                kw = latency_only_int8(model)
                 calib_note = "16 synthetic frames (latency only, not accuracy)"
         t0 = time.perf_counter()
         made[name] = create_backend(name, model=model, meta=meta, threads=threads, cache_dir=cache_dir,
@@ -94,6 +111,16 @@ def bench_infer(backends=BACKENDS, model_path=None, *, iters: int = 60, rounds: 
     for _ in range(20):
         preprocess(frame)
     preprocess_ms = (time.perf_counter() - t0) / 20 * 1e3
+    decode = None
+    if detect:
+        from ..perception.detect import decode as decode_rows
+
+        y = made["torch-fp32"].infer(x)[0]
+        layout, options = made["torch-fp32"].layout, made["torch-fp32"].decode
+        t0 = time.perf_counter()
+        for _ in range(20):
+            rows = decode_rows(y, frame.shape[1], frame.shape[0], layout=layout, **options)
+        decode = {"decode_ms": round((time.perf_counter() - t0) / 20 * 1e3, 3), "decode_rows": int(len(rows))}
 
     def timed(be, into):
         for _ in range(warmup):
@@ -131,14 +158,20 @@ def bench_infer(backends=BACKENDS, model_path=None, *, iters: int = 60, rounds: 
     return {
         "backends": out,
         "model": meta.get("arch", "trailnet"),
+        "task": "detect" if detect else "trail",
         "weights": weights,
-        "batch": 1, "threads": threads, "input": list(nets.INPUT_SHAPE),
+        "batch": 1, "threads": threads, "input": list(input_shape(model)),
         "mirror_average": any(be.mirror for be in made.values()),
         "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY", "default (spinning)"),
-        "timed": "network only (preprocessed frame in, probabilities out)",
+        "timed": ("network only (preprocessed frame in, the flat YOLO output out)" if detect
+                  else "network only (preprocessed frame in, probabilities out)"),
         "per_frame": "median_ms / p90_ms: one frame as configured (mirror-averaged: 2 passes in a batch of 2); "
                      "single_pass_ms: one pass of the bare network",
         "preprocess_ms": round(preprocess_ms, 3),
+        **({"decode_ms": decode["decode_ms"], "decode_rows": decode["decode_rows"],
+            "decode": "perception.detect.decode of torch-fp32's output for the timed frame, with the weights' "
+                      "thresholds (its cost grows with decode_rows, the boxes above the threshold)"}
+           if decode else {}),
         "int8_calibration": calib_note,
         "machine": machine(),
         "load_avg_before": [round(v, 2) for v in load_before],

@@ -1,7 +1,9 @@
 """Conversions of a network for deployment: ONNX (softmax included) and OpenVINO IR (fp32 or NNCF int8).
 
 The exported graph is redtail's deploy net: input ``data`` (N, 3, 180, 320) BGR 0..255, output ``out`` (N, 6)
-(or (N, 3)) of probabilities, one softmax per 3-way head.
+(or (N, 3)) of probabilities, one softmax per 3-way head. An object detector (``nets.DETECTOR_ARCHS``) exports
+as it is: input ``data`` (N, 3, H, W) RGB 0..255 of its own ``input_shape``, output ``out`` its flat YOLO vector
+(what ``perception.detect.decode`` reads).
 """
 
 from __future__ import annotations
@@ -20,8 +22,26 @@ from torch import nn
 from .. import nets
 from ..errors import BadInputError
 from ..images import PHOTO_SUFFIXES, read_image
+from ..perception.frames import network_input
 from ..perception.trail import preprocess
 
+
+def is_detector(model: nn.Module) -> bool:
+    return getattr(model, "task", "trail") == "detect"
+
+
+def input_shape(model: nn.Module) -> tuple[int, int, int]:
+    """(3, H, W) the network takes: a detector's own, TrailNet's (3, 180, 320) otherwise."""
+    return tuple(getattr(model, "input_shape", nets.INPUT_SHAPE)) if is_detector(model) else nets.INPUT_SHAPE
+
+
+def frame_preprocessor(model: nn.Module | None = None):
+    """The network input of an RGB uint8 photo for ``model``: TrailNet's BGR 320x180, or a detector's RGB at its
+    own size (redtail's preprocessing either way, ``perception.frames.network_input``)."""
+    if model is None or not is_detector(model):
+        return lambda rgb: preprocess(rgb, "rgb8")
+    _, h, w = input_shape(model)
+    return lambda rgb: network_input(rgb, "rgb8", (w, h), "rgb")
 
 
 @contextlib.contextmanager
@@ -42,11 +62,12 @@ def _quiet():
 
 
 def export_onnx(model: nn.Module, path: str | Path, *, opset: int = 17) -> Path:
-    """A single-file ONNX model (weights inside) with the per-head softmax, dynamic batch."""
+    """A single-file ONNX model (weights inside) with the per-head softmax (a detector: its output as it is),
+    dynamic batch."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    wrapped = nets.WithProbabilities(model).eval()
-    dummy = torch.full((1, *nets.INPUT_SHAPE), 128.0)
+    wrapped = model.eval() if is_detector(model) else nets.WithProbabilities(model).eval()
+    dummy = torch.full((1, *input_shape(model)), 128.0)
     with _quiet(), torch.no_grad():
         # The legacy TorchScript exporter: 0.5 s and one file (dynamo takes 5 s and needs external_data=False).
         torch.onnx.export(wrapped, (dummy,), str(path), dynamo=False, opset_version=opset,
@@ -55,8 +76,9 @@ def export_onnx(model: nn.Module, path: str | Path, *, opset: int = 17) -> Path:
     return path
 
 
-def load_calibration_frames(folder: str | Path, limit: int = 300) -> np.ndarray:
-    """Images under ``folder`` (recursively, sorted; at most ``limit``, evenly spaced) -> (N, 3, 180, 320)."""
+def load_calibration_frames(folder: str | Path, limit: int = 300, model: nn.Module | None = None) -> np.ndarray:
+    """Images under ``folder`` (recursively, sorted; at most ``limit``, evenly spaced) -> (N, 3, 180, 320), or
+    the input of ``model`` if it is a detector (``frame_preprocessor``)."""
     root = Path(folder)
     if not root.is_dir():
         raise BadInputError(f"{root}: calibration folder does not exist")
@@ -66,9 +88,10 @@ def load_calibration_frames(folder: str | Path, limit: int = 300) -> np.ndarray:
     if len(files) > limit:
         files = [files[int(i)] for i in np.linspace(0, len(files) - 1, limit)]
     frames, skipped = [], []
+    prep = frame_preprocessor(model)
     for f in files:  # one corrupt frame in a folder of hundreds must not stop an export
         try:
-            frames.append(preprocess(read_image(f), "rgb8"))
+            frames.append(prep(read_image(f)))
         except BadInputError:
             skipped.append(f)
     if not frames:
@@ -97,8 +120,9 @@ def export_openvino(model: nn.Module, xml_path: str | Path, *, int8: bool = Fals
             if calib_frames is None or len(calib_frames) == 0:
                 raise BadInputError("int8 quantization needs calibration frames (--calib DIR)")
             ov_model = quantize_int8(ov_model, calib_frames)
-            temperatures = int8_temperatures(ov_model, model, calib_frames)
-            ov_model = with_softmax_temperatures(ov_model, temperatures)
+            if not is_detector(model):  # a detector has no 3-way heads to restore (its decode thresholds scores)
+                temperatures = int8_temperatures(ov_model, model, calib_frames)
+                ov_model = with_softmax_temperatures(ov_model, temperatures)
         ov.save_model(ov_model, str(xml_path), compress_to_fp16=False)
     return xml_path
 

@@ -3,6 +3,11 @@
 Layout: a standard ``.safetensors`` file whose string metadata holds one key, ``trailnav``, with a JSON object:
 ``{"format": "trailnav-weights", "version": 1, "arch", "outputs", "pooling", "input": [3, 180, 320],
 "input_format", "class_order", "params", "stored_dtype", "provenance": {...}, ...extra}``.
+An object detector's file (``nets.DETECTOR_ARCHS``) says ``"task": "detect"`` and, instead of the trail heads'
+class order, its ``"classes"`` (names in label order, PASCAL VOC), ``"grid"`` [rows, cols], ``"boxes"`` per cell,
+its own ``"input"`` [3, H, W] and ``"decode"`` (``prob_threshold``, ``iou_threshold``, ``nms``: the
+``perception.detect.decode`` settings it runs with). ``load_weights`` refuses a file of the other task with one
+line, so a detector never runs as a TrailNet or the reverse.
 Tensors are the model's ``state_dict`` (learnable weights and batch-norm statistics), stored as float32 or,
 to keep shipped models small, float16 / bfloat16; they are always loaded back as float32.
 """
@@ -30,6 +35,7 @@ REPO_ROOT = Path(__file__).resolve().parents[3]  # a source checkout's root (whe
 # The package's models/ is a symlink to the checkout's models/ (where the file and its card are kept), so an
 # editable install reads the repository's file and a wheel (`pip install .`) carries a copy of it.
 SHIPPED_MODEL = (Path(__file__).resolve().parents[1] / "models" / "trailnet.safetensors").resolve()
+SHIPPED_DETECTOR = (Path(__file__).resolve().parents[1] / "models" / "detector.safetensors").resolve()
 _DTYPES = {"float32": torch.float32, "float16": torch.float16, "bfloat16": torch.bfloat16}
 
 
@@ -41,6 +47,17 @@ def default_model_path() -> Path:
         where = f"TRAILNAV_MODEL={env}" if env else f"{path}"
         raise TrailnavError(f"no trained model at {where}: pass --model PATH (a .safetensors file from training), "
                             "or reinstall trailnav from a checkout that has models/trailnet.safetensors")
+    return path
+
+
+def default_detector_path() -> Path:
+    """The shipped detector (``models/detector.safetensors``), or env TRAILNAV_DETECTOR."""
+    env = os.environ.get("TRAILNAV_DETECTOR")
+    path = Path(env) if env else SHIPPED_DETECTOR
+    if not path.is_file():
+        where = f"TRAILNAV_DETECTOR={env}" if env else f"{path}"
+        raise TrailnavError(f"no detector weights at {where}: pass --model PATH (an object detector's "
+                            ".safetensors file)")
     return path
 
 
@@ -64,20 +81,27 @@ def _pooling(model: nn.Module) -> str:
 
 def save_weights(path: str | Path, model: nn.Module, arch: str, *, provenance: dict,
                  dtype: str = "float32", **extra_meta) -> Path:
-    """Write ``model``'s weights and their description. ``dtype`` float16/bfloat16 halves the file size."""
-    if arch not in nets.ARCHS:
-        raise BadInputError(f"unknown network {arch!r}; choose one of {', '.join(nets.ARCHS)}")
+    """Write ``model``'s weights and their description. ``dtype`` float16/bfloat16 halves the file size.
+    A detector's ``extra_meta`` may set ``decode={"prob_threshold", "iou_threshold", "nms"}`` (default redtail's
+    launch-file settings)."""
+    if arch not in nets.ALL_ARCHS:
+        raise BadInputError(f"unknown network {arch!r}; choose one of {', '.join(nets.ALL_ARCHS)}")
     if dtype not in _DTYPES:
         raise BadInputError(f"dtype must be one of {', '.join(_DTYPES)}, got {dtype!r}")
     outputs = int(getattr(model, "outputs", 6))
-    meta = {
-        "format": FORMAT, "version": VERSION, "arch": arch, "outputs": outputs, "pooling": _pooling(model),
-        "input": list(nets.INPUT_SHAPE), "input_format": "BGR float 0..255 (the net applies x/256-0.5)",
-        "class_order": {"vo": ["left", "centre", "right"], **({"lo": ["left", "centre", "right"]}
-                                                                if outputs == 6 else {})},
-        "output_order": "vo left, centre, right" + (", lo left, centre, right" if outputs == 6 else ""),
-        "params": nets.count_params(model), "stored_dtype": dtype, "provenance": provenance, **extra_meta,
-    }
+    if arch in nets.DETECTOR_ARCHS:
+        meta = {"format": FORMAT, "version": VERSION, "arch": arch, **_detector_meta(model, extra_meta),
+                "params": nets.count_params(model), "stored_dtype": dtype, "provenance": provenance, **extra_meta}
+    else:
+        meta = {
+            "format": FORMAT, "version": VERSION, "arch": arch, "outputs": outputs, "pooling": _pooling(model),
+            "input": list(nets.INPUT_SHAPE), "input_format": "BGR float 0..255 (the net applies x/256-0.5)",
+            "class_order": {"vo": ["left", "centre", "right"], **({"lo": ["left", "centre", "right"]}
+                                                                    if outputs == 6 else {})},
+            "output_order": "vo left, centre, right" + (", lo left, centre, right" if outputs == 6 else ""),
+            "params": nets.count_params(model), "stored_dtype": dtype, "provenance": provenance, **extra_meta,
+        }
+    _check_meta(Path(path), meta)  # a file this trailnav would refuse to load is never written
     tensors = {}
     for k, v in model.state_dict().items():
         v = v.detach().cpu()
@@ -98,6 +122,19 @@ def save_weights(path: str | Path, model: nn.Module, arch: str, *, provenance: d
         tmp.unlink(missing_ok=True)  # no 22 MB half-file left beside a path that could not be written
         raise
     return path
+
+
+def _detector_meta(model: nn.Module, extra_meta: dict) -> dict:
+    """A detector's description: what ``perception.detect`` needs to preprocess its input and decode its output."""
+    from ..perception import detect
+
+    decode = {"prob_threshold": detect.OBJ_DET_THRESHOLD, "iou_threshold": detect.IOU_THRESHOLD, "nms": "redtail",
+              **(extra_meta.pop("decode", None) or {})}
+    return {"task": "detect", "outputs": int(model.outputs), "input": list(model.input_shape),
+            "input_format": model.input_format, "grid": list(model.grid), "boxes": int(model.boxes),
+            "classes": list(detect.VOC_CLASSES[:model.classes]), "decode": decode,
+            "output_order": "redtail's YOLO layout: every cell's class probabilities, then every cell's box "
+                            "confidences, then every cell's boxes (x, y, sqrt w, sqrt h); cell = row * cols + col"}
 
 
 def _umask() -> int:
@@ -163,7 +200,12 @@ def _check_meta(p: Path, meta: dict) -> None:
         return v is None or (isinstance(v, int) and not isinstance(v, bool))
 
     problems = [f"{n} {meta[n]!r} is not a whole number" for n in ("version", "outputs") if not whole(n)]
-    if whole("outputs") and meta.get("outputs") not in (None, 3, 6):
+    task = meta.get("task", task_of(meta))
+    if task not in nets.TASKS:
+        problems.append(f"task {task!r} is not {' or '.join(nets.TASKS)}")
+    elif task == "detect":
+        problems += _detector_problems(meta)
+    elif whole("outputs") and meta.get("outputs") not in (None, 3, 6):
         problems.append(f"outputs {meta['outputs']} is not 3 or 6")
     inference = meta.get("inference")
     if inference is not None and not (isinstance(inference, dict)
@@ -173,18 +215,71 @@ def _check_meta(p: Path, meta: dict) -> None:
         raise BadInputError(f"{p}: malformed trailnav metadata ({'; '.join(problems)})")
 
 
-def load_weights(path: str | Path, arch: str | None = None) -> tuple[nn.Module, dict]:
+def _detector_problems(meta: dict) -> list[str]:
+    from ..perception.detect import NMS_MODES
+
+    def ints(name, n):
+        v = meta.get(name)
+        return isinstance(v, list) and len(v) == n and all(isinstance(i, int) and not isinstance(i, bool) and i > 0
+                                                           for i in v)
+
+    problems = [f"{name} {meta.get(name)!r} is not {n} positive whole numbers"
+                for name, n in (("input", 3), ("grid", 2)) if not ints(name, n)]
+    classes, boxes = meta.get("classes"), meta.get("boxes")
+    if not (isinstance(classes, list) and classes and all(isinstance(c, str) for c in classes)):
+        problems.append(f"classes {classes!r} is not a list of class names")
+    if not (isinstance(boxes, int) and not isinstance(boxes, bool) and boxes > 0):
+        problems.append(f"boxes {boxes!r} is not a positive whole number")
+    if not problems and meta.get("outputs") != meta["grid"][0] * meta["grid"][1] * (len(classes) + 5 * boxes):
+        problems.append(f"outputs {meta.get('outputs')!r} does not fit a {meta['grid'][0]}x{meta['grid'][1]} grid "
+                        f"of {boxes} boxes and {len(classes)} classes")
+    decode = meta.get("decode", {})
+    if not isinstance(decode, dict):
+        problems.append(f"decode {decode!r} is not an object")
+    else:
+        for name in ("prob_threshold", "iou_threshold"):
+            v = decode.get(name, 0.2)
+            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and 0 < v <= 1):
+                problems.append(f"decode.{name} {v!r} is not in (0, 1]")
+        if decode.get("nms", "redtail") not in NMS_MODES:
+            problems.append(f"decode.nms {decode.get('nms')!r} is not one of {', '.join(NMS_MODES)}")
+    return problems
+
+
+def task_of(meta: dict) -> str:
+    """"trail" or "detect": the kind of network a weights file holds (by its arch; files without one: trail)."""
+    return "detect" if meta.get("arch") in nets.DETECTOR_ARCHS else meta.get("task", "trail")
+
+
+_FOR_TASK = {"trail": "a trail network (TrailNet: `trailnav predict`, `fly`, ...)",
+             "detect": "an object detector (`trailnav detect`)"}
+
+
+def check_file_task(p: str | Path, meta: dict, task: str | None) -> None:
+    """One line unless the file's network is of ``task`` ("trail", "detect"; None accepts either)."""
+    held = task_of(meta)
+    if task is not None and held != task:
+        raise BadInputError(f"{p}: holds {meta.get('arch')} weights, {_FOR_TASK[held].split(' (')[0]}; this needs "
+                            f"{_FOR_TASK[task]}")
+
+
+def load_weights(path: str | Path, arch: str | None = None, task: str | None = "trail") -> tuple[nn.Module, dict]:
     """Build the network a weights file describes and load it (float32, eval mode) -> (model, meta).
 
-    ``arch``: if given, a file holding another network is an error. Every problem raises BadInputError naming
-    the file: missing, not safetensors, truncated, not trailnav weights, other or unknown arch, tensors that do
-    not fit the arch.
+    ``arch``: if given, a file holding another network is an error. ``task``: the kind of network the caller
+    runs ("trail", the default; "detect"; None for either): a detector's file where a trail network is
+    expected, or the reverse, is a one-line error. Every problem raises BadInputError naming the file: missing,
+    not safetensors, truncated, not trailnav weights, other or unknown arch or task, tensors that do not fit
+    the arch.
     """
     p = Path(path)
     _, meta = read_header(p)
     file_arch = meta.get("arch")
-    if file_arch not in nets.ARCHS:
+    if file_arch not in nets.ALL_ARCHS:
         raise BadInputError(f"{p}: weights of an unknown network {file_arch!r}")
+    if meta.get("task", task_of(meta)) != task_of(meta):
+        raise BadInputError(f"{p}: malformed trailnav metadata (task {meta['task']!r} but arch {file_arch})")
+    check_file_task(p, meta, task)
     if arch is not None and file_arch != arch:
         raise BadInputError(f"{p}: holds {file_arch} weights, expected {arch}")
     if int(meta.get("version") or 0) > VERSION:
@@ -193,9 +288,13 @@ def load_weights(path: str | Path, arch: str | None = None) -> tuple[nn.Module, 
         state = load_file(str(p))
     except (SafetensorError, OSError, ValueError) as e:
         raise BadInputError(f"{p}: cannot read tensors ({str(e).splitlines()[0]})") from None
-    outputs = int(meta.get("outputs") or nets.arch_info(file_arch)["outputs"])
+    detector = task_of(meta) == "detect"
+    outputs = int(meta.get("outputs") or nets.arch_info(file_arch, None)["outputs"])
+    kw = {} if detector else {"outputs": outputs}
     with torch.device("meta"):  # shapes only: a random initialisation would be thrown away (seconds under load)
-        model = nets.build(file_arch, outputs=outputs)
+        model = nets.build(file_arch, **kw)
+    if detector:
+        _check_detector_fits(p, meta, model)
     expected = model.state_dict()
     missing = sorted(set(expected) - set(state))
     unexpected = sorted(set(state) - set(expected))
@@ -212,14 +311,33 @@ def load_weights(path: str | Path, arch: str | None = None) -> tuple[nn.Module, 
         raise BadInputError(f"{p}: weights contain NaN or inf ({', '.join(bad[:3])}{' ...' if len(bad) > 3 else ''})")
     model.load_state_dict(state, assign=True)
     if any(t.is_meta for t in (*model.parameters(), *model.buffers())):  # a tensor the file does not hold
-        model = nets.build(file_arch, outputs=outputs)
+        model = nets.build(file_arch, **kw)
         model.load_state_dict(state)
     return model.eval(), meta
+
+
+def _check_detector_fits(p: Path, meta: dict, model: nn.Module) -> None:
+    """A detector file's description must be its network's: the decode reads the grid, classes and input size."""
+    said = (tuple(meta["input"]), tuple(meta["grid"]), meta["boxes"], len(meta["classes"]))
+    has = (tuple(model.input_shape), tuple(model.grid), model.boxes, model.classes)
+    if said != has:
+        raise BadInputError(f"{p}: its metadata (input {said[0]}, grid {said[1]}, {said[2]} boxes, {said[3]} "
+                            f"classes) does not describe a {meta['arch']} network (input {has[0]}, grid {has[1]}, "
+                            f"{has[2]} boxes, {has[3]} classes)")
+
+
+def load_detector(path: str | Path) -> tuple[nn.Module, dict]:
+    """``load_weights`` for an object detector: a trail network's file is a one-line error."""
+    return load_weights(path, task="detect")
 
 
 def mirror_average_of(meta: dict, mirror: bool | None = None) -> bool:
     """Whether these weights are run with test-time mirror averaging: ``mirror`` if given, else what the file
     asks for (metadata ``"inference": {"mirror_average": true}``; off for files that do not say)."""
+    if task_of(meta) == "detect":  # a flipped frame's boxes are not the frame's: there is nothing to average
+        if mirror:
+            raise BadInputError(f"{meta.get('arch')} is an object detector: mirror averaging is for trail networks")
+        return False
     if mirror is not None:
         return bool(mirror)
     return bool((meta.get("inference") or {}).get("mirror_average", False))
