@@ -30,11 +30,20 @@ def augment_preview_cmd(
 
 @data_app.command("inspect")
 def inspect_cmd(
-    data: Path = typer.Argument(..., help="dataset folder"),
+    data: Path = typer.Argument(..., help="dataset folder, or a COCO detection folder (annotations.json + "
+                                          "images/) or COCO JSON file"),
     balance: str = typer.Option("none", help="show counts after undersample | oversample | none"),
+    map_: list[str] = typer.Option([], "--map", help="COCO: category NAME=VOC_NAME, or NAME=- to drop it "
+                                                     "(repeatable)"),
 ):
     """Counts per trail, rig and class (what `trailnav train` would use) and the trails per world split (train,
-    val, test) or footage (real, video), as JSON."""
+    val, test) or footage (real, video), as JSON. For a COCO detection folder: images and boxes per VOC class,
+    images without boxes, boxes clipped to their image, ignore regions and the split of a simulated set."""
+    from ..learn import coco
+
+    if coco.is_coco_folder(data):
+        typer.echo(json.dumps(coco.load_coco(data, coco.parse_class_map(map_)).summary(), indent=1))
+        return
     from ..learn import datasets as D
     from ..learn.origins import split_counts, trail_origins
     from ..learn.video_import import warn_incomplete
