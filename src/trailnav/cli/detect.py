@@ -82,5 +82,5 @@ def detect(
             if line:
                 print(line, flush=True)
     if failed:
-        print(f"{failed} of {results} images or frames failed", file=sys.stderr)
+        print(f"{failed} of {results} inputs or frames failed", file=sys.stderr)
         raise typer.Exit(1)
