@@ -194,13 +194,12 @@ def render_detect_trail(out: Path, cfg, i: int, world: World, response, progress
                         cfg.detect_empty_fraction)
     renderer = WorldRenderer(world, cam)
     images, anns = [], []
+    boxed = {o.id for o in world.objects_of(*DETECT_CLASSES)}
     try:
         for k, fp in enumerate(plans):
             R = camera_rotation(fp.yaw, fp.pitch, fp.roll)
             r = renderer.render(fp.position, R, depth=True, segmentation=True)
-            shown = [int(v) for v in np.unique(r["seg_object"]) if v > 0]
-            kinds = {o.id for o in world.objects_of(*DETECT_CLASSES)}
-            full = renderer.object_masks(fp.position, R, [v for v in shown if v in kinds])
+            full = renderer.object_masks(fp.position, R, [int(v) for v in np.unique(r["seg_object"]) if v in boxed])
             kept, ignored = frame_boxes(world, r, full, cfg.detect_min_visible)
             rel = f"{i:03d}/frame{k}.jpg"
             write_bytes_atomic(out / "images" / rel, encode_jpeg(response.apply(r["rgb"]), cfg.jpeg_quality))
