@@ -217,3 +217,25 @@ def test_bench_infer_times_a_detector(tmp_path, setup):
         bench_infer(["torch-fp32"], detector="yolo-small", mirror=True)
     with pytest.raises(BadInputError, match="is a trail network"):
         bench_infer(["torch-fp32"], detector="giusti")
+
+
+def test_a_damaged_frame_mid_video_is_reported_and_skipped():
+    """OpenCV's read fails on a damaged frame and then goes on; only a run of failures is the video's end."""
+    from trailnav.deploy.detect_files import MAX_BAD_RUN, SkippingFrames
+
+    class Cap:  # frames 0-2 good, 3 damaged, 4-5 good, then the end (read fails for ever)
+        def __init__(self):
+            self.script = [True, True, True, False, True, True]
+
+        def read(self):
+            ok = self.script.pop(0) if self.script else False
+            return ok, (np.zeros((2, 2, 3), np.uint8) if ok else None)
+
+    for declared in (6, None):  # the container's frame count, or none (the end found after a run of failures)
+        frames = SkippingFrames(Cap(), declared=declared)
+        got = [(i, f is not None) for i, f in frames]
+        assert got == [(0, True), (1, True), (2, True), (3, False), (4, True), (5, True)], declared
+        assert frames.decoded == 6 and frames.short_read(6) is None
+    assert MAX_BAD_RUN >= 2
+    sampled = SkippingFrames(Cap(), every=2, limit=2, declared=6)
+    assert [(i, f is not None) for i, f in sampled] == [(0, True), (2, True)]

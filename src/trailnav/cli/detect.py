@@ -45,7 +45,7 @@ def detect(
     """
     from ..deploy.backends import create_backend
     from ..deploy.calib_option import check_calib
-    from ..deploy.detect_files import Detector, detect_inputs, format_result, inputs as items_of, plan_overlays
+    from ..deploy.detect_files import FileDetector, detect_inputs, format_result, inputs as items_of, plan_overlays
     from ..errors import BadInputError
     from ..perception.detect import NMS_MODES
 
@@ -65,7 +65,7 @@ def detect(
     be = create_backend(backend, model, task="detect", **kw)
     options = {k: v for k, v in (("prob_threshold", threshold), ("iou_threshold", iou), ("nms", nms))
                if v is not None}
-    det = Detector(be, options)
+    det = FileDetector(be, options)
     failed = results = 0
     for r in detect_inputs(det, items, overlays, every=every, max_frames=max_frames, progress=not json_out):
         if "frames" not in r:

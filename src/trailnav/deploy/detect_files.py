@@ -142,7 +142,7 @@ def _write_image(target: Path, rgb: np.ndarray) -> None:
 
 
 @dataclass
-class Detector:
+class FileDetector:
     """A backend's detector with the run's options (``backend.detector(**options)``) and its class names."""
 
     backend: object
@@ -156,6 +156,40 @@ class Detector:
         rows = self.perception.rows(rgb, "rgb8")
         return {"width": int(rgb.shape[1]), "height": int(rgb.shape[0]), "rows": rows_json(rows),
                 "names": names_of(rows, self.classes), "_rows": rows}
+
+
+MAX_BAD_RUN = 25  # this many unreadable frames in a row: the video's end (or nothing more that can be read)
+
+
+class SkippingFrames(SampledFrames):
+    """``SampledFrames`` that reads on past an undecodable frame (damaged data mid-video) and yields it as
+    (index, None), so it is reported and skipped, not the end of the video. Unreadable frames at the end
+    (more than ``MAX_BAD_RUN`` in a row, or past the frames the container declares) end the iteration
+    silently: ``short_read`` says so."""
+
+    def __init__(self, cap, every: int = 1, limit: int | None = None, declared: int | None = None):
+        super().__init__(cap, every, limit)
+        self.declared = declared
+
+    def __iter__(self):
+        self.taken = 0
+        pending: list[int] = []
+        while self.limit is None or self.taken < self.limit:
+            ok, bgr = self.cap.read()
+            if not ok or bgr is None:
+                if (self.declared is not None and self.decoded + len(pending) >= self.declared) \
+                        or len(pending) >= MAX_BAD_RUN:
+                    return
+                pending.append(self.decoded + len(pending))
+                continue
+            for index in pending:  # a frame was read after them: they were damaged, not the end
+                yield index, None
+            self.decoded += len(pending)
+            pending = []
+            index, self.decoded = self.decoded, self.decoded + 1
+            if index % self.every == 0:
+                self.taken += 1
+                yield index, bgr
 
 
 def _voc():
@@ -173,7 +207,7 @@ def _message(e: Exception, where: str) -> str:
     return msg if msg.startswith(where) else f"{where}: {msg}"
 
 
-def detect_image(det: Detector, path: Path, overlay: Path | None = None) -> dict:
+def detect_image(det: FileDetector, path: Path, overlay: Path | None = None) -> dict:
     """One image -> {"image", "width", "height", "rows", "names"[, "overlay"]} or {"image", "error"}."""
     try:
         rgb = read_image(path)
@@ -187,11 +221,11 @@ def detect_image(det: Detector, path: Path, overlay: Path | None = None) -> dict
     return out
 
 
-def detect_video(det: Detector, path: Path, overlay: Path | None = None, *, every: int = 1,
+def detect_video(det: FileDetector, path: Path, overlay: Path | None = None, *, every: int = 1,
                  max_frames: int | None = None, progress: bool = True) -> Iterator[dict]:
     """One video -> a result per frame used ({"video", "frame", "t", "width", "height", "rows", "names"}, or
-    {"video", "frame", "t", "error"} for a frame the network cannot take), then a summary {"video", "frames",
-    "frames_failed", "frames_with_boxes", "boxes_per_class"[, "overlay"][, "warning"]}; an unreadable video: one
+    {"video", "frame", "t", "error"} for a frame that cannot be decoded or that the network cannot take), then a
+    summary {"video", "frames" (used, failed ones included), "frames_failed", "frames_with_boxes", "boxes_per_class"[, "overlay"][, "warning"]}; an unreadable video: one
     {"video", "error"}."""
     from tqdm.auto import tqdm
 
@@ -204,17 +238,23 @@ def detect_video(det: Detector, path: Path, overlay: Path | None = None, *, ever
         yield {"video": str(path), "error": _message(e, str(path))}
         return
     fps, total = video_info(cap)
-    frames = SampledFrames(cap, every, max_frames)
+    frames = SkippingFrames(cap, every, max_frames, declared=total)
     writer, tmp = None, None
     if overlay is not None:
         overlay.parent.mkdir(parents=True, exist_ok=True)
         tmp = _partial(overlay)
         writer = OnboardVideo(tmp, fps=(fps or 30.0) / every)
-    done, failed, with_boxes, per_class = 0, 0, 0, {}
+    done, decoded, failed, with_boxes, per_class = 0, 0, 0, 0, {}  # done: frames used, decoded or not
     finished = False
     bar = tqdm(total=frames.expected(total), desc=path.name, unit="frame", disable=None if progress else True)
     try:
         for index, bgr in frames:
+            if bgr is None:
+                failed += 1
+                done += 1
+                yield {"video": str(path), "frame": index, "t": round(index / (fps or 30.0), 4),
+                       "error": f"{path} frame {index}: cannot be decoded (damaged data), skipped"}
+                continue
             t = round(frame_time_s(cap, index, fps), 4)
             rgb = np.ascontiguousarray(bgr[..., ::-1])
             rows = None
@@ -230,6 +270,7 @@ def detect_video(det: Detector, path: Path, overlay: Path | None = None, *, ever
                 yield {"video": str(path), "frame": index, "t": t,
                        "error": _message(e, f"{path} frame {index}")}
             done += 1
+            decoded += 1
             if writer is not None:
                 small = _overlay_frame(rgb)
                 scale = small.shape[1] / rgb.shape[1] if rgb.shape[1] > OVERLAY_WIDTH else 1.0
@@ -242,11 +283,11 @@ def detect_video(det: Detector, path: Path, overlay: Path | None = None, *, ever
         cap.release()
         if writer is not None:
             writer.close()
-            if finished and done:
+            if finished and decoded:
                 os.replace(tmp, overlay)
             else:
                 tmp.unlink(missing_ok=True)
-    if not done:
+    if not decoded:
         yield {"video": str(path), "error": f"{path}: no frame could be decoded"}
         return
     summary = {"video": str(path), "frames": done, "frames_failed": failed, "frames_with_boxes": with_boxes,
@@ -260,7 +301,7 @@ def detect_video(det: Detector, path: Path, overlay: Path | None = None, *, ever
     yield summary
 
 
-def detect_inputs(det: Detector, items: list[Item], overlays: dict[Path, Path], *, every: int = 1,
+def detect_inputs(det: FileDetector, items: list[Item], overlays: dict[Path, Path], *, every: int = 1,
                   max_frames: int | None = None, progress: bool = True) -> Iterator[dict]:
     """Every input's results in order (``detect_image`` / ``detect_video``)."""
     for it in items:
