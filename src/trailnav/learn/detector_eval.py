@@ -226,10 +226,9 @@ def predict_rows(backend, images: list[CocoImage], *, threshold: float = EVAL_TH
     return rows, bad
 
 
-def evaluate_detector(backend, roots: list[str], class_map: dict | None = None, *, threshold: float = EVAL_THRESHOLD,
-                      nms: str = EVAL_NMS, iou: float = EVAL_IOU, batch_size: int = 16,
-                      progress: bool = False) -> dict:
-    """COCO folders -> coco_metrics of ``backend``'s detections, with the data's splits and unreadable images."""
+def load_eval_data(roots: list[str], class_map: dict | None = None) -> tuple[list[CocoImage], dict]:
+    """COCO folders -> (their images, ids renumbered where folders share them; per folder its split_summary).
+    Every problem is a one-line error, before any network is loaded."""
     from .coco import load_coco
 
     if not roots:
@@ -237,13 +236,23 @@ def evaluate_detector(backend, roots: list[str], class_map: dict | None = None, 
     images, splits, seen = [], {}, set()
     for root in roots:
         ds = load_coco(root, class_map)
-        per_image = image_splits(root)
-        splits[str(root)] = split_summary(per_image)
+        splits[str(root)] = split_summary(image_splits(root))
         for im in ds.images:
-            if im.image_id in seen:  # two folders made with the same ids: renumber, the metric needs unique ids
+            if im.image_id in seen:  # the metric needs unique image ids
                 im = CocoImage(max(seen) + 1, im.path, im.width, im.height, im.boxes, im.labels, im.ignore)
             seen.add(im.image_id)
             images.append(im)
+    if not any(len(im.labels) for im in images):
+        raise BadInputError(f"{', '.join(map(str, roots))}: {len(images)} images but no boxes: nothing to measure "
+                            "AP on (an empty dataset)")
+    return images, splits
+
+
+def evaluate_detector(backend, images: list[CocoImage], splits: dict, *, threshold: float = EVAL_THRESHOLD,
+                      nms: str = EVAL_NMS, iou: float = EVAL_IOU, batch_size: int = 16,
+                      progress: bool = False) -> dict:
+    """``backend``'s detections on ``load_eval_data``'s images -> coco_metrics, with the data's splits and the
+    unreadable images (skipped and counted)."""
     rows, bad = predict_rows(backend, images, threshold=threshold, nms=nms, iou=iou, batch_size=batch_size,
                              progress=progress)
     if not rows:
