@@ -1,5 +1,7 @@
-"""The shipped TrailNet on redtail's real test photos, through the steering formula: rot_l must turn the vehicle
-right, rot_r left; tran_l (shifted left of the centre) right, tran_r left. Skipped until a model is shipped."""
+"""The shipped TrailNet (models/trailnet.safetensors) on redtail's real test photos, through the steering formula,
+each photo on its relevant head alone: this pins the shipped model's four turns (rot_l must turn the vehicle right,
+rot_r left; tran_l, shifted left of the centre, right; tran_r left), so a new model file that turns any of them
+the wrong way fails here. Skipped only where no model file is present."""
 
 import math
 

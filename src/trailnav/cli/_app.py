@@ -18,14 +18,17 @@ app = typer.Typer(
     add_completion=False,
 )
 
-model_app = typer.Typer(help="The networks: list them, inspect one.", no_args_is_help=True)
+model_app = typer.Typer(help="The networks and weights files: list them, inspect one, calibrate a weights file, "
+                             "compare candidates on validation sets.", no_args_is_help=True)
 bench_app = typer.Typer(help="Speed benchmarks that print JSON.", no_args_is_help=True)
 sim_app = typer.Typer(help="The forest-trail simulator: previews, datasets, benchmarks, a PX4 stand-in.",
                       no_args_is_help=True)
 data_app = typer.Typer(help="Training data: import your own videos, inspect a folder, preview augmentation.",
                        no_args_is_help=True)
-experiment_app = typer.Typer(help="The paper's experiments (disturbance, Table I, the 1 km flight).",
-                             no_args_is_help=True)
+experiment_app = typer.Typer(help="The paper's experiments (test worlds by default): heldout (autonomy over several "
+                                  "zigzags), latency (autonomy against TrailNet's latency), long (the 1 km flight), "
+                                  "disturbance (Fig. 7), table1 (Table I) and corners (one corner from several "
+                                  "starts).", no_args_is_help=True)
 log_app = typer.Typer(help="Flight logs (MCAP): what one holds, and rescuing one whose writer was killed.",
                       no_args_is_help=True)
 

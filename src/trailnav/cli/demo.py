@@ -17,8 +17,8 @@ def demo(
                                 help="--photos: TrailNet on redtail's real test photos instead of the flight."),
     distance: float = typer.Option(None, "--distance", help="Flight: metres to fly (default 250)."),
     photos_dir: Path = typer.Option(None, "--photos-dir",
-                                    help="Folder of photos (default ../shared/realdata/redtail_tests, "
-                                         "or $TRAILNAV_REALDATA/redtail_tests)."),
+                                    help="Folder of photos (default: redtail's five photos shipped in the "
+                                         "package, or $TRAILNAV_REALDATA/redtail_tests when that is set)."),
     model: Path = typer.Option(None, "--model", "-m", help="Weights. Default: the shipped model if present."),
     out: Path = typer.Option(Path("runs/demo"), "--out", "-o", help="Output folder."),
     backend: str = typer.Option(None, "--backend", "-b", help="Inference backend (default: openvino-bf16 for "

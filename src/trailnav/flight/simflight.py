@@ -83,7 +83,8 @@ class FlightConfig:
     beta2_deg: float = 10.0
     backend: str = "openvino-bf16"  # a trailnav.deploy backend, or oracle / oracle-3class (ground truth)
     model: str | None = None  # weights; None = the shipped model
-    threads: int | None = None  # inference threads (None: 1 for a mirror-averaged network, else the runtime's default)
+    # inference threads; None: 1 for a mirror-averaged network on a CPU with native bf16, else the runtime's default
+    threads: int | None = None
     mirror: bool | None = None  # test-time mirror averaging (None: as the weights' metadata says)
     calib: str | None = None  # openvino-int8: a folder of frames to quantize on (once; later flights reuse it)
     camera_width: int = 320
