@@ -7,7 +7,8 @@ STAMP := $(VENV)/.trailnav-installed
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 export OMP_NUM_THREADS ?= 2
-# Idle OpenMP threads sleep instead of spinning: spinning torch threads ran ~9x slower on a shared 2-vCPU machine.
+# Idle OpenMP threads sleep instead of spinning, so that they leave the cores to the other threads and processes
+# (the renderer, parallel tests) on a machine with few cores.
 export OMP_WAIT_POLICY ?= PASSIVE
 
 .PHONY: install demo test check clean

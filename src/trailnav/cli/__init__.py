@@ -13,8 +13,8 @@ from ._app import app
 # Headless rendering by default (MuJoCo needs a GL platform; EGL works without a display).
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
-# Idle OpenMP threads sleep instead of spinning (torch is not imported yet, so this still takes effect): spinning
-# threads made training ~2x slower next to a flight on a 2-vCPU machine. An explicit setting wins.
+# Idle OpenMP threads sleep instead of spinning (torch is not imported yet, so this still takes effect), so that
+# they leave the cores to the renderer and the other threads on a machine with few cores. An explicit setting wins.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 for _mod in sorted(m.name for m in pkgutil.iter_modules(__path__)):
