@@ -471,6 +471,11 @@ class SimFlight:
                     self.mcap.close()
                 if self.video is not None:
                     self.video.close()
+                # the renderer's GL context is freed here, in the thread that made it, not by a garbage
+                # collection that may run in another thread (the video writer's, the inference pool's)
+                sim_close = getattr(getattr(self.link, "sim", None), "close", None)
+                if callable(sim_close):
+                    sim_close()
         if stop.signal_number is not None and self.end_t is None:
             self._end(runner.t, f"interrupted ({stop.name})")
         t_end = self.end_t if self.end_t is not None else runner.t
