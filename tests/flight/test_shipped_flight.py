@@ -14,6 +14,10 @@ and its result is the network's alone, on any machine.
 """
 
 import inspect
+import json
+import os
+import subprocess
+import sys
 
 import pytest
 
@@ -21,8 +25,6 @@ pytest.importorskip("trailnav.sim.quadrotor")
 
 from trailnav import splits  # noqa: E402
 from trailnav.flight.command import fly_simulated, resolve_model  # noqa: E402
-from trailnav.flight.compute import LatencyConfig  # noqa: E402
-from trailnav.flight.simflight import FlightConfig, SimFlight  # noqa: E402
 
 SEED = splits.world_seed("test", 0)
 DISTANCE_M = 50.0
@@ -30,17 +32,23 @@ LATENCY_MS = 100.0
 
 
 @pytest.mark.slow
-def test_the_shipped_network_flies_50_m_of_a_held_out_test_world_with_no_override_and_no_collision():
+def test_the_shipped_network_flies_50_m_of_a_held_out_test_world_with_no_override_and_no_collision(tmp_path):
+    # flown by the `trailnav fly` command in its own process, as a user runs it (the inference runtime's threads
+    # then live and die with that process, not with the test session's)
     backend = inspect.signature(fly_simulated).parameters["backend"].default  # what `trailnav fly` flies
     model, note = resolve_model(None, backend)
     assert note == "shipped model" and model.endswith("trailnet.safetensors")
-    cfg = FlightConfig(seed=SEED, trail="zigzag", distance_m=DISTANCE_M, backend=backend, model=model,
-                       video=False, mcap=False, latency=LatencyConfig(trailnet_ms=LATENCY_MS))
-    summary = SimFlight(cfg, None).run()
+    out = tmp_path / "flight"
+    r = subprocess.run([sys.executable, "-m", "trailnav", "fly", "--seed", str(SEED), "--distance", str(DISTANCE_M),
+                        "--no-video", "--json", "--out", str(out), "--set", f"latency.trailnet_ms={LATENCY_MS}"],
+                       capture_output=True, text=True, timeout=900, env={**os.environ, "OMP_NUM_THREADS": "2"})
+    assert r.returncode == 0, r.stderr[-2000:]
+    summary = json.loads((out / "summary.json").read_text())
     where = (f"seed {SEED}: {summary.get('end_reason')}, {summary.get('distance_m')} m, "
              f"overrides {summary.get('override_events')}, collisions {summary.get('collision_events')}")
     assert splits.split_of(SEED) == "test"
     assert summary["backend"] == backend and summary["model"] == model  # the network, not the oracle
+    assert summary["latency"] == {"trailnet": f"fixed {LATENCY_MS:g} ms"} and summary["oracle"] == []
     assert summary["mirror_average"] is True  # as the shipped weights ask: two passes per frame
     assert summary["completed"], where
     assert summary["overrides"] == 0, where
