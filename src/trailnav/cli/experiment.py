@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import errno
 import json
+import os
 from pathlib import Path
 from typing import Optional
 
@@ -61,7 +63,8 @@ def disturbance(
     cfg = DisturbanceConfig(length_m=length, **({} if seed is None else {"seed": seed}))
     cfg.checked()  # bad settings are one line before minutes of training
     model_path, _ = resolve_model(model, backend)  # no shipped model: one line now, not after the folder
-    out.mkdir(parents=True, exist_ok=True)  # a file where the folder goes: one line before any training
+    if out.exists() and not out.is_dir():  # a file where the folder goes: one line before any training
+        raise FileExistsError(errno.EEXIST, os.strerror(errno.EEXIST), str(out))
     contenders = disturbance_contenders(out, model_path, backend, nets=_pairs(net, "LABEL=PATH"),
                                         baselines=baselines, budget=budget, ablation=ablation,
                                         table1={"threads": threads},
