@@ -27,8 +27,14 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(VENV)/bin/trailnav demo
 
+# Each test folder runs in its own pytest process: native state one folder leaves behind (GL contexts, inference
+# runtimes' thread pools) cannot reach another. Every folder runs even when one fails; the exit status says if any did.
+TEST_GROUPS := tests/control tests/deploy tests/flight tests/learn tests/nets tests/perception tests/sim \
+	tests/vehicles "tests/test_*.py"
+
 test: $(STAMP)
-	$(PY) -m pytest -q
+	@status=0; for group in $(TEST_GROUPS); do echo "== $$group"; $(PY) -m pytest -q $$group || status=1; done; \
+	exit $$status
 
 check: $(STAMP)
 	$(PY) -m pytest -q -m "not slow"

@@ -149,3 +149,51 @@ def test_long_trail_renders_in_chunks_with_nearby_objects():
     out = r.render(p + [0, 0, 1.5], R2, segmentation=True)
     assert (out["seg_object"] == person.id).sum() > 20
     assert r.chunk_builds == (1 if s_person - 6.0 < 40.0 else 2)
+
+
+def _current_gl_context():
+    import mujoco.egl
+    from OpenGL import EGL
+
+    return EGL.eglGetCurrentContext() if mujoco.egl.EGL_DISPLAY is not None else None
+
+
+def test_closing_one_renderer_while_another_is_current_leaves_the_other_whole(tiny_world):
+    """MuJoCo's Renderer.close destroys its EGL context with whatever this thread rendered with last still
+    current; with another renderer's context current that corrupts the heap (a segfault much later). Closed
+    through WorldRenderer nothing is current when a context goes, and the other renderer renders as before."""
+    import os
+
+    if os.environ.get("MUJOCO_GL", "egl") != "egl":
+        pytest.skip("the EGL context rule")
+    pos, R = _pose(tiny_world, 8.0)
+    keep, drop = WorldRenderer(tiny_world, CAM), WorldRenderer(tiny_world, CAM)
+    before = keep.render(pos, R)["rgb"]
+    drop.render(pos, R)
+    keep.render(pos, R)  # keep's context is now the current one
+    assert _current_gl_context()
+    drop.close()
+    assert not _current_gl_context()  # unbound before the destroy, not left to a freed context
+    assert np.array_equal(keep.render(pos, R)["rgb"], before)
+    keep.close()
+
+
+def test_a_renderer_dropped_in_another_thread_is_freed_by_its_own(tiny_world):
+    """A garbage collection may run a renderer's __del__ in any thread (the video writer's, the inference
+    pool's); its GL contexts belong to the thread that made them, which frees them at its next renderer."""
+    import threading
+
+    from trailnav.sim import render
+
+    pos, R = _pose(tiny_world, 8.0)
+    r = WorldRenderer(tiny_world, CAM)
+    r.render(pos, R)
+    t = threading.Thread(target=r.close)
+    t.start()
+    t.join()
+    me = threading.get_ident()
+    assert len(render._orphans.get(me, [])) == 1  # not freed by the other thread
+    other = WorldRenderer(tiny_world, CAM)
+    other.render(pos, R)  # this thread's next renderer frees it
+    assert me not in render._orphans
+    other.close()

@@ -7,8 +7,7 @@ point and keeps the two most recent, so a 1 km trail costs no more per frame tha
 from __future__ import annotations
 
 import math
-
-
+import threading
 
 import mujoco
 import numpy as np
@@ -20,6 +19,40 @@ from .scene import CAMERA_BODY, ChunkScene, SceneOptions, TileCache, build_scene
 from .world import CLASS_ID, World
 
 SKY_OBJECT = 0
+
+# Renderers dropped in a thread other than the one that made them (a garbage collection in the video writer's or
+# the inference pool's thread), kept alive here until their own thread frees them: an EGL context is bound to the
+# thread that made it current, and freeing it from another one corrupts the driver's state.
+_orphans: dict[int, list[mujoco.Renderer]] = {}
+_orphans_lock = threading.Lock()
+
+
+def _unbind_current_context() -> None:
+    """Make no GL context current on this thread. MuJoCo's ``Renderer.close`` destroys its EGL context while
+    whichever context this thread rendered with last is still current when that is another renderer's; on the
+    one EGL display all renderers share, that corrupts the heap (a segfault much later, somewhere else).
+    Destroyed with nothing current, the context goes cleanly."""
+    egl = getattr(mujoco, "egl", None)
+    display = getattr(egl, "EGL_DISPLAY", None) if egl is not None else None
+    if display is None:
+        return
+    from OpenGL import EGL
+
+    if EGL.eglGetCurrentContext():
+        EGL.eglMakeCurrent(display, EGL.EGL_NO_SURFACE, EGL.EGL_NO_SURFACE, EGL.EGL_NO_CONTEXT)
+
+
+def close_renderer(renderer: mujoco.Renderer) -> None:
+    """Free a MuJoCo renderer and its GL context safely (see ``_unbind_current_context``)."""
+    _unbind_current_context()
+    renderer.close()
+
+
+def _free_orphans() -> None:
+    with _orphans_lock:
+        mine = _orphans.pop(threading.get_ident(), [])
+    for r in mine:
+        close_renderer(r)
 
 
 class WorldRenderer:
@@ -40,6 +73,7 @@ class WorldRenderer:
         if world is not None and world.objects:
             self._otree = cKDTree(np.array([o.position[:2] for o in world.objects]))
         self.chunk_builds = 0
+        self._thread = threading.get_ident()  # the GL contexts are this thread's (see _orphans)
 
     # ------------------------------------------------------------------ chunks
     def _chunk_index(self, pos) -> int:
@@ -63,7 +97,7 @@ class WorldRenderer:
             while len(self._chunks) >= self.max_chunks:
                 old = next(iter(self._chunks))
                 for r in self._chunks[old][2].values():
-                    r.close()
+                    close_renderer(r)
                 del self._chunks[old]
             scene = build_scene(self.world, self._s_range(c), self.opts, self._tiles, self._otree)
             self.chunk_builds += 1
@@ -76,6 +110,7 @@ class WorldRenderer:
     def _renderer(self, scene, renderers: dict, cam: CameraConfig) -> mujoco.Renderer:
         key = (cam.width, cam.height)
         if key not in renderers:
+            _free_orphans()
             try:
                 renderers[key] = mujoco.Renderer(scene.model, cam.height, cam.width)
             except Exception as e:  # no GL platform, no EGL device, ...
@@ -207,10 +242,16 @@ class WorldRenderer:
         vscene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = True
 
     def close(self):
-        for _, _, rs in self._chunks.values():
-            for r in rs.values():
-                r.close()
+        """Free the GL contexts: here when called from the thread that rendered, else later by that thread."""
+        renderers = [r for _, _, rs in self._chunks.values() for r in rs.values()]
         self._chunks.clear()
+        if threading.get_ident() == self._thread:
+            for r in renderers:
+                close_renderer(r)
+            _free_orphans()
+        elif renderers:
+            with _orphans_lock:
+                _orphans.setdefault(self._thread, []).extend(renderers)
 
     def __del__(self):
         try:
