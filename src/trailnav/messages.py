@@ -89,6 +89,7 @@ class Detections:
     image_width: int
     image_height: int
     frame_t: float | None = None
+    latency_s: float = 0.0  # capture to delivery (compute time), as TrailEstimate's
 
 
 @dataclass(frozen=True)

@@ -277,6 +277,9 @@ def fly(
     video: bool = typer.Option(True, "--video/--no-video", help="Simulation: write the onboard video."),
     sim_camera: str = typer.Option("320x180", "--sim-camera", help="Simulation: rendered camera size WxH."),
     json_out: bool = typer.Option(False, "--json", help="Simulation: print the summary as one JSON line."),
+    detector: str = typer.Option("auto", help="Simulation: the object detector the pilot stops for people and "
+                                              "animals with: auto (the shipped models/detector.safetensors if "
+                                              "there is one), none, or a detector's .safetensors."),
 ):
     """Fly TrailNet. Without --connect: the simulated quadrotor along a freshly generated held-out forest trail
     (writes summary.json, topdown.png, onboard.mp4 and flight.mcap to the run folder). With --connect: a PX4
@@ -296,7 +299,8 @@ def fly(
                  "--vehicle-type": vehicle_type != "drone", "--rover-preset": rover_preset != "nomad",
                  "--auto-start": auto_start}
     sim_only = {"--seed": seed is not None, "--trail": trail != "zigzag", "--distance": distance is not None,
-                "--no-video": not video, "--sim-camera": sim_camera != "320x180", "--json": json_out}
+                "--no-video": not video, "--sim-camera": sim_camera != "320x180", "--json": json_out,
+                "--detector": detector != "auto"}
     given = [k for k, v in (real_only if connect is None else sim_only).items() if v]
     if given:
         kind = "a real vehicle (--connect)" if connect is None else "a simulated flight (no --connect)"
@@ -313,7 +317,7 @@ def fly(
 
         fly_simulated(**({} if seed is None else {"seed": seed}), trail=trail, distance=distance, out=out,
                       model=model, backend=backend, video=video, camera=sim_camera, json_out=json_out, settings=set_, altitude=altitude,
-                      calib=calib)
+                      calib=calib, detector=detector)
         return
     summary = fly_connected(connect, camera, backend, model, altitude, duration, joystick, joy_type, set_, baud,
                             out, land=not no_land, vehicle_type=vehicle_type, rover_preset=rover_preset,

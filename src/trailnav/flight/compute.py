@@ -33,11 +33,13 @@ class LatencyConfig:
     """Per-module compute latency of a simulated flight (``--set latency.trailnet_ms=80``)."""
 
     trailnet_ms: float | None = None  # None: each estimate's measured compute time on this machine
+    detector_ms: float | None = None  # the same for the object detector's detections
 
     def validate(self) -> None:
-        v = self.trailnet_ms
-        if v is not None and not (math.isfinite(v) and 0.0 <= v <= 2000.0):
-            raise BadInputError(f"latency.trailnet_ms must be between 0 and 2000 ms (or null: measured), got {v}")
+        for name in ("trailnet_ms", "detector_ms"):
+            v = getattr(self, name)
+            if v is not None and not (math.isfinite(v) and 0.0 <= v <= 2000.0):
+                raise BadInputError(f"latency.{name} must be between 0 and 2000 ms (or null: measured), got {v}")
 
     def describe(self, name: str = "trailnet") -> str:
         v = getattr(self, f"{name}_ms")

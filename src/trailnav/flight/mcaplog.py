@@ -25,7 +25,7 @@ import numpy as np
 from mcap.writer import CompressionType, Writer
 
 from ..errors import BadInputError
-from ..messages import CameraFrame, Setpoint, TeleopCommand, TrailEstimate, VehicleState
+from ..messages import CameraFrame, Detections, Setpoint, TeleopCommand, TrailEstimate, VehicleState
 
 _TIME = {"type": "object", "title": "time",
          "properties": {"sec": {"type": "integer", "minimum": 0},
@@ -35,6 +35,9 @@ _VEC3 = {"title": "foxglove.Vector3", "type": "object",
 _QUAT = {"title": "foxglove.Quaternion", "type": "object",
          "properties": {k: {"type": "number"} for k in ("x", "y", "z", "w")}}
 _POSE = {"title": "foxglove.Pose", "type": "object", "properties": {"position": _VEC3, "orientation": _QUAT}}
+_POINT2 = {"title": "foxglove.Point2", "type": "object", "properties": {k: {"type": "number"} for k in ("x", "y")}}
+_COLOR = {"title": "foxglove.Color", "type": "object",
+          "properties": {k: {"type": "number", "minimum": 0, "maximum": 1} for k in ("r", "g", "b", "a")}}
 _NUM3 = {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3}
 
 SCHEMAS: dict[str, dict] = {
@@ -66,6 +69,32 @@ SCHEMAS: dict[str, dict] = {
     "trailnav.TeleopCommand": {
         "title": "trailnav.TeleopCommand", "type": "object", "description": "Joystick after the dead zone",
         "properties": {"timestamp": _TIME, **{k: {"type": "number"} for k in ("linear", "angular", "altitude", "yaw")}}},
+    # Foxglove draws these over the camera image whose timestamp they carry (the frame the detector saw)
+    "foxglove.ImageAnnotations": {
+        "title": "foxglove.ImageAnnotations", "type": "object",
+        "description": "Array of annotations for a 2D image",
+        "properties": {
+            "circles": {"type": "array", "items": {"type": "object"}},
+            "points": {"type": "array", "items": {
+                "title": "foxglove.PointsAnnotation", "type": "object",
+                "properties": {"timestamp": _TIME, "type": {"type": "integer"},
+                               "points": {"type": "array", "items": _POINT2},
+                               "outline_color": _COLOR, "outline_colors": {"type": "array", "items": _COLOR},
+                               "fill_color": _COLOR, "thickness": {"type": "number"}}}},
+            "texts": {"type": "array", "items": {
+                "title": "foxglove.TextAnnotation", "type": "object",
+                "properties": {"timestamp": _TIME, "position": _POINT2, "text": {"type": "string"},
+                               "font_size": {"type": "number"}, "text_color": _COLOR,
+                               "background_color": _COLOR}}}}},
+    "trailnav.Detections": {
+        "title": "trailnav.Detections", "type": "object",
+        "description": "Object detector output: boxes in pixels of the camera image (redtail's rows)",
+        "properties": {"timestamp": _TIME, "image_width": {"type": "integer"}, "image_height": {"type": "integer"},
+                       "frame_t": {"type": "number"}, "latency_ms": {"type": "number"},
+                       "boxes": {"type": "array", "items": {
+                           "type": "object", "properties": {
+                               "label": {"type": "integer"}, "name": {"type": "string"}, "prob": {"type": "number"},
+                               **{k: {"type": "number"} for k in ("x", "y", "w", "h")}}}}}},
     "trailnav.Event": {
         "title": "trailnav.Event", "type": "object", "description": "A flight event (safety override, ...)",
         "properties": {"timestamp": _TIME, "kind": {"type": "string"}, "detail": {"type": "object"}}},
@@ -173,10 +202,38 @@ class McapLog:
             self.write(topic, "trailnav.TeleopCommand", msg.t,
                        {"timestamp": self._stamp(msg.t), "linear": msg.linear, "angular": msg.angular,
                         "altitude": msg.altitude, "yaw": msg.yaw})
+        elif isinstance(msg, Detections):
+            self._log_detections(topic, msg)
         elif isinstance(msg, dict) and "kind" in msg and "t" in msg:
             self.write(topic, "trailnav.Event", msg["t"],
                        {"timestamp": self._stamp(msg["t"]), "kind": msg["kind"],
                         "detail": {k: v for k, v in msg.items() if k not in ("t", "kind")}})
+
+    def _log_detections(self, topic: str, msg: Detections) -> None:
+        """The boxes as trailnav.Detections and, on ``topic/annotations``, as foxglove.ImageAnnotations stamped
+        with the frame's time, so Foxglove's image panel draws them on that frame. Logged when delivered."""
+        from ..perception.detect import STOP_CLASSES
+
+        at = msg.t + max(0.0, msg.latency_s)
+        ts = self._stamp(msg.t)
+        self.write(topic, "trailnav.Detections", at,
+                   {"timestamp": ts, "image_width": msg.image_width, "image_height": msg.image_height,
+                    "frame_t": msg.frame_t, "latency_ms": msg.latency_s * 1e3,
+                    "boxes": [{"label": b.label, "name": b.name, "prob": b.prob, "x": b.x, "y": b.y, "w": b.w,
+                               "h": b.h} for b in msg.boxes]})
+        points, texts = [], []
+        for b in msg.boxes:
+            c = {"r": 0.9, "g": 0.16, "b": 0.16, "a": 1.0} if b.name in STOP_CLASSES else \
+                {"r": 0.16, "g": 0.78, "b": 0.9, "a": 1.0}
+            corners = [(b.x, b.y), (b.x + b.w, b.y), (b.x + b.w, b.y + b.h), (b.x, b.y + b.h)]  # type 2: LINE_LOOP
+            points.append({"timestamp": ts, "type": 2, "points": [{"x": x, "y": y} for x, y in corners],
+                           "outline_color": c, "outline_colors": [], "fill_color": {"r": 0, "g": 0, "b": 0, "a": 0},
+                           "thickness": 2.0})
+            texts.append({"timestamp": ts, "position": {"x": b.x, "y": max(0.0, b.y - 2)},
+                          "text": f"{b.name} {b.prob:.2f}", "font_size": 12.0, "text_color": c,
+                          "background_color": {"r": 0, "g": 0, "b": 0, "a": 0.6}})
+        self.write(topic + "/annotations", "foxglove.ImageAnnotations", at,
+                   {"circles": [], "points": points, "texts": texts})
 
     def log_path(self, topic: str, t: float, points: np.ndarray, yaws: np.ndarray | None = None) -> None:
         """A polyline (e.g. the trail centre line) as ``foxglove.PosesInFrame``."""

@@ -7,10 +7,12 @@ The modules run on the runner at their own rates, in simulated time (lockstep):
     trailnet  30 Hz  the inference backend on the newest frame when  -> /trail/estimate   TrailEstimate
                      free; each estimate delivered after its compute time (``flight.compute``), stamped with
                      its frame's capture time, as on a drone
+    detector  10 Hz  the object detector (``flight.detection``) the  -> /detections       Detections
+                     same way, in a thread of its own; the pilot stops for people and animals
     safety    20 Hz  the virtual safety pilot looks at ground truth  -> /teleop           TeleopCommand
     pilot     20 Hz  trailnav.control.pilot.Pilot: state -> setpoint -> /pilot/setpoint   Setpoint
     recorder  20 Hz  ground-truth trace, end conditions, progress
-    video     15 Hz  onboard video with the predictions drawn
+    video     15 Hz  onboard video with the predictions and detections drawn
 
 Every message on the bus goes to the MCAP log. The run folder gets summary.json, topdown.png, onboard.mp4,
 flight.mcap, trace.csv and run.json.
@@ -39,6 +41,7 @@ from .. import splits
 from ..sim.world import MAX_LENGTH_M, WORLD_REVISION, check_seed
 from .bus import Bus
 from .compute import DelayedCompute, LatencyConfig
+from .detection import DEFAULT_DETECTOR_BACKEND, DEFAULT_DETECTOR_THREADS, box_summary, detection_rows, make_detector
 from .interrupt import graceful_stop
 from .mcaplog import McapLog
 from .oracle import OracleConfig, oracle_estimate
@@ -91,6 +94,11 @@ class FlightConfig:
     camera_height: int = 180
     camera_hz: float = 30.0
     trailnet_hz: float = 30.0
+    # The object detector (flight.detection): "auto" = the shipped one if there is one, "none", or a file
+    detector: str | None = "auto"
+    detector_backend: str = DEFAULT_DETECTOR_BACKEND
+    detector_threads: int | None = DEFAULT_DETECTOR_THREADS
+    detector_hz: float = 10.0
     pilot_hz: float = 20.0
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     video: bool = True
@@ -141,7 +149,8 @@ class FlightConfig:
         if self.camera_width < 16 or self.camera_height < 16:
             raise BadInputError(f"camera size {self.camera_width}x{self.camera_height} is too small")
         check_flight_altitude(self.altitude_m, "above the ground")
-        for name in ("camera_hz", "trailnet_hz", "pilot_hz", "video_fps", "waypoint_distance_m", "stuck_s"):
+        for name in ("camera_hz", "trailnet_hz", "detector_hz", "pilot_hz", "video_fps", "waypoint_distance_m",
+                     "stuck_s"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise BadInputError(f"{name} must be > 0, got {getattr(self, name)}")
         if not 0 < self.physics_timestep_s <= 0.02:
@@ -220,10 +229,12 @@ class SimFlight:
             estimator, estimator_info = make_estimator(cfg)
         self.estimator, self.estimator_info = estimator, estimator_info or {}
         self.oracle_cfg = OracleConfig(lateral=cfg.backend != "oracle-3class")
-        needs_frames = self.estimator is not None or (self.out is not None and (cfg.video or cfg.mcap))
+        self.detect, self.detector_info = make_detector(cfg.detector, cfg.detector_backend, cfg.detector_threads)
+        needs_frames = self.estimator is not None or self.detect is not None or \
+            (self.out is not None and (cfg.video or cfg.mcap))
         self.render = needs_frames if cfg.render is None else cfg.render
-        if self.estimator is not None and not self.render:
-            raise BadInputError("a network backend needs camera frames (render=False)")
+        if (self.estimator is not None or self.detect is not None) and not self.render:
+            raise BadInputError("a network backend or a detector needs camera frames (render=False)")
 
         self.world = simlink.make_world(cfg.seed, cfg.trail, cfg.start_s + self.distance + cfg.end_margin_m,
                                         width_m=cfg.trail_width_m, overrides=cfg.world_overrides)
@@ -260,16 +271,24 @@ class SimFlight:
         self._teleop_msg: TeleopCommand | None = None
         self.max_time = cfg.max_time_s if cfg.max_time_s is not None else self.distance / 0.4 + 60.0
         self.mcap: McapLog | None = None
-        self._pool = None
-        if cfg.pipeline and self.estimator is not None:
-            from concurrent.futures import ThreadPoolExecutor
+        self._pool = self._detect_pool = None
+        from concurrent.futures import ThreadPoolExecutor
 
+        if cfg.pipeline and self.estimator is not None:
             self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="trailnet")
         fixed = cfg.latency.trailnet_ms
         if self.estimator is not None:
             self.trailnet = DelayedCompute(self._infer, None if fixed is None else fixed / 1e3, self._pool)
         else:  # ground truth takes no compute: no latency unless one is set
             self.trailnet = DelayedCompute(self._oracle, (fixed or 0.0) / 1e3)
+        self.detector: DelayedCompute | None = None
+        if self.detect is not None:
+            if cfg.pipeline:
+                self._detect_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="detector")
+            fixed = cfg.latency.detector_ms
+            self.detector = DelayedCompute(self.detect, None if fixed is None else fixed / 1e3, self._detect_pool)
+        self._object_stop = ""  # the pilot's object-stop reason while one holds
+        self.object_stops: list[dict] = []
         self.video: OnboardVideo | None = None
 
     # ------------------------------------------------------------------ ground truth
@@ -310,6 +329,16 @@ class SimFlight:
         for done, item, est in self.trailnet.poll(t):
             self.bus.publish("/trail/estimate", dataclasses.replace(est, t=item.t, frame_t=item.t,
                                                                     latency_s=done - item.t))
+        if self.detector is not None:
+            for done, item, det in self.detector.poll(t):
+                self.bus.publish("/detections", dataclasses.replace(det, t=item.t, frame_t=item.t,
+                                                                    latency_s=done - item.t))
+
+    def _detector(self, t: float) -> None:
+        """Hand the detector the newest frame (it takes it when free) and deliver what has finished."""
+        if self._last_frame is not None:
+            self.detector.offer(self._last_frame)
+        self._deliver(t)
 
     def _safety(self, t: float) -> None:
         if self.pilot.mode not in ("navigate", "hover"):
@@ -352,16 +381,30 @@ class SimFlight:
 
     def _pilot(self, t: float) -> None:
         self._deliver(t)
-        sp = self.pilot_loop.tick(t, trail=self.bus.latest("/trail/estimate"), teleop=self._teleop_msg)
+        sp = self.pilot_loop.tick(t, trail=self.bus.latest("/trail/estimate"), teleop=self._teleop_msg,
+                                  detections=self.bus.latest("/detections"))
         self.bus.publish("/vehicle/state", self.link.last_state)
         self._teleop_msg = None
         if sp is not None:
             self.bus.publish("/pilot/setpoint", sp)
+            self._note_object_stop(t, sp.reason)
         self._turn_deg = math.degrees(getattr(self.pilot, "turn_angle", math.nan))
         if self.nav_t0 is None and self.pilot.mode == "navigate":
             self.nav_t0 = t
             self._last_progress = (t, self._best_s)
             self._event(t, "navigate")
+
+    def _note_object_stop(self, t: float, reason: str) -> None:
+        """Events for the pilot's object stop: when it starts (with the boxes that caused it) and ends."""
+        stop = reason if ("ahead (box" in reason or reason.startswith("object stop")) else ""
+        if stop and not self._object_stop:
+            det = self.bus.latest("/detections")
+            ev = {"t": round(t, 4), "reason": stop, "boxes": box_summary(det) if det is not None else []}
+            self.object_stops.append(ev)
+            self._event(t, "object_stop", reason=stop, boxes=ev["boxes"])
+        elif self._object_stop and not stop:
+            self._event(t, "object_stop_end")
+        self._object_stop = stop
 
     def _recorder(self, t: float) -> None:
         truth = self.link.true_state()
@@ -395,7 +438,14 @@ class SimFlight:
         est = self.bus.latest("/trail/estimate")
         s = self._best_s - self.cfg.start_s
         lat = self.trace.rows[-1][6] if self.trace.rows else 0.0
-        self.video.add(draw_overlay(self._last_frame.image, est, turn_rad=math.radians(self._turn_deg)
+        image = self._last_frame.image
+        det = self.bus.latest("/detections")
+        if det is not None and det.boxes and t - det.t <= 1.0:
+            from ..deploy.detect_files import draw_detections
+            from ..perception.detect import VOC_CLASSES
+
+            image = draw_detections(image, detection_rows(det), VOC_CLASSES)
+        self.video.add(draw_overlay(image, est, turn_rad=math.radians(self._turn_deg)
                                     if math.isfinite(self._turn_deg) else None, overriding=self.safety.active,
                                     text=f"t {t:5.1f}s  {s:6.1f}/{self.distance:.0f} m  lat {lat:+.2f} m  "
                                          f"{self.pilot.mode}"))
@@ -431,8 +481,10 @@ class SimFlight:
         tasks = []
         if self.render:
             tasks.append(Task("camera", c.camera_hz, self._camera, priority=0))
-        tasks += [Task("trailnet", c.trailnet_hz, self._trailnet, priority=1),
-                  Task("safety", c.pilot_hz, self._safety, priority=2),
+        tasks.append(Task("trailnet", c.trailnet_hz, self._trailnet, priority=1))
+        if self.detector is not None:
+            tasks.append(Task("detector", c.detector_hz, self._detector, priority=1))
+        tasks += [Task("safety", c.pilot_hz, self._safety, priority=2),
                   Task("pilot", c.pilot_hz, self._pilot, priority=3),
                   Task("recorder", c.pilot_hz, self._recorder, priority=4)]
         if self.video is not None:
@@ -465,8 +517,9 @@ class SimFlight:
                 stats = runner.run(stop=lambda: self.end_t is not None or stop.signal_number is not None)
             finally:
                 self.trace.close_stream()
-                if self._pool is not None:
-                    self._pool.shutdown(wait=True)
+                for pool in (self._pool, self._detect_pool):
+                    if pool is not None:
+                        pool.shutdown(wait=True)
                 if self.mcap is not None:
                     self.mcap.close()
                 if self.video is not None:
@@ -495,7 +548,9 @@ class SimFlight:
             "modules": self._module_stats(stats),
             "collision_events": self.link.collisions(),
             "camera": f"{cfg.camera_width}x{cfg.camera_height}" if self.render else "off",
-            "latency": {"trailnet": latency_rule(cfg)},
+            "latency": {"trailnet": latency_rule(cfg),
+                        **({"detector": cfg.latency.describe("detector")} if self.detector is not None else {})},
+            **self.detector_info, "object_stops": self.object_stops,
             "oracle": self.oracle_inputs(),
             **REVISIONS,
         })
@@ -528,6 +583,14 @@ class SimFlight:
                                      "p50": round(float(np.percentile(ms, 50)), 3),
                                      "p95": round(float(np.percentile(ms, 95)), 3)}
                 m["pipelined"] = self._pool is not None
+        if "detector" in mods and self.detector is not None:
+            m = mods["detector"]
+            m.update(self.detector.stats())
+            if self.detector.compute_s:
+                ms = np.asarray(self.detector.compute_s) * 1e3
+                m["inference_ms"] = {"mean": round(float(ms.mean()), 3),
+                                     "p50": round(float(np.percentile(ms, 50)), 3),
+                                     "p95": round(float(np.percentile(ms, 95)), 3)}
         return mods
 
     def write_reports(self, summary: dict) -> None:
