@@ -8,7 +8,7 @@ tall, in every cell whatever the image, and one that sees nothing."""
 import json
 
 import pytest
-import torch
+from stand_ins import fixed_detector
 
 from trailnav import nets
 from trailnav.deploy.weights import save_weights
@@ -16,32 +16,15 @@ from trailnav.errors import BadInputError
 from trailnav.flight.compute import LatencyConfig
 from trailnav.flight.mcaplog import read_log
 from trailnav.flight.simflight import FlightConfig, SimFlight
-from trailnav.perception.detect import VOC_CLASSES
 
 pytestmark = pytest.mark.slow
-
-
-def _fixed_detector(path, person: bool):
-    """yolo-small whose output is the same in every cell: its head's weights zero, its biases the answer."""
-    model = nets.build("yolo-small", seed=0).eval()
-    with torch.no_grad():
-        head = model.head
-        head.weight.zero_()
-        bias = torch.zeros_like(head.bias)
-        bias[VOC_CLASSES.index("person")] = 10.0  # softmax: person ~1
-        bias[20] = 5.0 if person else -8.0  # box 0's confidence (sigmoid)
-        bias[21] = -8.0
-        bias[22 + 2] = -0.5  # box 0: sqrt w = sigmoid(-0.5) = 0.38 -> w 0.14 of the image
-        bias[22 + 3] = 0.5  # sqrt h = 0.62 -> h 0.39: above the pilot's 1/4-frame-height stop
-        head.bias.copy_(bias)
-    return save_weights(path, model, "yolo-small", provenance={"source": "test: a fixed answer"})
 
 
 @pytest.fixture(scope="module")
 def detectors(tmp_path_factory):
     root = tmp_path_factory.mktemp("detectors")
-    return {"person": _fixed_detector(root / "person.safetensors", True),
-            "nothing": _fixed_detector(root / "nothing.safetensors", False),
+    return {"person": fixed_detector(root / "person.safetensors", True),
+            "nothing": fixed_detector(root / "nothing.safetensors", False),
             "trail": save_weights(root / "giusti.safetensors", nets.build("giusti", seed=0), "giusti",
                                   provenance={})}
 

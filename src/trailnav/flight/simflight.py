@@ -58,6 +58,11 @@ ORACLE_BACKENDS = ("oracle", "oracle-3class")
 HELD_OUT_SEED_BASE = splits.BASES["test"]
 
 
+# A person or animal within this far of the trail's edge is "on the trail"; the safety pilot accepts a hold
+# while one is at most STOP_EXPECTED_AHEAD_M ahead along the trail.
+STOP_EXPECTED_MARGIN_M = 0.5
+STOP_EXPECTED_AHEAD_M = 20.0
+
 # What a flight was flown under; a cached result whose revisions differ (a missing one counts as 1) is stale.
 REVISIONS = {"safety_revision": SAFETY_REVISION, "world_revision": WORLD_REVISION}
 
@@ -107,6 +112,8 @@ class FlightConfig:
     mcap_image_every: int = 6  # log every n-th camera frame (5 Hz at 30 Hz; about 15 MB per 250 m)
     max_time_s: float | None = None  # default: distance at 0.4 m/s plus a minute
     stuck_s: float = 30.0  # end the flight after this long without 1 m of progress along the trail
+    # end the flight once the pilot's object stop has held this long (experiment objects: it ended in a hover)
+    end_after_object_stop_s: float | None = None
     start_s: float = 2.0  # start this far along the trail
     start_lateral_m: float = 0.0  # take off this far left (+) / right (-) of the centre line
     start_yaw_deg: float = 0.0  # facing this far left (+) / right (-) of the trail's direction
@@ -155,6 +162,8 @@ class FlightConfig:
                 raise BadInputError(f"{name} must be > 0, got {getattr(self, name)}")
         if not 0 < self.physics_timestep_s <= 0.02:
             raise BadInputError(f"physics_timestep_s must be in (0, 0.02] s, got {self.physics_timestep_s}")
+        if self.end_after_object_stop_s is not None and not self.end_after_object_stop_s > 0:
+            raise BadInputError(f"end_after_object_stop_s must be > 0, got {self.end_after_object_stop_s}")
         if self.max_time_s is not None and not self.max_time_s > 0:
             raise BadInputError(f"max_time_s must be > 0, got {self.max_time_s}")
         if self.mcap_image_every < 1:
@@ -239,6 +248,13 @@ class SimFlight:
         self.world = simlink.make_world(cfg.seed, cfg.trail, cfg.start_s + self.distance + cfg.end_margin_m,
                                         width_m=cfg.trail_width_m, overrides=cfg.world_overrides)
         self.trail = self.world.trail
+        # people and animals on the trail, by where they stand along it: a human safety pilot accepts a hold
+        # in front of one (``Situation.stop_expected``) instead of taking over for "no progress"
+        self._on_trail_stoppers = []
+        for o in self.world.objects_of("person", "animal"):
+            tp = self.trail.nearest(o.position[:2])
+            if abs(tp.lateral_offset) <= tp.width / 2 + STOP_EXPECTED_MARGIN_M:
+                self._on_trail_stoppers.append(tp.s)
         self.link = simlink.SimLink(self.world, seed=cfg.seed, camera_size=(cfg.camera_width, cfg.camera_height),
                                     with_camera=self.render, px4=cfg.px4,
                                     timestep_s=cfg.physics_timestep_s)
@@ -296,8 +312,10 @@ class SimFlight:
         tp = self.trail.nearest(state.position[:2])
         ahead, _ = self.trail.pose_at(tp.s + self.cfg.safety.lookahead_m)
         obstacle, obstacle_heading = self.link.nearest_obstacle(state)
+        stop_expected = any(0.0 < s - tp.s <= STOP_EXPECTED_AHEAD_M for s in self._on_trail_stoppers)
         return Situation(t=t, lateral_offset=tp.lateral_offset, yaw_error=wrap_angle(state.yaw - tp.tangent_yaw),
                          centre_ahead=np.asarray(ahead[:2]), trail_width=tp.width, progress_s=self._best_s,
+                         stop_expected=stop_expected,
                          obstacle_distance=obstacle, obstacle_heading=obstacle_heading,
                          time_to_collision=self.link.time_to_collision(state),
                          clearance=lambda heading: self.link.clearance(state.position, heading)), tp
@@ -418,8 +436,12 @@ class SimFlight:
                        self.safety.active, self._turn_deg)
         if self._best_s >= self._last_progress[1] + 1.0:
             self._last_progress = (t, self._best_s)
+        held = self.cfg.end_after_object_stop_s
         if self._best_s >= self.s_goal:
             self._end(t, "reached the end of the trail")
+        elif held is not None and self.object_stops and self._object_stop and \
+                t - self.object_stops[-1]["t"] >= held - 1e-9:
+            self._end(t, f"object stop held {held:g} s")
         elif t - self.nav_t0 > self.max_time:
             self._end(t, f"time limit ({self.max_time:.0f} s)")
         elif t - self._last_progress[0] > self.cfg.stuck_s:

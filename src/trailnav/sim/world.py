@@ -31,6 +31,8 @@ OBSTACLE_CLASSES = ("tree", "rock", "obstacle", "person", "animal", "vehicle")
 _UP = (0.0, 0.0, 1.0)
 
 PRESETS = ("default", "tiny", "paper250", "hilly1km", "straight", "zigzag")
+PLACEABLE = ("person", "animal", "vehicle")
+FACING = {"away": 0.0, "towards": math.pi, "across": math.pi / 2}  # heading relative to the trail's direction
 
 # Bumped when the same seed and config give a different world, so cached flights are flown again
 # (2: the trail's curvature noise scaled by its filter's gain, not each sample's spread;
@@ -59,6 +61,9 @@ class WorldConfig:
     animals: int = 0
     vehicles: int = 0
     low_branches: int = 0  # obstacles across the trail at 1-2 m
+    # Objects set where an experiment wants them, after the random ones: (class, s along the trail in m, metres
+    # left (+) / right (-) of the centre line, facing "towards" the start | "away" | "across")
+    placed: tuple = ()
     fog: bool = True
     randomize_look: bool = True  # randomise colours, sun, sky and fog (domain randomisation)
 
@@ -93,6 +98,13 @@ class WorldConfig:
         for name in ("people", "animals", "vehicles", "low_branches"):
             if not 0 <= getattr(self, name) <= 1000:
                 raise BadInputError(f"{name} {getattr(self, name)} must be between 0 and 1000")
+        for item in self.placed:
+            if not (isinstance(item, (tuple, list)) and len(item) == 4 and item[0] in PLACEABLE
+                    and all(isinstance(v, (int, float)) and math.isfinite(v) for v in item[1:3])
+                    and 0 <= item[1] <= self.length_m and item[3] in FACING):
+                raise BadInputError(f"placed object {item!r} must be (class, s_m, lateral_m, facing) with class "
+                                    f"one of {', '.join(PLACEABLE)}, 0 <= s_m <= length_m and facing one of "
+                                    f"{', '.join(FACING)}")
         if self.turns is not None and not 0 <= self.turns <= 1000:
             raise BadInputError(f"turns {self.turns} must be between 0 and 1000")
         if not 0.0 <= self.hill_amplitude_m <= 100.0:
@@ -588,6 +600,10 @@ def generate_world(seed: int, config: WorldConfig | None = None) -> World:
             x, y = p[0] - math.sin(yaw) * off, p[1] + math.cos(yaw) * off
             heading = yaw + (r.choice([0.0, math.pi]) if on_trail else r.uniform(-math.pi, math.pi)) + r.normal(0, 0.3)
             getattr(b, cls_name)(x, y, heading)
+    for cls_name, s, off, facing in cfg.placed:
+        p, yaw = trail.pose_at(float(s))
+        x, y = p[0] - math.sin(yaw) * off, p[1] + math.cos(yaw) * off
+        getattr(b, cls_name)(x, y, yaw + FACING[facing])
     return World(int(seed), cfg, trail, terrain, b.objects, look)
 
 

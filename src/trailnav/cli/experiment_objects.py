@@ -1,0 +1,50 @@
+"""`trailnav experiment objects`: the object stop for people and animals on held-out trails
+(flight.objects_experiment)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from ._app import experiment_app
+
+
+@experiment_app.command("objects")
+def objects(
+    out: Path = typer.Option(Path("runs/objects"), help="Output folder (objects.json/.md/.png, one run folder per "
+                                                        "flight); a rerun flies only what is missing."),
+    scenario: list[str] = typer.Option([], "--scenario", help="person (on the trail), animal (on the trail), "
+                                                              "beside (a person off the trail) or none; "
+                                                              "repeatable. Default: all four."),
+    flights: int = typer.Option(10, help="Test worlds per scenario."),
+    first_seed: Optional[int] = typer.Option(None, help="First world seed (default: test world #3000)."),
+    object_at: float = typer.Option(35.0, "--object-at", help="Where the object stands, metres along the trail."),
+    distance: float = typer.Option(60.0, help="Metres a flight without a stop flies."),
+    detector: str = typer.Option("auto", help="Detector weights (default: the shipped models/detector.safetensors)."),
+    detector_backend: str = typer.Option("openvino-bf16", help="The detector's inference backend."),
+    model: Optional[Path] = typer.Option(None, help="TrailNet weights (default: the shipped model)."),
+    backend: str = typer.Option("openvino-bf16", help="TrailNet's inference backend."),
+    latency: str = typer.Option("80", help="TrailNet's latency in ms, or 'measured'."),
+):
+    """Fly held-out zigzags with a person, an animal, a person beside the trail, or nothing, ahead: did the
+    drone stop, how far from the object, did it touch it, and did it stop where there was nothing to stop for."""
+    from ..errors import BadInputError
+    from ..flight.command import resolve_model
+    from ..flight.objects_experiment import SCENARIOS, ObjectsConfig, markdown, run_objects
+    from ..flight.progress import flight_progress
+
+    try:
+        latency_ms = None if latency == "measured" else float(latency)
+    except ValueError:
+        raise BadInputError(f"--latency must be a number of ms or 'measured', got {latency!r}") from None
+    model_path, _ = resolve_model(model, backend)
+    kw = {} if first_seed is None else {"first_seed": first_seed}
+    cfg = ObjectsConfig(scenarios=tuple(scenario) or tuple(SCENARIOS), flights=flights, object_at_m=object_at,
+                        distance_m=distance, detector=detector, detector_backend=detector_backend,
+                        backend=backend, model=model_path, latency_ms=latency_ms, **kw)
+    cfg.validate()  # before the first progress bar
+    table = run_objects(cfg, out, progress_ctx=lambda label, goal: flight_progress(label[:28], goal))
+    print(markdown(table), end="")
+    print(f"wrote {out / 'objects.md'}, objects.json and objects.png")

@@ -1,0 +1,229 @@
+"""`trailnav experiment objects`: does the object stop stop the drone for people and animals, and only for them?
+
+Four scenarios on the same held-out zigzags (test worlds from #3000; the scenario changes only what stands where):
+
+- ``person``: a person standing on the centre line ``object_at_m`` along the trail, facing the drone;
+- ``animal``: a dog or deer (the world's draw) standing across the trail there;
+- ``beside``: a person 3.5 m to the side of the centre line there (off the trail: no reason to stop);
+- ``none``: nothing placed (the flight worlds hold no people or animals of their own).
+
+TrailNet flies (the shipped network by default, at a fixed 80 ms latency so that the flights repeat) and the
+detector runs as in every flight (``flight.detection``). A person or animal flight ends once the object stop
+has held ``hold_s``; the others fly ``distance_m``. Per flight: did it stop, the drone's distance to the object
+when it did (ground truth, for the report only), the closest it came, collisions, and stops where there was no
+reason to stop (false stops). A stop flight passes when it ends in a hover at least ``min_distance_m`` from
+the object without touching it; a no-stop flight passes when it completes without a stop.
+
+Not modelled: objects that move (the walking person, the person who steps off the trail, so "time to resume"
+cannot be measured), and crouching people (the simulator's people stand).
+
+Each flight is a run folder OUT/<scenario>/seed-N (summary.json, topdown.png, objects.json); a rerun flies only
+what is missing or was flown under other settings. OUT/objects.json/.md and objects.png (distance to the object
+over time) summarise.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .. import splits
+from ..errors import BadInputError
+from ..runs import read_json, start_run, write_bytes_atomic, write_json
+from .compute import LatencyConfig
+from .simflight import FlightConfig, SimFlight, flown_under_current_revisions
+
+OBJECTS_K = 3000  # test worlds #3000, #3001, ...
+SCENARIOS = {"person": ("person", 0.0, "towards"), "animal": ("animal", 0.0, "across"),
+             "beside": ("person", 3.5, "across"), "none": None}
+STOP_SCENARIOS = ("person", "animal")
+
+
+@dataclass
+class ObjectsConfig:
+    scenarios: tuple = tuple(SCENARIOS)
+    flights: int = 10  # worlds per scenario
+    first_seed: int = splits.world_seed("test", OBJECTS_K)
+    object_at_m: float = 35.0  # along the trail from the start point
+    distance_m: float = 60.0  # what a flight without a stop flies
+    hold_s: float = 3.0  # a stop flight ends once the object stop has held this long
+    min_distance_m: float = 3.0  # a stop closer than this fails
+    detector: str = "auto"
+    detector_backend: str = "openvino-bf16"
+    backend: str = "openvino-bf16"
+    model: str | None = None
+    latency_ms: float | None = 80.0
+    extra: dict = field(default_factory=dict)  # further FlightConfig settings
+
+    def validate(self) -> "ObjectsConfig":
+        bad = [s for s in self.scenarios if s not in SCENARIOS]
+        if bad or not self.scenarios:
+            raise BadInputError(f"--scenario must be some of {', '.join(SCENARIOS)}, got {', '.join(bad) or 'none'}")
+        if self.flights < 1:
+            raise BadInputError(f"--flights must be >= 1, got {self.flights}")
+        if not 10.0 <= self.object_at_m < self.distance_m:
+            raise BadInputError(f"--object-at must be at least 10 m and short of --distance ({self.distance_m:g} m), "
+                                f"got {self.object_at_m:g}")
+        splits.require_split(self.seeds(), ("test", "val"), "the objects experiment's worlds")
+        fc = self.flight_config(self.scenarios[0], self.seeds()[0])
+        fc.validate()
+        from .detection import detector_path
+
+        if detector_path(self.detector) is None:
+            raise BadInputError("the objects experiment needs a detector: train one (`trailnav train-detector`) "
+                                "and pass --detector PATH, or install the shipped models/detector.safetensors")
+        return self
+
+    def seeds(self) -> list[int]:
+        return [self.first_seed + i for i in range(self.flights)]
+
+    def flight_config(self, scenario: str, seed: int) -> FlightConfig:
+        placed = SCENARIOS[scenario]
+        overrides = {"placed": ((placed[0], FlightConfig.start_s + self.object_at_m, placed[1], placed[2]),)} \
+            if placed else {}
+        stop = scenario in STOP_SCENARIOS
+        return FlightConfig(seed=seed, trail="zigzag", distance_m=self.distance_m, backend=self.backend,
+                            model=self.model, latency=LatencyConfig(trailnet_ms=self.latency_ms),
+                            detector=self.detector, detector_backend=self.detector_backend,
+                            end_after_object_stop_s=self.hold_s if stop else None, world_overrides=overrides,
+                            video=False, mcap=False, **self.extra)
+
+
+def flight_metrics(scenario: str, summary: dict, arrays: dict, placed_xy, cfg: ObjectsConfig) -> dict:
+    """One flight's row: the stop, the distances to the placed object, collisions, false stops, passed."""
+    t = arrays["t"]
+    stops = summary.get("object_stops") or []
+    d = np.hypot(arrays["x"] - placed_xy[0], arrays["y"] - placed_xy[1]) if placed_xy is not None and len(t) \
+        else np.full(len(t), np.nan)
+    at_stop = None
+    if stops and placed_xy is not None and len(t):
+        i = int(np.searchsorted(t, stops[0]["t"]).clip(0, len(t) - 1))
+        at_stop = round(float(d[i]), 3)
+    hits = [c for c in summary.get("collision_events", []) if c.get("class") in ("person", "animal")]
+    stop_wanted = scenario in STOP_SCENARIOS
+    held = str(summary.get("end_reason", "")).startswith("object stop held")
+    row = {"scenario": scenario, "seed": summary.get("seed"), "world": summary.get("split_index"),
+           "stopped": bool(stops), "stops": len(stops), "held": held,
+           "distance_at_stop_m": at_stop,
+           "min_distance_m": round(float(np.nanmin(d)), 3) if np.isfinite(d).any() else None,
+           "collisions": len(hits), "false_stops": 0 if stop_wanted else len(stops),
+           "first_stop_reason": stops[0]["reason"] if stops else None,
+           "completed": summary.get("completed"), "end_reason": summary.get("end_reason"),
+           "distance_m": summary.get("distance_m")}
+    if stop_wanted:
+        row["passed"] = bool(held and at_stop is not None and at_stop >= cfg.min_distance_m and not hits)
+    else:
+        row["passed"] = bool(summary.get("completed") and not stops and not hits)
+    return row
+
+
+def _placed_xy(flight: SimFlight, scenario: str):
+    if SCENARIOS[scenario] is None:
+        return None
+    cls = SCENARIOS[scenario][0]
+    return [float(v) for v in flight.world.objects_of(cls)[-1].position[:2]]  # placed after the random ones
+
+
+def run_objects(cfg: ObjectsConfig, out: str | Path, progress_ctx: Callable | None = None) -> dict:
+    out = Path(out)
+    cfg.validate()
+    start_run(out, "experiment-objects", asdict(cfg), seed=cfg.first_seed)
+    rows, curves = [], {}
+    for scenario in cfg.scenarios:
+        for seed in cfg.seeds():
+            run_dir = out / scenario / f"seed-{seed}"
+            fc = cfg.flight_config(scenario, seed)
+            cached = read_json(run_dir / "objects.json", {}) if (run_dir / "objects.json").is_file() else {}
+            if cached.get("config") == _key(fc) and flown_under_current_revisions(
+                    read_json(run_dir / "summary.json", {})):
+                rows.append(cached["row"])
+                curves[(scenario, seed)] = cached.get("curve", {})
+                continue
+            label = f"{scenario} {splits.describe(seed)['split_index']}"
+            ctx = progress_ctx(label, fc.resolved_distance()) if progress_ctx else contextlib.nullcontext(None)
+            with ctx as cb:
+                flight = SimFlight(fc, run_dir, progress=cb)
+                summary = flight.run()
+            arrays = flight.trace.arrays()
+            xy = _placed_xy(flight, scenario)
+            row = flight_metrics(scenario, summary, arrays, xy, cfg)
+            curve = {"t": [round(float(v), 2) for v in arrays["t"][::4]],
+                     "d": [round(float(math.hypot(x - xy[0], y - xy[1])), 3)
+                           for x, y in zip(arrays["x"][::4], arrays["y"][::4])]} if xy is not None else {}
+            write_json(run_dir / "objects.json", {"config": _key(fc), "row": row, "curve": curve})
+            rows.append(row)
+            curves[(scenario, seed)] = curve
+            write_json(out / "objects.json", {"rows": rows})
+    table = {"experiment": "objects", "config": asdict(cfg), "scenarios": aggregate(rows), "rows": rows}
+    write_json(out / "objects.json", table)
+    write_bytes_atomic(out / "objects.md", markdown(table).encode())
+    plot(out / "objects.png", curves, cfg)
+    return table
+
+
+def _key(fc: FlightConfig) -> dict:
+    """The flight's settings as they read back from JSON (tuples as lists), to compare with a cached flight's."""
+    import json
+
+    from .. import config as config_io
+
+    return json.loads(json.dumps(config_io.to_dict(fc), default=str))
+
+
+def aggregate(rows: list[dict]) -> dict:
+    out = {}
+    for scenario in dict.fromkeys(r["scenario"] for r in rows):
+        rs = [r for r in rows if r["scenario"] == scenario]
+        dists = [r["distance_at_stop_m"] for r in rs if r["distance_at_stop_m"] is not None]
+        out[scenario] = {"flights": len(rs), "passed": sum(r["passed"] for r in rs),
+                         "stopped": sum(r["stopped"] for r in rs), "false_stops": sum(r["false_stops"] for r in rs),
+                         "collisions": sum(r["collisions"] for r in rs),
+                         "distance_at_stop_m": {"min": min(dists), "median": float(np.median(dists)),
+                                                "max": max(dists)} if dists else None}
+    return out
+
+
+def markdown(table: dict) -> str:
+    c = table["config"]
+    latency = "measured" if c["latency_ms"] is None else f"fixed {c['latency_ms']:g} ms"
+    lines = [f"Objects experiment: {c['flights']} test zigzag(s) per scenario from seed {c['first_seed']}, object "
+             f"{c['object_at_m']:g} m along the trail; detector {c['detector']} ({c['detector_backend']}); "
+             f"TrailNet {c['model'] or 'shipped'} ({c['backend']}, latency {latency})", "",
+             "| scenario | flights | passed | stopped | distance at stop (min / median / max) | false stops | "
+             "collisions |", "|---|---|---|---|---|---|---|"]
+    for name, a in table["scenarios"].items():
+        d = a["distance_at_stop_m"]
+        ds = f"{d['min']:.1f} / {d['median']:.1f} / {d['max']:.1f} m" if d else "-"
+        lines.append(f"| {name} | {a['flights']} | {a['passed']} | {a['stopped']} | {ds} | {a['false_stops']} | "
+                     f"{a['collisions']} |")
+    return "\n".join(lines) + "\n"
+
+
+def plot(path: Path, curves: dict, cfg: ObjectsConfig) -> None:
+    """Distance to the object over time, one line per flight with an object, one panel per scenario."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = [s for s in cfg.scenarios if SCENARIOS[s] is not None]
+    fig, axes = plt.subplots(1, max(1, len(names)), figsize=(4.5 * max(1, len(names)), 3.4), squeeze=False)
+    for ax, name in zip(axes[0], names):
+        for (scenario, seed), c in curves.items():
+            if scenario == name and c:
+                ax.plot(c["t"], c["d"], lw=1)
+        ax.axhline(cfg.min_distance_m, color="r", ls="--", lw=0.8)
+        ax.set_title(name)
+        ax.set_xlabel("time (s)")
+        ax.set_ylabel("distance to the object (m)")
+        ax.set_ylim(bottom=0)
+    fig.tight_layout()
+    tmp = path.with_suffix(".tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    tmp.replace(path)

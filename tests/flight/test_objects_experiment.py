@@ -1,0 +1,68 @@
+"""`experiment objects` (flight.objects_experiment): a person placed on the trail, the stop measured against the
+ground-truth distance, false stops where nothing stands, the safety pilot accepting a hold in front of a person,
+the cache, the report and the one-line errors. TrailNet is the ground-truth oracle here (fast); the detectors
+are fixed-answer stand-ins (tests/stand_ins.py)."""
+
+import json
+
+import pytest
+from stand_ins import fixed_detector
+
+from trailnav.errors import BadInputError
+from trailnav.flight.objects_experiment import ObjectsConfig, run_objects
+from trailnav.sim.world import WorldConfig, generate_world
+
+pytestmark = pytest.mark.slow
+
+
+def _cfg(detector_file, **kw):
+    base = dict(scenarios=("person", "none"), flights=1, object_at_m=14.0, distance_m=20.0, detector=str(detector_file),
+                detector_backend="torch-fp32", backend="oracle", latency_ms=None, hold_s=2.0)
+    return ObjectsConfig(**{**base, **kw})
+
+
+def test_a_detector_that_always_sees_a_person_stops_in_front_of_one_and_stops_falsely_elsewhere(tmp_path):
+    det = fixed_detector(tmp_path / "person.safetensors", True)
+    out = tmp_path / "objects"
+    table = run_objects(_cfg(det), out)
+    person, none = table["rows"]
+    assert person["scenario"] == "person" and person["stopped"] and person["held"] and person["passed"]
+    assert person["distance_at_stop_m"] > 3.0 and person["collisions"] == 0 and person["false_stops"] == 0
+    assert none["stopped"] and none["false_stops"] >= 1 and not none["passed"]
+    summary = json.loads((out / "person" / f"seed-{person['seed']}" / "summary.json").read_text())
+    assert summary["overrides"] == 0  # the safety pilot accepts a hold with a person ahead on the trail
+    assert summary["end_reason"] == "object stop held 2 s"
+    assert table["scenarios"]["person"]["passed"] == 1 and table["scenarios"]["none"]["false_stops"] >= 1
+    assert (out / "objects.png").stat().st_size > 0 and "| person | 1 | 1 | 1 |" in (out / "objects.md").read_text()
+    stamp = (out / "person" / f"seed-{person['seed']}" / "summary.json").stat().st_mtime_ns
+    again = run_objects(_cfg(det), out)  # cached: nothing flown again
+    assert again["rows"] == table["rows"]
+    assert (out / "person" / f"seed-{person['seed']}" / "summary.json").stat().st_mtime_ns == stamp
+
+
+def test_a_blind_detector_does_not_stop_and_the_flight_fails(tmp_path):
+    det = fixed_detector(tmp_path / "nothing.safetensors", False)
+    table = run_objects(_cfg(det, scenarios=("person",)), tmp_path / "o")
+    (row,) = table["rows"]
+    assert not row["stopped"] and not row["passed"]
+
+
+def test_placed_objects_stand_where_asked():
+    w = generate_world(5, WorldConfig.preset("straight", length_m=40.0,
+                                             placed=(("person", 20.0, 3.5, "across"),)))
+    person = w.objects_of("person")[-1]
+    tp = w.trail.nearest(person.position[:2])
+    assert tp.s == pytest.approx(20.0, abs=0.05) and tp.lateral_offset == pytest.approx(3.5, abs=0.05)
+
+
+@pytest.mark.parametrize("kw, msg", [
+    ({"scenarios": ("ghost",)}, "--scenario must be some of"),
+    ({"object_at_m": 30.0}, "--object-at must be"),
+    ({"flights": 0}, "--flights must be"),
+    ({"detector": "none"}, "needs a detector"),
+])
+def test_bad_settings_are_one_line(tmp_path, kw, msg):
+    det = fixed_detector(tmp_path / "d.safetensors", False)
+    with pytest.raises(BadInputError, match=msg):
+        _cfg(det, **kw).validate()
+    assert not (tmp_path / "objects").exists()
