@@ -439,3 +439,37 @@ def test_after_a_link_loss_px4s_failsafe_keeps_the_vehicle_unless_reclaim_is_ask
     finally:
         vehicle.close()
         server.stop()
+
+
+@pytest.mark.slow
+def test_fly_live_runs_the_detector_and_its_object_stop_switches_the_network_off(video, model_file, tmp_path):
+    """fly --connect's detector: in its own thread, its detections reach the pilot (a person taller than 1/4 of
+    the frame latches the object stop, which switches the network off, as in redtail) and the MCAP log."""
+    from stand_ins import fixed_detector
+
+    from trailnav.deploy.backends import create_backend
+    from trailnav.flight.mcaplog import read_log
+    from trailnav.sim.mavlink_server import MavlinkServer, ServerConfig
+    from trailnav.sim.quadrotor import QuadrotorSim
+    from trailnav.vehicles.px4 import PX4Vehicle
+
+    detect = create_backend("torch-fp32", fixed_detector(tmp_path / "person.safetensors", True),
+                            task="detect").detector()
+    port = free_port()
+    server = MavlinkServer(QuadrotorSim(seed=0), ServerConfig(target=f"udp:127.0.0.1:{port}",
+                                                              bind_host="127.0.0.1")).start()
+    vehicle = PX4Vehicle(f"udp:127.0.0.1:{port}")
+    cam = CameraSource(str(video))
+    try:
+        assert vehicle.wait_connected(5.0)
+        res = fly_live(vehicle, cam, make_backend("torch-fp32", model_file),
+                       pilot_config=PilotConfig(takeoff_altitude_m=1.0, dnn_enabled_at_start=True), duration_s=3.0,
+                       mcap_path=tmp_path / "flight.mcap", detector=detect, detector_hz=5.0)
+    finally:
+        cam.close()
+        vehicle.close()
+        server.stop()
+    assert res.detections and res.detector_ms_p50 is not None
+    assert res.network[0][1] == "on" and res.network[-1][1] == "off"  # the object stop's latch
+    dets = read_log(tmp_path / "flight.mcap")["/detections"]
+    assert dets and dets[0][2]["boxes"][0]["name"] == "person"

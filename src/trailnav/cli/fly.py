@@ -24,22 +24,25 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
                   joy_type: str = "shield", settings: Optional[list[str]] = None, baud: int = 921600,
                   out: Optional[Path] = None, land: bool = True, vehicle_type: str = "drone",
                   rover_preset: str = "nomad", calib: Optional[Path] = None, auto_start: bool = False,
-                  keyboard=None) -> dict:
+                  keyboard=None, detector: str = "auto") -> dict:
     """Connect to PX4, take off to ``altitude``, follow the trail for ``duration`` s, land. Returns a summary.
 
     The network starts off, as in redtail: the operator switches it on with the gamepad's A button or a line
     ``a`` on ``keyboard`` (default: stdin; B / ``b`` switches it off). ``auto_start`` (or ``--set
     dnn_enabled_at_start=true``) has it on from the start: the vehicle then flies on the network's word the
-    moment the climb ends."""
+    moment the climb ends. ``detector``: as in a simulated flight (``flight.detection``): the shipped detector
+    when there is one, ``none``, or a file; it runs in its own thread at up to 10 Hz for the object stop."""
     from .. import config as cfgmod
     from ..control.live import CameraSource, fly_live, make_backend
     from ..control.teleop import JoystickTeleop, KeyboardTeleop, MergedTeleop
     from ..deploy.calib_option import check_calib
     from ..errors import TrailnavError
+    from ..flight.detection import DEFAULT_DETECTOR_BACKEND, DEFAULT_DETECTOR_THREADS, detector_path
     from ..runs import write_json
     from ..vehicles.px4 import parse_connection
 
     parse_connection(connect, baud)  # a bad link string fails before anything heavy is loaded
+    detector_file = detector_path(detector)
     check_calib(backend, calib)
     if duration is not None and not (math.isfinite(duration) and duration > 0):
         raise TrailnavError(f"--duration must be > 0 s, got {duration}")
@@ -54,12 +57,19 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
                             "vehicle_type": vehicle_type, "rover_preset": rover_preset if vehicle_type != "drone"
                             else None, "joystick": joystick, "joy_type": joy_type if joystick else None,
                             "land": land, "auto_start": auto_start, "pilot": cfgmod.to_dict(pilot_cfg),
-                            "duration_s": duration})
+                            "duration_s": duration,
+                            "detector": str(detector_file) if detector_file else f"none ({detector})"})
     frames = net = teleop = vehicle = None
     flying = False
     try:
         frames = CameraSource(camera)
         net = make_backend(backend, model, calib=calib)
+        detect = None
+        if detector_file is not None:
+            from ..deploy.backends import create_backend
+
+            detect = create_backend(DEFAULT_DETECTOR_BACKEND, detector_file, task="detect",
+                                    threads=DEFAULT_DETECTOR_THREADS).detector()
         keys = KeyboardTeleop(keyboard) if keyboard else None
         teleop = MergedTeleop([JoystickTeleop(joystick, joy_type) if joystick else None, keys])
         vehicle = _make_vehicle(connect, baud, vehicle_type, rover_preset)
@@ -72,13 +82,14 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
         try:
             result = fly_live(vehicle, frames, net, pilot_config=pilot_cfg, duration_s=duration, teleop=teleop,
                               land_at_end=land, log_path=out / "flight.jsonl", on_status=status, stop=stop,
-                              mcap_path=out / "flight.mcap")
+                              mcap_path=out / "flight.mcap", detector=detect)
         except KeyboardInterrupt:
             raise TrailnavError("aborted: the vehicle was left to PX4's offboard-loss failsafe") from None
         if result.final_mode == "idle" and result.fault:
             raise TrailnavError(f"{result.fault} (PX4 said: "
                                 f"{'; '.join(t for _, _, t in list(vehicle.statustext)[-3:]) or 'nothing'})")
         summary = _flight_summary(result, vehicle, auto_start)
+        summary["detector"] = str(detector_file) if detector_file else f"none ({detector})"
         write_json(out / "summary.json", summary)
         # a drone that was to land and did not (the link lost, or not down within the landing wait) is no success
         if land and vehicle_type == "drone" and result.final_mode != "landed":
@@ -184,7 +195,8 @@ def _flight_summary(result, vehicle, auto_start: bool) -> dict:
             "auto_start": auto_start, "network": result.network, "ai_score": result.ai_score,
             "requests": result.requests, "link_events": result.events, "counters": vehicle.counters,
             "log": result.log_path, "mcap": result.mcap_path, "mcap_messages": result.mcap_messages,
-            "mcap_dropped": result.mcap_dropped}
+            "mcap_dropped": result.mcap_dropped, "detections": result.detections,
+            "detector_ms_p50": result.detector_ms_p50}
 
 
 def _stdin_for_keys():
@@ -277,9 +289,9 @@ def fly(
     video: bool = typer.Option(True, "--video/--no-video", help="Simulation: write the onboard video."),
     sim_camera: str = typer.Option("320x180", "--sim-camera", help="Simulation: rendered camera size WxH."),
     json_out: bool = typer.Option(False, "--json", help="Simulation: print the summary as one JSON line."),
-    detector: str = typer.Option("auto", help="Simulation: the object detector the pilot stops for people and "
-                                              "animals with: auto (the shipped models/detector.safetensors if "
-                                              "there is one), none, or a detector's .safetensors."),
+    detector: str = typer.Option("auto", help="The object detector the pilot stops for people and animals with: "
+                                              "auto (the shipped models/detector.safetensors if there is one), "
+                                              "none, or a detector's .safetensors."),
 ):
     """Fly TrailNet. Without --connect: the simulated quadrotor along a freshly generated held-out forest trail
     (writes summary.json, topdown.png, onboard.mp4 and flight.mcap to the run folder). With --connect: a PX4
@@ -299,8 +311,7 @@ def fly(
                  "--vehicle-type": vehicle_type != "drone", "--rover-preset": rover_preset != "nomad",
                  "--auto-start": auto_start}
     sim_only = {"--seed": seed is not None, "--trail": trail != "zigzag", "--distance": distance is not None,
-                "--no-video": not video, "--sim-camera": sim_camera != "320x180", "--json": json_out,
-                "--detector": detector != "auto"}
+                "--no-video": not video, "--sim-camera": sim_camera != "320x180", "--json": json_out}
     given = [k for k, v in (real_only if connect is None else sim_only).items() if v]
     if given:
         kind = "a real vehicle (--connect)" if connect is None else "a simulated flight (no --connect)"
@@ -321,7 +332,7 @@ def fly(
         return
     summary = fly_connected(connect, camera, backend, model, altitude, duration, joystick, joy_type, set_, baud,
                             out, land=not no_land, vehicle_type=vehicle_type, rover_preset=rover_preset,
-                            calib=calib, auto_start=auto_start)
+                            calib=calib, auto_start=auto_start, detector=detector)
     print(json.dumps(summary, indent=2, default=str))
 
 

@@ -5,6 +5,8 @@ This is what ``trailnav fly --connect`` runs (and ``trailnav bench pilot`` measu
   like redtail's image_pub); keeps only the newest frame;
 - trail: runs the inference backend on each new frame and publishes the newest TrailEstimate (stamped with the
   frame's capture time, so the pilot's 0.5 s staleness check covers capture plus inference);
+- detector (when one is given): the object detector on the newest frame, at most ``detector_hz`` times a second,
+  publishing the newest Detections (stamped the same way) for the pilot's object stop;
 - main: the pilot loop at 20 Hz on an absolute schedule (``RateTimer``).
 """
 
@@ -21,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import BadInputError, TrailnavError
-from ..messages import CameraFrame, TrailEstimate
+from ..messages import CameraFrame, Detections, TrailEstimate
 from .loop import PilotLoop, RateTimer
 from .pilot import HOVER, IDLE, LANDED, NAVIGATE, Pilot, PilotConfig
 
@@ -91,44 +93,85 @@ class CameraSource:
         self.cap.release()
 
 
-class TrailWorker:
-    """Runs ``backend.predict`` on every new frame of ``frames`` (anything with ``wait_newer``); ``on_estimate``
-    (frame, estimate), if given, sees each one (the flight log)."""
+class FrameWorker:
+    """A perception module in a thread of its own: ``compute`` on the newest frame of ``frames`` (anything with
+    ``wait_newer``), at most ``max_hz`` times a second (None: every new frame); ``latest`` is the newest result,
+    stamped with its frame's capture time; ``on_result`` (frame, result), if given, sees each one (the flight
+    log). A frame that fails is a warning and skipped: the pilot sees the result grow stale."""
 
-    def __init__(self, backend, frames, on_estimate=None):
-        self.backend, self.frames, self.on_estimate = backend, frames, on_estimate
-        self.latest: TrailEstimate | None = None
+    name = "module"
+
+    def __init__(self, frames, on_result=None, max_hz: float | None = None):
+        self.frames, self.on_result = frames, on_result
+        self.period = 1.0 / max_hz if max_hz else 0.0
+        self.latest = None
         self.latencies_ms: list[float] = []
         self.error: str | None = None
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="trailnet", daemon=True)
+        self._thread = threading.Thread(target=self._run, name=self.name, daemon=True)
         self._thread.start()
+
+    def compute(self, frame: CameraFrame, seconds_of) -> object:
+        raise NotImplementedError
 
     def _run(self) -> None:
         seq = 0
+        next_t = 0.0
         while not self._stop.is_set():
+            if self.period and time.monotonic() < next_t:
+                self._stop.wait(next_t - time.monotonic())
+                continue
             f = self.frames.wait_newer(seq)
             if f is None:
                 continue
             seq = f.seq
             t0 = time.monotonic()
+            next_t = t0 + self.period
             try:
-                est = self.backend.predict(f.image, encoding=f.encoding, t=f.t)
+                result = self.compute(f, lambda: time.monotonic() - t0)
             except Exception as e:  # a broken frame must not end the flight; the pilot sees the staleness
-                self.error = f"inference failed: {e}"
+                self.error = f"{self.name} failed: {e}"
                 log.warning(self.error)
                 continue
-            dt = time.monotonic() - t0
-            self.latencies_ms.append(dt * 1000.0)
-            # stamped with the capture time: the pilot's staleness check covers capture + inference
-            self.latest = TrailEstimate(t=f.t, vo=est.vo, lo=est.lo, has_lateral=est.has_lateral, frame_t=f.t,
-                                        latency_s=dt)
-            if self.on_estimate is not None:
-                self.on_estimate(f, self.latest)
+            self.latencies_ms.append((time.monotonic() - t0) * 1000.0)
+            self.latest = result
+            if self.on_result is not None:
+                self.on_result(f, result)
 
     def close(self) -> None:
         self._stop.set()
         self._thread.join(timeout=5.0)
+
+
+class TrailWorker(FrameWorker):
+    """TrailNet: ``backend.predict`` on every new frame -> the newest TrailEstimate."""
+
+    name = "trailnet"
+
+    def __init__(self, backend, frames, on_estimate=None):
+        self.backend = backend
+        super().__init__(frames, on_estimate)
+
+    def compute(self, f: CameraFrame, seconds_of) -> TrailEstimate:
+        est = self.backend.predict(f.image, encoding=f.encoding, t=f.t)
+        # stamped with the capture time: the pilot's staleness check covers capture + inference
+        return TrailEstimate(t=f.t, vo=est.vo, lo=est.lo, has_lateral=est.has_lateral, frame_t=f.t,
+                             latency_s=seconds_of())
+
+
+class DetectorWorker(FrameWorker):
+    """The object detector (a ``DetectorPerception``: frame -> Detections) -> the newest Detections."""
+
+    name = "detector"
+
+    def __init__(self, detect, frames, on_detections=None, max_hz: float | None = 10.0):
+        self.detect = detect
+        super().__init__(frames, on_detections, max_hz)
+
+    def compute(self, f: CameraFrame, seconds_of) -> Detections:
+        det = self.detect(f)
+        return Detections(t=f.t, boxes=det.boxes, image_width=det.image_width, image_height=det.image_height,
+                          frame_t=f.t, latency_s=seconds_of())
 
 
 class SyntheticFrames:
@@ -198,6 +241,8 @@ class FlightResult:
     mcap_dropped: int = 0
     network: list = field(default_factory=list)  # [seconds since the start, "on" / "off"] at each switch
     ai_score: float = 0.0  # redtail's dnn / (dnn + joystick) commands
+    detections: int | None = None  # the detector's outputs (None: no detector ran)
+    detector_ms_p50: float | None = None
 
 
 TAKEOFF_TIMEOUT_S = 60.0  # arming and the climb take seconds; past this (beyond --duration) the flight ends
@@ -220,6 +265,9 @@ class FlightLog:
     def on_estimate(self, frame, est) -> None:
         self.log.log("/camera/image", frame)
         self.log.log("/trail/estimate", est)
+
+    def on_detections(self, frame, det) -> None:
+        self.log.log("/detections", det)
 
     def on_tick(self, t: float, pilot, teleop, setpoint, state) -> None:
         if pilot.mode != self._mode:
@@ -256,14 +304,18 @@ def _write_line(logf, path, record: dict):
 
 def fly_live(vehicle, frames, backend, *, pilot_config: PilotConfig | None = None, duration_s: float = 60.0,
              teleop=None, land_at_end: bool = True, log_path: str | Path | None = None, on_status=None,
-             stop: threading.Event | None = None, mcap_path: str | Path | None = None) -> FlightResult:
+             stop: threading.Event | None = None, mcap_path: str | Path | None = None, detector=None,
+             detector_hz: float = 10.0) -> FlightResult:
     """Take off, follow the trail for ``duration_s`` seconds counted from the end of the climb (or until ``stop``
     is set), then land. ``log_path``: a JSON line per tick; ``mcap_path``: the flight in MCAP for Foxglove (frames,
-    TrailNet's estimates, setpoints, the vehicle's state, teleop, pilot mode changes), on the wall clock."""
+    TrailNet's estimates, detections, setpoints, the vehicle's state, teleop, pilot mode changes), on the wall
+    clock. ``detector``: frame -> Detections (a detector backend's ``detector()``) for the object stop."""
     pilot = Pilot(pilot_config or PilotConfig())
     loop = PilotLoop(pilot, vehicle)
     mcap = FlightLog(mcap_path) if mcap_path is not None else None
     worker = TrailWorker(backend, frames, on_estimate=mcap.on_estimate if mcap is not None else None)
+    detections = DetectorWorker(detector, frames, mcap.on_detections if mcap is not None else None,
+                                max_hz=detector_hz) if detector is not None else None
     timer = RateTimer(pilot.config.rate_hz)
     stop = stop or threading.Event()
     logf = open(log_path, "w", buffering=1) if log_path else None  # a line at a time: a kill loses no tick
@@ -288,7 +340,8 @@ def fly_live(vehicle, frames, backend, *, pilot_config: PilotConfig | None = Non
                 pilot.land()
                 landing_since = t
             cmd = teleop.poll(t) if teleop is not None else None
-            sp = loop.tick(t, trail=worker.latest, teleop=cmd)
+            sp = loop.tick(t, trail=worker.latest, teleop=cmd,
+                           detections=detections.latest if detections is not None else None)
             st = vehicle.state()
             _note_network_switch(network, pilot, elapsed)
             if mcap is not None:
@@ -304,8 +357,15 @@ def fly_live(vehicle, frames, backend, *, pilot_config: PilotConfig | None = Non
             if landing_since is not None and _landing_given_up(t, landing_since, link_down_since):
                 break
     finally:
+        if detections is not None:
+            detections.close()
         _close_flight_logs(worker, logf, log_path, mcap)
-    return _flight_result(pilot, loop, timer, worker, vehicle, t_start, log_path, mcap_path, mcap, network)
+    result = _flight_result(pilot, loop, timer, worker, vehicle, t_start, log_path, mcap_path, mcap, network)
+    if detections is not None:
+        lat = detections.latencies_ms
+        result.detections = len(lat)
+        result.detector_ms_p50 = float(np.median(lat)) if lat else None
+    return result
 
 
 def _next_tick(timer: RateTimer, stop: threading.Event, interrupted: bool, landing: bool) -> tuple[float, bool]:
