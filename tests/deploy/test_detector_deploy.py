@@ -239,3 +239,26 @@ def test_a_damaged_frame_mid_video_is_reported_and_skipped():
     assert MAX_BAD_RUN >= 2
     sampled = SkippingFrames(Cap(), every=2, limit=2, declared=6)
     assert [(i, f is not None) for i, f in sampled] == [(0, True), (2, True)]
+
+
+@pytest.mark.slow
+def test_export_cli_writes_a_detector_that_its_runtimes_run_as_torch_does(setup, tmp_path):
+    import onnxruntime as ort
+    import openvino as ov
+
+    onnx_path, xml_path = tmp_path / "det.onnx", tmp_path / "det.xml"
+    for to, path in (("onnx", onnx_path), ("openvino", xml_path)):
+        r = _trailnav("export", "--model", setup["path"], "--to", to, "--out", path, cwd=tmp_path)
+        assert r.returncode == 0, r.stderr
+        assert "yolo-small" in r.stdout
+    x = np.stack([frame_preprocessor(setup["model"])(f) for f in setup["frames"][:1]]).astype(np.float32)
+    want = create_backend("torch-fp32", setup["path"], task="detect").infer(x)  # the same file through torch
+    sess = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
+    got = sess.run(None, {sess.get_inputs()[0].name: x})[0]
+    assert got.shape == want.shape == (1, 7200) and np.abs(got - want).max() < 1e-4
+    # f32 asked for: on a CPU with native bf16 (AMX, Zen 5's AVX512-BF16) OpenVINO computes in bf16 by default
+    compiled = ov.Core().compile_model(str(xml_path), "CPU", {"INFERENCE_PRECISION_HINT": "f32"})
+    assert np.abs(compiled(x)[0] - want).max() < 1e-4
+    r = _trailnav("export", "--model", setup["path"], "--to", "onnx", "--out", tmp_path / "m.onnx", "--mirror",
+                  cwd=tmp_path)
+    assert r.returncode != 0 and "no mirror averaging" in r.stderr and len(r.stderr.strip().splitlines()) == 1

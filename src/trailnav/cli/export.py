@@ -22,11 +22,12 @@ def export_cmd(
     mirror: Optional[bool] = typer.Option(None, "--mirror/--no-mirror", help="Build test-time mirror averaging "
                                           "into the graph (default: as the weights' metadata says)."),
 ):
-    """Export a network with its softmax (redtail's deploy form: input `data` BGR 0..255, output `out`)."""
+    """Export a network: a trail network with its softmax (redtail's deploy form: input `data` BGR 0..255,
+    output `out`), an object detector with its activated YOLO output (RGB 0..255 in; `trailnav detect` decodes)."""
     from .. import nets
     from ..deploy import export
     from ..deploy.calib_option import check_calib_with
-    from ..deploy.weights import default_model_path, load_for_inference
+    from ..deploy.weights import default_model_path, load_for_inference, read_header, task_of
 
     if to not in ("onnx", "openvino"):
         raise BadInputError(f"--to must be onnx or openvino, got {to!r}")
@@ -39,15 +40,20 @@ def export_cmd(
         raise BadInputError(f"--calib-limit must be >= 1, got {calib_limit}")
     if to == "onnx" and out.suffix.lower() != ".onnx" or to == "openvino" and out.suffix.lower() != ".xml":
         raise BadInputError(f"--out {out}: --to {to} writes a {'.onnx' if to == 'onnx' else '.xml'} file")
-    net, meta = load_for_inference(model if model is not None else default_model_path(), mirror)
+    path_in = model if model is not None else default_model_path()
+    task = task_of(read_header(path_in)[1])
+    if task == "detect" and mirror:
+        raise BadInputError("--mirror: an object detector has no mirror averaging (a flipped frame's boxes are "
+                            "another frame's)")
+    net, meta = load_for_inference(path_in, mirror, task=task)
     if to == "onnx":
         path = export.export_onnx(net, out)
     else:
-        frames = export.load_calibration_frames(calib, calib_limit) if int8 else None
+        frames = export.load_calibration_frames(calib, calib_limit, model=net) if int8 else None
         path = export.export_openvino(net, out, int8=int8, calib_frames=frames)
     mirrored = ", mirror-averaged" if isinstance(net, nets.MirrorAveraged) else ""
     temps = ""
-    if int8:
+    if int8 and not export.is_detector(net):
         import openvino as ov
 
         t = export.read_temperatures(ov.Core().read_model(str(path)))

@@ -349,9 +349,10 @@ def for_inference(model: nn.Module, meta: dict, mirror: bool | None = None) -> n
     return nets.MirrorAveraged(model).eval() if mirror_average_of(meta, mirror) else model
 
 
-def load_for_inference(path: str | Path, mirror: bool | None = None) -> tuple[nn.Module, dict]:
-    """``load_weights`` + ``for_inference``."""
-    model, meta = load_weights(path)
+def load_for_inference(path: str | Path, mirror: bool | None = None, task: str | None = "trail"
+                       ) -> tuple[nn.Module, dict]:
+    """``load_weights`` (of ``task``) + ``for_inference``."""
+    model, meta = load_weights(path, task=task)
     return for_inference(model, meta, mirror), meta
 
 
