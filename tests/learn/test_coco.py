@@ -54,6 +54,16 @@ def test_a_box_past_the_border_is_clipped_and_counted(tmp_path):
     assert d.clipped == 1
 
 
+def test_boxes_farther_than_max_distance_become_ignore_regions(tmp_path):
+    """eval-detector --max-distance: the simulator's distance_m decides; a box without one is kept."""
+    d = load_coco(_folder(tmp_path, annotations=[
+        {"id": 1, "image_id": 1, "category_id": 1, "bbox": [2, 3, 10, 20], "distance_m": 8.0},
+        {"id": 2, "image_id": 1, "category_id": 1, "bbox": [20, 5, 4, 8], "distance_m": 25.0},
+        {"id": 3, "image_id": 2, "category_id": 9, "bbox": [0, 0, 5, 5]}]), max_distance_m=15.0)
+    assert d.images[0].boxes.tolist() == [[2, 3, 10, 20]] and d.images[0].ignore.tolist() == [[20, 5, 4, 8]]
+    assert d.images[1].boxes.tolist() == [[0, 0, 5, 5]]
+
+
 def test_a_class_map_renames_or_drops(tmp_path):
     cats = [{"id": 1, "name": "person"}, {"id": 2, "name": "deer"}, {"id": 3, "name": "truck"}]
     anns = [{"id": k, "image_id": 1, "category_id": c, "bbox": [1, 1, 4, 4]} for k, c in enumerate((1, 2, 3))]

@@ -96,6 +96,9 @@ def eval_detector_cmd(
     batch_size: int = typer.Option(16),
     plot: Optional[Path] = typer.Option(None, "--plot", help="precision-recall plot PNG (default: "
                                                              "runs/eval/pr-<model>.png)"),
+    max_distance: Optional[float] = typer.Option(None, "--max-distance", help="score only objects at most this "
+                                                 "many metres away (the simulator's distance_m; farther boxes "
+                                                 "are ignored regions: neither found nor missed)"),
     as_json: bool = typer.Option(False, "--json", help="print one JSON line (without the curves)"),
 ):
     """COCO metrics of a detector by pycocotools: AP@0.5 per class, mean AP@0.5 over the stop classes (people
@@ -116,23 +119,25 @@ def eval_detector_cmd(
         raise BadInputError(f"--nms must be one of {', '.join(NMS_MODES)}, got {nms!r}")
     if batch_size < 1:
         raise BadInputError(f"--batch-size must be >= 1, got {batch_size}")
+    if max_distance is not None and not (math.isfinite(max_distance) and max_distance > 0):
+        raise BadInputError(f"--max-distance must be > 0 m, got {max_distance}")
     path = model or default_detector_path()
     name = f"{Path(path).resolve().parent.name}-model" if Path(path).stem == "model" else Path(path).stem
     out_plot = plot or Path("runs/eval") / f"pr-{name}{'' if backend == 'torch-fp32' else '-' + backend}.png"
     check_output_file(out_plot, (".png",))
     check_calib(backend, calib)
-    images, splits = load_eval_data(list(_split_paths(data)), parse_class_map(class_map))
+    images, splits = load_eval_data(list(_split_paths(data)), parse_class_map(class_map), max_distance)
     be = create_backend(backend, path, task="detect", **({"calib": calib} if calib is not None else {}))
     result = evaluate_detector(be, images, splits, threshold=threshold, nms=nms, iou=iou, batch_size=batch_size,
                                progress=not as_json)
     worlds = describe(result["splits"])
     pr_plot(result, out_plot, title=f"{Path(path).name} ({backend}) on {worlds}")
     slim = {k: v for k, v in result.items() if k != "curves"}
-    slim.update({"plot": str(out_plot), "model": str(path), "backend": backend})
+    slim.update({"plot": str(out_plot), "model": str(path), "backend": backend, "max_distance_m": max_distance})
     if as_json:
         typer.echo(json.dumps(slim))
         return
-    typer.echo(f"data: {worlds}")
+    typer.echo(f"data: {worlds}" + (f", objects within {max_distance:g} m" if max_distance is not None else ""))
     typer.echo(f"mAP@[.5:.95] {result['map']:.4f}  mAP@0.5 {result['map50']:.4f}  stop classes AP@0.5 "
                f"{result['stop_classes_ap50'] if result['stop_classes_ap50'] is not None else '-'}  "
                f"({result['images']} images, {result['detections']} detections)")

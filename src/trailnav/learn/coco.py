@@ -145,8 +145,11 @@ def _image_path(base: Path, name: str) -> Path | None:
     return None
 
 
-def load_coco(path: str | Path, class_map: dict | None = None, check_files: bool = True) -> CocoDataset:
-    """Read a COCO folder or file (see the module's doc); every problem is a one-line BadInputError."""
+def load_coco(path: str | Path, class_map: dict | None = None, check_files: bool = True,
+              max_distance_m: float | None = None) -> CocoDataset:
+    """Read a COCO folder or file (see the module's doc); every problem is a one-line BadInputError.
+    ``max_distance_m``: a box whose ``distance_m`` (the simulator's) is farther becomes an ignore region, so an
+    evaluation scores the range that matters (boxes without a distance are kept)."""
     ann = find_annotations(path)
     where = str(ann)
     try:
@@ -219,7 +222,8 @@ def load_coco(path: str | Path, class_map: dict | None = None, check_files: bool
             dropped += 1
             continue
         box, was_clipped = _clip(b, im, where, aid)
-        if a.get("iscrowd", 0):
+        far = max_distance_m is not None and _num(a.get("distance_m")) and a["distance_m"] > max_distance_m
+        if a.get("iscrowd", 0) or far:
             ignore[im["id"]].append(box)
             continue
         clipped += was_clipped
