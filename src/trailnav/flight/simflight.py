@@ -303,6 +303,7 @@ class SimFlight:
                 self._detect_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="detector")
             fixed = cfg.latency.detector_ms
             self.detector = DelayedCompute(self.detect, None if fixed is None else fixed / 1e3, self._detect_pool)
+        self._detector_offered_t = -math.inf
         self._object_stop = ""  # the pilot's object-stop reason while one holds
         self.object_stops: list[dict] = []
         self.video: OnboardVideo | None = None
@@ -354,8 +355,10 @@ class SimFlight:
 
     def _detector(self, t: float) -> None:
         """Hand the detector the newest frame (it takes it when free) and deliver what has finished."""
-        if self._last_frame is not None:
-            self.detector.offer(self._last_frame)
+        frame = self._last_frame
+        if frame is not None and frame.t > self._detector_offered_t:  # each frame once
+            self._detector_offered_t = frame.t
+            self.detector.offer(frame)
         self._deliver(t)
 
     def _safety(self, t: float) -> None:
