@@ -44,6 +44,11 @@ def test_the_wheel_carries_the_shipped_model_and_its_card(wheel):
         card = z.read("trailnav/models/trailnet.md").decode()
     assert _sha256(shipped) == _sha256(weights.SHIPPED_MODEL.read_bytes())
     assert card.startswith("# Model card")
+    if weights.SHIPPED_DETECTOR.is_file():  # the object detector and its card travel the same way
+        with zipfile.ZipFile(wheel) as z:
+            assert _sha256(z.read("trailnav/models/detector.safetensors")) == \
+                _sha256(weights.SHIPPED_DETECTOR.read_bytes())
+            assert z.read("trailnav/models/detector.md").decode().startswith("# Model card")
 
 
 def test_an_installed_wheel_finds_its_model_without_the_checkout(wheel, tmp_path):

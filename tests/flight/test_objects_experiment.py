@@ -66,3 +66,54 @@ def test_bad_settings_are_one_line(tmp_path, kw, msg):
     with pytest.raises(BadInputError, match=msg):
         _cfg(det, **kw).validate()
     assert not (tmp_path / "objects").exists()
+
+
+def _moving_flight(motion, **kw):
+    from trailnav.flight.simflight import FlightConfig, SimFlight
+
+    cfg = FlightConfig(trail="straight", distance_m=20.0, backend="oracle", detector="none", video=False, mcap=False,
+                       world_overrides={"placed": (("person", 14.0, 0.0, "towards"),)}, placed_motion=motion, **kw)
+    return SimFlight(cfg)
+
+
+def _geom_shift(flight, obj, before):
+    import numpy as np
+
+    sim = flight.link.sim
+    ids = [i for i, n in enumerate(sim._geom_names) if n and n.startswith(f"{obj.name}_")]
+    return np.asarray(sim.model.geom_pos[ids]) - before[ids]
+
+
+def test_a_person_who_leaves_walks_off_the_trail_once_the_stop_has_held():
+    """flight.actors "leave": nothing until the object stop has held placed_leave_after_s, then sideways at
+    placed_speed_mps to 6 m from the centre line; the world, the physics geoms and the event follow."""
+    import numpy as np
+
+    f = _moving_flight("leave", placed_speed_mps=1.0, placed_leave_after_s=2.0)
+    obj, before = f.actor.obj, f.link.sim.model.geom_pos.copy()
+    start = obj.position.copy()
+    f.actor.tick(0.0, f)
+    f.object_stops.append({"t": 0.5})
+    f._object_stop = "person ahead (box 0.30 of frame height)"
+    f.actor.tick(2.0, f)
+    assert np.allclose(obj.position, start)  # the stop has held 1.5 s of 2
+    for k in range(1, 130):
+        f.actor.tick(2.5 + 0.05 * k, f)
+    tp = f.trail.nearest(obj.position[:2])
+    assert abs(tp.lateral_offset) == pytest.approx(6.0, abs=1e-4) and tp.s == pytest.approx(14.0, abs=0.05)
+    assert [e["kind"] for e in f.events] == ["object_leaves", "object_off_trail"]
+    shift = _geom_shift(f, obj, before)
+    assert np.allclose(shift[:, :2], (obj.position - start)[:2], atol=1e-9)  # the drone can hit it where it is
+
+
+def test_a_walking_person_walks_along_the_trail_from_the_start_of_navigation():
+    f = _moving_flight("walk", placed_speed_mps=0.5)
+    obj = f.actor.obj
+    f.actor.tick(1.0, f)
+    assert f.actor.s == pytest.approx(14.0, abs=0.01)  # no navigation yet: standing
+    f.nav_t0 = 1.0
+    for k in range(1, 41):
+        f.actor.tick(1.0 + 0.05 * k, f)
+    assert f.actor.s == pytest.approx(15.0, abs=0.01)  # 2 s at 0.5 m/s
+    assert f.trail.nearest(obj.position[:2]).s == pytest.approx(15.0, abs=0.05)
+    assert f.actor.position_at([0.0, 3.0]).tolist()[1] == pytest.approx(list(obj.position[:2]))

@@ -151,6 +151,28 @@ def test_long_trail_renders_in_chunks_with_nearby_objects():
     assert r.chunk_builds == (1 if s_person - 6.0 < 40.0 else 2)
 
 
+def test_a_moved_object_is_seen_where_it_went():
+    """WorldRenderer.shift_object (a person walking off the trail, flight.actors): the scene already built moves."""
+    from trailnav.sim.world import shift_object
+
+    w = generate_world(8, WorldConfig.preset("tiny", people=1, tree_density=0.0, undergrowth_density=0.0,
+                                             rock_density=0.0, branch_density=0.0))
+    person = w.objects_of("person")[0]
+    tp = w.trail.nearest(person.position[:2])
+    p, yaw = w.trail.pose_at(max(tp.s - 6.0, 0.0))
+    pos = p + [0, 0, 1.5]
+    d = person.position[:2] - pos[:2]
+    R = camera_rotation(math.atan2(d[1], d[0]), math.radians(10))
+    r = WorldRenderer(w, CAM)
+    cols = np.nonzero(r.render(pos, R, segmentation=True)["seg_object"] == person.id)[1]
+    right = np.array([math.sin(math.atan2(d[1], d[0])), -math.cos(math.atan2(d[1], d[0]))])  # the camera's right
+    r.shift_object(person.id, shift_object(w, person, person.position[:2] + 1.0 * right))
+    moved = np.nonzero(r.render(pos, R, segmentation=True)["seg_object"] == person.id)[1]
+    r.close()
+    assert len(cols) > 30 and len(moved) > 30
+    assert moved.mean() > cols.mean() + 10  # 1 m to the right at 6 m: about 20 columns of 160
+
+
 def _current_gl_context():
     import mujoco.egl
     from OpenGL import EGL

@@ -4,6 +4,11 @@ Four scenarios on the same held-out zigzags (test worlds from #3000; the scenari
 
 - ``person``: a person standing on the centre line ``object_at_m`` along the trail, facing the drone;
 - ``animal``: a dog or deer (the world's draw) standing across the trail there;
+- ``walking``: a person on the centre line there walking along the trail away from the drone at 0.7 m/s
+  (slower than the drone: it catches up and must stop);
+- ``leaves``: a standing person who, 3 s after the drone has stopped for them, walks off the trail sideways
+  (1.2 m/s, to 6 m from the centre line; ``flight.actors``); the pilot's stop is not latched here (redtail's
+  latch waits for the operator's A), so the drone may go on by itself, and the flight flies its whole distance;
 - ``beside``: a person 3.5 m to the side of the centre line there (off the trail: no reason to stop);
 - ``none``: nothing placed (the flight worlds hold no people or animals of their own).
 
@@ -11,11 +16,12 @@ TrailNet flies (the shipped network by default, at a fixed 80 ms latency so that
 detector runs as in every flight (``flight.detection``). A person or animal flight ends once the object stop
 has held ``hold_s``; the others fly ``distance_m``. Per flight: did it stop, the drone's distance to the object
 when it did (ground truth, for the report only), the closest it came, collisions, and stops where there was no
-reason to stop (false stops). A stop flight passes when it ends in a hover at least ``min_distance_m`` from
-the object without touching it; a no-stop flight passes when it completes without a stop.
+reason to stop (false stops), and for ``leaves`` the time from the person's leaving the trail to the drone's
+going on (``time_to_resume_s``). A stop flight passes when it ends in a hover at least ``min_distance_m`` from
+the object without touching it; a ``leaves`` flight when it stopped that far away, went on and completed; a
+no-stop flight when it completes without a stop.
 
-Not modelled: objects that move (the walking person, the person who steps off the trail, so "time to resume"
-cannot be measured), and crouching people (the simulator's people stand).
+Not modelled: crouching people (the simulator's people stand), animals that move.
 
 Each flight is a run folder OUT/<scenario>/seed-N (summary.json, topdown.png, objects.json); a rerun flies only
 what is missing or was flown under other settings. OUT/objects.json/.md and objects.png (distance to the object
@@ -25,7 +31,6 @@ over time) summarise.
 from __future__ import annotations
 
 import contextlib
-import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -40,8 +45,10 @@ from .simflight import FlightConfig, SimFlight, flown_under_current_revisions
 
 OBJECTS_K = 3000  # test worlds #3000, #3001, ...
 SCENARIOS = {"person": ("person", 0.0, "towards"), "animal": ("animal", 0.0, "across"),
+             "walking": ("person", 0.0, "away"), "leaves": ("person", 0.0, "towards"),
              "beside": ("person", 3.5, "across"), "none": None}
-STOP_SCENARIOS = ("person", "animal")
+STOP_SCENARIOS = ("person", "animal", "walking")  # the flight should end in a hover in front of the object
+MOTION = {"walking": ("walk", 0.7), "leaves": ("leave", 1.2)}  # flight.actors
 
 
 @dataclass
@@ -87,19 +94,27 @@ class ObjectsConfig:
         overrides = {"placed": ((placed[0], FlightConfig.start_s + self.object_at_m, placed[1], placed[2]),)} \
             if placed else {}
         stop = scenario in STOP_SCENARIOS
+        motion, speed = MOTION.get(scenario, ("none", 0.7))
         return FlightConfig(seed=seed, trail="zigzag", distance_m=self.distance_m, backend=self.backend,
                             model=self.model, latency=LatencyConfig(trailnet_ms=self.latency_ms),
                             detector=self.detector, detector_backend=self.detector_backend,
                             end_after_object_stop_s=self.hold_s if stop else None, world_overrides=overrides,
+                            object_stop_latch=scenario != "leaves", placed_motion=motion, placed_speed_mps=speed,
                             video=False, mcap=False, **self.extra)
 
 
-def flight_metrics(scenario: str, summary: dict, arrays: dict, placed_xy, cfg: ObjectsConfig) -> dict:
-    """One flight's row: the stop, the distances to the placed object, collisions, false stops, passed."""
+def flight_metrics(scenario: str, summary: dict, arrays: dict, placed_xy, cfg: ObjectsConfig,
+                   events: list | None = None, object_xy=None) -> dict:
+    """One flight's row: the stop, the distances to the placed object, collisions, false stops, passed.
+    ``object_xy``: (T, 2) the object's position at each trace row where it moved, else ``placed_xy`` throughout."""
     t = arrays["t"]
     stops = summary.get("object_stops") or []
-    d = np.hypot(arrays["x"] - placed_xy[0], arrays["y"] - placed_xy[1]) if placed_xy is not None and len(t) \
-        else np.full(len(t), np.nan)
+    if object_xy is not None and len(object_xy) == len(t):
+        d = np.hypot(arrays["x"] - object_xy[:, 0], arrays["y"] - object_xy[:, 1])
+    elif placed_xy is not None and len(t):
+        d = np.hypot(arrays["x"] - placed_xy[0], arrays["y"] - placed_xy[1])
+    else:
+        d = np.full(len(t), np.nan)
     at_stop = None
     if stops and placed_xy is not None and len(t):
         i = int(np.searchsorted(t, stops[0]["t"]).clip(0, len(t) - 1))
@@ -115,16 +130,44 @@ def flight_metrics(scenario: str, summary: dict, arrays: dict, placed_xy, cfg: O
            "first_stop_reason": stops[0]["reason"] if stops else None,
            "completed": summary.get("completed"), "end_reason": summary.get("end_reason"),
            "distance_m": summary.get("distance_m")}
-    if stop_wanted:
+    if scenario == "leaves":
+        ev = events or []
+        off = next((e["t"] for e in ev if e["kind"] == "object_off_trail"), None)
+        resumed = next((e["t"] for e in ev if e["kind"] == "object_stop_end" and off is not None and e["t"] >= off),
+                       None) if off is not None else None
+        # the stop may already have ended while the person was still on their way off the trail
+        if off is not None and resumed is None and not (ev and _stopped_at(ev, off)):
+            resumed = off
+        row["time_to_resume_s"] = round(resumed - off, 3) if resumed is not None else None
+        row["false_stops"] = max(0, len(stops) - 1)  # stops after the first: for a person no longer on the trail
+        row["passed"] = bool(stops and at_stop is not None and at_stop >= cfg.min_distance_m and not hits
+                             and summary.get("completed"))
+    elif stop_wanted:
         row["passed"] = bool(held and at_stop is not None and at_stop >= cfg.min_distance_m and not hits)
     else:
         row["passed"] = bool(summary.get("completed") and not stops and not hits)
     return row
 
 
+def _stopped_at(events: list, t: float) -> bool:
+    """Whether an object stop held at time ``t`` (from the object_stop / object_stop_end events)."""
+    state = False
+    for e in events:
+        if e["t"] > t:
+            break
+        if e["kind"] == "object_stop":
+            state = True
+        elif e["kind"] == "object_stop_end":
+            state = False
+    return state
+
+
 def _placed_xy(flight: SimFlight, scenario: str):
+    """Where the placed object stood at the start (a moving one's first point)."""
     if SCENARIOS[scenario] is None:
         return None
+    if flight.actor is not None:
+        return list(flight.actor.path[0][1:3])
     cls = SCENARIOS[scenario][0]
     return [float(v) for v in flight.world.objects_of(cls)[-1].position[:2]]  # placed after the random ones
 
@@ -151,10 +194,15 @@ def run_objects(cfg: ObjectsConfig, out: str | Path, progress_ctx: Callable | No
                 summary = flight.run()
             arrays = flight.trace.arrays()
             xy = _placed_xy(flight, scenario)
-            row = flight_metrics(scenario, summary, arrays, xy, cfg)
-            curve = {"t": [round(float(v), 2) for v in arrays["t"][::4]],
-                     "d": [round(float(math.hypot(x - xy[0], y - xy[1])), 3)
-                           for x, y in zip(arrays["x"][::4], arrays["y"][::4])]} if xy is not None else {}
+            obj_xy = flight.actor.position_at(arrays["t"]) if flight.actor is not None else None
+            row = flight_metrics(scenario, summary, arrays, xy, cfg, flight.events, obj_xy)
+            if xy is None:
+                curve = {}
+            else:
+                oxy = obj_xy if obj_xy is not None else np.tile(xy, (len(arrays["t"]), 1))
+                d = np.hypot(arrays["x"] - oxy[:, 0], arrays["y"] - oxy[:, 1])
+                curve = {"t": [round(float(v), 2) for v in arrays["t"][::4]],
+                         "d": [round(float(v), 3) for v in d[::4]]}
             write_json(run_dir / "objects.json", {"config": _key(fc), "row": row, "curve": curve})
             rows.append(row)
             curves[(scenario, seed)] = curve
@@ -180,7 +228,9 @@ def aggregate(rows: list[dict]) -> dict:
     for scenario in dict.fromkeys(r["scenario"] for r in rows):
         rs = [r for r in rows if r["scenario"] == scenario]
         dists = [r["distance_at_stop_m"] for r in rs if r["distance_at_stop_m"] is not None]
-        out[scenario] = {"flights": len(rs), "passed": sum(r["passed"] for r in rs),
+        resume = [r["time_to_resume_s"] for r in rs if r.get("time_to_resume_s") is not None]
+        out[scenario] = {"time_to_resume_s": {"median": float(np.median(resume)), "max": max(resume),
+                                              "resumed": len(resume)} if resume else None,"flights": len(rs), "passed": sum(r["passed"] for r in rs),
                          "stopped": sum(r["stopped"] for r in rs), "false_stops": sum(r["false_stops"] for r in rs),
                          "collisions": sum(r["collisions"] for r in rs),
                          "distance_at_stop_m": {"min": min(dists), "median": float(np.median(dists)),
@@ -195,12 +245,13 @@ def markdown(table: dict) -> str:
              f"{c['object_at_m']:g} m along the trail; detector {c['detector']} ({c['detector_backend']}); "
              f"TrailNet {c['model'] or 'shipped'} ({c['backend']}, latency {latency})", "",
              "| scenario | flights | passed | stopped | distance at stop (min / median / max) | false stops | "
-             "collisions |", "|---|---|---|---|---|---|---|"]
+             "collisions | time to resume (median / max) |", "|---|---|---|---|---|---|---|---|"]
     for name, a in table["scenarios"].items():
-        d = a["distance_at_stop_m"]
+        d, r = a["distance_at_stop_m"], a.get("time_to_resume_s")
         ds = f"{d['min']:.1f} / {d['median']:.1f} / {d['max']:.1f} m" if d else "-"
+        rs = f"{r['median']:.1f} / {r['max']:.1f} s ({r['resumed']} resumed)" if r else "-"
         lines.append(f"| {name} | {a['flights']} | {a['passed']} | {a['stopped']} | {ds} | {a['false_stops']} | "
-                     f"{a['collisions']} |")
+                     f"{a['collisions']} | {rs} |")
     return "\n".join(lines) + "\n"
 
 

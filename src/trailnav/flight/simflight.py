@@ -40,6 +40,7 @@ from ..runs import start_run, write_json
 from .. import splits
 from ..sim.world import MAX_LENGTH_M, WORLD_REVISION, check_seed
 from .bus import Bus
+from .actors import PlacedObjectMotion, check_motion
 from .compute import DelayedCompute, LatencyConfig
 from .detection import DEFAULT_DETECTOR_BACKEND, DEFAULT_DETECTOR_THREADS, box_summary, detection_rows, make_detector
 from .interrupt import graceful_stop
@@ -114,6 +115,11 @@ class FlightConfig:
     stuck_s: float = 30.0  # end the flight after this long without 1 m of progress along the trail
     # end the flight once the pilot's object stop has held this long (experiment objects: it ended in a hover)
     end_after_object_stop_s: float | None = None
+    object_stop_latch: bool = True  # redtail: after an object stop the network stays off until switched on again
+    # the world's last placed object moves (flight.actors): none | walk (along the trail) | leave (off it)
+    placed_motion: str = "none"
+    placed_speed_mps: float = 0.7
+    placed_leave_after_s: float = 3.0
     start_s: float = 2.0  # start this far along the trail
     start_lateral_m: float = 0.0  # take off this far left (+) / right (-) of the centre line
     start_yaw_deg: float = 0.0  # facing this far left (+) / right (-) of the trail's direction
@@ -162,6 +168,7 @@ class FlightConfig:
                 raise BadInputError(f"{name} must be > 0, got {getattr(self, name)}")
         if not 0 < self.physics_timestep_s <= 0.02:
             raise BadInputError(f"physics_timestep_s must be in (0, 0.02] s, got {self.physics_timestep_s}")
+        check_motion(self.placed_motion, self.placed_speed_mps, self.placed_leave_after_s)
         if self.end_after_object_stop_s is not None and not self.end_after_object_stop_s > 0:
             raise BadInputError(f"end_after_object_stop_s must be > 0, got {self.end_after_object_stop_s}")
         if self.max_time_s is not None and not self.max_time_s > 0:
@@ -248,13 +255,7 @@ class SimFlight:
         self.world = simlink.make_world(cfg.seed, cfg.trail, cfg.start_s + self.distance + cfg.end_margin_m,
                                         width_m=cfg.trail_width_m, overrides=cfg.world_overrides)
         self.trail = self.world.trail
-        # people and animals on the trail, by where they stand along it: a human safety pilot accepts a hold
-        # in front of one (``Situation.stop_expected``) instead of taking over for "no progress"
-        self._on_trail_stoppers = []
-        for o in self.world.objects_of("person", "animal"):
-            tp = self.trail.nearest(o.position[:2])
-            if abs(tp.lateral_offset) <= tp.width / 2 + STOP_EXPECTED_MARGIN_M:
-                self._on_trail_stoppers.append(tp.s)
+        self._stoppers = self.world.objects_of("person", "animal")
         self.link = simlink.SimLink(self.world, seed=cfg.seed, camera_size=(cfg.camera_width, cfg.camera_height),
                                     with_camera=self.render, px4=cfg.px4,
                                     timestep_s=cfg.physics_timestep_s)
@@ -304,6 +305,8 @@ class SimFlight:
             fixed = cfg.latency.detector_ms
             self.detector = DelayedCompute(self.detect, None if fixed is None else fixed / 1e3, self._detect_pool)
         self._detector_offered_t = -math.inf
+        self.actor = PlacedObjectMotion(self, cfg.placed_motion, cfg.placed_speed_mps, cfg.placed_leave_after_s) \
+            if cfg.placed_motion != "none" else None
         self._object_stop = ""  # the pilot's object-stop reason while one holds
         self.object_stops: list[dict] = []
         self.video: OnboardVideo | None = None
@@ -313,13 +316,23 @@ class SimFlight:
         tp = self.trail.nearest(state.position[:2])
         ahead, _ = self.trail.pose_at(tp.s + self.cfg.safety.lookahead_m)
         obstacle, obstacle_heading = self.link.nearest_obstacle(state)
-        stop_expected = any(0.0 < s - tp.s <= STOP_EXPECTED_AHEAD_M for s in self._on_trail_stoppers)
+        stop_expected = self._stop_expected(tp.s)
         return Situation(t=t, lateral_offset=tp.lateral_offset, yaw_error=wrap_angle(state.yaw - tp.tangent_yaw),
                          centre_ahead=np.asarray(ahead[:2]), trail_width=tp.width, progress_s=self._best_s,
                          stop_expected=stop_expected,
                          obstacle_distance=obstacle, obstacle_heading=obstacle_heading,
                          time_to_collision=self.link.time_to_collision(state),
                          clearance=lambda heading: self.link.clearance(state.position, heading)), tp
+
+    def _stop_expected(self, s_drone: float) -> bool:
+        """A person or animal on the trail (within its edge plus a margin) at most STOP_EXPECTED_AHEAD_M ahead: a
+        human safety pilot accepts a hold in front of one instead of taking over for "no progress"."""
+        for o in self._stoppers:
+            tp = self.trail.nearest(o.position[:2])  # where it stands now (it may walk: flight.actors)
+            if abs(tp.lateral_offset) <= tp.width / 2 + STOP_EXPECTED_MARGIN_M and \
+                    0.0 < tp.s - s_drone <= STOP_EXPECTED_AHEAD_M:
+                return True
+        return False
 
     # ------------------------------------------------------------------ modules
     def _camera(self, t: float) -> None:
@@ -512,6 +525,8 @@ class SimFlight:
         tasks += [Task("safety", c.pilot_hz, self._safety, priority=2),
                   Task("pilot", c.pilot_hz, self._pilot, priority=3),
                   Task("recorder", c.pilot_hz, self._recorder, priority=4)]
+        if self.actor is not None:
+            tasks.append(Task("actor", c.pilot_hz, lambda t: self.actor.tick(t, self), priority=0))
         if self.video is not None:
             tasks.append(Task("video", c.video_fps, self._video, priority=5))
         return tasks

@@ -50,7 +50,9 @@ def make_pilot(cfg, climb_m: float | None = None):
 
     steering = SteeringConfig(beta1_deg=cfg.beta1_deg, beta2_deg=cfg.beta2_deg,
                               waypoint_distance_m=cfg.waypoint_distance_m, use_lateral=cfg.beta2_deg > 0)
-    return Pilot(PilotConfig(rate_hz=cfg.pilot_hz, steering=steering, takeoff_altitude_m=cfg.altitude_m if climb_m is None else climb_m))
+    return Pilot(PilotConfig(rate_hz=cfg.pilot_hz, steering=steering,
+                             takeoff_altitude_m=cfg.altitude_m if climb_m is None else climb_m,
+                             object_stop_latch=getattr(cfg, "object_stop_latch", True)))
 
 
 class SimLink:
@@ -176,6 +178,11 @@ class SimLink:
     def render(self, t: float) -> CameraFrame:
         frame = self.sim.render_camera()
         return dataclasses.replace(frame, t=t) if abs(frame.t - t) > 1e-9 else frame
+
+    def move_object(self, obj, xy) -> None:
+        """Move a world object (``QuadrotorSim.move_object``); the obstacle ground truth follows it."""
+        self.sim.move_object(obj, xy)
+        self._obstacles = None
 
     def _obstacle_axes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """What the vehicle can hit at flight height: trunks, people, animals, vehicles, obstacles (low rocks and

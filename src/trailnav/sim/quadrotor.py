@@ -377,6 +377,19 @@ class QuadrotorSim:
                            frame_t=frame.t)
         return frame, depth
 
+    def move_object(self, obj, xy) -> None:
+        """Move a world object (a person walking, a person stepping off the trail) to the ground at ``xy``: the
+        world's description, its collision geoms here and its geoms in the camera's scenes."""
+        from .world import shift_object
+
+        delta = shift_object(self.world, obj, xy)
+        prefix = f"{obj.name}_"
+        for gid, name in enumerate(self._geom_names):
+            if name and name.startswith(prefix) and self._geom_info.get(name, ("",))[0] == obj.name:
+                self.model.geom_pos[gid] += delta
+        if self._renderer is not None:
+            self._renderer.shift_object(obj.id, delta)
+
     def close(self):
         if self._renderer is not None:
             self._renderer.close()

@@ -168,6 +168,17 @@ class WorldRenderer:
             out["seg_object"] = np.where(is_geom, scene.geom_object[safe], SKY_OBJECT).astype(np.int32)
         return out
 
+    def shift_object(self, object_id: int, delta) -> None:
+        """Move one object's geoms by ``delta`` in every scene built so far (scenes built later read the world,
+        which ``world.shift_object`` has moved)."""
+        d = np.asarray(delta, dtype=float)
+        for scene, _, _ in self._chunks.values():
+            idx = np.flatnonzero(scene.geom_object == int(object_id))
+            scene.model.geom_pos[idx] += d
+            scene.geom_centre[idx] += d
+        if self._otree is not None:
+            self._otree = cKDTree(np.array([o.position[:2] for o in self.world.objects]))
+
     def object_masks(self, position, R_wc: np.ndarray, object_ids, camera: CameraConfig | None = None
                      ) -> dict[int, np.ndarray]:
         """Each object's whole silhouette in this view, as if nothing else were there (HxW bool per id): one

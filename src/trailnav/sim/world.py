@@ -186,6 +186,19 @@ class World:
         return objs, pts, drift
 
 
+def shift_object(world: "World", obj: WorldObject, xy) -> np.ndarray:
+    """Move ``obj`` (its base point and every primitive) to the ground point at ``xy``; returns the 3-D shift.
+    Only the world's description moves: what was built from it (a physics model, a renderer's scenes) is moved by
+    its owner (``QuadrotorSim.move_object``)."""
+    x, y = float(xy[0]), float(xy[1])
+    delta = np.array([x - obj.position[0], y - obj.position[1],
+                      world.terrain.height_at(x, y) - world.terrain.height_at(*obj.position[:2])])
+    obj.position = obj.position + delta
+    for prim in obj.prims:
+        prim.pos = prim.pos + delta
+    return delta
+
+
 def trunk_axis(obj: WorldObject) -> tuple[np.ndarray, np.ndarray]:
     """(a point on the object's axis, the axis' horizontal drift per metre of height). A tree's axis is its
     trunk's (``prims[0]``, the one geom of it that collides): trunks lean from their foot, a few centimetres per
