@@ -76,3 +76,18 @@ def test_no_detector_and_a_wrong_file(detectors):
         SimFlight(_cfg(detectors["trail"]))
     with pytest.raises(BadInputError, match="no such file"):
         SimFlight(_cfg(detectors["trail"].parent / "missing.safetensors"))
+
+
+def test_auto_runs_the_shipped_detector_where_the_flight_renders_anyway(detectors, monkeypatch):
+    """detector "auto": TRAILNAV_DETECTOR (or models/detector.safetensors); an oracle flight without a camera
+    runs none rather than render only for it."""
+    monkeypatch.setenv("TRAILNAV_DETECTOR", str(detectors["nothing"]))
+    blind = SimFlight(FlightConfig(trail="straight", distance_m=3.0, backend="oracle", video=False, mcap=False))
+    assert blind.detect is None and not blind.render
+    assert blind.detector_info["detector"] == "none (auto: this flight renders no camera)"
+    seeing = SimFlight(FlightConfig(trail="straight", distance_m=3.0, backend="oracle", video=False, mcap=False,
+                                    render=True, detector_backend="torch-fp32"))
+    assert seeing.detect is not None and seeing.detector_info["detector"] == str(detectors["nothing"])
+    monkeypatch.setenv("TRAILNAV_DETECTOR", str(detectors["nothing"].parent / "gone.safetensors"))
+    with pytest.raises(BadInputError, match="TRAILNAV_DETECTOR"):
+        SimFlight(FlightConfig(trail="straight", distance_m=3.0, backend="oracle", render=True))

@@ -3,7 +3,8 @@
 Which detector a flight runs (``FlightConfig.detector``):
 
 - ``"auto"`` (the default): the shipped detector (``models/detector.safetensors``, or the file env
-  ``TRAILNAV_DETECTOR`` names) when there is one, else none; the summary says which;
+  ``TRAILNAV_DETECTOR`` names) when there is one, else none; the summary says which. A ground-truth (oracle)
+  flight that renders no camera (no video, no MCAP) runs none: it would render only for the detector;
 - ``"none"``: no detector (the pilot's object stop can then never fire);
 - a path: that detector's weights (a ``trailnav train-detector`` run's ``model.safetensors``).
 

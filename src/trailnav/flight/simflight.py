@@ -245,9 +245,16 @@ class SimFlight:
             estimator, estimator_info = make_estimator(cfg)
         self.estimator, self.estimator_info = estimator, estimator_info or {}
         self.oracle_cfg = OracleConfig(lateral=cfg.backend != "oracle-3class")
-        self.detect, self.detector_info = make_detector(cfg.detector, cfg.detector_backend, cfg.detector_threads)
-        needs_frames = self.estimator is not None or self.detect is not None or \
-            (self.out is not None and (cfg.video or cfg.mcap))
+        renders = (self.estimator is not None or (self.out is not None and (cfg.video or cfg.mcap))) \
+            if cfg.render is None else cfg.render
+        if str(cfg.detector).lower() == "auto" and not renders:
+            # a ground-truth flight without a camera: rendering frames only for the detector would make every such
+            # flight several times slower; a detector named explicitly still runs (and makes the flight render)
+            self.detect, self.detector_info = None, {"detector": "none (auto: this flight renders no camera)"}
+        else:
+            self.detect, self.detector_info = make_detector(cfg.detector, cfg.detector_backend,
+                                                            cfg.detector_threads)
+        needs_frames = renders or self.detect is not None
         self.render = needs_frames if cfg.render is None else cfg.render
         if (self.estimator is not None or self.detect is not None) and not self.render:
             raise BadInputError("a network backend or a detector needs camera frames (render=False)")
