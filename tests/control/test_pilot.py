@@ -226,6 +226,18 @@ def test_object_stop_classes_configurable_and_unlatched():
     assert p.step(2.5, S(2.5), trail(2.5)).source == "trail"  # detection aged out, no latch
 
 
+@pytest.mark.parametrize("x, band, stops", [
+    (300, 1.0, True), (600, 1.0, True),  # redtail's rule: anywhere in the frame
+    (300, 0.5, True),  # centre 320 of 640: in the middle half
+    (600, 0.5, False),  # centre 620: near the right edge (a person beside the trail)
+    (470, 0.5, False), (460, 0.5, True),  # the band's edge at 0.75 of the width: centres 490 and 480
+])
+def test_object_stop_centre_band(x, band, stops):
+    p = flying(PilotConfig(object_stop_centre_fraction=band))
+    det = Detections(t=0.1, boxes=(Detection(14, "person", 0.6, x, 100, 40, 200),), image_width=640, image_height=360)
+    assert (p.step(0.1, S(0.1), trail(0.1), det).source == "hover") == stops
+
+
 def test_obstacle_stop_with_hysteresis():
     p = flying(PilotConfig(obstacle_stop_m=1.5, obstacle_resume_m=2.0))
     assert p.step(0.1, S(0.1), trail(0.1), obstacles=Obstacles(0.1, 1.6)).source == "trail"

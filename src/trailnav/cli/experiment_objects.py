@@ -27,6 +27,9 @@ def objects(
     model: Optional[Path] = typer.Option(None, help="TrailNet weights (default: the shipped model)."),
     backend: str = typer.Option("openvino-bf16", help="TrailNet's inference backend."),
     latency: str = typer.Option("80", help="TrailNet's latency in ms, or 'measured'."),
+    centre_band: float = typer.Option(1.0, "--centre-band", help="Only boxes centred in the middle this share of "
+                                                                 "the frame's width stop the drone (1.0: any box, "
+                                                                 "redtail's rule)."),
 ):
     """Fly held-out zigzags with a person, an animal, a person beside the trail, or nothing, ahead: did the
     drone stop, how far from the object, did it touch it, and did it stop where there was nothing to stop for."""
@@ -43,7 +46,7 @@ def objects(
     kw = {} if first_seed is None else {"first_seed": first_seed}
     cfg = ObjectsConfig(scenarios=tuple(scenario) or tuple(SCENARIOS), flights=flights, object_at_m=object_at,
                         distance_m=distance, detector=detector, detector_backend=detector_backend,
-                        backend=backend, model=model_path, latency_ms=latency_ms, **kw)
+                        backend=backend, model=model_path, latency_ms=latency_ms, centre_fraction=centre_band, **kw)
     cfg.validate()  # before the first progress bar
     table = run_objects(cfg, out, progress_ctx=lambda label, goal: flight_progress(label[:28], goal))
     print(markdown(table), end="")

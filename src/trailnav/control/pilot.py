@@ -68,6 +68,9 @@ class PilotConfig:
     object_stop_min_prob: float = 0.2
     object_stop_height_fraction: float = 0.25
     object_stop_latch: bool = True  # redtail: the network stays off until A is pressed
+    # only boxes whose centre lies in the middle this share of the frame's width stop the drone (1.0: any box,
+    # redtail's rule, which also stops for a person standing beside the trail once the drone is near)
+    object_stop_centre_fraction: float = 1.0
     detections_max_age_s: float = 2.0  # the detector runs at ~1 Hz
     # obstacle stop
     obstacle_stop: bool = True
@@ -463,10 +466,12 @@ class Pilot:
         det = self._detections
         if not cfg.object_stop or det is None or t - det.t > cfg.detections_max_age_s or det.image_height <= 0:
             return ""
+        half_band = cfg.object_stop_centre_fraction / 2
         for b in det.boxes:
             frac = b.h / det.image_height
+            centre = (b.x + b.w / 2) / det.image_width if det.image_width > 0 else 0.5
             if b.name in cfg.object_stop_classes and b.prob >= cfg.object_stop_min_prob and \
-                    frac > cfg.object_stop_height_fraction:
+                    frac > cfg.object_stop_height_fraction and abs(centre - 0.5) <= half_band:
                 if cfg.object_stop_latch:
                     self._object_latched = True
                     self.dnn_enabled = False

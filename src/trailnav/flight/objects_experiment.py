@@ -65,6 +65,7 @@ class ObjectsConfig:
     backend: str = "openvino-bf16"
     model: str | None = None
     latency_ms: float | None = 80.0
+    centre_fraction: float = 1.0  # the pilot's object_stop_centre_fraction (1.0: redtail's whole-frame rule)
     extra: dict = field(default_factory=dict)  # further FlightConfig settings
 
     def validate(self) -> "ObjectsConfig":
@@ -100,6 +101,7 @@ class ObjectsConfig:
                             detector=self.detector, detector_backend=self.detector_backend,
                             end_after_object_stop_s=self.hold_s if stop else None, world_overrides=overrides,
                             object_stop_latch=scenario != "leaves", placed_motion=motion, placed_speed_mps=speed,
+                            object_stop_centre_fraction=self.centre_fraction,
                             video=False, mcap=False, **self.extra)
 
 
@@ -241,9 +243,11 @@ def aggregate(rows: list[dict]) -> dict:
 def markdown(table: dict) -> str:
     c = table["config"]
     latency = "measured" if c["latency_ms"] is None else f"fixed {c['latency_ms']:g} ms"
+    trailnet = "ground truth" if str(c["backend"]).startswith("oracle") else (c["model"] or "shipped")
     lines = [f"Objects experiment: {c['flights']} test zigzag(s) per scenario from seed {c['first_seed']}, object "
              f"{c['object_at_m']:g} m along the trail; detector {c['detector']} ({c['detector_backend']}); "
-             f"TrailNet {c['model'] or 'shipped'} ({c['backend']}, latency {latency})", "",
+             f"TrailNet {trailnet} ({c['backend']}, latency {latency}); object stop for boxes centred in the middle "
+             f"{c.get('centre_fraction', 1.0):g} of the frame's width", "",
              "| scenario | flights | passed | stopped | distance at stop (min / median / max) | false stops | "
              "collisions | time to resume (median / max) |", "|---|---|---|---|---|---|---|---|"]
     for name, a in table["scenarios"].items():

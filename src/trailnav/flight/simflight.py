@@ -116,6 +116,7 @@ class FlightConfig:
     # end the flight once the pilot's object stop has held this long (experiment objects: it ended in a hover)
     end_after_object_stop_s: float | None = None
     object_stop_latch: bool = True  # redtail: after an object stop the network stays off until switched on again
+    object_stop_centre_fraction: float = 1.0  # only boxes centred in the middle this share of the width stop it
     # the world's last placed object moves (flight.actors): none | walk (along the trail) | leave (off it)
     placed_motion: str = "none"
     placed_speed_mps: float = 0.7
@@ -169,6 +170,8 @@ class FlightConfig:
         if not 0 < self.physics_timestep_s <= 0.02:
             raise BadInputError(f"physics_timestep_s must be in (0, 0.02] s, got {self.physics_timestep_s}")
         check_motion(self.placed_motion, self.placed_speed_mps, self.placed_leave_after_s)
+        if not (math.isfinite(self.object_stop_centre_fraction) and 0.0 < self.object_stop_centre_fraction <= 1.0):
+            raise BadInputError(f"object_stop_centre_fraction must be in (0, 1], got {self.object_stop_centre_fraction}")
         if self.end_after_object_stop_s is not None and not self.end_after_object_stop_s > 0:
             raise BadInputError(f"end_after_object_stop_s must be > 0, got {self.end_after_object_stop_s}")
         if self.max_time_s is not None and not self.max_time_s > 0:

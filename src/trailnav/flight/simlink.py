@@ -52,7 +52,8 @@ def make_pilot(cfg, climb_m: float | None = None):
                               waypoint_distance_m=cfg.waypoint_distance_m, use_lateral=cfg.beta2_deg > 0)
     return Pilot(PilotConfig(rate_hz=cfg.pilot_hz, steering=steering,
                              takeoff_altitude_m=cfg.altitude_m if climb_m is None else climb_m,
-                             object_stop_latch=getattr(cfg, "object_stop_latch", True)))
+                             object_stop_latch=getattr(cfg, "object_stop_latch", True),
+                             object_stop_centre_fraction=getattr(cfg, "object_stop_centre_fraction", 1.0)))
 
 
 class SimLink:
