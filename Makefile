@@ -27,14 +27,17 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(VENV)/bin/trailnav demo
 
-# Each test folder runs in its own pytest process: native state one folder leaves behind (GL contexts, inference
-# runtimes' thread pools) cannot reach another. Every folder runs even when one fails; the exit status says if any did.
-TEST_GROUPS := tests/control tests/deploy tests/flight tests/learn tests/nets tests/perception tests/sim \
-	tests/vehicles "tests/test_*.py"
+# Each test folder runs in its own pytest process, and in the folders that fly, train and render most each test
+# file does: native state one leaves behind (GL contexts, inference runtimes' thread pools) cannot reach another,
+# and a native crash takes down one file's tests, not the rest. Every group runs even when one fails; the exit
+# status says if any did.
+TEST_GROUPS := tests/control $(sort $(wildcard tests/deploy/test_*.py)) $(sort $(wildcard tests/flight/test_*.py)) \
+	$(sort $(wildcard tests/learn/test_*.py)) tests/nets tests/perception tests/sim tests/vehicles "tests/test_*.py"
 
 test: $(STAMP)
-	@status=0; for group in $(TEST_GROUPS); do echo "== $$group"; $(PY) -m pytest -q $$group || status=1; done; \
-	exit $$status
+	@status=0; failed=""; for group in $(TEST_GROUPS); do echo "== $$group"; \
+	$(PY) -m pytest -q $$group || { status=1; failed="$$failed $$group"; }; done; \
+	if [ $$status -ne 0 ]; then echo "failed:$$failed"; fi; exit $$status
 
 check: $(STAMP)
 	$(PY) -m pytest -q -m "not slow"
