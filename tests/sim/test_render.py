@@ -173,31 +173,27 @@ def test_a_moved_object_is_seen_where_it_went():
     assert moved.mean() > cols.mean() + 10  # 1 m to the right at 6 m: about 20 columns of 160
 
 
-def _current_gl_context():
-    import mujoco.egl
-    from OpenGL import EGL
-
-    return EGL.eglGetCurrentContext() if mujoco.egl.EGL_DISPLAY is not None else None
-
-
-def test_closing_one_renderer_while_another_is_current_leaves_the_other_whole(tiny_world):
-    """MuJoCo's Renderer.close destroys its EGL context with whatever this thread rendered with last still
-    current; with another renderer's context current that corrupts the heap (a segfault much later). Closed
-    through WorldRenderer nothing is current when a context goes, and the other renderer renders as before."""
-    import os
-
-    if os.environ.get("MUJOCO_GL", "egl") != "egl":
-        pytest.skip("the EGL context rule")
+def test_renderers_share_their_threads_gl_context_and_closing_one_leaves_the_other_whole(tiny_world):
+    """mujoco.Renderer makes and destroys a GL context of its own each time; on a CPU's EGL (llvmpipe) that churn
+    corrupts the heap now and then. WorldRenderer's renderers share one context per thread, which outlives them."""
     pos, R = _pose(tiny_world, 8.0)
     keep, drop = WorldRenderer(tiny_world, CAM), WorldRenderer(tiny_world, CAM)
     before = keep.render(pos, R)["rgb"]
     drop.render(pos, R)
-    keep.render(pos, R)  # keep's context is now the current one
-    assert _current_gl_context()
+
+    def context(r):
+        (renderer,) = [x for _, _, rs in r._chunks.values() for x in rs.values()]
+        return renderer._gl_context._context
+
+    assert context(keep) is context(drop)
+    shared = context(drop)
     drop.close()
-    assert not _current_gl_context()  # unbound before the destroy, not left to a freed context
     assert np.array_equal(keep.render(pos, R)["rgb"], before)
+    assert context(keep) is shared
+    again = WorldRenderer(tiny_world, CAM)
+    assert np.array_equal(again.render(pos, R)["rgb"], before) and context(again) is shared
     keep.close()
+    again.close()
 
 
 def test_a_renderer_dropped_in_another_thread_is_freed_by_its_own(tiny_world):

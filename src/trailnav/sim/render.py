@@ -21,30 +21,63 @@ from .world import CLASS_ID, World
 SKY_OBJECT = 0
 
 # Renderers dropped in a thread other than the one that made them (a garbage collection in the video writer's or
-# the inference pool's thread), kept alive here until their own thread frees them: an EGL context is bound to the
-# thread that made it current, and freeing it from another one corrupts the driver's state.
+# the inference pool's thread), kept alive here until their own thread frees them: a GL context is bound to the
+# thread that made it current, and freeing through it from another one corrupts the driver's state.
 _orphans: dict[int, list[mujoco.Renderer]] = {}
 _orphans_lock = threading.Lock()
 
+# One GL context per thread, for the thread's life, shared by every renderer made there. mujoco.Renderer makes and
+# destroys a context of its own each time; with the EGL driver of a CPU machine (Mesa llvmpipe) that churn (a
+# flight's chunks, hundreds of renderers in a test session, a dataset's trails) corrupts the heap now and then: a
+# segfault much later, somewhere else. A renderer's own GPU state (MjrContext: textures, framebuffers) is still
+# made and freed with it, inside the shared context.
+_thread_gl = threading.local()
+_new_renderer_lock = threading.Lock()
 
-def _unbind_current_context() -> None:
-    """Make no GL context current on this thread. MuJoCo's ``Renderer.close`` destroys its EGL context while
-    whichever context this thread rendered with last is still current when that is another renderer's; on the
-    one EGL display all renderers share, that corrupts the heap (a segfault much later, somewhere else).
-    Destroyed with nothing current, the context goes cleanly."""
-    egl = getattr(mujoco, "egl", None)
-    display = getattr(egl, "EGL_DISPLAY", None) if egl is not None else None
-    if display is None:
-        return
-    from OpenGL import EGL
 
-    if EGL.eglGetCurrentContext():
-        EGL.eglMakeCurrent(display, EGL.EGL_NO_SURFACE, EGL.EGL_NO_SURFACE, EGL.EGL_NO_CONTEXT)
+class _SharedContext:
+    """Stands in for MuJoCo's GLContext class while a renderer is made: every instance on a thread uses that
+    thread's one context, and ``free`` leaves it alive."""
+
+    platform = None  # the platform's GLContext class (EGL, OSMesa, GLFW), set when first used
+
+    def __init__(self, max_width: int, max_height: int):
+        ctx = getattr(_thread_gl, "context", None)
+        if ctx is None:
+            ctx = _thread_gl.context = _SharedContext.platform(max(max_width, 1280), max(max_height, 1280))
+        self._context = ctx
+
+    def make_current(self):
+        self._context.make_current()
+
+    def as_current(self):
+        return self._context.as_current()
+
+    def free(self):
+        pass  # the thread's context outlives its renderers
+
+    def __del__(self):
+        pass
+
+
+def _new_renderer(model: mujoco.MjModel, height: int, width: int) -> mujoco.Renderer:
+    """A mujoco.Renderer on this thread's shared GL context (see ``_SharedContext``)."""
+    from mujoco.rendering.classic import gl_context
+
+    with _new_renderer_lock:
+        platform = gl_context.GLContext
+        if platform is None:  # MUJOCO_GL=disable: no context at all
+            return mujoco.Renderer(model, height, width)
+        _SharedContext.platform = platform if platform is not _SharedContext else _SharedContext.platform
+        gl_context.GLContext = _SharedContext
+        try:
+            return mujoco.Renderer(model, height, width)
+        finally:
+            gl_context.GLContext = platform
 
 
 def close_renderer(renderer: mujoco.Renderer) -> None:
-    """Free a MuJoCo renderer and its GL context safely (see ``_unbind_current_context``)."""
-    _unbind_current_context()
+    """Free a renderer's GPU state (its context stays: ``_SharedContext``)."""
     renderer.close()
 
 
@@ -112,7 +145,7 @@ class WorldRenderer:
         if key not in renderers:
             _free_orphans()
             try:
-                renderers[key] = mujoco.Renderer(scene.model, cam.height, cam.width)
+                renderers[key] = _new_renderer(scene.model, cam.height, cam.width)
             except Exception as e:  # no GL platform, no EGL device, ...
                 import os
 
