@@ -240,8 +240,8 @@ def _maybe_crash_for_test(i: int) -> None:
 def _render_pool(out: Path, cfg: DatasetConfig, todo: list[int], workers: int, bar) -> list[tuple[int, str]]:
     """Render ``todo`` in ``workers`` processes; returns the trails that raised, with their errors.
 
-    A worker that dies outright (a rare native crash in the GL driver; ``sim.render.close_renderer`` avoids the
-    one cause known) breaks the pool; the trails not finished are rendered again in a fresh pool. Only pools that die without finishing
+    A worker that dies outright (a rare native crash in the GL driver; ``sim.render``'s one GL context per thread
+    avoids the cause known, context churn) breaks the pool; the trails not finished are rendered again in a fresh pool. Only pools that die without finishing
     a single trail count against ``MAX_POOL_RESTARTS`` (in a row), so a long dataset survives any number of rare crashes
     while a trail that crashes every time still ends the run."""
     import multiprocessing as mp
