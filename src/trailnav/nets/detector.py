@@ -31,9 +31,9 @@ pass; ``yolo-redtail`` is 20 GMAC).
 Measured forward time (torch fp32, batch 1): ``OMP_NUM_THREADS=2 python -c "from trailnav.nets import detector;
 print(detector.measure())"``. On a 2-vCPU AMD EPYC (AVX2 only), torch 2.13.0, with other jobs keeping the load
 average at 4.1 and 4.4 in two runs: fastest of 100 calls 16.5 and 20.5 ms (medians 32 and 432 ms: those
-measure the other jobs); ``yolo-redtail`` fastest of 5, 894 and 2451 ms. Not measured yet: a quiet machine,
-its rate with TrailNet running beside it, its other backends. It is untrained: the shape is chosen on cost
-and geometry, not on accuracy.
+measure the other jobs); ``yolo-redtail`` fastest of 5, 894 and 2451 ms. The shape was chosen on cost and
+geometry before any training; the trained network's accuracy and its speed on every backend are in
+``models/detector.md``.
 """
 
 from __future__ import annotations

@@ -46,6 +46,7 @@ class _SharedContext:
         if ctx is None:
             ctx = _thread_gl.context = _SharedContext.platform(max(max_width, 1280), max(max_height, 1280))
         self._context = ctx
+        _clean_slate(ctx)
 
     def make_current(self):
         self._context.make_current()
@@ -57,6 +58,22 @@ class _SharedContext:
         pass  # the thread's context outlives its renderers
 
     def __del__(self):
+        pass
+
+
+def _clean_slate(ctx) -> None:
+    """Before a renderer's GPU state is made in the shared context: the default framebuffer bound (not the
+    last renderer's offscreen one) and no GL error left pending from earlier calls, which MuJoCo would otherwise
+    report as its own (a MUJOCO_LOG.TXT warning in the working folder)."""
+    try:
+        from OpenGL import GL
+
+        ctx.make_current()
+        GL.glBindFramebuffer(GL.GL_FRAMEBUFFER, 0)
+        for _ in range(8):
+            if GL.glGetError() == GL.GL_NO_ERROR:
+                break
+    except Exception:  # no PyOpenGL for this platform: MuJoCo's own checks still run
         pass
 
 
