@@ -164,8 +164,12 @@ def test_fly_live_keeps_the_network_off_until_a_is_pressed(video, model_file, tm
 
 def run_fly_connect(port, video, model_file, out, *extra, on_line=None):
     """`trailnav fly --connect` as a user runs it, stdin a pipe (the terminal); ``on_line(line, stdin)`` sees
-    each line it prints. Returns (returncode, stdout lines, stderr)."""
+    each line it prints. Returns (returncode, stdout lines, stderr). No object detector unless ``extra`` names
+    one: these flights test the link and the network switch, and the test video (a light band on grey noise)
+    is no forest, so what the shipped detector makes of it would decide them (its own test is below)."""
     env = {**os.environ, "MAVLINK20": "1"}
+    if "--detector" not in extra:
+        extra = ("--detector", "none", *extra)
     proc = subprocess.Popen([sys.executable, "-m", "trailnav", "fly", "--connect", f"udp:127.0.0.1:{port}",
                              "--camera", str(video), "--backend", "torch-fp32", "--model", str(model_file),
                              "--altitude", "1.0", "--out", str(out), *extra], env=env, text=True, bufsize=1,

@@ -82,12 +82,13 @@ def test_auto_runs_the_shipped_detector_where_the_flight_renders_anyway(detector
     """detector "auto": TRAILNAV_DETECTOR (or models/detector.safetensors); an oracle flight without a camera
     runs none rather than render only for it."""
     monkeypatch.setenv("TRAILNAV_DETECTOR", str(detectors["nothing"]))
-    blind = SimFlight(FlightConfig(trail="straight", distance_m=3.0, backend="oracle", video=False, mcap=False))
+    blind = SimFlight(FlightConfig(trail="straight", distance_m=3.0, backend="oracle", video=False, mcap=False,
+                                   detector="auto"))
     assert blind.detect is None and not blind.render
     assert blind.detector_info["detector"] == "none (auto: this flight renders no camera)"
     seeing = SimFlight(FlightConfig(trail="straight", distance_m=3.0, backend="oracle", video=False, mcap=False,
-                                    render=True, detector_backend="torch-fp32"))
+                                    render=True, detector="auto", detector_backend="torch-fp32"))
     assert seeing.detect is not None and seeing.detector_info["detector"] == str(detectors["nothing"])
     monkeypatch.setenv("TRAILNAV_DETECTOR", str(detectors["nothing"].parent / "gone.safetensors"))
     with pytest.raises(BadInputError, match="TRAILNAV_DETECTOR"):
-        SimFlight(FlightConfig(trail="straight", distance_m=3.0, backend="oracle", render=True))
+        SimFlight(FlightConfig(trail="straight", distance_m=3.0, backend="oracle", render=True, detector="auto"))

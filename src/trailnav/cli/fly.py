@@ -24,7 +24,7 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
                   joy_type: str = "shield", settings: Optional[list[str]] = None, baud: int = 921600,
                   out: Optional[Path] = None, land: bool = True, vehicle_type: str = "drone",
                   rover_preset: str = "nomad", calib: Optional[Path] = None, auto_start: bool = False,
-                  keyboard=None, detector: str = "auto") -> dict:
+                  keyboard=None, detector: str = "none") -> dict:
     """Connect to PX4, take off to ``altitude``, follow the trail for ``duration`` s, land. Returns a summary.
 
     The network starts off, as in redtail: the operator switches it on with the gamepad's A button or a line
@@ -289,9 +289,10 @@ def fly(
     video: bool = typer.Option(True, "--video/--no-video", help="Simulation: write the onboard video."),
     sim_camera: str = typer.Option("320x180", "--sim-camera", help="Simulation: rendered camera size WxH."),
     json_out: bool = typer.Option(False, "--json", help="Simulation: print the summary as one JSON line."),
-    detector: str = typer.Option("auto", help="The object detector the pilot stops for people and animals with: "
-                                              "auto (the shipped models/detector.safetensors if there is one), "
-                                              "none, or a detector's .safetensors."),
+    detector: str = typer.Option("none", help="The object detector the pilot stops for people and animals with: "
+                                              "none (the default: the shipped detector sometimes sees a person "
+                                              "where there is none, models/detector.md), auto (the shipped "
+                                              "models/detector.safetensors), or a detector's .safetensors."),
 ):
     """Fly TrailNet. Without --connect: the simulated quadrotor along a freshly generated held-out forest trail
     (writes summary.json, topdown.png, onboard.mp4 and flight.mcap to the run folder). With --connect: a PX4

@@ -4,7 +4,7 @@ Four scenarios on the same held-out zigzags (test worlds from #3000; the scenari
 
 - ``person``: a person standing on the centre line ``object_at_m`` along the trail, facing the drone;
 - ``animal``: a dog or deer (the world's draw) standing across the trail there;
-- ``walking``: a person on the centre line there walking along the trail away from the drone at 0.7 m/s
+- ``walking``: a person on the centre line there strolling along the trail away from the drone at 0.4 m/s
   (slower than the drone: it catches up and must stop);
 - ``leaves``: a standing person who, 3 s after the drone has stopped for them, walks off the trail sideways
   (1.2 m/s, to 6 m from the centre line; ``flight.actors``); the pilot's stop is not latched here (redtail's
@@ -48,7 +48,9 @@ SCENARIOS = {"person": ("person", 0.0, "towards"), "animal": ("animal", 0.0, "ac
              "walking": ("person", 0.0, "away"), "leaves": ("person", 0.0, "towards"),
              "beside": ("person", 3.5, "across"), "none": None}
 STOP_SCENARIOS = ("person", "animal", "walking")  # the flight should end in a hover in front of the object
-MOTION = {"walking": ("walk", 0.7), "leaves": ("leave", 1.2)}  # flight.actors
+# flight.actors. The walker strolls at 0.4 m/s: the drone flies at about 1 m/s, so it closes from 35 m to the stop's
+# 11 m within the flight (at 0.7 m/s it would close only 0.3 m/s and end a 60 m flight 15 m behind, never stopped for).
+MOTION = {"walking": ("walk", 0.4), "leaves": ("leave", 1.2)}
 
 
 @dataclass

@@ -100,8 +100,9 @@ class FlightConfig:
     camera_height: int = 180
     camera_hz: float = 30.0
     trailnet_hz: float = 30.0
-    # The object detector (flight.detection): "auto" = the shipped one if there is one, "none", or a file
-    detector: str | None = "auto"
+    # The object detector (flight.detection): "none" (the default: the shipped detector stops the drone for people
+    # that are not there now and then, models/detector.md), "auto" = the shipped one, or a file
+    detector: str | None = "none"
     detector_backend: str = DEFAULT_DETECTOR_BACKEND
     detector_threads: int | None = DEFAULT_DETECTOR_THREADS
     detector_hz: float = 10.0
