@@ -1,6 +1,7 @@
 """Wall-clock flight: a video file as the camera, TrailNet (torch-fp32, random weights) in a worker thread,
 the pilot at 20 Hz, PX4Vehicle against sim serve's MAVLink server on loopback, and `trailnav fly --connect`."""
 
+import contextlib
 import json
 import os
 import socket
@@ -75,7 +76,10 @@ def test_camera_source_errors(tmp_path):
 
 
 @pytest.mark.slow
-def test_fly_live_against_sim_serve(video, model_file, tmp_path):
+@contextlib.contextmanager
+def sim_serve_rig(video):
+    """(vehicle, camera): a PX4Vehicle connected over loopback to an in-process sim serve MAVLink server, and the
+    test video as the camera; all closed after."""
     from trailnav.sim.mavlink_server import MavlinkServer, ServerConfig
     from trailnav.sim.quadrotor import QuadrotorSim
     from trailnav.vehicles.px4 import PX4Vehicle
@@ -87,13 +91,18 @@ def test_fly_live_against_sim_serve(video, model_file, tmp_path):
     cam = CameraSource(str(video))
     try:
         assert vehicle.wait_connected(5.0)
-        net = make_backend("torch-fp32", model_file)
-        res = fly_live(vehicle, cam, net, pilot_config=PilotConfig(takeoff_altitude_m=1.0), duration_s=6.0,
-                       log_path=tmp_path / "flight.jsonl")
+        yield vehicle, cam
     finally:
         cam.close()
         vehicle.close()
         server.stop()
+
+
+def test_fly_live_against_sim_serve(video, model_file, tmp_path):
+    with sim_serve_rig(video) as (vehicle, cam):
+        net = make_backend("torch-fp32", model_file)
+        res = fly_live(vehicle, cam, net, pilot_config=PilotConfig(takeoff_altitude_m=1.0), duration_s=6.0,
+                       log_path=tmp_path / "flight.jsonl")
     assert res.final_mode == LANDED
     assert res.estimates > 20 and res.inference_ms_p50 is not None
     rows = [json.loads(line) for line in (tmp_path / "flight.jsonl").read_text().splitlines()]
@@ -453,26 +462,13 @@ def test_fly_live_runs_the_detector_and_its_object_stop_switches_the_network_off
 
     from trailnav.deploy.backends import create_backend
     from trailnav.flight.mcaplog import read_log
-    from trailnav.sim.mavlink_server import MavlinkServer, ServerConfig
-    from trailnav.sim.quadrotor import QuadrotorSim
-    from trailnav.vehicles.px4 import PX4Vehicle
 
     detect = create_backend("torch-fp32", fixed_detector(tmp_path / "person.safetensors", True),
                             task="detect").detector()
-    port = free_port()
-    server = MavlinkServer(QuadrotorSim(seed=0), ServerConfig(target=f"udp:127.0.0.1:{port}",
-                                                              bind_host="127.0.0.1")).start()
-    vehicle = PX4Vehicle(f"udp:127.0.0.1:{port}")
-    cam = CameraSource(str(video))
-    try:
-        assert vehicle.wait_connected(5.0)
+    with sim_serve_rig(video) as (vehicle, cam):
         res = fly_live(vehicle, cam, make_backend("torch-fp32", model_file),
                        pilot_config=PilotConfig(takeoff_altitude_m=1.0, dnn_enabled_at_start=True), duration_s=3.0,
                        mcap_path=tmp_path / "flight.mcap", detector=detect, detector_hz=5.0)
-    finally:
-        cam.close()
-        vehicle.close()
-        server.stop()
     assert res.detections and res.detector_ms_p50 is not None
     assert res.network[0][1] == "on" and res.network[-1][1] == "off"  # the object stop's latch
     dets = read_log(tmp_path / "flight.mcap")["/detections"]

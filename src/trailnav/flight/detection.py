@@ -56,8 +56,9 @@ def detector_path(spec: str | None) -> Path | None:
 def make_detector(spec: str | None, backend_name: str = DEFAULT_DETECTOR_BACKEND,
                   threads: int | None = DEFAULT_DETECTOR_THREADS, calib: str | None = None
                   ) -> tuple[Callable[[CameraFrame], Detections] | None, dict]:
-    """(frame -> Detections with ``latency_s``-free timing, info for the summary), or (None, info) for none.
-    A file that is not an object detector is one line, before the flight starts."""
+    """(frame -> (Detections, compute seconds), info for the summary), or (None, info) for none: the compute
+    callable ``flight.compute.DelayedCompute`` takes. A file that is not an object detector is one line, before
+    the flight starts."""
     path = detector_path(spec)
     if path is None:
         why = "switched off" if spec is not None and str(spec).lower() in DETECTOR_OFF else \

@@ -85,7 +85,7 @@ def _new_renderer(model: mujoco.MjModel, height: int, width: int) -> mujoco.Rend
         platform = gl_context.GLContext
         if platform is None:  # MUJOCO_GL=disable: no context at all
             return mujoco.Renderer(model, height, width)
-        _SharedContext.platform = platform if platform is not _SharedContext else _SharedContext.platform
+        _SharedContext.platform = platform  # the lock keeps the swap below from nesting: this is the real class
         gl_context.GLContext = _SharedContext
         try:
             return mujoco.Renderer(model, height, width)
