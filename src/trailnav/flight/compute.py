@@ -34,9 +34,10 @@ class LatencyConfig:
 
     trailnet_ms: float | None = None  # None: each estimate's measured compute time on this machine
     detector_ms: float | None = None  # the same for the object detector's detections
+    odometry_ms: float | None = None  # the same for the visual odometry's obstacles
 
     def validate(self) -> None:
-        for name in ("trailnet_ms", "detector_ms"):
+        for name in ("trailnet_ms", "detector_ms", "odometry_ms"):
             v = getattr(self, name)
             if v is not None and not (math.isfinite(v) and 0.0 <= v <= 2000.0):
                 raise BadInputError(f"latency.{name} must be between 0 and 2000 ms (or null: measured), got {v}")

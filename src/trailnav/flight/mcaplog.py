@@ -25,7 +25,7 @@ import numpy as np
 from mcap.writer import CompressionType, Writer
 
 from ..errors import BadInputError
-from ..messages import CameraFrame, Detections, Setpoint, TeleopCommand, TrailEstimate, VehicleState
+from ..messages import CameraFrame, Detections, Obstacles, Setpoint, TeleopCommand, TrailEstimate, VehicleState
 
 _TIME = {"type": "object", "title": "time",
          "properties": {"sec": {"type": "integer", "minimum": 0},
@@ -41,6 +41,21 @@ _COLOR = {"title": "foxglove.Color", "type": "object",
 _NUM3 = {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3}
 
 SCHEMAS: dict[str, dict] = {
+    "foxglove.PointCloud": {
+        "title": "foxglove.PointCloud", "description": "A collection of N-dimensional points", "type": "object",
+        "properties": {"timestamp": _TIME, "frame_id": {"type": "string"}, "pose": _POSE,
+                       "point_stride": {"type": "integer", "minimum": 0},
+                       "fields": {"type": "array", "items": {
+                           "title": "foxglove.PackedElementField", "type": "object",
+                           "properties": {"name": {"type": "string"}, "offset": {"type": "integer"},
+                                          "type": {"type": "integer"}}}},
+                       "data": {"type": "string", "contentEncoding": "base64"}}},
+    "trailnav.Obstacles": {
+        "title": "trailnav.Obstacles", "type": "object",
+        "description": "Obstacles in the flight corridor from the scaled visual odometry",
+        "properties": {"timestamp": _TIME, "nearest_m": {"type": ["number", "null"]},
+                       "in_corridor": {"type": "integer"}, "points": {"type": "integer"},
+                       "frame_t": {"type": ["number", "null"]}}},
     "foxglove.CompressedImage": {
         "title": "foxglove.CompressedImage", "description": "A compressed image", "type": "object",
         "properties": {"timestamp": _TIME, "frame_id": {"type": "string"},
@@ -204,6 +219,11 @@ class McapLog:
                         "altitude": msg.altitude, "yaw": msg.yaw})
         elif isinstance(msg, Detections):
             self._log_detections(topic, msg)
+        elif isinstance(msg, Obstacles):
+            n = 0 if msg.points_body is None else len(msg.points_body)
+            self.write(topic, "trailnav.Obstacles", msg.t,
+                       {"timestamp": self._stamp(msg.t), "nearest_m": _finite(msg.nearest_m),
+                        "in_corridor": msg.in_corridor, "points": n, "frame_t": msg.frame_t})
         elif isinstance(msg, dict) and "kind" in msg and "t" in msg:
             self.write(topic, "trailnav.Event", msg["t"],
                        {"timestamp": self._stamp(msg["t"]), "kind": msg["kind"],
@@ -234,6 +254,21 @@ class McapLog:
                           "background_color": {"r": 0, "g": 0, "b": 0, "a": 0.6}})
         self.write(topic + "/annotations", "foxglove.ImageAnnotations", at,
                    {"circles": [], "points": points, "texts": texts})
+
+    def log_points(self, topic: str, t: float, points: np.ndarray, frame_id: str = "world") -> None:
+        """An N x 3 point cloud (metres) as ``foxglove.PointCloud`` (x, y, z float32), for Foxglove's 3D panel."""
+        pts = np.ascontiguousarray(np.asarray(points, dtype=np.float32).reshape(-1, 3))
+        fields = [{"name": k, "offset": 4 * i, "type": 7} for i, k in enumerate("xyz")]  # 7 = FLOAT32
+        self.write(topic, "foxglove.PointCloud", t,
+                   {"timestamp": self._stamp(t), "frame_id": frame_id,
+                    "pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.0},
+                             "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
+                    "point_stride": 12, "fields": fields, "data": base64.b64encode(pts.tobytes()).decode("ascii")})
+
+    def log_pose(self, topic: str, t: float, position, q_wxyz=(1.0, 0.0, 0.0, 0.0)) -> None:
+        """One pose in the world frame as ``foxglove.PoseInFrame`` (e.g. the odometry's scaled camera position)."""
+        self.write(topic, "foxglove.PoseInFrame", t,
+                   {"timestamp": self._stamp(t), "frame_id": "world", "pose": _pose(position, q_wxyz)})
 
     def log_path(self, topic: str, t: float, points: np.ndarray, yaws: np.ndarray | None = None) -> None:
         """A polyline (e.g. the trail centre line) as ``foxglove.PosesInFrame``."""

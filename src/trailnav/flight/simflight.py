@@ -9,6 +9,9 @@ The modules run on the runner at their own rates, in simulated time (lockstep):
                      its frame's capture time, as on a drone
     detector  10 Hz  the object detector (``flight.detection``) the  -> /detections       Detections
                      same way, in a thread of its own; the pilot stops for people and animals
+    odometry  30 Hz  visual odometry, metric scale from the vehicle's -> /obstacles       Obstacles
+                     odometry, obstacles in the corridor (``perception.awareness``; ``odometry=True``), each
+                     result after its compute time, in a thread of its own; the pilot's obstacle stop
     safety    20 Hz  the virtual safety pilot looks at ground truth  -> /teleop           TeleopCommand
     pilot     20 Hz  trailnav.control.pilot.Pilot: state -> setpoint -> /pilot/setpoint   Setpoint
     recorder  20 Hz  ground-truth trace, end conditions, progress
@@ -41,6 +44,7 @@ from .. import splits
 from ..sim.world import MAX_LENGTH_M, WORLD_REVISION, check_seed
 from .bus import Bus
 from .actors import PlacedObjectMotion, check_motion
+from ..perception.awareness import Awareness, AwarenessInput, AwarenessOutput
 from .compute import DelayedCompute, LatencyConfig
 from .detection import DEFAULT_DETECTOR_BACKEND, DEFAULT_DETECTOR_THREADS, box_summary, detection_rows, make_detector
 from .interrupt import graceful_stop
@@ -50,7 +54,7 @@ from .plots import plot_top_down
 from .runner import Runner, Task
 from .safety import SAFETY_REVISION, SafetyConfig, SafetyPilot, Situation, autonomy_pct
 from .trace import FlightTrace, summarize
-from .video import OnboardVideo, draw_overlay
+from .video import OnboardVideo, draw_depth, draw_overlay
 
 TRAILS = ("straight", "zigzag", "long")
 DEFAULT_DISTANCE = {"straight": 100.0, "zigzag": 250.0, "long": 1000.0}
@@ -106,6 +110,9 @@ class FlightConfig:
     detector_backend: str = DEFAULT_DETECTOR_BACKEND
     detector_threads: int | None = DEFAULT_DETECTOR_THREADS
     detector_hz: float = 10.0
+    # Visual odometry -> metric depth -> the obstacle stop (perception.awareness). Off by default: measured in
+    # docs/flight.md (its points also stop the drone in front of undergrowth it would have flown past)
+    odometry: bool = False
     pilot_hz: float = 20.0
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     video: bool = True
@@ -258,10 +265,10 @@ class SimFlight:
         else:
             self.detect, self.detector_info = make_detector(cfg.detector, cfg.detector_backend,
                                                             cfg.detector_threads)
-        needs_frames = renders or self.detect is not None
+        needs_frames = renders or self.detect is not None or cfg.odometry
         self.render = needs_frames if cfg.render is None else cfg.render
-        if (self.estimator is not None or self.detect is not None) and not self.render:
-            raise BadInputError("a network backend or a detector needs camera frames (render=False)")
+        if (self.estimator is not None or self.detect is not None or cfg.odometry) and not self.render:
+            raise BadInputError("a network backend, a detector or the odometry needs camera frames (render=False)")
 
         self.world = simlink.make_world(cfg.seed, cfg.trail, cfg.start_s + self.distance + cfg.end_margin_m,
                                         width_m=cfg.trail_width_m, overrides=cfg.world_overrides)
@@ -299,7 +306,7 @@ class SimFlight:
         self._teleop_msg: TeleopCommand | None = None
         self.max_time = cfg.max_time_s if cfg.max_time_s is not None else self.distance / 0.4 + 60.0
         self.mcap: McapLog | None = None
-        self._pool = self._detect_pool = None
+        self._pool = self._detect_pool = self._odometry_pool = None
         from concurrent.futures import ThreadPoolExecutor
 
         if cfg.pipeline and self.estimator is not None:
@@ -316,6 +323,18 @@ class SimFlight:
             fixed = cfg.latency.detector_ms
             self.detector = DelayedCompute(self.detect, None if fixed is None else fixed / 1e3, self._detect_pool)
         self._detector_offered_t = -math.inf
+        self.awareness: Awareness | None = None
+        self.odometer: DelayedCompute | None = None
+        self._aware: AwarenessOutput | None = None  # the odometry's latest result (video, log)
+        if cfg.odometry:
+            self.awareness = Awareness()
+            if cfg.pipeline:
+                self._odometry_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="odometry")
+            fixed = cfg.latency.odometry_ms
+            self.odometer = DelayedCompute(self.awareness, None if fixed is None else fixed / 1e3,
+                                           self._odometry_pool)
+        self._obstacle_stop = ""
+        self.obstacle_stops: list[dict] = []
         self.actor = PlacedObjectMotion(self, cfg.placed_motion, cfg.placed_speed_mps, cfg.placed_leave_after_s) \
             if cfg.placed_motion != "none" else None
         self._object_stop = ""  # the pilot's object-stop reason while one holds
@@ -352,6 +371,8 @@ class SimFlight:
         self.bus.publish("/camera/image", frame)
         if self.estimator is not None:
             self.trailnet.offer(frame)
+        if self.odometer is not None:  # with the vehicle's own pose estimate at the capture
+            self.odometer.offer(AwarenessInput(t, frame, self.link.last_odometry))
 
     def _infer(self, frame: CameraFrame) -> tuple[TrailEstimate, float]:
         est = self.estimator(frame, frame.t)
@@ -376,6 +397,15 @@ class SimFlight:
             for done, item, det in self.detector.poll(t):
                 self.bus.publish("/detections", dataclasses.replace(det, t=item.t, frame_t=item.t,
                                                                     latency_s=done - item.t))
+        if self.odometer is not None:
+            for done, item, out in self.odometer.poll(t):
+                self._aware = out
+                if out.obstacles is not None:
+                    self.bus.publish("/obstacles", out.obstacles)
+                if self.mcap is not None and out.metric_position is not None:
+                    self.mcap.log_pose("/odometry/camera", done, out.metric_position)
+                    if out.odometry.keyframe:
+                        self.mcap.log_points("/odometry/points", done, self._world_points(out, item.state))
 
     def _detector(self, t: float) -> None:
         """Hand the detector the newest frame (it takes it when free) and deliver what has finished."""
@@ -427,12 +457,14 @@ class SimFlight:
     def _pilot(self, t: float) -> None:
         self._deliver(t)
         sp = self.pilot_loop.tick(t, trail=self.bus.latest("/trail/estimate"), teleop=self._teleop_msg,
-                                  detections=self.bus.latest("/detections"))
+                                  detections=self.bus.latest("/detections"),
+                                  obstacles=self.bus.latest("/obstacles"))
         self.bus.publish("/vehicle/state", self.link.last_state)
         self._teleop_msg = None
         if sp is not None:
             self.bus.publish("/pilot/setpoint", sp)
             self._note_object_stop(t, sp.reason)
+            self._note_obstacle_stop(t, sp.reason)
         self._turn_deg = math.degrees(getattr(self.pilot, "turn_angle", math.nan))
         if self.nav_t0 is None and self.pilot.mode == "navigate":
             self.nav_t0 = t
@@ -450,6 +482,29 @@ class SimFlight:
         elif self._object_stop and not stop:
             self._event(t, "object_stop_end")
         self._object_stop = stop
+
+    def _note_obstacle_stop(self, t: float, reason: str) -> None:
+        """Events for the pilot's obstacle stop, with the distance it saw and the true one (for scoring only)."""
+        stop = reason if reason.startswith("obstacle at") else ""
+        if stop and not self._obstacle_stop:
+            obs = self.bus.latest("/obstacles")
+            truth = self.link.true_state()
+            ev = {"t": round(t, 4), "reason": stop,
+                  "seen_m": None if obs is None else round(float(obs.nearest_m), 3),
+                  "true_m": round(float(self.link.obstacle_distance(truth)), 3),
+                  "s": round(self._best_s, 3)}
+            self.obstacle_stops.append(ev)
+            self._event(t, "obstacle_stop", **{k: v for k, v in ev.items() if k != "t"})
+        elif self._obstacle_stop and not stop:
+            self._event(t, "obstacle_stop_end")
+        self._obstacle_stop = stop
+
+    @staticmethod
+    def _world_points(out: "AwarenessOutput", state: VehicleState | None) -> np.ndarray:
+        """The odometry's points in metres in the world frame (the vehicle's pose at their frame), for the log."""
+        if out.similarity is None or state is None:
+            return np.zeros((0, 3))
+        return out.similarity.apply(out.odometry.points_cam @ out.odometry.R_wc.T + out.odometry.position)
 
     def _recorder(self, t: float) -> None:
         truth = self.link.true_state()
@@ -494,6 +549,9 @@ class SimFlight:
             from ..perception.detect import VOC_CLASSES
 
             image = draw_detections(image, detection_rows(det), VOC_CLASSES)
+        aware = self._aware
+        if aware is not None and aware.similarity is not None and t - aware.t <= 0.5:
+            image = draw_depth(image, aware.odometry.pixels, aware.similarity.scale * aware.odometry.points_cam[:, 2])
         self.video.add(draw_overlay(image, est, turn_rad=math.radians(self._turn_deg)
                                     if math.isfinite(self._turn_deg) else None, overriding=self.safety.active,
                                     text=f"t {t:5.1f}s  {s:6.1f}/{self.distance:.0f} m  lat {lat:+.2f} m  "
@@ -533,6 +591,8 @@ class SimFlight:
         tasks.append(Task("trailnet", c.trailnet_hz, self._trailnet, priority=1))
         if self.detector is not None:
             tasks.append(Task("detector", c.detector_hz, self._detector, priority=1))
+        if self.odometer is not None:  # offered each frame by the camera; this delivers what has finished
+            tasks.append(Task("odometry", c.camera_hz, self._deliver, priority=1))
         tasks += [Task("safety", c.pilot_hz, self._safety, priority=2),
                   Task("pilot", c.pilot_hz, self._pilot, priority=3),
                   Task("recorder", c.pilot_hz, self._recorder, priority=4)]
@@ -568,7 +628,7 @@ class SimFlight:
                 stats = runner.run(stop=lambda: self.end_t is not None or stop.signal_number is not None)
             finally:
                 self.trace.close_stream()
-                for pool in (self._pool, self._detect_pool):
+                for pool in (self._pool, self._detect_pool, self._odometry_pool):
                     if pool is not None:
                         pool.shutdown(wait=True)
                 if self.mcap is not None:
@@ -600,8 +660,11 @@ class SimFlight:
             "collision_events": self.link.collisions(),
             "camera": f"{cfg.camera_width}x{cfg.camera_height}" if self.render else "off",
             "latency": {"trailnet": latency_rule(cfg),
-                        **({"detector": cfg.latency.describe("detector")} if self.detector is not None else {})},
+                        **({"detector": cfg.latency.describe("detector")} if self.detector is not None else {}),
+                        **({"odometry": cfg.latency.describe("odometry")} if self.odometer is not None else {})},
             **self.detector_info, "object_stops": self.object_stops,
+            "odometry": self.awareness.stats() if self.awareness is not None else "off",
+            "obstacle_stops": self.obstacle_stops,
             "oracle": self.oracle_inputs(),
             **REVISIONS,
         })
@@ -634,11 +697,13 @@ class SimFlight:
                                      "p50": round(float(np.percentile(ms, 50)), 3),
                                      "p95": round(float(np.percentile(ms, 95)), 3)}
                 m["pipelined"] = self._pool is not None
-        if "detector" in mods and self.detector is not None:
-            m = mods["detector"]
-            m.update(self.detector.stats())
-            if self.detector.compute_s:
-                ms = np.asarray(self.detector.compute_s) * 1e3
+        for name, module in (("detector", self.detector), ("odometry", self.odometer)):
+            if name not in mods or module is None:
+                continue
+            m = mods[name]
+            m.update(module.stats())
+            if module.compute_s:
+                ms = np.asarray(module.compute_s) * 1e3
                 m["inference_ms"] = {"mean": round(float(ms.mean()), 3),
                                      "p50": round(float(np.percentile(ms, 50)), 3),
                                      "p95": round(float(np.percentile(ms, 95)), 3)}

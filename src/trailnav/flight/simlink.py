@@ -84,6 +84,7 @@ class SimLink:
         self._ground0 = 0.0
         self.terrain = None  # the ground estimate under the vehicle (trailnav.sim.rangefinder.TerrainEstimate)
         self.last_state: VehicleState | None = None  # the last state handed to the pilot
+        self.last_odometry: VehicleState | None = None  # the same before terrain following re-bases its height
         self._timestep = float(self.sim.cfg.timestep_s)
         self._obstacles = None
         self._tree_cache = None
@@ -134,7 +135,8 @@ class SimLink:
         """What the pilot gets: the noisy odometry (PX4FLOW + EKF role) with PX4's mode and arming state and the
         range finder's reading; with terrain following, heights above the take-off ground as the autopilot
         estimates the ground under the vehicle (the estimate is renewed here, from this state)."""
-        self.last_state = self._as_pilot_sees(self.vehicle.state())
+        self.last_odometry = self.vehicle.state()  # the estimator's own frame, for the visual odometry's scale
+        self.last_state = self._as_pilot_sees(self.last_odometry)
         return self.last_state
 
     def sensor_stats(self) -> dict:

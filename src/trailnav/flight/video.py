@@ -47,6 +47,23 @@ def draw_overlay(frame_rgb: np.ndarray, est: TrailEstimate | None, *, turn_rad: 
     return img
 
 
+def draw_depth(frame_rgb: np.ndarray, pixels: np.ndarray, depth_m: np.ndarray, far_m: float = 12.0) -> np.ndarray:
+    """A copy of the frame with each odometry point drawn as a dot in the jet colour map of its metric depth (red
+    near, blue at ``far_m`` and beyond), as the paper's DSO figure shows depth."""
+    img = np.ascontiguousarray(frame_rgb[..., :3]).copy()
+    px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+    d = np.asarray(depth_m, dtype=np.float64).reshape(-1)
+    ok = np.isfinite(d) & np.isfinite(px).all(axis=1)
+    if not ok.any():
+        return img
+    level = np.clip(255.0 * (1.0 - d[ok] / far_m), 0, 255).astype(np.uint8)  # near -> 255 -> red in COLORMAP_JET
+    colours = cv2.applyColorMap(level.reshape(-1, 1), cv2.COLORMAP_JET).reshape(-1, 3)[:, ::-1]  # BGR -> RGB
+    r = max(1, round(img.shape[1] / 320))
+    for (u, v), c in zip(px[ok].astype(int), colours):
+        cv2.circle(img, (int(u), int(v)), r, tuple(int(x) for x in c), -1, cv2.LINE_AA)
+    return img
+
+
 class OnboardVideo:
     """Writes RGB frames to an H.264 mp4 through imageio-ffmpeg. Frames smaller than ``min_width`` are
     enlarged (so the overlay text is readable); sizes are rounded to even numbers for yuv420p.

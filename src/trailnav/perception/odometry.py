@@ -1,0 +1,350 @@
+"""Monocular visual odometry on the forward camera: a camera pose per frame and metric-free depth for the points it
+tracks (the paper's DSO role, section IV-C; redtail never released it).
+
+A feature-based pipeline built from OpenCV's routines (no GPL code):
+
+- **tracking**: Shi-Tomasi corners (``goodFeaturesToTrack``) tracked frame to frame by pyramidal Lucas-Kanade
+  (``calcOpticalFlowPyrLK``);
+- **initialisation**: corners tracked from a first keyframe until their median flow gives enough parallax, then
+  the essential matrix (``findEssentialMat``, RANSAC) and ``recoverPose`` give the relative pose with a unit
+  baseline, and the inliers are triangulated: that fixes the odometry's world frame (the first keyframe's camera)
+  and its arbitrary scale;
+- **pose**: every frame, ``solvePnPRansac`` on the tracked map points (the previous pose as the guess), refined
+  by Levenberg-Marquardt on the inliers;
+- **keyframes**: when the points tracked since the last keyframe have moved far enough (or too few map points are
+  left), they are triangulated between the keyframe's pose and this one (kept only with positive depth, small
+  reprojection error and enough parallax angle), added to the map, and new corners are detected;
+- **re-initialisation**: when PnP finds too few inliers (a fast yaw turn, low texture, a black or jumping
+  frame), the map is dropped and initialisation starts again; the result says so (``status``, ``reinits``), and
+  the pose frame changes, so whoever aligns it to the vehicle (``perception.scale``) starts again too.
+
+Frames are processed at ``OdometryConfig.width`` (the flight camera's 320 px by default). Poses are
+camera-to-world in OpenCV's camera convention (x right, y down, z forward) in the odometry's own frame and units.
+Nothing blocks: each ``process`` call costs one frame's tracking (and a keyframe's triangulation now and then).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from ..errors import BadInputError
+
+INITIALISING, TRACKING, LOST, FROZEN = "initialising", "tracking", "lost", "frozen"
+
+
+@dataclass
+class OdometryConfig:
+    width: int = 320  # processing width (frames are resized to it, keeping their aspect)
+    max_features: int = 500  # corners detected at a keyframe
+    min_map_points: int = 120  # fewer tracked map points than this -> a new keyframe
+    min_inliers: int = 30  # fewer PnP inliers -> lost (re-initialise)
+    feature_quality: float = 0.005
+    feature_distance_px: int = 7
+    init_parallax_px: float = 10.0  # median corner flow that starts initialisation
+    min_parallax_deg: float = 2.0  # a candidate corner becomes a map point once its two rays are this far apart
+    init_parallax_deg: float = 3.0  # initialise once the median ray angle of the essential matrix's inliers is this
+    redetect_every: int = 5  # look for new corners at most every this many frames (when tracks run low)
+    ransac_px: float = 1.5
+    max_reproj_px: float = 2.5
+    lk_window: int = 21
+    lk_levels: int = 3
+    forward_backward_px: float = 1.0  # a track whose backward track misses its start by more is dropped
+    max_map_points: int = 1500
+    frozen_px: float = 0.02  # median flow below this between two frames and an identical image -> frozen camera
+
+    def validate(self) -> "OdometryConfig":
+        if not 64 <= self.width <= 2048:
+            raise BadInputError(f"odometry width {self.width} must be 64..2048 pixels")
+        if self.max_features < 50 or self.min_inliers < 8:
+            raise BadInputError("odometry needs max_features >= 50 and min_inliers >= 8")
+        return self
+
+
+@dataclass(frozen=True)
+class OdometryResult:
+    """What one frame gave. ``R_wc``/``position`` are the camera's pose in the odometry frame (OpenCV camera axes,
+    arbitrary units) when ``ok``; ``points_cam`` the tracked map points in this camera's frame (same units),
+    ``pixels`` where they are in the frame (processing resolution scaled back to the input's)."""
+
+    t: float
+    status: str  # initialising | tracking | lost | frozen
+    ok: bool
+    R_wc: np.ndarray | None = None
+    position: np.ndarray | None = None
+    points_cam: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    pixels: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    keyframe: bool = False
+    inliers: int = 0
+    reinits: int = 0
+    epoch: int = 0  # increases at each (re-)initialisation: poses of different epochs are in different frames
+    note: str = ""
+
+
+def gray_frame(image: np.ndarray, encoding: str = "rgb8", width: int = 320) -> tuple[np.ndarray, float]:
+    """A uint8 camera frame -> (grey image ``width`` wide, scale factor processing/input)."""
+    if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or image.ndim not in (2, 3):
+        raise BadInputError(f"odometry needs a uint8 HxW or HxWxC frame, got "
+                            f"{getattr(image, 'dtype', type(image).__name__)} {getattr(image, 'shape', '')}")
+    if image.ndim == 3:
+        code = {"rgb8": cv2.COLOR_RGB2GRAY, "bgr8": cv2.COLOR_BGR2GRAY, "bgra8": cv2.COLOR_BGRA2GRAY}.get(encoding)
+        if code is None:
+            raise BadInputError(f"unsupported image encoding {encoding!r}")
+        image = cv2.cvtColor(image, code)
+    scale = width / image.shape[1]
+    if abs(scale - 1.0) > 1e-6:
+        image = cv2.resize(image, (width, max(8, round(image.shape[0] * scale))), interpolation=cv2.INTER_AREA)
+    return image, scale
+
+
+class VisualOdometry:
+    """Monocular VO (module docstring). ``process(t, frame_image, K)`` once per camera frame."""
+
+    def __init__(self, config: OdometryConfig | None = None):
+        self.cfg = (config or OdometryConfig()).validate()
+        self.reinits = -1  # the first initialisation is not a re-initialisation
+        self.epoch = 0
+        self.frames = 0
+        self.keyframes = 0
+        self._reset()
+
+    # ------------------------------------------------------------------ state
+    def _reset(self) -> None:
+        self.status = INITIALISING
+        self._prev: np.ndarray | None = None
+        self._map = np.zeros((0, 3))  # map points (odometry frame)
+        self._map_px = np.zeros((0, 2), np.float32)  # where each map point is in the previous frame
+        # Candidate corners, not yet triangulated: where each is in the previous frame, where it was first seen
+        # and the pose it was first seen from (each becomes a map point once its rays are far enough apart).
+        self._cand_px = np.zeros((0, 2), np.float32)
+        self._cand_first = np.zeros((0, 2), np.float32)
+        self._cand_R = np.zeros((0, 3, 3))  # R_cw of the first sighting
+        self._cand_t = np.zeros((0, 3))  # t_cw of the first sighting
+        self._pose: tuple[np.ndarray, np.ndarray] | None = None  # (R_cw, t_cw) of the previous frame
+        self._since_detect = 0
+        self.reinits += 1
+        self.epoch += 1
+
+    @staticmethod
+    def _scaled_K(K: np.ndarray, scale: float) -> np.ndarray:
+        Ks = np.asarray(K, dtype=np.float64).copy()
+        Ks[:2] *= scale
+        return Ks
+
+    def _detect(self, gray: np.ndarray, avoid: np.ndarray, count: int) -> np.ndarray:
+        if count <= 0:
+            return np.zeros((0, 2), np.float32)
+        mask = np.full(gray.shape, 255, np.uint8)
+        for x, y in avoid.astype(int):
+            cv2.circle(mask, (int(x), int(y)), self.cfg.feature_distance_px, 0, -1)
+        pts = cv2.goodFeaturesToTrack(gray, count, self.cfg.feature_quality, self.cfg.feature_distance_px,
+                                      mask=mask, blockSize=5)
+        return np.zeros((0, 2), np.float32) if pts is None else pts.reshape(-1, 2).astype(np.float32)
+
+    def _track(self, gray: np.ndarray, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Pyramidal LK from the previous frame, with a forward-backward check."""
+        if not len(pts):
+            return pts, np.zeros(0, bool)
+        w = self.cfg.lk_window
+        kw = dict(winSize=(w, w), maxLevel=self.cfg.lk_levels,
+                  criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.03))
+        p0 = pts.reshape(-1, 1, 2)
+        nxt, st, _ = cv2.calcOpticalFlowPyrLK(self._prev, gray, p0, None, **kw)
+        ok = st.reshape(-1) == 1
+        if self.cfg.forward_backward_px > 0:
+            back, st2, _ = cv2.calcOpticalFlowPyrLK(gray, self._prev, nxt, None, **kw)
+            ok &= (st2.reshape(-1) == 1) & (np.linalg.norm((back - p0).reshape(-1, 2), axis=1)
+                                             < self.cfg.forward_backward_px)
+        nxt = nxt.reshape(-1, 2)
+        h, wd = gray.shape
+        ok &= (nxt[:, 0] >= 0) & (nxt[:, 0] < wd) & (nxt[:, 1] >= 0) & (nxt[:, 1] < h)
+        return nxt, ok
+
+    # ------------------------------------------------------------------ one frame
+    def process(self, t: float, image: np.ndarray, K: np.ndarray, encoding: str = "rgb8") -> OdometryResult:
+        gray, scale = gray_frame(image, encoding, self.cfg.width)
+        Ks = self._scaled_K(K, scale)
+        self.frames += 1
+        if self._prev is not None and self._prev.shape != gray.shape:
+            self._reset()
+            return self._result(t, scale, note="frame size changed: re-initialising")
+        if self._prev is not None and np.array_equal(self._prev, gray):
+            return OdometryResult(t=t, status=FROZEN, ok=False, reinits=self.reinits, epoch=self.epoch,
+                                  note="frame identical to the last one (frozen camera)")
+        if float(gray.std()) < 2.0:  # black, white or flat: nothing to track
+            if self.status != INITIALISING or len(self._cand_px):
+                self._reset()
+            return OdometryResult(t=t, status=LOST, ok=False, reinits=self.reinits, epoch=self.epoch,
+                                  note="no texture in the frame (black or washed out)")
+        if self._prev is None:
+            self._first_keyframe(gray)
+            return self._result(t, scale, note="waiting for parallax")
+        if self.status == INITIALISING:
+            return self._initialise(t, gray, Ks, scale)
+        return self._track_frame(t, gray, Ks, scale)
+
+    def _first_keyframe(self, gray) -> None:
+        new = self._detect(gray, np.zeros((0, 2), np.float32), self.cfg.max_features)
+        self._cand_px, self._cand_first = new.copy(), new.copy()
+        self._prev = gray
+
+    def _initialise(self, t, gray, Ks, scale) -> OdometryResult:
+        nxt, ok = self._track(gray, self._cand_px)
+        self._cand_px, self._cand_first = nxt[ok], self._cand_first[ok]
+        self._prev = gray
+        if len(self._cand_px) < 2 * self.cfg.min_inliers:
+            self._first_keyframe(gray)
+            return self._result(t, scale, note="too few corners to initialise; new first keyframe")
+        flow = np.linalg.norm(self._cand_px - self._cand_first, axis=1)
+        if float(np.median(flow)) < self.cfg.init_parallax_px:
+            return self._result(t, scale, note="waiting for parallax")
+        E, mask = cv2.findEssentialMat(self._cand_first, self._cand_px, Ks, cv2.RANSAC, 0.999, self.cfg.ransac_px)
+        if E is None or E.shape != (3, 3):
+            self._first_keyframe(gray)
+            return self._result(t, scale, note="no essential matrix; new first keyframe")
+        _, R, tv, mask = cv2.recoverPose(E, self._cand_first, self._cand_px, Ks, mask=mask)
+        inl = mask.reshape(-1) > 0
+        n = int(inl.sum())
+        pose0 = (np.repeat(np.eye(3)[None], n, 0), np.zeros((n, 3)))
+        pose1 = (R, tv.reshape(3))
+        pts, good = self._triangulate(Ks, pose0, pose1, self._cand_first[inl], self._cand_px[inl])
+        if self._median_parallax_deg(pose1, self._cand_first[inl], self._cand_px[inl], Ks) < \
+                self.cfg.init_parallax_deg or good.sum() < 2 * self.cfg.min_inliers:
+            # pure rotation or too little baseline: keep waiting (the first keyframe stays while corners last)
+            return self._result(t, scale, note="not enough parallax for a map yet")
+        self._map, self._map_px = pts[good], self._cand_px[inl][good]
+        self._pose = pose1
+        keep = np.ones(len(self._cand_px), bool)
+        keep[np.flatnonzero(inl)[good]] = False  # promoted to the map
+        self._cand_px, self._cand_first = self._cand_px[keep], self._cand_first[keep]
+        self._cand_R = np.repeat(np.eye(3)[None], len(self._cand_px), 0)
+        self._cand_t = np.zeros((len(self._cand_px), 3))
+        self.status = TRACKING
+        self.keyframes += 1
+        self._replenish(gray, force=True)
+        return self._result(t, scale, keyframe=True, inliers=int(good.sum()), note="initialised")
+
+    @staticmethod
+    def _median_parallax_deg(pose1, px0, px1, Ks) -> float:
+        """Median angle between the rays of matched pixels from the origin camera and ``pose1`` (rotation
+        removed): how much depth a two-view map made now would have."""
+        Kinv = np.linalg.inv(Ks)
+        r0 = np.column_stack([px0, np.ones(len(px0))]) @ Kinv.T
+        r1 = (np.column_stack([px1, np.ones(len(px1))]) @ Kinv.T) @ pose1[0]  # into the first camera's axes
+        cos = np.einsum("ij,ij->i", r0, r1) / (np.linalg.norm(r0, axis=1) * np.linalg.norm(r1, axis=1))
+        return float(np.degrees(np.median(np.arccos(np.clip(cos, -1.0, 1.0)))))
+
+    def _triangulate(self, Ks, first, pose_b, px_a, px_b) -> tuple[np.ndarray, np.ndarray]:
+        """Points (odometry frame) seen at ``px_a`` from per-point poses ``first`` = (N R_cw, N t_cw) and at
+        ``px_b`` from ``pose_b`` (midpoint of the two rays), and which of them to keep: in front of both cameras,
+        reprojecting within ``max_reproj_px`` in both, rays at least ``min_parallax_deg`` apart."""
+        n = len(px_a)
+        if not n:
+            return np.zeros((0, 3)), np.zeros(0, bool)
+        Kinv = np.linalg.inv(Ks)
+        Ra, ta = first
+        Rb, tb = pose_b
+        ra = np.column_stack([px_a, np.ones(n)]) @ Kinv.T  # camera-frame rays
+        rb = np.column_stack([px_b, np.ones(n)]) @ Kinv.T
+        da = np.einsum("nji,nj->ni", Ra, ra)  # world rays (R_wc = R_cw^T)
+        db = rb @ Rb  # R_wc rb
+        ca = -np.einsum("nji,nj->ni", Ra, ta)
+        cb = -Rb.T @ tb
+        da /= np.linalg.norm(da, axis=1, keepdims=True)
+        db /= np.linalg.norm(db, axis=1, keepdims=True)
+        w0 = ca - cb
+        b = np.einsum("ij,ij->i", da, db)
+        d, e = np.einsum("ij,ij->i", da, w0), np.einsum("ij,ij->i", db, w0)
+        denom = 1.0 - b * b
+        good = denom > 1e-9
+        denom = np.where(good, denom, 1.0)
+        sa, sb = (b * e - d) / denom, (e - b * d) / denom  # distances along each ray
+        X = 0.5 * ((ca + sa[:, None] * da) + (cb + sb[:, None] * db))
+        good &= (sa > 0) & (sb > 0) & (b < math.cos(math.radians(self.cfg.min_parallax_deg)))
+        for Xc, px in ((np.einsum("nij,nj->ni", Ra, X) + ta, px_a), (X @ Rb.T + tb, px_b)):
+            z = np.where(Xc[:, 2] > 1e-9, Xc[:, 2], 1.0)
+            proj = (Xc @ Ks.T)[:, :2] / z[:, None]
+            good &= (Xc[:, 2] > 1e-9) & (np.linalg.norm(proj - px, axis=1) < self.cfg.max_reproj_px)
+        return X, good
+
+    def _track_frame(self, t, gray, Ks, scale) -> OdometryResult:
+        n_map = len(self._map_px)
+        nxt, ok = self._track(gray, np.concatenate([self._map_px, self._cand_px]))
+        map_ok, cand_ok = ok[:n_map], ok[n_map:]
+        self._prev = gray
+        obj, img = self._map[map_ok], nxt[:n_map][map_ok]
+        self._cand_px, self._cand_first = nxt[n_map:][cand_ok], self._cand_first[cand_ok]
+        self._cand_R, self._cand_t = self._cand_R[cand_ok], self._cand_t[cand_ok]
+        if len(obj) < self.cfg.min_inliers:
+            return self._lose(t, scale, f"{len(obj)} map points tracked")
+        R_prev, t_prev = self._pose
+        rvec0, _ = cv2.Rodrigues(R_prev)
+        good, rvec, tvec, inl = cv2.solvePnPRansac(obj, img.astype(np.float64), Ks, None, rvec=rvec0.copy(),
+                                                   tvec=t_prev.reshape(3, 1).copy(), useExtrinsicGuess=True,
+                                                   iterationsCount=60, reprojectionError=self.cfg.ransac_px * 1.5,
+                                                   confidence=0.99, flags=cv2.SOLVEPNP_ITERATIVE)
+        if not good or inl is None or len(inl) < self.cfg.min_inliers:
+            return self._lose(t, scale, f"pose from {0 if inl is None else len(inl)} inliers")
+        inl = inl.reshape(-1)
+        rvec, tvec = cv2.solvePnPRefineLM(obj[inl], img[inl].astype(np.float64), Ks, None, rvec, tvec)
+        R, _ = cv2.Rodrigues(rvec)
+        tv = tvec.reshape(3)
+        if not (np.isfinite(R).all() and np.isfinite(tv).all()):
+            return self._lose(t, scale, "pose not finite")
+        self._pose = (R, tv)
+        self._map, self._map_px = obj[inl], img[inl]
+        self._promote(Ks)
+        keyframe = self._replenish(gray)
+        return self._result(t, scale, keyframe=keyframe, inliers=len(inl))
+
+    def _promote(self, Ks) -> None:
+        """Candidates whose rays have opened far enough become map points."""
+        if not len(self._cand_px):
+            return
+        pts, good = self._triangulate(Ks, (self._cand_R, self._cand_t), self._pose, self._cand_first,
+                                      self._cand_px)
+        if not good.any():
+            return
+        cap = -self.cfg.max_map_points
+        self._map = np.concatenate([self._map, pts[good]])[cap:]
+        self._map_px = np.concatenate([self._map_px, self._cand_px[good]])[cap:]
+        keep = ~good
+        self._cand_px, self._cand_first = self._cand_px[keep], self._cand_first[keep]
+        self._cand_R, self._cand_t = self._cand_R[keep], self._cand_t[keep]
+
+    def _replenish(self, gray, force: bool = False) -> bool:
+        """New corners where tracks have thinned out (a keyframe), at most every ``redetect_every`` frames."""
+        self._since_detect += 1
+        have = len(self._map_px) + len(self._cand_px)
+        if not force and (self._since_detect < self.cfg.redetect_every or have > 0.8 * self.cfg.max_features):
+            return False
+        new = self._detect(gray, np.concatenate([self._map_px, self._cand_px]), self.cfg.max_features - have)
+        R, tv = self._pose
+        self._cand_px = np.concatenate([self._cand_px, new])
+        self._cand_first = np.concatenate([self._cand_first, new])
+        self._cand_R = np.concatenate([self._cand_R, np.repeat(R[None], len(new), 0)])
+        self._cand_t = np.concatenate([self._cand_t, np.repeat(tv[None], len(new), 0)])
+        self._since_detect = 0
+        self.keyframes += 1
+        return True
+
+    def _lose(self, t, scale, why: str) -> OdometryResult:
+        self._reset()
+        return OdometryResult(t=t, status=LOST, ok=False, reinits=self.reinits, epoch=self.epoch,
+                              note=f"tracking lost ({why}): re-initialising")
+
+    def _result(self, t, scale, keyframe=False, inliers=0, note="") -> OdometryResult:
+        if self.status != TRACKING or self._pose is None:
+            return OdometryResult(t=t, status=self.status, ok=False, reinits=self.reinits, epoch=self.epoch,
+                                  note=note)
+        R_cw, t_cw = self._pose
+        R_wc = R_cw.T
+        pos = -R_wc @ t_cw
+        pts_cam = self._map @ R_cw.T + t_cw
+        front = pts_cam[:, 2] > 0
+        return OdometryResult(t=t, status=TRACKING, ok=True, R_wc=R_wc, position=pos, points_cam=pts_cam[front],
+                              pixels=self._map_px[front] / scale, keyframe=keyframe, inliers=inliers,
+                              reinits=self.reinits, epoch=self.epoch, note=note)
