@@ -24,7 +24,7 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
                   joy_type: str = "shield", settings: Optional[list[str]] = None, baud: int = 921600,
                   out: Optional[Path] = None, land: bool = True, vehicle_type: str = "drone",
                   rover_preset: str = "nomad", calib: Optional[Path] = None, auto_start: bool = False,
-                  keyboard=None, detector: str = "none") -> dict:
+                  keyboard=None, detector: str = "none", odometry: bool = False) -> dict:
     """Connect to PX4, take off to ``altitude``, follow the trail for ``duration`` s, land. Returns a summary.
 
     The network starts off, as in redtail: the operator switches it on with the gamepad's A button or a line
@@ -70,6 +70,11 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
 
             detect = create_backend(DEFAULT_DETECTOR_BACKEND, detector_file, task="detect",
                                     threads=DEFAULT_DETECTOR_THREADS).detector()
+        awareness = None
+        if odometry:
+            from ..perception.awareness import Awareness
+
+            awareness = Awareness()
         keys = KeyboardTeleop(keyboard) if keyboard else None
         teleop = MergedTeleop([JoystickTeleop(joystick, joy_type) if joystick else None, keys])
         vehicle = _make_vehicle(connect, baud, vehicle_type, rover_preset)
@@ -82,7 +87,7 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
         try:
             result = fly_live(vehicle, frames, net, pilot_config=pilot_cfg, duration_s=duration, teleop=teleop,
                               land_at_end=land, log_path=out / "flight.jsonl", on_status=status, stop=stop,
-                              mcap_path=out / "flight.mcap", detector=detect)
+                              mcap_path=out / "flight.mcap", detector=detect, awareness=awareness)
         except KeyboardInterrupt:
             raise TrailnavError("aborted: the vehicle was left to PX4's offboard-loss failsafe") from None
         if result.final_mode == "idle" and result.fault:
@@ -196,7 +201,7 @@ def _flight_summary(result, vehicle, auto_start: bool) -> dict:
             "requests": result.requests, "link_events": result.events, "counters": vehicle.counters,
             "log": result.log_path, "mcap": result.mcap_path, "mcap_messages": result.mcap_messages,
             "mcap_dropped": result.mcap_dropped, "detections": result.detections,
-            "detector_ms_p50": result.detector_ms_p50}
+            "detector_ms_p50": result.detector_ms_p50, "odometry": result.odometry or "off"}
 
 
 def _stdin_for_keys():
@@ -293,6 +298,9 @@ def fly(
                                               "none (the default: the shipped detector sometimes sees a person "
                                               "where there is none, models/detector.md), auto (the shipped "
                                               "models/detector.safetensors), or a detector's .safetensors."),
+    odometry: bool = typer.Option(False, "--odometry/--no-odometry",
+                                  help="Run the visual odometry: its scaled depth feeds the pilot's obstacle stop "
+                                       "(off by default: docs/odometry.md)."),
 ):
     """Fly TrailNet. Without --connect: the simulated quadrotor along a freshly generated held-out forest trail
     (writes summary.json, topdown.png, onboard.mp4 and flight.mcap to the run folder). With --connect: a PX4
@@ -329,11 +337,11 @@ def fly(
 
         fly_simulated(**({} if seed is None else {"seed": seed}), trail=trail, distance=distance, out=out,
                       model=model, backend=backend, video=video, camera=sim_camera, json_out=json_out, settings=set_, altitude=altitude,
-                      calib=calib, detector=detector)
+                      calib=calib, detector=detector, odometry=odometry)
         return
     summary = fly_connected(connect, camera, backend, model, altitude, duration, joystick, joy_type, set_, baud,
                             out, land=not no_land, vehicle_type=vehicle_type, rover_preset=rover_preset,
-                            calib=calib, auto_start=auto_start, detector=detector)
+                            calib=calib, auto_start=auto_start, detector=detector, odometry=odometry)
     print(json.dumps(summary, indent=2, default=str))
 
 

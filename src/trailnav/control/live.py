@@ -174,6 +174,33 @@ class DetectorWorker(FrameWorker):
                           frame_t=f.t, latency_s=seconds_of())
 
 
+class OdometryWorker(FrameWorker):
+    """Visual odometry, metric scale and obstacles (``perception.awareness.Awareness``) on every new frame, with
+    the vehicle's pose estimate read when the frame is taken up -> the newest Obstacles, or None while they are
+    unknown (the pilot keeps the last ones until they are stale). ``output`` is the module's whole last result."""
+
+    name = "odometry"
+
+    def __init__(self, awareness, vehicle, frames, on_output=None):
+        self.awareness, self.vehicle = awareness, vehicle
+        self.output = None
+        self._on_output = on_output
+        super().__init__(frames, None)
+
+    def compute(self, f: CameraFrame, seconds_of):
+        from ..perception.awareness import AwarenessInput
+
+        try:
+            state = self.vehicle.state()
+        except Exception:  # a link hiccup: this frame gets no scale, never a crash
+            state = None
+        out = self.awareness.step(AwarenessInput(f.t, f, state))
+        self.output = out
+        if self._on_output is not None:
+            self._on_output(f, out)
+        return out.obstacles
+
+
 class SyntheticFrames:
     """A fixed image as a 30 Hz camera (for the benchmark and for tests without a camera)."""
 
@@ -243,6 +270,7 @@ class FlightResult:
     ai_score: float = 0.0  # redtail's dnn / (dnn + joystick) commands
     detections: int | None = None  # the detector's outputs (None: no detector ran)
     detector_ms_p50: float | None = None
+    odometry: dict | None = None  # the visual odometry's counters (None: it did not run)
 
 
 TAKEOFF_TIMEOUT_S = 60.0  # arming and the climb take seconds; past this (beyond --duration) the flight ends
@@ -268,6 +296,10 @@ class FlightLog:
 
     def on_detections(self, frame, det) -> None:
         self.log.log("/detections", det)
+
+    def on_odometry(self, frame, out) -> None:
+        if out.obstacles is not None:
+            self.log.log("/obstacles", out.obstacles)
 
     def on_tick(self, t: float, pilot, teleop, setpoint, state) -> None:
         if pilot.mode != self._mode:
@@ -305,17 +337,20 @@ def _write_line(logf, path, record: dict):
 def fly_live(vehicle, frames, backend, *, pilot_config: PilotConfig | None = None, duration_s: float = 60.0,
              teleop=None, land_at_end: bool = True, log_path: str | Path | None = None, on_status=None,
              stop: threading.Event | None = None, mcap_path: str | Path | None = None, detector=None,
-             detector_hz: float = 10.0) -> FlightResult:
+             detector_hz: float = 10.0, awareness=None) -> FlightResult:
     """Take off, follow the trail for ``duration_s`` seconds counted from the end of the climb (or until ``stop``
     is set), then land. ``log_path``: a JSON line per tick; ``mcap_path``: the flight in MCAP for Foxglove (frames,
     TrailNet's estimates, detections, setpoints, the vehicle's state, teleop, pilot mode changes), on the wall
-    clock. ``detector``: frame -> Detections (a detector backend's ``detector()``) for the object stop."""
+    clock. ``detector``: frame -> Detections (a detector backend's ``detector()``) for the object stop;
+    ``awareness``: a ``perception.awareness.Awareness`` (visual odometry -> obstacles) for the obstacle stop."""
     pilot = Pilot(pilot_config or PilotConfig())
     loop = PilotLoop(pilot, vehicle)
     mcap = FlightLog(mcap_path) if mcap_path is not None else None
     worker = TrailWorker(backend, frames, on_estimate=mcap.on_estimate if mcap is not None else None)
     detections = DetectorWorker(detector, frames, mcap.on_detections if mcap is not None else None,
                                 max_hz=detector_hz) if detector is not None else None
+    odometry = OdometryWorker(awareness, vehicle, frames, mcap.on_odometry if mcap is not None else None) \
+        if awareness is not None else None
     timer = RateTimer(pilot.config.rate_hz)
     stop = stop or threading.Event()
     logf = open(log_path, "w", buffering=1) if log_path else None  # a line at a time: a kill loses no tick
@@ -341,7 +376,8 @@ def fly_live(vehicle, frames, backend, *, pilot_config: PilotConfig | None = Non
                 landing_since = t
             cmd = teleop.poll(t) if teleop is not None else None
             sp = loop.tick(t, trail=worker.latest, teleop=cmd,
-                           detections=detections.latest if detections is not None else None)
+                           detections=detections.latest if detections is not None else None,
+                           obstacles=odometry.latest if odometry is not None else None)
             st = vehicle.state()
             _note_network_switch(network, pilot, elapsed)
             if mcap is not None:
@@ -357,14 +393,19 @@ def fly_live(vehicle, frames, backend, *, pilot_config: PilotConfig | None = Non
             if landing_since is not None and _landing_given_up(t, landing_since, link_down_since):
                 break
     finally:
-        if detections is not None:
-            detections.close()
+        for module in (detections, odometry):
+            if module is not None:
+                module.close()
         _close_flight_logs(worker, logf, log_path, mcap)
     result = _flight_result(pilot, loop, timer, worker, vehicle, t_start, log_path, mcap_path, mcap, network)
     if detections is not None:
         lat = detections.latencies_ms
         result.detections = len(lat)
         result.detector_ms_p50 = float(np.median(lat)) if lat else None
+    if odometry is not None:
+        lat = odometry.latencies_ms
+        result.odometry = {**awareness.stats(), "ms_p50": float(np.median(lat)) if lat else None,
+                           "error": odometry.error}
     return result
 
 

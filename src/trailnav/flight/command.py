@@ -35,7 +35,8 @@ def fly_simulated(*, seed: int = HELD_OUT_SEED_BASE + 1, trail: str = "zigzag", 
                   out: Path | None = None, model: Path | None = None, backend: str = "openvino-bf16",
                   video: bool = True, mcap: bool = True, camera: str = "320x180", threads: int | None = None,
                   json_out: bool = False, settings: list[str] | None = None, altitude: float = 1.5,
-                  calib: Path | None = None, replace: bool = False, detector: str = "none") -> dict:
+                  calib: Path | None = None, replace: bool = False, detector: str = "none",
+                  odometry: bool = False) -> dict:
     """Fly the simulated quadrotor along a freshly generated held-out trail and write the run folder
     (``replace``: over a finished flight there, see ``prepare_flight_folder``)."""
     from .. import config as config_io
@@ -44,7 +45,8 @@ def fly_simulated(*, seed: int = HELD_OUT_SEED_BASE + 1, trail: str = "zigzag", 
     model_path, note = resolve_model(model, backend)
     cfg = FlightConfig(seed=seed, trail=trail, distance_m=distance, backend=backend, model=model_path, video=video,
                        mcap=mcap, camera_width=w, camera_height=h, threads=threads, altitude_m=altitude,
-                       calib=str(calib) if calib is not None else None, detector=detector)
+                       calib=str(calib) if calib is not None else None, detector=detector,
+                       odometry=odometry)
     if settings:
         cfg = config_io.override(cfg, settings)
     out = Path(out) if out is not None else Path("runs") / time.strftime(f"fly-{trail}-%Y%m%d-%H%M%S")

@@ -326,6 +326,7 @@ class SimFlight:
         self.awareness: Awareness | None = None
         self.odometer: DelayedCompute | None = None
         self._aware: AwarenessOutput | None = None  # the odometry's latest result (video, log)
+        self.odometry_outputs: list[AwarenessOutput] | None = None  # a list here keeps every result (scoring)
         if cfg.odometry:
             self.awareness = Awareness()
             if cfg.pipeline:
@@ -365,8 +366,11 @@ class SimFlight:
         return False
 
     # ------------------------------------------------------------------ modules
+    def _capture(self, t: float) -> CameraFrame:
+        return self.link.render(t)
+
     def _camera(self, t: float) -> None:
-        frame = self.link.render(t)
+        frame = self._capture(t)
         self._last_frame = frame
         self.bus.publish("/camera/image", frame)
         if self.estimator is not None:
@@ -400,6 +404,8 @@ class SimFlight:
         if self.odometer is not None:
             for done, item, out in self.odometer.poll(t):
                 self._aware = out
+                if self.odometry_outputs is not None:
+                    self.odometry_outputs.append(out)
                 if out.obstacles is not None:
                     self.bus.publish("/obstacles", out.obstacles)
                 if self.mcap is not None and out.metric_position is not None:

@@ -5,15 +5,19 @@ A feature-based pipeline built from OpenCV's routines (no GPL code):
 
 - **tracking**: Shi-Tomasi corners (``goodFeaturesToTrack``) tracked frame to frame by pyramidal Lucas-Kanade
   (``calcOpticalFlowPyrLK``);
-- **initialisation**: corners tracked from a first keyframe until their median flow gives enough parallax, then
+- **initialisation**: corners tracked from a first keyframe until their median flow gives enough parallax; then
   the essential matrix (``findEssentialMat``, RANSAC) and ``recoverPose`` give the relative pose with a unit
-  baseline, and the inliers are triangulated: that fixes the odometry's world frame (the first keyframe's camera)
-  and its arbitrary scale;
+  baseline. Over a ground-dominated view that has a twin (planar) solution, so the start waits until a homography
+  explains clearly fewer corners than the essential matrix, two successive solutions agree in direction and the
+  rays are ``init_parallax_deg`` apart; the inliers are then triangulated. That fixes the odometry's world frame
+  (the first keyframe's camera) and its arbitrary scale;
 - **pose**: every frame, ``solvePnPRansac`` on the tracked map points (the previous pose as the guess), refined
   by Levenberg-Marquardt on the inliers;
-- **keyframes**: when the points tracked since the last keyframe have moved far enough (or too few map points are
-  left), they are triangulated between the keyframe's pose and this one (kept only with positive depth, small
-  reprojection error and enough parallax angle), added to the map, and new corners are detected;
+- **map**: corners not yet in the map are tracked from where they were first seen; each becomes a map point once
+  its two rays (first sighting, now) are ``min_parallax_deg`` apart (midpoint triangulation, kept only in front of
+  both cameras and reprojecting within ``max_reproj_px``). New corners are detected where tracks have thinned
+  (a keyframe). The depth reported for a map point is triangulated again from its first sighting to the current
+  frame when those rays are wider apart (sharper); tracking keeps the map as it was made;
 - **re-initialisation**: when PnP finds too few inliers (a fast yaw turn, low texture, a black or jumping
   frame), the map is dropped and initialisation starts again; the result says so (``status``, ``reinits``), and
   the pose frame changes, so whoever aligns it to the vehicle (``perception.scale``) starts again too.
@@ -40,13 +44,14 @@ INITIALISING, TRACKING, LOST, FROZEN = "initialising", "tracking", "lost", "froz
 class OdometryConfig:
     width: int = 320  # processing width (frames are resized to it, keeping their aspect)
     max_features: int = 500  # corners detected at a keyframe
-    min_map_points: int = 120  # fewer tracked map points than this -> a new keyframe
     min_inliers: int = 30  # fewer PnP inliers -> lost (re-initialise)
     feature_quality: float = 0.005
     feature_distance_px: int = 7
     init_parallax_px: float = 10.0  # median corner flow that starts initialisation
     min_parallax_deg: float = 2.0  # a candidate corner becomes a map point once its two rays are this far apart
     init_parallax_deg: float = 3.0  # initialise once the median ray angle of the essential matrix's inliers is this
+    init_agree_deg: float = 8.0  # two successive two-view translation directions agree this well to start
+    init_max_homography_ratio: float = 0.5  # ... and a homography fits at most this share of the E inliers
     redetect_every: int = 5  # look for new corners at most every this many frames (when tracks run low)
     ransac_px: float = 1.5
     max_reproj_px: float = 2.5
@@ -54,7 +59,6 @@ class OdometryConfig:
     lk_levels: int = 3
     forward_backward_px: float = 1.0  # a track whose backward track misses its start by more is dropped
     max_map_points: int = 1500
-    frozen_px: float = 0.02  # median flow below this between two frames and an identical image -> frozen camera
 
     def validate(self) -> "OdometryConfig":
         if not 64 <= self.width <= 2048:
@@ -117,6 +121,14 @@ class VisualOdometry:
         self._prev: np.ndarray | None = None
         self._map = np.zeros((0, 3))  # map points (odometry frame)
         self._map_px = np.zeros((0, 2), np.float32)  # where each map point is in the previous frame
+        # Each map point's first sighting (pixel, R_cw, t_cw) and the cosine of the angle between the rays it was
+        # triangulated from. Poses come from the map as triangulated; the depth reported is the point triangulated
+        # again from its first sighting to the current frame when those rays are wider apart (a longer baseline,
+        # a sharper depth), which never feeds back into tracking.
+        self._m_first = np.zeros((0, 2), np.float32)
+        self._m_R = np.zeros((0, 3, 3))
+        self._m_t = np.zeros((0, 3))
+        self._m_cos = np.zeros(0)
         # Candidate corners, not yet triangulated: where each is in the previous frame, where it was first seen
         # and the pose it was first seen from (each becomes a map point once its rays are far enough apart).
         self._cand_px = np.zeros((0, 2), np.float32)
@@ -125,6 +137,9 @@ class VisualOdometry:
         self._cand_t = np.zeros((0, 3))  # t_cw of the first sighting
         self._pose: tuple[np.ndarray, np.ndarray] | None = None  # (R_cw, t_cw) of the previous frame
         self._since_detect = 0
+        self._init_direction: np.ndarray | None = None
+        self._Ks: np.ndarray | None = None
+        self._last_cos = np.zeros(0)
         self.reinits += 1
         self.epoch += 1
 
@@ -167,6 +182,7 @@ class VisualOdometry:
     def process(self, t: float, image: np.ndarray, K: np.ndarray, encoding: str = "rgb8") -> OdometryResult:
         gray, scale = gray_frame(image, encoding, self.cfg.width)
         Ks = self._scaled_K(K, scale)
+        self._Ks = Ks
         self.frames += 1
         if self._prev is not None and self._prev.shape != gray.shape:
             self._reset()
@@ -207,6 +223,16 @@ class VisualOdometry:
             return self._result(t, scale, note="no essential matrix; new first keyframe")
         _, R, tv, mask = cv2.recoverPose(E, self._cand_first, self._cand_px, Ks, mask=mask)
         inl = mask.reshape(-1) > 0
+        # Over a ground-dominated view with a short baseline the essential matrix has a twin solution (the
+        # planar ambiguity) that is just as consistent and can win: start only when a homography explains
+        # clearly fewer corners than the essential matrix does, and two successive solutions agree.
+        direction = tv.reshape(3) / max(float(np.linalg.norm(tv)), 1e-12)
+        previous, self._init_direction = self._init_direction, direction
+        _, hmask = cv2.findHomography(self._cand_first, self._cand_px, cv2.RANSAC, self.cfg.ransac_px)
+        h_ratio = (0.0 if hmask is None else float(hmask.sum())) / max(int(inl.sum()), 1)
+        if previous is None or float(previous @ direction) < math.cos(math.radians(self.cfg.init_agree_deg)) \
+                or h_ratio > self.cfg.init_max_homography_ratio:
+            return self._result(t, scale, note="waiting for an unambiguous two-view start")
         n = int(inl.sum())
         pose0 = (np.repeat(np.eye(3)[None], n, 0), np.zeros((n, 3)))
         pose1 = (R, tv.reshape(3))
@@ -216,6 +242,8 @@ class VisualOdometry:
             # pure rotation or too little baseline: keep waiting (the first keyframe stays while corners last)
             return self._result(t, scale, note="not enough parallax for a map yet")
         self._map, self._map_px = pts[good], self._cand_px[inl][good]
+        self._m_first, self._m_R, self._m_t = self._cand_first[inl][good], pose0[0][good], pose0[1][good]
+        self._m_cos = self._last_cos[good]
         self._pose = pose1
         keep = np.ones(len(self._cand_px), bool)
         keep[np.flatnonzero(inl)[good]] = False  # promoted to the map
@@ -268,6 +296,7 @@ class VisualOdometry:
             z = np.where(Xc[:, 2] > 1e-9, Xc[:, 2], 1.0)
             proj = (Xc @ Ks.T)[:, :2] / z[:, None]
             good &= (Xc[:, 2] > 1e-9) & (np.linalg.norm(proj - px, axis=1) < self.cfg.max_reproj_px)
+        self._last_cos = b  # the rays' angle per point, for whoever keeps the points
         return X, good
 
     def _track_frame(self, t, gray, Ks, scale) -> OdometryResult:
@@ -276,6 +305,7 @@ class VisualOdometry:
         map_ok, cand_ok = ok[:n_map], ok[n_map:]
         self._prev = gray
         obj, img = self._map[map_ok], nxt[:n_map][map_ok]
+        self._keep_map(map_ok)
         self._cand_px, self._cand_first = nxt[n_map:][cand_ok], self._cand_first[cand_ok]
         self._cand_R, self._cand_t = self._cand_R[cand_ok], self._cand_t[cand_ok]
         if len(obj) < self.cfg.min_inliers:
@@ -296,9 +326,14 @@ class VisualOdometry:
             return self._lose(t, scale, "pose not finite")
         self._pose = (R, tv)
         self._map, self._map_px = obj[inl], img[inl]
+        self._keep_map(inl)
         self._promote(Ks)
         keyframe = self._replenish(gray)
         return self._result(t, scale, keyframe=keyframe, inliers=len(inl))
+
+    def _keep_map(self, keep) -> None:
+        self._m_first, self._m_R, self._m_t = self._m_first[keep], self._m_R[keep], self._m_t[keep]
+        self._m_cos = self._m_cos[keep]
 
     def _promote(self, Ks) -> None:
         """Candidates whose rays have opened far enough become map points."""
@@ -311,6 +346,10 @@ class VisualOdometry:
         cap = -self.cfg.max_map_points
         self._map = np.concatenate([self._map, pts[good]])[cap:]
         self._map_px = np.concatenate([self._map_px, self._cand_px[good]])[cap:]
+        self._m_first = np.concatenate([self._m_first, self._cand_first[good]])[cap:]
+        self._m_R = np.concatenate([self._m_R, self._cand_R[good]])[cap:]
+        self._m_t = np.concatenate([self._m_t, self._cand_t[good]])[cap:]
+        self._m_cos = np.concatenate([self._m_cos, self._last_cos[good]])[cap:]
         keep = ~good
         self._cand_px, self._cand_first = self._cand_px[keep], self._cand_first[keep]
         self._cand_R, self._cand_t = self._cand_R[keep], self._cand_t[keep]
@@ -343,7 +382,12 @@ class VisualOdometry:
         R_cw, t_cw = self._pose
         R_wc = R_cw.T
         pos = -R_wc @ t_cw
-        pts_cam = self._map @ R_cw.T + t_cw
+        pts = self._map
+        if self._Ks is not None and len(pts):
+            X, good = self._triangulate(self._Ks, (self._m_R, self._m_t), self._pose, self._m_first, self._map_px)
+            wider = good & (self._last_cos < self._m_cos)
+            pts = np.where(wider[:, None], X, pts)
+        pts_cam = pts @ R_cw.T + t_cw
         front = pts_cam[:, 2] > 0
         return OdometryResult(t=t, status=TRACKING, ok=True, R_wc=R_wc, position=pos, points_cam=pts_cam[front],
                               pixels=self._map_px[front] / scale, keyframe=keyframe, inliers=inliers,
