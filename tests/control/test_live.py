@@ -473,3 +473,19 @@ def test_fly_live_runs_the_detector_and_its_object_stop_switches_the_network_off
     assert res.network[0][1] == "on" and res.network[-1][1] == "off"  # the object stop's latch
     dets = read_log(tmp_path / "flight.mcap")["/detections"]
     assert dets and dets[0][2]["boxes"][0]["name"] == "person"
+
+
+@pytest.mark.slow
+def test_fly_live_runs_the_odometry_in_its_own_thread(video, model_file, tmp_path):
+    """fly --connect --odometry: the odometry worker takes frames and the vehicle's state over MAVLink, the flight
+    summary carries its counters, and nothing it does (here: a looping video with no metric motion) stops the
+    flight."""
+    from trailnav.perception.awareness import Awareness
+
+    aw = Awareness()
+    with sim_serve_rig(video) as (vehicle, cam):
+        res = fly_live(vehicle, cam, make_backend("torch-fp32", model_file),
+                       pilot_config=PilotConfig(takeoff_altitude_m=1.0, dnn_enabled_at_start=True), duration_s=3.0,
+                       mcap_path=tmp_path / "flight.mcap", awareness=aw)
+    assert res.odometry is not None and res.odometry["frames"] > 10 and res.odometry["error"] is None
+    assert res.odometry["ms_p50"] is not None and res.final_mode == "landed"

@@ -24,7 +24,8 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
                   joy_type: str = "shield", settings: Optional[list[str]] = None, baud: int = 921600,
                   out: Optional[Path] = None, land: bool = True, vehicle_type: str = "drone",
                   rover_preset: str = "nomad", calib: Optional[Path] = None, auto_start: bool = False,
-                  keyboard=None, detector: str = "none", odometry: bool = False) -> dict:
+                  keyboard=None, detector: str = "none", odometry: bool = False,
+                  camera_hfov: float = 60.0) -> dict:
     """Connect to PX4, take off to ``altitude``, follow the trail for ``duration`` s, land. Returns a summary.
 
     The network starts off, as in redtail: the operator switches it on with the gamepad's A button or a line
@@ -72,9 +73,9 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
                                     threads=DEFAULT_DETECTOR_THREADS).detector()
         awareness = None
         if odometry:
-            from ..perception.awareness import Awareness
+            from ..perception.awareness import Awareness, AwarenessConfig
 
-            awareness = Awareness()
+            awareness = Awareness(AwarenessConfig(hfov_deg=camera_hfov))
         keys = KeyboardTeleop(keyboard) if keyboard else None
         teleop = MergedTeleop([JoystickTeleop(joystick, joy_type) if joystick else None, keys])
         vehicle = _make_vehicle(connect, baud, vehicle_type, rover_preset)
@@ -301,6 +302,8 @@ def fly(
     odometry: bool = typer.Option(False, "--odometry/--no-odometry",
                                   help="Run the visual odometry: its scaled depth feeds the pilot's obstacle stop "
                                        "(off by default: docs/odometry.md)."),
+    camera_hfov: float = typer.Option(60.0, "--camera-hfov", help="With --connect --odometry: the camera's "
+                                                                  "horizontal field of view in degrees."),
 ):
     """Fly TrailNet. Without --connect: the simulated quadrotor along a freshly generated held-out forest trail
     (writes summary.json, topdown.png, onboard.mp4 and flight.mcap to the run folder). With --connect: a PX4
@@ -318,7 +321,7 @@ def fly(
     real_only = {"--camera": camera != "0", "--duration": duration != 60.0, "--joystick": joystick is not None,
                  "--joy-type": joy_type != "shield", "--baud": baud != 921600, "--no-land": no_land,
                  "--vehicle-type": vehicle_type != "drone", "--rover-preset": rover_preset != "nomad",
-                 "--auto-start": auto_start}
+                 "--auto-start": auto_start, "--camera-hfov": camera_hfov != 60.0}
     sim_only = {"--seed": seed is not None, "--trail": trail != "zigzag", "--distance": distance is not None,
                 "--no-video": not video, "--sim-camera": sim_camera != "320x180", "--json": json_out}
     given = [k for k, v in (real_only if connect is None else sim_only).items() if v]
@@ -341,7 +344,8 @@ def fly(
         return
     summary = fly_connected(connect, camera, backend, model, altitude, duration, joystick, joy_type, set_, baud,
                             out, land=not no_land, vehicle_type=vehicle_type, rover_preset=rover_preset,
-                            calib=calib, auto_start=auto_start, detector=detector, odometry=odometry)
+                            calib=calib, auto_start=auto_start, detector=detector, odometry=odometry,
+                            camera_hfov=camera_hfov)
     print(json.dumps(summary, indent=2, default=str))
 
 

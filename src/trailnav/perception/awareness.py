@@ -18,7 +18,7 @@ import numpy as np
 from ..control.frames import quat_to_matrix
 from ..messages import CameraFrame, Obstacles, VehicleState
 from .obstacles import CameraMount, CorridorConfig, ObstacleFinder
-from .odometry import OdometryConfig, OdometryResult, VisualOdometry
+from .odometry import OdometryConfig, OdometryResult, VisualOdometry, pinhole_K
 from .scale import ScaleAligner, ScaleConfig, Similarity
 
 
@@ -28,6 +28,7 @@ class AwarenessConfig:
     scale: ScaleConfig = field(default_factory=ScaleConfig)
     corridor: CorridorConfig = field(default_factory=CorridorConfig)
     mount: CameraMount = field(default_factory=CameraMount)
+    hfov_deg: float = 60.0  # the camera's field of view, for frames that carry no intrinsics (a live camera)
 
 
 @dataclass(frozen=True)
@@ -74,9 +75,7 @@ class Awareness:
 
     def step(self, item: AwarenessInput) -> AwarenessOutput:
         f = item.frame
-        K = f.K if f.K is not None else None
-        if K is None:
-            raise ValueError("the odometry needs the camera's intrinsics (CameraFrame.K)")
+        K = f.K if f.K is not None else pinhole_K(f.image.shape[1], f.image.shape[0], self.cfg.hfov_deg)
         vo = self.vo.process(item.t, f.image, K, f.encoding)
         self.counts["frames"] += 1
         if vo.note and vo.note != "waiting for parallax" and (not self.notes or self.notes[-1][1] != vo.note):

@@ -88,6 +88,14 @@ class OdometryResult:
     note: str = ""
 
 
+def pinhole_K(width: int, height: int, hfov_deg: float) -> np.ndarray:
+    """Intrinsics of an undistorted camera from its horizontal field of view (principal point at the centre)."""
+    if not 20.0 <= hfov_deg <= 160.0:
+        raise BadInputError(f"camera field of view {hfov_deg} deg must be between 20 and 160")
+    f = (width / 2) / math.tan(math.radians(hfov_deg) / 2)
+    return np.array([[f, 0.0, width / 2], [0.0, f, height / 2], [0.0, 0.0, 1.0]])
+
+
 def gray_frame(image: np.ndarray, encoding: str = "rgb8", width: int = 320) -> tuple[np.ndarray, float]:
     """A uint8 camera frame -> (grey image ``width`` wide, scale factor processing/input)."""
     if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or image.ndim not in (2, 3):
