@@ -33,15 +33,11 @@ def objects(
 ):
     """Fly held-out zigzags with a person, an animal, a person beside the trail, or nothing, ahead: did the
     drone stop, how far from the object, did it touch it, and did it stop where there was nothing to stop for."""
-    from ..errors import BadInputError
-    from ..flight.command import resolve_model
+    from ..flight.command import parse_latency_option, resolve_model
     from ..flight.objects_experiment import SCENARIOS, ObjectsConfig, markdown, run_objects
     from ..flight.progress import flight_progress
 
-    try:
-        latency_ms = None if latency == "measured" else float(latency)
-    except ValueError:
-        raise BadInputError(f"--latency must be a number of ms or 'measured', got {latency!r}") from None
+    latency_ms = parse_latency_option(latency)
     model_path, _ = resolve_model(model, backend)
     kw = {} if first_seed is None else {"first_seed": first_seed}
     cfg = ObjectsConfig(scenarios=tuple(scenario) or tuple(SCENARIOS), flights=flights, object_at_m=object_at,

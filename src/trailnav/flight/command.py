@@ -17,6 +17,32 @@ HEADLINE = ("distance_m", "mean_speed_mps", "autonomy_pct", "overrides", "mean_a
             "collisions", "realtime_factor")
 
 
+def parse_latency_option(text: str) -> float | None:
+    """An experiment's ``--latency``: a number of ms, or 'measured' (None: each output's measured compute time)."""
+    from ..errors import BadInputError
+
+    if text == "measured":
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        raise BadInputError(f"--latency must be a number of ms or 'measured', got {text!r}") from None
+
+
+def check_scenario_flights(scenarios, known, flights: int, object_at_m: float, distance_m: float) -> None:
+    """The checks an object-placing experiment's settings share (objects, obstacles)."""
+    from ..errors import BadInputError
+
+    bad = [s for s in scenarios if s not in known]
+    if bad or not scenarios:
+        raise BadInputError(f"--scenario must be some of {', '.join(known)}, got {', '.join(bad) or 'none'}")
+    if flights < 1:
+        raise BadInputError(f"--flights must be >= 1, got {flights}")
+    if not 10.0 <= object_at_m < distance_m:
+        raise BadInputError(f"--object-at must be at least 10 m and short of --distance ({distance_m:g} m), "
+                            f"got {object_at_m:g}")
+
+
 def resolve_model(model: str | Path | None, backend: str) -> tuple[str | None, str]:
     """The weights to fly: the given file, else the shipped model. Returns (path or None for an oracle, note)."""
     if backend.startswith("oracle"):

@@ -71,14 +71,9 @@ class ObjectsConfig:
     extra: dict = field(default_factory=dict)  # further FlightConfig settings
 
     def validate(self) -> "ObjectsConfig":
-        bad = [s for s in self.scenarios if s not in SCENARIOS]
-        if bad or not self.scenarios:
-            raise BadInputError(f"--scenario must be some of {', '.join(SCENARIOS)}, got {', '.join(bad) or 'none'}")
-        if self.flights < 1:
-            raise BadInputError(f"--flights must be >= 1, got {self.flights}")
-        if not 10.0 <= self.object_at_m < self.distance_m:
-            raise BadInputError(f"--object-at must be at least 10 m and short of --distance ({self.distance_m:g} m), "
-                                f"got {self.object_at_m:g}")
+        from .command import check_scenario_flights
+
+        check_scenario_flights(self.scenarios, SCENARIOS, self.flights, self.object_at_m, self.distance_m)
         splits.require_split(self.seeds(), ("test", "val"), "the objects experiment's worlds")
         fc = self.flight_config(self.scenarios[0], self.seeds()[0])
         fc.validate()

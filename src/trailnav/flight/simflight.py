@@ -123,6 +123,7 @@ class FlightConfig:
     stuck_s: float = 30.0  # end the flight after this long without 1 m of progress along the trail
     # end the flight once the pilot's object stop has held this long (experiment objects: it ended in a hover)
     end_after_object_stop_s: float | None = None
+    end_after_obstacle_stop_s: float | None = None  # the same for the obstacle stop (experiment obstacles)
     object_stop_latch: bool = True  # redtail: after an object stop the network stays off until switched on again
     object_stop_centre_fraction: float = 1.0  # only boxes centred in the middle this share of the width stop it
     # the world's last placed object moves (flight.actors): none | walk (along the trail) | leave (off it)
@@ -180,8 +181,9 @@ class FlightConfig:
         check_motion(self.placed_motion, self.placed_speed_mps, self.placed_leave_after_s)
         if not (math.isfinite(self.object_stop_centre_fraction) and 0.0 < self.object_stop_centre_fraction <= 1.0):
             raise BadInputError(f"object_stop_centre_fraction must be in (0, 1], got {self.object_stop_centre_fraction}")
-        if self.end_after_object_stop_s is not None and not self.end_after_object_stop_s > 0:
-            raise BadInputError(f"end_after_object_stop_s must be > 0, got {self.end_after_object_stop_s}")
+        for name in ("end_after_object_stop_s", "end_after_obstacle_stop_s"):
+            if getattr(self, name) is not None and not getattr(self, name) > 0:
+                raise BadInputError(f"{name} must be > 0, got {getattr(self, name)}")
         if self.max_time_s is not None and not self.max_time_s > 0:
             raise BadInputError(f"max_time_s must be > 0, got {self.max_time_s}")
         if self.mcap_image_every < 1:
@@ -273,7 +275,9 @@ class SimFlight:
         self.world = simlink.make_world(cfg.seed, cfg.trail, cfg.start_s + self.distance + cfg.end_margin_m,
                                         width_m=cfg.trail_width_m, overrides=cfg.world_overrides)
         self.trail = self.world.trail
-        self._stoppers = self.world.objects_of("person", "animal")
+        # what a human safety pilot accepts a hover in front of: people, animals and objects blocking the trail
+        # (flight worlds hold none of their own; experiments place them)
+        self._stoppers = self.world.objects_of("person", "animal", "obstacle", "vehicle")
         self.link = simlink.SimLink(self.world, seed=cfg.seed, camera_size=(cfg.camera_width, cfg.camera_height),
                                     with_camera=self.render, px4=cfg.px4,
                                     timestep_s=cfg.physics_timestep_s)
@@ -530,6 +534,9 @@ class SimFlight:
         elif held is not None and self.object_stops and self._object_stop and \
                 t - self.object_stops[-1]["t"] >= held - 1e-9:
             self._end(t, f"object stop held {held:g} s")
+        elif self.cfg.end_after_obstacle_stop_s is not None and self.obstacle_stops and self._obstacle_stop and \
+                t - self.obstacle_stops[-1]["t"] >= self.cfg.end_after_obstacle_stop_s - 1e-9:
+            self._end(t, f"obstacle stop held {self.cfg.end_after_obstacle_stop_s:g} s")
         elif t - self.nav_t0 > self.max_time:
             self._end(t, f"time limit ({self.max_time:.0f} s)")
         elif t - self._last_progress[0] > self.cfg.stuck_s:

@@ -31,7 +31,7 @@ OBSTACLE_CLASSES = ("tree", "rock", "obstacle", "person", "animal", "vehicle")
 _UP = (0.0, 0.0, 1.0)
 
 PRESETS = ("default", "tiny", "paper250", "hilly1km", "straight", "zigzag")
-PLACEABLE = ("person", "animal", "vehicle")
+PLACEABLE = ("person", "animal", "vehicle", "trunk", "crate", "branch")
 FACING = {"away": 0.0, "towards": math.pi, "across": math.pi / 2}  # heading relative to the trail's direction
 
 # Bumped when the same seed and config give a different world, so cached flights are flown again
@@ -493,6 +493,47 @@ class _Builder:
             c = np.array([p[0] - math.sin(yaw) * off, p[1] + math.cos(yaw) * off, p[2] + h + r.uniform(-0.1, 0.2)])
             prims.append(Prim("ellipsoid", c, np.array([0.25, 0.25, 0.12]) * r.uniform(0.7, 1.5), leaves))
         self.add("obstacle", [p[0], p[1], p[2] + h], w / 2 + 0.3, prims, collide=True, name=f"low_branch{len(self.objects) + 1}")
+
+    def trunk(self, x, y, yaw):
+        """A fallen trunk lying along ``yaw`` at body height (its axis 1.2-1.8 m up; placed ``across``, it spans the
+        trail), held by a stump at one end: an obstacle the drone cannot fly under or over at its flight height."""
+        r = self.rng
+        z = self.ground(x, y)
+        h, half, rad = r.uniform(1.2, 1.8), r.uniform(2.5, 3.5), r.uniform(0.12, 0.22)
+        col = np.append(_jitter(r, self.look.bark_rgb, 0.1), 1)
+        across = yaw + r.normal(0, 0.15)
+        q = _quat_mul(_quat_z(across), _quat_axis([0, 1, 0], math.pi / 2))
+        prims = [Prim("capsule", np.array([x, y, z + h]), np.array([rad, half, 0]), col, q)]
+        end = np.array([x, y]) + r.choice([-1.0, 1.0]) * (half - 0.4) * np.array([math.cos(across), math.sin(across)])
+        ze = self.ground(*end)
+        prims.append(Prim("cylinder", np.array([*end, ze + (z + h - ze) / 2]), np.array([rad * 1.4, (z + h - ze) / 2, 0]),
+                          col))
+        self.add("obstacle", [x, y, z + h], rad + 0.3, prims, collide=True, name=f"trunk{len(self.objects) + 1}")
+
+    def crate(self, x, y, yaw):
+        """Three crates stacked on the trail (2.1-3 m tall), each a shade apart: a box the drone cannot pass."""
+        r = self.rng
+        z = self.ground(x, y)
+        half = r.uniform(0.35, 0.5)
+        base = r.uniform(0.25, 0.6, 3)
+        prims = [Prim("box", np.array([x, y, z + half * (2 * k + 1)]), np.array([half, half, half]),
+                      np.append(np.clip(base * r.uniform(0.6, 1.3), 0, 1), 1), _quat_z(yaw + r.normal(0, 0.25)))
+                 for k in range(3)]
+        self.add("obstacle", [x, y, z], half * 1.4, prims, collide=True, name=f"crate{len(self.objects) + 1}")
+
+    def branch(self, x, y, yaw):
+        """A leafy branch along ``yaw`` at 1.3-1.7 m, 5-6 m long (placed ``across``: a low branch over the trail)."""
+        r = self.rng
+        z = self.ground(x, y) + r.uniform(1.3, 1.7)
+        half = r.uniform(2.5, 3.0)
+        across = yaw + r.normal(0, 0.2)
+        q = _quat_mul(_quat_z(across), _quat_axis([0, 1, 0], math.pi / 2))
+        prims = [Prim("capsule", np.array([x, y, z]), np.array([r.uniform(0.05, 0.09), half, 0]),
+                      np.append(_jitter(r, self.look.bark_rgb, 0.1), 1), q)]
+        for off in np.linspace(-half * 0.8, half * 0.8, 5):
+            c = np.array([x + math.cos(across) * off, y + math.sin(across) * off, z + r.uniform(-0.1, 0.15)])
+            prims.append(Prim("ellipsoid", c, np.array([0.3, 0.3, 0.15]) * r.uniform(0.7, 1.3), self.green(0.2)))
+        self.add("obstacle", [x, y, z], 0.4, prims, collide=True, name=f"branch{len(self.objects) + 1}")
 
     def person(self, x, y, yaw):
         r = self.rng

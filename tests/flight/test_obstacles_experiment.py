@@ -1,0 +1,47 @@
+"""`experiment obstacles`: the placed obstacles in the world, one scored flight, the table and the plot."""
+
+import math
+
+import numpy as np
+import pytest
+
+from trailnav import splits
+from trailnav.flight.obstacles_experiment import ObstaclesConfig, markdown, run_obstacles
+from trailnav.flight.simlink import make_world
+
+SEED = splits.world_seed("val", 310)
+
+
+@pytest.mark.parametrize("kind", ["trunk", "crate", "branch", "vehicle"])
+def test_placed_obstacles_block_the_trail_at_flight_height(kind):
+    w = make_world(SEED, "straight", 40.0, overrides={"placed": ((kind, 20.0, 0.0, "across"),)})
+    obj = [o for o in w.objects if o.cls in ("obstacle", "vehicle")][-1]
+    p, _ = w.trail.pose_at(20.0)
+    assert np.hypot(*(obj.position[:2] - p[:2])) < 0.5 and obj.collide
+    ground = w.terrain.height_at(*p[:2])
+    top = max(pr.pos[2] + (pr.size[0] if pr.kind in ("capsule", "sphere") else pr.size[2]) for pr in obj.prims)
+    assert top - ground > 1.2  # it reaches the drone's 1.5 m flight height band
+
+
+def test_refuses_training_worlds_and_unknown_scenarios():
+    from trailnav.errors import BadInputError
+
+    with pytest.raises(BadInputError):
+        ObstaclesConfig(first_seed=splits.world_seed("train", 1)).validate()
+    with pytest.raises(BadInputError):
+        ObstaclesConfig(scenarios=("piano",)).validate()
+
+
+@pytest.mark.slow
+def test_one_obstacle_flight_is_scored(tmp_path):
+    cfg = ObstaclesConfig(scenarios=("crate",), flights=1, first_seed=SEED, object_at_m=12.0, distance_m=20.0,
+                          backend="oracle", latency_ms=None, hold_s=2.0)
+    table = run_obstacles(cfg, tmp_path)
+    row = table["rows"][0]
+    assert row["scenario"] == "crate" and row["world"] == 310 and isinstance(row["passed"], bool)
+    assert row["min_distance_m"] is not None and math.isfinite(row["min_distance_m"])
+    # a pass means held in a hover with no collision and no takeover: the row's fields say which
+    assert row["passed"] == (row["held"] and row["collisions"] == 0 and row["overrides"] == 0)
+    assert "| crate | " in markdown(table) and (tmp_path / "obstacles.png").is_file()
+    again = run_obstacles(cfg, tmp_path)  # a rerun flies nothing new
+    assert again["rows"] == table["rows"]
