@@ -44,12 +44,13 @@ INITIALISING, TRACKING, LOST, FROZEN = "initialising", "tracking", "lost", "froz
 class OdometryConfig:
     width: int = 320  # processing width (frames are resized to it, keeping their aspect)
     max_features: int = 500  # corners detected at a keyframe
-    min_inliers: int = 30  # fewer PnP inliers -> lost (re-initialise)
+    min_inliers: int = 20  # fewer PnP inliers -> lost (re-initialise)
     feature_quality: float = 0.005
     feature_distance_px: int = 7
     init_parallax_px: float = 10.0  # median corner flow that starts initialisation
     min_parallax_deg: float = 2.0  # a candidate corner becomes a map point once its two rays are this far apart
-    init_parallax_deg: float = 3.0  # initialise once the median ray angle of the essential matrix's inliers is this
+    init_parallax_deg: float = 2.0  # initialise once the median ray angle of the essential matrix's inliers is this
+    init_every: int = 3  # a two-view start is tried on every this-many frames (RANSAC twice: costly)
     init_agree_deg: float = 8.0  # two successive two-view translation directions agree this well to start
     init_max_homography_ratio: float = 0.5  # ... and a homography fits at most this share of the E inliers
     redetect_every: int = 5  # look for new corners at most every this many frames (when tracks run low)
@@ -146,6 +147,7 @@ class VisualOdometry:
         self._pose: tuple[np.ndarray, np.ndarray] | None = None  # (R_cw, t_cw) of the previous frame
         self._since_detect = 0
         self._init_direction: np.ndarray | None = None
+        self._init_tries = -1
         self._Ks: np.ndarray | None = None
         self._last_cos = np.zeros(0)
         self.reinits += 1
@@ -224,6 +226,9 @@ class VisualOdometry:
             return self._result(t, scale, note="too few corners to initialise; new first keyframe")
         flow = np.linalg.norm(self._cand_px - self._cand_first, axis=1)
         if float(np.median(flow)) < self.cfg.init_parallax_px:
+            return self._result(t, scale, note="waiting for parallax")
+        self._init_tries += 1
+        if self._init_tries % self.cfg.init_every:
             return self._result(t, scale, note="waiting for parallax")
         E, mask = cv2.findEssentialMat(self._cand_first, self._cand_px, Ks, cv2.RANSAC, 0.999, self.cfg.ransac_px)
         if E is None or E.shape != (3, 3):
