@@ -18,6 +18,10 @@ A feature-based pipeline built from OpenCV's routines (no GPL code):
   both cameras and reprojecting within ``max_reproj_px``). New corners are detected where tracks have thinned
   (a keyframe). The depth reported for a map point is triangulated again from its first sighting to the current
   frame when those rays are wider apart (sharper); tracking keeps the map as it was made;
+- **bundle adjustment**: every ``ba_every`` frames the frame joins a window of ``ba_window`` keyframes, and their
+  poses and the map points seen from two or more of them are refined together on the reprojection error
+  (``perception.bundle``: scipy's sparse least squares, soft-L1 loss; the two oldest keyframes fixed, so the scale
+  does not float);
 - **re-initialisation**: when PnP finds too few inliers (a fast yaw turn, low texture, a black or jumping
   frame), the map is dropped and initialisation starts again; the result says so (``status``, ``reinits``), and
   the pose frame changes, so whoever aligns it to the vehicle (``perception.scale``) starts again too.
@@ -30,6 +34,7 @@ Nothing blocks: each ``process`` call costs one frame's tracking (and a keyframe
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import cv2
@@ -60,6 +65,9 @@ class OdometryConfig:
     lk_levels: int = 3
     forward_backward_px: float = 1.0  # a track whose backward track misses its start by more is dropped
     max_map_points: int = 1500
+    ba_every: int = 6  # frames between bundle-adjustment keyframes (0: no bundle adjustment)
+    ba_window: int = 6  # keyframes in the adjusted window (the two oldest fixed: frame and scale)
+    ba_iterations: int = 8
 
     def validate(self) -> "OdometryConfig":
         if not 64 <= self.width <= 2048:
@@ -130,6 +138,10 @@ class VisualOdometry:
         self._prev: np.ndarray | None = None
         self._map = np.zeros((0, 3))  # map points (odometry frame)
         self._map_px = np.zeros((0, 2), np.float32)  # where each map point is in the previous frame
+        self._map_id = np.zeros(0, np.int64)  # each map point's id, for the bundle adjustment's observations
+        self._next_id = 0
+        self._window: deque = deque(maxlen=max(self.cfg.ba_window, 3))  # keyframes: (R_cw, t_cw, ids, pixels)
+        self._since_ba = 0
         # Each map point's first sighting (pixel, R_cw, t_cw) and the cosine of the angle between the rays it was
         # triangulated from. Poses come from the map as triangulated; the depth reported is the point triangulated
         # again from its first sighting to the current frame when those rays are wider apart (a longer baseline,
@@ -255,6 +267,7 @@ class VisualOdometry:
             # pure rotation or too little baseline: keep waiting (the first keyframe stays while corners last)
             return self._result(t, scale, note="not enough parallax for a map yet")
         self._map, self._map_px = pts[good], self._cand_px[inl][good]
+        self._map_id = self._new_ids(len(self._map))
         self._m_first, self._m_R, self._m_t = self._cand_first[inl][good], pose0[0][good], pose0[1][good]
         self._m_cos = self._last_cos[good]
         self._pose = pose1
@@ -318,6 +331,7 @@ class VisualOdometry:
         map_ok, cand_ok = ok[:n_map], ok[n_map:]
         self._prev = gray
         obj, img = self._map[map_ok], nxt[:n_map][map_ok]
+        self._map_id = self._map_id[map_ok]
         self._keep_map(map_ok)
         self._cand_px, self._cand_first = nxt[n_map:][cand_ok], self._cand_first[cand_ok]
         self._cand_R, self._cand_t = self._cand_R[cand_ok], self._cand_t[cand_ok]
@@ -339,10 +353,60 @@ class VisualOdometry:
             return self._lose(t, scale, "pose not finite")
         self._pose = (R, tv)
         self._map, self._map_px = obj[inl], img[inl]
+        self._map_id = self._map_id[inl]
         self._keep_map(inl)
         self._promote(Ks)
+        self._bundle_adjust(Ks)
         keyframe = self._replenish(gray)
         return self._result(t, scale, keyframe=keyframe, inliers=len(inl))
+
+    def _new_ids(self, n: int) -> np.ndarray:
+        ids = np.arange(self._next_id, self._next_id + n, dtype=np.int64)
+        self._next_id += n
+        return ids
+
+    def _bundle_adjust(self, Ks) -> None:
+        """Every ``ba_every`` frames: this frame joins the keyframe window, and the window's poses and the map
+        points seen from at least two of its keyframes are adjusted together (``perception.bundle``)."""
+        if not self.cfg.ba_every:
+            return
+        self._since_ba += 1
+        if self._since_ba < self.cfg.ba_every:
+            return
+        self._since_ba = 0
+        R_cw, t_cw = self._pose
+        self._window.append((R_cw.copy(), t_cw.copy(), self._map_id.copy(), self._map_px.astype(np.float64)))
+        if len(self._window) < 3:
+            return
+        from .bundle import adjust
+
+        where = {int(i): j for j, i in enumerate(self._map_id)}
+        cams, pts, uvs = [], [], []
+        seen: dict[int, int] = {}
+        for k, (_, _, ids, px) in enumerate(self._window):
+            for i, uv in zip(ids, px):
+                j = where.get(int(i))
+                if j is not None:
+                    cams.append(k)
+                    pts.append(j)
+                    uvs.append(uv)
+                    seen[j] = seen.get(j, 0) + 1
+        shared = np.array(sorted(j for j, n in seen.items() if n >= 2), dtype=np.int64)
+        if len(shared) < 3 * self.cfg.min_inliers // 2:
+            return
+        column = -np.ones(len(self._map), np.int64)
+        column[shared] = np.arange(len(shared))
+        cams, pts, uvs = np.array(cams), column[np.array(pts)], np.array(uvs)
+        use = pts >= 0
+        R = np.array([w[0] for w in self._window])
+        t = np.array([w[1] for w in self._window])
+        R2, t2, X = adjust(Ks, R, t, self._map[shared], cams[use], pts[use], uvs[use],
+                           max_nfev=self.cfg.ba_iterations)
+        self._map[shared] = X
+        for k in range(len(self._window)):
+            _, _, ids, px = self._window[k]
+            self._window[k] = (R2[k], t2[k], ids, px)
+        self._pose = (R2[-1], t2[-1])
 
     def _keep_map(self, keep) -> None:
         self._m_first, self._m_R, self._m_t = self._m_first[keep], self._m_R[keep], self._m_t[keep]
@@ -359,6 +423,7 @@ class VisualOdometry:
         cap = -self.cfg.max_map_points
         self._map = np.concatenate([self._map, pts[good]])[cap:]
         self._map_px = np.concatenate([self._map_px, self._cand_px[good]])[cap:]
+        self._map_id = np.concatenate([self._map_id, self._new_ids(int(good.sum()))])[cap:]
         self._m_first = np.concatenate([self._m_first, self._cand_first[good]])[cap:]
         self._m_R = np.concatenate([self._m_R, self._cand_R[good]])[cap:]
         self._m_t = np.concatenate([self._m_t, self._cand_t[good]])[cap:]
