@@ -13,6 +13,8 @@ from trailnav.deploy.odometry_video import odometry_video
 from trailnav.errors import BadInputError
 from trailnav.sim.camera import CameraConfig, camera_rotation
 
+pytestmark = pytest.mark.slow  # renders frames with MuJoCo
+
 
 @pytest.fixture(scope="module")
 def walk_video(tmp_path_factory):

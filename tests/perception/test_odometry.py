@@ -13,6 +13,8 @@ from trailnav.perception.odometry import FROZEN, LOST, OdometryConfig, VisualOdo
 from trailnav.perception.scale import umeyama
 from trailnav.sim.camera import CameraConfig, camera_rotation
 
+pytestmark = pytest.mark.slow  # renders frames with MuJoCo
+
 CAM = CameraConfig(width=320, height=180)
 FLIP = np.diag([1.0, -1.0, -1.0])
 
