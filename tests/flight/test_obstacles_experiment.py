@@ -40,8 +40,26 @@ def test_one_obstacle_flight_is_scored(tmp_path):
     row = table["rows"][0]
     assert row["scenario"] == "crate" and row["world"] == 310 and isinstance(row["passed"], bool)
     assert row["min_distance_m"] is not None and math.isfinite(row["min_distance_m"])
-    # a pass means held in a hover with no collision and no takeover: the row's fields say which
+    # a pass means held in a hover for the object with no collision and no takeover: the fields say which
     assert row["passed"] == (row["held"] and row["collisions"] == 0 and row["overrides"] == 0)
     assert "| crate | " in markdown(table) and (tmp_path / "obstacles.png").is_file()
     again = run_obstacles(cfg, tmp_path)  # a rerun flies nothing new
     assert again["rows"] == table["rows"]
+
+
+def test_a_stop_far_from_the_object_is_a_false_stop_not_a_pass():
+    from trailnav.flight.obstacles_experiment import flight_row
+
+    series = {"object": True, "t": [0.0, 10.0, 20.0], "true_m": [30.0, 16.0, 2.0], "seen": []}
+    summary = {"obstacle_stops": [{"t": 10.0}], "end_reason": "obstacle stop held 3 s", "collision_events": [],
+               "overrides": 0, "seed": 1, "split_index": 1}
+    far = flight_row("crate", summary, series)
+    assert not far["passed"] and not far["held"] and far["false_stops"] == 1 and not far["stopped"]
+    summary["obstacle_stops"] = [{"t": 10.0}, {"t": 20.0}]
+    near = flight_row("crate", summary, series)
+    assert near["passed"] and near["held"] and near["distance_at_stop_m"] == 2.0 and near["false_stops"] == 1
+    summary["collision_events"] = [{"class": "obstacle"}]
+    assert not flight_row("crate", summary, series)["passed"]
+    clean = flight_row("none", {"obstacle_stops": [], "passed": True}, {"object": False, "t": [0.0],
+                                                                         "true_m": [None], "seen": []})
+    assert clean["passed"] and clean["false_stops"] == 0

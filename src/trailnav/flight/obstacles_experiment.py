@@ -11,10 +11,11 @@ Scenarios on the same held-out zigzags (test worlds from #5000; the scenario cha
 
 TrailNet flies (the shipped network, at a fixed 80 ms latency) with the odometry on (``FlightConfig.odometry``);
 TrailNet itself knows nothing of obstacles. A flight with an object ends once the obstacle stop has held
-``hold_s``; the others fly ``distance_m``. Per flight: did the obstacle stop fire, the drone's true distance to the
-object when it did and the closest it came (ground truth, for the report only), collisions, safety-pilot
-takeovers, and stops with nothing on the trail (false stops). An object flight passes when it ends in a hover
-held by the obstacle stop with no collision and no takeover; a ``none`` flight when it passes as any flight does
+``hold_s``; the others fly ``distance_m``. Per flight: did the obstacle stop fire for the object (the drone at most
+8 m from it), the drone's true distance to the object when it did and the closest it came (ground truth, for
+the report only), collisions, safety-pilot takeovers, and stops for nothing (farther than 8 m from the object,
+or with nothing on the trail: false stops). An object flight passes when it ends in a hover held by a stop for
+the object with no collision and no takeover; a ``none`` flight when it passes as any flight does
 (completed, no collision, no override) without an obstacle stop.
 
 Each flight is a run folder OUT/<scenario>/seed-N (summary.json, events.json, trace.csv, the distance series); a
@@ -77,34 +78,50 @@ def _placed(flight: SimFlight):
     return placed[-1] if placed else None
 
 
-def flight_row(scenario: str, flight: SimFlight, summary: dict) -> tuple[dict, dict]:
-    """One flight's row and its distance series (time, odometry's nearest in the corridor, true distance)."""
+# A stop counts as one for the object when the drone was at most this far from it (the corridor reaches 6 m);
+# a stop farther away was for something else, a false stop
+FOR_THE_OBJECT_M = 8.0
+
+
+def flight_series(flight: SimFlight) -> dict:
+    """The flight's time, its true distance to the placed object's bounding circle (a trunk's or branch's: its
+    axis, which crosses the trail; NaN without an object) and the odometry's nearest obstacle over time."""
     obj = _placed(flight)
     arrays = flight.trace.arrays()
     t = arrays["t"]
-    # to the object's bounding circle (a trunk's or branch's: its axis, which crosses the trail)
     d = np.hypot(arrays["x"] - obj.position[0], arrays["y"] - obj.position[1]) - obj.radius \
         if obj is not None and len(t) else np.full(len(t), np.nan)
+    seen = [(o.t, o.obstacles.nearest_m) for o in (flight.odometry_outputs or []) if o.obstacles is not None]
+    return {"object": obj is not None, "t": [round(float(x), 3) for x in t],
+            "true_m": [None if not np.isfinite(x) else round(float(x), 3) for x in d],
+            "seen": [[round(float(a), 3), None if not np.isfinite(b) else round(float(b), 3)] for a, b in seen]}
+
+
+def flight_row(scenario: str, summary: dict, series: dict) -> dict:
+    """One flight's row from its summary and series (so a changed scoring rule re-scores kept flights)."""
+    t = np.array(series["t"], dtype=float)
+    d = np.array([np.nan if v is None else v for v in series["true_m"]], dtype=float)
     stops = summary.get("obstacle_stops") or []
-    at_stop = None
-    if stops and obj is not None and len(t):
-        at_stop = round(float(d[int(np.searchsorted(t, stops[0]["t"]).clip(0, len(t) - 1))]), 3)
-    hits = [c for c in summary.get("collision_events", []) if c.get("class") in ("obstacle", "vehicle")]
+
+    def distance_at(ts):
+        return round(float(d[int(np.searchsorted(t, ts).clip(0, len(t) - 1))]), 3) if len(t) else None
+
+    at = [distance_at(e["t"]) for e in stops] if series["object"] else [None] * len(stops)
+    for_object = [a is not None and np.isfinite(a) and a <= FOR_THE_OBJECT_M for a in at]
     held = str(summary.get("end_reason", "")).startswith("obstacle stop held")
+    held_for_object = held and bool(for_object) and for_object[-1]  # the stop that held is the last one
+    first = next((a for a, ok in zip(at, for_object) if ok), None)
     row = {"scenario": scenario, "seed": summary.get("seed"), "world": summary.get("split_index"),
-           "stopped": bool(stops), "stops": len(stops), "held": held, "distance_at_stop_m": at_stop,
+           "stopped": any(for_object), "stops": len(stops), "held": held_for_object, "distance_at_stop_m": first,
            "min_distance_m": round(float(np.nanmin(d)), 3) if np.isfinite(d).any() else None,
-           "collisions": len(summary.get("collision_events", [])), "object_collisions": len(hits),
+           "collisions": len(summary.get("collision_events", [])),
            "overrides": summary.get("overrides"), "autonomy_pct": summary.get("autonomy_pct"),
-           "false_stops": len(stops) if obj is None else 0, "end_reason": summary.get("end_reason"),
+           "false_stops": len(stops) - sum(for_object), "end_reason": summary.get("end_reason"),
            "completed": summary.get("completed"), "obstacles_known_pct":
            (summary.get("odometry") or {}).get("obstacles_known_pct")}
-    row["passed"] = (held and not summary.get("collision_events") and not summary.get("overrides")) if obj else \
-        (bool(summary.get("passed")) and not stops)
-    seen = [(o.t, o.obstacles.nearest_m) for o in (flight.odometry_outputs or []) if o.obstacles is not None]
-    series = {"t": [round(float(x), 3) for x in t], "true_m": [round(float(x), 3) for x in d],
-              "seen": [[round(float(a), 3), None if not np.isfinite(b) else round(float(b), 3)] for a, b in seen]}
-    return row, series
+    row["passed"] = (held_for_object and not summary.get("collision_events") and not summary.get("overrides")) \
+        if series["object"] else (bool(summary.get("passed")) and not stops)
+    return row
 
 
 def _jsonable(d: dict) -> dict:
@@ -121,12 +138,13 @@ def run_obstacles(cfg: ObstaclesConfig, out: str | Path, progress_ctx: Callable 
     for scenario in cfg.scenarios:
         for seed in cfg.seeds():
             folder = out / scenario / f"seed-{seed}"
-            done = folder / "row.json"
-            if done.is_file():
+            done = folder / "flown.json"
+            if done.is_file() and (folder / "series.json").is_file():
                 old = read_json(done)
+                summary = read_json(folder / "summary.json")
                 if old.get("config") == _jsonable(asdict(cfg.flight_config(scenario, seed))) and \
-                        flown_under_current_revisions(read_json(folder / "summary.json")):
-                    rows.append(old["row"])
+                        flown_under_current_revisions(summary):
+                    rows.append(flight_row(scenario, summary, read_json(folder / "series.json")))
                     continue
             fc = cfg.flight_config(scenario, seed)
             label = f"{scenario} #{splits.index_in_split(seed)}"
@@ -135,10 +153,10 @@ def run_obstacles(cfg: ObstaclesConfig, out: str | Path, progress_ctx: Callable 
                 flight = SimFlight(fc, folder, progress=cb)
                 flight.odometry_outputs = []
                 summary = flight.run()
-            row, series = flight_row(scenario, flight, summary)
+            series = flight_series(flight)
             write_json(folder / "series.json", series)
-            write_json(done, {"config": _jsonable(asdict(fc)), "row": row})
-            rows.append(row)
+            write_json(done, {"config": _jsonable(asdict(fc))})
+            rows.append(flight_row(scenario, summary, series))
             table = {"config": asdict(cfg), "rows": rows, "aggregate": aggregate(rows)}
             write_json(out / "obstacles.json", table)
     table = {"config": asdict(cfg), "rows": rows, "aggregate": aggregate(rows)}
@@ -192,7 +210,8 @@ def plot_distances(out: Path, cfg: ObstaclesConfig) -> None:
             if not p.is_file():
                 continue
             s = read_json(p)
-            t, d = np.array(s["t"]), np.array(s["true_m"], dtype=float)
+            t = np.array(s["t"])
+            d = np.array([np.nan if v is None else v for v in s["true_m"]], dtype=float)
             seen = np.array([(a, b) for a, b in s["seen"] if b is not None], dtype=float).reshape(-1, 2)
             if len(seen):
                 true_at = np.interp(seen[:, 0], t, d)
