@@ -248,8 +248,9 @@ def aggregate(trails: dict) -> dict:
                                                                                            "unknown")}
     return {"trails": len(trails), **{k: mean(k) for k in (
         "tracking_pct", "ate_pct_of_distance", "ate_rmse_m", "rpe_per_10m_pct", "scale_drift_per_10m_pct",
-        "depth_absrel", "depth_rmse_m", "depth_within_25pct", "scale_error_median_pct", "scale_settled_s",
-        "odometry_ms_p50")},
+        "depth_absrel", "depth_rmse_m", "depth_within_25pct", "scale_error_median_pct", "odometry_ms_p50")},
+        # a mean of settling times would hide the trails that never settled: count those that did within 5 s
+        "scale_settled_s": f"{sum(t.get('scale_settled_s') is not None and t['scale_settled_s'] <= 5.0 for t in trails.values())} of {len(trails)} within 5 s",
         "obstacles": {**ob, "precision": round(ob["tp"] / (ob["tp"] + ob["fp"]), 3) if ob["tp"] + ob["fp"] else None,
                       "recall": round(ob["tp"] / (ob["tp"] + ob["fn"]), 3) if ob["tp"] + ob["fn"] else None}}
 
@@ -265,7 +266,8 @@ def markdown(result: dict) -> str:
 
     def row(name, r):
         o = r["obstacles"]
-        return f"| {name} | " + " | ".join(str(r.get(k)) for _, k in _COLUMNS) + \
+        return f"| {name} | " + " | ".join("never" if r.get(k) is None and k == "scale_settled_s" else str(r.get(k))
+                                           for _, k in _COLUMNS) + \
             f" | {o['precision']} / {o['recall']} |"
 
     lines = [f"# Visual odometry against ground truth ({c['trails']} trails of {c['distance_m']:g} m, steered by "
