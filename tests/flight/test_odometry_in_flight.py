@@ -57,6 +57,8 @@ def test_eval_odometry_scores_a_short_trail(tmp_path):
     ob = t["obstacles"]
     assert ob["tp"] + ob["fp"] + ob["fn"] + ob["tn"] + ob["unknown"] == t["frames"]
     assert (tmp_path / "odometry.md").read_text().count("|") > 10 and (tmp_path / "scale.png").is_file()
+    again = run_odometry_eval(OdometryEvalConfig(trails=1, first_seed=SEED, distance_m=12.0), tmp_path)
+    assert again["trails"] == r["trails"]  # kept, not flown again (a flight's measured latency would differ)
 
 
 def test_eval_odometry_refuses_training_worlds():

@@ -207,11 +207,20 @@ def run_odometry_eval(cfg: OdometryEvalConfig, out: str | Path,
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     corridor = CorridorConfig()
-    trails = {}
     from ..flight.compute import LatencyConfig
+    from ..runs import read_json
 
+    # a rerun (or a killed run) keeps the trails already scored under the same settings
+    old = read_json(out / "odometry.json") if (out / "odometry.json").is_file() else {}
+    same = {k: v for k, v in (old.get("config") or {}).items() if k not in ("trails", "first_seed")} == \
+        {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("trails", "first_seed")}
+    kept = old.get("trails", {}) if same else {}
+    trails = {}
     for i in range(cfg.trails):
         seed = cfg.first_seed + i
+        if str(seed) in kept:
+            trails[str(seed)] = kept[str(seed)]
+            continue
         fc = FlightConfig(seed=seed, distance_m=cfg.distance_m, backend=cfg.backend, model=cfg.model,
                           odometry=True, video=False, mcap=False, render=True,
                           latency=LatencyConfig(trailnet_ms=None if cfg.backend == "oracle" else cfg.latency_ms))
