@@ -110,8 +110,8 @@ class FlightConfig:
     detector_backend: str = DEFAULT_DETECTOR_BACKEND
     detector_threads: int | None = DEFAULT_DETECTOR_THREADS
     detector_hz: float = 10.0
-    # Visual odometry -> metric depth -> the obstacle stop (perception.awareness). Off by default: measured in
-    # docs/flight.md (its points also stop the drone in front of undergrowth it would have flown past)
+    # Visual odometry -> metric depth -> the obstacle stop (perception.awareness). Off by default: it misses
+    # obstacles straight ahead and stops now and then for nothing (measured: docs/odometry.md)
     odometry: bool = False
     pilot_hz: float = 20.0
     safety: SafetyConfig = field(default_factory=SafetyConfig)
@@ -415,7 +415,7 @@ class SimFlight:
                 if self.mcap is not None and out.metric_position is not None:
                     self.mcap.log_pose("/odometry/camera", done, out.metric_position)
                     if out.odometry.keyframe:
-                        self.mcap.log_points("/odometry/points", done, self._world_points(out, item.state))
+                        self.mcap.log_points("/odometry/points", done, self._world_points(out))
 
     def _detector(self, t: float) -> None:
         """Hand the detector the newest frame (it takes it when free) and deliver what has finished."""
@@ -510,9 +510,9 @@ class SimFlight:
         self._obstacle_stop = stop
 
     @staticmethod
-    def _world_points(out: "AwarenessOutput", state: VehicleState | None) -> np.ndarray:
-        """The odometry's points in metres in the world frame (the vehicle's pose at their frame), for the log."""
-        if out.similarity is None or state is None:
+    def _world_points(out: "AwarenessOutput") -> np.ndarray:
+        """The odometry's points in metres in the world frame (through its similarity), for the log."""
+        if out.similarity is None:
             return np.zeros((0, 3))
         return out.similarity.apply(out.odometry.points_cam @ out.odometry.R_wc.T + out.odometry.position)
 
