@@ -155,6 +155,22 @@ def test_optional_figures_and_obstacles():
         assert 1.0 <= o.position[2] - tp.point[2] <= 2.0 + 1e-6
 
 
+def _top(obj):
+    return max(p.pos[2] + (p.size[0] if p.kind in ("sphere", "capsule") else p.size[2]) for p in obj.prims)
+
+
+def test_people_crouch_or_stand_and_a_crouching_person_is_lower():
+    w = generate_world(6, WorldConfig.preset("tiny", people=40))
+    poses = [o.name.rstrip("0123456789") for o in w.objects_of("person")]
+    assert set(poses) == {"standing", "crouching"} and 2 <= poses.count("crouching") <= 20
+    placed = generate_world(5, WorldConfig.preset("straight", length_m=40.0, placed=(
+        ("person", 20.0, 1.0, "across"), ("crouching", 20.0, -1.0, "across"))))
+    stand, crouch = placed.objects_of("person")[-2:]
+    assert stand.name.startswith("standing") and crouch.name.startswith("crouching")
+    h_stand, h_crouch = _top(stand) - stand.position[2], _top(crouch) - crouch.position[2]
+    assert 1.5 < h_stand < 2.0 and 0.45 * h_stand < h_crouch < 0.8 * h_stand
+
+
 def test_bad_config_is_a_clear_error():
     with pytest.raises(BadInputError):
         generate_world(1, WorldConfig(trail_kind="spiral"))

@@ -1,8 +1,9 @@
 """`trailnav experiment objects`: does the object stop stop the drone for people and animals, and only for them?
 
-Four scenarios on the same held-out zigzags (test worlds from #3000; the scenario changes only what stands where):
+Scenarios on the same held-out zigzags (test worlds from #3000; the scenario changes only what stands where):
 
 - ``person``: a person standing on the centre line ``object_at_m`` along the trail, facing the drone;
+- ``crouching``: a person crouching on the centre line there, facing the drone (half a standing person's height);
 - ``animal``: a dog or deer (the world's draw) standing across the trail there;
 - ``walking``: a person on the centre line there strolling along the trail away from the drone at 0.4 m/s
   (slower than the drone: it catches up and must stop);
@@ -21,7 +22,7 @@ going on (``time_to_resume_s``). A stop flight passes when it ends in a hover at
 the object without touching it; a ``leaves`` flight when it stopped that far away, went on and completed; a
 no-stop flight when it completes without a stop.
 
-Not modelled: crouching people (the simulator's people stand), animals that move.
+Not modelled: animals that move.
 
 Each flight is a run folder OUT/<scenario>/seed-N (summary.json, topdown.png, objects.json); a rerun flies only
 what is missing or was flown under other settings. OUT/objects.json/.md and objects.png (distance to the object
@@ -44,10 +45,10 @@ from .compute import LatencyConfig
 from .simflight import FlightConfig, SimFlight, flown_under_current_revisions
 
 OBJECTS_K = 3000  # test worlds #3000, #3001, ...
-SCENARIOS = {"person": ("person", 0.0, "towards"), "animal": ("animal", 0.0, "across"),
+SCENARIOS = {"person": ("person", 0.0, "towards"), "crouching": ("crouching", 0.0, "towards"), "animal": ("animal", 0.0, "across"),
              "walking": ("person", 0.0, "away"), "leaves": ("person", 0.0, "towards"),
              "beside": ("person", 3.5, "across"), "none": None}
-STOP_SCENARIOS = ("person", "animal", "walking")  # the flight should end in a hover in front of the object
+STOP_SCENARIOS = ("person", "crouching", "animal", "walking")  # the flight should end in a hover in front of the object
 # flight.actors. The walker strolls at 0.4 m/s: the drone flies at about 1 m/s, so it closes from 35 m to the stop's
 # 11 m within the flight (at 0.7 m/s it would close only 0.3 m/s and end a 60 m flight 15 m behind, never stopped for).
 MOTION = {"walking": ("walk", 0.4), "leaves": ("leave", 1.2)}
@@ -167,7 +168,7 @@ def _placed_xy(flight: SimFlight, scenario: str):
         return None
     if flight.actor is not None:
         return list(flight.actor.path[0][1:3])
-    cls = SCENARIOS[scenario][0]
+    cls = "person" if SCENARIOS[scenario][0] == "crouching" else SCENARIOS[scenario][0]
     return [float(v) for v in flight.world.objects_of(cls)[-1].position[:2]]  # placed after the random ones
 
 

@@ -16,7 +16,8 @@ Per box: ``bbox`` [x, y, w, h] in pixels (the tightest box around the visible pi
 ``iscrowd`` 0, and extra fields ``occlusion`` (the share of the object's in-image silhouette hidden by scenery:
 the silhouette comes from a second segmentation pass with everything else hidden), ``truncated`` (the silhouette
 reaches the image border), ``distance_m`` (median depth of the visible pixels along the optical axis), ``fog``
-(the linear fog factor at that depth, 0 = clear, 1 = fog colour), ``sim_class`` / ``sim_kind`` and ``object``
+(the linear fog factor at that depth, 0 = clear, 1 = fog colour), ``pose`` of a person (standing |
+crouching), ``sim_class`` / ``sim_kind`` and ``object``
 (the world's object id). An object with fewer than ``MIN_PIXELS`` visible pixels, a visible fraction below
 ``min_visible`` or fog of ``MAX_FOG`` or more gets no annotation; its box goes to the image's ``ignored_boxes``
 (regions a trainer should neither reward nor punish).
@@ -175,6 +176,8 @@ def frame_boxes(world: World, out: dict, full: dict[int, np.ndarray], min_visibl
         box = {"bbox": bbox, "voc": SIM_TO_VOC[kind], "area": n, "occlusion": round(1.0 - n / whole, 4),
                "truncated": truncated, "distance_m": round(dist, 3), "fog": round(fog, 3), "sim_class": obj.cls,
                "sim_kind": kind, "object": oid}
+        if obj.cls == "person":
+            box["pose"] = "crouching" if obj.name.startswith("crouching") else "standing"
         good = n >= MIN_PIXELS and n / whole >= min_visible and fog < MAX_FOG
         (kept if good else ignored).append(box)
     return kept, ignored

@@ -31,13 +31,15 @@ OBSTACLE_CLASSES = ("tree", "rock", "obstacle", "person", "animal", "vehicle")
 _UP = (0.0, 0.0, 1.0)
 
 PRESETS = ("default", "tiny", "paper250", "hilly1km", "straight", "zigzag")
-PLACEABLE = ("person", "animal", "vehicle", "trunk", "crate", "branch")
+PERSON_POSES = ("standing", "crouching")
+PLACEABLE = ("person", "crouching", "animal", "vehicle", "trunk", "crate", "branch")
 FACING = {"away": 0.0, "towards": math.pi, "across": math.pi / 2}  # heading relative to the trail's direction
 
 # Bumped when the same seed and config give a different world, so cached flights are flown again
 # (2: the trail's curvature noise scaled by its filter's gain, not each sample's spread;
-# 3: trails on hills benched level across their width; flat worlds are unchanged).
-WORLD_REVISION = 3
+# 3: trails on hills benched level across their width; flat worlds are unchanged;
+# 4: a fifth of the people scattered along a trail crouch; worlds without people are unchanged).
+WORLD_REVISION = 4
 MAX_LENGTH_M = 20000.0  # longest trail a world may have
 
 
@@ -535,34 +537,57 @@ class _Builder:
             prims.append(Prim("ellipsoid", c, np.array([0.3, 0.3, 0.15]) * r.uniform(0.7, 1.3), self.green(0.2)))
         self.add("obstacle", [x, y, z], 0.4, prims, collide=True, name=f"branch{len(self.objects) + 1}")
 
-    def person(self, x, y, yaw):
+    def person(self, x, y, yaw, pose: str | None = None):
+        """A person: standing in mid-stride or crouching (knees bent, torso leaning forward); ``pose`` None draws
+        one (a fifth crouch), as the people scattered along a trail do."""
         r = self.rng
         z = self.ground(x, y)
         hgt = r.uniform(1.55, 1.9)
         shirt = np.append(r.uniform(0.05, 0.9, 3), 1)
         pants = np.append(r.uniform(0.05, 0.4, 3), 1)
         skin = np.append(np.array([0.85, 0.65, 0.5]) * r.uniform(0.45, 1.1), 1)
+        if pose is None:
+            pose = "crouching" if r.random() < 0.2 else "standing"
+        if pose not in PERSON_POSES:
+            raise BadInputError(f"person pose must be one of {', '.join(PERSON_POSES)}, got {pose!r}")
         fwd = np.array([math.cos(yaw), math.sin(yaw)])
         side = np.array([-fwd[1], fwd[0]])
-        leg = 0.47 * hgt
         stride = r.uniform(-0.25, 0.25)
         prims = []
-        for sgn in (-1, 1):  # legs, slightly apart, in mid-stride
-            base = np.array([x, y]) + side * 0.1 * sgn
-            tilt = _quat_mul(_quat_z(yaw), _quat_axis([0, 1, 0], sgn * stride))
-            prims.append(Prim("capsule", np.array([*base, z + leg / 2 + 0.03]), np.array([0.07, leg / 2 - 0.05, 0]), pants, tilt))
-        torso_z = z + leg + 0.15 * hgt
-        prims.append(Prim("capsule", np.array([x, y, torso_z]), np.array([0.16, 0.12 * hgt, 0]), shirt, _quat_z(yaw)))
+        if pose == "standing":
+            leg = 0.47 * hgt
+            for sgn in (-1, 1):  # legs, slightly apart, in mid-stride
+                base = np.array([x, y]) + side * 0.1 * sgn
+                tilt = _quat_mul(_quat_z(yaw), _quat_axis([0, 1, 0], sgn * stride))
+                prims.append(Prim("capsule", np.array([*base, z + leg / 2 + 0.03]), np.array([0.07, leg / 2 - 0.05, 0]),
+                                  pants, tilt))
+            torso_z, lean = z + leg + 0.15 * hgt, 0.0
+        else:
+            shin, thigh = 0.25 * hgt, 0.23 * hgt
+            along = _quat_mul(_quat_z(yaw), _quat_axis([0, 1, 0], math.pi / 2 - 0.35))  # thighs rise to the hips
+            for sgn in (-1, 1):  # shins upright under the knees, thighs back to the hips
+                knee = np.array([x, y]) + side * 0.12 * sgn + fwd * 0.18
+                prims.append(Prim("capsule", np.array([*knee, z + shin / 2]), np.array([0.07, shin / 2 - 0.04, 0]), pants))
+                mid = knee - fwd * thigh / 2 * math.cos(0.35)
+                prims.append(Prim("capsule", np.array([*mid, z + shin + thigh / 2 * math.sin(0.35)]),
+                                  np.array([0.075, thigh / 2 - 0.04, 0]), pants, along))
+            lean = r.uniform(0.25, 0.5)  # the torso leans forward over the knees
+            torso_z = z + shin + thigh * math.sin(0.35) + 0.12 * hgt
+        cx, cy = np.array([x, y]) + fwd * math.sin(lean) * 0.12 * hgt
+        torso_q = _quat_mul(_quat_z(yaw), _quat_axis([0, 1, 0], lean))
+        prims.append(Prim("capsule", np.array([cx, cy, torso_z]), np.array([0.16, 0.12 * hgt, 0]), shirt, torso_q))
         for sgn in (-1, 1):  # arms
-            base = np.array([x, y]) + side * 0.22 * sgn
-            tilt = _quat_mul(_quat_z(yaw), _quat_axis([0, 1, 0], -sgn * stride))
+            base = np.array([cx, cy]) + side * 0.22 * sgn
+            tilt = _quat_mul(_quat_z(yaw), _quat_axis([0, 1, 0], -sgn * stride + lean))
             prims.append(Prim("capsule", np.array([*base, torso_z - 0.02]), np.array([0.05, 0.25, 0]), shirt, tilt))
-        prims.append(Prim("sphere", np.array([x, y, z + hgt - 0.11]), np.array([0.11, 0, 0]), skin))
+        head_xy = np.array([x, y]) + fwd * math.sin(lean) * 0.3 * hgt
+        head_z = torso_z + 0.12 * hgt * math.cos(lean) + 0.2
+        prims.append(Prim("sphere", np.array([*head_xy, head_z]), np.array([0.11, 0, 0]), skin))
         if r.random() < 0.5:  # backpack
-            c = np.array([x, y]) - fwd * 0.2
+            c = np.array([cx, cy]) - fwd * 0.2
             prims.append(Prim("box", np.array([*c, torso_z + 0.05]), np.array([0.08, 0.16, 0.22]),
-                              np.append(r.uniform(0.1, 0.7, 3), 1), _quat_z(yaw)))
-        self.add("person", [x, y, z], 0.35, prims, collide=True)
+                              np.append(r.uniform(0.1, 0.7, 3), 1), torso_q))
+        self.add("person", [x, y, z], 0.35, prims, collide=True, name=f"{pose}{len(self.objects) + 1}")
 
     def animal(self, x, y, yaw):
         """A deer- or dog-like quadruped: body capsule, four legs, neck and head."""
@@ -657,7 +682,10 @@ def generate_world(seed: int, config: WorldConfig | None = None) -> World:
     for cls_name, s, off, facing in cfg.placed:
         p, yaw = trail.pose_at(float(s))
         x, y = p[0] - math.sin(yaw) * off, p[1] + math.cos(yaw) * off
-        getattr(b, cls_name)(x, y, yaw + FACING[facing])
+        if cls_name in ("person", "crouching"):  # a placed person takes the pose asked for
+            b.person(x, y, yaw + FACING[facing], pose="standing" if cls_name == "person" else "crouching")
+        else:
+            getattr(b, cls_name)(x, y, yaw + FACING[facing])
     return World(int(seed), cfg, trail, terrain, b.objects, look)
 
 
