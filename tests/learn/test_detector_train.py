@@ -16,7 +16,8 @@ from trailnav.errors import BadInputError
 from trailnav.learn.coco import load_coco
 from trailnav.learn.detector_eval import coco_metrics, pr_plot
 from trailnav.learn.detector_loss import build_targets, yolo_loss
-from trailnav.learn.detector_train import DetectorTrainConfig, augment_batch, flip_boxes, train_detector
+from trailnav.learn.detector_train import (DetectorTrainConfig, augment_batch, flip_boxes, train_detector, zoom_boxes,
+                                          zoom_images)
 from trailnav.perception.detect import GridLayout, VOC_CLASSES
 from trailnav.splits import world_seed
 
@@ -95,6 +96,30 @@ def test_a_flip_mirrors_the_boxes_with_the_image():
     for k, f in enumerate(out["flip"].tolist()):
         assert (out["image"][k, :, :, -1 if f else 0] == 200).all()
         assert out["boxes"][k][0].tolist() == pytest.approx((flip_boxes(b) if f else b)[0].tolist())
+
+
+def test_a_zoom_moves_boxes_with_the_pixels_and_ignores_boxes_cut_off():
+    x = torch.full((1, 3, 40, 80), 128.0)
+    x[0, :, 10:20, 20:30] = 250.0  # a white square: box [0.25, 0.25, 0.125, 0.25]
+    box = torch.tensor([[0.25, 0.25, 0.125, 0.25]])
+    scale, shift = 1.5, (0.2, -0.1)
+    out = zoom_images(x, torch.tensor([scale]), torch.tensor([shift]))[0, 0]
+    (b,), keep = zoom_boxes(box, scale, shift)
+    assert keep.tolist() == [True]
+    ys, xs = torch.nonzero(out > 190, as_tuple=True)  # the square's pixels where the zoom put them
+    assert b[0] * 80 == pytest.approx(xs.min().item(), abs=1.0) and b[1] * 40 == pytest.approx(ys.min().item(), abs=1.0)
+    assert (b[0] + b[2]) * 80 == pytest.approx(xs.max().item() + 1, abs=1.0)
+    assert (b[1] + b[3]) * 40 == pytest.approx(ys.max().item() + 1, abs=1.0)
+    assert out[0, 0].item() == pytest.approx(128.0)  # grey, not black, where the frame runs out
+    edge = torch.tensor([[0.8, 0.4, 0.15, 0.2]])  # mostly pushed out of the frame by a magnification
+    (e,), keep = zoom_boxes(edge, 1.5, (0.0, 0.0))
+    assert keep.tolist() == [False] and 0 < e[2] < 0.1
+    batch = {"image": x, "boxes": [torch.cat([box, edge])], "labels": [torch.tensor([14, 11])],
+             "ignore": [torch.zeros(0, 4)]}
+    for seed in range(20):  # labels follow their boxes; a cut box is ignored or gone
+        a = augment_batch(batch, torch.Generator().manual_seed(seed), hflip=True, jitter=0.0, zoom=0.5)
+        assert len(a["boxes"][0]) == len(a["labels"][0]) and len(a["boxes"][0]) + len(a["ignore"][0]) <= 2
+        assert (a["boxes"][0] >= 0).all() and (a["boxes"][0][:, :2] + a["boxes"][0][:, 2:] <= 1 + 1e-6).all()
 
 
 # --- training ---------------------------------------------------------------------------------------------------

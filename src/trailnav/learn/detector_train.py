@@ -14,8 +14,11 @@ in both the training and the validation data is refused; images without a seed (
 
 Loss: ``learn.detector_loss`` (YOLOv1: coord 5, noobj 0.5, sqrt w/h). Augmentation, drawn per step from the run
 seed and the global step (so a resume draws what the uninterrupted run would have): a horizontal flip with
-probability 0.5 (its boxes mirrored) and a colour jitter (brightness, contrast, saturation each by a factor
-in [1 - j, 1 + j], in a random order; ``learn.augment``'s enhancers). Validation (``--val-data``) logs the loss
+probability 0.5 (its boxes mirrored), a random zoom and shift (YOLOv1's "random scaling and translations of up
+to 20 % of the original image size": scale in [1/(1 + z), 1 + z], shift up to z/2 of the frame each way, mid
+grey beyond the frame; a box cut to less than a third of its area becomes an ignored region) and a colour
+jitter (brightness, contrast, saturation each by a factor in [1 - j, 1 + j], in a random order;
+``learn.augment``'s enhancers). Validation (``--val-data``) logs the loss
 and pycocotools' AP (``learn.detector_eval``) every epoch: val/map50, val/map, val/stop_ap50, val/person_ap50.
 """
 
@@ -23,6 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import shutil
 import time
 import warnings
@@ -68,6 +72,7 @@ class DetectorTrainConfig:
     noobj_scale: float = 0.5
     hflip: bool = True
     jitter: float = 0.3  # colour jitter: factors in [1 - jitter, 1 + jitter]; 0 = off
+    zoom: float = 0.2  # random scale in [1/(1 + zoom), 1 + zoom] and shift up to zoom/2 of the frame; 0 = off
     precision: str = "auto"
     accelerator: str = "auto"
     devices: str = "auto"
@@ -193,8 +198,38 @@ def flip_boxes(boxes: torch.Tensor) -> torch.Tensor:
     return out
 
 
-def augment_batch(batch: dict, generator: torch.Generator, hflip: bool, jitter: float) -> dict:
-    """Flip (boxes with it) and colour-jitter a batch; the input is not modified."""
+KEEP_AREA = 1 / 3  # a box cut by the zoom to less than this share of its area is ignored, not a target
+
+
+def zoom_boxes(boxes: torch.Tensor, scale: float, shift: tuple[float, float]) -> tuple[torch.Tensor, torch.Tensor]:
+    """Normalised [x, y, w, h] boxes after ``zoom_images``' scale and shift, clipped to the frame; and which of
+    them keep at least ``KEEP_AREA`` of their area inside it (the rest are for the ignore list)."""
+    if not len(boxes):
+        return boxes.clone(), torch.zeros(0, dtype=torch.bool)
+    c = torch.tensor(shift, dtype=boxes.dtype) / 2  # the shift in normalised units (the grid's are -1..1)
+    x0 = (boxes[:, :2] - 0.5 - c) * scale + 0.5
+    x1 = x0 + boxes[:, 2:] * scale
+    a0, a1 = x0.clamp(0, 1), x1.clamp(0, 1)
+    wh = (a1 - a0).clamp(min=0)
+    keep = (wh.prod(1) >= KEEP_AREA * (x1 - x0).prod(1)) & (wh.min(1).values > 0)
+    return torch.cat([a0, wh], 1), keep
+
+
+def zoom_images(x: torch.Tensor, scale: torch.Tensor, shift: torch.Tensor) -> torch.Tensor:
+    """Each image magnified by ``scale`` about the frame's centre shifted by ``shift`` (grid units, -1..1), mid
+    grey where the frame runs out."""
+    import torch.nn.functional as F
+
+    n = x.shape[0]
+    theta = torch.zeros(n, 2, 3, dtype=x.dtype)
+    theta[:, 0, 0] = theta[:, 1, 1] = 1.0 / scale
+    theta[:, :, 2] = shift
+    grid = F.affine_grid(theta.to(x.device), list(x.shape), align_corners=False)
+    return F.grid_sample(x - 128.0, grid, mode="bilinear", padding_mode="zeros", align_corners=False) + 128.0
+
+
+def augment_batch(batch: dict, generator: torch.Generator, hflip: bool, jitter: float, zoom: float = 0.0) -> dict:
+    """Flip (boxes with it), zoom and shift, and colour-jitter a batch; the input is not modified."""
     x = batch["image"].float()
     n = x.shape[0]
     flip = (torch.rand(n, generator=generator) < 0.5) if hflip else torch.zeros(n, dtype=torch.bool)
@@ -202,14 +237,25 @@ def augment_batch(batch: dict, generator: torch.Generator, hflip: bool, jitter: 
     order = [JITTER[i] for i in torch.randperm(len(JITTER), generator=generator).tolist()]
     if bool(flip.any()):
         x = torch.where(flip.to(x.device)[:, None, None, None], x.flip(-1), x)
+    boxes = [flip_boxes(b) if f else b for b, f in zip(batch["boxes"], flip.tolist())]
+    ignore = [flip_boxes(b) if f else b for b, f in zip(batch["ignore"], flip.tolist())]
+    labels = list(batch["labels"])
+    if zoom > 0:
+        scale = torch.exp(math.log(1 + zoom) * (2 * torch.rand(n, generator=generator) - 1))
+        shift = zoom * (2 * torch.rand(n, 2, generator=generator) - 1)
+        x = zoom_images(x, scale, shift)
+        for i in range(n):
+            b, keep = zoom_boxes(boxes[i], float(scale[i]), tuple(shift[i].tolist()))
+            g, _ = zoom_boxes(ignore[i], float(scale[i]), tuple(shift[i].tolist()))
+            boxes[i], labels[i] = b[keep], labels[i][keep]
+            cut = torch.cat([g, b[~keep]])
+            ignore[i] = cut[cut[:, 2:].min(1).values > 0]  # what is left in the frame of an ignored or cut box
     if jitter > 0:
         x = x.flip(1)  # the enhancers' luma weights are in BGR order
         for name in order:
             x = ENHANCE_FN[name](x, factors[name].to(x.device))
         x = x.flip(1)
-    boxes = [flip_boxes(b) if f else b for b, f in zip(batch["boxes"], flip.tolist())]
-    ignore = [flip_boxes(b) if f else b for b, f in zip(batch["ignore"], flip.tolist())]
-    return {**batch, "image": x, "boxes": boxes, "ignore": ignore, "flip": flip}
+    return {**batch, "image": x, "boxes": boxes, "labels": labels, "ignore": ignore, "flip": flip}
 
 
 # --- the Lightning module ------------------------------------------------------------------------------------
@@ -233,7 +279,7 @@ class DetectorTask(L.LightningModule):
                  optimizer: str = "adamw", momentum: float = 0.9, warmup_steps: int = 100,
                  min_lr_ratio: float = 0.05, coord_scale: float = 5.0, noobj_scale: float = 0.5,
                  hflip: bool = True, jitter: float = 0.3, seed: int = 0, channels_last: bool = True,
-                 init: str | None = None):
+                 init: str | None = None, zoom: float = 0.0):
         super().__init__()
         from ..perception.detect import layout_of
 
@@ -282,7 +328,7 @@ class DetectorTask(L.LightningModule):
         if n == 0:
             return None
         g = torch.Generator().manual_seed(int(self.hparams.seed) * 1_000_003 + int(self.global_step))
-        batch = augment_batch(batch, g, self.hparams.hflip, self.hparams.jitter)
+        batch = augment_batch(batch, g, self.hparams.hflip, self.hparams.jitter, self.hparams.get("zoom", 0.0))
         out = yolo_loss(self(batch["image"]), self.layout, batch["boxes"], batch["labels"], batch["ignore"],
                         self.loss_cfg)
         self.log("train/loss", out["loss"], prog_bar=True, batch_size=n)
@@ -335,7 +381,7 @@ class ExportDetector(T.ExportWeights):
                 "global_step": int(trainer.global_step), **T._epochs(task), "seed": self.cfg.seed,
                 "run": str(self.out), "data_splits": {k: v for k, v in (self.splits or {}).items() if k != "warnings"},
                 "recipe": {k: getattr(self.cfg, k) for k in ("lr", "batch_size", "epochs", "max_steps", "coord_scale",
-                                                             "noobj_scale", "hflip", "jitter", "precision")}}
+                                                             "noobj_scale", "hflip", "jitter", "zoom", "precision")}}
         save_weights(self.out / "model.safetensors", model, task.arch, provenance=prov)
         if self.cfg.channels_last:
             task.model.to(memory_format=torch.channels_last)
@@ -388,10 +434,11 @@ def train_detector(cfg: DetectorTrainConfig, progress: bool = True) -> Path:
 
     T.check_numbers(cfg)
     check_detector_network(cfg.arch, cfg.optimizer, None if cfg.resume else cfg.init)
-    for name in ("coord_scale", "noobj_scale", "jitter"):
+    for name in ("coord_scale", "noobj_scale", "jitter", "zoom"):
         v = getattr(cfg, name)
-        if not (isinstance(v, (int, float)) and 0 <= v < float("inf")) or (name == "jitter" and v >= 1):
-            raise BadInputError(f"--{name.replace('_', '-')} must be >= 0{' and < 1' if name == 'jitter' else ''}, "
+        below_one = name in ("jitter", "zoom")
+        if not (isinstance(v, (int, float)) and 0 <= v < float("inf")) or (below_one and v >= 1):
+            raise BadInputError(f"--{name.replace('_', '-')} must be >= 0{' and < 1' if below_one else ''}, "
                                 f"got {v}")
     max_time = T._max_time(cfg.max_minutes)
     cfg = dataclasses.replace(cfg, precision=T._precision(cfg))
@@ -415,7 +462,7 @@ def train_detector(cfg: DetectorTrainConfig, progress: bool = True) -> Path:
     task = DetectorTask(arch=cfg.arch, lr=cfg.lr, weight_decay=cfg.weight_decay, optimizer=cfg.optimizer,
                         warmup_steps=cfg.warmup_steps, coord_scale=cfg.coord_scale, noobj_scale=cfg.noobj_scale,
                         hflip=cfg.hflip, jitter=cfg.jitter, seed=cfg.seed, channels_last=cfg.channels_last,
-                        init=None if cfg.resume else cfg.init)
+                        init=None if cfg.resume else cfg.init, zoom=cfg.zoom)
     task.val_images = val
     callbacks = [*T._checkpoint_callbacks(cfg, out / "checkpoints"), ExportDetector(out, cfg, train, info["splits"])]
     trainer = T._make_trainer(cfg, out, callbacks, max_time, progress)
