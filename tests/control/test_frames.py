@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from trailnav.control import frames as fr
+from trailnav.control.frames import EARTH_RADIUS_M, PX4_SITL_HOME, global_to_ned, ned_to_global
 
 finite = st.floats(-100, 100, allow_nan=False)
 
@@ -96,3 +97,16 @@ def test_rotate_z_is_the_yaw_part_of_a_quaternion_rotation():
     assert fr.rotate_z(v, math.pi / 2) == pytest.approx([-2.0, 1.0, 3.0])  # CCW seen from above
     for yaw in (-2.5, 0.3, 1.9):
         assert fr.rotate_z(v, yaw) == pytest.approx(fr.quat_rotate(fr.quat_from_yaw(yaw), v))
+
+
+@pytest.mark.parametrize("north, east", [(0.0, 0.0), (10.0, -5.0), (-2500.0, 4000.0)])
+def test_global_positions_round_trip_and_keep_distances(north, east):
+    lat, lon = ned_to_global(north, east)
+    n2, e2 = global_to_ned(lat, lon)
+    assert n2 == pytest.approx(north, abs=1e-6) and e2 == pytest.approx(east, abs=1e-6)
+    # a metre north is 1/111,195 of a degree of latitude on PX4's sphere; east shrinks with cos(latitude)
+    lat1, lon1 = ned_to_global(north + 1.0, east)
+    assert (lat1 - lat) * math.radians(1) * EARTH_RADIUS_M == pytest.approx(1.0, rel=1e-3)
+    lat2, lon2 = ned_to_global(north, east + 1.0)
+    assert (lon2 - lon) * math.radians(1) * EARTH_RADIUS_M * math.cos(math.radians(lat)) == pytest.approx(1.0, rel=1e-3)
+    assert ned_to_global(0.0, 0.0) == PX4_SITL_HOME[:2]

@@ -109,3 +109,54 @@ def test_velocity_setpoints_fly_at_that_velocity(sim):
     moved = sim.true_state().position - x0
     assert 2.5 < moved[0] < 4.4 and abs(moved[1]) < 0.3 and abs(moved[2]) < 0.3  # from rest: some lag
     assert sim.true_state().velocity[0] == pytest.approx(1.0, abs=0.25)
+
+
+def run_for(ap, seconds, until=None, dt=0.05):
+    for _ in range(int(round(seconds / dt))):
+        ap.step(dt)
+        if until is not None and until():
+            return True
+    return until is None
+
+
+def test_return_climbs_to_its_height_flies_home_and_lands_there(sim):
+    ap = AutopilotEmulator(sim, AutopilotConfig(rtl_return_altitude_m=3.0))
+    assert ap.arm_refusal() is None
+    assert ap.command_mode("AUTO.RTL")[0] == MAV_RESULT_DENIED  # nothing to return from on the ground
+    airborne(ap, z=1.5)
+    home = ap.home.copy()
+    stream(ap, 4.0, 20, position=home + np.array([3.0, -2.0, 1.5]))
+    assert ap.command_mode("AUTO.RTL")[0] == MAV_RESULT_ACCEPTED
+    climbed_at = None
+    for k in range(600):
+        ap.step(0.05)
+        p = sim.true_state().position
+        if climbed_at is None and p[2] > home[2] + 2.8:
+            climbed_at = p.copy()
+        if ap.landed:
+            break
+    assert climbed_at is not None and np.hypot(*(climbed_at[:2] - home[:2] - [3.0, -2.0])) < 0.6  # up first
+    assert ap.landed and np.hypot(*(sim.true_state().position[:2] - home[:2])) < 0.6  # down at home
+    assert any("RTL: landing at home" in e for _, e in ap.events)
+
+
+def test_reposition_flies_to_the_point_in_hold_and_takeoff_takes_a_higher_altitude(sim):
+    ap = AutopilotEmulator(sim)
+    assert ap.command_reposition(np.array([1.0, 1.0, 2.0]))[0] == MAV_RESULT_DENIED  # not flying
+    assert ap.command_arm(True)[0] == MAV_RESULT_ACCEPTED
+    assert ap.command_takeoff(4.0)[0] == MAV_RESULT_ACCEPTED
+    assert run_for(ap, 10.0, until=lambda: ap.mode == "AUTO.LOITER")
+    assert sim.true_state().position[2] == pytest.approx(ap.home[2] + 4.0, abs=0.25)
+    target = np.array([2.0, -1.0, 3.0])
+    assert ap.command_reposition(target, yaw=0.5)[0] == MAV_RESULT_ACCEPTED and ap.mode == "AUTO.LOITER"
+    assert run_for(ap, 10.0, until=lambda: np.linalg.norm(sim.true_state().position - target) < 0.2)
+    assert ap.command_reposition(np.array([np.nan, 0.0, 2.0]))[0] == MAV_RESULT_DENIED
+
+
+def test_takeoff_below_the_minimum_uses_mis_takeoff_alt(sim):
+    ap = AutopilotEmulator(sim, AutopilotConfig(takeoff_altitude_m=2.0))
+    ap.command_arm(True)
+    assert ap.command_takeoff(0.5)[0] == MAV_RESULT_ACCEPTED
+    assert any("minimum takeoff altitude" in e for _, e in ap.events)
+    assert run_for(ap, 10.0, until=lambda: ap.mode == "AUTO.LOITER")
+    assert sim.true_state().position[2] == pytest.approx(ap.home[2] + 2.0, abs=0.25)

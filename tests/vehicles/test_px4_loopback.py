@@ -13,6 +13,7 @@ from trailnav.messages import Setpoint, TrailEstimate
 from trailnav.sim.mavlink_server import MavlinkServer, ServerConfig
 from trailnav.sim.quadrotor import QuadrotorSim
 from trailnav.vehicles.px4 import PX4Vehicle, TYPE_MASK_POSITION_YAW, parse_connection
+from trailnav.vehicles.px4_params import encode_param_value
 from pymavlink.dialects.v20 import common as mavlink
 
 # These tests run the MAVLink link on the wall clock against PX4's real timing rules (0.5 s failsafe,
@@ -217,7 +218,8 @@ def test_parameters_for_ground_stations(link):
         time.sleep(0.02)
     assert vehicle.params["COM_OF_LOSS_T"] == pytest.approx(0.5) and vehicle.params["SYSID_THISMAV"] == 1
     vehicle._send(lambda m: m.param_set_send(1, 1, b"COM_OF_LOSS_T", 1.0, mavlink.MAV_PARAM_TYPE_REAL32))
-    vehicle._send(lambda m: m.param_set_send(1, 1, b"COM_OBL_RC_ACT", 4, mavlink.MAV_PARAM_TYPE_INT32))
+    four = encode_param_value(4, mavlink.MAV_PARAM_TYPE_INT32)  # PX4 carries integers bytewise
+    vehicle._send(lambda m: m.param_set_send(1, 1, b"COM_OBL_RC_ACT", four, mavlink.MAV_PARAM_TYPE_INT32))
     deadline = time.monotonic() + 2.0
     while vehicle.params.get("COM_OF_LOSS_T") != 1.0 and time.monotonic() < deadline:
         time.sleep(0.02)
@@ -231,8 +233,10 @@ def test_ground_station_handshake(link):
     assert vehicle.wait_ack(mavlink.MAV_CMD_REQUEST_MESSAGE, t, 2.0).accepted
     t = vehicle.command(mavlink.MAV_CMD_REQUEST_MESSAGE, 9999.0)
     assert vehicle.wait_ack(mavlink.MAV_CMD_REQUEST_MESSAGE, t, 2.0).name == "UNSUPPORTED"
-    t = vehicle.command(mavlink.MAV_CMD_DO_REPOSITION, 0.0)  # something PX4 does but the simulator does not
-    assert vehicle.wait_ack(mavlink.MAV_CMD_DO_REPOSITION, t, 2.0).name == "UNSUPPORTED"
+    t = vehicle.command(mavlink.MAV_CMD_DO_ORBIT, 0.0)  # something PX4 does but the simulator does not
+    assert vehicle.wait_ack(mavlink.MAV_CMD_DO_ORBIT, t, 2.0).name == "UNSUPPORTED"
+    t = vehicle.command(mavlink.MAV_CMD_DO_REPOSITION, 0.0)  # on the ground: refused, as PX4 refuses it
+    assert vehicle.wait_ack(mavlink.MAV_CMD_DO_REPOSITION, t, 2.0).name == "DENIED"
 
 
 @pytest.mark.slow

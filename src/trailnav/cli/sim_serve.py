@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Optional
+from typing import List, Optional
 
 import typer
 
@@ -13,8 +13,10 @@ from ._app import sim_app
 
 @sim_app.command("serve")
 def serve(
-    mavlink: str = typer.Option("udp:127.0.0.1:14540", help="Where telemetry goes (PX4 SITL's offboard peer); "
-                                                            "whoever sends to us is answered too."),
+    mavlink: List[str] = typer.Option(["udp:127.0.0.1:14540", "udp:127.0.0.1:14550"],
+                                      help="Where telemetry goes; repeat for several (PX4 SITL's: 14540 for the "
+                                           "offboard API / a companion, 14550 for a ground station). Whoever "
+                                           "sends to us is answered too."),
     bind_port: int = typer.Option(0, help="Local UDP port to listen on (0 = any free port; PX4 SITL uses 14580)."),
     bind_host: str = typer.Option("0.0.0.0", help="Local address to listen on."),
     system_id: int = typer.Option(1, help="MAVLink system id of the simulated autopilot."),
@@ -25,7 +27,8 @@ def serve(
 ):
     """Run the quadrotor in real time speaking PX4's MAVLink: modes in PX4's encoding, arming, OFFBOARD only
     with a >2 Hz setpoint stream, failsafe after 0.5 s without setpoints, telemetry at PX4's rates.
-    Connect with `trailnav fly --connect udp:127.0.0.1:14540` or a ground station."""
+    Connect with `trailnav fly --connect udp:127.0.0.1:14540`, MAVSDK (udpin://0.0.0.0:14540 or :14550) or a
+    ground station; several at once share the one vehicle."""
     from ..errors import BadInputError
     from ..sim.mavlink_server import MavlinkServer, ServerConfig
     from ..sim.quadrotor import QuadrotorSim
@@ -44,9 +47,9 @@ def serve(
         from ..sim.world import generate_world
         world = generate_world(world_seed)
     sim = QuadrotorSim(world=world, seed=world_seed or 0)
-    server = MavlinkServer(sim, ServerConfig(target=mavlink, bind_host=bind_host, bind_port=bind_port,
+    server = MavlinkServer(sim, ServerConfig(target=tuple(mavlink), bind_host=bind_host, bind_port=bind_port,
                                              system_id=system_id, autopilot=AutopilotConfig(failsafe=failsafe)))
-    print(f"PX4 stand-in: system {system_id}, telemetry to {server.target[0]}:{server.target[1]}, "
+    print(f"PX4 stand-in: system {system_id}, telemetry to {', '.join(f'{h}:{p}' for h, p in server.targets)}, "
           f"listening on UDP {bind_host}:{server.port}. Ctrl-C to stop.", flush=True)
     last = [0.0]
 

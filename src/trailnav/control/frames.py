@@ -6,6 +6,10 @@ PX4 / MAVLink:   local NED (x north, y east, z down), body FRD (x forward, y rig
 As MAVROS does it (mavlink/mavros #216): ENU -> NED is (x, y, z) -> (y, x, -z); FLU -> FRD is (x, -y, -z);
 attitudes get the matching static rotations on both sides; yaw_ned = pi/2 - yaw_enu.
 Quaternions are (w, x, y, z) and rotate body vectors into the world frame.
+
+Global positions (GLOBAL_POSITION_INT, HOME_POSITION, DO_REPOSITION) tie local NED to latitude / longitude with
+PX4's azimuthal equidistant projection about a reference point on a sphere of the Earth's mean radius; the
+simulator's reference is PX4 SITL's default home.
 """
 
 from __future__ import annotations
@@ -140,3 +144,34 @@ def yaw_enu_to_ned(yaw: float) -> float:
 
 def yaw_ned_to_enu(yaw: float) -> float:
     return wrap_angle(math.pi / 2.0 - yaw)
+
+
+EARTH_RADIUS_M = 6371000.0  # PX4's CONSTANTS_RADIUS_OF_EARTH
+PX4_SITL_HOME = (47.397742, 8.545594, 488.0)  # latitude, longitude (degrees), altitude AMSL (m) of PX4 SITL
+
+
+def ned_to_global(north: float, east: float, origin=PX4_SITL_HOME) -> tuple[float, float]:
+    """Local NED north / east (m) about ``origin`` -> (latitude, longitude) in degrees."""
+    lat0, lon0 = math.radians(origin[0]), math.radians(origin[1])
+    x, y = north / EARTH_RADIUS_M, east / EARTH_RADIUS_M
+    c = math.hypot(x, y)
+    if c == 0.0:
+        return origin[0], origin[1]
+    sin_c, cos_c = math.sin(c), math.cos(c)
+    lat = math.asin(cos_c * math.sin(lat0) + x * sin_c * math.cos(lat0) / c)
+    lon = lon0 + math.atan2(y * sin_c, c * math.cos(lat0) * cos_c - x * math.sin(lat0) * sin_c)
+    return math.degrees(lat), math.degrees(lon)
+
+
+def global_to_ned(lat_deg: float, lon_deg: float, origin=PX4_SITL_HOME) -> tuple[float, float]:
+    """(latitude, longitude) in degrees -> local NED north / east (m) about ``origin``; the inverse of
+    ``ned_to_global``."""
+    lat0, lon0 = math.radians(origin[0]), math.radians(origin[1])
+    lat, dlon = math.radians(lat_deg), math.radians(lon_deg) - lon0
+    cos_c = math.sin(lat0) * math.sin(lat) + math.cos(lat0) * math.cos(lat) * math.cos(dlon)
+    cos_c = min(max(cos_c, -1.0), 1.0)
+    c = math.acos(cos_c)
+    k = c / math.sin(c) if c > 1e-12 else 1.0
+    north = k * (math.cos(lat0) * math.sin(lat) - math.sin(lat0) * math.cos(lat) * math.cos(dlon)) * EARTH_RADIUS_M
+    east = k * math.cos(lat) * math.sin(dlon) * EARTH_RADIUS_M
+    return north, east

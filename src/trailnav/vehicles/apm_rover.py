@@ -24,6 +24,8 @@ TRIM_PARAMS = {"RC1_TRIM": "steer_trim", "RC1_DZ": "steer_dz", "RC3_TRIM": "thro
 
 
 class APMRoverRC(PX4Vehicle):
+    params_bytewise = False  # ArduPilot casts integer parameters to the float field
+
     def __init__(self, connection: str, rc: RoverRCConfig | None = None, read_trims: bool = True, **kw):
         self.rc = rc or PRESETS["nomad"]
         self.read_trims = read_trims

@@ -9,6 +9,9 @@ Rules (PX4 docs, ../shared/reference/px4-offboard.md):
 - Arming needs the vehicle on the ground and a mode that does not need RC sticks; a disarm in the air needs
   the force code 21196; the vehicle auto-disarms 2 s after landing and 10 s after arming if it never took off.
 - Manual modes (POSCTL, ALTCTL, ...) are refused: there is no RC.
+- Home is where the vehicle starts, and again where it arms. Return (AUTO.RTL) climbs to RTL_RETURN_ALT above
+  home if lower, flies home at that height and lands there; a reposition (MAVLink DO_REPOSITION, MAVSDK's
+  goto_location) flies to a point in Hold (AUTO.LOITER), as PX4 does.
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ class AutopilotConfig:
     takeoff_altitude_m: float = 2.5  # MIS_TAKEOFF_ALT
     disarm_after_land_s: float = 2.0  # COM_DISARM_LAND
     preflight_disarm_s: float = 10.0  # COM_DISARM_PRFLT
+    rtl_return_altitude_m: float = 60.0  # RTL_RETURN_ALT: the height above home a return flies at
     initial_mode: str = "AUTO.LOITER"
 
     def __post_init__(self):
@@ -77,7 +81,9 @@ class AutopilotEmulator:
         self._armed_z = 0.0
         self._moving_target: np.ndarray | None = None
         self._moving_t = 0.0
+        self._rtl_phase = "climb"  # climb | return | land
         self._hold_here()
+        self.home = self._hold[0].copy()  # ENU; reset where the vehicle arms
 
     # ------------------------------------------------------------------ state
     @property
@@ -119,19 +125,27 @@ class AutopilotEmulator:
         if position is not None:
             self._moving_target = None
 
+    def arm_refusal(self) -> str | None:
+        """Why an arm command would be refused now (PX4's pre-arm checks), or None when it would be accepted."""
+        if not self.landed:
+            return "Arming denied: not landed"
+        if self.mode in MANUAL_MODES:
+            return "Arming denied: no RC for a manual mode"
+        if self.mode == "OFFBOARD" and not self.offboard_stream_ok():
+            return "Arming denied: no offboard signal"
+        return None
+
     def command_arm(self, arm: bool, force: bool = False) -> tuple[int, str]:
         if arm:
             if self.armed:
                 return MAV_RESULT_ACCEPTED, ""
-            if not self.landed:
-                return self._deny("Arming denied: not landed")
-            if self.mode in MANUAL_MODES:
-                return self._deny("Arming denied: no RC for a manual mode")
-            if self.mode == "OFFBOARD" and not self.offboard_stream_ok():
-                return self._deny("Arming denied: no offboard signal")
+            refusal = self.arm_refusal()
+            if refusal:
+                return self._deny(refusal)
             self.sim.arm()
             self._armed_at, self._took_off, self._landed_since = self.t, False, None
             self._armed_z = float(self.sim.true_state().position[2])
+            self.home = np.asarray(self.sim.true_state().position, float).copy()
             if self.mode != "OFFBOARD":
                 self._hold_here()
             self._say("Armed")
@@ -155,7 +169,35 @@ class AutopilotEmulator:
             return self._deny("Switching to Offboard is currently not available: no setpoint stream", 1)
         if name == "AUTO.TAKEOFF" and not self.armed:
             return self._deny("Takeoff denied: disarmed")
+        if name == "AUTO.RTL" and not (self.armed and self._took_off):
+            return self._deny("Return denied: not flying")
         self._set_mode(name)
+        return MAV_RESULT_ACCEPTED, ""
+
+    def command_takeoff(self, above_home_m: float | None = None) -> tuple[int, str]:
+        """Take off to ``above_home_m`` over home, or to MIS_TAKEOFF_ALT when not given or lower (as PX4: "Using
+        minimum takeoff altitude")."""
+        result, text = self.command_mode("AUTO.TAKEOFF")
+        if result == MAV_RESULT_ACCEPTED and above_home_m is not None:
+            p, yaw = self._hold
+            if above_home_m < self.config.takeoff_altitude_m:
+                self._say(f"Using minimum takeoff altitude: {self.config.takeoff_altitude_m:.2f} m", 4)
+            else:
+                self._hold = (np.array([p[0], p[1], self.home[2] + above_home_m]), yaw)
+        return result, text
+
+    def command_reposition(self, position=None, yaw: float | None = None) -> tuple[int, str]:
+        """Fly to ``position`` (ENU; None = stay) and hold there facing ``yaw`` (None = keep the heading)."""
+        if not (self.armed and self._took_off):
+            return self._deny("Reposition denied: not flying")
+        vals = [v for v in (position, yaw) if v is not None]
+        if not all(np.all(np.isfinite(np.asarray(v, dtype=np.float64))) for v in vals):
+            return self._deny("Reposition denied: not a finite position")
+        if self.mode != "AUTO.LOITER":
+            self._set_mode("AUTO.LOITER")
+        p, hold_yaw = self._hold
+        self._hold = (p if position is None else np.asarray(position, float).copy(),
+                      hold_yaw if yaw is None else float(yaw))
         return MAV_RESULT_ACCEPTED, ""
 
     def _deny(self, text: str, result: int = MAV_RESULT_DENIED) -> tuple[int, str]:
@@ -170,6 +212,8 @@ class AutopilotEmulator:
             if name == "AUTO.TAKEOFF":
                 p, yaw = self._hold
                 self._hold = (p + np.array([0.0, 0.0, self.config.takeoff_altitude_m]), yaw)
+            if name == "AUTO.RTL":
+                self._rtl_phase = "climb"
         if name == "OFFBOARD":
             self._moving_target = None
 
@@ -232,6 +276,8 @@ class AutopilotEmulator:
             if yaw is None:
                 yaw = s.yaw + (tgt.yaw_rate or 0.0) * 0.1
             self.sim.set_setpoint(pos, yaw)
+        elif self.mode == "AUTO.RTL" and self._rtl_phase != "land":
+            self._return_home(s)
         elif self.mode in ("AUTO.LAND", "AUTO.RTL"):
             self.sim.set_setpoint(np.array([s.position[0], s.position[1], s.position[2] - cfg.land_speed_mps]),
                                   self._hold[1] if self._hold else s.yaw)
@@ -245,3 +291,21 @@ class AutopilotEmulator:
         else:  # AUTO.LOITER and anything else: hold the point where the mode began
             p, yaw = self._hold
             self.sim.set_setpoint(p, yaw)
+
+    def _return_home(self, s) -> None:
+        """AUTO.RTL before its landing: up to the return height (if lower) where it is, then home at that height
+        (the flight controller's speed limits pace both); over home it lands (``update``'s AUTO.LAND branch)."""
+        pos, home = np.asarray(s.position, float), self.home
+        z = max(float(pos[2]), float(home[2]) + self.config.rtl_return_altitude_m) if self._rtl_phase == "climb" \
+            else self._hold[0][2]
+        if self._rtl_phase == "climb":
+            self._hold = (np.array([*self._hold[0][:2], z]), self._hold[1])  # straight up from where RTL began
+            if abs(pos[2] - z) < 0.3:
+                self._rtl_phase = "return"
+                self._say("RTL: return at {:.0f} m".format(z - home[2]))
+        if self._rtl_phase == "return":
+            self._hold = (np.array([home[0], home[1], z]), self._hold[1])
+            if math.hypot(*(pos[:2] - home[:2])) < 0.5:
+                self._rtl_phase = "land"
+                self._say("RTL: landing at home")
+        self.sim.set_setpoint(*self._hold)

@@ -39,6 +39,7 @@ from ..messages import Setpoint, VehicleState  # noqa: E402
 from .base import Vehicle  # noqa: E402
 from .px4_modes import MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MAV_MODE_FLAG_SAFETY_ARMED, OFFBOARD_MAIN, \
     decode_custom_mode  # noqa: E402
+from .px4_params import decode_param_value  # noqa: E402
 
 log = logging.getLogger("trailnav.px4")
 mavlink = mavutil.mavlink
@@ -94,6 +95,8 @@ class Ack:
 
 
 class PX4Vehicle(Vehicle):
+    params_bytewise = True  # PX4 sends integer parameters bytewise (vehicles.px4_params); ArduPilot casts them
+
     def __init__(self, connection: str, *, baud: int = 921600, target_system: int | None = None,
                  source_system: int = 255, source_component: int = MAV_COMP_ID_ONBOARD_COMPUTER,
                  link_timeout_s: float = 0.7, heartbeat_hz: float = 1.0):
@@ -320,8 +323,10 @@ class PX4Vehicle(Vehicle):
                 self._distance_sensor(msg, now)
             elif mtype == "PARAM_VALUE":
                 pid = msg.param_id if isinstance(msg.param_id, str) else bytes(msg.param_id).decode("ascii", "replace")
-                if math.isfinite(msg.param_value):
-                    self.params[pid.rstrip("\x00")] = float(msg.param_value)
+                value = decode_param_value(msg.param_value, msg.param_type) if self.params_bytewise \
+                    else float(msg.param_value)
+                if math.isfinite(value):
+                    self.params[pid.rstrip("\x00")] = value
             elif mtype == "EXTENDED_SYS_STATE":
                 self._landed_state = int(msg.landed_state)
             elif mtype == "COMMAND_ACK":
