@@ -3,6 +3,7 @@ the pilot at 20 Hz, PX4Vehicle against sim serve's MAVLink server on loopback, a
 
 import contextlib
 import json
+import math
 import os
 import socket
 import subprocess
@@ -199,8 +200,9 @@ def run_fly_connect(port, video, model_file, out, *extra, on_line=None):
     return proc.returncode, lines, "".join(err)
 
 
-def sim_serve(port):
-    return subprocess.Popen([sys.executable, "-m", "trailnav", "sim", "serve", "--mavlink", f"udp:127.0.0.1:{port}",
+def sim_serve(port, *more_ports):
+    targets = [a for p in (port, *more_ports) for a in ("--mavlink", f"udp:127.0.0.1:{p}")]
+    return subprocess.Popen([sys.executable, "-m", "trailnav", "sim", "serve", *targets,
                              "--bind-host", "127.0.0.1", "--duration", "90", "--quiet"],
                             env={**os.environ, "MAVLINK20": "1"}, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
 
@@ -270,6 +272,50 @@ def test_fly_connect_auto_start_follows_the_trail_from_the_climb(video, model_fi
     following = [row for row in rows if row["mode"] in ("navigate", "hover")]
     assert all(row["dnn"] for row in rows) and any(row["source"] == "trail" for row in following)
     assert json.loads((tmp_path / "run" / "run.json").read_text())["config"]["auto_start"] is True
+
+
+@pytest.mark.slow
+def test_a_mavsdk_ground_station_watches_and_takes_over_a_fly_connect_flight(video, model_file, tmp_path):
+    """A ground station and a companion on one simulated PX4, as on a real drone: sim serve sends to both (14550
+    and 14540 in PX4 SITL); trailnav flies offboard, the MAVSDK ground station sees it, then holds and lands it;
+    trailnav follows the takeover (no fight for OFFBOARD) and ends landed."""
+    from mavsdk.plugins.telemetry import FlightMode
+    from mavsdk_client import Drone, until
+
+    companion, ground = free_port(), free_port()
+    serve = sim_serve(companion, ground)
+    gcs = Drone(f"udpin://127.0.0.1:{ground}")
+    result = {}
+    fly = threading.Thread(target=lambda: result.update(zip(("code", "lines", "err"), run_fly_connect(
+        companion, video, model_file, tmp_path / "run", "--duration", "60", "--auto-start",
+        "--set", "trail_timeout_s=5"))), daemon=True)
+    try:
+        assert gcs.telemetry.flight_mode() is not None and not gcs.telemetry.armed()
+        fly.start()
+        assert until(lambda: gcs.mode() == FlightMode.OFFBOARD and gcs.telemetry.armed()
+                     and gcs.telemetry.in_air() and gcs.ned().down_m < -0.7, 40.0), gcs.ned()
+        start = gcs.ned()
+        assert until(lambda: math.hypot(gcs.ned().north_m - start.north_m, gcs.ned().east_m - start.east_m) > 0.5,
+                     15.0)  # trailnav is flying it along
+        assert gcs.param.get_param_float("COM_OF_LOSS_T") == pytest.approx(0.5)
+        gcs.action.hold()  # the ground station takes over
+        assert until(lambda: gcs.mode() == FlightMode.HOLD, 3.0)
+        time.sleep(2.0)
+        assert gcs.mode() == FlightMode.HOLD  # trailnav mirrors it: no OFFBOARD request fights the operator
+        gcs.action.land()
+        assert until(lambda: not gcs.telemetry.in_air() and not gcs.telemetry.armed(), 30.0)
+        fly.join(60)
+    finally:
+        gcs.close()
+        serve.terminate()
+        serve.wait(10)
+    assert result.get("code") == 0, result.get("err", "")[-2000:]
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["final_mode"] == "landed"
+    rows = [json.loads(line) for line in (tmp_path / "run" / "flight.jsonl").read_text().splitlines()]
+    assert any(r["mode"] == "navigate" for r in rows)
+    assert any("AUTO.LOITER" in r.get("reason", "") for r in rows) and any("AUTO.LAND" in r.get("reason", "")
+                                                                        for r in rows)
 
 
 def test_the_operator_is_told_how_the_network_starts():

@@ -14,57 +14,13 @@ from trailnav.sim.mavlink_server import MavlinkServer, ServerConfig
 from trailnav.sim.quadrotor import QuadrotorSim
 from trailnav.vehicles.autopilot import AutopilotConfig
 
-mavsdk = pytest.importorskip("mavsdk")
-from mavsdk import ComponentType, Configuration, Mavsdk  # noqa: E402
-from mavsdk.plugins.action import Action, ActionError  # noqa: E402
-from mavsdk.plugins.offboard import Offboard, OffboardError, PositionNedYaw, VelocityBodyYawspeed, \
-    VelocityNedYaw  # noqa: E402
-from mavsdk.plugins.param import Param  # noqa: E402
-from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry  # noqa: E402
+from mavsdk.plugins.action import ActionError
+from mavsdk.plugins.offboard import OffboardError, PositionNedYaw, VelocityBodyYawspeed, VelocityNedYaw
+from mavsdk.plugins.telemetry import FlightMode, LandedState
+from mavsdk_client import Drone, until
 
 # The link runs on the wall clock against PX4's timing rules; a starved CPU can miss a deadline.
 pytestmark = [pytest.mark.slow, pytest.mark.flaky(reruns=2, reruns_delay=1)]
-
-
-def until(what, timeout: float, every: float = 0.05):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        value = what()
-        if value:
-            return value
-        time.sleep(every)
-    return what()
-
-
-class Drone:
-    """One MAVSDK client and its plugins."""
-
-    def __init__(self, url: str, kind=ComponentType.GROUND_STATION):
-        self.mavsdk = Mavsdk(Configuration.create_with_component_type(kind))
-        assert int(self.mavsdk.add_any_connection(url)) == 0  # ConnectionResult.SUCCESS
-        self.system = self.mavsdk.first_autopilot(8.0)
-        assert self.system is not None and self.system.is_connected(), "MAVSDK found no autopilot"
-        self.telemetry, self.action = Telemetry(self.system), Action(self.system)
-        self.offboard, self.param = Offboard(self.system), Param(self.system)
-
-    def mode(self) -> FlightMode:
-        return FlightMode(int(self.telemetry.flight_mode()))
-
-    def ned(self):
-        return self.telemetry.position_velocity_ned().position
-
-    def fly_up(self, altitude: float = 2.0) -> None:
-        self.action.set_takeoff_altitude(altitude)
-        until(lambda: self.telemetry.health().is_armable, 5.0)
-        self.action.arm()
-        self.action.takeoff()
-        assert until(lambda: self.telemetry.in_air() and self.ned().down_m < -(altitude - 0.3), 15.0), self.ned()
-        assert until(lambda: self.mode() == FlightMode.HOLD, 5.0)  # PX4 holds once the takeoff is done
-
-    def close(self) -> None:
-        for plugin in (self.offboard, self.param, self.action, self.telemetry):
-            plugin.destroy()
-        self.mavsdk.destroy()
 
 
 @pytest.fixture
@@ -193,3 +149,29 @@ def test_parameters_get_and_set(px4):
     assert server.autopilot.config.offboard_loss_timeout_s == pytest.approx(1.0)
     names = {q.name for q in p.get_all_params().float_params} | {q.name for q in p.get_all_params().int_params}
     assert set(server.PARAMS) <= names
+
+
+def test_the_mavsdk_example_in_the_docs_runs():
+    """docs/pilot.md's MAVSDK script, as a user copies it, against sim serve (its URL pointed at this test's port)."""
+    import re
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "pilot.md").read_text()
+    code = re.search(r"<!-- mavsdk-example -->\n```python\n(.*?)```", doc, re.S).group(1)
+    port = free_udp_port()
+    assert 'URL = "udpin://0.0.0.0:14540"' in code
+    code = code.replace('URL = "udpin://0.0.0.0:14540"', f'URL = "udpin://127.0.0.1:{port}"')
+    server = MavlinkServer(QuadrotorSim(world=None, seed=0),
+                           ServerConfig(target=f"udp:127.0.0.1:{port}", bind_host="127.0.0.1")).start()
+    try:
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+        home = server.autopilot.home.copy()
+        final = server.sim.true_state().position
+    finally:
+        server.stop()
+    assert r.returncode == 0, (r.stdout + r.stderr)[-2000:]
+    assert "in the air at" in r.stdout and "landed at home" in r.stdout
+    assert server.autopilot.config.rtl_return_altitude_m == pytest.approx(4.0)
+    assert math.hypot(*(final[:2] - home[:2])) < 0.6 and not server.sim.armed
