@@ -170,3 +170,4 @@ class Setpoint:
     source: str = "trail"  # trail | teleop | hover | takeoff | land | idle
     reason: str = ""  # why (e.g. the fault that caused a hover)
     velocity_ff: np.ndarray | None = field(default=None)  # optional feed-forward velocity ENU
+    turn_angle: float | None = None  # radians: the filtered turn angle the setpoint steers by (trail following)

@@ -121,6 +121,40 @@ def test_fly_live_against_sim_serve(video, model_file, tmp_path):
 
 
 @pytest.mark.slow
+def test_fly_live_serves_the_flight_live_while_it_logs_it(video, model_file, tmp_path):
+    """fly --connect --live: the flight log's channels on a Foxglove WebSocket server, fed from the log's writer
+    thread; a viewer that joins mid-flight gets the camera, TrailNet's estimates, setpoints and states."""
+    from trailnav.flight.liveview import LiveView, Viewer
+    from trailnav.flight.mcaplog import read_log
+
+    view = LiveView(port=0)
+    got = {}
+
+    def watch():  # a viewer joining once the flight is under way
+        time.sleep(2.0)
+        viewer = Viewer(view.url)
+        time.sleep(4.0)
+        viewer.close()
+        got.update(viewer.counts)
+
+    watcher = threading.Thread(target=watch, daemon=True)
+    try:
+        with sim_serve_rig(video) as (vehicle, cam):
+            watcher.start()
+            net = make_backend("torch-fp32", model_file)
+            res = fly_live(vehicle, cam, net, pilot_config=PilotConfig(takeoff_altitude_m=1.0, dnn_enabled_at_start=True),
+                           duration_s=5.0, mcap_path=tmp_path / "flight.mcap", live=view)
+        watcher.join(10)
+        summary = view.summary()
+    finally:
+        view.close()
+    assert res.final_mode == LANDED and res.loop["overruns"] == 0
+    for topic in ("/camera/image", "/trail/estimate", "/pilot/setpoint", "/vehicle/state/pose"):
+        assert got.get(topic, 0) > 0, (topic, got)
+    assert summary["viewers"] == 1 and set(got) <= set(read_log(tmp_path / "flight.mcap"))
+
+
+@pytest.mark.slow
 def test_fly_live_keeps_the_network_off_until_a_is_pressed(video, model_file, tmp_path):
     """redtail's start on a real vehicle: it climbs and hovers until the operator's A (here a line 'a' on the
     terminal), then follows the trail. (A loose staleness limit: a CPU shared with other work can take over
@@ -288,7 +322,7 @@ def test_a_mavsdk_ground_station_watches_and_takes_over_a_fly_connect_flight(vid
     result = {}
     fly = threading.Thread(target=lambda: result.update(zip(("code", "lines", "err"), run_fly_connect(
         companion, video, model_file, tmp_path / "run", "--duration", "60", "--auto-start",
-        "--set", "trail_timeout_s=5"))), daemon=True)
+        "--set", "trail_timeout_s=5", "--live", "--live-port", str(free_port())))), daemon=True)
     try:
         assert gcs.telemetry.flight_mode() is not None and not gcs.telemetry.armed()
         fly.start()
@@ -312,6 +346,8 @@ def test_a_mavsdk_ground_station_watches_and_takes_over_a_fly_connect_flight(vid
     assert result.get("code") == 0, result.get("err", "")[-2000:]
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["final_mode"] == "landed"
+    assert summary["live"]["published"] > 100  # --live served it too
+    assert any(line.startswith("live view: connect Foxglove to ws://") for line in result["lines"])
     rows = [json.loads(line) for line in (tmp_path / "run" / "flight.jsonl").read_text().splitlines()]
     assert any(r["mode"] == "navigate" for r in rows)
     assert any("AUTO.LOITER" in r.get("reason", "") for r in rows) and any("AUTO.LAND" in r.get("reason", "")

@@ -19,6 +19,8 @@ def bench_pilot(
     no_trailnet: bool = typer.Option(False, help="Measure the loop alone (baseline)."),
     mcap: bool = typer.Option(False, "--mcap", help="Also write the flight log as `fly --connect` does (frames, "
                                                     "estimates, setpoints, states; a temporary file)."),
+    live: bool = typer.Option(False, "--live", help="Also serve the flight log live as `fly --live` does, to a "
+                                                    "viewer subscribed to every channel (implies --mcap)."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON line only."),
 ):
     """Loop period p50/p99 and jitter (|period - 50 ms|) of the pilot loop, TrailNet inference latency."""
@@ -27,7 +29,7 @@ def bench_pilot(
 
     if not (math.isfinite(seconds) and seconds >= 1.0):
         raise BadInputError(f"--seconds must be at least 1, got {seconds}")
-    result = run(backend=None if no_trailnet else backend, seconds=seconds, vehicle=vehicle, mcap=mcap)
+    result = run(backend=None if no_trailnet else backend, seconds=seconds, vehicle=vehicle, mcap=mcap, live=live)
     if as_json:
         print(json.dumps(result))
     else:

@@ -25,14 +25,15 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
                   out: Optional[Path] = None, land: bool = True, vehicle_type: str = "drone",
                   rover_preset: str = "nomad", calib: Optional[Path] = None, auto_start: bool = False,
                   keyboard=None, detector: str = "none", odometry: bool = False,
-                  camera_hfov: float = 60.0) -> dict:
+                  camera_hfov: float = 60.0, live: bool = False, live_port: int = 8765) -> dict:
     """Connect to PX4, take off to ``altitude``, follow the trail for ``duration`` s, land. Returns a summary.
 
     The network starts off, as in redtail: the operator switches it on with the gamepad's A button or a line
     ``a`` on ``keyboard`` (default: stdin; B / ``b`` switches it off). ``auto_start`` (or ``--set
     dnn_enabled_at_start=true``) has it on from the start: the vehicle then flies on the network's word the
     moment the climb ends. ``detector``: as in a simulated flight (``flight.detection``): the shipped detector
-    when there is one, ``none``, or a file; it runs in its own thread at up to 10 Hz for the object stop."""
+    when there is one, ``none``, or a file; it runs in its own thread at up to 10 Hz for the object stop.
+    ``live``: serve the flight to Foxglove on ws://0.0.0.0:``live_port`` while it flies (``flight.liveview``)."""
     from .. import config as cfgmod
     from ..control.live import CameraSource, fly_live, make_backend
     from ..control.teleop import JoystickTeleop, KeyboardTeleop, MergedTeleop
@@ -60,9 +61,15 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
                             "land": land, "auto_start": auto_start, "pilot": cfgmod.to_dict(pilot_cfg),
                             "duration_s": duration,
                             "detector": str(detector_file) if detector_file else f"none ({detector})"})
-    frames = net = teleop = vehicle = None
+    frames = net = teleop = vehicle = view = None
     flying = False
     try:
+        if live:  # first: a taken port is one line before any link or camera opens
+            from ..flight.liveview import LiveView
+
+            view = LiveView(host="0.0.0.0", port=live_port)
+            print(f"live view: connect Foxglove to ws://<this computer>:{view.port} "
+                  "(layout: docs/foxglove-layout.json)", flush=True)
         frames = CameraSource(camera)
         net = make_backend(backend, model, calib=calib)
         detect = None
@@ -88,7 +95,7 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
         try:
             result = fly_live(vehicle, frames, net, pilot_config=pilot_cfg, duration_s=duration, teleop=teleop,
                               land_at_end=land, log_path=out / "flight.jsonl", on_status=status, stop=stop,
-                              mcap_path=out / "flight.mcap", detector=detect, awareness=awareness)
+                              mcap_path=out / "flight.mcap", detector=detect, awareness=awareness, live=view)
         except KeyboardInterrupt:
             raise TrailnavError("aborted: the vehicle was left to PX4's offboard-loss failsafe") from None
         if result.final_mode == "idle" and result.fault:
@@ -96,6 +103,8 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
                                 f"{'; '.join(t for _, _, t in list(vehicle.statustext)[-3:]) or 'nothing'})")
         summary = _flight_summary(result, vehicle, auto_start)
         summary["detector"] = str(detector_file) if detector_file else f"none ({detector})"
+        if view is not None:
+            summary["live"] = view.summary()
         write_json(out / "summary.json", summary)
         # a drone that was to land and did not (the link lost, or not down within the landing wait) is no success
         if land and vehicle_type == "drone" and result.final_mode != "landed":
@@ -109,7 +118,7 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
             shutil.rmtree(out, ignore_errors=True)
         raise
     finally:
-        for part in (vehicle, frames, teleop):
+        for part in (vehicle, frames, teleop, view):
             if part is not None:
                 part.close()
 
@@ -304,6 +313,9 @@ def fly(
                                        "(off by default: docs/odometry.md)."),
     camera_hfov: float = typer.Option(60.0, "--camera-hfov", help="With --connect --odometry: the camera's "
                                                                   "horizontal field of view in degrees."),
+    live: bool = typer.Option(False, "--live", help="Serve the flight live to Foxglove (WebSocket, the flight "
+                                                    "log's channels; layout docs/foxglove-layout.json)."),
+    live_port: int = typer.Option(8765, "--live-port", help="With --live: the WebSocket port (Foxglove's 8765)."),
 ):
     """Fly TrailNet. Without --connect: the simulated quadrotor along a freshly generated held-out forest trail
     (writes summary.json, topdown.png, onboard.mp4 and flight.mcap to the run folder). With --connect: a PX4
@@ -340,12 +352,12 @@ def fly(
 
         fly_simulated(**({} if seed is None else {"seed": seed}), trail=trail, distance=distance, out=out,
                       model=model, backend=backend, video=video, camera=sim_camera, json_out=json_out, settings=set_, altitude=altitude,
-                      calib=calib, detector=detector, odometry=odometry)
+                      calib=calib, detector=detector, odometry=odometry, live=live, live_port=live_port)
         return
     summary = fly_connected(connect, camera, backend, model, altitude, duration, joystick, joy_type, set_, baud,
                             out, land=not no_land, vehicle_type=vehicle_type, rover_preset=rover_preset,
                             calib=calib, auto_start=auto_start, detector=detector, odometry=odometry,
-                            camera_hfov=camera_hfov)
+                            camera_hfov=camera_hfov, live=live, live_port=live_port)
     print(json.dumps(summary, indent=2, default=str))
 
 

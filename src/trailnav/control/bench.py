@@ -54,20 +54,27 @@ def _free_port() -> int:
 
 
 def bench_pilot(backend: str | None = "openvino-bf16", seconds: float = 20.0, vehicle: str = "serve",
-                seed: int = 0, mcap: bool = False) -> dict:
+                seed: int = 0, mcap: bool = False, live: bool = False) -> dict:
     """``mcap``: also write the flight log as ``fly --connect`` does (frames, estimates, setpoints, states) to a
-    temporary file, to measure what it costs the loop."""
+    temporary file, to measure what it costs the loop; ``live``: and serve it live (``fly --live``) to a viewer
+    that subscribes to every channel (``flight.liveview.Viewer``, in this process)."""
     import tempfile
 
     worker = None
-    log = None
+    log = view = viewer = None
+    mcap = mcap or live
     tmpdir = tempfile.TemporaryDirectory(prefix="trailnav-bench-") if mcap else None
     load_before = os.getloadavg()  # the tail of every number here is other processes' doing: record how busy
     veh, proc = _open_vehicle(vehicle, seconds)
     try:
         label = None
+        if live:
+            from ..flight.liveview import LiveView, Viewer
+
+            view = LiveView(port=0)
+            viewer = Viewer(view.url)
         if mcap:
-            log = FlightLog(Path(tmpdir.name) / "flight.mcap")
+            log = FlightLog(Path(tmpdir.name) / "flight.mcap", live=view)
         if backend is not None:
             worker, label = _start_inference(backend, seed, log)
         pilot = Pilot(PilotConfig(takeoff_altitude_m=1.0, trail_timeout_s=0.5))
@@ -76,6 +83,11 @@ def bench_pilot(backend: str | None = "openvino-bf16", seconds: float = 20.0, ve
         lat = worker.latencies_ms if worker is not None else []
         if log is not None:
             log.close()  # its counts and size complete (closing twice is harmless)
+        live_stats = None
+        if view is not None:
+            viewer.close()
+            live_stats = {**view.summary(), "viewer_messages": sum(viewer.counts.values()),
+                          "viewer_bytes": viewer.bytes, "viewer_error": viewer.error}
         return {
             "bench": "pilot", "seconds": seconds, "vehicle": vehicle, "backend": backend, "model": label,
             **_loop_timings(stats, step_ms, lat, seconds),
@@ -83,6 +95,7 @@ def bench_pilot(backend: str | None = "openvino-bf16", seconds: float = 20.0, ve
             "mcap": None if log is None else {"messages": log.log.messages, "dropped": log.log.dropped,
                                               "bytes": (Path(tmpdir.name) / "flight.mcap").stat().st_size,
                                               "error": log.log.error},
+            "live": live_stats,
             "machine": {"cpus": os.cpu_count(), "processor": platform.processor() or platform.machine(),
                         "python": platform.python_version()},
             "load_avg_before": [round(v, 2) for v in load_before],
@@ -93,6 +106,10 @@ def bench_pilot(backend: str | None = "openvino-bf16", seconds: float = 20.0, ve
             worker.close()
         if log is not None:
             log.close()
+        if viewer is not None:
+            viewer.close()
+        if view is not None:
+            view.close()
         if tmpdir is not None:
             tmpdir.cleanup()
         veh.close()

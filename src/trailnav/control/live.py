@@ -283,10 +283,12 @@ class FlightLog:
     and estimates from the TrailNet worker (``on_estimate``), the tick's teleop, setpoint, state and pilot mode
     changes (``on_tick``), on the epoch clock, through a ``BackgroundMcapLog`` (the loop only queues)."""
 
-    def __init__(self, path):
+    def __init__(self, path, live=None):
         from ..flight.mcaplog import BackgroundMcapLog
 
-        self.log = BackgroundMcapLog(path, time_offset_s=time.time() - time.monotonic(), max_image_width=640)
+        # ``live``: a flight.liveview.LiveView, fed from the log's writer thread (the loop never waits on it)
+        self.log = BackgroundMcapLog(path, time_offset_s=time.time() - time.monotonic(), max_image_width=640,
+                                     live=live)
         self._mode = None
         self._network = None
 
@@ -337,15 +339,16 @@ def _write_line(logf, path, record: dict):
 def fly_live(vehicle, frames, backend, *, pilot_config: PilotConfig | None = None, duration_s: float = 60.0,
              teleop=None, land_at_end: bool = True, log_path: str | Path | None = None, on_status=None,
              stop: threading.Event | None = None, mcap_path: str | Path | None = None, detector=None,
-             detector_hz: float = 10.0, awareness=None) -> FlightResult:
+             detector_hz: float = 10.0, awareness=None, live=None) -> FlightResult:
     """Take off, follow the trail for ``duration_s`` seconds counted from the end of the climb (or until ``stop``
     is set), then land. ``log_path``: a JSON line per tick; ``mcap_path``: the flight in MCAP for Foxglove (frames,
     TrailNet's estimates, detections, setpoints, the vehicle's state, teleop, pilot mode changes), on the wall
     clock. ``detector``: frame -> Detections (a detector backend's ``detector()``) for the object stop;
-    ``awareness``: a ``perception.awareness.Awareness`` (visual odometry -> obstacles) for the obstacle stop."""
+    ``awareness``: a ``perception.awareness.Awareness`` (visual odometry -> obstacles) for the obstacle stop;
+    ``live``: a ``flight.liveview.LiveView`` that serves what goes to the MCAP file as it is written."""
     pilot = Pilot(pilot_config or PilotConfig())
     loop = PilotLoop(pilot, vehicle)
-    mcap = FlightLog(mcap_path) if mcap_path is not None else None
+    mcap = FlightLog(mcap_path, live=live) if mcap_path is not None else None
     worker = TrailWorker(backend, frames, on_estimate=mcap.on_estimate if mcap is not None else None)
     detections = DetectorWorker(detector, frames, mcap.on_detections if mcap is not None else None,
                                 max_hz=detector_hz) if detector is not None else None

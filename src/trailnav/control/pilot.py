@@ -250,7 +250,8 @@ class Pilot:
     # ------------------------------------------------------------------ helpers
     def _setpoint(self, t: float, source: str, reason: str = "") -> Setpoint:
         self.reason = reason
-        return Setpoint(t=t, position=self._goto_pos.copy(), yaw=self._goto_yaw, source=source, reason=reason)
+        return Setpoint(t=t, position=self._goto_pos.copy(), yaw=self._goto_yaw, source=source, reason=reason,
+                        turn_angle=self.turn_angle if source == "trail" else None)
 
     def _mirror(self, t, state: VehicleState, source: str, reason: str = "") -> Setpoint:
         """Setpoint = the current pose (stops a fly-off when OFFBOARD (re)starts, redtail 5.3/5.5)."""

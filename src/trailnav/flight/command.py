@@ -62,7 +62,7 @@ def fly_simulated(*, seed: int = HELD_OUT_SEED_BASE + 1, trail: str = "zigzag", 
                   video: bool = True, mcap: bool = True, camera: str = "320x180", threads: int | None = None,
                   json_out: bool = False, settings: list[str] | None = None, altitude: float = 1.5,
                   calib: Path | None = None, replace: bool = False, detector: str = "none",
-                  odometry: bool = False) -> dict:
+                  odometry: bool = False, live: bool = False, live_port: int = 8765) -> dict:
     """Fly the simulated quadrotor along a freshly generated held-out trail and write the run folder
     (``replace``: over a finished flight there, see ``prepare_flight_folder``)."""
     from .. import config as config_io
@@ -72,7 +72,7 @@ def fly_simulated(*, seed: int = HELD_OUT_SEED_BASE + 1, trail: str = "zigzag", 
     cfg = FlightConfig(seed=seed, trail=trail, distance_m=distance, backend=backend, model=model_path, video=video,
                        mcap=mcap, camera_width=w, camera_height=h, threads=threads, altitude_m=altitude,
                        calib=str(calib) if calib is not None else None, detector=detector,
-                       odometry=odometry)
+                       odometry=odometry, live=live, live_port=live_port)
     if settings:
         cfg = config_io.override(cfg, settings)
     out = Path(out) if out is not None else Path("runs") / time.strftime(f"fly-{trail}-%Y%m%d-%H%M%S")
@@ -80,6 +80,9 @@ def fly_simulated(*, seed: int = HELD_OUT_SEED_BASE + 1, trail: str = "zigzag", 
     prepare_flight_folder(out, replace)
     goal = cfg.resolved_distance()
     label = f"{trail} seed {seed}"
+    if cfg.live:
+        print(f"live view: connect Foxglove to ws://127.0.0.1:{cfg.live_port} (layout: docs/foxglove-layout.json)",
+              flush=True)
     with flight_progress(label, goal, enabled=not json_out) as cb:
         summary = SimFlight(cfg, out, progress=cb).run()
     summary["model_note"] = note

@@ -76,7 +76,9 @@ SCHEMAS: dict[str, dict] = {
     "trailnav.Setpoint": {
         "title": "trailnav.Setpoint", "type": "object", "description": "Position and yaw setpoint, world ENU",
         "properties": {"timestamp": _TIME, "position": _NUM3, "yaw": {"type": "number"},
-                       "source": {"type": "string"}, "reason": {"type": "string"}}},
+                       "source": {"type": "string"}, "reason": {"type": "string"},
+                       "turn_angle_deg": {"type": ["number", "null"],
+                                          "description": "the filtered turn angle steered by (trail following)"}}},
     "trailnav.VehicleState": {
         "title": "trailnav.VehicleState", "type": "object", "description": "Vehicle state, world ENU",
         "properties": {"timestamp": _TIME, "position": _NUM3, "velocity": _NUM3, "yaw": {"type": "number"},
@@ -135,14 +137,20 @@ def _finite(v: float) -> float | None:
     return float(v) if v is not None and math.isfinite(v) else None
 
 
+TRAJECTORY = "/vehicle/trajectory"  # the flown path so far, from /vehicle/state: a line for the 3D panel
+TRAJECTORY_EVERY_S = 1.0  # how often it is written (of message time); positions kept every 0.2 s
+TRAJECTORY_MAX_POINTS = 2000  # beyond this, every other kept point is dropped (the path's shape stays)
+
+
 class McapLog:
     """Writes messages to an MCAP file. Use ``log(topic, msg)`` as a bus listener; frames are decimated to
     ``image_every``-th (JPEG quality ``jpeg_quality``) to keep the log small. What was logged reaches the file
     every ``flush_every_s`` seconds (wall clock) as a complete chunk, so a killed process loses at most that."""
 
     def __init__(self, path, *, image_every: int = 3, jpeg_quality: int = 75, flush_every_s: float = 1.0,
-                 time_offset_s: float = 0.0, max_image_width: int | None = None) -> None:
+                 time_offset_s: float = 0.0, max_image_width: int | None = None, live=None) -> None:
         self.path = Path(path)
+        self.live = live  # a flight.liveview.LiveView: every message written is also served live
         self.time_offset_s = float(time_offset_s)  # added to message times (a live flight's monotonic -> epoch)
         self.max_image_width = max_image_width  # wider frames are scaled down before JPEG
         self._f = open(self.path, "wb")
@@ -156,6 +164,8 @@ class McapLog:
         self.jpeg_quality = int(jpeg_quality)
         self._frames_seen = 0
         self.messages = 0
+        self._track: list[tuple[float, float, float]] = []
+        self._track_t = self._track_written_t = -math.inf
 
     def _channel(self, topic: str, schema: str) -> int:
         if topic not in self._channels:
@@ -171,9 +181,11 @@ class McapLog:
 
     def write(self, topic: str, schema: str, t: float, payload: dict) -> None:
         ns = max(0, int(round((t + self.time_offset_s) * 1e9)))
-        self._w.add_message(self._channel(topic, schema), log_time=ns, publish_time=ns,
-                            data=json.dumps(payload, separators=(",", ":")).encode())
+        data = json.dumps(payload, separators=(",", ":")).encode()
+        self._w.add_message(self._channel(topic, schema), log_time=ns, publish_time=ns, data=data)
         self.messages += 1
+        if self.live is not None:
+            self.live.publish(topic, schema, SCHEMAS[schema], ns, data)
         now = time.monotonic()
         if now - self._flushed_at >= self.flush_every_s:
             self._w.flush()  # the chunk so far, whole, to the OS (it survives the process; no fsync: the loop
@@ -203,10 +215,13 @@ class McapLog:
         elif isinstance(msg, Setpoint):
             self.write(topic, "trailnav.Setpoint", msg.t,
                        {"timestamp": self._stamp(msg.t), "position": [float(v) for v in msg.position],
-                        "yaw": float(msg.yaw), "source": msg.source, "reason": msg.reason})
+                        "yaw": float(msg.yaw), "source": msg.source, "reason": msg.reason,
+                        "turn_angle_deg": None if msg.turn_angle is None else math.degrees(msg.turn_angle)})
             self.write(topic + "/pose", "foxglove.PoseInFrame", msg.t,
                        {"timestamp": self._stamp(msg.t), "frame_id": "world", "pose": _pose(msg.position, yaw_quat(msg.yaw))})
         elif isinstance(msg, VehicleState):
+            if topic == "/vehicle/state":
+                self._trajectory(msg)
             self.write(topic, "trailnav.VehicleState", msg.t,
                        {"timestamp": self._stamp(msg.t), "position": [float(v) for v in msg.position],
                         "velocity": [float(v) for v in msg.velocity], "yaw": float(msg.yaw), "armed": msg.armed,
@@ -228,6 +243,19 @@ class McapLog:
             self.write(topic, "trailnav.Event", msg["t"],
                        {"timestamp": self._stamp(msg["t"]), "kind": msg["kind"],
                         "detail": {k: v for k, v in msg.items() if k not in ("t", "kind")}})
+
+    def _trajectory(self, msg: VehicleState) -> None:
+        """Keep the position every 0.2 s and write the path so far every second, as ``TRAJECTORY``."""
+        if not all(math.isfinite(v) for v in msg.position):
+            return
+        if msg.t - self._track_t >= 0.2:
+            self._track.append(tuple(float(v) for v in msg.position))
+            self._track_t = msg.t
+            if len(self._track) > TRAJECTORY_MAX_POINTS:
+                self._track = self._track[::2]
+        if msg.t - self._track_written_t >= TRAJECTORY_EVERY_S and len(self._track) >= 2:
+            self._track_written_t = msg.t
+            self.log_path(TRAJECTORY, msg.t, np.array(self._track))
 
     def _log_detections(self, topic: str, msg: Detections) -> None:
         """The boxes as trailnav.Detections and, on ``topic/annotations``, as foxglove.ImageAnnotations stamped

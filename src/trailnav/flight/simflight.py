@@ -119,6 +119,8 @@ class FlightConfig:
     video_fps: float = 15.0
     mcap: bool = True
     mcap_image_every: int = 6  # log every n-th camera frame (5 Hz at 30 Hz; about 15 MB per 250 m)
+    live: bool = False  # serve the flight log's channels to Foxglove while it flies (flight.liveview)
+    live_port: int = 8765
     max_time_s: float | None = None  # default: distance at 0.4 m/s plus a minute
     stuck_s: float = 30.0  # end the flight after this long without 1 m of progress along the trail
     # end the flight once the pilot's object stop has held this long (experiment objects: it ended in a hover)
@@ -188,6 +190,10 @@ class FlightConfig:
             raise BadInputError(f"max_time_s must be > 0, got {self.max_time_s}")
         if self.mcap_image_every < 1:
             raise BadInputError(f"mcap_image_every must be >= 1, got {self.mcap_image_every}")
+        if self.live and not self.mcap:
+            raise BadInputError("live serves the flight log's channels: it needs mcap on")
+        if not 0 <= self.live_port <= 65535:
+            raise BadInputError(f"live_port must be 0-65535, got {self.live_port}")
         if not (math.isfinite(self.start_lateral_m) and abs(self.start_lateral_m) <= 5.0):
             raise BadInputError(f"start_lateral_m must be within +-5 m of the centre line, got {self.start_lateral_m}")
         if not (math.isfinite(self.start_yaw_deg) and abs(self.start_yaw_deg) <= 90.0):
@@ -310,6 +316,7 @@ class SimFlight:
         self._teleop_msg: TeleopCommand | None = None
         self.max_time = cfg.max_time_s if cfg.max_time_s is not None else self.distance / 0.4 + 60.0
         self.mcap: McapLog | None = None
+        self.live = None  # flight.liveview.LiveView while the flight is served live
         self._pool = self._detect_pool = self._odometry_pool = None
         from concurrent.futures import ThreadPoolExecutor
 
@@ -622,11 +629,16 @@ class SimFlight:
         with graceful_stop() as stop:
             try:
                 if self.out is not None:
+                    if cfg.live:  # first: a taken port is one line, with no run folder begun
+                        from .liveview import LiveView
+
+                        self.live = LiveView(port=cfg.live_port)
                     start_run(self.out, "flight", {"flight": config_io.to_dict(cfg), **self.estimator_info},
                               seed=cfg.seed)
                     self.trace.stream(self.out / "trace.csv")
                     if cfg.mcap:
-                        self.mcap = McapLog(self.out / "flight.mcap", image_every=cfg.mcap_image_every)
+                        self.mcap = McapLog(self.out / "flight.mcap", image_every=cfg.mcap_image_every,
+                                            live=self.live)
                         self.bus.subscribe(self.mcap.log)
                         self.mcap.log_path("/trail/centreline", 0.0, self.trail.points[::4])
                     if cfg.video and self.render:
@@ -646,6 +658,8 @@ class SimFlight:
                         pool.shutdown(wait=True)
                 if self.mcap is not None:
                     self.mcap.close()
+                if self.live is not None:
+                    self.live.close()
                 if self.video is not None:
                     self.video.close()
                 # the renderer's GL context is freed here, in the thread that made it, not by a garbage
@@ -679,6 +693,7 @@ class SimFlight:
             "odometry": self.awareness.stats() if self.awareness is not None else "off",
             "obstacle_stops": self.obstacle_stops,
             "oracle": self.oracle_inputs(),
+            **({"live": self.live.summary()} if self.live is not None else {}),
             **REVISIONS,
         })
         self.summary = summary
