@@ -64,6 +64,16 @@ def test_boxes_farther_than_max_distance_become_ignore_regions(tmp_path):
     assert d.images[1].boxes.tolist() == [[0, 0, 5, 5]]
 
 
+def test_people_in_another_pose_become_ignore_regions(tmp_path):
+    """eval-detector --pose crouching: standing people are neither found nor missed; boxes without a pose stay."""
+    d = load_coco(_folder(tmp_path, annotations=[
+        {"id": 1, "image_id": 1, "category_id": 1, "bbox": [2, 3, 10, 20], "pose": "crouching"},
+        {"id": 2, "image_id": 1, "category_id": 1, "bbox": [20, 5, 4, 8], "pose": "standing"},
+        {"id": 3, "image_id": 2, "category_id": 9, "bbox": [0, 0, 5, 5]}]), person_pose="crouching")
+    assert d.images[0].boxes.tolist() == [[2, 3, 10, 20]] and d.images[0].ignore.tolist() == [[20, 5, 4, 8]]
+    assert d.images[1].boxes.tolist() == [[0, 0, 5, 5]]
+
+
 def test_a_class_map_renames_or_drops(tmp_path):
     cats = [{"id": 1, "name": "person"}, {"id": 2, "name": "deer"}, {"id": 3, "name": "truck"}]
     anns = [{"id": k, "image_id": 1, "category_id": c, "bbox": [1, 1, 4, 4]} for k, c in enumerate((1, 2, 3))]

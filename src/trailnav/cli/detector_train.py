@@ -100,6 +100,8 @@ def eval_detector_cmd(
     max_distance: Optional[float] = typer.Option(None, "--max-distance", help="score only objects at most this "
                                                  "many metres away (the simulator's distance_m; farther boxes "
                                                  "are ignored regions: neither found nor missed)"),
+    pose: Optional[str] = typer.Option(None, "--pose", help="score only the people in this pose (standing | "
+                                       "crouching; the simulator's): the others are ignored regions"),
     as_json: bool = typer.Option(False, "--json", help="print one JSON line (without the curves)"),
 ):
     """COCO metrics of a detector by pycocotools: AP@0.5 per class, mean AP@0.5 over the stop classes (people
@@ -122,19 +124,24 @@ def eval_detector_cmd(
         raise BadInputError(f"--batch-size must be >= 1, got {batch_size}")
     if max_distance is not None and not (math.isfinite(max_distance) and max_distance > 0):
         raise BadInputError(f"--max-distance must be > 0 m, got {max_distance}")
+    from ..sim.world import PERSON_POSES
+
+    if pose is not None and pose not in PERSON_POSES:
+        raise BadInputError(f"--pose must be one of {', '.join(PERSON_POSES)}, got {pose!r}")
     path = model or default_detector_path()
     name = f"{Path(path).resolve().parent.name}-model" if Path(path).stem == "model" else Path(path).stem
     out_plot = plot or Path("runs/eval") / f"pr-{name}{'' if backend == 'torch-fp32' else '-' + backend}.png"
     check_output_file(out_plot, (".png",))
     check_calib(backend, calib)
-    images, splits = load_eval_data(list(_split_paths(data)), parse_class_map(class_map), max_distance)
+    images, splits = load_eval_data(list(_split_paths(data)), parse_class_map(class_map), max_distance, pose)
     be = create_backend(backend, path, task="detect", **({"calib": calib} if calib is not None else {}))
     result = evaluate_detector(be, images, splits, threshold=threshold, nms=nms, iou=iou, batch_size=batch_size,
                                progress=not as_json)
     worlds = describe(result["splits"])
     pr_plot(result, out_plot, title=f"{Path(path).name} ({backend}) on {worlds}")
     slim = {k: v for k, v in result.items() if k != "curves"}
-    slim.update({"plot": str(out_plot), "model": str(path), "backend": backend, "max_distance_m": max_distance})
+    slim.update({"plot": str(out_plot), "model": str(path), "backend": backend, "max_distance_m": max_distance,
+                 "pose": pose})
     if as_json:
         typer.echo(json.dumps(slim))
         return

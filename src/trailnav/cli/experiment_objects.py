@@ -15,11 +15,13 @@ from ._app import experiment_app
 def objects(
     out: Path = typer.Option(Path("runs/objects"), help="Output folder (objects.json/.md/.png, one run folder per "
                                                         "flight); a rerun flies only what is missing."),
-    scenario: list[str] = typer.Option([], "--scenario", help="person (on the trail), animal (on the trail), "
-                                                              "beside (a person off the trail) or none; "
-                                                              "repeatable. Default: all four."),
+    scenario: list[str] = typer.Option([], "--scenario", help="person (standing on the trail), crouching, "
+                                                              "animal, walking (away along the trail), leaves "
+                                                              "(steps off after the stop), beside (a person off "
+                                                              "the trail) or none; repeatable. Default: all."),
     flights: int = typer.Option(10, help="Test worlds per scenario."),
-    first_seed: Optional[int] = typer.Option(None, help="First world seed (default: test world #3000)."),
+    first_seed: Optional[int] = typer.Option(None, help="First world seed (default: test world #3000; a "
+                                                        "validation seed, 10000000000 + k, to choose settings)."),
     object_at: float = typer.Option(35.0, "--object-at", help="Where the object stands, metres along the trail."),
     distance: float = typer.Option(60.0, help="Metres a flight without a stop flies."),
     detector: str = typer.Option("auto", help="Detector weights (default: the shipped models/detector.safetensors)."),

@@ -146,10 +146,11 @@ def _image_path(base: Path, name: str) -> Path | None:
 
 
 def load_coco(path: str | Path, class_map: dict | None = None, check_files: bool = True,
-              max_distance_m: float | None = None) -> CocoDataset:
+              max_distance_m: float | None = None, person_pose: str | None = None) -> CocoDataset:
     """Read a COCO folder or file (see the module's doc); every problem is a one-line BadInputError.
     ``max_distance_m``: a box whose ``distance_m`` (the simulator's) is farther becomes an ignore region, so an
-    evaluation scores the range that matters (boxes without a distance are kept)."""
+    evaluation scores the range that matters (boxes without a distance are kept). ``person_pose``: likewise a
+    box whose ``pose`` (the simulator's people: standing | crouching) is another one."""
     ann = find_annotations(path)
     where = str(ann)
     try:
@@ -223,7 +224,8 @@ def load_coco(path: str | Path, class_map: dict | None = None, check_files: bool
             continue
         box, was_clipped = _clip(b, im, where, aid)
         far = max_distance_m is not None and _num(a.get("distance_m")) and a["distance_m"] > max_distance_m
-        if a.get("iscrowd", 0) or far:
+        other_pose = person_pose is not None and a.get("pose") not in (None, person_pose)
+        if a.get("iscrowd", 0) or far or other_pose:
             ignore[im["id"]].append(box)
             continue
         clipped += was_clipped

@@ -226,10 +226,10 @@ def predict_rows(backend, images: list[CocoImage], *, threshold: float = EVAL_TH
     return rows, bad
 
 
-def load_eval_data(roots: list[str], class_map: dict | None = None, max_distance_m: float | None = None
-                   ) -> tuple[list[CocoImage], dict]:
+def load_eval_data(roots: list[str], class_map: dict | None = None, max_distance_m: float | None = None,
+                   person_pose: str | None = None) -> tuple[list[CocoImage], dict]:
     """COCO folders -> (their images, ids renumbered where folders share them; per folder its split_summary).
-    ``max_distance_m``: boxes farther away are ignored (``load_coco``). Every problem is a one-line error, before
+    ``max_distance_m``, ``person_pose``: boxes farther away, people in another pose are ignored (``load_coco``). Every problem is a one-line error, before
     any network is loaded."""
     from .coco import load_coco
 
@@ -237,7 +237,7 @@ def load_eval_data(roots: list[str], class_map: dict | None = None, max_distance
         raise BadInputError("no evaluation data: pass --data DIR (a COCO folder)")
     images, splits, seen = [], {}, set()
     for root in roots:
-        ds = load_coco(root, class_map, max_distance_m=max_distance_m)
+        ds = load_coco(root, class_map, max_distance_m=max_distance_m, person_pose=person_pose)
         splits[str(root)] = split_summary(image_splits(root))
         for im in ds.images:
             if im.image_id in seen:  # the metric needs unique image ids
