@@ -29,7 +29,10 @@ def test_a_detector_that_always_sees_a_person_stops_in_front_of_one_and_stops_fa
     assert person["scenario"] == "person" and person["stopped"] and person["held"] and person["passed"]
     assert person["distance_at_stop_m"] > 3.0 and person["collisions"] == 0 and person["false_stops"] == 0
     assert none["stopped"] and none["false_stops"] >= 1 and not none["passed"]
+    # the stop's most confident box, whatever the threshold: the fixed person's probability (conf x class, ~0.99)
+    assert person["max_candidate_prob"] == pytest.approx(0.99, abs=0.02) and none["max_candidate_prob"] > 0.9
     summary = json.loads((out / "person" / f"seed-{person['seed']}" / "summary.json").read_text())
+    assert summary["object_stop_candidates"] and all(p > 0.9 for _, p in summary["object_stop_candidates"])
     assert summary["overrides"] == 0  # the safety pilot accepts a hold with a person ahead on the trail
     assert summary["end_reason"] == "object stop held 2 s"
     assert table["scenarios"]["person"]["passed"] == 1 and table["scenarios"]["none"]["false_stops"] >= 1
@@ -44,7 +47,7 @@ def test_a_blind_detector_does_not_stop_and_the_flight_fails(tmp_path):
     det = fixed_detector(tmp_path / "nothing.safetensors", False)
     table = run_objects(_cfg(det, scenarios=("person",)), tmp_path / "o")
     (row,) = table["rows"]
-    assert not row["stopped"] and not row["passed"]
+    assert not row["stopped"] and not row["passed"] and row["max_candidate_prob"] is None
 
 
 def test_placed_objects_stand_where_asked():

@@ -112,6 +112,21 @@ def _finite(*arrays) -> bool:
     return all(bool(np.all(np.isfinite(np.asarray(a, dtype=np.float64)))) for a in arrays)
 
 
+def object_stop_boxes(det: Detections, cfg: "PilotConfig") -> list:
+    """The boxes the object stop looks at, whatever their probability: a stop class, taller than
+    ``object_stop_height_fraction`` of the frame, centred within ``object_stop_centre_fraction`` of its width."""
+    if det.image_height <= 0:
+        return []
+    half_band = cfg.object_stop_centre_fraction / 2
+    out = []
+    for b in det.boxes:
+        centre = (b.x + b.w / 2) / det.image_width if det.image_width > 0 else 0.5
+        if b.name in cfg.object_stop_classes and b.h / det.image_height > cfg.object_stop_height_fraction \
+                and abs(centre - 0.5) <= half_band:
+            out.append(b)
+    return out
+
+
 class Pilot:
     def __init__(self, config: PilotConfig | None = None):
         self.config = config or PilotConfig()
@@ -467,12 +482,9 @@ class Pilot:
         det = self._detections
         if not cfg.object_stop or det is None or t - det.t > cfg.detections_max_age_s or det.image_height <= 0:
             return ""
-        half_band = cfg.object_stop_centre_fraction / 2
-        for b in det.boxes:
-            frac = b.h / det.image_height
-            centre = (b.x + b.w / 2) / det.image_width if det.image_width > 0 else 0.5
-            if b.name in cfg.object_stop_classes and b.prob >= cfg.object_stop_min_prob and \
-                    frac > cfg.object_stop_height_fraction and abs(centre - 0.5) <= half_band:
+        for b in object_stop_boxes(det, cfg):
+            if b.prob >= cfg.object_stop_min_prob:
+                frac = b.h / det.image_height
                 if cfg.object_stop_latch:
                     self._object_latched = True
                     self.dnn_enabled = False

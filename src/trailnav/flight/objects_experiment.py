@@ -129,7 +129,10 @@ def flight_metrics(scenario: str, summary: dict, arrays: dict, placed_xy, cfg: O
            "collisions": len(hits), "false_stops": 0 if stop_wanted else len(stops),
            "first_stop_reason": stops[0]["reason"] if stops else None,
            "completed": summary.get("completed"), "end_reason": summary.get("end_reason"),
-           "distance_m": summary.get("distance_m")}
+           "distance_m": summary.get("distance_m"),
+           # the most confident box the stop looked at (any probability): how high a stop threshold could go
+           # before this flight would (not) have stopped; choose the threshold on validation flights
+           "max_candidate_prob": max((p for _, p in summary.get("object_stop_candidates") or []), default=None)}
     if scenario == "leaves":
         ev = events or []
         off = next((e["t"] for e in ev if e["kind"] == "object_off_trail"), None)
@@ -229,8 +232,12 @@ def aggregate(rows: list[dict]) -> dict:
         rs = [r for r in rows if r["scenario"] == scenario]
         dists = [r["distance_at_stop_m"] for r in rs if r["distance_at_stop_m"] is not None]
         resume = [r["time_to_resume_s"] for r in rs if r.get("time_to_resume_s") is not None]
+        probs = [r["max_candidate_prob"] for r in rs if r.get("max_candidate_prob") is not None]
         out[scenario] = {"time_to_resume_s": {"median": float(np.median(resume)), "max": max(resume),
-                                              "resumed": len(resume)} if resume else None,"flights": len(rs), "passed": sum(r["passed"] for r in rs),
+                                              "resumed": len(resume)} if resume else None,
+                         "flights": len(rs), "passed": sum(r["passed"] for r in rs),
+                         "max_candidate_prob": {"min": min(probs), "max": max(probs),
+                                                "flights": len(probs)} if probs else None,
                          "stopped": sum(r["stopped"] for r in rs), "false_stops": sum(r["false_stops"] for r in rs),
                          "collisions": sum(r["collisions"] for r in rs),
                          "distance_at_stop_m": {"min": min(dists), "median": float(np.median(dists)),
@@ -242,18 +249,22 @@ def markdown(table: dict) -> str:
     c = table["config"]
     latency = "measured" if c["latency_ms"] is None else f"fixed {c['latency_ms']:g} ms"
     trailnet = "ground truth" if str(c["backend"]).startswith("oracle") else (c["model"] or "shipped")
-    lines = [f"Objects experiment: {c['flights']} test zigzag(s) per scenario from seed {c['first_seed']}, object "
+    split = splits.describe(c["first_seed"])["split"]
+    lines = [f"Objects experiment: {c['flights']} {split} zigzag(s) per scenario from seed {c['first_seed']}, object "
              f"{c['object_at_m']:g} m along the trail; detector {c['detector']} ({c['detector_backend']}); "
              f"TrailNet {trailnet} ({c['backend']}, latency {latency}); object stop for boxes centred in the middle "
              f"{c.get('centre_fraction', 1.0):g} of the frame's width", "",
              "| scenario | flights | passed | stopped | distance at stop (min / median / max) | false stops | "
-             "collisions | time to resume (median / max) |", "|---|---|---|---|---|---|---|---|"]
+             "collisions | time to resume (median / max) | most confident stop box (min / max of flights) |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for name, a in table["scenarios"].items():
         d, r = a["distance_at_stop_m"], a.get("time_to_resume_s")
         ds = f"{d['min']:.1f} / {d['median']:.1f} / {d['max']:.1f} m" if d else "-"
         rs = f"{r['median']:.1f} / {r['max']:.1f} s ({r['resumed']} resumed)" if r else "-"
+        p = a.get("max_candidate_prob")
+        ps = f"{p['min']:.2f} / {p['max']:.2f} ({p['flights']} of {a['flights']} saw one)" if p else "none seen"
         lines.append(f"| {name} | {a['flights']} | {a['passed']} | {a['stopped']} | {ds} | {a['false_stops']} | "
-                     f"{a['collisions']} | {rs} |")
+                     f"{a['collisions']} | {rs} | {ps} |")
     return "\n".join(lines) + "\n"
 
 

@@ -34,7 +34,7 @@ import numpy as np
 
 from .. import config as config_io
 from ..control.frames import wrap_angle
-from ..control.pilot import check_flight_altitude
+from ..control.pilot import check_flight_altitude, object_stop_boxes
 from ..cpu import native_bf16
 from ..deploy.calib_option import check_calib
 from ..errors import BadInputError, Interrupted
@@ -58,6 +58,7 @@ from .video import OnboardVideo, draw_depth, draw_overlay
 
 TRAILS = ("straight", "zigzag", "long")
 DEFAULT_DISTANCE = {"straight": 100.0, "zigzag": 250.0, "long": 1000.0}
+MAX_STOP_CANDIDATES = 20000  # kept per flight (10 Hz for over half an hour)
 ORACLE_BACKENDS = ("oracle", "oracle-3class")
 # Flights and experiments fly test worlds by default (``trailnav.splits``): HELD_OUT_SEED_BASE + k is test world k.
 HELD_OUT_SEED_BASE = splits.BASES["test"]
@@ -351,6 +352,9 @@ class SimFlight:
             if cfg.placed_motion != "none" else None
         self._object_stop = ""  # the pilot's object-stop reason while one holds
         self.object_stops: list[dict] = []
+        # (t, probability) of each delivered detection with a box the object stop looks at (class, height, centre),
+        # whatever its probability: where a stop threshold would have stopped the drone (choose it on val flights)
+        self.stop_candidates: list[tuple[float, float]] = []
         self.video: OnboardVideo | None = None
 
     # ------------------------------------------------------------------ ground truth
@@ -412,6 +416,9 @@ class SimFlight:
             for done, item, det in self.detector.poll(t):
                 self.bus.publish("/detections", dataclasses.replace(det, t=item.t, frame_t=item.t,
                                                                     latency_s=done - item.t))
+                boxes = object_stop_boxes(det, self.pilot.config)
+                if boxes and len(self.stop_candidates) < MAX_STOP_CANDIDATES:
+                    self.stop_candidates.append((round(done, 3), round(max(b.prob for b in boxes), 4)))
         if self.odometer is not None:
             for done, item, out in self.odometer.poll(t):
                 self._aware = out
@@ -690,6 +697,7 @@ class SimFlight:
                         **({"detector": cfg.latency.describe("detector")} if self.detector is not None else {}),
                         **({"odometry": cfg.latency.describe("odometry")} if self.odometer is not None else {})},
             **self.detector_info, "object_stops": self.object_stops,
+            **({"object_stop_candidates": self.stop_candidates} if self.detector is not None else {}),
             "odometry": self.awareness.stats() if self.awareness is not None else "off",
             "obstacle_stops": self.obstacle_stops,
             "oracle": self.oracle_inputs(),
