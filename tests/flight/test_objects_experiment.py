@@ -63,6 +63,7 @@ def test_placed_objects_stand_where_asked():
     ({"object_at_m": 30.0}, "--object-at must be"),
     ({"flights": 0}, "--flights must be"),
     ({"detector": "none"}, "needs a detector"),
+    ({"stop_min_prob": 1.5}, "object_stop_min_prob must be in"),
 ])
 def test_bad_settings_are_one_line(tmp_path, kw, msg):
     det = fixed_detector(tmp_path / "d.safetensors", False)

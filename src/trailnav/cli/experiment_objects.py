@@ -32,6 +32,8 @@ def objects(
     centre_band: float = typer.Option(1.0, "--centre-band", help="Only boxes centred in the middle this share of "
                                                                  "the frame's width stop the drone (1.0: any box, "
                                                                  "redtail's rule)."),
+    stop_threshold: float = typer.Option(0.2, "--stop-threshold", help="Only boxes at least this probable stop "
+                                                                      "the drone (redtail: 0.2)."),
 ):
     """Fly held-out zigzags with a person, an animal, a person beside the trail, or nothing, ahead: did the
     drone stop, how far from the object, did it touch it, and did it stop where there was nothing to stop for."""
@@ -44,7 +46,8 @@ def objects(
     kw = {} if first_seed is None else {"first_seed": first_seed}
     cfg = ObjectsConfig(scenarios=tuple(scenario) or tuple(SCENARIOS), flights=flights, object_at_m=object_at,
                         distance_m=distance, detector=detector, detector_backend=detector_backend,
-                        backend=backend, model=model_path, latency_ms=latency_ms, centre_fraction=centre_band, **kw)
+                        backend=backend, model=model_path, latency_ms=latency_ms, centre_fraction=centre_band,
+                        stop_min_prob=stop_threshold, **kw)
     cfg.validate()  # before the first progress bar
     table = run_objects(cfg, out, progress_ctx=lambda label, goal: flight_progress(label[:28], goal))
     print(markdown(table), end="")

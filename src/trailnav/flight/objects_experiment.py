@@ -69,6 +69,7 @@ class ObjectsConfig:
     model: str | None = None
     latency_ms: float | None = 80.0
     centre_fraction: float = 1.0  # the pilot's object_stop_centre_fraction (1.0: redtail's whole-frame rule)
+    stop_min_prob: float = 0.2  # the pilot's object_stop_min_prob (redtail's detection threshold)
     extra: dict = field(default_factory=dict)  # further FlightConfig settings
 
     def validate(self) -> "ObjectsConfig":
@@ -100,7 +101,7 @@ class ObjectsConfig:
                             end_after_object_stop_s=self.hold_s if stop else None, world_overrides=overrides,
                             object_stop_latch=scenario != "leaves", placed_motion=motion, placed_speed_mps=speed,
                             object_stop_centre_fraction=self.centre_fraction,
-                            video=False, mcap=False, **self.extra)
+                            object_stop_min_prob=self.stop_min_prob, video=False, mcap=False, **self.extra)
 
 
 def flight_metrics(scenario: str, summary: dict, arrays: dict, placed_xy, cfg: ObjectsConfig,
@@ -253,7 +254,8 @@ def markdown(table: dict) -> str:
     lines = [f"Objects experiment: {c['flights']} {split} zigzag(s) per scenario from seed {c['first_seed']}, object "
              f"{c['object_at_m']:g} m along the trail; detector {c['detector']} ({c['detector_backend']}); "
              f"TrailNet {trailnet} ({c['backend']}, latency {latency}); object stop for boxes centred in the middle "
-             f"{c.get('centre_fraction', 1.0):g} of the frame's width", "",
+             f"{c.get('centre_fraction', 1.0):g} of the frame's width, at probability "
+             f"{c.get('stop_min_prob', 0.2):g} or more", "",
              "| scenario | flights | passed | stopped | distance at stop (min / median / max) | false stops | "
              "collisions | time to resume (median / max) | most confident stop box (min / max of flights) |",
              "|---|---|---|---|---|---|---|---|---|"]

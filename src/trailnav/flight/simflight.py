@@ -129,6 +129,7 @@ class FlightConfig:
     end_after_obstacle_stop_s: float | None = None  # the same for the obstacle stop (experiment obstacles)
     object_stop_latch: bool = True  # redtail: after an object stop the network stays off until switched on again
     object_stop_centre_fraction: float = 1.0  # only boxes centred in the middle this share of the width stop it
+    object_stop_min_prob: float = 0.2  # only boxes at least this probable stop it (redtail: its 0.2 threshold)
     # the world's last placed object moves (flight.actors): none | walk (along the trail) | leave (off it)
     placed_motion: str = "none"
     placed_speed_mps: float = 0.7
@@ -184,6 +185,8 @@ class FlightConfig:
         check_motion(self.placed_motion, self.placed_speed_mps, self.placed_leave_after_s)
         if not (math.isfinite(self.object_stop_centre_fraction) and 0.0 < self.object_stop_centre_fraction <= 1.0):
             raise BadInputError(f"object_stop_centre_fraction must be in (0, 1], got {self.object_stop_centre_fraction}")
+        if not (math.isfinite(self.object_stop_min_prob) and 0.0 <= self.object_stop_min_prob <= 1.0):
+            raise BadInputError(f"object_stop_min_prob must be in [0, 1], got {self.object_stop_min_prob}")
         for name in ("end_after_object_stop_s", "end_after_obstacle_stop_s"):
             if getattr(self, name) is not None and not getattr(self, name) > 0:
                 raise BadInputError(f"{name} must be > 0, got {getattr(self, name)}")

@@ -53,7 +53,8 @@ def make_pilot(cfg, climb_m: float | None = None):
     return Pilot(PilotConfig(rate_hz=cfg.pilot_hz, steering=steering,
                              takeoff_altitude_m=cfg.altitude_m if climb_m is None else climb_m,
                              object_stop_latch=getattr(cfg, "object_stop_latch", True),
-                             object_stop_centre_fraction=getattr(cfg, "object_stop_centre_fraction", 1.0)))
+                             object_stop_centre_fraction=getattr(cfg, "object_stop_centre_fraction", 1.0),
+                             object_stop_min_prob=getattr(cfg, "object_stop_min_prob", 0.2)))
 
 
 class SimLink:
