@@ -15,7 +15,8 @@ from trailnav.sim.quadrotor import QuadrotorSim
 from trailnav.vehicles.autopilot import AutopilotConfig
 
 from mavsdk.plugins.action import ActionError
-from mavsdk.plugins.offboard import OffboardError, PositionNedYaw, VelocityBodyYawspeed, VelocityNedYaw
+from mavsdk.plugins.offboard import (OffboardError, PositionGlobalYaw, PositionNedYaw, VelocityBodyYawspeed,
+                                     VelocityNedYaw)
 from mavsdk.plugins.telemetry import FlightMode, LandedState
 from mavsdk_client import Drone, until
 
@@ -115,6 +116,12 @@ def test_offboard_position_velocity_and_stop(px4):
     off.set_velocity_body(VelocityBodyYawspeed(0.0, 0.0, 0.0, 30.0))  # turn in place at 30 deg/s
     yaw0 = drone.telemetry.attitude_euler().yaw_deg
     assert until(lambda: abs(((drone.telemetry.attitude_euler().yaw_deg - yaw0) + 180) % 360 - 180) > 20, 5.0)
+    home = drone.telemetry.home()  # a global setpoint: 1 m south, 2 m west of home, 3 m above it
+    lat = home.latitude_deg - math.degrees(1.0 / 6371000.0)
+    lon = home.longitude_deg - math.degrees(2.0 / (6371000.0 * math.cos(math.radians(home.latitude_deg))))
+    off.set_position_global(PositionGlobalYaw(lat, lon, 3.0, 0.0, PositionGlobalYaw.AltitudeType.REL_HOME))
+    assert until(lambda: math.hypot(drone.ned().north_m + 1.0, drone.ned().east_m + 2.0) < 0.3
+                 and abs(drone.ned().down_m + 3.0) < 0.3, 15.0), drone.ned()
     off.stop()
     assert until(lambda: drone.mode() == FlightMode.HOLD, 2.0) and not off.is_active()
 
