@@ -106,6 +106,8 @@ class FrameWorker:
         self.period = 1.0 / max_hz if max_hz else 0.0
         self.latest = None
         self.latencies_ms: list[float] = []
+        self.skipped = 0  # frames the camera took while this module was busy, never seen by it
+        self.cpu_s = 0.0  # CPU time of its own thread in compute (a runtime's worker pool is not in it)
         self.error: str | None = None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=self.name, daemon=True)
@@ -124,8 +126,11 @@ class FrameWorker:
             f = self.frames.wait_newer(seq)
             if f is None:
                 continue
+            if seq and f.seq > seq + 1:
+                self.skipped += f.seq - seq - 1
             seq = f.seq
             t0 = time.monotonic()
+            c0 = time.thread_time()
             next_t = t0 + self.period
             try:
                 result = self.compute(f, lambda: time.monotonic() - t0)
@@ -133,6 +138,8 @@ class FrameWorker:
                 self.error = f"{self.name} failed: {e}"
                 log.warning(self.error)
                 continue
+            finally:
+                self.cpu_s += time.thread_time() - c0
             self.latencies_ms.append((time.monotonic() - t0) * 1000.0)
             self.latest = result
             if self.on_result is not None:

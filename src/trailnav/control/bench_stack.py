@@ -1,0 +1,131 @@
+"""`trailnav bench stack`: the whole live stack of ``fly --connect`` at once, measured per module and end to end.
+
+What runs is ``fly --connect``'s stack: a camera (a video file or device, or a synthetic 30 Hz camera), TrailNet,
+the object detector and the visual odometry + obstacles each in a thread of its own on the newest frame, the
+20 Hz pilot loop on an absolute schedule, and the vehicle (PX4Vehicle against a ``sim serve`` subprocess over
+loopback UDP, or none). For a fixed time it reports, per module, the rate achieved, its latency p50 / p99, the
+camera frames it never took (busy, or its rate limit) and the CPU its own thread used; end to end, the time from a
+frame's capture to the setpoint sent with the estimate made from it (p50 / p99), the pilot loop's jitter, and the
+process's whole CPU use as a share of the machine's cores (a runtime's own worker threads, OpenVINO's or torch's,
+count there, not in a module's thread).
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import resource
+import time
+
+import numpy as np
+
+from ..errors import BadInputError
+from .bench import _open_vehicle
+from .live import CameraSource, DetectorWorker, OdometryWorker, SyntheticFrames, TrailWorker, make_timing_backend
+from .loop import PilotLoop, RateTimer
+from .pilot import Pilot, PilotConfig
+
+
+def _percentiles(values, digits: int = 2) -> dict:
+    if not values:
+        return {"p50": None, "p99": None}
+    return {"p50": round(float(np.percentile(values, 50)), digits), "p99": round(float(np.percentile(values, 99)),
+                                                                                  digits)}
+
+
+def _module(worker, seconds: float) -> dict:
+    lat = worker.latencies_ms
+    return {"rate_hz": round(len(lat) / seconds, 2), "latency_ms": _percentiles(lat), "frames_not_taken":
+            worker.skipped, "thread_cpu_share": round(worker.cpu_s / seconds, 3), "error": worker.error}
+
+
+def bench_stack(seconds: float = 60.0, camera: str | None = None, backend: str = "openvino-bf16",
+                detector: str = "auto", detector_hz: float = 10.0, odometry: bool = True, vehicle: str = "serve",
+                camera_hfov: float = 60.0, seed: int = 0) -> dict:
+    """Run the stack for ``seconds`` and return the measurements (``module docstring``). ``camera``: a video file
+    or device (None: a synthetic 640x360 frame at 30 Hz, the odometry then sees no motion); ``detector``: auto
+    (the shipped one), none or a file; ``vehicle``: serve or null."""
+    from ..flight.detection import DEFAULT_DETECTOR_BACKEND, DEFAULT_DETECTOR_THREADS, detector_path
+
+    if not (np.isfinite(seconds) and seconds >= 2.0):
+        raise BadInputError(f"--seconds must be at least 2, got {seconds}")
+    det_file = detector_path(detector)
+    if camera is None:
+        frames = SyntheticFrames(np.random.default_rng(seed).integers(0, 256, (360, 640, 3), dtype=np.uint8))
+        source = "synthetic 640x360 at 30 Hz"
+    else:
+        frames = CameraSource(camera)
+        source = camera
+    veh, proc = _open_vehicle(vehicle, seconds)
+    workers = {}
+    try:
+        net, label = make_timing_backend(backend)
+        net.predict(np.zeros((180, 320, 3), np.uint8))  # warm-up (first-call compilation) outside the run
+        detect = None
+        if det_file is not None:
+            from ..deploy.backends import create_backend
+
+            detect = create_backend(DEFAULT_DETECTOR_BACKEND, det_file, task="detect",
+                                    threads=DEFAULT_DETECTOR_THREADS).detector()
+        awareness = None
+        if odometry:
+            from ..perception.awareness import Awareness, AwarenessConfig
+
+            awareness = Awareness(AwarenessConfig(hfov_deg=camera_hfov))
+        usage0, wall0 = resource.getrusage(resource.RUSAGE_SELF), time.monotonic()
+        workers["trailnet"] = TrailWorker(net, frames)
+        if detect is not None:
+            workers["detector"] = DetectorWorker(detect, frames, max_hz=detector_hz)
+        if awareness is not None:
+            workers["odometry"] = OdometryWorker(awareness, veh, frames)
+        pilot = Pilot(PilotConfig(takeoff_altitude_m=1.0, trail_timeout_s=0.5, dnn_enabled_at_start=True))
+        pilot.start()
+        loop = PilotLoop(pilot, veh)
+        timer = RateTimer(pilot.config.rate_hz)
+        capture_to_setpoint, tick_ms, used = [], [], None
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            t = timer.wait()
+            c0 = time.perf_counter()
+            trail = workers["trailnet"].latest
+            det = workers["detector"].latest if "detector" in workers else None
+            obs = workers["odometry"].latest if "odometry" in workers else None
+            loop.tick(t, trail=trail, detections=det, obstacles=obs)
+            sent = time.monotonic()
+            tick_ms.append((time.perf_counter() - c0) * 1000.0)
+            if trail is not None and trail.frame_t != used:  # the first setpoint made with this frame's estimate
+                used = trail.frame_t
+                capture_to_setpoint.append((sent - trail.frame_t) * 1000.0)
+        wall = time.monotonic() - wall0
+        usage1 = resource.getrusage(resource.RUSAGE_SELF)
+        cpu = (usage1.ru_utime - usage0.ru_utime) + (usage1.ru_stime - usage0.ru_stime)
+        stats = timer.stats()
+        return {
+            "bench": "stack", "seconds": seconds, "camera": source, "vehicle": vehicle,
+            "trailnet": {"backend": backend, "model": label}, "detector": str(det_file) if det_file else None,
+            "odometry": odometry,
+            "modules": {name: _module(w, seconds) for name, w in workers.items()},
+            "pilot": {"rate_hz": round(stats.get("ticks", 0) / seconds, 2),
+                      "jitter_ms": {"p50": round(stats.get("jitter_p50_ms", 0.0), 3),
+                                    "p99": round(stats.get("jitter_p99_ms", 0.0), 3)},
+                      "overruns": stats.get("overruns"), "tick_work_ms": _percentiles(tick_ms, 3),
+                      "mode_at_end": pilot.mode, "fault_at_end": pilot.fault},
+            "capture_to_setpoint_ms": _percentiles(capture_to_setpoint, 1),
+            "cpu": {"process_share_of_machine": round(cpu / wall / (os.cpu_count() or 1), 3),
+                    "cores": os.cpu_count()},
+            "machine": {"processor": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
+                        "python": platform.python_version()},
+            "load_avg": [round(v, 2) for v in os.getloadavg()],
+        }
+    finally:
+        for w in workers.values():
+            w.close()
+        if hasattr(frames, "close"):
+            frames.close()
+        veh.close()
+        if proc is not None:
+            proc.terminate()
+            try:
+                proc.wait(5)
+            except Exception:  # noqa: BLE001 - a simulator that will not stop is killed
+                proc.kill()

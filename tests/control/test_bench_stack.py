@@ -1,0 +1,38 @@
+"""`trailnav bench stack`: every module of the live stack at once; what it reports per module and end to end."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+from stand_ins import fixed_detector
+
+from trailnav.control.bench_stack import bench_stack
+from trailnav.errors import BadInputError
+
+
+@pytest.mark.slow
+def test_every_module_runs_at_its_own_rate_and_the_setpoint_follows_the_frame(tmp_path):
+    det = fixed_detector(tmp_path / "d.safetensors", True)
+    res = bench_stack(seconds=4.0, backend="torch-fp32", detector=str(det), detector_hz=5.0, odometry=True,
+                      vehicle="null")
+    mods = res["modules"]
+    assert set(mods) == {"trailnet", "detector", "odometry"}
+    assert mods["detector"]["rate_hz"] <= 5.5  # its own rate limit, whatever TrailNet does
+    assert all(m["rate_hz"] > 0 and m["error"] is None for m in mods.values())
+    assert mods["odometry"]["rate_hz"] > mods["detector"]["rate_hz"]  # a cheap module is not held to a slow one's pace
+    lat = mods["trailnet"]["latency_ms"]
+    c2s = res["capture_to_setpoint_ms"]
+    assert lat["p50"] <= c2s["p50"] <= lat["p99"] + 2 * 50.0 + 50.0  # inference, then at most a tick or two
+    assert 19.0 <= res["pilot"]["rate_hz"] <= 20.5 and res["pilot"]["jitter_ms"]["p50"] < 10.0
+    assert 0.0 < res["cpu"]["process_share_of_machine"] <= 1.0
+    # frames a busy module never took are counted (the camera runs at 30 Hz)
+    assert mods["detector"]["frames_not_taken"] > 0
+
+
+def test_bad_settings_are_one_line():
+    with pytest.raises(BadInputError, match="--seconds must be at least 2"):
+        bench_stack(seconds=1.0)
+    r = subprocess.run([sys.executable, "-m", "trailnav", "bench", "stack", "--detector-hz", "0"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode != 0 and "--detector-hz must be > 0" in r.stderr
