@@ -41,6 +41,9 @@ def dataset(
                                                  "silhouette gets no box (it is listed in ignored_boxes)."),
     empty_fraction: float = typer.Option(0.15, help="--rig detect: share of frames aimed where no object is."),
     quiet: bool = typer.Option(False, help="No progress bar."),
+    ray: Optional[str] = typer.Option(None, "--ray", help="Render on Ray, a task per trail: local (a Ray "
+                                                          "instance on this machine), auto (the cluster this "
+                                                          "machine is in) or a cluster address; docs/scale.md."),
 ):
     """Render a labelled rig dataset in the IDSIA-compatible layout (see docs/simulator.md)."""
     from ..config import override
@@ -56,7 +59,7 @@ def dataset(
                         hfov_deg=hfov, world_preset=preset,
                         world_overrides={k: overrides[k] for k in keys}, detect_min_visible=min_visible,
                         detect_empty_fraction=empty_fraction).validate()
-    summary = write_dataset(out, cfg, workers=workers, progress=not quiet)
+    summary = write_dataset(out, cfg, workers=workers, progress=not quiet, ray=ray)
     keys = ("rig", "seed", "split", "trails_done", "images", "coco", "last_run_s")
     print(json.dumps({k: summary[k] for k in keys if k in summary}))
 

@@ -284,6 +284,19 @@ def _render_pool(out: Path, cfg: DatasetConfig, todo: list[int], workers: int, b
         print(f"[trailnav] a dataset worker died; rendering {len(todo)} unfinished trail(s) again", flush=True)
 
 
+def _ray_trail(out: str, cfg_dict: dict, i: int) -> tuple[int, int]:
+    """One trail as a Ray task (``trailnav.cluster``): the same files as a local worker writes."""
+    _maybe_crash_for_test(i)
+    return i, render_trail(Path(out), DatasetConfig(**cfg_dict), i)
+
+
+def _render_ray(out: Path, cfg: DatasetConfig, todo: list[int], address: str, bar) -> None:
+    from .. import cluster
+
+    cluster.run_tasks(address, _ray_trail, [(str(out.resolve()), to_dict(cfg), i) for i in todo],
+                      on_done=lambda r: bar.update(r[1]))
+
+
 def _check_existing(out: Path, cfg: DatasetConfig):
     meta = out / "dataset.json"
     if not meta.exists():
@@ -354,8 +367,13 @@ def summarize(out: Path, cfg: DatasetConfig) -> dict:
                          "(trailnav.splits.BASES: train 0, val 10,000,000,000, test 20,000,000,000)"}
 
 
-def write_dataset(out: str | Path, cfg: DatasetConfig, workers: int = 0, progress: bool = True) -> dict:
-    """Render (or finish) a dataset; returns the summary also written to DIR/dataset.json."""
+def write_dataset(out: str | Path, cfg: DatasetConfig, workers: int = 0, progress: bool = True,
+                  ray: str | None = None) -> dict:
+    """Render (or finish) a dataset; returns the summary also written to DIR/dataset.json. ``ray``: a Ray
+    address (``trailnav.cluster``): one task per trail there instead of ``workers`` local processes."""
+    from .. import cluster
+
+    ray = cluster.check_address(ray)
     from tqdm import tqdm
 
     cfg.validate()
@@ -375,7 +393,9 @@ def write_dataset(out: str | Path, cfg: DatasetConfig, workers: int = 0, progres
     t0 = time.perf_counter()
     bar = tqdm(total=len(todo) * per_trail, unit="img", desc=f"sim dataset {cfg.rig}", disable=not progress)
     try:
-        if workers == 1:
+        if ray is not None and todo:
+            _render_ray(out, cfg, todo, ray, bar)
+        elif workers == 1:
             for i in todo:
                 render_trail(out, cfg, i, progress=bar.update)
         else:

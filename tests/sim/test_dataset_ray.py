@@ -1,0 +1,69 @@
+"""`sim dataset --ray`: a task per trail on a real local Ray cluster (2 CPUs), the same bytes as a local run, a
+killed worker's trail rendered again without duplicates (trailnav.cluster)."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from trailnav import cluster
+from trailnav.sim.dataset import DatasetConfig, write_dataset
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def ray_local():
+    import os
+
+    os.environ["TRAILNAV_RAY_CPUS"] = "2"
+    yield "local"
+    cluster.shutdown()
+
+
+def _cfg(rig="idsia", trails=3):
+    return DatasetConfig(rig=rig, trails=trails, frames_per_trail=2, width=64, height=36, seed=5, world_preset="tiny",
+                         **({"world_overrides": {"people": 2}} if rig == "detect" else {}))
+
+
+def _files(root: Path) -> dict:
+    """Every file's bytes; dataset.json without its timing (the one thing two runs may differ in)."""
+    out = {}
+    for p in sorted(root.rglob("*")):
+        if p.is_file():
+            data = p.read_bytes()
+            if p.name == "dataset.json":
+                d = json.loads(data)
+                d.pop("last_run_s", None)
+                data = json.dumps(d, sort_keys=True).encode()
+            out[str(p.relative_to(root))] = data
+    return out
+
+
+def test_a_dataset_made_on_ray_is_the_local_dataset_byte_for_byte(tmp_path, ray_local):
+    # the detection rig: its COCO file is merged from the trails afterwards, as in a local run
+    local = write_dataset(tmp_path / "local", _cfg("detect"), workers=1, progress=False)
+    on_ray = write_dataset(tmp_path / "ray", _cfg("detect"), progress=False, ray=ray_local)
+    assert on_ray["trails_done"] == local["trails_done"] == 3
+    a, b = _files(tmp_path / "local"), _files(tmp_path / "ray")
+    assert a.keys() == b.keys() and all(a[k] == b[k] for k in a), [k for k in a if a[k] != b.get(k)][:5]
+
+
+def test_a_killed_worker_s_trail_is_retried_without_duplicates(tmp_path, ray_local, monkeypatch):
+    marker = tmp_path / "crashed"
+    monkeypatch.setenv("TRAILNAV_TEST_CRASH_ONCE", f"2:{marker}")
+    cluster.shutdown()  # the workers take the crash setting from a fresh Ray instance's environment
+    summary = write_dataset(tmp_path / "ray", _cfg(trails=2), progress=False, ray=ray_local)
+    assert marker.exists()  # the worker did die (os._exit, as a native crash)
+    assert summary["trails_done"] == 2 and summary["images"] == 2 * 2 * 3
+    monkeypatch.delenv("TRAILNAV_TEST_CRASH_ONCE")
+    write_dataset(tmp_path / "local", _cfg(trails=2), workers=1, progress=False)
+    assert _files(tmp_path / "ray") == _files(tmp_path / "local")  # no frame or label twice, none missing
+    cluster.shutdown()
+
+
+def test_a_bad_address_is_one_line(tmp_path):
+    from trailnav.errors import BadInputError
+
+    with pytest.raises(BadInputError, match="--ray needs local, auto or a cluster address"):
+        write_dataset(tmp_path / "x", _cfg(trails=1), progress=False, ray=" ")
