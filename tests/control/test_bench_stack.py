@@ -30,9 +30,25 @@ def test_every_module_runs_at_its_own_rate_and_the_setpoint_follows_the_frame(tm
     assert mods["detector"]["frames_not_taken"] > 0
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["crash", "hang"])
+def test_a_dead_or_hung_trailnet_is_named_and_the_pilot_hovers_within_half_a_second_of_staleness(kind):
+    res = bench_stack(seconds=11.0, backend="torch-fp32", detector="none", odometry=True, vehicle="serve",
+                      faults=(f"trailnet:{kind}@7",))
+    (f,) = res["faults"]
+    assert f["status_at_end"] == ("crashed" if kind == "crash" else "stale")
+    assert kind == "hang" or "trailnet crashed" in f["error"]
+    assert f["others_kept_producing"] and f["results_of_others_after"]["odometry"] > 30  # nothing else stops
+    assert f["hover_after_stale_s"] is not None and 0.0 <= f["hover_after_stale_s"] <= 0.5
+    assert res["pilot"]["mode_at_end"] == "hover" and res["pilot"]["overruns"] == 0
+
+
 def test_bad_settings_are_one_line():
     with pytest.raises(BadInputError, match="--seconds must be at least 2"):
         bench_stack(seconds=1.0)
+    for spec in ("trailnet", "trailnet:explode@3", "pilot:crash@1", "trailnet:crash@-1"):
+        with pytest.raises(BadInputError, match="--fault"):
+            bench_stack(seconds=3.0, faults=(spec,))
     r = subprocess.run([sys.executable, "-m", "trailnav", "bench", "stack", "--detector-hz", "0"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode != 0 and "--detector-hz must be > 0" in r.stderr

@@ -21,6 +21,9 @@ def bench_stack(
     odometry: bool = typer.Option(True, "--odometry/--no-odometry", help="Run the visual odometry + obstacles."),
     vehicle: str = typer.Option("serve", help="serve: PX4Vehicle against a `trailnav sim serve` subprocess over "
                                               "loopback UDP; null: no vehicle I/O."),
+    fault: list[str] = typer.Option([], "--fault", help="MODULE:crash@S or MODULE:hang@S (trailnet, detector, "
+                                                        "odometry): that module dies or hangs S seconds in; "
+                                                        "repeatable, one per module."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON line only."),
 ):
     """Run fly --connect's stack (camera, TrailNet, detector, odometry + obstacles, pilot, vehicle) for a fixed
@@ -32,5 +35,5 @@ def bench_stack(
     if not detector_hz > 0:
         raise BadInputError(f"--detector-hz must be > 0, got {detector_hz}")
     result = run(seconds=seconds, camera=camera, backend=backend, detector=detector, detector_hz=detector_hz,
-                 odometry=odometry, vehicle=vehicle)
+                 odometry=odometry, vehicle=vehicle, faults=tuple(fault))
     print(json.dumps(result) if as_json else json.dumps(result, indent=2))

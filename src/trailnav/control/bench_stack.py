@@ -8,6 +8,11 @@ camera frames it never took (busy, or its rate limit) and the CPU its own thread
 frame's capture to the setpoint sent with the estimate made from it (p50 / p99), the pilot loop's jitter, and the
 process's whole CPU use as a share of the machine's cores (a runtime's own worker threads, OpenVINO's or torch's,
 count there, not in a module's thread).
+
+Faults (``faults``: "MODULE:crash@S" or "MODULE:hang@S"): the module's thread dies, or blocks for good, S seconds
+in. Reported per fault: the module's status at the end (crashed / stale), whether every other module kept
+producing, the pilot's mode a second later, and for TrailNet how long after its estimate went stale (older than
+the pilot's ``trail_timeout_s``) the pilot was hovering for that reason.
 """
 
 from __future__ import annotations
@@ -39,9 +44,46 @@ def _module(worker, seconds: float) -> dict:
             worker.skipped, "thread_cpu_share": round(worker.cpu_s / seconds, 3), "error": worker.error}
 
 
+def trail_frame_t(workers: dict) -> float | None:
+    est = workers["trailnet"].latest
+    return None if est is None else est.frame_t
+
+
+def _fault_report(f: dict, workers: dict, pilot) -> dict:
+    """What became of one injected fault: the module's status, the others' progress, the pilot's answer."""
+    module = workers[f["module"]]
+    others = {n: len(w.latencies_ms) - f["results_of_others"][n] for n, w in workers.items() if n != f["module"]}
+    out = {"module": f["module"], "kind": f["kind"], "at_s": f["at_s"], "status_at_end": module.status(),
+           "error": module.error, "others_kept_producing": all(v > 0 for v in others.values()),
+           "results_of_others_after": others, "pilot_mode_1s_after": f["mode_1s_after"]}
+    if f["module"] == "trailnet":
+        last = trail_frame_t(workers)  # its last estimate (one may have finished after the fault was set)
+        stale_at = None if last is None else last + pilot.config.trail_timeout_s
+        out["hover_after_stale_s"] = None if stale_at is None or f["hover_at"] is None else \
+            round(f["hover_at"] - stale_at, 3)
+    return out
+
+
+def parse_fault(spec: str) -> tuple[str, str, float]:
+    """"MODULE:KIND@SECONDS" -> (module, kind, seconds); a one-line error otherwise."""
+    from .live import FrameWorker
+
+    try:
+        module, rest = spec.split(":", 1)
+        kind, at = rest.split("@", 1)
+        at_s = float(at)
+    except ValueError:
+        raise BadInputError(f"--fault {spec!r}: expected MODULE:crash@SECONDS or MODULE:hang@SECONDS, "
+                            "e.g. trailnet:crash@10") from None
+    if module not in ("trailnet", "detector", "odometry") or kind not in FrameWorker.FAULTS or not at_s >= 0:
+        raise BadInputError(f"--fault {spec!r}: MODULE is trailnet, detector or odometry, KIND crash or hang, "
+                            "SECONDS >= 0")
+    return module, kind, at_s
+
+
 def bench_stack(seconds: float = 60.0, camera: str | None = None, backend: str = "openvino-bf16",
                 detector: str = "auto", detector_hz: float = 10.0, odometry: bool = True, vehicle: str = "serve",
-                camera_hfov: float = 60.0, seed: int = 0) -> dict:
+                camera_hfov: float = 60.0, seed: int = 0, faults: tuple[str, ...] = ()) -> dict:
     """Run the stack for ``seconds`` and return the measurements (``module docstring``). ``camera``: a video file
     or device (None: a synthetic 640x360 frame at 30 Hz, the odometry then sees no motion); ``detector``: auto
     (the shipped one), none or a file; ``vehicle``: serve or null."""
@@ -49,6 +91,9 @@ def bench_stack(seconds: float = 60.0, camera: str | None = None, backend: str =
 
     if not (np.isfinite(seconds) and seconds >= 2.0):
         raise BadInputError(f"--seconds must be at least 2, got {seconds}")
+    planned = sorted((parse_fault(f) for f in faults), key=lambda f: f[2])
+    if len({m for m, _, _ in planned}) < len(planned):
+        raise BadInputError("--fault: one fault per module")
     det_file = detector_path(detector)
     if camera is None:
         frames = SyntheticFrames(np.random.default_rng(seed).integers(0, 256, (360, 640, 3), dtype=np.uint8))
@@ -82,10 +127,27 @@ def bench_stack(seconds: float = 60.0, camera: str | None = None, backend: str =
         pilot.start()
         loop = PilotLoop(pilot, veh)
         timer = RateTimer(pilot.config.rate_hz)
+        for module, _, _ in planned:
+            if module not in workers:
+                raise BadInputError(f"--fault {module}: that module is not running (--detector / --odometry)")
         capture_to_setpoint, tick_ms, used = [], [], None
-        end = time.monotonic() + seconds
+        fault_log = []
+        start = time.monotonic()
+        end = start + seconds
         while time.monotonic() < end:
             t = timer.wait()
+            while planned and t - start >= planned[0][2]:
+                module, kind, at_s = planned.pop(0)
+                workers[module].inject_fault(kind)
+                fault_log.append({"module": module, "kind": kind, "at_s": at_s, "injected_at": t,
+                                  "results_of_others": {n: len(w.latencies_ms) for n, w in workers.items()},
+                                  "hover_at": None,
+                                  "mode_1s_after": None})
+            for f in fault_log:  # the pilot hovering because the estimate is stale (its own reason, not another)
+                if f["hover_at"] is None and pilot.mode == "hover" and "no trail estimate" in (pilot.reason or ""):
+                    f["hover_at"] = t
+                if f["mode_1s_after"] is None and t - f["injected_at"] >= 1.0:
+                    f["mode_1s_after"] = pilot.mode
             c0 = time.perf_counter()
             trail = workers["trailnet"].latest
             det = workers["detector"].latest if "detector" in workers else None
@@ -96,6 +158,7 @@ def bench_stack(seconds: float = 60.0, camera: str | None = None, backend: str =
             if trail is not None and trail.frame_t != used:  # the first setpoint made with this frame's estimate
                 used = trail.frame_t
                 capture_to_setpoint.append((sent - trail.frame_t) * 1000.0)
+        faults_out = [_fault_report(f, workers, pilot) for f in fault_log]
         wall = time.monotonic() - wall0
         usage1 = resource.getrusage(resource.RUSAGE_SELF)
         cpu = (usage1.ru_utime - usage0.ru_utime) + (usage1.ru_stime - usage0.ru_stime)
@@ -109,8 +172,9 @@ def bench_stack(seconds: float = 60.0, camera: str | None = None, backend: str =
                       "jitter_ms": {"p50": round(stats.get("jitter_p50_ms", 0.0), 3),
                                     "p99": round(stats.get("jitter_p99_ms", 0.0), 3)},
                       "overruns": stats.get("overruns"), "tick_work_ms": _percentiles(tick_ms, 3),
-                      "mode_at_end": pilot.mode, "fault_at_end": pilot.fault},
+                      "mode_at_end": pilot.mode, "reason_at_end": pilot.reason, "fault_at_end": pilot.fault},
             "capture_to_setpoint_ms": _percentiles(capture_to_setpoint, 1),
+            **({"faults": faults_out} if faults_out else {}),
             "cpu": {"process_share_of_machine": round(cpu / wall / (os.cpu_count() or 1), 3),
                     "cores": os.cpu_count()},
             "machine": {"processor": platform.processor() or platform.machine(), "cpus": os.cpu_count(),

@@ -97,9 +97,12 @@ class FrameWorker:
     """A perception module in a thread of its own: ``compute`` on the newest frame of ``frames`` (anything with
     ``wait_newer``), at most ``max_hz`` times a second (None: every new frame); ``latest`` is the newest result,
     stamped with its frame's capture time; ``on_result`` (frame, result), if given, sees each one (the flight
-    log). A frame that fails is a warning and skipped: the pilot sees the result grow stale."""
+    log). A frame that fails is a warning and skipped: the pilot sees the result grow stale. ``status`` says
+    whether the module is ok, stale (no result for a while though frames come: hung) or crashed (its thread
+    ended); ``inject_fault`` makes it crash or hang, for fault tests (``bench stack --fault``)."""
 
     name = "module"
+    FAULTS = ("crash", "hang")
 
     def __init__(self, frames, on_result=None, max_hz: float | None = None):
         self.frames, self.on_result = frames, on_result
@@ -109,9 +112,32 @@ class FrameWorker:
         self.skipped = 0  # frames the camera took while this module was busy, never seen by it
         self.cpu_s = 0.0  # CPU time of its own thread in compute (a runtime's worker pool is not in it)
         self.error: str | None = None
+        self.last_result_at: float | None = None  # time.monotonic() of the newest result
+        self._fault: str | None = None
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name=self.name, daemon=True)
+        self._thread = threading.Thread(target=self._guarded_run, name=self.name, daemon=True)
         self._thread.start()
+
+    def inject_fault(self, kind: str) -> None:
+        if kind not in self.FAULTS:
+            raise ValueError(f"fault must be one of {self.FAULTS}")
+        self._fault = kind
+
+    def status(self, stale_s: float = 1.0) -> str:
+        """ok | stale (alive, but no result for ``stale_s``) | crashed (the thread ended) | stopped."""
+        if self._stop.is_set():
+            return "stopped"
+        if not self._thread.is_alive():
+            return "crashed"
+        last = self.last_result_at
+        return "stale" if last is not None and time.monotonic() - last > stale_s else "ok"
+
+    def _guarded_run(self) -> None:
+        try:
+            self._run()
+        except BaseException as e:  # the module is dead: say so; the pilot's stale-input rules take over
+            self.error = f"{self.name} crashed: {type(e).__name__}: {e}"
+            log.error(self.error)
 
     def compute(self, frame: CameraFrame, seconds_of) -> object:
         raise NotImplementedError
@@ -129,6 +155,11 @@ class FrameWorker:
             if seq and f.seq > seq + 1:
                 self.skipped += f.seq - seq - 1
             seq = f.seq
+            if self._fault == "crash":
+                raise RuntimeError("injected crash")
+            if self._fault == "hang":
+                self._stop.wait()  # stuck until the module is closed, as a hung native call
+                return
             t0 = time.monotonic()
             c0 = time.thread_time()
             next_t = t0 + self.period
@@ -141,6 +172,7 @@ class FrameWorker:
             finally:
                 self.cpu_s += time.thread_time() - c0
             self.latencies_ms.append((time.monotonic() - t0) * 1000.0)
+            self.last_result_at = time.monotonic()
             self.latest = result
             if self.on_result is not None:
                 self.on_result(f, result)
