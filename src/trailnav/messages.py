@@ -115,6 +115,16 @@ class Obstacles:
 
 
 @dataclass(frozen=True)
+class OdometryMap:
+    """What the visual odometry knows in metres, for viewers and the log: its camera position in the vehicle's
+    frame and, at a keyframe, its points in the world frame (None between keyframes)."""
+
+    t: float
+    camera_position: np.ndarray  # (3,) ENU metres
+    points: np.ndarray | None = None  # (N, 3) ENU metres
+
+
+@dataclass(frozen=True)
 class VehicleState:
     """Pose and velocity of the vehicle (the PX4FLOW + EKF role), plus autopilot status."""
 

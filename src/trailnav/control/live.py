@@ -341,6 +341,9 @@ class FlightLog:
     def on_odometry(self, frame, out) -> None:
         if out.obstacles is not None:
             self.log.log("/obstacles", out.obstacles)
+        odometry_map = out.map_message(frame.t)
+        if odometry_map is not None:
+            self.log.log("/odometry", odometry_map)
 
     def on_tick(self, t: float, pilot, teleop, setpoint, state) -> None:
         if pilot.mode != self._mode:

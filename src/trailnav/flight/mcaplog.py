@@ -25,7 +25,8 @@ import numpy as np
 from mcap.writer import CompressionType, Writer
 
 from ..errors import BadInputError
-from ..messages import CameraFrame, Detections, Obstacles, Setpoint, TeleopCommand, TrailEstimate, VehicleState
+from ..messages import (CameraFrame, Detections, Obstacles, OdometryMap, Setpoint, TeleopCommand, TrailEstimate,
+                        VehicleState)
 
 _TIME = {"type": "object", "title": "time",
          "properties": {"sec": {"type": "integer", "minimum": 0},
@@ -234,6 +235,10 @@ class McapLog:
                         "altitude": msg.altitude, "yaw": msg.yaw})
         elif isinstance(msg, Detections):
             self._log_detections(topic, msg)
+        elif isinstance(msg, OdometryMap):  # on topic/camera the pose, on topic/points a keyframe's cloud
+            self.log_pose(topic + "/camera", msg.t, msg.camera_position)
+            if msg.points is not None:
+                self.log_points(topic + "/points", msg.t, msg.points)
         elif isinstance(msg, Obstacles):
             n = 0 if msg.points_body is None else len(msg.points_body)
             self.write(topic, "trailnav.Obstacles", msg.t,

@@ -429,10 +429,9 @@ class SimFlight:
                     self.odometry_outputs.append(out)
                 if out.obstacles is not None:
                     self.bus.publish("/obstacles", out.obstacles)
-                if self.mcap is not None and out.metric_position is not None:
-                    self.mcap.log_pose("/odometry/camera", done, out.metric_position)
-                    if out.odometry.keyframe:
-                        self.mcap.log_points("/odometry/points", done, self._world_points(out))
+                odometry_map = out.map_message(done)
+                if odometry_map is not None:
+                    self.bus.publish("/odometry", odometry_map)
 
     def _detector(self, t: float) -> None:
         """Hand the detector the newest frame (it takes it when free) and deliver what has finished."""
@@ -525,13 +524,6 @@ class SimFlight:
         elif self._obstacle_stop and not stop:
             self._event(t, "obstacle_stop_end")
         self._obstacle_stop = stop
-
-    @staticmethod
-    def _world_points(out: "AwarenessOutput") -> np.ndarray:
-        """The odometry's points in metres in the world frame (through its similarity), for the log."""
-        if out.similarity is None:
-            return np.zeros((0, 3))
-        return out.similarity.apply(out.odometry.points_cam @ out.odometry.R_wc.T + out.odometry.position)
 
     def _recorder(self, t: float) -> None:
         truth = self.link.true_state()

@@ -50,6 +50,22 @@ class AwarenessOutput:
     metric_position: np.ndarray | None = None  # the odometry's camera position in the vehicle's frame (metres)
     vehicle_camera: np.ndarray | None = None  # the vehicle's own camera position, for comparison
 
+    def world_points(self) -> np.ndarray:
+        """The odometry's points in metres in the world frame (through its similarity); none before the scale."""
+        if self.similarity is None:
+            return np.zeros((0, 3))
+        od = self.odometry
+        return self.similarity.apply(od.points_cam @ od.R_wc.T + od.position)
+
+    def map_message(self, t: float):
+        """The ``OdometryMap`` of this output at ``t`` (points only at a keyframe), or None before the scale."""
+        from ..messages import OdometryMap
+
+        if self.metric_position is None:
+            return None
+        return OdometryMap(t, np.asarray(self.metric_position, float),
+                           self.world_points() if self.odometry.keyframe else None)
+
 
 def _finite_pose(state: VehicleState | None) -> bool:
     return state is not None and np.isfinite(state.position).all() and np.isfinite(state.attitude).all() and \
