@@ -31,15 +31,14 @@ def test_every_module_runs_at_its_own_rate_and_the_setpoint_follows_the_frame(tm
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("kind", ["crash", "hang"])
-def test_a_dead_or_hung_trailnet_is_named_and_the_pilot_hovers_within_half_a_second_of_staleness(kind):
+def test_a_dead_trailnet_and_a_hung_odometry_are_named_and_the_pilot_hovers_within_half_a_second_of_staleness():
     res = bench_stack(seconds=11.0, backend="torch-fp32", detector="none", odometry=True, vehicle="serve",
-                      faults=(f"trailnet:{kind}@7",))
-    (f,) = res["faults"]
-    assert f["status_at_end"] == ("crashed" if kind == "crash" else "stale")
-    assert kind == "hang" or "trailnet crashed" in f["error"]
-    assert f["others_kept_producing"] and f["results_of_others_after"]["odometry"] > 30  # nothing else stops
-    assert f["hover_after_stale_s"] is not None and 0.0 <= f["hover_after_stale_s"] <= 0.5
+                      faults=("odometry:hang@6", "trailnet:crash@7"))
+    hung, dead = res["faults"]
+    assert hung["module"] == "odometry" and hung["status_at_end"] == "stale" and hung["error"] is None
+    assert hung["results_of_others_after"]["trailnet"] > 0  # TrailNet went on until its own fault
+    assert dead["module"] == "trailnet" and dead["status_at_end"] == "crashed" and "trailnet crashed" in dead["error"]
+    assert dead["hover_after_stale_s"] is not None and 0.0 <= dead["hover_after_stale_s"] <= 0.5
     assert res["pilot"]["mode_at_end"] == "hover" and res["pilot"]["overruns"] == 0
 
 

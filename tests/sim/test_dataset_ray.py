@@ -40,25 +40,19 @@ def _files(root: Path) -> dict:
     return out
 
 
-def test_a_dataset_made_on_ray_is_the_local_dataset_byte_for_byte(tmp_path, ray_local):
-    # the detection rig: its COCO file is merged from the trails afterwards, as in a local run
+def test_a_dataset_made_on_ray_is_the_local_one_byte_for_byte_though_a_worker_died(tmp_path, ray_local,
+                                                                                  monkeypatch):
+    """The detection rig (its COCO file is merged from the trails afterwards, as in a local run); trail 2's worker
+    dies once (os._exit, as a native crash): Ray renders it again, and no frame or label is there twice."""
     local = write_dataset(tmp_path / "local", _cfg("detect"), workers=1, progress=False)
-    on_ray = write_dataset(tmp_path / "ray", _cfg("detect"), progress=False, ray=ray_local)
-    assert on_ray["trails_done"] == local["trails_done"] == 3
-    a, b = _files(tmp_path / "local"), _files(tmp_path / "ray")
-    assert a.keys() == b.keys() and all(a[k] == b[k] for k in a), [k for k in a if a[k] != b.get(k)][:5]
-
-
-def test_a_killed_worker_s_trail_is_retried_without_duplicates(tmp_path, ray_local, monkeypatch):
     marker = tmp_path / "crashed"
     monkeypatch.setenv("TRAILNAV_TEST_CRASH_ONCE", f"2:{marker}")
     cluster.shutdown()  # the workers take the crash setting from a fresh Ray instance's environment
-    summary = write_dataset(tmp_path / "ray", _cfg(trails=2), progress=False, ray=ray_local)
-    assert marker.exists()  # the worker did die (os._exit, as a native crash)
-    assert summary["trails_done"] == 2 and summary["images"] == 2 * 2 * 3
-    monkeypatch.delenv("TRAILNAV_TEST_CRASH_ONCE")
-    write_dataset(tmp_path / "local", _cfg(trails=2), workers=1, progress=False)
-    assert _files(tmp_path / "ray") == _files(tmp_path / "local")  # no frame or label twice, none missing
+    on_ray = write_dataset(tmp_path / "ray", _cfg("detect"), progress=False, ray=ray_local)
+    assert marker.exists()  # the worker did die
+    assert on_ray["trails_done"] == local["trails_done"] == 3
+    a, b = _files(tmp_path / "local"), _files(tmp_path / "ray")
+    assert a.keys() == b.keys() and all(a[k] == b[k] for k in a), [k for k in a if a[k] != b.get(k)][:5]
     cluster.shutdown()
 
 
