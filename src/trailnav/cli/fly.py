@@ -35,11 +35,11 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
     when there is one, ``none``, or a file; it runs in its own thread at up to 10 Hz for the object stop.
     ``live``: serve the flight to Foxglove on ws://0.0.0.0:``live_port`` while it flies (``flight.liveview``)."""
     from .. import config as cfgmod
-    from ..control.live import CameraSource, fly_live, make_backend
+    from ..control.live import CameraSource, fly_live, make_awareness_modules, make_backend
     from ..control.teleop import JoystickTeleop, KeyboardTeleop, MergedTeleop
     from ..deploy.calib_option import check_calib
     from ..errors import TrailnavError
-    from ..flight.detection import DEFAULT_DETECTOR_BACKEND, DEFAULT_DETECTOR_THREADS, detector_path
+    from ..flight.detection import detector_path
     from ..runs import write_json
     from ..vehicles.px4 import parse_connection
 
@@ -72,17 +72,7 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
                   "(layout: docs/foxglove-layout.json)", flush=True)
         frames = CameraSource(camera)
         net = make_backend(backend, model, calib=calib)
-        detect = None
-        if detector_file is not None:
-            from ..deploy.backends import create_backend
-
-            detect = create_backend(DEFAULT_DETECTOR_BACKEND, detector_file, task="detect",
-                                    threads=DEFAULT_DETECTOR_THREADS).detector()
-        awareness = None
-        if odometry:
-            from ..perception.awareness import Awareness, AwarenessConfig
-
-            awareness = Awareness(AwarenessConfig(hfov_deg=camera_hfov))
+        detect, awareness = make_awareness_modules(detector_file, odometry, camera_hfov)
         keys = KeyboardTeleop(keyboard) if keyboard else None
         teleop = MergedTeleop([JoystickTeleop(joystick, joy_type) if joystick else None, keys])
         vehicle = _make_vehicle(connect, baud, vehicle_type, rover_preset)

@@ -65,7 +65,7 @@ def bench_pilot(backend: str | None = "openvino-bf16", seconds: float = 20.0, ve
     mcap = mcap or live
     tmpdir = tempfile.TemporaryDirectory(prefix="trailnav-bench-") if mcap else None
     load_before = os.getloadavg()  # the tail of every number here is other processes' doing: record how busy
-    veh, proc = _open_vehicle(vehicle, seconds)
+    veh, proc = open_vehicle(vehicle, seconds)
     try:
         label = None
         if live:
@@ -112,16 +112,21 @@ def bench_pilot(backend: str | None = "openvino-bf16", seconds: float = 20.0, ve
             view.close()
         if tmpdir is not None:
             tmpdir.cleanup()
-        veh.close()
-        if proc is not None:
-            proc.terminate()
-            try:
-                proc.wait(5)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+        close_vehicle(veh, proc)
 
 
-def _open_vehicle(vehicle: str, seconds: float):
+def close_vehicle(veh, proc) -> None:
+    """Close ``open_vehicle``'s vehicle and stop its simulator (killed if it will not stop)."""
+    veh.close()
+    if proc is not None:
+        proc.terminate()
+        try:
+            proc.wait(5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+
+
+def open_vehicle(vehicle: str, seconds: float):
     """(the vehicle, the ``sim serve`` subprocess behind it or None): PX4Vehicle over loopback UDP to a
     simulator that outlives the benchmark by a minute, or a NullVehicle."""
     if vehicle == "serve":

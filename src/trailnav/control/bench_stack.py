@@ -25,8 +25,9 @@ import time
 import numpy as np
 
 from ..errors import BadInputError
-from .bench import _open_vehicle
-from .live import CameraSource, DetectorWorker, OdometryWorker, SyntheticFrames, TrailWorker, make_timing_backend
+from .bench import close_vehicle, open_vehicle
+from .live import (CameraSource, DetectorWorker, OdometryWorker, SyntheticFrames, TrailWorker, make_awareness_modules,
+                   make_timing_backend)
 from .loop import PilotLoop, RateTimer
 from .pilot import Pilot, PilotConfig
 
@@ -87,7 +88,7 @@ def bench_stack(seconds: float = 60.0, camera: str | None = None, backend: str =
     """Run the stack for ``seconds`` and return the measurements (``module docstring``). ``camera``: a video file
     or device (None: a synthetic 640x360 frame at 30 Hz, the odometry then sees no motion); ``detector``: auto
     (the shipped one), none or a file; ``vehicle``: serve or null."""
-    from ..flight.detection import DEFAULT_DETECTOR_BACKEND, DEFAULT_DETECTOR_THREADS, detector_path
+    from ..flight.detection import detector_path
 
     if not (np.isfinite(seconds) and seconds >= 2.0):
         raise BadInputError(f"--seconds must be at least 2, got {seconds}")
@@ -101,22 +102,12 @@ def bench_stack(seconds: float = 60.0, camera: str | None = None, backend: str =
     else:
         frames = CameraSource(camera)
         source = camera
-    veh, proc = _open_vehicle(vehicle, seconds)
+    veh, proc = open_vehicle(vehicle, seconds)
     workers = {}
     try:
         net, label = make_timing_backend(backend)
         net.predict(np.zeros((180, 320, 3), np.uint8))  # warm-up (first-call compilation) outside the run
-        detect = None
-        if det_file is not None:
-            from ..deploy.backends import create_backend
-
-            detect = create_backend(DEFAULT_DETECTOR_BACKEND, det_file, task="detect",
-                                    threads=DEFAULT_DETECTOR_THREADS).detector()
-        awareness = None
-        if odometry:
-            from ..perception.awareness import Awareness, AwarenessConfig
-
-            awareness = Awareness(AwarenessConfig(hfov_deg=camera_hfov))
+        detect, awareness = make_awareness_modules(det_file, odometry, camera_hfov)
         usage0, wall0 = resource.getrusage(resource.RUSAGE_SELF), time.monotonic()
         workers["trailnet"] = TrailWorker(net, frames)
         if detect is not None:
@@ -186,10 +177,4 @@ def bench_stack(seconds: float = 60.0, camera: str | None = None, backend: str =
             w.close()
         if hasattr(frames, "close"):
             frames.close()
-        veh.close()
-        if proc is not None:
-            proc.terminate()
-            try:
-                proc.wait(5)
-            except Exception:  # noqa: BLE001 - a simulator that will not stop is killed
-                proc.kill()
+        close_vehicle(veh, proc)

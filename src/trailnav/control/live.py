@@ -259,6 +259,23 @@ class SyntheticFrames:
         return CameraFrame(t=now, image=self.image, encoding="rgb8", seq=seq_now)
 
 
+def make_awareness_modules(detector_file, odometry: bool, camera_hfov: float = 60.0):
+    """(detector: frame -> Detections or None, visual odometry + obstacles or None) as a live flight runs them:
+    the detector on flight.detection's default backend and threads, the odometry with the camera's field of view."""
+    detect = awareness = None
+    if detector_file is not None:
+        from ..deploy.backends import create_backend
+        from ..flight.detection import DEFAULT_DETECTOR_BACKEND, DEFAULT_DETECTOR_THREADS
+
+        detect = create_backend(DEFAULT_DETECTOR_BACKEND, detector_file, task="detect",
+                                threads=DEFAULT_DETECTOR_THREADS).detector()
+    if odometry:
+        from ..perception.awareness import Awareness, AwarenessConfig
+
+        awareness = Awareness(AwarenessConfig(hfov_deg=camera_hfov))
+    return detect, awareness
+
+
 def make_backend(name: str, model_path: str | Path | None = None, **kw):
     """``trailnav.deploy.backends.create_backend`` with a clear error if the inference layer is missing."""
     try:

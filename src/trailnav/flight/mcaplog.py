@@ -140,7 +140,8 @@ def _finite(v: float) -> float | None:
 
 TRAJECTORY = "/vehicle/trajectory"  # the flown path so far, from /vehicle/state: a line for the 3D panel
 TRAJECTORY_EVERY_S = 1.0  # how often it is written (of message time); positions kept every 0.2 s
-TRAJECTORY_MAX_POINTS = 2000  # beyond this, every other kept point is dropped (the path's shape stays)
+TRAJECTORY_MAX_POINTS = 150  # beyond this, every other kept point is dropped: the path keeps its shape, and the
+# path, written whole each second, adds under 1 MB to a 430 s flight's log (2,000 points added 21 MB)
 
 
 class McapLog:
