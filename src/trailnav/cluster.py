@@ -81,6 +81,25 @@ def run_tasks(address: str, fn: Callable, args: Iterable[tuple], on_done: Callab
     return results
 
 
+def maybe_crash_for_test(i: int) -> None:
+    """Test hook: TRAILNAV_TEST_CRASH_ONCE="<task>:<marker file>[,<task>:<marker>...]" kills the worker (like a
+    native segfault) the first time it starts that task (a trail, a flight: its index in the run); the marker file
+    makes it happen once across processes. An empty marker ("<task>:") crashes every time."""
+    spec = os.environ.get("TRAILNAV_TEST_CRASH_ONCE")
+    if not spec:
+        return
+    for item in spec.split(","):
+        task, marker = item.split(":", 1)
+        if int(task) != i:
+            continue
+        if not marker:
+            os._exit(139)
+        if not os.path.exists(marker):
+            with open(marker, "w") as f:
+                f.write("crashed\n")
+            os._exit(139)
+
+
 def shutdown() -> None:
     try:
         import ray

@@ -111,6 +111,19 @@ def write_json(path: str | Path, data: Any) -> None:
     write_bytes_atomic(path, (json.dumps(data, indent=2, default=str) + "\n").encode(), durable=True)
 
 
+def csv_text(rows: list[dict], columns: list[str] | None = None) -> str:
+    """A table as CSV text: ``columns`` (default: every key of the rows, in the order they first appear)."""
+    import csv
+    import io
+
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=columns or list(dict.fromkeys(k for r in rows for k in r)),
+                       extrasaction="ignore", lineterminator="\n")
+    w.writeheader()
+    w.writerows(rows)
+    return buf.getvalue()
+
+
 def write_bytes_atomic(path: str | Path, data: bytes, durable: bool = False) -> None:
     """Write through a temporary file of this process and a rename, so that a kill never leaves half a file
     under ``path`` and two writers never share a temporary file. ``durable``: fsync the file and its folder

@@ -46,7 +46,7 @@ def fake_table1(monkeypatch):
     monkeypatch.setattr(T, "make_datasets",
                         lambda cfg, out, progress=None, **kw: (["d/train-idsia"], ["d/heldout-idsia"]))
     monkeypatch.setattr(T, "accuracy", accuracy)
-    monkeypatch.setattr(T, "autonomy", fly)
+    monkeypatch.setattr(T, "autonomy_flight", lambda job, progress=None: fly(job.config["model"], None, job.config["seed"]))
     return calls
 
 
@@ -116,7 +116,7 @@ def test_table1_flights_0_is_refused_up_front_and_finished_steps_are_saved(tmp_p
     def crash(*a, **k):
         raise RuntimeError("the flight died")
 
-    monkeypatch.setattr(T, "autonomy", crash)
+    monkeypatch.setattr(T, "autonomy_flight", crash)
     with pytest.raises(RuntimeError):
         T.run_table1(_cfg(), tmp_path / "u")
     row = json.loads((tmp_path / "u" / "table1.json").read_text())["rows"]["giusti"]

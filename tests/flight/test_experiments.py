@@ -89,7 +89,7 @@ def test_table1_flies_only_missing_seeds_and_those_flown_under_older_revisions(m
         flown.append(seed)
         return {**_flight(90.0 if seed == HELD_OUT_SEED_BASE + 2 else 100.0), **T.REVISIONS}
 
-    monkeypatch.setattr(T, "autonomy", fly)
+    monkeypatch.setattr(T, "autonomy_flight", lambda job, progress=None: fly(job.config["model"], None, job.config["seed"]))
     cfg = Table1Config(flights=4)
     saves = []
     # seed 1 was flown before the safety pilot's last change (no revision recorded), seed 2 under today's
@@ -202,33 +202,34 @@ def test_table1_resumes_a_killed_training_instead_of_taking_its_half_trained_wei
     assert T._resumable(tmp_path / "train" / "giusti-lo")
 
 
-def test_heldout_reflies_only_missing_seeds_and_those_flown_under_older_revisions(tmp_path, monkeypatch):
+def test_heldout_reflies_only_missing_seeds_and_those_flown_under_older_revisions_or_settings(tmp_path,
+                                                                                               monkeypatch):
     import trailnav.flight.experiments as E
+    import trailnav.flight.fleet as fleet
+    from trailnav import config as config_io
     from trailnav.flight.simflight import REVISIONS
 
     flown = []
 
     class FakeFlight:
         def __init__(self, cfg, out, progress=None):
-            self.cfg, self.out = cfg, out
+            self.cfg, self.out = cfg, Path(out)
 
         def run(self):
             flown.append(self.cfg.seed)
-            s = {**_flight(100.0), **as_flown(self.cfg), **REVISIONS}
+            s = {**_flight(100.0), "seed": self.cfg.seed, **REVISIONS}
             self.out.mkdir(parents=True, exist_ok=True)
             (self.out / "summary.json").write_text(json.dumps(s))
             return s
 
-    def as_flown(cfg):  # what SimFlight's summary records of its settings
-        return {"seed": cfg.seed, "trail": cfg.trail, "goal_m": cfg.resolved_distance(), "backend": cfg.backend,
-                "model": cfg.model, "latency": {"trailnet": latency_rule(cfg)}}
-
-    monkeypatch.setattr(E, "SimFlight", FakeFlight)
+    monkeypatch.setattr(fleet, "SimFlight", FakeFlight)
     seeds = [HELD_OUT_SEED_BASE + i for i in (1, 2, 3)]
     for seed, revisions in ((seeds[0], REVISIONS), (seeds[1], {**REVISIONS, "world_revision": 1})):
-        (tmp_path / f"seed-{seed}").mkdir()
-        (tmp_path / f"seed-{seed}" / "summary.json").write_text(
-            json.dumps({**_flight(90.0), **as_flown(FlightConfig(seed=seed)), **revisions}))
+        folder = tmp_path / f"seed-{seed}"
+        folder.mkdir()
+        (folder / "summary.json").write_text(json.dumps({**_flight(90.0), "seed": seed, **revisions}))
+        as_flown = FlightConfig(seed=seed, distance_m=250.0, video=False, mcap=False)
+        (folder / "flown.json").write_text(json.dumps({"config": config_io.to_dict(as_flown)}))
     table = E.run_heldout(tmp_path, seeds=seeds)
     assert flown == seeds[1:]  # seed 1 is current; seed 2 was flown in an older world; seed 3 is new
     assert [r["autonomy_pct"] for r in table["rows"]] == [90.0, 100.0, 100.0]
@@ -240,6 +241,10 @@ def test_heldout_reflies_only_missing_seeds_and_those_flown_under_older_revision
     E.run_heldout(tmp_path, seeds=seeds[:1], latency_ms=80.0, distance_m=100.0)
     E.run_heldout(tmp_path, seeds=seeds[:1], latency_ms=80.0, distance_m=100.0, backend="oracle")
     assert flown == seeds[1:] + seeds + seeds[:1] * 2
+    # a folder with a summary but no flown.json (killed between the two) flies again
+    (tmp_path / f"seed-{seeds[0]}" / "flown.json").unlink()
+    E.run_heldout(tmp_path, seeds=seeds[:1], latency_ms=80.0, distance_m=100.0, backend="oracle")
+    assert flown == seeds[1:] + seeds + seeds[:1] * 3
 
 
 def test_an_oracle_flight_records_no_compute_latency():
@@ -278,7 +283,7 @@ def test_heldout_counts_only_passes_at_100pct(tmp_path, monkeypatch):
 
     class CrashingFlight:  # the flight's summary as SimFlight writes it; seed 2 ends in a tree at 40 m
         def __init__(self, cfg, out, progress=None):
-            self.cfg, self.out = cfg, out
+            self.cfg, self.out = cfg, Path(out)
 
         def run(self):
             crash = self.cfg.seed == seeds[1]
@@ -287,7 +292,9 @@ def test_heldout_counts_only_passes_at_100pct(tmp_path, monkeypatch):
             (self.out / "summary.json").write_text(json.dumps(s))
             return s
 
-    monkeypatch.setattr(E, "SimFlight", CrashingFlight)
+    import trailnav.flight.fleet as fleet
+
+    monkeypatch.setattr(fleet, "SimFlight", CrashingFlight)
     seeds = held_out_seeds(3)
     table = E.run_heldout(tmp_path, seeds=seeds)
     assert table["mean_autonomy_pct"] == 100.0  # the measured autonomy, as flown ...

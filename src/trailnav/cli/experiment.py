@@ -159,6 +159,9 @@ def table1(
     backend: list[str] = typer.Option([], help="Backends to time (default: all)."),
     skip: list[str] = typer.Option([], help="Leave out: runtime, accuracy or autonomy (repeatable)."),
     threads: Optional[int] = typer.Option(None, help="Threads for training and inference."),
+    workers: int = typer.Option(1, help="Local processes flying at once."),
+    ray: Optional[str] = typer.Option(None, "--ray", help="Fly on Ray, a task per flight: local, auto or a "
+                                                          "cluster address (docs/scale.md)."),
 ):
     """The paper's Table I on this machine: parameters, run time per frame per backend, held-out accuracy and
     autonomy on held-out 250 m zigzags (--flights seeds), for each network; --budget bounds training."""
@@ -185,8 +188,14 @@ def table1(
                        skip=tuple(skip), threads=threads)
     if backend:
         cfg.backends = tuple(backend)
-    result = run_table1(cfg, out, progress=lambda text: print(f"[table1] {text}", flush=True),
-                        progress_ctx=lambda label, goal: flight_progress(label[:28], goal))
+    from .. import cluster
+
+    try:
+        result = run_table1(cfg, out, progress=lambda text: print(f"[table1] {text}", flush=True),
+                            progress_ctx=lambda label, goal: flight_progress(label[:28], goal), workers=workers,
+                            ray=ray)
+    finally:
+        cluster.shutdown()
     print((out / "table1.md").read_text())
     del result
 
@@ -206,17 +215,26 @@ def heldout(
     latency: Optional[float] = typer.Option(None, help="TrailNet's compute latency in ms, fixed (e.g. 80; a fixed "
                                                        "one makes the flight repeatable); default: this "
                                                        "machine's measured compute times."),
+    workers: int = typer.Option(1, help="Local processes flying at once (fix --latency: a measured one "
+                                        "measures flights sharing the cores)."),
+    ray: Optional[str] = typer.Option(None, "--ray", help="Fly on Ray, a task per flight: local, auto or a "
+                                                          "cluster address (docs/scale.md)."),
 ):
     """Autonomy over several held-out trails (the target: 100 % on at least 10 zigzags of 250 m)."""
+    from .. import cluster
     from ..flight.command import resolve_model
     from ..flight.experiments import counts_text, held_out_seeds, run_heldout
     from ..flight.progress import flight_progress
 
     model_path, _ = resolve_model(model, backend)
     picked = held_out_seeds(seeds) if first_seed is None else held_out_seeds(seeds, first_seed)
-    table = run_heldout(out, seeds=picked, distance_m=distance, trail=trail, backend=backend, model=model_path,
-                        threads=threads, calib=str(calib) if calib is not None else None, latency_ms=latency,
-                        progress_ctx=lambda label, goal: flight_progress(label, goal))
+    try:
+        table = run_heldout(out, seeds=picked, distance_m=distance, trail=trail, backend=backend, model=model_path,
+                            threads=threads, calib=str(calib) if calib is not None else None, latency_ms=latency,
+                            progress_ctx=lambda label, goal: flight_progress(label, goal), workers=workers,
+                            ray=ray)
+    finally:
+        cluster.shutdown()
     for r in table["rows"]:
         print(f"seed {r['seed']} ({r['world']}): autonomy {r['autonomy_pct']}% ({r['overrides']} overrides), "
               f"{r['distance_m']} m, {'completed' if r['completed'] else 'not completed'}, {r['collisions']} "

@@ -34,9 +34,13 @@ def objects(
                                                                  "redtail's rule)."),
     stop_threshold: float = typer.Option(0.2, "--stop-threshold", help="Only boxes at least this probable stop "
                                                                       "the drone (redtail: 0.2)."),
+    workers: int = typer.Option(1, help="Local processes flying at once."),
+    ray: Optional[str] = typer.Option(None, "--ray", help="Fly on Ray, a task per flight: local, auto or a "
+                                                          "cluster address (docs/scale.md)."),
 ):
     """Fly held-out zigzags with a person, an animal, a person beside the trail, or nothing, ahead: did the
     drone stop, how far from the object, did it touch it, and did it stop where there was nothing to stop for."""
+    from .. import cluster
     from ..flight.command import parse_latency_option, resolve_model
     from ..flight.objects_experiment import SCENARIOS, ObjectsConfig, markdown, run_objects
     from ..flight.progress import flight_progress
@@ -49,6 +53,10 @@ def objects(
                         backend=backend, model=model_path, latency_ms=latency_ms, centre_fraction=centre_band,
                         stop_min_prob=stop_threshold, **kw)
     cfg.validate()  # before the first progress bar
-    table = run_objects(cfg, out, progress_ctx=lambda label, goal: flight_progress(label[:28], goal))
+    try:
+        table = run_objects(cfg, out, progress_ctx=lambda label, goal: flight_progress(label[:28], goal),
+                            workers=workers, ray=ray)
+    finally:
+        cluster.shutdown()
     print(markdown(table), end="")
     print(f"wrote {out / 'objects.md'}, objects.json and objects.png")

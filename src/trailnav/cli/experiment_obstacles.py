@@ -24,10 +24,14 @@ def obstacles(
     model: Optional[Path] = typer.Option(None, help="TrailNet weights (default: the shipped model)."),
     backend: str = typer.Option("openvino-bf16", help="TrailNet's inference backend."),
     latency: str = typer.Option("80", help="TrailNet's latency in ms, or 'measured'."),
+    workers: int = typer.Option(1, help="Local processes flying at once."),
+    ray: Optional[str] = typer.Option(None, "--ray", help="Fly on Ray, a task per flight: local, auto or a "
+                                                          "cluster address (docs/scale.md)."),
 ):
     """Fly held-out zigzags with a fallen trunk, a low branch, stacked crates or a parked vehicle on the trail, or
     nothing: did the odometry's obstacle stop hold the drone in front of it, how far away, did it touch it, and
     did it stop where there was nothing."""
+    from .. import cluster
     from ..flight.command import parse_latency_option, resolve_model
     from ..flight.obstacles_experiment import SCENARIOS, ObstaclesConfig, markdown, run_obstacles
     from ..flight.progress import flight_progress
@@ -38,6 +42,10 @@ def obstacles(
     cfg = ObstaclesConfig(scenarios=tuple(scenario) or tuple(SCENARIOS), flights=flights, object_at_m=object_at,
                           distance_m=distance, backend=backend, model=model_path, latency_ms=latency_ms, **kw)
     cfg.validate()
-    table = run_obstacles(cfg, out, progress_ctx=lambda label, goal: flight_progress(label[:28], goal))
+    try:
+        table = run_obstacles(cfg, out, progress_ctx=lambda label, goal: flight_progress(label[:28], goal),
+                              workers=workers, ray=ray)
+    finally:
+        cluster.shutdown()
     print(markdown(table), end="")
     print(f"wrote {out / 'obstacles.md'}, obstacles.json and obstacles.png")

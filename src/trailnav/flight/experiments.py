@@ -394,53 +394,39 @@ def held_out_seeds(n: int, base: int = world_seed("test", HELDOUT_FLIGHTS_K)) ->
     return [base + i for i in range(n)]
 
 
-def same_flight(summary: dict, fc: FlightConfig) -> bool:
-    """Whether a cached flight's summary was flown as ``fc`` asks: the same world, trail, distance, backend,
-    weights (when ``fc`` names them) and latency rule, so a rerun with other settings in the same folder flies
-    again instead of reporting the old flights."""
-    return (summary.get("seed") == fc.seed and summary.get("trail") == fc.trail
-            and summary.get("goal_m") == fc.resolved_distance() and summary.get("backend") == fc.backend
-            and (fc.model is None or summary.get("model") == str(fc.model))
-            and summary.get("latency", {}).get("trailnet") == latency_rule(fc))
-
-
 def run_heldout(out: str | Path, *, seeds: list[int], distance_m: float = 250.0, trail: str = "zigzag",
                 backend: str = "openvino-bf16", model: str | None = None, threads: int | None = None,
                 calib: str | None = None, latency_ms: float | None = None,
-                progress_ctx: Callable | None = None) -> dict:
+                progress_ctx: Callable | None = None, workers: int = 1, ray: str | None = None) -> dict:
     """Fly the same network over several held-out trails (the autonomy target: 100 % on >= 10 zigzags).
     ``latency_ms``: TrailNet's compute latency fixed (None: this machine's measured compute times).
-    Each flight is a run folder OUT/seed-N (topdown.png, summary.json; no video); a rerun skips finished ones
-    unless they were flown under older revisions (``simflight.REVISIONS``), lack what the table reads
-    (``reusable``) or were flown with other weights, backend, trail, distance or latency (``same_flight``).
-    "At 100 %" counts passes only (``flight_at_100pct``)."""
+    Each flight is a run folder OUT/seed-N (topdown.png, summary.json; no video); a rerun skips the flights
+    flown under the same settings and today's revisions (``fleet.cached_summary``). ``workers`` local processes
+    or Ray (``ray``, a cluster address) fly several at once (``fleet.run_flights``). "At 100 %" counts passes
+    only (``flight_at_100pct``)."""
+    from .. import config as config_io
     from .compute import LatencyConfig
+    from .fleet import FlightJob, fly_summary, run_flights
 
-    out = Path(out)
+    out = Path(out).resolve()
     latency = LatencyConfig(trailnet_ms=latency_ms)
     # bad settings are one line, before any flight
     FlightConfig(backend=backend, calib=calib, latency=latency).validate()
     start_run(out, "experiment-heldout", {"seeds": seeds, "distance_m": distance_m, "trail": trail,
                                           "backend": backend, "model": model, "latency": latency.describe()},
               seed=seeds[0] if seeds else None)
-    rows = []
-    for seed in seeds:
-        run_dir = out / f"seed-{seed}"
-        try:
-            s = read_json(run_dir / "summary.json", {})
-        except BadInputError:  # torn by a power cut: that flight is flown again
-            s = {}
-        fc = FlightConfig(seed=seed, trail=trail, distance_m=distance_m, backend=backend, model=model,
-                          threads=threads, calib=calib, latency=latency, video=False, mcap=False)
-        if not (reusable(s) and same_flight(s, fc)):  # not flown yet, or otherwise
-            ctx = progress_ctx(seed_name(seed), distance_m) if progress_ctx else contextlib.nullcontext(None)
-            with ctx as cb:
-                s = SimFlight(fc, run_dir, progress=cb).run()
-        rows.append({**{k: s.get(k) for k in ("seed", "autonomy_pct", "overrides", "distance_m", "completed",
-                                              "mean_abs_lateral_m", "max_abs_lateral_m", "collisions",
-                                              "realtime_factor", "end_reason")},
-                     "world": seed_name(seed), "passed": flight_passed(s), "at_100pct": flight_at_100pct(s)})
-        write_json(out / "heldout.json", {"rows": rows})
+    jobs = [FlightJob(seed_name(seed), str(out / f"seed-{seed}"), config_io.to_dict(FlightConfig(
+        seed=seed, trail=trail, distance_m=distance_m, backend=backend,
+        model=None if model is None else str(Path(model).resolve()), threads=threads, calib=calib,
+        latency=latency, video=False, mcap=False)), k) for k, seed in enumerate(seeds)]
+    landed: dict[int, dict] = {}
+
+    def keep(job, s) -> None:  # the table so far, in seed order, as each flight lands
+        landed[job.index] = heldout_row(s)
+        write_json(out / "heldout.json", {"rows": [landed[k] for k in sorted(landed)]})
+
+    rows = [heldout_row(s) for s in run_flights(fly_summary, jobs, workers=workers, ray=ray,
+                                                 progress_ctx=progress_ctx, on_done=keep)]
     auto = [r["autonomy_pct"] for r in rows]
     table = {"experiment": "heldout", "trail": trail, "distance_m": distance_m, "backend": backend, "model": model,
              "latency": latency.describe(),
@@ -448,3 +434,11 @@ def run_heldout(out: str | Path, *, seeds: list[int], distance_m: float = 250.0,
              "rows": rows}
     write_json(out / "heldout.json", table)
     return table
+
+
+def heldout_row(s: dict) -> dict:
+    """A held-out flight as the table shows it."""
+    return {**{k: s.get(k) for k in ("seed", "autonomy_pct", "overrides", "distance_m", "completed",
+                                     "mean_abs_lateral_m", "max_abs_lateral_m", "collisions", "realtime_factor",
+                                     "end_reason")},
+            "world": seed_name(s["seed"]), "passed": flight_passed(s), "at_100pct": flight_at_100pct(s)}

@@ -13,8 +13,6 @@ flights that are missing or were flown under other settings, revisions or weight
 from __future__ import annotations
 
 import contextlib
-import csv
-import io
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable
@@ -23,7 +21,7 @@ import numpy as np
 
 from .. import splits
 from ..errors import BadInputError
-from ..runs import read_json, start_run, write_bytes_atomic, write_json
+from ..runs import csv_text, read_json, start_run, write_bytes_atomic, write_json
 from .compute import LatencyConfig
 from .simflight import HELD_OUT_SEED_BASE, FlightConfig, SimFlight, flown_under_current_revisions, latency_rule
 
@@ -137,7 +135,7 @@ def run_latency(cfg: LatencyExperimentConfig, out: str | Path, progress_ctx: Cal
         write_json(out / "latency.json", {"experiment": "latency", "config": asdict(cfg), "rows": rows})
     table = {"experiment": "latency", "config": asdict(cfg), "split": "test", "rows": rows}
     write_json(out / "latency.json", table)
-    write_bytes_atomic(out / "latency.csv", _csv(rows).encode())
+    write_bytes_atomic(out / "latency.csv", csv_text(rows, COLUMNS).encode())
     write_bytes_atomic(out / "latency.md", markdown(table).encode())
     plot_latency(out / "latency.png", table)
     return table
@@ -145,14 +143,6 @@ def run_latency(cfg: LatencyExperimentConfig, out: str | Path, progress_ctx: Cal
 
 COLUMNS = ("latency", "flights", "completed", "passed", "mean_autonomy_pct", "min_autonomy_pct", "overrides",
            "collisions", "mean_abs_lateral_m", "estimates_per_s", "capture_to_delivery_p50_ms")
-
-
-def _csv(rows: list[dict]) -> str:
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=COLUMNS, extrasaction="ignore")
-    w.writeheader()
-    w.writerows(rows)
-    return buf.getvalue()
 
 
 def markdown(table: dict) -> str:

@@ -31,7 +31,6 @@ over time) summarise.
 
 from __future__ import annotations
 
-import contextlib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -176,41 +175,57 @@ def _placed_xy(flight: SimFlight, scenario: str):
     return [float(v) for v in flight.world.objects_of(cls)[-1].position[:2]]  # placed after the random ones
 
 
-def run_objects(cfg: ObjectsConfig, out: str | Path, progress_ctx: Callable | None = None) -> dict:
-    out = Path(out)
+def objects_flight(job, progress=None) -> dict:
+    """One flight of the experiment (``fleet``): its row and distance curve, from OUT/<scenario>/seed-N's
+    objects.json when flown before under the same settings and today's simulator, else flown now."""
+    from .. import config as config_io
+    from .fleet import flight_config
+
+    run_dir, scenario = Path(job.folder), job.extra["scenario"]
+    cfg = config_io.from_dict(ObjectsConfig, job.extra["experiment"])
+    cached = read_json(run_dir / "objects.json", {}) if (run_dir / "objects.json").is_file() else {}
+    if cached.get("config") == job.config and flown_under_current_revisions(read_json(run_dir / "summary.json", {})):
+        return {"row": cached["row"], "curve": cached.get("curve", {})}
+    flight = SimFlight(flight_config(job), run_dir, progress=progress)
+    summary = flight.run()
+    arrays = flight.trace.arrays()
+    xy = _placed_xy(flight, scenario)
+    obj_xy = flight.actor.position_at(arrays["t"]) if flight.actor is not None else None
+    row = flight_metrics(scenario, summary, arrays, xy, cfg, flight.events, obj_xy)
+    if xy is None:
+        curve = {}
+    else:
+        oxy = obj_xy if obj_xy is not None else np.tile(xy, (len(arrays["t"]), 1))
+        d = np.hypot(arrays["x"] - oxy[:, 0], arrays["y"] - oxy[:, 1])
+        curve = {"t": [round(float(v), 2) for v in arrays["t"][::4]], "d": [round(float(v), 3) for v in d[::4]]}
+    write_json(run_dir / "objects.json", {"config": job.config, "row": row, "curve": curve})
+    return {"row": row, "curve": curve}
+
+
+def run_objects(cfg: ObjectsConfig, out: str | Path, progress_ctx: Callable | None = None, *, workers: int = 1,
+                ray: str | None = None) -> dict:
+    """Every scenario over the same worlds; ``workers`` local processes or Ray (``ray``) fly several at once
+    (``fleet.run_flights``)."""
+    from .. import config as config_io
+    from .fleet import FlightJob, run_flights
+
+    out = Path(out).resolve()
     cfg.validate()
     start_run(out, "experiment-objects", asdict(cfg), seed=cfg.first_seed)
-    rows, curves = [], {}
-    for scenario in cfg.scenarios:
-        for seed in cfg.seeds():
-            run_dir = out / scenario / f"seed-{seed}"
-            fc = cfg.flight_config(scenario, seed)
-            cached = read_json(run_dir / "objects.json", {}) if (run_dir / "objects.json").is_file() else {}
-            if cached.get("config") == _key(fc) and flown_under_current_revisions(
-                    read_json(run_dir / "summary.json", {})):
-                rows.append(cached["row"])
-                curves[(scenario, seed)] = cached.get("curve", {})
-                continue
-            label = f"{scenario} {splits.describe(seed)['split_index']}"
-            ctx = progress_ctx(label, fc.resolved_distance()) if progress_ctx else contextlib.nullcontext(None)
-            with ctx as cb:
-                flight = SimFlight(fc, run_dir, progress=cb)
-                summary = flight.run()
-            arrays = flight.trace.arrays()
-            xy = _placed_xy(flight, scenario)
-            obj_xy = flight.actor.position_at(arrays["t"]) if flight.actor is not None else None
-            row = flight_metrics(scenario, summary, arrays, xy, cfg, flight.events, obj_xy)
-            if xy is None:
-                curve = {}
-            else:
-                oxy = obj_xy if obj_xy is not None else np.tile(xy, (len(arrays["t"]), 1))
-                d = np.hypot(arrays["x"] - oxy[:, 0], arrays["y"] - oxy[:, 1])
-                curve = {"t": [round(float(v), 2) for v in arrays["t"][::4]],
-                         "d": [round(float(v), 3) for v in d[::4]]}
-            write_json(run_dir / "objects.json", {"config": _key(fc), "row": row, "curve": curve})
-            rows.append(row)
-            curves[(scenario, seed)] = curve
-            write_json(out / "objects.json", {"rows": rows})
+    flights = [(scenario, seed) for scenario in cfg.scenarios for seed in cfg.seeds()]
+    jobs = [FlightJob(f"{scenario} {splits.describe(seed)['split_index']}", str(out / scenario / f"seed-{seed}"),
+                      _key(cfg.flight_config(scenario, seed)), k,
+                      {"scenario": scenario, "experiment": config_io.to_dict(cfg)})
+            for k, (scenario, seed) in enumerate(flights)]
+    landed: dict[int, dict] = {}
+
+    def keep(job, result) -> None:  # the rows so far, as each flight lands
+        landed[job.index] = result["row"]
+        write_json(out / "objects.json", {"rows": [landed[k] for k in sorted(landed)]})
+
+    results = run_flights(objects_flight, jobs, workers=workers, ray=ray, progress_ctx=progress_ctx, on_done=keep)
+    rows = [r["row"] for r in results]
+    curves = {flight: r["curve"] for flight, r in zip(flights, results)}
     table = {"experiment": "objects", "config": asdict(cfg), "scenarios": aggregate(rows), "rows": rows}
     write_json(out / "objects.json", table)
     write_bytes_atomic(out / "objects.md", markdown(table).encode())

@@ -25,7 +25,6 @@ nearest obstacle against the true distance to the object, over the approach) sum
 
 from __future__ import annotations
 
-import contextlib
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable
@@ -131,34 +130,46 @@ def _jsonable(d: dict) -> dict:
     return json.loads(json.dumps(d, default=str))
 
 
-def run_obstacles(cfg: ObstaclesConfig, out: str | Path, progress_ctx: Callable | None = None) -> dict:
+def obstacles_flight(job, progress=None) -> dict:
+    """One flight of the experiment (``fleet``): its row, from its folder when flown before under the same
+    settings and today's simulator (flown.json, series.json), else flown now."""
+    from .fleet import flight_config
+
+    folder, scenario = Path(job.folder), job.extra["scenario"]
+    done = folder / "flown.json"
+    if done.is_file() and (folder / "series.json").is_file():
+        summary = read_json(folder / "summary.json")
+        if read_json(done).get("config") == job.config and flown_under_current_revisions(summary):
+            return flight_row(scenario, summary, read_json(folder / "series.json"))
+    flight = SimFlight(flight_config(job), folder, progress=progress)
+    flight.odometry_outputs = []
+    summary = flight.run()
+    series = flight_series(flight)
+    write_json(folder / "series.json", series)
+    write_json(done, {"config": job.config})
+    return flight_row(scenario, summary, series)
+
+
+def run_obstacles(cfg: ObstaclesConfig, out: str | Path, progress_ctx: Callable | None = None, *,
+                  workers: int = 1, ray: str | None = None) -> dict:
+    """Every scenario over the same worlds; ``workers`` local processes or Ray (``ray``) fly several at once
+    (``fleet.run_flights``)."""
+    from .fleet import FlightJob, run_flights
+
     cfg.validate()
-    out = Path(out)
-    rows = []
-    for scenario in cfg.scenarios:
-        for seed in cfg.seeds():
-            folder = out / scenario / f"seed-{seed}"
-            done = folder / "flown.json"
-            if done.is_file() and (folder / "series.json").is_file():
-                old = read_json(done)
-                summary = read_json(folder / "summary.json")
-                if old.get("config") == _jsonable(asdict(cfg.flight_config(scenario, seed))) and \
-                        flown_under_current_revisions(summary):
-                    rows.append(flight_row(scenario, summary, read_json(folder / "series.json")))
-                    continue
-            fc = cfg.flight_config(scenario, seed)
-            label = f"{scenario} #{splits.index_in_split(seed)}"
-            ctx = progress_ctx(label, cfg.distance_m) if progress_ctx is not None else contextlib.nullcontext()
-            with ctx as cb:
-                flight = SimFlight(fc, folder, progress=cb)
-                flight.odometry_outputs = []
-                summary = flight.run()
-            series = flight_series(flight)
-            write_json(folder / "series.json", series)
-            write_json(done, {"config": _jsonable(asdict(fc))})
-            rows.append(flight_row(scenario, summary, series))
-            table = {"config": asdict(cfg), "rows": rows, "aggregate": aggregate(rows)}
-            write_json(out / "obstacles.json", table)
+    out = Path(out).resolve()
+    flights = [(scenario, seed) for scenario in cfg.scenarios for seed in cfg.seeds()]
+    jobs = [FlightJob(f"{scenario} #{splits.index_in_split(seed)}", str(out / scenario / f"seed-{seed}"),
+                      _jsonable(asdict(cfg.flight_config(scenario, seed))), k, {"scenario": scenario})
+            for k, (scenario, seed) in enumerate(flights)]
+    landed: dict[int, dict] = {}
+
+    def keep(job, row) -> None:  # the table so far, as each flight lands
+        landed[job.index] = row
+        rows = [landed[k] for k in sorted(landed)]
+        write_json(out / "obstacles.json", {"config": asdict(cfg), "rows": rows, "aggregate": aggregate(rows)})
+
+    rows = run_flights(obstacles_flight, jobs, workers=workers, ray=ray, progress_ctx=progress_ctx, on_done=keep)
     table = {"config": asdict(cfg), "rows": rows, "aggregate": aggregate(rows)}
     write_json(out / "obstacles.json", table)
     (out / "obstacles.md").write_text(markdown(table))

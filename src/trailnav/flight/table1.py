@@ -224,16 +224,21 @@ FLIGHT_KEYS = ("autonomy_pct", "overrides", "distance_m", "mean_abs_lateral_m", 
                "end_reason", "realtime_factor")  # kept per flight, with "passed" (experiments.flight_passed)
 
 
-def autonomy(weights: str, cfg: Table1Config, seed: int, progress_ctx=None) -> dict:
-    """One closed-loop flight of these weights on the held-out zigzag of world ``seed``."""
-    import contextlib
+def autonomy_job(weights: str, cfg: Table1Config, seed: int, index: int = 0):
+    """One closed-loop flight of these weights on the held-out zigzag of world ``seed``, as a ``fleet`` job."""
+    from .. import config as config_io
+    from .fleet import FlightJob
 
-    fc = FlightConfig(seed=seed, trail="zigzag", distance_m=cfg.flight_distance_m,
-                      backend=cfg.flight_backend, model=weights, threads=cfg.threads, video=False, mcap=False)
-    ctx = progress_ctx(f"{Path(weights).stem} {seed_name(seed)}", cfg.flight_distance_m) if progress_ctx \
-        else contextlib.nullcontext(None)
-    with ctx as cb:
-        s = SimFlight(fc, None, progress=cb).run()
+    fc = FlightConfig(seed=seed, trail="zigzag", distance_m=cfg.flight_distance_m, backend=cfg.flight_backend,
+                      model=str(Path(weights).resolve()), threads=cfg.threads, video=False, mcap=False)
+    return FlightJob(f"{Path(weights).stem} {seed_name(seed)}", None, config_io.to_dict(fc), index)
+
+
+def autonomy_flight(job, progress=None) -> dict:
+    """A table1 flight (``fleet``): what the table keeps of it (no run folder)."""
+    from .fleet import flight_config
+
+    s = SimFlight(flight_config(job), None, progress=progress).run()
     return {**{k: s[k] for k in FLIGHT_KEYS}, "passed": flight_passed(s), **REVISIONS}
 
 
@@ -260,18 +265,25 @@ def aggregate_flights(flights: dict) -> dict:
                                                                  if not flight_at_100pct(r)]}
 
 
-def _fly_all(row: dict, cfg: Table1Config, progress, progress_ctx, save) -> None:
-    """Fly every seed not yet in row["flights"], saving after each. A flight judged by an older safety pilot
-    (``SAFETY_REVISION``), flown in an older world (``WORLD_REVISION``; none recorded = 1) or recorded without
-    what the aggregate reads (``experiments.reusable``: whether it completed, its collisions, whether it
-    passed) is flown again."""
+def _fly_all(row: dict, cfg: Table1Config, progress, progress_ctx, save, workers: int = 1,
+             ray: str | None = None) -> None:
+    """Fly every seed not yet in row["flights"], saving after each (``workers`` local processes or Ray fly
+    several at once: ``fleet.run_flights``). A flight judged by an older safety pilot (``SAFETY_REVISION``),
+    flown in an older world (``WORLD_REVISION``; none recorded = 1) or recorded without what the aggregate reads
+    (``experiments.reusable``: whether it completed, its collisions, whether it passed) is flown again."""
+    from .fleet import run_flights
+
     flights = row.setdefault("flights", {})
-    for seed in flight_seeds(cfg):
-        if reusable(flights.get(str(seed), {}), also=("passed",)):
-            continue
-        _log(progress, f"autonomy flight {row['arch']} seed {seed} ({seed_name(seed)})")
-        flights[str(seed)] = autonomy(row["weights"], cfg, seed, progress_ctx)
-        save()
+    todo = [seed for seed in flight_seeds(cfg) if not reusable(flights.get(str(seed), {}), also=("passed",))]
+    if todo:
+        _log(progress, f"autonomy flights {row['arch']}: {', '.join(seed_name(s) for s in todo)}")
+        jobs = [autonomy_job(row["weights"], cfg, seed, k) for k, seed in enumerate(todo)]
+
+        def keep(job, result) -> None:
+            flights[str(todo[job.index])] = result
+            save()
+
+        run_flights(autonomy_flight, jobs, workers=workers, ray=ray, progress_ctx=progress_ctx, on_done=keep)
     chosen = {str(s): flights[str(s)] for s in flight_seeds(cfg)}
     row["flight"] = aggregate_flights(chosen)
 
@@ -340,7 +352,8 @@ def _check_rerun(rows: dict, old_cfg: dict, cfg: Table1Config, out: Path) -> Non
 
 
 def run_table1(cfg: Table1Config, out: str | Path, progress: Callable[[str], None] | None = None,
-               progress_ctx=None) -> dict:
+               progress_ctx=None, *, workers: int = 1, ray: str | None = None) -> dict:
+    """The table (see the module); ``workers`` / ``ray``: how its autonomy flights fly (``fleet.run_flights``)."""
     from .. import nets
 
     out = Path(out)
@@ -384,7 +397,7 @@ def run_table1(cfg: Table1Config, out: str | Path, progress: Callable[[str], Non
             row["accuracy"] = accuracy(row["weights"], held)
             save()
         if "autonomy" not in cfg.skip:
-            _fly_all(row, cfg, progress, progress_ctx, save)
+            _fly_all(row, cfg, progress, progress_ctx, save, workers, ray)
         save()
     (out / "table1.md").write_text(markdown(rows, cfg))
     return {"experiment": "table1", "config": dataclasses.asdict(cfg), "rows": rows}

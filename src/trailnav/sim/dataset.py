@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import cluster
 from ..config import override, to_dict
 from ..errors import BadInputError, TrailnavError
 from ..runs import write_bytes_atomic
@@ -212,29 +213,11 @@ def _init_worker(queue, single_thread: bool):
 def _worker(args):
     out, cfg_dict, i = args
     cfg = DatasetConfig(**cfg_dict)
-    _maybe_crash_for_test(i)
+    cluster.maybe_crash_for_test(i)
     try:
         return i, render_trail(Path(out), cfg, i, progress=lambda k: _queue.put(k)), None
     except Exception as e:  # reported by the parent after the other trails finish
         return i, 0, f"{type(e).__name__}: {e}".splitlines()[0]
-
-
-def _maybe_crash_for_test(i: int) -> None:
-    """Test hook: TRAILNAV_TEST_CRASH_ONCE="<trail>:<marker file>[,<trail>:<marker>...]" kills the worker (like a
-    native segfault) the first time it starts that trail; the marker file makes it happen once across processes.
-    An empty marker ("<trail>:") crashes every time."""
-    spec = os.environ.get("TRAILNAV_TEST_CRASH_ONCE")
-    if not spec:
-        return
-    for item in spec.split(","):
-        trail, marker = item.split(":", 1)
-        if int(trail) != i:
-            continue
-        if not marker:
-            os._exit(139)
-        if not os.path.exists(marker):
-            Path(marker).write_text("crashed\n")
-            os._exit(139)
 
 
 def _render_pool(out: Path, cfg: DatasetConfig, todo: list[int], workers: int, bar) -> list[tuple[int, str]]:
@@ -286,13 +269,11 @@ def _render_pool(out: Path, cfg: DatasetConfig, todo: list[int], workers: int, b
 
 def _ray_trail(out: str, cfg_dict: dict, i: int) -> tuple[int, int]:
     """One trail as a Ray task (``trailnav.cluster``): the same files as a local worker writes."""
-    _maybe_crash_for_test(i)
+    cluster.maybe_crash_for_test(i)
     return i, render_trail(Path(out), DatasetConfig(**cfg_dict), i)
 
 
 def _render_ray(out: Path, cfg: DatasetConfig, todo: list[int], address: str, bar) -> None:
-    from .. import cluster
-
     cluster.run_tasks(address, _ray_trail, [(str(out.resolve()), to_dict(cfg), i) for i in todo],
                       on_done=lambda r: bar.update(r[1]))
 
@@ -371,8 +352,6 @@ def write_dataset(out: str | Path, cfg: DatasetConfig, workers: int = 0, progres
                   ray: str | None = None) -> dict:
     """Render (or finish) a dataset; returns the summary also written to DIR/dataset.json. ``ray``: a Ray
     address (``trailnav.cluster``): one task per trail there instead of ``workers`` local processes."""
-    from .. import cluster
-
     ray = cluster.check_address(ray)
     from tqdm import tqdm
 
