@@ -34,6 +34,9 @@ def eval_cmd(
                                                      "openvino-int8: what quantization costs; see trailnav predict)"),
     calib: Optional[Path] = typer.Option(None, help="calibration frames for --backend openvino-int8 (a folder; "
                                                     "not the evaluation data)"),
+    ray: Optional[str] = typer.Option(None, "--ray", help="predict on Ray, a task per 16 batches: local, auto or a "
+                                                          "cluster address (docs/scale.md); the folders must be "
+                                                          "where the workers see them"),
 ):
     """Evaluate a model: one JSON line {"vo": {...}, "lo": {...}} and a reliability (calibration) plot."""
     from ..deploy.calib_option import check_calib
@@ -66,10 +69,19 @@ def eval_cmd(
         net, meta = load_for_inference(path, mirror)
         mirrored = isinstance(net, MirrorAveraged)
     paths = [p for v in data for p in v.split(",") if p]
-    result = evaluate_model(net, paths, trails=D.resolve_split(split, "test"),
-                            filelist=D.read_filelist(filelist) if filelist else None, batch_size=batch_size,
-                            workers=workers, precision=precision, max_per_class=max_per_class,
-                            progress=not as_json, breakdown=breakdown)
+    from .. import cluster
+
+    if ray is not None:  # each task loads the model from where the workers see it
+        paths = [str(Path(p).resolve()) for p in paths]
+    try:
+        result = evaluate_model(net, paths, trails=D.resolve_split(split, "test"),
+                                filelist=D.read_filelist(filelist) if filelist else None, batch_size=batch_size,
+                                workers=workers, precision=precision, max_per_class=max_per_class,
+                                progress=not as_json, breakdown=breakdown, ray=cluster.check_address(ray),
+                                ray_model={"weights": str(Path(path).resolve()), "mirror": mirror,
+                                           "backend": backend, "calib": str(calib) if calib else None})
+    finally:
+        cluster.shutdown()
     worlds = describe_splits(result["splits"])  # which worlds (or footage) every number below was measured on
     calibration_plot(result, out_plot, title=f"{path.name}{suffix} on {worlds}")
     if as_json:

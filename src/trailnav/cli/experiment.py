@@ -48,6 +48,9 @@ def disturbance(
                                              "50 and 80 % of it."),
     threads: Optional[int] = typer.Option(None, help="Threads for training the baselines."),
     no_oracle: bool = typer.Option(False, help="Leave out the ground-truth reference controllers."),
+    workers: int = typer.Option(1, help="Local processes flying at once."),
+    ray: Optional[str] = typer.Option(None, "--ray", help="Fly on Ray, a task per flight: local, auto or a "
+                                                          "cluster address (docs/scale.md)."),
 ):
     """The paper's Fig. 7: a straight 2 m wide trail at 2 m/s and 2 m altitude; a 2 s rotation injected left or
     right at three points (20, 50 and 80 % of --length); the 6-class TrailNet against separately trained 3-class
@@ -76,7 +79,13 @@ def disturbance(
                             f"controllers: nothing to fly (add --net LABEL=WEIGHTS)")
     cfg.contenders = contenders
     print(f"world: seed {cfg.seed} ({seed_name(cfg.seed)}), straight {cfg.trail_width_m:g} m trail, {length:g} m")
-    table = run_disturbance(cfg, out, progress_ctx=lambda label, goal: flight_progress(label[:28], goal))
+    from .. import cluster
+
+    try:
+        table = run_disturbance(cfg, out, progress_ctx=lambda label, goal: flight_progress(label[:28], goal),
+                                workers=workers, ray=ray)
+    finally:
+        cluster.shutdown()
     width = max(len(r["label"]) for r in table["results"])
     for r in table["results"]:
         rec = ", ".join("-" if d["recovery_s"] is None else f"{d['recovery_s']:.1f}s" for d in r["disturbances"])

@@ -298,14 +298,19 @@ def disturbance_contenders(out: str | Path, model: str | None = None, backend: s
     return default_contenders(model, backend, extra, ablation=ablation)
 
 
-def run_disturbance(cfg: DisturbanceConfig, out: str | Path, progress_ctx: Callable | None = None) -> dict:
+def run_disturbance(cfg: DisturbanceConfig, out: str | Path, progress_ctx: Callable | None = None, *,
+                    workers: int = 1, ray: str | None = None) -> dict:
     """Fly every contender over the same world with the same disturbances (no contenders: the TrailNet and the
     references, ``default_contenders``; ``disturbance_contenders`` adds the 3-class networks).
     ``progress_ctx(label, goal_m)`` returns a context manager yielding a progress callback (see
-    ``trailnav.flight.progress``)."""
+    ``trailnav.flight.progress``); ``workers`` local processes or Ray (``ray``) fly several contenders at once
+    (``fleet.run_flights``)."""
+    from .. import config as config_io
+    from ..deploy.weights import read_header
+    from .fleet import FlightJob, run_flights
+
     out = Path(out)
     contenders = cfg.contenders or default_contenders()
-    from ..deploy.weights import read_header
 
     # every check before the run folder and the first progress bar: one line, not a folder holding run.json
     cfg = cfg.checked()  # with its marks, recorded as flown
@@ -314,51 +319,33 @@ def run_disturbance(cfg: DisturbanceConfig, out: str | Path, progress_ctx: Calla
         if c.model is not None:
             read_header(c.model)
     start_run(out, "experiment-disturbance", {"experiment": dataclasses.asdict(cfg)}, seed=cfg.seed)
-    results, panels = [], []
-    for c in contenders:
-        record_path, key = out / "contenders" / f"{_slug(c.label)}.json", _contender_key(cfg, c)
+    records, jobs = {}, []
+    for k, c in enumerate(contenders):
+        record_path, key = out.resolve() / "contenders" / f"{_slug(c.label)}.json", _contender_key(cfg, c)
         try:
             record = read_json(record_path, {})
         except BadInputError:  # torn by a power cut: that contender flies again
             record = {}
         if record.get("key") == key:  # flown by a killed or earlier run under the same settings and code
-            results.append(record["result"])
-            panels.append({**record["panel"], "s": np.asarray(record["panel"]["s"]),
-                           "lateral": np.asarray(record["panel"]["lateral"])})
+            records[k] = record
             continue
         fc = FlightConfig(seed=cfg.seed, trail="straight", distance_m=cfg.length_m, trail_width_m=cfg.trail_width_m,
                           altitude_m=cfg.altitude_m, waypoint_distance_m=cfg.waypoint_distance_m,
-                          backend=c.backend, model=c.model, beta2_deg=10.0 if c.use_lateral else 0.0,
+                          backend=c.backend, model=None if c.model is None else str(Path(c.model).resolve()),
+                          beta2_deg=10.0 if c.use_lateral else 0.0,
                           safety=SafetyConfig(enabled=False), video=False, mcap=False,
                           camera_width=cfg.camera_width, camera_height=cfg.camera_height,
                           disturbances=tuple(cfg.marks), disturbance_duration_s=cfg.duration_s,
                           disturbance_rate_dps=cfg.rate_dps, render=c.backend not in ("oracle", "oracle-3class"))
-        ctx = progress_ctx(c.label, cfg.length_m) if progress_ctx else contextlib.nullcontext(None)
-        with ctx as cb:
-            flight = SimFlight(fc, None, progress=cb)
-            summary = flight.run()
-        arrays = flight.trace.arrays()
-        rows = disturbance_metrics(arrays, flight.disturbance_log, recover_lateral_m=cfg.recover_lateral_m,
-                                   recover_yaw_deg=cfg.recover_yaw_deg, recover_hold_s=cfg.recover_hold_s)
-        rec = [r["recovery_s"] for r in rows]
-        results.append({
-            "label": c.label, "classes": c.classes, "training": c.training, "role": c.role,
-            "backend": c.backend, "model": summary.get("model"), "steering_heads":
-                "vo+lo" if c.use_lateral else "vo", "disturbances": rows,
-            "mean_recovery_s": round(float(np.mean(rec)), 3) if rec and all(r is not None for r in rec) else None,
-            "recovered": sum(r is not None for r in rec), "max_deviation_m": max((r["max_deviation_m"] for r in rows),
-                                                                                  default=None),
-            "collisions": summary["collisions"], "completed": bool(summary.get("completed")),
-            "passed": flight_passed(summary), "end_reason": summary["end_reason"],
-            "mean_speed_mps": summary["mean_speed_mps"], "distance_m": summary["distance_m"]})
-        short = f" ({len(rows)} of {len(cfg.marks)} injected)" if len(rows) < len(cfg.marks) else ""
-        panels.append({"label": f"{c.label}: recovery "
-                                + ", ".join("-" if r is None else f"{r:.1f}s" for r in rec) + short,
-                       "role": c.role, "s": arrays["s"], "lateral": arrays["lateral"]})
-        record_path.parent.mkdir(exist_ok=True)
-        write_json(record_path, {"key": key, "result": results[-1],  # each contender kept as it lands
-                                 "panel": {"label": panels[-1]["label"], "role": c.role, "s": arrays["s"].tolist(),
-                                           "lateral": arrays["lateral"].tolist()}})
+        jobs.append(FlightJob(c.label, None, config_io.to_dict(fc), k,
+                              {"contender": dataclasses.asdict(c), "record": str(record_path), "key": key,
+                               "recover": [cfg.recover_lateral_m, cfg.recover_yaw_deg, cfg.recover_hold_s],
+                               "marks": len(cfg.marks)}))
+    flown = run_flights(disturbance_flight, jobs, workers=workers, ray=ray, progress_ctx=progress_ctx)
+    records.update({job.index: record for job, record in zip(jobs, flown)})
+    results = [records[k]["result"] for k in range(len(contenders))]
+    panels = [{**records[k]["panel"], "s": np.asarray(records[k]["panel"]["s"]),
+               "lateral": np.asarray(records[k]["panel"]["lateral"])} for k in range(len(contenders))]
     table = {"experiment": "disturbance", "world": seed_name(cfg.seed), "config": dataclasses.asdict(cfg),
              "results": results}
     write_json(out / "disturbance.json", table)
@@ -368,6 +355,40 @@ def run_disturbance(cfg: DisturbanceConfig, out: str | Path, progress_ctx: Calla
                            f"({', '.join(side for _, side in cfg.marks)}); straight {cfg.trail_width_m:g} m trail, "
                            f"{cfg.length_m:g} m, {cfg.altitude_m:g} m altitude, ~2 m/s")
     return table
+
+
+def disturbance_flight(job, progress=None) -> dict:
+    """One contender's flight (``fleet``): its result row and its panel of the plot, kept in OUT/contenders as it
+    lands."""
+    from .fleet import flight_config
+
+    c = Contender(**job.extra["contender"])
+    recover_lateral_m, recover_yaw_deg, recover_hold_s = job.extra["recover"]
+    flight = SimFlight(flight_config(job), None, progress=progress)
+    summary = flight.run()
+    arrays = flight.trace.arrays()
+    rows = disturbance_metrics(arrays, flight.disturbance_log, recover_lateral_m=recover_lateral_m,
+                               recover_yaw_deg=recover_yaw_deg, recover_hold_s=recover_hold_s)
+    rec = [r["recovery_s"] for r in rows]
+    result = {
+        "label": c.label, "classes": c.classes, "training": c.training, "role": c.role,
+        "backend": c.backend, "model": summary.get("model"), "steering_heads":
+            "vo+lo" if c.use_lateral else "vo", "disturbances": rows,
+        "mean_recovery_s": round(float(np.mean(rec)), 3) if rec and all(r is not None for r in rec) else None,
+        "recovered": sum(r is not None for r in rec), "max_deviation_m": max((r["max_deviation_m"] for r in rows),
+                                                                              default=None),
+        "collisions": summary["collisions"], "completed": bool(summary.get("completed")),
+        "passed": flight_passed(summary), "end_reason": summary["end_reason"],
+        "mean_speed_mps": summary["mean_speed_mps"], "distance_m": summary["distance_m"]}
+    marks = job.extra["marks"]
+    short = f" ({len(rows)} of {marks} injected)" if len(rows) < marks else ""
+    record = {"key": job.extra["key"], "result": result,
+              "panel": {"label": f"{c.label}: recovery " + ", ".join("-" if r is None else f"{r:.1f}s" for r in rec)
+                                 + short, "role": c.role, "s": arrays["s"].tolist(),
+                        "lateral": arrays["lateral"].tolist()}}
+    Path(job.extra["record"]).parent.mkdir(parents=True, exist_ok=True)
+    write_json(job.extra["record"], record)  # each contender kept as it lands
+    return record
 
 
 def _slug(label: str) -> str:

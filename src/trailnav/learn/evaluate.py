@@ -89,11 +89,13 @@ def head_report(probs: np.ndarray, labels: np.ndarray, bins: int = 10) -> dict:
 def evaluate_model(model, data: Sequence[str | Path], *, trails: Sequence[str] | None = None,
                    filelist: dict | None = None, batch_size: int = 32, workers: int = 2, precision: str = "32",
                    max_per_class: int | None = None, seed: int = 0, progress: bool = False,
-                   breakdown: bool = False) -> dict:
+                   breakdown: bool = False, ray: str | None = None, ray_model: dict | None = None) -> dict:
     """Evaluate on folders; returns {"vo": report, "lo": report, "bad_images": k, "splits": {folder: {origin:
     trails}}} for the heads present (origins: ``trailnav.learn.origins``).
     ``breakdown`` adds ``result["breakdown"]``: error rates by the frames' continuous labels (simulator
-    datasets; see trailnav.learn.breakdown)."""
+    datasets; see trailnav.learn.breakdown). ``ray``: a Ray address (``trailnav.cluster``): the frames are
+    predicted there in shards (``predict_on_ray``; ``ray_model``: how each task loads the model), the same
+    numbers as here."""
     samples = D.scan_many(list(data), trails=trails, filelist=filelist)
     splits = O.data_splits(list(data), trails)
     if max_per_class:
@@ -102,7 +104,10 @@ def evaluate_model(model, data: Sequence[str | Path], *, trails: Sequence[str] |
     label_table = None
     if breakdown:  # read (and check) every labels.csv before the inference pass, not after it
         label_table = read_frame_labels(list(data))
-    probs, vo, lo, bad = predict(model, samples, batch_size, workers, precision, progress)
+    if ray is not None:
+        probs, vo, lo, bad = predict_on_ray(ray, ray_model or {}, samples, batch_size, precision, progress)
+    else:
+        probs, vo, lo, bad = predict(model, samples, batch_size, workers, precision, progress)
     result: dict = {}
     for head, labels in (("vo", vo), ("lo", lo)):
         if (labels != IGNORE).any():
@@ -119,6 +124,62 @@ def evaluate_model(model, data: Sequence[str | Path], *, trails: Sequence[str] |
         heads = {h: y for h, y in (("vo", vo), ("lo", lo)) if h in result}
         result["breakdown"] = error_breakdown(kept, probs, heads, list(data), table=label_table)
     return result
+
+
+SHARD_BATCHES = 16  # batches per Ray task: seconds of work each, so a task's ~15 ms overhead is lost in it
+
+
+def predict_on_ray(address: str, spec: dict, samples: Sequence[D.Sample], batch_size: int = 32,
+                   precision: str = "32", progress: bool = False):
+    """``predict`` in Ray tasks of ``SHARD_BATCHES`` batches each, put back in order. A shard starts at a
+    multiple of the batch size, so every batch is the one a local run makes and the numbers are the same.
+    ``spec``: {"weights": path, "mirror": bool or None, "backend": name or None, "calib": folder or None}."""
+    from .. import cluster
+
+    if not spec.get("weights"):
+        raise BadInputError("eval --ray needs the weights' path (each task loads the model itself)")
+    step = SHARD_BATCHES * batch_size
+    shards = [(spec, list(samples[i:i + step]), batch_size, precision, i) for i in range(0, len(samples), step)]
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(samples), desc="eval (ray)", unit="frame")
+    try:
+        parts = cluster.run_tasks(address, _predict_shard, shards,
+                                  on_done=(lambda r: bar.update(r[4])) if bar is not None else None)
+    finally:
+        if bar is not None:
+            bar.close()
+    got = [p for p in parts if p[0] is not None]
+    if not got:
+        raise BadInputError(f"none of the {len(samples)} images to evaluate could be read")
+    bad = [i for p in parts for i in p[3]]
+    return (np.concatenate([p[0] for p in got]), np.concatenate([p[1] for p in got]),
+            np.concatenate([p[2] for p in got]), bad)
+
+
+def _predict_shard(spec: dict, samples: list, batch_size: int, precision: str, start: int):
+    """One Ray task of ``predict_on_ray``: (probs, vo, lo, bad indices in the whole list, frames) or Nones when
+    none of its images could be read."""
+    import os
+
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    torch.set_num_threads(1)  # one CPU per task, as Ray counts it
+    if spec.get("backend"):
+        from ..deploy.backends import create_backend
+
+        model = create_backend(spec["backend"], spec["weights"], mirror=spec.get("mirror"),
+                               calib=spec.get("calib"), threads=1)
+    else:
+        from ..deploy.weights import load_for_inference
+
+        model, _ = load_for_inference(spec["weights"], spec.get("mirror"))
+    try:
+        probs, vo, lo, bad = predict(model, samples, batch_size, 0, precision)
+    except BadInputError:  # every image of this shard unreadable: the others may still be
+        return None, None, None, [start + i for i in range(len(samples))], len(samples)
+    return probs, vo, lo, [start + i for i in bad], len(samples)
 
 
 def _subsample(samples, max_per_class: int, seed: int):
