@@ -39,6 +39,8 @@ def train_detector_cmd(
     precision: str = typer.Option("auto", help="auto | bf16-mixed | 32-true | 16-mixed (GPU)"),
     accelerator: str = typer.Option("auto", help="auto | cpu | gpu"),
     devices: str = typer.Option("auto", help="number of devices or 'auto'"),
+    num_nodes: int = typer.Option(1, help="machines (Lightning's multi-node DDP; docs/scale.md)"),
+    strategy: str = typer.Option("auto", help="auto | ddp | ..."),
     workers: int = typer.Option(2, help="DataLoader worker processes"),
     max_steps: int = typer.Option(-1, help="stop after this many optimiser steps (-1: epochs decide)"),
     max_minutes: Optional[float] = typer.Option(None, help="wall-clock budget in minutes"),
@@ -65,7 +67,8 @@ def train_detector_cmd(
                               init=str(init) if init else None, class_map=tuple(class_map), epochs=epochs,
                               batch_size=batch_size, lr=lr, weight_decay=weight_decay, warmup_steps=warmup_steps,
                               coord_scale=coord_scale, noobj_scale=noobj_scale, hflip=hflip, jitter=jitter, zoom=zoom,
-                              precision=precision, accelerator=accelerator, devices=devices, workers=workers,
+                              precision=precision, accelerator=accelerator, devices=devices, num_nodes=num_nodes,
+                              strategy=strategy, workers=workers,
                               max_steps=max_steps, max_minutes=max_minutes, limit_train_batches=ltb,
                               limit_val_batches=lvb, checkpoint_every_steps=checkpoint_every,
                               log_every_steps=log_every, seed=seed, resume=resume, threads=threads)

@@ -348,7 +348,7 @@ class DetectorTask(L.LightningModule):
             return None
         y = self(batch["image"])
         out = yolo_loss(y, self.layout, batch["boxes"], batch["labels"], batch["ignore"], self.loss_cfg)
-        self.log("val/loss", out["loss"], prog_bar=True, batch_size=n)
+        self.log("val/loss", out["loss"], prog_bar=True, batch_size=n, sync_dist=True)
         values = y.detach().float().cpu().numpy()
         for i, v in zip(batch["index"].tolist(), values):
             im = self.val_images[i]
@@ -356,16 +356,24 @@ class DetectorTask(L.LightningModule):
                                                  prob_threshold=EVAL_THRESHOLD, iou_threshold=EVAL_IOU, nms=EVAL_NMS)
 
     def on_validation_epoch_end(self) -> None:
-        scored = [im for im in self.val_images if im.image_id in self._val_rows]
+        rows = self._val_rows
+        if self.trainer.world_size > 1:  # under DDP each rank scored its shard: the metrics are over all of them
+            import torch.distributed as dist
+
+            parts = [None] * self.trainer.world_size
+            dist.all_gather_object(parts, rows)
+            rows = {k: v for part in parts for k, v in part.items()}
+        scored = [im for im in self.val_images if im.image_id in rows]
         if not scored or not any(len(im.labels) for im in scored):
             return
-        m = coco_metrics(scored, self._val_rows)
-        self.log("val/map50", m["map50"], prog_bar=True)
-        self.log("val/map", m["map"])
+        m = coco_metrics(scored, rows)
+        sync = self.trainer.world_size > 1  # the same value on every rank: Lightning asks for it to be said so
+        self.log("val/map50", m["map50"], prog_bar=True, sync_dist=sync)
+        self.log("val/map", m["map"], sync_dist=sync)
         if m["stop_classes_ap50"] is not None:
-            self.log("val/stop_ap50", m["stop_classes_ap50"])
+            self.log("val/stop_ap50", m["stop_classes_ap50"], sync_dist=sync)
         if m["person_ap50"] is not None:
-            self.log("val/person_ap50", m["person_ap50"])
+            self.log("val/person_ap50", m["person_ap50"], sync_dist=sync)
 
 
 class ExportDetector(T.ExportWeights):
