@@ -32,17 +32,27 @@ def check_address(address: str | None) -> str | None:
     return a
 
 
+_started: list = []  # the Ray instance connect() started or joined (shutdown() ends only that one)
+
+
+def init_kwargs() -> dict:
+    """``ray.init``'s settings for trailnav's tasks: the workers' environment (``WORKER_ENV``, and the tests'
+    crash hook when set), no dashboard, the workers' logs kept off the terminal."""
+    crash = os.environ.get("TRAILNAV_TEST_CRASH_ONCE")
+    env = {"env_vars": {**WORKER_ENV, **({"TRAILNAV_TEST_CRASH_ONCE": crash} if crash else {})}}
+    return {"runtime_env": env, "log_to_driver": False, "include_dashboard": False}
+
+
 def connect(address: str):
-    """Start or join Ray for this run; a one-line error when Ray is missing or the cluster does not answer."""
+    """Start or join Ray for this run; a one-line error when Ray is missing or the cluster does not answer. A Ray
+    already initialised in this process (by the caller's own code) is used as it is."""
     try:
         import ray
     except ImportError:
         raise BadInputError("--ray needs Ray: pip install 'trailnav[cluster]' (or pip install ray)") from None
     if ray.is_initialized():
         return ray
-    env = {"env_vars": {**WORKER_ENV, **({"TRAILNAV_TEST_CRASH_ONCE": os.environ["TRAILNAV_TEST_CRASH_ONCE"]}
-                                         if "TRAILNAV_TEST_CRASH_ONCE" in os.environ else {})}}
-    kw = {"runtime_env": env, "log_to_driver": False, "include_dashboard": False}
+    kw = init_kwargs()
     try:
         if address == "local":
             cpus = os.environ.get("TRAILNAV_RAY_CPUS")
@@ -51,6 +61,7 @@ def connect(address: str):
             ray.init(address=address, **kw)
     except (ConnectionError, RuntimeError, ValueError) as e:
         raise BadInputError(f"--ray {address}: {str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
+    _started.append(address)
     return ray
 
 
@@ -81,16 +92,17 @@ def run_tasks(address: str, fn: Callable, args: Iterable[tuple], on_done: Callab
     return results
 
 
-def maybe_crash_for_test(i: int) -> None:
+def maybe_crash_for_test(task: str) -> None:
     """Test hook: TRAILNAV_TEST_CRASH_ONCE="<task>:<marker file>[,<task>:<marker>...]" kills the worker (like a
-    native segfault) the first time it starts that task (a trail, a flight: its index in the run); the marker file
-    makes it happen once across processes. An empty marker ("<task>:") crashes every time."""
+    native segfault) the first time it starts that task ("trail-2": a dataset's trail 2, "flight-1": the second
+    flight of an experiment); the marker file makes it happen once across processes. An empty marker
+    ("<task>:") crashes every time."""
     spec = os.environ.get("TRAILNAV_TEST_CRASH_ONCE")
     if not spec:
         return
     for item in spec.split(","):
-        task, marker = item.split(":", 1)
-        if int(task) != i:
+        name, marker = item.split(":", 1)
+        if name != task:
             continue
         if not marker:
             os._exit(139)
@@ -101,9 +113,11 @@ def maybe_crash_for_test(i: int) -> None:
 
 
 def shutdown() -> None:
-    try:
-        import ray
-    except ImportError:
+    """End the Ray instance ``connect`` started or joined for this run (one the caller's code started is left)."""
+    if not _started:
         return
+    _started.clear()
+    import ray
+
     if ray.is_initialized():
         ray.shutdown()

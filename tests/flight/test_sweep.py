@@ -7,7 +7,6 @@ from pathlib import Path
 
 import pytest
 
-from trailnav import cluster
 from trailnav.errors import BadInputError
 from trailnav.flight.sweep import SweepConfig, parse_axis, run_sweep, settings, wilson
 
@@ -57,23 +56,17 @@ def _traces(folder: Path) -> dict:
 
 
 @pytest.mark.slow
-def test_a_sweep_is_the_same_flights_serially_in_processes_and_on_ray_though_a_worker_died(tmp_path, monkeypatch):
+def test_a_sweep_is_the_same_flights_serially_in_processes_and_on_ray_though_a_worker_died(tmp_path, ray_local):
     """Two worlds x two latencies on ground truth (30 m): the same table and the same trace bytes serially, in
     two local processes and on a local Ray cluster of 2 CPUs where flight 1's worker dies once (os._exit, as a
-    native crash): Ray flies it again, once. A rerun over a finished folder flies nothing."""
+    native crash; the ``ray_local`` fixture): Ray flies it again, once. A rerun over a finished folder flies
+    nothing."""
     cfg = SweepConfig(worlds=2, distance_m=30.0, backends=("oracle",), vary=("latency.trailnet_ms=0,300",))
     serial = run_sweep(cfg, tmp_path / "serial", progress=False)
     assert [s["flights"] for s in serial["settings"]] == [2, 2]
     run_sweep(cfg, tmp_path / "pool", workers=2, progress=False)
-    marker = tmp_path / "crashed"
-    monkeypatch.setenv("TRAILNAV_TEST_CRASH_ONCE", f"1:{marker}")
-    monkeypatch.setenv("TRAILNAV_RAY_CPUS", "2")
-    cluster.shutdown()  # the workers take the crash setting from a fresh Ray instance's environment
-    try:
-        on_ray = run_sweep(cfg, tmp_path / "ray", ray="local", progress=False)
-    finally:
-        cluster.shutdown()
-    assert marker.exists()  # the worker did die
+    on_ray = run_sweep(cfg, tmp_path / "ray", ray="local", progress=False)
+    assert ray_local["flight-1"].exists()  # the worker did die
     assert _rows(tmp_path / "serial") == _rows(tmp_path / "pool") == _rows(tmp_path / "ray")
     assert on_ray["settings"] == serial["settings"]
     traces = _traces(tmp_path / "serial")
@@ -81,7 +74,6 @@ def test_a_sweep_is_the_same_flights_serially_in_processes_and_on_ray_though_a_w
     # latency changes the flight (the table is not four copies of one flight)
     assert traces[next(k for k in traces if "=0/" in k)] != traces[next(k for k in traces if "=300/" in k)]
     mtimes = {p: p.stat().st_mtime_ns for p in (tmp_path / "ray").rglob("trace.csv")}
-    monkeypatch.delenv("TRAILNAV_TEST_CRASH_ONCE")
     run_sweep(cfg, tmp_path / "ray", progress=False)
     assert {p: p.stat().st_mtime_ns for p in mtimes} == mtimes  # nothing flown again
     assert os.path.getsize(tmp_path / "ray" / "sweep.png") > 10_000

@@ -4,14 +4,13 @@ evaluation gives, an unreadable image counted once."""
 import pytest
 from learn_data import make_idsia, make_lateral
 
-from trailnav import cluster
 from trailnav.deploy.weights import default_model_path, load_for_inference
 from trailnav.learn.evaluate import evaluate_model
 
 pytestmark = pytest.mark.slow
 
 
-def test_an_evaluation_on_ray_is_the_local_one(tmp_path, monkeypatch):
+def test_an_evaluation_on_ray_is_the_local_one(tmp_path, ray_local):
     idsia, lateral = make_idsia(tmp_path / "idsia", n=8), make_lateral(tmp_path / "lateral", n=8)
     broken = next(idsia.rglob("*.jpg"))
     broken.write_bytes(b"not a jpeg")
@@ -19,11 +18,8 @@ def test_an_evaluation_on_ray_is_the_local_one(tmp_path, monkeypatch):
     model, _ = load_for_inference(weights, None)
     data = [str(idsia), str(lateral)]
     local = evaluate_model(model, data, batch_size=2, workers=0)
-    monkeypatch.setenv("TRAILNAV_RAY_CPUS", "2")
-    try:  # batch size 2: 32 frames a task, so the 72 frames are three tasks
-        on_ray = evaluate_model(model, data, batch_size=2, ray="local", ray_model={"weights": weights})
-    finally:
-        cluster.shutdown()
+    # batch size 2: 32 frames a task, so the 72 frames are three tasks
+    on_ray = evaluate_model(model, data, batch_size=2, ray="local", ray_model={"weights": weights})
     assert local["bad_images"] == on_ray["bad_images"] == 1
     for head in ("vo", "lo"):
         a, b = local[head], on_ray[head]

@@ -121,7 +121,7 @@ def test_a_worker_that_dies_is_replaced_and_its_trail_rendered_again(tmp_path, m
     # A native crash (os._exit in the worker, as a GL segfault would) breaks the process pool; the unfinished
     # trail must be rendered again in a fresh pool instead of the parent waiting forever.
     marker = tmp_path / "crashed"
-    monkeypatch.setenv("TRAILNAV_TEST_CRASH_ONCE", f"2:{marker}")
+    monkeypatch.setenv("TRAILNAV_TEST_CRASH_ONCE", f"trail-2:{marker}")
     out = tmp_path / "ds"
     summary = write_dataset(out, _small("idsia", trails=3, k=2), workers=2, progress=False)
     assert marker.exists()  # the crash did happen
@@ -135,7 +135,7 @@ def test_rare_worker_deaths_never_end_a_long_run(tmp_path, monkeypatch):
     from trailnav.sim import dataset as D
 
     crashes = [(i, tmp_path / f"crashed{i}") for i in (2, 3, 4, 5)]
-    monkeypatch.setenv("TRAILNAV_TEST_CRASH_ONCE", ",".join(f"{i}:{m}" for i, m in crashes))
+    monkeypatch.setenv("TRAILNAV_TEST_CRASH_ONCE", ",".join(f"trail-{i}:{m}" for i, m in crashes))
     monkeypatch.setattr(D, "MAX_POOL_RESTARTS", 1)
     out = tmp_path / "ds"
     summary = write_dataset(out, _small("idsia", trails=6, k=1), workers=2, progress=False)
@@ -149,7 +149,7 @@ def test_a_trail_that_always_crashes_ends_the_run_with_a_clear_error(tmp_path, m
     from trailnav.errors import TrailnavError
     from trailnav.sim import dataset as D
 
-    monkeypatch.setenv("TRAILNAV_TEST_CRASH_ONCE", "2:")
+    monkeypatch.setenv("TRAILNAV_TEST_CRASH_ONCE", "trail-2:")
     monkeypatch.setattr(D, "MAX_POOL_RESTARTS", 1)
     out = tmp_path / "ds"
     with pytest.raises(TrailnavError, match=r"kept dying \(2 pools in a row finished no trail\).*rerun"):

@@ -12,15 +12,6 @@ from trailnav.sim.dataset import DatasetConfig, write_dataset
 pytestmark = pytest.mark.slow
 
 
-@pytest.fixture(scope="module")
-def ray_local():
-    import os
-
-    os.environ["TRAILNAV_RAY_CPUS"] = "2"
-    yield "local"
-    cluster.shutdown()
-
-
 def _cfg(rig="idsia", trails=3):
     return DatasetConfig(rig=rig, trails=trails, frames_per_trail=2, width=64, height=36, seed=5, world_preset="tiny",
                          **({"world_overrides": {"people": 2}} if rig == "detect" else {}))
@@ -40,20 +31,18 @@ def _files(root: Path) -> dict:
     return out
 
 
-def test_a_dataset_made_on_ray_is_the_local_one_byte_for_byte_though_a_worker_died(tmp_path, ray_local,
-                                                                                  monkeypatch):
+def test_a_dataset_made_on_ray_is_the_local_one_byte_for_byte_though_a_worker_died(tmp_path, ray_local):
     """The detection rig (its COCO file is merged from the trails afterwards, as in a local run); trail 2's worker
-    dies once (os._exit, as a native crash): Ray renders it again, and no frame or label is there twice."""
+    dies once (os._exit, as a native crash; the ``ray_local`` fixture): Ray renders it again, and no frame or label
+    is there twice."""
     local = write_dataset(tmp_path / "local", _cfg("detect"), workers=1, progress=False)
-    marker = tmp_path / "crashed"
-    monkeypatch.setenv("TRAILNAV_TEST_CRASH_ONCE", f"2:{marker}")
-    cluster.shutdown()  # the workers take the crash setting from a fresh Ray instance's environment
-    on_ray = write_dataset(tmp_path / "ray", _cfg("detect"), progress=False, ray=ray_local)
-    assert marker.exists()  # the worker did die
+    on_ray = write_dataset(tmp_path / "ray", _cfg("detect"), progress=False, ray="local")
+    assert ray_local["trail-2"].exists()  # the worker did die
     assert on_ray["trails_done"] == local["trails_done"] == 3
     a, b = _files(tmp_path / "local"), _files(tmp_path / "ray")
     assert a.keys() == b.keys() and all(a[k] == b[k] for k in a), [k for k in a if a[k] != b.get(k)][:5]
-    cluster.shutdown()
+    cluster.shutdown()  # a Ray trailnav did not start is left running
+    assert ray_local and __import__("ray").is_initialized()
 
 
 def test_a_bad_address_is_one_line(tmp_path):

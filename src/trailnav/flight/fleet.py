@@ -134,7 +134,7 @@ def _bar(total: int, enabled: bool):
 def _ray_flight(fn: Callable, job: FlightJob, k: int):
     """One flight as a Ray task (a lost worker's flight is retried by Ray and flies its folder again)."""
     _setup_worker()
-    cluster.maybe_crash_for_test(k)
+    cluster.maybe_crash_for_test(f"flight-{k}")
     return k, fn(job, None)
 
 
@@ -144,7 +144,7 @@ def _setup_worker() -> None:
 
 
 def _pool_flight(fn: Callable, job: FlightJob, k: int):
-    cluster.maybe_crash_for_test(k)
+    cluster.maybe_crash_for_test(f"flight-{k}")
     try:
         return k, fn(job, None), None
     except Exception as e:  # reported by the parent after the other flights finish

@@ -213,7 +213,7 @@ def _init_worker(queue, single_thread: bool):
 def _worker(args):
     out, cfg_dict, i = args
     cfg = DatasetConfig(**cfg_dict)
-    cluster.maybe_crash_for_test(i)
+    cluster.maybe_crash_for_test(f"trail-{i}")
     try:
         return i, render_trail(Path(out), cfg, i, progress=lambda k: _queue.put(k)), None
     except Exception as e:  # reported by the parent after the other trails finish
@@ -269,7 +269,7 @@ def _render_pool(out: Path, cfg: DatasetConfig, todo: list[int], workers: int, b
 
 def _ray_trail(out: str, cfg_dict: dict, i: int) -> tuple[int, int]:
     """One trail as a Ray task (``trailnav.cluster``): the same files as a local worker writes."""
-    cluster.maybe_crash_for_test(i)
+    cluster.maybe_crash_for_test(f"trail-{i}")
     return i, render_trail(Path(out), DatasetConfig(**cfg_dict), i)
 
 
