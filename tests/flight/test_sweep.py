@@ -35,6 +35,7 @@ def test_the_grid_is_models_x_backends_x_axes_and_checked_before_any_flight(tmp_
     assert not (tmp_path / "x").exists()  # refused before the run folder
     with pytest.raises(BadInputError, match="--workers and --ray exclude each other"):
         run_sweep(SweepConfig(backends=("oracle",), worlds=1), tmp_path / "y", workers=2, ray="local")
+    assert not (tmp_path / "y").exists()
 
 
 def test_wilson_interval():

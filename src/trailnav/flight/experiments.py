@@ -307,7 +307,7 @@ def run_disturbance(cfg: DisturbanceConfig, out: str | Path, progress_ctx: Calla
     (``fleet.run_flights``)."""
     from .. import config as config_io
     from ..deploy.weights import read_header
-    from .fleet import FlightJob, run_flights
+    from .fleet import FlightJob, check_workers, run_flights
 
     out = Path(out)
     contenders = cfg.contenders or default_contenders()
@@ -315,6 +315,7 @@ def run_disturbance(cfg: DisturbanceConfig, out: str | Path, progress_ctx: Calla
     # every check before the run folder and the first progress bar: one line, not a folder holding run.json
     cfg = cfg.checked()  # with its marks, recorded as flown
     check_backends({c.backend for c in contenders})
+    check_workers(workers, ray)
     for c in contenders:  # a bad weights file is one line now, not after minutes of flying the others
         if c.model is not None:
             read_header(c.model)
@@ -427,12 +428,13 @@ def run_heldout(out: str | Path, *, seeds: list[int], distance_m: float = 250.0,
     only (``flight_at_100pct``)."""
     from .. import config as config_io
     from .compute import LatencyConfig
-    from .fleet import FlightJob, fly_summary, run_flights
+    from .fleet import FlightJob, check_workers, fly_summary, run_flights
 
     out = Path(out).resolve()
     latency = LatencyConfig(trailnet_ms=latency_ms)
     # bad settings are one line, before any flight
     FlightConfig(backend=backend, calib=calib, latency=latency).validate()
+    check_workers(workers, ray)
     start_run(out, "experiment-heldout", {"seeds": seeds, "distance_m": distance_m, "trail": trail,
                                           "backend": backend, "model": model, "latency": latency.describe()},
               seed=seeds[0] if seeds else None)

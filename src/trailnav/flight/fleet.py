@@ -78,6 +78,8 @@ def fly_summary(job: FlightJob, progress=None) -> dict:
 
 
 def check_workers(workers: int, ray: str | None) -> None:
+    """``--workers`` and ``--ray`` checked (one line each), before any run folder or flight."""
+    ray = cluster.check_address(ray)
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise BadInputError(f"--workers must be a whole number of at least 1, got {workers!r}")
     if ray is not None and workers != 1:
@@ -91,7 +93,7 @@ def run_flights(fn: Callable, jobs: list[FlightJob], *, workers: int = 1, ray: s
     result)`` as each lands (in the order they finish when parallel). One process: ``progress_ctx(label, goal_m)``
     gives each flight its bar (``flight.progress``); parallel: one bar of flights. A flight that raises is
     reported after the others finish (one line; a rerun flies only what is missing)."""
-    check_workers(workers, cluster.check_address(ray))
+    check_workers(workers, ray)
     if not jobs:
         return []
     results: list = [None] * len(jobs)

@@ -207,10 +207,11 @@ def run_objects(cfg: ObjectsConfig, out: str | Path, progress_ctx: Callable | No
     """Every scenario over the same worlds; ``workers`` local processes or Ray (``ray``) fly several at once
     (``fleet.run_flights``)."""
     from .. import config as config_io
-    from .fleet import FlightJob, run_flights
+    from .fleet import FlightJob, check_workers, run_flights
 
     out = Path(out).resolve()
     cfg.validate()
+    check_workers(workers, ray)
     start_run(out, "experiment-objects", asdict(cfg), seed=cfg.first_seed)
     flights = [(scenario, seed) for scenario in cfg.scenarios for seed in cfg.seeds()]
     jobs = [FlightJob(f"{scenario} {splits.describe(seed)['split_index']}", str(out / scenario / f"seed-{seed}"),

@@ -154,9 +154,10 @@ def run_obstacles(cfg: ObstaclesConfig, out: str | Path, progress_ctx: Callable 
                   workers: int = 1, ray: str | None = None) -> dict:
     """Every scenario over the same worlds; ``workers`` local processes or Ray (``ray``) fly several at once
     (``fleet.run_flights``)."""
-    from .fleet import FlightJob, run_flights
+    from .fleet import FlightJob, check_workers, run_flights
 
     cfg.validate()
+    check_workers(workers, ray)
     out = Path(out).resolve()
     flights = [(scenario, seed) for scenario in cfg.scenarios for seed in cfg.seeds()]
     jobs = [FlightJob(f"{scenario} #{splits.index_in_split(seed)}", str(out / scenario / f"seed-{seed}"),

@@ -27,7 +27,7 @@ from .. import splits
 from ..errors import BadInputError
 from ..runs import csv_text, start_run, write_bytes_atomic, write_json
 from .experiments import HELDOUT_FLIGHTS_K, check_backends, flight_at_100pct, flight_passed, seed_name
-from .fleet import FlightJob, run_flights
+from .fleet import FlightJob, check_workers, run_flights
 
 DEFAULT_LATENCY_MS = 80.0  # TrailNet's two-pass compute time on the AVX2 machine, as the objects experiment
 ROW_KEYS = ("autonomy_pct", "overrides", "distance_m", "completed", "collisions", "mean_abs_lateral_m",
@@ -152,6 +152,7 @@ def run_sweep(cfg: SweepConfig, out: str | Path, *, workers: int = 1,
               ray: str | None = None, progress_ctx: Callable | None = None, progress: bool = True) -> dict:
     out = Path(out).resolve()
     seeds = cfg.seeds()
+    check_workers(workers, ray)
     grid = settings(cfg)
     jobs = []
     for setting in grid:  # every flight's settings checked before the first flies

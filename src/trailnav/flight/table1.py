@@ -356,8 +356,11 @@ def run_table1(cfg: Table1Config, out: str | Path, progress: Callable[[str], Non
     """The table (see the module); ``workers`` / ``ray``: how its autonomy flights fly (``fleet.run_flights``)."""
     from .. import nets
 
+    from .fleet import check_workers
+
     out = Path(out)
     cfg.validate()
+    check_workers(workers, ray)
     table_path = out / "table1.json"
     old = read_json(table_path, {})
     rows: dict = old.get("rows", {})
