@@ -383,17 +383,14 @@ def test_timing_backend_without_weights_costs_what_the_shipped_model_costs(tmp_p
 @pytest.mark.slow
 def test_the_pilot_benchs_int8_needs_no_frames_and_leaves_nothing_a_flight_would_use(tmp_path, monkeypatch):
     from trailnav import nets
-    from trailnav.control.live import make_backend, make_timing_backend
+    from trailnav.control.live import make_timing_backend
     from trailnav.deploy.weights import save_weights
-    from trailnav.errors import BadInputError
 
     monkeypatch.setenv("TRAILNAV_CACHE", str(tmp_path / "cache"))
     weights = save_weights(tmp_path / "tn.safetensors", nets.build("trailnet", seed=0), "trailnet", provenance={})
     backend, label = make_timing_backend("openvino-int8", weights)
     assert label == str(weights) and backend.temperatures
     assert [p.name for p in (tmp_path / "cache").glob("*/openvino-int8-*")][0].count("latency-only") == 1
-    with pytest.raises(BadInputError, match="needs calibration frames"):  # a flight would have to calibrate
-        make_backend("openvino-int8", weights)
 
 
 @pytest.mark.slow

@@ -159,11 +159,14 @@ def test_a_benchmarks_latency_only_int8_model_is_never_reused_for_flying(tmp_pat
 
     model = nets.build("giusti", seed=0)
     frames = np.stack([preprocess(f) for f in synthetic_frames(4, seed=1)])
-    create_backend("openvino-int8", model=model, cache_dir=tmp_path, calib_frames=frames, latency_only=True)
-    with pytest.raises(BadInputError, match="needs calibration frames"):
-        create_backend("openvino-int8", model=model, cache_dir=tmp_path)
-    create_backend("openvino-int8", model=model, cache_dir=tmp_path, calib_frames=frames)
-    assert create_backend("openvino-int8", model=model, cache_dir=tmp_path).temperatures["vo"] > 0
+    bench = create_backend("openvino-int8", model=model, cache_dir=tmp_path, calib_frames=frames, latency_only=True)
+    # without frames of its own and nothing cached but the benchmark's: the frames shipped with trailnav
+    shipped = create_backend("openvino-int8", model=model, cache_dir=tmp_path)
+    assert "latency-only" in bench.path.parent.name and "latency-only" not in shipped.path.parent.name
+    given = create_backend("openvino-int8", model=model, cache_dir=tmp_path, calib_frames=frames)
+    assert given.path != shipped.path  # another calibration, another model
+    reused = create_backend("openvino-int8", model=model, cache_dir=tmp_path)
+    assert reused.path == given.path and reused.temperatures["vo"] > 0  # the newest int8 model of these weights
 
 
 def test_torch_bf16_warns_where_the_cpu_would_emulate_it(monkeypatch):
@@ -174,9 +177,13 @@ def test_torch_bf16_warns_where_the_cpu_would_emulate_it(monkeypatch):
         create_backend("torch-bf16", model=nets.build("giusti", seed=0))
 
 
-def test_int8_without_calibration_is_a_clear_error(tmp_path):
-    with pytest.raises(BadInputError, match="needs calibration frames"):
-        create_backend("openvino-int8", model=nets.build("giusti", seed=0), cache_dir=tmp_path)
+def test_the_shipped_int8_calibration_is_training_world_frames_the_network_reads(tmp_path):
+    from trailnav.deploy.backends import shipped_calibration
+    from trailnav.deploy.export import load_calibration_frames
+
+    frames = load_calibration_frames(shipped_calibration())
+    assert frames.shape == (128, 3, 180, 320) and frames.std() > 10  # real pictures, not blank ones
+    assert (shipped_calibration() / "README.md").read_text().count("--split train") == 2
     with pytest.raises(BadInputError, match="unknown backend"):
         create_backend("tensorrt", model=nets.build("giusti", seed=0))
 

@@ -82,8 +82,9 @@ def test_an_int8_flight_quantizes_on_its_calib_folder_and_records_the_temperatur
     rng = np.random.default_rng(0)
     for i in range(4):
         cv2.imwrite(str(calib / f"f{i}.png"), rng.integers(0, 255, (180, 320, 3), np.uint8))
-    with pytest.raises(BadInputError, match="needs calibration frames"):  # never calibrated: says how
-        make_estimator(FlightConfig(backend="openvino-int8", model=str(weights)))
+    # never calibrated: on the frames shipped with trailnav
+    _, shipped = make_estimator(FlightConfig(backend="openvino-int8", model=str(weights)))
+    assert set(shipped["int8_temperatures"]) == {"vo"}
     with pytest.raises(BadInputError, match="does not exist"):
         FlightConfig(backend="openvino-int8", calib=str(tmp_path / "nope")).validate()
     estimate, info = make_estimator(FlightConfig(backend="openvino-int8", model=str(weights), calib=str(calib)))

@@ -207,9 +207,17 @@ INT8_RECIPE = "openvino-int8-ovf-t"
 LATENCY_ONLY = "latency-only"  # entries calibrated on synthetic frames (benchmarks): never reused for flying
 
 
+def shipped_calibration() -> Path:
+    """The 128 training-world simulator frames shipped for int8 calibration (``trailnav/assets/calibration``)."""
+    from importlib import resources
+
+    return Path(str(resources.files("trailnav") / "assets" / "calibration"))
+
+
 class OpenVINOInt8(_OpenVINO):
     """NNCF int8. Calibration frames come from ``calib`` (a folder of images) or ``calib_frames`` (an
-    (N, *input_shape) array of network inputs); without either, the newest cached int8 model of these weights is used.
+    (N, *input_shape) array of network inputs); without either, the newest cached int8 model of these weights is
+    used, and when there is none, the frames shipped with trailnav (``shipped_calibration``).
     ``latency_only``: the frames are not the deployment's (a benchmark's synthetic ones), so the model is cached
     apart and never picked up later as "the" int8 model of these weights."""
 
@@ -224,12 +232,12 @@ class OpenVINOInt8(_OpenVINO):
         if calib_frames is None:
             previous = sorted((p for p in (root / digest).glob(f"{INT8_RECIPE}-*/model.xml")
                                if LATENCY_ONLY not in p.parent.name), key=lambda p: p.stat().st_mtime)
-            if not previous:
-                raise BadInputError("openvino-int8 needs calibration frames the first time for these weights: "
-                                    "pass a folder of frames (--calib DIR)")
-            self.path = previous[-1]
-            cache.note_used(self.path.parent)
-        else:
+            if previous:
+                self.path = previous[-1]
+                cache.note_used(self.path.parent)
+            else:  # the frames shipped with trailnav: int8 works out of the box
+                calib_frames = export.load_calibration_frames(shipped_calibration(), calib_limit, model=model)
+        if calib_frames is not None:
             frames = np.ascontiguousarray(calib_frames, np.float32)
             calib_digest = __import__("hashlib").sha256(frames.tobytes()).hexdigest()[:12]
             kind = f"{INT8_RECIPE}-{LATENCY_ONLY + '-' if latency_only else ''}{calib_digest}"
