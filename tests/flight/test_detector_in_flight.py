@@ -42,6 +42,7 @@ def test_a_person_ahead_stops_the_flight_and_is_logged_and_drawn(detectors, tmp_
     det = s["modules"]["detector"]
     assert det["outputs"] > 10 and det["capture_to_delivery_ms"]["p50"] == pytest.approx(50.0, abs=1e-6)
     assert s["latency"]["detector"] == "fixed 50 ms"
+    assert s["object_stop_min_prob"] == 0.2  # its weights name no threshold: redtail's
     # the pilot's object stop: at the first detection after take-off, and the flight never gets far
     assert s["object_stops"] and s["object_stops"][0]["reason"].startswith("person ahead")
     assert s["object_stops"][0]["boxes"][0]["name"] == "person"
@@ -61,6 +62,16 @@ def test_a_person_ahead_stops_the_flight_and_is_logged_and_drawn(detectors, tmp_
     assert schema == "foxglove.ImageAnnotations" and ann["points"][0]["type"] == 2
     assert len(ann["points"][0]["points"]) == 4 and ann["texts"][0]["text"].startswith("person")
     assert (out / "onboard.mp4").stat().st_size > 0
+
+
+def test_the_stop_threshold_is_the_detectors_own_unless_given(detectors):
+    from trailnav.flight.detection import detector_path, stop_threshold
+
+    assert stop_threshold(detector_path("auto")) == 0.5  # chosen on validation flights, in the shipped file
+    assert stop_threshold(detectors["person"]) == 0.2 and stop_threshold(None) == 0.2  # none recorded: redtail's
+    assert stop_threshold(detector_path("auto"), 0.3) == 0.3  # --set object_stop_min_prob=0.3
+    with pytest.raises(BadInputError, match="object_stop_min_prob must be in"):
+        FlightConfig(object_stop_min_prob=1.5).validate()
 
 
 def test_a_detector_that_sees_nothing_leaves_the_flight_alone(detectors):

@@ -32,8 +32,9 @@ def objects(
     centre_band: float = typer.Option(1.0, "--centre-band", help="Only boxes centred in the middle this share of "
                                                                  "the frame's width stop the drone (1.0: any box, "
                                                                  "redtail's rule)."),
-    stop_threshold: float = typer.Option(0.2, "--stop-threshold", help="Only boxes at least this probable stop "
-                                                                      "the drone (redtail: 0.2)."),
+    stop_threshold: Optional[float] = typer.Option(None, "--stop-threshold", help="Only boxes at least this "
+                                                   "probable stop the drone (default: the detector's own, from "
+                                                   "its weights; redtail: 0.2)."),
     workers: int = typer.Option(1, help="Local processes flying at once."),
     ray: Optional[str] = typer.Option(None, "--ray", help="Fly on Ray, a task per flight: local, auto or a "
                                                           "cluster address (docs/scale.md)."),

@@ -38,6 +38,7 @@ DEBUG_LEFT_PROBS = (0.0, 0.0, 1.0, 0.0, 1.0, 0.0)
 DEBUG_RIGHT_PROBS = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0)
 
 # VOC / COCO-style names of people and animals (the paper stops for "people, cars, animals").
+REDTAIL_STOP_MIN_PROB = 0.2  # redtail's detection threshold: a box this probable stops the drone
 DEFAULT_STOP_CLASSES = STOP_CLASSES  # the detector's stop classes, by the names its decoder gives
 
 
@@ -65,7 +66,7 @@ class PilotConfig:
     # object stop (spec 5.9, with configurable classes; 0.25 = redtail's effective h/180 > 0.5 on a 360 px frame)
     object_stop: bool = True
     object_stop_classes: tuple[str, ...] = DEFAULT_STOP_CLASSES
-    object_stop_min_prob: float = 0.2
+    object_stop_min_prob: float | None = None  # None: as the detector's weights say ("stop"), else redtail's 0.2
     object_stop_height_fraction: float = 0.25
     object_stop_latch: bool = True  # redtail: the network stays off until A is pressed
     # only boxes whose centre lies in the middle this share of the frame's width stop the drone (1.0: any box,
@@ -483,7 +484,7 @@ class Pilot:
         if not cfg.object_stop or det is None or t - det.t > cfg.detections_max_age_s or det.image_height <= 0:
             return ""
         for b in object_stop_boxes(det, cfg):
-            if b.prob >= cfg.object_stop_min_prob:
+            if b.prob >= (REDTAIL_STOP_MIN_PROB if cfg.object_stop_min_prob is None else cfg.object_stop_min_prob):
                 frac = b.h / det.image_height
                 if cfg.object_stop_latch:
                     self._object_latched = True

@@ -69,7 +69,7 @@ def make_detector(spec: str | None, backend_name: str = DEFAULT_DETECTOR_BACKEND
     backend = create_backend(backend_name, path, task="detect", threads=threads, calib=calib)
     perception = backend.detector()
     info = {"detector": str(path), "detector_backend": backend_name, "detector_threads": threads,
-            "detector_arch": backend.arch}
+            "detector_arch": backend.arch, "detector_stop_min_prob": stop_threshold(path)}
 
     def detect(frame: CameraFrame) -> tuple[Detections, float]:
         c0 = time.perf_counter()
@@ -77,6 +77,20 @@ def make_detector(spec: str | None, backend_name: str = DEFAULT_DETECTOR_BACKEND
         return det, time.perf_counter() - c0
 
     return detect, info
+
+
+def stop_threshold(path, given: float | None = None) -> float:
+    """The probability a box needs to stop the drone: ``given`` when set, else the detector's own (its weights'
+    "stop" metadata: chosen on validation flights for that detector), else redtail's 0.2."""
+    from ..control.pilot import REDTAIL_STOP_MIN_PROB
+    from ..deploy.weights import read_header
+
+    if given is not None:
+        return float(given)
+    if path is None:
+        return REDTAIL_STOP_MIN_PROB
+    _, meta = read_header(path)
+    return float((meta.get("stop") or {}).get("min_prob", REDTAIL_STOP_MIN_PROB))
 
 
 def detection_rows(det: Detections | None) -> np.ndarray:

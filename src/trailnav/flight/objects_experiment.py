@@ -68,7 +68,7 @@ class ObjectsConfig:
     model: str | None = None
     latency_ms: float | None = 80.0
     centre_fraction: float = 1.0  # the pilot's object_stop_centre_fraction (1.0: redtail's whole-frame rule)
-    stop_min_prob: float = 0.2  # the pilot's object_stop_min_prob (redtail's detection threshold)
+    stop_min_prob: float | None = None  # the pilot's object_stop_min_prob (None: the detector's own)
     extra: dict = field(default_factory=dict)  # further FlightConfig settings
 
     def validate(self) -> "ObjectsConfig":
@@ -262,6 +262,15 @@ def aggregate(rows: list[dict]) -> dict:
     return out
 
 
+def _threshold_text(c: dict) -> str:
+    p = c.get("stop_min_prob", 0.2)
+    if p is not None:
+        return f"{p:g}"
+    from .detection import detector_path, stop_threshold
+
+    return f"{stop_threshold(detector_path(c['detector'])):g} (the detector's own)"
+
+
 def markdown(table: dict) -> str:
     c = table["config"]
     latency = "measured" if c["latency_ms"] is None else f"fixed {c['latency_ms']:g} ms"
@@ -271,7 +280,7 @@ def markdown(table: dict) -> str:
              f"{c['object_at_m']:g} m along the trail; detector {c['detector']} ({c['detector_backend']}); "
              f"TrailNet {trailnet} ({c['backend']}, latency {latency}); object stop for boxes centred in the middle "
              f"{c.get('centre_fraction', 1.0):g} of the frame's width, at probability "
-             f"{c.get('stop_min_prob', 0.2):g} or more", "",
+             f"{_threshold_text(c)} or more", "",
              "| scenario | flights | passed | stopped | distance at stop (min / median / max) | false stops | "
              "collisions | time to resume (median / max) | most confident stop box (min / max of flights) |",
              "|---|---|---|---|---|---|---|---|---|"]

@@ -34,7 +34,7 @@ import numpy as np
 
 from .. import config as config_io
 from ..control.frames import wrap_angle
-from ..control.pilot import check_flight_altitude, object_stop_boxes
+from ..control.pilot import REDTAIL_STOP_MIN_PROB, check_flight_altitude, object_stop_boxes
 from ..cpu import native_bf16
 from ..deploy.calib_option import check_calib
 from ..errors import BadInputError, Interrupted
@@ -129,7 +129,8 @@ class FlightConfig:
     end_after_obstacle_stop_s: float | None = None  # the same for the obstacle stop (experiment obstacles)
     object_stop_latch: bool = True  # redtail: after an object stop the network stays off until switched on again
     object_stop_centre_fraction: float = 1.0  # only boxes centred in the middle this share of the width stop it
-    object_stop_min_prob: float = 0.2  # only boxes at least this probable stop it (redtail: its 0.2 threshold)
+    # only boxes at least this probable stop it; None: the detector's weights say (flight.detection.stop_threshold)
+    object_stop_min_prob: float | None = None
     # the world's last placed object moves (flight.actors): none | walk (along the trail) | leave (off it)
     placed_motion: str = "none"
     placed_speed_mps: float = 0.7
@@ -185,7 +186,8 @@ class FlightConfig:
         check_motion(self.placed_motion, self.placed_speed_mps, self.placed_leave_after_s)
         if not (math.isfinite(self.object_stop_centre_fraction) and 0.0 < self.object_stop_centre_fraction <= 1.0):
             raise BadInputError(f"object_stop_centre_fraction must be in (0, 1], got {self.object_stop_centre_fraction}")
-        if not (math.isfinite(self.object_stop_min_prob) and 0.0 <= self.object_stop_min_prob <= 1.0):
+        if self.object_stop_min_prob is not None and not (math.isfinite(self.object_stop_min_prob)
+                                                          and 0.0 <= self.object_stop_min_prob <= 1.0):
             raise BadInputError(f"object_stop_min_prob must be in [0, 1], got {self.object_stop_min_prob}")
         for name in ("end_after_object_stop_s", "end_after_obstacle_stop_s"):
             if getattr(self, name) is not None and not getattr(self, name) > 0:
@@ -299,7 +301,10 @@ class SimFlight:
         self.s_goal = cfg.start_s + self.distance
         # Let the vehicle settle on the ground (disarmed) so the climb is measured from where it really sits.
         self.link.settle(1.0)
-        self.pilot = simlink.make_pilot(cfg, climb_m=max(0.3, cfg.altitude_m - self.link.height_above_ground()))
+        self.stop_min_prob = cfg.object_stop_min_prob if cfg.object_stop_min_prob is not None else \
+            self.detector_info.get("detector_stop_min_prob", REDTAIL_STOP_MIN_PROB)
+        self.pilot = simlink.make_pilot(cfg, climb_m=max(0.3, cfg.altitude_m - self.link.height_above_ground()),
+                                        stop_min_prob=self.stop_min_prob)
         from ..control.loop import PilotLoop
 
         self.pilot_loop = PilotLoop(self.pilot, self.link, request_interval_s=0.25)
@@ -692,7 +697,8 @@ class SimFlight:
                         **({"detector": cfg.latency.describe("detector")} if self.detector is not None else {}),
                         **({"odometry": cfg.latency.describe("odometry")} if self.odometer is not None else {})},
             **self.detector_info, "object_stops": self.object_stops,
-            **({"object_stop_candidates": self.stop_candidates} if self.detector is not None else {}),
+            **({"object_stop_candidates": self.stop_candidates, "object_stop_min_prob": self.stop_min_prob}
+               if self.detector is not None else {}),
             "odometry": self.awareness.stats() if self.awareness is not None else "off",
             "obstacle_stops": self.obstacle_stops,
             "oracle": self.oracle_inputs(),

@@ -44,7 +44,7 @@ def make_world(seed: int, trail: str, length_m: float, *, width_m: float | None 
     return generate_world(int(seed), cfg.validate())
 
 
-def make_pilot(cfg, climb_m: float | None = None):
+def make_pilot(cfg, climb_m: float | None = None, stop_min_prob: float | None = None):
     from ..control.pilot import Pilot, PilotConfig
     from ..control.steering import SteeringConfig
 
@@ -54,7 +54,7 @@ def make_pilot(cfg, climb_m: float | None = None):
                              takeoff_altitude_m=cfg.altitude_m if climb_m is None else climb_m,
                              object_stop_latch=getattr(cfg, "object_stop_latch", True),
                              object_stop_centre_fraction=getattr(cfg, "object_stop_centre_fraction", 1.0),
-                             object_stop_min_prob=getattr(cfg, "object_stop_min_prob", 0.2)))
+                             object_stop_min_prob=stop_min_prob))
 
 
 class SimLink:
