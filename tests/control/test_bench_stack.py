@@ -37,15 +37,48 @@ def test_a_dead_trailnet_and_a_hung_odometry_are_named_and_the_pilot_hovers_with
     hung, dead = res["faults"]
     assert hung["module"] == "odometry" and hung["status_at_end"] == "stale" and hung["error"] is None
     assert hung["results_of_others_after"]["trailnet"] > 0  # TrailNet went on until its own fault
-    assert dead["module"] == "trailnet" and dead["status_at_end"] == "crashed" and "trailnet crashed" in dead["error"]
+    assert dead["module"] == "trailnet" and "trailnet crashed" in dead["error"] and "restarting" in dead["error"]
     assert dead["hover_after_stale_s"] is not None and 0.0 <= dead["hover_after_stale_s"] <= 0.5
-    assert res["pilot"]["mode_at_end"] == "hover" and res["pilot"]["overruns"] == 0
+    # restarted after its 0.5 s back-off, it estimates again
+    assert dead["restarts"] == 1 and dead["status_at_end"] in ("ok", "stale") and dead["own_results_after"] > 0
+    assert res["modules"]["trailnet"]["restarts"] == 1 and res["pilot"]["overruns"] == 0
+
+
+def test_a_module_that_keeps_dying_is_restarted_with_back_off_then_declared_crashed():
+    import time
+
+    from trailnav.control.live import FrameWorker
+
+    class Frames:  # a new frame every 10 ms
+        def wait_newer(self, seq):
+            time.sleep(0.01)
+            return type("F", (), {"seq": seq + 1})()
+
+    class Quick(FrameWorker):
+        name = "quick"
+        RESTART_BACKOFF_S = (0.05, 0.1)
+
+        def compute(self, frame, seconds_of):
+            return frame.seq
+
+    w = Quick(Frames())
+    time.sleep(0.1)
+    assert w.status() == "ok" and w.latest is not None
+    w.inject_fault("crash")  # once: restarted, and it computes again
+    time.sleep(0.3)
+    assert w.restarts == 1 and w.status() == "ok" and "restarting in 0.05 s" in w.error
+    w.inject_fault("crash-loop")
+    deadline = time.monotonic() + 3.0
+    while w.status() != "crashed" and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert w.status() == "crashed" and w.restarts == 2 and "after 2 restarts" in w.error
+    w.close()
 
 
 def test_bad_settings_are_one_line():
     with pytest.raises(BadInputError, match="--seconds must be at least 2"):
         bench_stack(seconds=1.0)
-    for spec in ("trailnet", "trailnet:explode@3", "pilot:crash@1", "trailnet:crash@-1"):
+    for spec in ("trailnet", "trailnet:explode@3", "pilot:crash@1", "trailnet:crash@-1", "odometry:crash-loop"):
         with pytest.raises(BadInputError, match="--fault"):
             bench_stack(seconds=3.0, faults=(spec,))
     r = subprocess.run([sys.executable, "-m", "trailnav", "bench", "stack", "--detector-hz", "0"],

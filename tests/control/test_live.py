@@ -302,6 +302,7 @@ def test_fly_connect_auto_start_follows_the_trail_from_the_climb(video, model_fi
     assert any(line.startswith("network ON from the start (--auto-start)") for line in lines)
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["auto_start"] is True and summary["network"] == [[0.0, "on"]]
+    assert summary["modules"]["trailnet"]["restarts"] == 0 and summary["modules"]["trailnet"]["error"] is None
     rows = [json.loads(line) for line in (tmp_path / "run" / "flight.jsonl").read_text().splitlines()]
     following = [row for row in rows if row["mode"] in ("navigate", "hover")]
     assert all(row["dnn"] for row in rows) and any(row["source"] == "trail" for row in following)

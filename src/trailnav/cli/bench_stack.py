@@ -21,9 +21,10 @@ def bench_stack(
     odometry: bool = typer.Option(True, "--odometry/--no-odometry", help="Run the visual odometry + obstacles."),
     vehicle: str = typer.Option("serve", help="serve: PX4Vehicle against a `trailnav sim serve` subprocess over "
                                               "loopback UDP; null: no vehicle I/O."),
-    fault: list[str] = typer.Option([], "--fault", help="MODULE:crash@S or MODULE:hang@S (trailnet, detector, "
-                                                        "odometry): that module dies or hangs S seconds in; "
-                                                        "repeatable, one per module."),
+    fault: list[str] = typer.Option([], "--fault", help="MODULE:KIND@S (trailnet, detector, odometry; crash: "
+                                                        "dies once and is restarted, crash-loop: dies at every "
+                                                        "restart, hang): S seconds in; repeatable, one per "
+                                                        "module."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON line only."),
 ):
     """Run fly --connect's stack (camera, TrailNet, detector, odometry + obstacles, pilot, vehicle) for a fixed

@@ -207,7 +207,8 @@ def _flight_summary(result, vehicle, auto_start: bool) -> dict:
             "requests": result.requests, "link_events": result.events, "counters": vehicle.counters,
             "log": result.log_path, "mcap": result.mcap_path, "mcap_messages": result.mcap_messages,
             "mcap_dropped": result.mcap_dropped, "detections": result.detections,
-            "detector_ms_p50": result.detector_ms_p50, "odometry": result.odometry or "off"}
+            "detector_ms_p50": result.detector_ms_p50, "odometry": result.odometry or "off",
+            "modules": result.modules}
 
 
 def _stdin_for_keys():

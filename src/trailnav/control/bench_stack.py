@@ -9,8 +9,10 @@ frame's capture to the setpoint sent with the estimate made from it (p50 / p99),
 process's whole CPU use as a share of the machine's cores (a runtime's own worker threads, OpenVINO's or torch's,
 count there, not in a module's thread).
 
-Faults (``faults``: "MODULE:crash@S" or "MODULE:hang@S"): the module's thread dies, or blocks for good, S seconds
-in. Reported per fault: the module's status at the end (crashed / stale), whether every other module kept
+Faults (``faults``: "MODULE:KIND@S"): S seconds in, the module's loop dies once (``crash``: restarted after its
+back-off, ``live.FrameWorker``), dies at every restart (``crash-loop``: declared crashed when its restarts are
+used up) or blocks for good (``hang``: declared stale). Reported per fault: the module's status at the end (ok
+after a restart, restarting, crashed, stale), its restarts, whether every other module kept
 producing, the pilot's mode a second later, and for TrailNet how long after its estimate went stale (older than
 the pilot's ``trail_timeout_s``) the pilot was hovering for that reason.
 """
@@ -42,7 +44,8 @@ def _percentiles(values, digits: int = 2) -> dict:
 def _module(worker, seconds: float) -> dict:
     lat = worker.latencies_ms
     return {"rate_hz": round(len(lat) / seconds, 2), "latency_ms": _percentiles(lat), "frames_not_taken":
-            worker.skipped, "thread_cpu_share": round(worker.cpu_s / seconds, 3), "error": worker.error}
+            worker.skipped, "thread_cpu_share": round(worker.cpu_s / seconds, 3), "error": worker.error,
+            "restarts": worker.restarts, "status_at_end": worker.status()}
 
 
 def trail_frame_t(workers: dict) -> float | None:
@@ -55,10 +58,11 @@ def _fault_report(f: dict, workers: dict, pilot) -> dict:
     module = workers[f["module"]]
     others = {n: len(w.latencies_ms) - f["results_of_others"][n] for n, w in workers.items() if n != f["module"]}
     out = {"module": f["module"], "kind": f["kind"], "at_s": f["at_s"], "status_at_end": module.status(),
-           "error": module.error, "others_kept_producing": all(v > 0 for v in others.values()),
+           "error": module.error, "restarts": module.restarts,
+           "own_results_after": len(module.latencies_ms) - f["results_of_module"], "others_kept_producing": all(v > 0 for v in others.values()),
            "results_of_others_after": others, "pilot_mode_1s_after": f["mode_1s_after"]}
     if f["module"] == "trailnet":
-        last = trail_frame_t(workers)  # its last estimate (one may have finished after the fault was set)
+        last = f["last_estimate_before_hover"]  # (one may have finished after the fault was set)
         stale_at = None if last is None else last + pilot.config.trail_timeout_s
         out["hover_after_stale_s"] = None if stale_at is None or f["hover_at"] is None else \
             round(f["hover_at"] - stale_at, 3)
@@ -74,11 +78,11 @@ def parse_fault(spec: str) -> tuple[str, str, float]:
         kind, at = rest.split("@", 1)
         at_s = float(at)
     except ValueError:
-        raise BadInputError(f"--fault {spec!r}: expected MODULE:crash@SECONDS or MODULE:hang@SECONDS, "
+        raise BadInputError(f"--fault {spec!r}: expected MODULE:KIND@SECONDS (KIND crash, crash-loop or hang), "
                             "e.g. trailnet:crash@10") from None
     if module not in ("trailnet", "detector", "odometry") or kind not in FrameWorker.FAULTS or not at_s >= 0:
-        raise BadInputError(f"--fault {spec!r}: MODULE is trailnet, detector or odometry, KIND crash or hang, "
-                            "SECONDS >= 0")
+        raise BadInputError(f"--fault {spec!r}: MODULE is trailnet, detector or odometry, KIND crash, crash-loop or "
+                            "hang, SECONDS >= 0")
     return module, kind, at_s
 
 
@@ -132,11 +136,12 @@ def bench_stack(seconds: float = 60.0, camera: str | None = None, backend: str =
                 workers[module].inject_fault(kind)
                 fault_log.append({"module": module, "kind": kind, "at_s": at_s, "injected_at": t,
                                   "results_of_others": {n: len(w.latencies_ms) for n, w in workers.items()},
-                                  "hover_at": None,
+                                  "results_of_module": len(workers[module].latencies_ms),
+                                  "hover_at": None, "last_estimate_before_hover": None,
                                   "mode_1s_after": None})
             for f in fault_log:  # the pilot hovering because the estimate is stale (its own reason, not another)
                 if f["hover_at"] is None and pilot.mode == "hover" and "no trail estimate" in (pilot.reason or ""):
-                    f["hover_at"] = t
+                    f["hover_at"], f["last_estimate_before_hover"] = t, trail_frame_t(workers)
                 if f["mode_1s_after"] is None and t - f["injected_at"] >= 1.0:
                     f["mode_1s_after"] = pilot.mode
             c0 = time.perf_counter()

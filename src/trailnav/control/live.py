@@ -97,12 +97,17 @@ class FrameWorker:
     """A perception module in a thread of its own: ``compute`` on the newest frame of ``frames`` (anything with
     ``wait_newer``), at most ``max_hz`` times a second (None: every new frame); ``latest`` is the newest result,
     stamped with its frame's capture time; ``on_result`` (frame, result), if given, sees each one (the flight
-    log). A frame that fails is a warning and skipped: the pilot sees the result grow stale. ``status`` says
-    whether the module is ok, stale (no result for a while though frames come: hung) or crashed (its thread
-    ended); ``inject_fault`` makes it crash or hang, for fault tests (``bench stack --fault``)."""
+    log). A frame that fails is a warning and skipped: the pilot sees the result grow stale. A module whose loop
+    dies (an error outside one frame's computation) is restarted after ``RESTART_BACKOFF_S`` (0.5, 1, 2, 4, 8 s;
+    ``restarts`` counts them), and declared crashed when it dies once more; meanwhile its result grows stale and
+    the pilot's stale-input rules hold the vehicle. ``status`` says whether the module is ok, stale (no result for
+    a while though frames come: hung; a thread cannot be killed, so a hung one is only declared), restarting or
+    crashed; ``inject_fault`` makes it crash once, crash at every start, or hang, for fault tests
+    (``bench stack --fault``)."""
 
     name = "module"
-    FAULTS = ("crash", "hang")
+    FAULTS = ("crash", "crash-loop", "hang")
+    RESTART_BACKOFF_S = (0.5, 1.0, 2.0, 4.0, 8.0)
 
     def __init__(self, frames, on_result=None, max_hz: float | None = None):
         self.frames, self.on_result = frames, on_result
@@ -112,8 +117,10 @@ class FrameWorker:
         self.skipped = 0  # frames the camera took while this module was busy, never seen by it
         self.cpu_s = 0.0  # CPU time of its own thread in compute (a runtime's worker pool is not in it)
         self.error: str | None = None
+        self.restarts = 0
         self.last_result_at: float | None = None  # time.monotonic() of the newest result
         self._fault: str | None = None
+        self._restarting = False
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._guarded_run, name=self.name, daemon=True)
         self._thread.start()
@@ -124,20 +131,34 @@ class FrameWorker:
         self._fault = kind
 
     def status(self, stale_s: float = 1.0) -> str:
-        """ok | stale (alive, but no result for ``stale_s``) | crashed (the thread ended) | stopped."""
+        """ok | stale (alive, but no result for ``stale_s``) | restarting | crashed (restarts used up) | stopped."""
         if self._stop.is_set():
             return "stopped"
         if not self._thread.is_alive():
             return "crashed"
+        if self._restarting:
+            return "restarting"
         last = self.last_result_at
         return "stale" if last is not None and time.monotonic() - last > stale_s else "ok"
 
     def _guarded_run(self) -> None:
-        try:
-            self._run()
-        except BaseException as e:  # the module is dead: say so; the pilot's stale-input rules take over
-            self.error = f"{self.name} crashed: {type(e).__name__}: {e}"
-            log.error(self.error)
+        while True:
+            try:
+                self._run()
+                return  # closed
+            except BaseException as e:  # the module died: say so; the pilot's stale-input rules take over
+                if self.restarts >= len(self.RESTART_BACKOFF_S):
+                    self.error = f"{self.name} crashed: {type(e).__name__}: {e} (after {self.restarts} restarts)"
+                    log.error(self.error)
+                    return
+                wait = self.RESTART_BACKOFF_S[self.restarts]
+                self.error = f"{self.name} crashed: {type(e).__name__}: {e}; restarting in {wait:g} s"
+                log.error(self.error)
+                self._restarting = True
+                if self._stop.wait(wait):
+                    return
+                self.restarts += 1
+                self._restarting = False
 
     def compute(self, frame: CameraFrame, seconds_of) -> object:
         raise NotImplementedError
@@ -155,7 +176,9 @@ class FrameWorker:
             if seq and f.seq > seq + 1:
                 self.skipped += f.seq - seq - 1
             seq = f.seq
-            if self._fault == "crash":
+            if self._fault in ("crash", "crash-loop"):
+                if self._fault == "crash":
+                    self._fault = None  # once: the restarted module works
                 raise RuntimeError("injected crash")
             if self._fault == "hang":
                 self._stop.wait()  # stuck until the module is closed, as a hung native call
@@ -327,6 +350,7 @@ class FlightResult:
     detections: int | None = None  # the detector's outputs (None: no detector ran)
     detector_ms_p50: float | None = None
     odometry: dict | None = None  # the visual odometry's counters (None: it did not run)
+    modules: dict = field(default_factory=dict)  # per perception module: its status at the end, restarts, error
 
 
 TAKEOFF_TIMEOUT_S = 60.0  # arming and the climb take seconds; past this (beyond --duration) the flight ends
@@ -455,11 +479,14 @@ def fly_live(vehicle, frames, backend, *, pilot_config: PilotConfig | None = Non
             if landing_since is not None and _landing_given_up(t, landing_since, link_down_since):
                 break
     finally:
+        health = {w.name: {"status": w.status(), "restarts": w.restarts, "error": w.error}  # before they close
+                  for w in (worker, detections, odometry) if isinstance(w, FrameWorker)}
         for module in (detections, odometry):
             if module is not None:
                 module.close()
         _close_flight_logs(worker, logf, log_path, mcap)
     result = _flight_result(pilot, loop, timer, worker, vehicle, t_start, log_path, mcap_path, mcap, network)
+    result.modules = health
     if detections is not None:
         lat = detections.latencies_ms
         result.detections = len(lat)
