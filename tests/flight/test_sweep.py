@@ -1,9 +1,5 @@
-"""`experiment sweep` (flight.sweep) and the flights' executors (flight.fleet): the grid, the table, and the same
-flights serially, in local processes and on a real local Ray cluster whose worker dies mid-run."""
-
-import csv
-import os
-from pathlib import Path
+"""`experiment sweep` (flight.sweep): the grid, its checks and the pass-rate interval (the same sweep serially, in
+local processes and on Ray: tests/test_cluster.py)."""
 
 import pytest
 
@@ -45,36 +41,3 @@ def test_wilson_interval():
     assert lo == 0.0 and 0.43 < hi < 0.44
     lo, hi = wilson(500, 1000)
     assert 0.469 < lo < 0.470 and 0.530 < hi < 0.531
-
-
-def _rows(folder: Path) -> list[dict]:
-    with open(folder / "sweep.csv") as f:
-        return list(csv.DictReader(f))
-
-
-def _traces(folder: Path) -> dict:
-    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("trace.csv"))}
-
-
-@pytest.mark.slow
-def test_a_sweep_is_the_same_flights_serially_in_processes_and_on_ray_though_a_worker_died(tmp_path, ray_local):
-    """Two worlds x two latencies on ground truth (30 m): the same table and the same trace bytes serially, in
-    two local processes and on a local Ray cluster of 2 CPUs where flight 1's worker dies once (os._exit, as a
-    native crash; the ``ray_local`` fixture): Ray flies it again, once. A rerun over a finished folder flies
-    nothing."""
-    cfg = SweepConfig(worlds=2, distance_m=30.0, backends=("oracle",), vary=("latency.trailnet_ms=0,300",))
-    serial = run_sweep(cfg, tmp_path / "serial", progress=False)
-    assert [s["flights"] for s in serial["settings"]] == [2, 2]
-    run_sweep(cfg, tmp_path / "pool", workers=2, progress=False)
-    on_ray = run_sweep(cfg, tmp_path / "ray", ray="local", progress=False)
-    assert ray_local["flight-1"].exists()  # the worker did die
-    assert _rows(tmp_path / "serial") == _rows(tmp_path / "pool") == _rows(tmp_path / "ray")
-    assert on_ray["settings"] == serial["settings"]
-    traces = _traces(tmp_path / "serial")
-    assert len(traces) == 4 and traces == _traces(tmp_path / "pool") == _traces(tmp_path / "ray")
-    # latency changes the flight (the table is not four copies of one flight)
-    assert traces[next(k for k in traces if "=0/" in k)] != traces[next(k for k in traces if "=300/" in k)]
-    mtimes = {p: p.stat().st_mtime_ns for p in (tmp_path / "ray").rglob("trace.csv")}
-    run_sweep(cfg, tmp_path / "ray", progress=False)
-    assert {p: p.stat().st_mtime_ns for p in mtimes} == mtimes  # nothing flown again
-    assert os.path.getsize(tmp_path / "ray" / "sweep.png") > 10_000
