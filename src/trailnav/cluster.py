@@ -13,6 +13,7 @@ Ray is an optional dependency: ``pip install 'trailnav[cluster]'``.
 
 from __future__ import annotations
 
+import contextlib
 import os
 from typing import Callable, Iterable
 
@@ -32,7 +33,7 @@ def check_address(address: str | None) -> str | None:
     return a
 
 
-_started: list = []  # the Ray instance connect() started or joined (shutdown() ends only that one)
+_started = False  # whether connect() started or joined Ray in this process (shutdown() ends only that one)
 
 
 def init_kwargs() -> dict:
@@ -61,7 +62,8 @@ def connect(address: str):
             ray.init(address=address, **kw)
     except (ConnectionError, RuntimeError, ValueError) as e:
         raise BadInputError(f"--ray {address}: {str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
-    _started.append(address)
+    global _started
+    _started = True
     return ray
 
 
@@ -112,11 +114,21 @@ def maybe_crash_for_test(task: str) -> None:
             os._exit(139)
 
 
+@contextlib.contextmanager
+def session():
+    """Around a command that may run on Ray: whatever Ray it starts or joins ends with it, even on an error."""
+    try:
+        yield
+    finally:
+        shutdown()
+
+
 def shutdown() -> None:
     """End the Ray instance ``connect`` started or joined for this run (one the caller's code started is left)."""
+    global _started
     if not _started:
         return
-    _started.clear()
+    _started = False
     import ray
 
     if ray.is_initialized():

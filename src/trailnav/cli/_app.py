@@ -27,8 +27,9 @@ data_app = typer.Typer(help="Training data: import your own videos, inspect a fo
                        no_args_is_help=True)
 experiment_app = typer.Typer(help="The paper's experiments (test worlds by default): heldout (autonomy over several "
                                   "zigzags), latency (autonomy against TrailNet's latency), long (the 1 km flight), "
-                                  "disturbance (Fig. 7), table1 (Table I) and corners (one corner from several "
-                                  "starts).", no_args_is_help=True)
+                                  "disturbance (Fig. 7), table1 (Table I), corners (one corner from several "
+                                  "starts), objects and obstacles (the two stops), and sweep (worlds x models x "
+                                  "settings, locally or on Ray).", no_args_is_help=True)
 log_app = typer.Typer(help="Flight logs (MCAP): what one holds, and rescuing one whose writer was killed.",
                       no_args_is_help=True)
 
@@ -38,3 +39,8 @@ app.add_typer(sim_app, name="sim")
 app.add_typer(data_app, name="data")
 app.add_typer(experiment_app, name="experiment")
 app.add_typer(log_app, name="log")
+
+# the experiments' options for flying several flights at once (flight.fleet)
+FLIGHT_WORKERS = typer.Option(1, "--workers", help="Local processes flying at once.")
+FLIGHT_RAY = typer.Option(None, "--ray", help="Fly on Ray, a task per flight: local, auto or a cluster address "
+                                              "(docs/scale.md).")

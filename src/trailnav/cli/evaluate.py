@@ -40,12 +40,11 @@ def eval_cmd(
 ):
     """Evaluate a model: one JSON line {"vo": {...}, "lo": {...}} and a reliability (calibration) plot."""
     from ..deploy.calib_option import check_calib
-    from ..deploy.weights import default_model_path, load_for_inference
+    from ..deploy.weights import default_model_path
     from ..errors import BadInputError
-    from ..nets import MirrorAveraged
     from ..learn import datasets as D
     from ..learn.breakdown import format_breakdown
-    from ..learn.evaluate import calibration_plot, evaluate_model
+    from ..learn.evaluate import calibration_plot, evaluate_model, load_model
     from ..learn.origins import describe_splits
     from ..runs import check_output_file
 
@@ -60,28 +59,19 @@ def eval_cmd(
     out_plot = plot or Path("runs/eval") / f"calibration-{name}{suffix}.png"
     check_output_file(out_plot, (".png",))  # before the evaluation, whose numbers a bad path would lose
     check_calib(backend, calib)
-    if backend is not None:
-        from ..deploy.backends import create_backend
-
-        net = create_backend(backend, path, mirror=mirror, calib=calib)  # calib: openvino-int8 only
-        mirrored = net.mirror
-    else:
-        net, meta = load_for_inference(path, mirror)
-        mirrored = isinstance(net, MirrorAveraged)
+    net, mirrored = load_model(path, mirror, backend, calib)
     paths = [p for v in data for p in v.split(",") if p]
     from .. import cluster
 
-    if ray is not None:  # each task loads the model from where the workers see it
+    if ray is not None:  # the workers read the folders at these paths (a filesystem they share)
         paths = [str(Path(p).resolve()) for p in paths]
-    try:
+    with cluster.session():
         result = evaluate_model(net, paths, trails=D.resolve_split(split, "test"),
                                 filelist=D.read_filelist(filelist) if filelist else None, batch_size=batch_size,
                                 workers=workers, precision=precision, max_per_class=max_per_class,
                                 progress=not as_json, breakdown=breakdown, ray=cluster.check_address(ray),
                                 ray_model={"weights": str(Path(path).resolve()), "mirror": mirror,
                                            "backend": backend, "calib": str(calib) if calib else None})
-    finally:
-        cluster.shutdown()
     worlds = describe_splits(result["splits"])  # which worlds (or footage) every number below was measured on
     calibration_plot(result, out_plot, title=f"{path.name}{suffix} on {worlds}")
     if as_json:

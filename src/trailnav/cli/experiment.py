@@ -10,7 +10,7 @@ from typing import Optional
 
 import typer
 
-from ._app import experiment_app
+from ._app import FLIGHT_RAY, FLIGHT_WORKERS, experiment_app
 
 
 def _print_json(data) -> None:
@@ -48,9 +48,8 @@ def disturbance(
                                              "50 and 80 % of it."),
     threads: Optional[int] = typer.Option(None, help="Threads for training the baselines."),
     no_oracle: bool = typer.Option(False, help="Leave out the ground-truth reference controllers."),
-    workers: int = typer.Option(1, help="Local processes flying at once."),
-    ray: Optional[str] = typer.Option(None, "--ray", help="Fly on Ray, a task per flight: local, auto or a "
-                                                          "cluster address (docs/scale.md)."),
+    workers: int = FLIGHT_WORKERS,
+    ray: Optional[str] = FLIGHT_RAY,
 ):
     """The paper's Fig. 7: a straight 2 m wide trail at 2 m/s and 2 m altitude; a 2 s rotation injected left or
     right at three points (20, 50 and 80 % of --length); the 6-class TrailNet against separately trained 3-class
@@ -81,11 +80,9 @@ def disturbance(
     print(f"world: seed {cfg.seed} ({seed_name(cfg.seed)}), straight {cfg.trail_width_m:g} m trail, {length:g} m")
     from .. import cluster
 
-    try:
+    with cluster.session():
         table = run_disturbance(cfg, out, progress_ctx=lambda label, goal: flight_progress(label[:28], goal),
                                 workers=workers, ray=ray)
-    finally:
-        cluster.shutdown()
     width = max(len(r["label"]) for r in table["results"])
     for r in table["results"]:
         rec = ", ".join("-" if d["recovery_s"] is None else f"{d['recovery_s']:.1f}s" for d in r["disturbances"])
@@ -168,9 +165,8 @@ def table1(
     backend: list[str] = typer.Option([], help="Backends to time (default: all)."),
     skip: list[str] = typer.Option([], help="Leave out: runtime, accuracy or autonomy (repeatable)."),
     threads: Optional[int] = typer.Option(None, help="Threads for training and inference."),
-    workers: int = typer.Option(1, help="Local processes flying at once."),
-    ray: Optional[str] = typer.Option(None, "--ray", help="Fly on Ray, a task per flight: local, auto or a "
-                                                          "cluster address (docs/scale.md)."),
+    workers: int = FLIGHT_WORKERS,
+    ray: Optional[str] = FLIGHT_RAY,
 ):
     """The paper's Table I on this machine: parameters, run time per frame per backend, held-out accuracy and
     autonomy on held-out 250 m zigzags (--flights seeds), for each network; --budget bounds training."""
@@ -199,12 +195,10 @@ def table1(
         cfg.backends = tuple(backend)
     from .. import cluster
 
-    try:
+    with cluster.session():
         result = run_table1(cfg, out, progress=lambda text: print(f"[table1] {text}", flush=True),
                             progress_ctx=lambda label, goal: flight_progress(label[:28], goal), workers=workers,
                             ray=ray)
-    finally:
-        cluster.shutdown()
     print((out / "table1.md").read_text())
     del result
 
@@ -226,8 +220,7 @@ def heldout(
                                                        "machine's measured compute times."),
     workers: int = typer.Option(1, help="Local processes flying at once (fix --latency: a measured one "
                                         "measures flights sharing the cores)."),
-    ray: Optional[str] = typer.Option(None, "--ray", help="Fly on Ray, a task per flight: local, auto or a "
-                                                          "cluster address (docs/scale.md)."),
+    ray: Optional[str] = FLIGHT_RAY,
 ):
     """Autonomy over several held-out trails (the target: 100 % on at least 10 zigzags of 250 m)."""
     from .. import cluster
@@ -237,13 +230,11 @@ def heldout(
 
     model_path, _ = resolve_model(model, backend)
     picked = held_out_seeds(seeds) if first_seed is None else held_out_seeds(seeds, first_seed)
-    try:
+    with cluster.session():
         table = run_heldout(out, seeds=picked, distance_m=distance, trail=trail, backend=backend, model=model_path,
                             threads=threads, calib=str(calib) if calib is not None else None, latency_ms=latency,
                             progress_ctx=lambda label, goal: flight_progress(label, goal), workers=workers,
                             ray=ray)
-    finally:
-        cluster.shutdown()
     for r in table["rows"]:
         print(f"seed {r['seed']} ({r['world']}): autonomy {r['autonomy_pct']}% ({r['overrides']} overrides), "
               f"{r['distance_m']} m, {'completed' if r['completed'] else 'not completed'}, {r['collisions']} "

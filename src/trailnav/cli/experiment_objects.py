@@ -8,7 +8,7 @@ from typing import Optional
 
 import typer
 
-from ._app import experiment_app
+from ._app import FLIGHT_RAY, FLIGHT_WORKERS, experiment_app
 
 
 @experiment_app.command("objects")
@@ -35,9 +35,8 @@ def objects(
     stop_threshold: Optional[float] = typer.Option(None, "--stop-threshold", help="Only boxes at least this "
                                                    "probable stop the drone (default: the detector's own, from "
                                                    "its weights; redtail: 0.2)."),
-    workers: int = typer.Option(1, help="Local processes flying at once."),
-    ray: Optional[str] = typer.Option(None, "--ray", help="Fly on Ray, a task per flight: local, auto or a "
-                                                          "cluster address (docs/scale.md)."),
+    workers: int = FLIGHT_WORKERS,
+    ray: Optional[str] = FLIGHT_RAY,
 ):
     """Fly held-out zigzags with a person, an animal, a person beside the trail, or nothing, ahead: did the
     drone stop, how far from the object, did it touch it, and did it stop where there was nothing to stop for."""
@@ -54,10 +53,8 @@ def objects(
                         backend=backend, model=model_path, latency_ms=latency_ms, centre_fraction=centre_band,
                         stop_min_prob=stop_threshold, **kw)
     cfg.validate()  # before the first progress bar
-    try:
+    with cluster.session():
         table = run_objects(cfg, out, progress_ctx=lambda label, goal: flight_progress(label[:28], goal),
                             workers=workers, ray=ray)
-    finally:
-        cluster.shutdown()
     print(markdown(table), end="")
     print(f"wrote {out / 'objects.md'}, objects.json and objects.png")

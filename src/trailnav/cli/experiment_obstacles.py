@@ -8,7 +8,7 @@ from typing import Optional
 
 import typer
 
-from ._app import experiment_app
+from ._app import FLIGHT_RAY, FLIGHT_WORKERS, experiment_app
 
 
 @experiment_app.command("obstacles")
@@ -24,9 +24,8 @@ def obstacles(
     model: Optional[Path] = typer.Option(None, help="TrailNet weights (default: the shipped model)."),
     backend: str = typer.Option("openvino-bf16", help="TrailNet's inference backend."),
     latency: str = typer.Option("80", help="TrailNet's latency in ms, or 'measured'."),
-    workers: int = typer.Option(1, help="Local processes flying at once."),
-    ray: Optional[str] = typer.Option(None, "--ray", help="Fly on Ray, a task per flight: local, auto or a "
-                                                          "cluster address (docs/scale.md)."),
+    workers: int = FLIGHT_WORKERS,
+    ray: Optional[str] = FLIGHT_RAY,
 ):
     """Fly held-out zigzags with a fallen trunk, a low branch, stacked crates or a parked vehicle on the trail, or
     nothing: did the odometry's obstacle stop hold the drone in front of it, how far away, did it touch it, and
@@ -42,10 +41,8 @@ def obstacles(
     cfg = ObstaclesConfig(scenarios=tuple(scenario) or tuple(SCENARIOS), flights=flights, object_at_m=object_at,
                           distance_m=distance, backend=backend, model=model_path, latency_ms=latency_ms, **kw)
     cfg.validate()
-    try:
+    with cluster.session():
         table = run_obstacles(cfg, out, progress_ctx=lambda label, goal: flight_progress(label[:28], goal),
                               workers=workers, ray=ray)
-    finally:
-        cluster.shutdown()
     print(markdown(table), end="")
     print(f"wrote {out / 'obstacles.md'}, obstacles.json and obstacles.png")

@@ -47,11 +47,9 @@ def sweep(
     cfg = SweepConfig(worlds=worlds, first_world=first_world, split=split, trail=trail, distance_m=distance,
                       models=tuple(str(m) for m in model), backends=tuple(backend) or ("openvino-bf16",),
                       vary=tuple(vary), fixed=tuple(set_), latency_ms=latency, threads=threads)
-    try:
+    with cluster.session():
         table = run_sweep(cfg, out, workers=workers, ray=ray, progress=not json_out,
                           progress_ctx=None if json_out else (lambda label, goal: flight_progress(label, goal)))
-    finally:
-        cluster.shutdown()
     if json_out:
         print(json.dumps(table["settings"], indent=2))
         return

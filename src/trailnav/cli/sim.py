@@ -59,7 +59,10 @@ def dataset(
                         hfov_deg=hfov, world_preset=preset,
                         world_overrides={k: overrides[k] for k in keys}, detect_min_visible=min_visible,
                         detect_empty_fraction=empty_fraction).validate()
-    summary = write_dataset(out, cfg, workers=workers, progress=not quiet, ray=ray)
+    from .. import cluster
+
+    with cluster.session():
+        summary = write_dataset(out, cfg, workers=workers, progress=not quiet, ray=ray)
     keys = ("rig", "seed", "split", "trails_done", "images", "coco", "last_run_s")
     print(json.dumps({k: summary[k] for k in keys if k in summary}))
 

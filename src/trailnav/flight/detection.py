@@ -69,7 +69,7 @@ def make_detector(spec: str | None, backend_name: str = DEFAULT_DETECTOR_BACKEND
     backend = create_backend(backend_name, path, task="detect", threads=threads, calib=calib)
     perception = backend.detector()
     info = {"detector": str(path), "detector_backend": backend_name, "detector_threads": threads,
-            "detector_arch": backend.arch, "detector_stop_min_prob": stop_threshold(path)}
+            "detector_arch": backend.arch}
 
     def detect(frame: CameraFrame) -> tuple[Detections, float]:
         c0 = time.perf_counter()

@@ -134,13 +134,14 @@ def _bar(total: int, enabled: bool):
 
 
 def _ray_flight(fn: Callable, job: FlightJob, k: int):
-    """One flight as a Ray task (a lost worker's flight is retried by Ray and flies its folder again)."""
-    _setup_worker()
+    """One flight as a Ray task (a lost worker's flight is retried by Ray and flies its folder again; its
+    environment is ``cluster.WORKER_ENV``, set by ``cluster.connect``)."""
     cluster.maybe_crash_for_test(f"flight-{k}")
     return k, fn(job, None)
 
 
 def _setup_worker() -> None:
+    """A local pool's process gets what a Ray worker gets."""
     for key, value in cluster.WORKER_ENV.items():
         os.environ.setdefault(key, value)
 

@@ -34,7 +34,7 @@ import numpy as np
 
 from .. import config as config_io
 from ..control.frames import wrap_angle
-from ..control.pilot import REDTAIL_STOP_MIN_PROB, check_flight_altitude, object_stop_boxes
+from ..control.pilot import check_flight_altitude, object_stop_boxes
 from ..cpu import native_bf16
 from ..deploy.calib_option import check_calib
 from ..errors import BadInputError, Interrupted
@@ -46,7 +46,8 @@ from .bus import Bus
 from .actors import PlacedObjectMotion, check_motion
 from ..perception.awareness import Awareness, AwarenessInput, AwarenessOutput
 from .compute import DelayedCompute, LatencyConfig
-from .detection import DEFAULT_DETECTOR_BACKEND, DEFAULT_DETECTOR_THREADS, box_summary, detection_rows, make_detector
+from .detection import (DEFAULT_DETECTOR_BACKEND, DEFAULT_DETECTOR_THREADS, box_summary, detection_rows,
+                        make_detector, stop_threshold)
 from .interrupt import graceful_stop
 from .mcaplog import McapLog
 from .oracle import OracleConfig, oracle_estimate
@@ -301,8 +302,8 @@ class SimFlight:
         self.s_goal = cfg.start_s + self.distance
         # Let the vehicle settle on the ground (disarmed) so the climb is measured from where it really sits.
         self.link.settle(1.0)
-        self.stop_min_prob = cfg.object_stop_min_prob if cfg.object_stop_min_prob is not None else \
-            self.detector_info.get("detector_stop_min_prob", REDTAIL_STOP_MIN_PROB)
+        self.stop_min_prob = stop_threshold(self.detector_info["detector"] if self.detect is not None else None,
+                                            cfg.object_stop_min_prob)
         self.pilot = simlink.make_pilot(cfg, climb_m=max(0.3, cfg.altitude_m - self.link.height_above_ground()),
                                         stop_min_prob=self.stop_min_prob)
         from ..control.loop import PilotLoop

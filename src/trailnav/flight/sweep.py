@@ -26,12 +26,12 @@ from .. import config as config_io
 from .. import splits
 from ..errors import BadInputError
 from ..runs import csv_text, start_run, write_bytes_atomic, write_json
-from .experiments import HELDOUT_FLIGHTS_K, check_backends, flight_at_100pct, flight_passed, seed_name
+from .experiments import HELDOUT_FLIGHTS_K, check_backends, heldout_row, seed_name
 from .fleet import FlightJob, check_workers, run_flights
 
-DEFAULT_LATENCY_MS = 80.0  # TrailNet's two-pass compute time on the AVX2 machine, as the objects experiment
-ROW_KEYS = ("autonomy_pct", "overrides", "distance_m", "completed", "collisions", "mean_abs_lateral_m",
-            "max_abs_lateral_m", "end_reason")
+# the held-out and objects experiments' fixed latency: the shipped model's two-pass f32 time on the AVX2 machine
+# (56 ms) with a margin for a loaded companion computer
+DEFAULT_LATENCY_MS = 80.0
 
 
 @dataclass
@@ -143,9 +143,8 @@ def sweep_flight(job: FlightJob, progress=None) -> dict:
     from .fleet import fly
 
     summary, _ = fly(job, progress)
-    return {**job.extra, "world": seed_name(summary["seed"]), "seed": summary["seed"],
-            **{k: summary.get(k) for k in ROW_KEYS}, "passed": flight_passed(summary),
-            "at_100pct": flight_at_100pct(summary)}
+    # the held-out table's row, less the real-time factor: the machine's speed, not the flight's
+    return {**job.extra, **{k: v for k, v in heldout_row(summary).items() if k != "realtime_factor"}}
 
 
 def run_sweep(cfg: SweepConfig, out: str | Path, *, workers: int = 1,

@@ -159,22 +159,26 @@ def predict_on_ray(address: str, spec: dict, samples: Sequence[D.Sample], batch_
             np.concatenate([p[2] for p in got]), bad)
 
 
+def load_model(weights, mirror: bool | None = None, backend: str | None = None, calib=None,
+               threads: int | None = None):
+    """The network ``trailnav eval`` scores: torch (mirror-averaged as the weights say, or as ``mirror``), or a
+    deployment ``backend`` (``calib``: openvino-int8's frames). Returns (model, whether it mirror-averages)."""
+    if backend:
+        from ..deploy.backends import create_backend
+
+        net = create_backend(backend, weights, mirror=mirror, calib=calib, threads=threads)
+        return net, net.mirror
+    from ..deploy.weights import load_for_inference
+
+    net, _ = load_for_inference(weights, mirror)
+    return net, isinstance(net, nets.MirrorAveraged)
+
+
 def _predict_shard(spec: dict, samples: list, batch_size: int, precision: str, start: int):
     """One Ray task of ``predict_on_ray``: (probs, vo, lo, bad indices in the whole list, frames) or Nones when
     none of its images could be read."""
-    import os
-
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
     torch.set_num_threads(1)  # one CPU per task, as Ray counts it
-    if spec.get("backend"):
-        from ..deploy.backends import create_backend
-
-        model = create_backend(spec["backend"], spec["weights"], mirror=spec.get("mirror"),
-                               calib=spec.get("calib"), threads=1)
-    else:
-        from ..deploy.weights import load_for_inference
-
-        model, _ = load_for_inference(spec["weights"], spec.get("mirror"))
+    model, _ = load_model(spec["weights"], spec.get("mirror"), spec.get("backend"), spec.get("calib"), threads=1)
     try:
         probs, vo, lo, bad = predict(model, samples, batch_size, 0, precision)
     except BadInputError:  # every image of this shard unreadable: the others may still be
