@@ -464,4 +464,6 @@ def heldout_row(s: dict) -> dict:
     return {**{k: s.get(k) for k in ("seed", "autonomy_pct", "overrides", "distance_m", "completed",
                                      "mean_abs_lateral_m", "max_abs_lateral_m", "collisions", "realtime_factor",
                                      "end_reason")},
-            "world": seed_name(s["seed"]), "passed": flight_passed(s), "at_100pct": flight_at_100pct(s)}
+            "world": seed_name(s["seed"]), "passed": flight_passed(s), "at_100pct": flight_at_100pct(s),
+            # the detector's stops (none placed in these worlds' trails: each one is a false stop)
+            "object_stops": len(s.get("object_stops") or [])}
