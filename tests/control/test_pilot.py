@@ -238,6 +238,32 @@ def test_object_stop_centre_band(x, band, stops):
     assert (p.step(0.1, S(0.1), trail(0.1), det).source == "hover") == stops
 
 
+@pytest.mark.parametrize("x, w, h, name, limit, stops", [
+    # a person 200 px tall (1.7 m) centred 100 px right of the centre: 0.85 m to the side
+    (400, 40, 200, "person", 2.0, True),
+    # 100 px tall, centred 280 px right: 4.76 m to the side, a person beside the trail
+    (580, 40, 100, "person", 2.0, False),
+    (580, 40, 100, "person", None, True),  # redtail's rule: any
+    (20, 40, 100, "person", 2.0, False),  # as far left of the axis: the same
+    # a dog 100 px tall (0.6 m) centred 200 px right: 1.2 m, in the path
+    (500, 40, 100, "dog", 2.0, True),
+])
+def test_object_stop_lateral_limit(x, w, h, name, limit, stops):
+    p = flying(PilotConfig(object_stop_lateral_m=limit))
+    det = Detections(t=0.1, boxes=(Detection(14, name, 0.6, x, 100, w, h),), image_width=640, image_height=360)
+    assert (p.step(0.1, S(0.1), trail(0.1), det).source == "hover") == stops
+
+
+def test_lateral_offset_from_the_box_and_the_class_height():
+    from trailnav.perception.detect import lateral_offset_m
+
+    box = Detection(14, "person", 0.6, 400, 100, 40, 200)  # centre 420 of 640: 100 px right, 200 px tall
+    assert lateral_offset_m(box, 640) == pytest.approx(1.7 * 100 / 200)
+    assert lateral_offset_m(Detection(14, "person", 0.6, 280, 0, 80, 100), 640) == pytest.approx(0.0)
+    assert lateral_offset_m(Detection(6, "car", 0.6, 0, 0, 50, 50), 640) is None  # no typical height
+    assert lateral_offset_m(Detection(14, "person", 0.6, 0, 0, 50, 0), 640) is None
+
+
 def test_obstacle_stop_with_hysteresis():
     p = flying(PilotConfig(obstacle_stop_m=1.5, obstacle_resume_m=2.0))
     assert p.step(0.1, S(0.1), trail(0.1), obstacles=Obstacles(0.1, 1.6)).source == "trail"

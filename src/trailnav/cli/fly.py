@@ -25,7 +25,7 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
                   joy_type: str = "shield", settings: Optional[list[str]] = None, baud: int = 921600,
                   out: Optional[Path] = None, land: bool = True, vehicle_type: str = "drone",
                   rover_preset: str = "nomad", calib: Optional[Path] = None, auto_start: bool = False,
-                  keyboard=None, detector: str = "none", odometry: bool = False,
+                  keyboard=None, detector: str = "auto", odometry: bool = False,
                   camera_hfov: float = 60.0, live: bool = False, live_port: int = 8765) -> dict:
     """Connect to PX4, take off to ``altitude``, follow the trail for ``duration`` s, land. Returns a summary.
 
@@ -301,10 +301,10 @@ def fly(
     video: bool = typer.Option(True, "--video/--no-video", help="Simulation: write the onboard video."),
     sim_camera: str = typer.Option("320x180", "--sim-camera", help="Simulation: rendered camera size WxH."),
     json_out: bool = typer.Option(False, "--json", help="Simulation: print the summary as one JSON line."),
-    detector: str = typer.Option("none", help="The object detector the pilot stops for people and animals with: "
-                                              "none (the default: the shipped detector sometimes sees a person "
-                                              "where there is none, models/detector.md), auto (the shipped "
-                                              "models/detector.safetensors), or a detector's .safetensors."),
+    detector: str = typer.Option("auto", help="The object detector the pilot stops for people and animals with: "
+                                              "auto (the shipped models/detector.safetensors; none in a "
+                                              "ground-truth flight that renders no camera), none, or a "
+                                              "detector's .safetensors."),
     odometry: bool = typer.Option(False, "--odometry/--no-odometry",
                                   help="Run the visual odometry: its scaled depth feeds the pilot's obstacle stop "
                                        "(off by default: docs/odometry.md)."),

@@ -25,7 +25,7 @@ import numpy as np
 
 from ..errors import BadInputError
 from ..messages import Detections, Obstacles, Setpoint, TeleopCommand, TrailEstimate, VehicleState
-from ..perception.detect import STOP_CLASSES
+from ..perception.detect import STOP_CLASSES, lateral_offset_m
 from .frames import wrap_angle
 from .steering import AngleFilter, SteeringConfig, body_command, turn_angle, waypoint_from_command
 
@@ -72,6 +72,9 @@ class PilotConfig:
     # only boxes whose centre lies in the middle this share of the frame's width stop the drone (1.0: any box,
     # redtail's rule, which also stops for a person standing beside the trail once the drone is near)
     object_stop_centre_fraction: float = 1.0
+    # only objects standing within this many metres of the camera's axis (perception.detect.lateral_offset_m:
+    # from the box and the class's typical height) stop the drone; None: any (redtail's rule)
+    object_stop_lateral_m: float | None = None
     detections_max_age_s: float = 2.0  # the detector runs at ~1 Hz
     # obstacle stop
     obstacle_stop: bool = True
@@ -115,7 +118,9 @@ def _finite(*arrays) -> bool:
 
 def object_stop_boxes(det: Detections, cfg: "PilotConfig") -> list:
     """The boxes the object stop looks at, whatever their probability: a stop class, taller than
-    ``object_stop_height_fraction`` of the frame, centred within ``object_stop_centre_fraction`` of its width."""
+    ``object_stop_height_fraction`` of the frame, centred within ``object_stop_centre_fraction`` of its width
+    and, with ``object_stop_lateral_m``, standing within that many metres of the camera's axis (a class without
+    a typical height always counts: unknown is not clear of the path)."""
     if det.image_height <= 0:
         return []
     half_band = cfg.object_stop_centre_fraction / 2
@@ -123,9 +128,16 @@ def object_stop_boxes(det: Detections, cfg: "PilotConfig") -> list:
     for b in det.boxes:
         centre = (b.x + b.w / 2) / det.image_width if det.image_width > 0 else 0.5
         if b.name in cfg.object_stop_classes and b.h / det.image_height > cfg.object_stop_height_fraction \
-                and abs(centre - 0.5) <= half_band:
+                and abs(centre - 0.5) <= half_band and _within_lateral(b, det.image_width, cfg):
             out.append(b)
     return out
+
+
+def _within_lateral(box, image_width: int, cfg: "PilotConfig") -> bool:
+    if cfg.object_stop_lateral_m is None:
+        return True
+    offset = lateral_offset_m(box, image_width)
+    return offset is None or abs(offset) <= cfg.object_stop_lateral_m
 
 
 class Pilot:

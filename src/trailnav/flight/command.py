@@ -61,7 +61,7 @@ def fly_simulated(*, seed: int = HELD_OUT_SEED_BASE + 1, trail: str = "zigzag", 
                   out: Path | None = None, model: Path | None = None, backend: str = "openvino-bf16",
                   video: bool = True, mcap: bool = True, camera: str = "320x180", threads: int | None = None,
                   json_out: bool = False, settings: list[str] | None = None, altitude: float = 1.5,
-                  calib: Path | None = None, replace: bool = False, detector: str = "none",
+                  calib: Path | None = None, replace: bool = False, detector: str = "auto",
                   odometry: bool = False, live: bool = False, live_port: int = 8765) -> dict:
     """Fly the simulated quadrotor along a freshly generated held-out trail and write the run folder
     (``replace``: over a finished flight there, see ``prepare_flight_folder``)."""

@@ -2,12 +2,10 @@
 
 Which detector a flight runs (``FlightConfig.detector``, ``fly --detector``):
 
-- ``"none"`` (the default): no detector, so the pilot's object stop never fires. The shipped detector is not the
-  default because it sometimes sees a person where there is none, and the object stop then holds the drone
-  for good (measured: models/detector.md);
-- ``"auto"``: the shipped detector (``models/detector.safetensors``, or the file env
+- ``"auto"`` (the default): the shipped detector (``models/detector.safetensors``, or the file env
   ``TRAILNAV_DETECTOR`` names) when there is one, else none; the summary says which. A ground-truth (oracle)
   flight that renders no camera (no video, no MCAP) runs none: it would render only for the detector;
+- ``"none"``: no detector, so the pilot's object stop never fires;
 - a path: that detector's weights (a ``trailnav train-detector`` run's ``model.safetensors``).
 
 Like TrailNet, each detection is delivered after its compute time (``flight.compute``; measured, or fixed with

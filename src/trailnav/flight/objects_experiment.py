@@ -68,6 +68,7 @@ class ObjectsConfig:
     model: str | None = None
     latency_ms: float | None = 80.0
     centre_fraction: float = 1.0  # the pilot's object_stop_centre_fraction (1.0: redtail's whole-frame rule)
+    lateral_m: float | None = None  # the pilot's object_stop_lateral_m (None: any object, redtail's rule)
     stop_min_prob: float | None = None  # the pilot's object_stop_min_prob (None: the detector's own)
     extra: dict = field(default_factory=dict)  # further FlightConfig settings
 
@@ -100,6 +101,7 @@ class ObjectsConfig:
                             end_after_object_stop_s=self.hold_s if stop else None, world_overrides=overrides,
                             object_stop_latch=scenario != "leaves", placed_motion=motion, placed_speed_mps=speed,
                             object_stop_centre_fraction=self.centre_fraction,
+                            object_stop_lateral_m=self.lateral_m,
                             object_stop_min_prob=self.stop_min_prob, video=False, mcap=False, **self.extra)
 
 
@@ -279,8 +281,9 @@ def markdown(table: dict) -> str:
     lines = [f"Objects experiment: {c['flights']} {split} zigzag(s) per scenario from seed {c['first_seed']}, object "
              f"{c['object_at_m']:g} m along the trail; detector {c['detector']} ({c['detector_backend']}); "
              f"TrailNet {trailnet} ({c['backend']}, latency {latency}); object stop for boxes centred in the middle "
-             f"{c.get('centre_fraction', 1.0):g} of the frame's width, at probability "
-             f"{_threshold_text(c)} or more", "",
+             f"{c.get('centre_fraction', 1.0):g} of the frame's width"
+             + (f", standing within {c['lateral_m']:g} m of the camera's axis" if c.get("lateral_m") else "")
+             + f", at probability {_threshold_text(c)} or more", "",
              "| scenario | flights | passed | stopped | distance at stop (min / median / max) | false stops | "
              "collisions | time to resume (median / max) | most confident stop box (min / max of flights) |",
              "|---|---|---|---|---|---|---|---|---|"]

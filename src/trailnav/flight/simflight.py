@@ -106,9 +106,9 @@ class FlightConfig:
     camera_height: int = 180
     camera_hz: float = 30.0
     trailnet_hz: float = 30.0
-    # The object detector (flight.detection): "none" (the default: the shipped detector stops the drone for people
-    # that are not there now and then, models/detector.md), "auto" = the shipped one, or a file
-    detector: str | None = "none"
+    # The object detector (flight.detection): "auto" = the shipped one (none in a flight that renders no camera),
+    # "none", or a file
+    detector: str | None = "auto"
     detector_backend: str = DEFAULT_DETECTOR_BACKEND
     detector_threads: int | None = DEFAULT_DETECTOR_THREADS
     detector_hz: float = 10.0
@@ -130,6 +130,7 @@ class FlightConfig:
     end_after_obstacle_stop_s: float | None = None  # the same for the obstacle stop (experiment obstacles)
     object_stop_latch: bool = True  # redtail: after an object stop the network stays off until switched on again
     object_stop_centre_fraction: float = 1.0  # only boxes centred in the middle this share of the width stop it
+    object_stop_lateral_m: float | None = None  # only objects this near the camera's axis stop it (None: any)
     # only boxes at least this probable stop it; None: the detector's weights say (flight.detection.stop_threshold)
     object_stop_min_prob: float | None = None
     # the world's last placed object moves (flight.actors): none | walk (along the trail) | leave (off it)
@@ -187,6 +188,9 @@ class FlightConfig:
         check_motion(self.placed_motion, self.placed_speed_mps, self.placed_leave_after_s)
         if not (math.isfinite(self.object_stop_centre_fraction) and 0.0 < self.object_stop_centre_fraction <= 1.0):
             raise BadInputError(f"object_stop_centre_fraction must be in (0, 1], got {self.object_stop_centre_fraction}")
+        if self.object_stop_lateral_m is not None and not (math.isfinite(self.object_stop_lateral_m)
+                                                           and self.object_stop_lateral_m > 0):
+            raise BadInputError(f"object_stop_lateral_m must be > 0 metres (or none), got {self.object_stop_lateral_m}")
         if self.object_stop_min_prob is not None and not (math.isfinite(self.object_stop_min_prob)
                                                           and 0.0 <= self.object_stop_min_prob <= 1.0):
             raise BadInputError(f"object_stop_min_prob must be in [0, 1], got {self.object_stop_min_prob}")

@@ -32,6 +32,9 @@ from .fleet import FlightJob, check_workers, run_flights
 # the held-out and objects experiments' fixed latency: the shipped model's two-pass f32 time on the AVX2 machine
 # (56 ms) with a margin for a loaded companion computer
 DEFAULT_LATENCY_MS = 80.0
+# the object detector's, fixed too (its measured time inside a flight, p50 9.3 ms on a loaded Zen 5): where a
+# detection lands then depends on the flight alone, not on the machine that flies it
+DETECTOR_LATENCY_MS = 10.0
 
 
 @dataclass
@@ -130,7 +133,8 @@ def flight_config(cfg: SweepConfig, setting: Setting, seed: int):
     from .simflight import FlightConfig
 
     fc = FlightConfig(seed=seed, trail=cfg.trail, distance_m=cfg.distance_m, backend=setting.backend,
-                      model=setting.model, threads=cfg.threads, latency=LatencyConfig(trailnet_ms=cfg.latency_ms),
+                      model=setting.model, threads=cfg.threads, latency=LatencyConfig(trailnet_ms=cfg.latency_ms,
+                                                                            detector_ms=DETECTOR_LATENCY_MS),
                       video=False, mcap=False)
     fc = config_io.override(fc, list(cfg.fixed))
     fc = config_io.override(fc, {k: v for k, v in setting.values})
@@ -195,6 +199,7 @@ def summarise(rows: list[dict], grid: list[Setting]) -> list[dict]:
                     "at_100pct_ci95_low": round(lo, 4), "at_100pct_ci95_high": round(hi, 4),
                     "completed": sum(bool(r["completed"]) for r in rs),
                     "collisions": sum(int(r["collisions"] or 0) for r in rs),
+                    "object_stops": sum(int(r.get("object_stops") or 0) for r in rs),
                     "autonomy_mean_pct": round(float(auto.mean()), 3),
                     "autonomy_p10_pct": round(float(np.percentile(auto, 10)), 3),
                     "autonomy_median_pct": round(float(np.median(auto)), 3)})
@@ -204,12 +209,15 @@ def summarise(rows: list[dict], grid: list[Setting]) -> list[dict]:
 def markdown(table: dict) -> str:
     c = table["config"]
     lines = [f"Sweep: {c['worlds']} {c['split']} worlds ({table['worlds'][0]} to {table['worlds'][1]}), "
-             f"{c['distance_m']:g} m {c['trail']}s, TrailNet latency fixed {c['latency_ms']:g} ms unless varied", "",
-             "| setting | flights | at 100 % (95 % interval) | completed | collisions | autonomy mean / p10 / median |",
-             "|---|---|---|---|---|---|"]
+             f"{c['distance_m']:g} m {c['trail']}s, TrailNet latency fixed {c['latency_ms']:g} ms unless varied "
+             f"(the detector's {DETECTOR_LATENCY_MS:g} ms)", "",
+             "| setting | flights | at 100 % (95 % interval) | completed | collisions | object stops | "
+             "autonomy mean / p10 / median |",
+             "|---|---|---|---|---|---|---|"]
     for s in table["settings"]:
         lines.append(f"| {s['setting']} | {s['flights']} | {s['at_100pct']} ({100 * s['at_100pct_ci95_low']:.0f}-"
                      f"{100 * s['at_100pct_ci95_high']:.0f} %) | {s['completed']} | {s['collisions']} | "
+                     f"{s['object_stops']} | "
                      f"{s['autonomy_mean_pct']:.1f} / {s['autonomy_p10_pct']:.1f} / "
                      f"{s['autonomy_median_pct']:.1f} % |")
     return "\n".join(lines) + "\n"
