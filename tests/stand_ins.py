@@ -23,3 +23,11 @@ def fixed_detector(path, person: bool):
         bias[22 + 3] = 0.5  # sqrt h = 0.62 -> h 0.39
         head.bias.copy_(bias)
     return save_weights(path, model, "yolo-small", provenance={"source": "test: a fixed answer"})
+
+
+def frame_stats_module():
+    """A module factory for ``control.isolated.ProcessWorker`` (built in its child process): each frame's sequence
+    number, mean pixel and the state it came with, so a test sees what crossed the shared memory."""
+    def compute(frame, state):
+        return (frame.seq, float(frame.image.mean()), frame.image.shape, state)
+    return compute

@@ -290,11 +290,13 @@ def test_fly_connect_cli_end_to_end(video, model_file, tmp_path):
 
 @pytest.mark.slow
 def test_fly_connect_auto_start_follows_the_trail_from_the_climb(video, model_file, tmp_path):
+    """With every perception module in a process of its own (--isolation process) and the odometry on."""
     port = free_port()
     serve = sim_serve(port)
     try:
         code, lines, err = run_fly_connect(port, video, model_file, tmp_path / "run", "--duration", "3",
-                                           "--auto-start", "--set", "trail_timeout_s=5")
+                                           "--auto-start", "--set", "trail_timeout_s=5", "--isolation", "process",
+                                           "--odometry")
     finally:
         serve.terminate()
         serve.wait(10)
@@ -303,6 +305,8 @@ def test_fly_connect_auto_start_follows_the_trail_from_the_climb(video, model_fi
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["auto_start"] is True and summary["network"] == [[0.0, "on"]]
     assert summary["modules"]["trailnet"]["restarts"] == 0 and summary["modules"]["trailnet"]["error"] is None
+    assert summary["isolation"] == "process" and summary["modules"]["odometry"]["status"] in ("ok", "stale")
+    assert summary["odometry"]["frames"] > 0  # the counters came back from the odometry's process
     rows = [json.loads(line) for line in (tmp_path / "run" / "flight.jsonl").read_text().splitlines()]
     following = [row for row in rows if row["mode"] in ("navigate", "hover")]
     assert all(row["dnn"] for row in rows) and any(row["source"] == "trail" for row in following)

@@ -25,16 +25,19 @@ def bench_stack(
                                                         "dies once and is restarted, crash-loop: dies at every "
                                                         "restart, hang): S seconds in; repeatable, one per "
                                                         "module."),
+    isolation: str = typer.Option("thread", help="thread: each perception module in a thread of this process; "
+                                                 "process: each in a process of its own, killed and restarted "
+                                                 "when it hangs or dies (frames through shared memory)."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON line only."),
 ):
     """Run fly --connect's stack (camera, TrailNet, detector, odometry + obstacles, pilot, vehicle) for a fixed
-    time: per module its rate, latency p50 / p99, frames it never took and its thread's CPU; frame capture to
-    setpoint p50 / p99; the pilot loop's jitter; the process's CPU share of the machine."""
+    time: per module its rate, latency p50 / p99, frames it never took and its CPU; frame capture to setpoint
+    p50 / p99; the pilot loop's jitter; the whole stack's CPU share of the machine."""
     from ..control.bench_stack import bench_stack as run
     from ..errors import BadInputError
 
     if not detector_hz > 0:
         raise BadInputError(f"--detector-hz must be > 0, got {detector_hz}")
     result = run(seconds=seconds, camera=camera, backend=backend, detector=detector, detector_hz=detector_hz,
-                 odometry=odometry, vehicle=vehicle, faults=tuple(fault))
+                 odometry=odometry, vehicle=vehicle, faults=tuple(fault), isolation=isolation)
     print(json.dumps(result) if as_json else json.dumps(result, indent=2))

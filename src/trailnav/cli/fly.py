@@ -26,7 +26,8 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
                   out: Optional[Path] = None, land: bool = True, vehicle_type: str = "drone",
                   rover_preset: str = "nomad", calib: Optional[Path] = None, auto_start: bool = False,
                   keyboard=None, detector: str = "auto", odometry: bool = False,
-                  camera_hfov: float = 60.0, live: bool = False, live_port: int = 8765) -> dict:
+                  camera_hfov: float = 60.0, live: bool = False, live_port: int = 8765,
+                  isolation: str = "thread") -> dict:
     """Connect to PX4, take off to ``altitude``, follow the trail for ``duration`` s, land. Returns a summary.
 
     The network starts off, as in redtail: the operator switches it on with the gamepad's A button or a line
@@ -34,7 +35,9 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
     dnn_enabled_at_start=true``) has it on from the start: the vehicle then flies on the network's word the
     moment the climb ends. ``detector``: as in a simulated flight (``flight.detection``): the shipped detector
     when there is one, ``none``, or a file; it runs in its own thread at up to 10 Hz for the object stop.
-    ``live``: serve the flight to Foxglove on ws://0.0.0.0:``live_port`` while it flies (``flight.liveview``)."""
+    ``live``: serve the flight to Foxglove on ws://0.0.0.0:``live_port`` while it flies (``flight.liveview``).
+    ``isolation``: "thread" (each perception module a thread of this process) or "process" (each in a process of
+    its own, killed and restarted when it hangs: ``control.isolated``)."""
     from .. import config as cfgmod
     from ..control.live import CameraSource, fly_live, make_awareness_modules, make_backend
     from ..control.teleop import JoystickTeleop, KeyboardTeleop, MergedTeleop
@@ -45,6 +48,8 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
     from ..vehicles.px4 import parse_connection
 
     parse_connection(connect, baud)  # a bad link string fails before anything heavy is loaded
+    if isolation not in ("thread", "process"):
+        raise TrailnavError(f"--isolation must be thread or process, got {isolation!r}")
     detector_file = detector_path(detector)
     check_calib(backend, calib)
     if duration is not None and not (math.isfinite(duration) and duration > 0):
@@ -77,8 +82,16 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
             print(f"live view: connect Foxglove to ws://<this computer>:{view.port} "
                   "(layout: docs/foxglove-layout.json)", flush=True)
         frames = CameraSource(camera)
-        net = make_backend(backend, model, calib=calib)
-        detect, awareness = make_awareness_modules(detector_file, odometry, camera_hfov)
+        processes = detect = awareness = None
+        if isolation == "process":  # each module builds itself in its own process
+            from ..control.isolated import ModuleProcesses
+
+            processes = ModuleProcesses(backend, str(model) if model else None, str(calib) if calib else None,
+                                        str(detector_file) if detector_file else None, odometry=odometry,
+                                        camera_hfov=camera_hfov)
+        else:
+            net = make_backend(backend, model, calib=calib)
+            detect, awareness = make_awareness_modules(detector_file, odometry, camera_hfov)
         keys = KeyboardTeleop(keyboard) if keyboard else None
         teleop = MergedTeleop([JoystickTeleop(joystick, joy_type) if joystick else None, keys])
         vehicle = _make_vehicle(connect, baud, vehicle_type, rover_preset)
@@ -91,7 +104,8 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
         try:
             result = fly_live(vehicle, frames, net, pilot_config=pilot_cfg, duration_s=duration, teleop=teleop,
                               land_at_end=land, log_path=out / "flight.jsonl", on_status=status, stop=stop,
-                              mcap_path=out / "flight.mcap", detector=detect, awareness=awareness, live=view)
+                              mcap_path=out / "flight.mcap", detector=detect, awareness=awareness, live=view,
+                              processes=processes)
         except KeyboardInterrupt:
             raise TrailnavError("aborted: the vehicle was left to PX4's offboard-loss failsafe") from None
         if result.final_mode == "idle" and result.fault:
@@ -99,6 +113,7 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
                                 f"{'; '.join(t for _, _, t in list(vehicle.statustext)[-3:]) or 'nothing'})")
         summary = _flight_summary(result, vehicle, auto_start)
         summary["detector"] = str(detector_file) if detector_file else f"none ({detector})"
+        summary["isolation"] = isolation
         if view is not None:
             summary["live"] = view.summary()
         write_json(out / "summary.json", summary)
@@ -313,6 +328,9 @@ def fly(
     live: bool = typer.Option(False, "--live", help="Serve the flight live to Foxglove (WebSocket, the flight "
                                                     "log's channels; layout docs/foxglove-layout.json)."),
     live_port: int = typer.Option(8765, "--live-port", help="With --live: the WebSocket port (Foxglove's 8765)."),
+    isolation: str = typer.Option("thread", help="With --connect: thread (TrailNet, the detector and the "
+                                                 "odometry each a thread of this process) or process (each in a "
+                                                 "process of its own, killed and restarted when it hangs)."),
 ):
     """Fly TrailNet. Without --connect: the simulated quadrotor along a freshly generated held-out forest trail
     (writes summary.json, topdown.png, onboard.mp4 and flight.mcap to the run folder). With --connect: a PX4
@@ -330,7 +348,8 @@ def fly(
     real_only = {"--camera": camera != "0", "--duration": duration != 60.0, "--joystick": joystick is not None,
                  "--joy-type": joy_type != "shield", "--baud": baud != 921600, "--no-land": no_land,
                  "--vehicle-type": vehicle_type != "drone", "--rover-preset": rover_preset != "nomad",
-                 "--auto-start": auto_start, "--camera-hfov": camera_hfov != 60.0}
+                 "--auto-start": auto_start, "--camera-hfov": camera_hfov != 60.0,
+                 "--isolation": isolation != "thread"}
     sim_only = {"--seed": seed is not None, "--trail": trail != "zigzag", "--distance": distance is not None,
                 "--no-video": not video, "--sim-camera": sim_camera != "320x180", "--json": json_out}
     given = [k for k, v in (real_only if connect is None else sim_only).items() if v]
@@ -354,7 +373,7 @@ def fly(
     summary = fly_connected(connect, camera, backend, model, altitude, duration, joystick, joy_type, set_, baud,
                             out, land=not no_land, vehicle_type=vehicle_type, rover_preset=rover_preset,
                             calib=calib, auto_start=auto_start, detector=detector, odometry=odometry,
-                            camera_hfov=camera_hfov, live=live, live_port=live_port)
+                            camera_hfov=camera_hfov, live=live, live_port=live_port, isolation=isolation)
     print(json.dumps(summary, indent=2, default=str))
 
 

@@ -41,11 +41,16 @@ def _percentiles(values, digits: int = 2) -> dict:
                                                                                   digits)}
 
 
-def _module(worker, seconds: float) -> dict:
-    lat = worker.latencies_ms
-    return {"rate_hz": round(len(lat) / seconds, 2), "latency_ms": _percentiles(lat), "frames_not_taken":
-            worker.skipped, "thread_cpu_share": round(worker.cpu_s / seconds, 3), "error": worker.error,
-            "restarts": worker.restarts, "status_at_end": worker.status()}
+def _module(worker, seconds: float, base: tuple) -> dict:
+    """One module's figures over the measured time (``base``: its counters when the clock started)."""
+    n0, skipped0, cpu0 = base
+    lat = worker.latencies_ms[n0:]
+    out = {"rate_hz": round(len(lat) / seconds, 2), "latency_ms": _percentiles(lat), "frames_not_taken":
+           worker.skipped - skipped0, "cpu_share": round((worker.cpu_s - cpu0) / seconds, 3),
+           "error": worker.error, "restarts": worker.restarts, "status_at_end": worker.status()}
+    if hasattr(worker, "pid"):  # a process of its own
+        out["startup_s"] = worker.startup_times_s
+    return out
 
 
 def trail_frame_t(workers: dict) -> float | None:
@@ -86,12 +91,17 @@ def parse_fault(spec: str) -> tuple[str, str, float]:
     return module, kind, at_s
 
 
+ISOLATIONS = ("thread", "process")
+
+
 def bench_stack(seconds: float = 60.0, camera: str | None = None, backend: str = "openvino-bf16",
                 detector: str = "auto", detector_hz: float = 10.0, odometry: bool = True, vehicle: str = "serve",
-                camera_hfov: float = 60.0, seed: int = 0, faults: tuple[str, ...] = ()) -> dict:
+                camera_hfov: float = 60.0, seed: int = 0, faults: tuple[str, ...] = (),
+                isolation: str = "thread") -> dict:
     """Run the stack for ``seconds`` and return the measurements (``module docstring``). ``camera``: a video file
     or device (None: a synthetic 640x360 frame at 30 Hz, the odometry then sees no motion); ``detector``: auto
-    (the shipped one), none or a file; ``vehicle``: serve or null."""
+    (the shipped one), none or a file; ``vehicle``: serve or null; ``isolation``: each perception module in a
+    thread of this process, or in a process of its own (``control.isolated``: killed and restarted when hung)."""
     from ..flight.detection import detector_path
 
     if not (np.isfinite(seconds) and seconds >= 2.0):
@@ -99,6 +109,8 @@ def bench_stack(seconds: float = 60.0, camera: str | None = None, backend: str =
     planned = sorted((parse_fault(f) for f in faults), key=lambda f: f[2])
     if len({m for m, _, _ in planned}) < len(planned):
         raise BadInputError("--fault: one fault per module")
+    if isolation not in ISOLATIONS:
+        raise BadInputError(f"--isolation must be one of {', '.join(ISOLATIONS)}, got {isolation!r}")
     det_file = detector_path(detector)
     if camera is None:
         frames = SyntheticFrames(np.random.default_rng(seed).integers(0, 256, (360, 640, 3), dtype=np.uint8))
@@ -109,15 +121,29 @@ def bench_stack(seconds: float = 60.0, camera: str | None = None, backend: str =
     veh, proc = open_vehicle(vehicle, seconds)
     workers = {}
     try:
-        net, label = make_timing_backend(backend)
-        net.predict(np.zeros((180, 320, 3), np.uint8))  # warm-up (first-call compilation) outside the run
-        detect, awareness = make_awareness_modules(det_file, odometry, camera_hfov)
+        if isolation == "thread":
+            net, label = make_timing_backend(backend)
+            net.predict(np.zeros((180, 320, 3), np.uint8))  # warm-up (first-call compilation) outside the run
+            detect, awareness = make_awareness_modules(det_file, odometry, camera_hfov)
+            workers["trailnet"] = TrailWorker(net, frames)
+            if detect is not None:
+                workers["detector"] = DetectorWorker(detect, frames, max_hz=detector_hz)
+            if awareness is not None:
+                workers["odometry"] = OdometryWorker(awareness, veh, frames)
+        else:
+            from .isolated import detector_process, odometry_process, trailnet_process
+
+            label = "shipped model (or a random-init one: make_timing_backend)"
+            workers["trailnet"] = trailnet_process(backend, None, frames, timing=True)
+            if det_file is not None:
+                workers["detector"] = detector_process(det_file, frames, max_hz=detector_hz)
+            if odometry:
+                workers["odometry"] = odometry_process(veh, frames, camera_hfov)
+            for name, w in workers.items():  # the clock starts once every module has built itself
+                if not w.wait_ready(120.0):
+                    raise BadInputError(f"bench stack: the {name} process gave no result in 120 s ({w.error})")
         usage0, wall0 = resource.getrusage(resource.RUSAGE_SELF), time.monotonic()
-        workers["trailnet"] = TrailWorker(net, frames)
-        if detect is not None:
-            workers["detector"] = DetectorWorker(detect, frames, max_hz=detector_hz)
-        if awareness is not None:
-            workers["odometry"] = OdometryWorker(awareness, veh, frames)
+        base = {n: (len(w.latencies_ms), w.skipped, w.cpu_s) for n, w in workers.items()}
         pilot = Pilot(PilotConfig(takeoff_altitude_m=1.0, trail_timeout_s=0.5, dnn_enabled_at_start=True))
         pilot.start()
         loop = PilotLoop(pilot, veh)
@@ -158,12 +184,15 @@ def bench_stack(seconds: float = 60.0, camera: str | None = None, backend: str =
         wall = time.monotonic() - wall0
         usage1 = resource.getrusage(resource.RUSAGE_SELF)
         cpu = (usage1.ru_utime - usage0.ru_utime) + (usage1.ru_stime - usage0.ru_stime)
+        if isolation == "process":  # the modules' own processes count too
+            cpu += sum(w.cpu_s - base[n][2] for n, w in workers.items())
         stats = timer.stats()
         return {
             "bench": "stack", "seconds": seconds, "camera": source, "vehicle": vehicle,
             "trailnet": {"backend": backend, "model": label}, "detector": str(det_file) if det_file else None,
             "odometry": odometry,
-            "modules": {name: _module(w, seconds) for name, w in workers.items()},
+            "isolation": isolation,
+            "modules": {name: _module(w, seconds, base[name]) for name, w in workers.items()},
             "pilot": {"rate_hz": round(stats.get("ticks", 0) / seconds, 2),
                       "jitter_ms": {"p50": round(stats.get("jitter_p50_ms", 0.0), 3),
                                     "p99": round(stats.get("jitter_p99_ms", 0.0), 3)},
@@ -172,6 +201,7 @@ def bench_stack(seconds: float = 60.0, camera: str | None = None, backend: str =
             "capture_to_setpoint_ms": _percentiles(capture_to_setpoint, 1),
             **({"faults": faults_out} if faults_out else {}),
             "cpu": {"process_share_of_machine": round(cpu / wall / (os.cpu_count() or 1), 3),
+                    "counts": "this process" if isolation == "thread" else "this process and the modules'",
                     "cores": os.cpu_count()},
             "machine": {"processor": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
                         "python": platform.python_version()},

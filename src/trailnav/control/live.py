@@ -28,6 +28,7 @@ from .loop import PilotLoop, RateTimer
 from .pilot import HOVER, IDLE, LANDED, NAVIGATE, Pilot, PilotConfig
 
 log = logging.getLogger("trailnav.live")
+STARTUP_WAIT_S = 120.0  # a module's process building itself (imports, model compilation) before the flight
 
 
 class CameraSource:
@@ -93,7 +94,69 @@ class CameraSource:
         self.cap.release()
 
 
-class FrameWorker:
+class ModuleRunner:
+    """What a perception module's runner (a thread here, a process in ``control.isolated``) shares: taking the
+    newest frame under its rate limit, injected faults for tests, and its status from its flags."""
+
+    FAULTS = ("crash", "crash-loop", "hang")
+    RESTART_BACKOFF_S = (0.5, 1.0, 2.0, 4.0, 8.0)
+    _fault: str | None = None
+    _restarting = False
+    _starting = False
+    last_result_at: float | None = None
+
+    def inject_fault(self, kind: str) -> None:
+        if kind not in self.FAULTS:
+            raise ValueError(f"fault must be one of {self.FAULTS}")
+        self._fault = kind
+
+    def _dead(self) -> bool:
+        raise NotImplementedError
+
+    def _back_off(self, why: str) -> bool:
+        """After the module died (``why``): wait out the next back-off and return True to restart it; False when
+        its restarts are used up (it is declared crashed) or it is closed meanwhile."""
+        if self.restarts >= len(self.RESTART_BACKOFF_S):
+            self.error = f"{self.name} {why} (after {self.restarts} restarts)"
+            log.error(self.error)
+            return False
+        wait = self.RESTART_BACKOFF_S[self.restarts]
+        self.error = f"{self.name} {why}; restarting in {wait:g} s"
+        log.error(self.error)
+        self._restarting = True
+        if self._stop.wait(wait):
+            return False
+        self.restarts += 1
+        self._restarting = False
+        return True
+
+    def _take_newest(self, seq: int, next_t: float):
+        """The newest frame after ``seq`` once the rate limit allows (None: not yet, or none), counting the frames
+        the camera took meanwhile that this module never sees."""
+        if self.period and time.monotonic() < next_t:
+            self._stop.wait(next_t - time.monotonic())
+            return None
+        f = self.frames.wait_newer(seq)
+        if f is not None and seq and f.seq > seq + 1:
+            self.skipped += f.seq - seq - 1
+        return f
+
+    def status(self, stale_s: float = 1.0) -> str:
+        """ok | stale (alive, but no result for ``stale_s``) | starting | restarting | crashed (restarts used up) |
+        stopped."""
+        if self._stop.is_set():
+            return "stopped"
+        if self._dead():
+            return "crashed"
+        if self._restarting:
+            return "restarting"
+        if self._starting:
+            return "starting"
+        last = self.last_result_at
+        return "stale" if last is not None and time.monotonic() - last > stale_s else "ok"
+
+
+class FrameWorker(ModuleRunner):
     """A perception module in a thread of its own: ``compute`` on the newest frame of ``frames`` (anything with
     ``wait_newer``), at most ``max_hz`` times a second (None: every new frame); ``latest`` is the newest result,
     stamped with its frame's capture time; ``on_result`` (frame, result), if given, sees each one (the flight
@@ -106,8 +169,6 @@ class FrameWorker:
     (``bench stack --fault``)."""
 
     name = "module"
-    FAULTS = ("crash", "crash-loop", "hang")
-    RESTART_BACKOFF_S = (0.5, 1.0, 2.0, 4.0, 8.0)
 
     def __init__(self, frames, on_result=None, max_hz: float | None = None):
         self.frames, self.on_result = frames, on_result
@@ -125,21 +186,8 @@ class FrameWorker:
         self._thread = threading.Thread(target=self._guarded_run, name=self.name, daemon=True)
         self._thread.start()
 
-    def inject_fault(self, kind: str) -> None:
-        if kind not in self.FAULTS:
-            raise ValueError(f"fault must be one of {self.FAULTS}")
-        self._fault = kind
-
-    def status(self, stale_s: float = 1.0) -> str:
-        """ok | stale (alive, but no result for ``stale_s``) | restarting | crashed (restarts used up) | stopped."""
-        if self._stop.is_set():
-            return "stopped"
-        if not self._thread.is_alive():
-            return "crashed"
-        if self._restarting:
-            return "restarting"
-        last = self.last_result_at
-        return "stale" if last is not None and time.monotonic() - last > stale_s else "ok"
+    def _dead(self) -> bool:
+        return not self._thread.is_alive()
 
     def _guarded_run(self) -> None:
         while True:
@@ -147,18 +195,8 @@ class FrameWorker:
                 self._run()
                 return  # closed
             except BaseException as e:  # the module died: say so; the pilot's stale-input rules take over
-                if self.restarts >= len(self.RESTART_BACKOFF_S):
-                    self.error = f"{self.name} crashed: {type(e).__name__}: {e} (after {self.restarts} restarts)"
-                    log.error(self.error)
+                if not self._back_off(f"crashed: {type(e).__name__}: {e}"):
                     return
-                wait = self.RESTART_BACKOFF_S[self.restarts]
-                self.error = f"{self.name} crashed: {type(e).__name__}: {e}; restarting in {wait:g} s"
-                log.error(self.error)
-                self._restarting = True
-                if self._stop.wait(wait):
-                    return
-                self.restarts += 1
-                self._restarting = False
 
     def compute(self, frame: CameraFrame, seconds_of) -> object:
         raise NotImplementedError
@@ -167,14 +205,9 @@ class FrameWorker:
         seq = 0
         next_t = 0.0
         while not self._stop.is_set():
-            if self.period and time.monotonic() < next_t:
-                self._stop.wait(next_t - time.monotonic())
-                continue
-            f = self.frames.wait_newer(seq)
+            f = self._take_newest(seq, next_t)
             if f is None:
                 continue
-            if seq and f.seq > seq + 1:
-                self.skipped += f.seq - seq - 1
             seq = f.seq
             if self._fault in ("crash", "crash-loop"):
                 if self._fault == "crash":
@@ -422,21 +455,26 @@ def _write_line(logf, path, record: dict):
 def fly_live(vehicle, frames, backend, *, pilot_config: PilotConfig | None = None, duration_s: float = 60.0,
              teleop=None, land_at_end: bool = True, log_path: str | Path | None = None, on_status=None,
              stop: threading.Event | None = None, mcap_path: str | Path | None = None, detector=None,
-             detector_hz: float = 10.0, awareness=None, live=None) -> FlightResult:
+             detector_hz: float = 10.0, awareness=None, live=None, processes=None) -> FlightResult:
     """Take off, follow the trail for ``duration_s`` seconds counted from the end of the climb (or until ``stop``
     is set), then land. ``log_path``: a JSON line per tick; ``mcap_path``: the flight in MCAP for Foxglove (frames,
     TrailNet's estimates, detections, setpoints, the vehicle's state, teleop, pilot mode changes), on the wall
     clock. ``detector``: frame -> Detections (a detector backend's ``detector()``) for the object stop;
     ``awareness``: a ``perception.awareness.Awareness`` (visual odometry -> obstacles) for the obstacle stop;
-    ``live``: a ``flight.liveview.LiveView`` that serves what goes to the MCAP file as it is written."""
+    ``live``: a ``flight.liveview.LiveView`` that serves what goes to the MCAP file as it is written;
+    ``processes``: a ``control.isolated.ModuleProcesses`` to run TrailNet, the detector and the odometry each in a
+    process of its own (killed and restarted when hung) instead of threads (``backend``, ``detector`` and
+    ``awareness`` are then None)."""
     pilot = Pilot(pilot_config or PilotConfig())
     loop = PilotLoop(pilot, vehicle)
     mcap = FlightLog(mcap_path, live=live) if mcap_path is not None else None
-    worker = TrailWorker(backend, frames, on_estimate=mcap.on_estimate if mcap is not None else None)
-    detections = DetectorWorker(detector, frames, mcap.on_detections if mcap is not None else None,
-                                max_hz=detector_hz) if detector is not None else None
-    odometry = OdometryWorker(awareness, vehicle, frames, mcap.on_odometry if mcap is not None else None) \
-        if awareness is not None else None
+    on = (mcap.on_estimate, mcap.on_detections, mcap.on_odometry) if mcap is not None else (None, None, None)
+    if processes is not None:
+        worker, detections, odometry = processes.start(frames, vehicle, *on)
+    else:
+        worker = TrailWorker(backend, frames, on_estimate=on[0])
+        detections = DetectorWorker(detector, frames, on[1], max_hz=detector_hz) if detector is not None else None
+        odometry = OdometryWorker(awareness, vehicle, frames, on[2]) if awareness is not None else None
     timer = RateTimer(pilot.config.rate_hz)
     stop = stop or threading.Event()
     logf = open(log_path, "w", buffering=1) if log_path else None  # a line at a time: a kill loses no tick
@@ -447,6 +485,9 @@ def fly_live(vehicle, frames, backend, *, pilot_config: PilotConfig | None = Non
     interrupted = False
     network = [[0.0, "on" if pilot.dnn_enabled else "off"]]
     try:
+        if processes is not None and not worker.wait_ready(STARTUP_WAIT_S):  # before arming: it builds its model
+            raise TrailnavError(f"TrailNet's process gave no estimate in {STARTUP_WAIT_S:g} s "
+                                f"({worker.error or 'still starting'})")
         pilot.start()
         while True:
             t, interrupted = _next_tick(timer, stop, interrupted, landing_since is not None)
@@ -480,7 +521,7 @@ def fly_live(vehicle, frames, backend, *, pilot_config: PilotConfig | None = Non
                 break
     finally:
         health = {w.name: {"status": w.status(), "restarts": w.restarts, "error": w.error}  # before they close
-                  for w in (worker, detections, odometry) if isinstance(w, FrameWorker)}
+                  for w in (worker, detections, odometry) if w is not None}
         for module in (detections, odometry):
             if module is not None:
                 module.close()
@@ -493,7 +534,8 @@ def fly_live(vehicle, frames, backend, *, pilot_config: PilotConfig | None = Non
         result.detector_ms_p50 = float(np.median(lat)) if lat else None
     if odometry is not None:
         lat = odometry.latencies_ms
-        result.odometry = {**awareness.stats(), "ms_p50": float(np.median(lat)) if lat else None,
+        stats = odometry.stats() if hasattr(odometry, "stats") else awareness.stats()  # a process's: its last
+        result.odometry = {**stats, "ms_p50": float(np.median(lat)) if lat else None,
                            "error": odometry.error}
     return result
 
