@@ -233,7 +233,7 @@ def test_object_stop_classes_configurable_and_unlatched():
     (470, 0.5, False), (460, 0.5, True),  # the band's edge at 0.75 of the width: centres 490 and 480
 ])
 def test_object_stop_centre_band(x, band, stops):
-    p = flying(PilotConfig(object_stop_centre_fraction=band))
+    p = flying(PilotConfig(object_stop_centre_fraction=band, object_stop_lateral_m=None))
     det = Detections(t=0.1, boxes=(Detection(14, "person", 0.6, x, 100, 40, 200),), image_width=640, image_height=360)
     assert (p.step(0.1, S(0.1), trail(0.1), det).source == "hover") == stops
 
@@ -249,6 +249,7 @@ def test_object_stop_centre_band(x, band, stops):
     (500, 40, 100, "dog", 2.0, True),
 ])
 def test_object_stop_lateral_limit(x, w, h, name, limit, stops):
+    assert PilotConfig().object_stop_lateral_m == 2.0  # the default, chosen on validation flights
     p = flying(PilotConfig(object_stop_lateral_m=limit))
     det = Detections(t=0.1, boxes=(Detection(14, name, 0.6, x, 100, w, h),), image_width=640, image_height=360)
     assert (p.step(0.1, S(0.1), trail(0.1), det).source == "hover") == stops
@@ -424,8 +425,9 @@ def H(t, rows, H=360):
     ([11, 0.9, 10, 10, 30, 300], False),  # not a person
 ])
 def test_object_stop_as_redtail(row, stops):
-    """Spec section 10 'object stop (obj_det_limit = 0.5, 640x360 camera)' with redtail's person-only rule."""
-    p = flying(PilotConfig(object_stop_classes=("person",), object_stop_min_prob=0.5))
+    """Spec section 10 'object stop (obj_det_limit = 0.5, 640x360 camera)' with redtail's person-only rule (any
+    box, wherever it stands: the spec's rows sit at the frame's left edge)."""
+    p = flying(PilotConfig(object_stop_classes=("person",), object_stop_min_prob=0.5, object_stop_lateral_m=None))
     sp = p.step(0.1, S(0.1, pos=(0.7, 0.2, 1.6)), trail(0.1), H(0.1, [row]))
     assert (sp.source == "hover") == stops
     if stops:  # DNN off; the goto is the current x, y at the held altitude

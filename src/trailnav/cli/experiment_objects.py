@@ -32,9 +32,9 @@ def objects(
     centre_band: float = typer.Option(1.0, "--centre-band", help="Only boxes centred in the middle this share of "
                                                                  "the frame's width stop the drone (1.0: any box, "
                                                                  "redtail's rule)."),
-    stop_lateral: Optional[float] = typer.Option(None, "--stop-lateral", help="Only objects standing within this "
-                                                 "many metres of the camera's axis stop the drone (from the box "
-                                                 "and the class's typical height; default: any, redtail's rule)."),
+    stop_lateral: float = typer.Option(2.0, "--stop-lateral", help="Only objects standing within this many metres "
+                                       "of the camera's axis stop the drone (from the box and the class's typical "
+                                       "height); 0: any, redtail's rule."),
     stop_threshold: Optional[float] = typer.Option(None, "--stop-threshold", help="Only boxes at least this "
                                                    "probable stop the drone (default: the detector's own, from "
                                                    "its weights; redtail: 0.2)."),
@@ -54,7 +54,7 @@ def objects(
     cfg = ObjectsConfig(scenarios=tuple(scenario) or tuple(SCENARIOS), flights=flights, object_at_m=object_at,
                         distance_m=distance, detector=detector, detector_backend=detector_backend,
                         backend=backend, model=model_path, latency_ms=latency_ms, centre_fraction=centre_band,
-                        lateral_m=stop_lateral, stop_min_prob=stop_threshold, **kw)
+                        lateral_m=stop_lateral or None, stop_min_prob=stop_threshold, **kw)
     cfg.validate()  # before the first progress bar
     with cluster.session():
         table = run_objects(cfg, out, progress_ctx=lambda label, goal: flight_progress(label[:28], goal),

@@ -41,6 +41,7 @@ from .. import splits
 from ..errors import BadInputError
 from ..runs import read_json, start_run, write_bytes_atomic, write_json
 from .compute import LatencyConfig
+from ..control.pilot import DEFAULT_STOP_LATERAL_M
 from .simflight import FlightConfig, SimFlight, flown_under_current_revisions
 
 OBJECTS_K = 3000  # test worlds #3000, #3001, ...
@@ -68,7 +69,7 @@ class ObjectsConfig:
     model: str | None = None
     latency_ms: float | None = 80.0
     centre_fraction: float = 1.0  # the pilot's object_stop_centre_fraction (1.0: redtail's whole-frame rule)
-    lateral_m: float | None = None  # the pilot's object_stop_lateral_m (None: any object, redtail's rule)
+    lateral_m: float | None = DEFAULT_STOP_LATERAL_M  # the pilot's object_stop_lateral_m (None: any, redtail's rule)
     stop_min_prob: float | None = None  # the pilot's object_stop_min_prob (None: the detector's own)
     extra: dict = field(default_factory=dict)  # further FlightConfig settings
 

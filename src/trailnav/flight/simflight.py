@@ -34,7 +34,7 @@ import numpy as np
 
 from .. import config as config_io
 from ..control.frames import wrap_angle
-from ..control.pilot import check_flight_altitude, object_stop_boxes
+from ..control.pilot import DEFAULT_STOP_LATERAL_M, check_flight_altitude, object_stop_boxes
 from ..cpu import native_bf16
 from ..deploy.calib_option import check_calib
 from ..errors import BadInputError, Interrupted
@@ -130,7 +130,7 @@ class FlightConfig:
     end_after_obstacle_stop_s: float | None = None  # the same for the obstacle stop (experiment obstacles)
     object_stop_latch: bool = True  # redtail: after an object stop the network stays off until switched on again
     object_stop_centre_fraction: float = 1.0  # only boxes centred in the middle this share of the width stop it
-    object_stop_lateral_m: float | None = None  # only objects this near the camera's axis stop it (None: any)
+    object_stop_lateral_m: float | None = DEFAULT_STOP_LATERAL_M  # only objects this near the axis stop it (None: any)
     # only boxes at least this probable stop it; None: the detector's weights say (flight.detection.stop_threshold)
     object_stop_min_prob: float | None = None
     # the world's last placed object moves (flight.actors): none | walk (along the trail) | leave (off it)
@@ -702,8 +702,8 @@ class SimFlight:
                         **({"detector": cfg.latency.describe("detector")} if self.detector is not None else {}),
                         **({"odometry": cfg.latency.describe("odometry")} if self.odometer is not None else {})},
             **self.detector_info, "object_stops": self.object_stops,
-            **({"object_stop_candidates": self.stop_candidates, "object_stop_min_prob": self.stop_min_prob}
-               if self.detector is not None else {}),
+            **({"object_stop_candidates": self.stop_candidates, "object_stop_min_prob": self.stop_min_prob,
+                "object_stop_lateral_m": cfg.object_stop_lateral_m} if self.detector is not None else {}),
             "odometry": self.awareness.stats() if self.awareness is not None else "off",
             "obstacle_stops": self.obstacle_stops,
             "oracle": self.oracle_inputs(),
