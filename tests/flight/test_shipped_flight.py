@@ -48,7 +48,10 @@ def test_the_shipped_network_flies_50_m_of_a_held_out_test_world_with_no_overrid
              f"overrides {summary.get('override_events')}, collisions {summary.get('collision_events')}")
     assert splits.split_of(SEED) == "test"
     assert summary["backend"] == backend and summary["model"] == model  # the network, not the oracle
-    assert summary["latency"] == {"trailnet": f"fixed {LATENCY_MS:g} ms"} and summary["oracle"] == []
+    assert summary["latency"] == {"trailnet": f"fixed {LATENCY_MS:g} ms", "detector": "measured"}
+    assert summary["oracle"] == []
+    # the shipped detector flies too, by default, and in a forest with no one in it never stops the drone
+    assert summary["detector"].endswith("detector.safetensors") and summary["object_stops"] == []
     assert summary["mirror_average"] is True  # as the shipped weights ask: two passes per frame
     assert summary["completed"], where
     assert summary["overrides"] == 0, where

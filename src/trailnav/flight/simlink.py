@@ -45,7 +45,7 @@ def make_world(seed: int, trail: str, length_m: float, *, width_m: float | None 
 
 
 def make_pilot(cfg, climb_m: float | None = None, stop_min_prob: float | None = None):
-    from ..control.pilot import Pilot, PilotConfig
+    from ..control.pilot import DEFAULT_STOP_LATERAL_M, Pilot, PilotConfig
     from ..control.steering import SteeringConfig
 
     steering = SteeringConfig(beta1_deg=cfg.beta1_deg, beta2_deg=cfg.beta2_deg,
@@ -54,7 +54,7 @@ def make_pilot(cfg, climb_m: float | None = None, stop_min_prob: float | None = 
                              takeoff_altitude_m=cfg.altitude_m if climb_m is None else climb_m,
                              object_stop_latch=getattr(cfg, "object_stop_latch", True),
                              object_stop_centre_fraction=getattr(cfg, "object_stop_centre_fraction", 1.0),
-                             object_stop_lateral_m=cfg.object_stop_lateral_m,
+                             object_stop_lateral_m=getattr(cfg, "object_stop_lateral_m", DEFAULT_STOP_LATERAL_M),
                              object_stop_min_prob=stop_min_prob))
 
 
