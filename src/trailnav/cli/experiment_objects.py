@@ -32,9 +32,9 @@ def objects(
     centre_band: float = typer.Option(1.0, "--centre-band", help="Only boxes centred in the middle this share of "
                                                                  "the frame's width stop the drone (1.0: any box, "
                                                                  "redtail's rule)."),
-    stop_lateral: float = typer.Option(2.0, "--stop-lateral", help="Only objects standing within this many metres "
+    stop_lateral: float = typer.Option(0.0, "--stop-lateral", help="Only objects standing within this many metres "
                                        "of the camera's axis stop the drone (from the box and the class's typical "
-                                       "height); 0: any, redtail's rule."),
+                                       "height, e.g. 2); 0 (the default): any, redtail's rule."),
     stop_threshold: Optional[float] = typer.Option(None, "--stop-threshold", help="Only boxes at least this "
                                                    "probable stop the drone (default: the detector's own, from "
                                                    "its weights; redtail: 0.2)."),

@@ -40,7 +40,9 @@ DEBUG_RIGHT_PROBS = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0)
 # VOC / COCO-style names of people and animals (the paper stops for "people, cars, animals").
 REDTAIL_STOP_MIN_PROB = 0.2  # redtail's detection threshold: a box this probable stops the drone
 DEFAULT_STOP_CLASSES = STOP_CLASSES  # the detector's stop classes, by the names its decoder gives
-DEFAULT_STOP_LATERAL_M = 2.0  # a person within 2 m of the flight line is in the drone's way (a trail is 1-3 m wide)
+# None: redtail's rule, any box. A 2 m limit (chosen on validation flights) ended the test flights' false stops for
+# people beside the trail but let the drone fly into a deer it judged off the line: docs/flight.md
+DEFAULT_STOP_LATERAL_M = None
 
 
 @dataclass(frozen=True)
@@ -75,7 +77,7 @@ class PilotConfig:
     object_stop_centre_fraction: float = 1.0
     # only objects standing within this many metres of the camera's axis (perception.detect.lateral_offset_m:
     # from the box and the class's typical height) stop the drone; None: any (redtail's rule, which also stops
-    # for a person standing beside the trail once the drone is near). Chosen on validation flights: docs/flight.md
+    # for a person standing beside the trail once the drone is near)
     object_stop_lateral_m: float | None = DEFAULT_STOP_LATERAL_M
     detections_max_age_s: float = 2.0  # the detector runs at ~1 Hz
     # obstacle stop
