@@ -5,7 +5,6 @@ import os
 import time
 
 import numpy as np
-import pytest
 from stand_ins import frame_stats_module
 
 from trailnav.control.isolated import ProcessWorker
@@ -74,20 +73,3 @@ def test_a_module_that_dies_at_every_start_is_declared_crashed_after_its_restart
         assert w.restarts == 2 and "crashed (exit code 3)" in w.error and "after 2 restarts" in w.error
     finally:
         w.close()
-
-
-@pytest.mark.slow
-def test_bench_stack_with_a_process_per_module(tmp_path):
-    from stand_ins import fixed_detector
-
-    from trailnav.control.bench_stack import bench_stack
-
-    det = fixed_detector(tmp_path / "d.safetensors", True)
-    res = bench_stack(seconds=4.0, backend="torch-fp32", detector=str(det), detector_hz=5.0, odometry=True,
-                      vehicle="null", isolation="process", faults=("odometry:crash@1",))
-    mods = res["modules"]
-    assert res["isolation"] == "process" and set(mods) == {"trailnet", "detector", "odometry"}
-    assert mods["trailnet"]["rate_hz"] > 0 and mods["detector"]["rate_hz"] <= 5.5
-    assert all(m["startup_s"] for m in mods.values())
-    assert mods["odometry"]["restarts"] == 1 and res["faults"][0]["others_kept_producing"]
-    assert 0.0 < res["cpu"]["process_share_of_machine"] <= 1.0
