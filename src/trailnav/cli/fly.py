@@ -48,8 +48,10 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
     from ..vehicles.px4 import parse_connection
 
     parse_connection(connect, baud)  # a bad link string fails before anything heavy is loaded
-    if isolation not in ("thread", "process"):
-        raise TrailnavError(f"--isolation must be thread or process, got {isolation!r}")
+    from ..control.isolated import ISOLATIONS
+
+    if isolation not in ISOLATIONS:
+        raise TrailnavError(f"--isolation must be one of {', '.join(ISOLATIONS)}, got {isolation!r}")
     detector_file = detector_path(detector)
     check_calib(backend, calib)
     if duration is not None and not (math.isfinite(duration) and duration > 0):

@@ -28,8 +28,8 @@ import numpy as np
 
 from ..errors import BadInputError
 from .bench import close_vehicle, open_vehicle
-from .live import (CameraSource, DetectorWorker, OdometryWorker, SyntheticFrames, TrailWorker, make_awareness_modules,
-                   make_timing_backend)
+from .live import (STARTUP_WAIT_S, CameraSource, DetectorWorker, OdometryWorker, SyntheticFrames, TrailWorker,
+                   make_awareness_modules, make_timing_backend)
 from .loop import PilotLoop, RateTimer
 from .pilot import Pilot, PilotConfig
 
@@ -91,9 +91,6 @@ def parse_fault(spec: str) -> tuple[str, str, float]:
     return module, kind, at_s
 
 
-ISOLATIONS = ("thread", "process")
-
-
 def bench_stack(seconds: float = 60.0, camera: str | None = None, backend: str = "openvino-bf16",
                 detector: str = "auto", detector_hz: float = 10.0, odometry: bool = True, vehicle: str = "serve",
                 camera_hfov: float = 60.0, seed: int = 0, faults: tuple[str, ...] = (),
@@ -109,6 +106,8 @@ def bench_stack(seconds: float = 60.0, camera: str | None = None, backend: str =
     planned = sorted((parse_fault(f) for f in faults), key=lambda f: f[2])
     if len({m for m, _, _ in planned}) < len(planned):
         raise BadInputError("--fault: one fault per module")
+    from .isolated import ISOLATIONS
+
     if isolation not in ISOLATIONS:
         raise BadInputError(f"--isolation must be one of {', '.join(ISOLATIONS)}, got {isolation!r}")
     det_file = detector_path(detector)
@@ -140,8 +139,9 @@ def bench_stack(seconds: float = 60.0, camera: str | None = None, backend: str =
             if odometry:
                 workers["odometry"] = odometry_process(veh, frames, camera_hfov)
             for name, w in workers.items():  # the clock starts once every module has built itself
-                if not w.wait_ready(120.0):
-                    raise BadInputError(f"bench stack: the {name} process gave no result in 120 s ({w.error})")
+                if not w.wait_ready(STARTUP_WAIT_S):
+                    raise BadInputError(f"bench stack: the {name} process gave no result in {STARTUP_WAIT_S:g} s "
+                                        f"({w.error})")
         usage0, wall0 = resource.getrusage(resource.RUSAGE_SELF), time.monotonic()
         base = {n: (len(w.latencies_ms), w.skipped, w.cpu_s) for n, w in workers.items()}
         pilot = Pilot(PilotConfig(takeoff_altitude_m=1.0, trail_timeout_s=0.5, dnn_enabled_at_start=True))

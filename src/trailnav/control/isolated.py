@@ -35,6 +35,7 @@ from ..messages import CameraFrame, Detections, TrailEstimate
 from .live import ModuleRunner
 
 log = logging.getLogger("trailnav.live")
+ISOLATIONS = ("thread", "process")  # how a live stack runs its perception modules (bench stack, fly --connect)
 
 
 def _child_main(factory, conn, shm_name: str) -> None:
