@@ -256,13 +256,45 @@ def test_object_stop_lateral_limit(x, w, h, name, limit, stops):
 
 
 def test_lateral_offset_from_the_box_and_the_class_height():
-    from trailnav.perception.detect import lateral_offset_m
+    from trailnav.perception.object_position import lateral_offset_m
 
     box = Detection(14, "person", 0.6, 400, 100, 40, 200)  # centre 420 of 640: 100 px right, 200 px tall
     assert lateral_offset_m(box, 640) == pytest.approx(1.7 * 100 / 200)
     assert lateral_offset_m(Detection(14, "person", 0.6, 280, 0, 80, 100), 640) == pytest.approx(0.0)
     assert lateral_offset_m(Detection(6, "car", 0.6, 0, 0, 50, 50), 640) is None  # no typical height
     assert lateral_offset_m(Detection(14, "person", 0.6, 0, 0, 50, 0), 640) is None
+
+
+def test_object_stop_lateral_limit_places_the_feet_on_the_ground():
+    """With the camera model and a range-finder reading, a box cut short (a deer half hidden at the top of
+    the frame: its height says 5 m out) whose feet stand on the line stops the drone; the same box beside the
+    line does not; without the range reading the height estimate alone decides."""
+    import dataclasses
+
+    cfg = PilotConfig(object_stop_lateral_m=2.0, camera_hfov_deg=60.0, camera_pitch_deg=8.0,
+                      object_stop_height_fraction=0.05)
+    f = 320 / math.tan(math.radians(30))
+    # feet 8 m ahead from 1.5 m up with the camera tilted 8 deg down: row 180 + f * tan(atan(1.5/8) - 8 deg)
+    foot_v = 180 + f * math.tan(math.atan2(1.5, 8) - math.radians(8))
+    for centre_u, stops in ((320 + f * 0.5 / 8, True), (320 + f * 4.0 / 8, False)):  # 0.5 m and 4 m right
+        box = Detection(12, "horse", 0.6, centre_u - 20, foot_v - 20, 40, 20)  # 20 px: 1.6 m * 35 / 20 = 2.8 m out
+        p = flying(cfg)
+        det = Detections(t=0.1, boxes=(box,), image_width=640, image_height=360)
+        state = dataclasses.replace(S(0.1), range_m=1.5)
+        assert (p.step(0.1, state, trail(0.1), det).source == "hover") == stops
+        p = flying(cfg)
+        assert p.step(0.1, S(0.1), trail(0.1), det).source == "trail"  # no range reading: 2.8 m or more
+
+
+def test_an_unlatched_object_stop_holds_until_no_box_for_the_release_time():
+    p = flying(PilotConfig(object_stop_latch=False, object_stop_release_s=1.0))
+    assert p.step(0.1, S(0.1), trail(0.1), person(0.1, 300)).source == "hover"
+    assert p.step(0.2, S(0.2), trail(0.2), person(0.2, 300, prob=0.1)).source == "hover"  # box gone: held
+    assert p.step(1.05, S(1.05), trail(1.05)).source == "hover"
+    assert p.step(1.15, S(1.15), trail(1.15)).source == "trail"
+    p = flying(PilotConfig(object_stop_latch=False, object_stop_release_s=0.0))
+    assert p.step(0.1, S(0.1), trail(0.1), person(0.1, 300)).source == "hover"
+    assert p.step(0.2, S(0.2), trail(0.2), person(0.2, 300, prob=0.1)).source == "trail"
 
 
 def test_obstacle_stop_with_hysteresis():

@@ -25,7 +25,8 @@ import numpy as np
 
 from ..errors import BadInputError
 from ..messages import Detections, Obstacles, Setpoint, TeleopCommand, TrailEstimate, VehicleState
-from ..perception.detect import STOP_CLASSES, lateral_offset_m
+from ..perception.detect import STOP_CLASSES
+from ..perception.object_position import lateral_offset_m, level_camera_rotation
 from .frames import wrap_angle
 from .steering import AngleFilter, SteeringConfig, body_command, turn_angle, waypoint_from_command
 
@@ -75,10 +76,18 @@ class PilotConfig:
     # only boxes whose centre lies in the middle this share of the frame's width stop the drone (1.0: any box,
     # redtail's rule, which also stops for a person standing beside the trail once the drone is near)
     object_stop_centre_fraction: float = 1.0
-    # only objects standing within this many metres of the camera's axis (perception.detect.lateral_offset_m:
-    # from the box and the class's typical height) stop the drone; None: any (redtail's rule, which also stops
-    # for a person standing beside the trail once the drone is near)
+    # only objects standing within this many metres of the drone's heading (perception.object_position: from
+    # the box with the class's typical height and, given the camera model below and a range-finder reading, the
+    # box's feet on the ground plane) stop the drone; None: any (redtail's rule, which also stops for a person
+    # standing beside the trail once the drone is near)
     object_stop_lateral_m: float | None = DEFAULT_STOP_LATERAL_M
+    # an unlatched stop ends only after this long without a box to stop for (no stop-go-stop while a box's
+    # probability hovers about the threshold)
+    object_stop_release_s: float = 1.0
+    # the forward camera (horizontal field of view, tilt below the body's x axis), for where a box stands on the
+    # ground; None: unknown (the lateral limit then uses the class height alone)
+    camera_hfov_deg: float | None = None
+    camera_pitch_deg: float | None = None
     detections_max_age_s: float = 2.0  # the detector runs at ~1 Hz
     # obstacle stop
     obstacle_stop: bool = True
@@ -103,6 +112,12 @@ class PilotConfig:
                              f"got {self.takeoff_altitude_m}")
         if self.obstacle_resume_m < self.obstacle_stop_m:
             raise ValueError("obstacle_resume_m must be >= obstacle_stop_m")
+        if not (math.isfinite(self.object_stop_release_s) and self.object_stop_release_s >= 0):
+            raise ValueError("object_stop_release_s must be >= 0")
+        for name in ("camera_hfov_deg", "camera_pitch_deg"):
+            v = getattr(self, name)
+            if v is not None and not (math.isfinite(v) and (0 < v < 180 if name == "camera_hfov_deg" else -90 < v < 90)):
+                raise ValueError(f"{name} out of range: {v}")
 
 
 MAX_ALTITUDE_M = 30.0  # a trail follower flies below the canopy; more is a typo, not a plan
@@ -120,27 +135,45 @@ def _finite(*arrays) -> bool:
     return all(bool(np.all(np.isfinite(np.asarray(a, dtype=np.float64)))) for a in arrays)
 
 
-def object_stop_boxes(det: Detections, cfg: "PilotConfig") -> list:
+def object_stop_boxes(det: Detections, cfg: "PilotConfig", state: VehicleState | None = None) -> list:
     """The boxes the object stop looks at, whatever their probability: a stop class, taller than
     ``object_stop_height_fraction`` of the frame, centred within ``object_stop_centre_fraction`` of its width
     and, with ``object_stop_lateral_m``, standing within that many metres of the camera's axis (a class without
-    a typical height always counts: unknown is not clear of the path)."""
+    a typical height always counts: unknown is not clear of the path). ``state`` (attitude, range finder) lets
+    the lateral limit place a box's feet on the ground."""
     if det.image_height <= 0:
         return []
     half_band = cfg.object_stop_centre_fraction / 2
+    ground = _ground_model(det, cfg, state) if cfg.object_stop_lateral_m is not None else None
     out = []
     for b in det.boxes:
         centre = (b.x + b.w / 2) / det.image_width if det.image_width > 0 else 0.5
         if b.name in cfg.object_stop_classes and b.h / det.image_height > cfg.object_stop_height_fraction \
-                and abs(centre - 0.5) <= half_band and _within_lateral(b, det.image_width, cfg):
+                and abs(centre - 0.5) <= half_band and _within_lateral(b, det.image_width, cfg, ground):
             out.append(b)
     return out
 
 
-def _within_lateral(box, image_width: int, cfg: "PilotConfig") -> bool:
+def _ground_model(det: Detections, cfg: "PilotConfig", state: VehicleState | None):
+    """(K, camera rotation in the heading frame, camera height above the ground) or None when unknown."""
+    if cfg.camera_hfov_deg is None or cfg.camera_pitch_deg is None or state is None or state.range_m is None \
+            or det.image_width <= 0:
+        return None
+    R_level = level_camera_rotation(state.attitude, math.radians(cfg.camera_pitch_deg))
+    # the beam points along the body's -z: its vertical share turns the slant range into height
+    w, x, y, z = (float(v) for v in state.attitude)
+    cos_tilt = 1 - 2 * (x * x + y * y)
+    if not cos_tilt > 0.5:
+        return None
+    f = (det.image_width / 2) / math.tan(math.radians(cfg.camera_hfov_deg) / 2)
+    K = np.array([[f, 0.0, det.image_width / 2], [0.0, f, det.image_height / 2], [0.0, 0.0, 1.0]])
+    return K, R_level, float(state.range_m) * cos_tilt
+
+
+def _within_lateral(box, image_width: int, cfg: "PilotConfig", ground) -> bool:
     if cfg.object_stop_lateral_m is None:
         return True
-    offset = lateral_offset_m(box, image_width)
+    offset = lateral_offset_m(box, image_width, *(ground or ()))
     return offset is None or abs(offset) <= cfg.object_stop_lateral_m
 
 
@@ -174,6 +207,7 @@ class Pilot:
         self._detections: Detections | None = None
         self._obstacles: Obstacles | None = None
         self._object_latched = False
+        self._object_seen: tuple[float, str] | None = None  # (last time a box stopped the drone, why)
         self._obstacle_hold = False
         self._arming_since: float | None = None
         self._takeoff_target: np.ndarray | None = None
@@ -487,6 +521,7 @@ class Pilot:
         if teleop.enable_dnn:  # A: network on, filter state and object-stop latch reset (redtail initAutopilot)
             self.dnn_enabled = True
             self._object_latched = False
+            self._object_seen = None
             self.filter.reset()
         if teleop.disable_dnn:
             self.dnn_enabled = False
@@ -497,15 +532,22 @@ class Pilot:
         if self._object_latched:
             return "object stop (press A to resume)"
         det = self._detections
-        if not cfg.object_stop or det is None or t - det.t > cfg.detections_max_age_s or det.image_height <= 0:
-            return ""
-        for b in object_stop_boxes(det, cfg):
-            if b.prob >= (REDTAIL_STOP_MIN_PROB if cfg.object_stop_min_prob is None else cfg.object_stop_min_prob):
-                frac = b.h / det.image_height
-                if cfg.object_stop_latch:
-                    self._object_latched = True
-                    self.dnn_enabled = False
-                return f"{b.name} ahead (box {frac:.2f} of frame height)"
+        reason = ""
+        if cfg.object_stop and det is not None and t - det.t <= cfg.detections_max_age_s and det.image_height > 0:
+            min_prob = REDTAIL_STOP_MIN_PROB if cfg.object_stop_min_prob is None else cfg.object_stop_min_prob
+            for b in object_stop_boxes(det, cfg, self._state):
+                if b.prob >= min_prob:
+                    if cfg.object_stop_latch:
+                        self._object_latched = True
+                        self.dnn_enabled = False
+                    reason = f"{b.name} ahead (box {b.h / det.image_height:.2f} of frame height)"
+                    break
+        if reason:
+            self._object_seen = (t, reason)
+            return reason
+        if cfg.object_stop and self._object_seen is not None and t - self._object_seen[0] < cfg.object_stop_release_s:
+            return self._object_seen[1]
+        self._object_seen = None
         return ""
 
     def _obstacle_stop(self, t) -> bool:

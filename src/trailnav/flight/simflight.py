@@ -309,7 +309,7 @@ class SimFlight:
         self.stop_min_prob = stop_threshold(self.detector_info["detector"] if self.detect is not None else None,
                                             cfg.object_stop_min_prob)
         self.pilot = simlink.make_pilot(cfg, climb_m=max(0.3, cfg.altitude_m - self.link.height_above_ground()),
-                                        stop_min_prob=self.stop_min_prob)
+                                        stop_min_prob=self.stop_min_prob, camera=self.link.sim.camera_config)
         from ..control.loop import PilotLoop
 
         self.pilot_loop = PilotLoop(self.pilot, self.link, request_interval_s=0.25)
@@ -429,7 +429,7 @@ class SimFlight:
             for done, item, det in self.detector.poll(t):
                 self.bus.publish("/detections", dataclasses.replace(det, t=item.t, frame_t=item.t,
                                                                     latency_s=done - item.t))
-                boxes = object_stop_boxes(det, self.pilot.config)
+                boxes = object_stop_boxes(det, self.pilot.config, self.link.last_state)
                 if boxes and len(self.stop_candidates) < MAX_STOP_CANDIDATES:
                     self.stop_candidates.append((round(done, 3), round(max(b.prob for b in boxes), 4)))
         if self.odometer is not None:

@@ -40,21 +40,6 @@ CLASS_OBJ_STOP = PERSON  # redtail px4_controller.h: the one class its object st
 # classes, by name). redtail stops for CLASS_OBJ_STOP only.
 STOP_CLASSES = ("person", "dog", "cat", "horse", "cow", "sheep", "bird")
 STOP_CLASS_IDS = tuple(VOC_CLASSES.index(name) for name in STOP_CLASSES)
-# Typical standing heights of the stop classes (adults, grown animals; metres), for telling from a box alone how
-# far to the side of the camera's axis the object stands (``lateral_offset_m``). Real-world figures, not the
-# simulator's: a crouching person or a foal reads as farther out than it is.
-TYPICAL_HEIGHT_M = {"person": 1.7, "dog": 0.6, "cat": 0.3, "horse": 1.6, "cow": 1.4, "sheep": 0.9, "bird": 0.3}
-
-
-def lateral_offset_m(box: Detection, image_width: int) -> float | None:
-    """How far to the side of the camera's axis the object in ``box`` stands (metres, + right), from its class's
-    typical height: with square pixels the focal length cancels, offset = height * (box centre - image centre) /
-    box height in pixels. None for a class without a typical height or a box without height."""
-    height = TYPICAL_HEIGHT_M.get(box.name)
-    if height is None or not box.h > 0:
-        return None
-    return height * (box.x + box.w / 2 - image_width / 2) / box.h
-
 # redtail's launch files (everything.launch, tests_basic.launch); the caffe_ros node's own defaults are 0.15 / 0.2.
 OBJ_DET_THRESHOLD = 0.2
 IOU_THRESHOLD = 0.2
