@@ -28,6 +28,14 @@ import numpy as np
 from ..errors import BadInputError
 
 
+# the experiments' fixed latency: the shipped model's two-pass f32 time on the AVX2 machine
+# (56 ms) with a margin for a loaded companion computer
+DEFAULT_LATENCY_MS = 80.0
+# the object detector's, fixed too (its measured time inside a flight, p50 9.3 ms on a loaded Zen 5): where a
+# detection lands then depends on the flight alone, not on the machine that flies it
+DETECTOR_LATENCY_MS = 10.0
+
+
 @dataclass
 class LatencyConfig:
     """Per-module compute latency of a simulated flight (``--set latency.trailnet_ms=80``)."""

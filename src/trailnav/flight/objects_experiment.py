@@ -40,7 +40,7 @@ import numpy as np
 from .. import splits
 from ..errors import BadInputError
 from ..runs import read_json, start_run, write_bytes_atomic, write_json
-from .compute import LatencyConfig
+from .compute import DEFAULT_LATENCY_MS, DETECTOR_LATENCY_MS, LatencyConfig
 from ..control.pilot import DEFAULT_STOP_LATERAL_M
 from .simflight import FlightConfig, SimFlight, flown_under_current_revisions
 
@@ -67,7 +67,8 @@ class ObjectsConfig:
     detector_backend: str = "openvino-bf16"
     backend: str = "openvino-bf16"
     model: str | None = None
-    latency_ms: float | None = 80.0
+    latency_ms: float | None = DEFAULT_LATENCY_MS  # TrailNet's, fixed (None: measured)
+    detector_latency_ms: float | None = DETECTOR_LATENCY_MS  # the detector's, fixed (None: measured)
     centre_fraction: float = 1.0  # the pilot's object_stop_centre_fraction (1.0: redtail's whole-frame rule)
     lateral_m: float | None = DEFAULT_STOP_LATERAL_M  # the pilot's object_stop_lateral_m (None: any, redtail's rule)
     stop_min_prob: float | None = None  # the pilot's object_stop_min_prob (None: the detector's own)
@@ -97,7 +98,8 @@ class ObjectsConfig:
         stop = scenario in STOP_SCENARIOS
         motion, speed = MOTION.get(scenario, ("none", 0.7))
         return FlightConfig(seed=seed, trail="zigzag", distance_m=self.distance_m, backend=self.backend,
-                            model=self.model, latency=LatencyConfig(trailnet_ms=self.latency_ms),
+                            model=self.model, latency=LatencyConfig(trailnet_ms=self.latency_ms,
+                                                                  detector_ms=self.detector_latency_ms),
                             detector=self.detector, detector_backend=self.detector_backend,
                             end_after_object_stop_s=self.hold_s if stop else None, world_overrides=overrides,
                             object_stop_latch=scenario != "leaves", placed_motion=motion, placed_speed_mps=speed,
@@ -277,13 +279,16 @@ def _threshold_text(c: dict) -> str:
 def markdown(table: dict) -> str:
     c = table["config"]
     latency = "measured" if c["latency_ms"] is None else f"fixed {c['latency_ms']:g} ms"
+    det_ms = c.get("detector_latency_ms")
+    det_latency = "measured" if det_ms is None else f"fixed {det_ms:g} ms"
     trailnet = "ground truth" if str(c["backend"]).startswith("oracle") else (c["model"] or "shipped")
     split = splits.describe(c["first_seed"])["split"]
     lines = [f"Objects experiment: {c['flights']} {split} zigzag(s) per scenario from seed {c['first_seed']}, object "
-             f"{c['object_at_m']:g} m along the trail; detector {c['detector']} ({c['detector_backend']}); "
+             f"{c['object_at_m']:g} m along the trail; detector {c['detector']} ({c['detector_backend']}, latency "
+             f"{det_latency}); "
              f"TrailNet {trailnet} ({c['backend']}, latency {latency}); object stop for boxes centred in the middle "
              f"{c.get('centre_fraction', 1.0):g} of the frame's width"
-             + (f", standing within {c['lateral_m']:g} m of the camera's axis" if c.get("lateral_m") else "")
+             + (f", standing within {c['lateral_m']:g} m of the drone's heading" if c.get("lateral_m") else "")
              + f", at probability {_threshold_text(c)} or more", "",
              "| scenario | flights | passed | stopped | distance at stop (min / median / max) | false stops | "
              "collisions | time to resume (median / max) | most confident stop box (min / max of flights) |",

@@ -27,14 +27,9 @@ from .. import splits
 from ..errors import BadInputError
 from ..runs import csv_text, start_run, write_bytes_atomic, write_json
 from .experiments import HELDOUT_FLIGHTS_K, check_backends, heldout_row, seed_name
+from .compute import DEFAULT_LATENCY_MS, DETECTOR_LATENCY_MS
 from .fleet import FlightJob, check_workers, run_flights
 
-# the held-out and objects experiments' fixed latency: the shipped model's two-pass f32 time on the AVX2 machine
-# (56 ms) with a margin for a loaded companion computer
-DEFAULT_LATENCY_MS = 80.0
-# the object detector's, fixed too (its measured time inside a flight, p50 9.3 ms on a loaded Zen 5): where a
-# detection lands then depends on the flight alone, not on the machine that flies it
-DETECTOR_LATENCY_MS = 10.0
 
 
 @dataclass
