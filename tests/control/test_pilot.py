@@ -249,7 +249,7 @@ def test_object_stop_centre_band(x, band, stops):
     (500, 40, 100, "dog", 2.0, True),
 ])
 def test_object_stop_lateral_limit(x, w, h, name, limit, stops):
-    assert PilotConfig().object_stop_lateral_m is None  # the default: redtail's rule
+    assert PilotConfig().object_stop_lateral_m == 2.0  # the default (None: redtail's rule)
     p = flying(PilotConfig(object_stop_lateral_m=limit))
     det = Detections(t=0.1, boxes=(Detection(14, name, 0.6, x, 100, w, h),), image_width=640, image_height=360)
     assert (p.step(0.1, S(0.1), trail(0.1), det).source == "hover") == stops

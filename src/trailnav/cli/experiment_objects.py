@@ -8,6 +8,7 @@ from typing import Optional
 
 import typer
 
+from ..control.pilot import DEFAULT_STOP_LATERAL_M
 from ._app import FLIGHT_RAY, FLIGHT_WORKERS, experiment_app
 
 
@@ -32,9 +33,10 @@ def objects(
     centre_band: float = typer.Option(1.0, "--centre-band", help="Only boxes centred in the middle this share of "
                                                                  "the frame's width stop the drone (1.0: any box, "
                                                                  "redtail's rule)."),
-    stop_lateral: float = typer.Option(0.0, "--stop-lateral", help="Only objects standing within this many metres "
-                                       "of the camera's axis stop the drone (from the box and the class's typical "
-                                       "height, e.g. 2); 0 (the default): any, redtail's rule."),
+    stop_lateral: float = typer.Option(DEFAULT_STOP_LATERAL_M or 0.0, "--stop-lateral",
+                                       help="Only objects standing within this many metres of the drone's heading "
+                                            "stop the drone (the pilot's object_stop_lateral_m); 0: any, redtail's "
+                                            "rule."),
     stop_threshold: Optional[float] = typer.Option(None, "--stop-threshold", help="Only boxes at least this "
                                                    "probable stop the drone (default: the detector's own, from "
                                                    "its weights; redtail: 0.2)."),

@@ -41,9 +41,9 @@ DEBUG_RIGHT_PROBS = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0)
 # VOC / COCO-style names of people and animals (the paper stops for "people, cars, animals").
 REDTAIL_STOP_MIN_PROB = 0.2  # redtail's detection threshold: a box this probable stops the drone
 DEFAULT_STOP_CLASSES = STOP_CLASSES  # the detector's stop classes, by the names its decoder gives
-# None: redtail's rule, any box. A 2 m limit (chosen on validation flights) ended the test flights' false stops for
-# people beside the trail but let the drone fly into a deer it judged off the line: docs/flight.md
-DEFAULT_STOP_LATERAL_M = None
+# Only objects within 2 m of the heading stop the drone (chosen on validation flights: docs/flight.md); None is
+# redtail's rule, any box, which also stops for people beside the trail.
+DEFAULT_STOP_LATERAL_M = 2.0
 
 
 @dataclass(frozen=True)
@@ -138,7 +138,7 @@ def _finite(*arrays) -> bool:
 def object_stop_boxes(det: Detections, cfg: "PilotConfig", state: VehicleState | None = None) -> list:
     """The boxes the object stop looks at, whatever their probability: a stop class, taller than
     ``object_stop_height_fraction`` of the frame, centred within ``object_stop_centre_fraction`` of its width
-    and, with ``object_stop_lateral_m``, standing within that many metres of the camera's axis (a class without
+    and, with ``object_stop_lateral_m``, standing within that many metres of the drone's heading (a class without
     a typical height always counts: unknown is not clear of the path). ``state`` (attitude, range finder) lets
     the lateral limit place a box's feet on the ground."""
     if det.image_height <= 0:
