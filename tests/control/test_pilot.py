@@ -286,6 +286,28 @@ def test_object_stop_lateral_limit_places_the_feet_on_the_ground():
         assert p.step(0.1, S(0.1), trail(0.1), det).source == "trail"  # no range reading: 2.8 m or more
 
 
+def test_an_object_near_ahead_stops_the_drone_wherever_it_stands():
+    """A person 1.9 m to the side (beyond a 1.5 m limit) but only 3.8 m ahead (a turn would bring them into the
+    path) stops the drone; 10 m ahead and as far to the side they do not; object_stop_near_m=0 keeps only the
+    lateral limit."""
+    import dataclasses
+
+    from trailnav.sim.camera import CameraConfig, camera_rotation, project
+
+    cam = CameraConfig(640, 360, 60.0)
+    R = camera_rotation(0.0, math.radians(15.0))
+    for ahead, near_m, stops in ((3.8, 4.0, True), (10.0, 4.0, False), (3.8, 0.0, False)):
+        cfg = PilotConfig(camera_hfov_deg=60.0, camera_pitch_deg=15.0, object_stop_near_m=near_m,
+                          object_stop_lateral_m=1.5, object_stop_height_fraction=0.05)
+        corners = np.array([[ahead, -1.9 + dy, z] for dy in (-0.25, 0.25) for z in (0.0, 1.7)])
+        uv, _ = project(cam.K, R, np.array([0.0, 0.0, 1.5]), corners)
+        (x0, y0), (x1, y1) = np.clip(uv.min(axis=0), 0, None), np.minimum(uv.max(axis=0), [640, 360])
+        det = Detections(t=0.1, boxes=(Detection(14, "person", 0.6, x0, y0, x1 - x0, y1 - y0),), image_width=640,
+                         image_height=360)
+        p = flying(cfg)
+        assert (p.step(0.1, dataclasses.replace(S(0.1), range_m=1.5), trail(0.1), det).source == "hover") == stops
+
+
 def test_an_unlatched_object_stop_holds_until_no_box_for_the_release_time():
     p = flying(PilotConfig(object_stop_latch=False, object_stop_release_s=1.0))
     assert p.step(0.1, S(0.1), trail(0.1), person(0.1, 300)).source == "hover"

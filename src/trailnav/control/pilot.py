@@ -26,7 +26,7 @@ import numpy as np
 from ..errors import BadInputError
 from ..messages import Detections, Obstacles, Setpoint, TeleopCommand, TrailEstimate, VehicleState
 from ..perception.detect import STOP_CLASSES
-from ..perception.object_position import lateral_offset_m, level_camera_rotation
+from ..perception.object_position import distance_ahead_m, lateral_offset_m, level_camera_rotation
 from .frames import wrap_angle
 from .steering import AngleFilter, SteeringConfig, body_command, turn_angle, waypoint_from_command
 
@@ -44,6 +44,9 @@ DEFAULT_STOP_CLASSES = STOP_CLASSES  # the detector's stop classes, by the names
 # Only objects within 2 m of the heading stop the drone (chosen on validation flights: docs/flight.md); None is
 # redtail's rule, any box, which also stops for people beside the trail.
 DEFAULT_STOP_LATERAL_M = 2.0
+# People 3.5 m beside the trail leave the camera's view 5.8 m ahead or farther (validation flights): 4 m stops for
+# anything close without stopping for them.
+DEFAULT_STOP_NEAR_M = 4.0
 
 
 @dataclass(frozen=True)
@@ -81,6 +84,9 @@ class PilotConfig:
     # box's feet on the ground plane) stop the drone; None: any (redtail's rule, which also stops for a person
     # standing beside the trail once the drone is near)
     object_stop_lateral_m: float | None = DEFAULT_STOP_LATERAL_M
+    # ... but an object estimated this near ahead (perception.object_position.distance_ahead_m) stops the drone
+    # wherever it stands in the frame: a turn can bring it into the path before the drone can stop
+    object_stop_near_m: float = DEFAULT_STOP_NEAR_M
     # an unlatched stop ends only after this long without a box to stop for (no stop-go-stop while a box's
     # probability hovers about the threshold)
     object_stop_release_s: float = 1.0
@@ -112,6 +118,8 @@ class PilotConfig:
                              f"got {self.takeoff_altitude_m}")
         if self.obstacle_resume_m < self.obstacle_stop_m:
             raise ValueError("obstacle_resume_m must be >= obstacle_stop_m")
+        if not (math.isfinite(self.object_stop_near_m) and self.object_stop_near_m >= 0):
+            raise ValueError("object_stop_near_m must be >= 0")
         if not (math.isfinite(self.object_stop_release_s) and self.object_stop_release_s >= 0):
             raise ValueError("object_stop_release_s must be >= 0")
         for name in ("camera_hfov_deg", "camera_pitch_deg"):
@@ -149,7 +157,7 @@ def object_stop_boxes(det: Detections, cfg: "PilotConfig", state: VehicleState |
     for b in det.boxes:
         centre = (b.x + b.w / 2) / det.image_width if det.image_width > 0 else 0.5
         if b.name in cfg.object_stop_classes and b.h / det.image_height > cfg.object_stop_height_fraction \
-                and abs(centre - 0.5) <= half_band and _within_lateral(b, det.image_width, cfg, ground):
+                and abs(centre - 0.5) <= half_band and _in_path(b, det, cfg, ground):
             out.append(b)
     return out
 
@@ -165,16 +173,29 @@ def _ground_model(det: Detections, cfg: "PilotConfig", state: VehicleState | Non
     cos_tilt = 1 - 2 * (x * x + y * y)
     if not cos_tilt > 0.5:
         return None
-    f = (det.image_width / 2) / math.tan(math.radians(cfg.camera_hfov_deg) / 2)
-    K = np.array([[f, 0.0, det.image_width / 2], [0.0, f, det.image_height / 2], [0.0, 0.0, 1.0]])
-    return K, R_level, float(state.range_m) * cos_tilt
+    return _intrinsics(cfg, det.image_width, det.image_height), R_level, float(state.range_m) * cos_tilt
 
 
-def _within_lateral(box, image_width: int, cfg: "PilotConfig", ground) -> bool:
+def _in_path(box, det: Detections, cfg: "PilotConfig", ground) -> bool:
+    """Within the lateral limit of the heading, or near enough ahead to stop for anyway."""
     if cfg.object_stop_lateral_m is None:
         return True
-    offset = lateral_offset_m(box, image_width, *(ground or ()))
-    return offset is None or abs(offset) <= cfg.object_stop_lateral_m
+    offset = lateral_offset_m(box, det.image_width, *(ground or ()))
+    if offset is None or abs(offset) <= cfg.object_stop_lateral_m:
+        return True
+    K = ground[0] if ground else _intrinsics(cfg, det.image_width, det.image_height)
+    if K is None:
+        return False
+    ahead = distance_ahead_m(box, K, *(ground[1:] if ground else ()))
+    return ahead is not None and ahead <= cfg.object_stop_near_m
+
+
+def _intrinsics(cfg: "PilotConfig", image_width: int, image_height: int) -> np.ndarray | None:
+    """The camera matrix of ``camera_hfov_deg`` (square pixels, centred principal point), None if unknown."""
+    if cfg.camera_hfov_deg is None or image_width <= 0:
+        return None
+    f = (image_width / 2) / math.tan(math.radians(cfg.camera_hfov_deg) / 2)
+    return np.array([[f, 0.0, image_width / 2], [0.0, f, image_height / 2], [0.0, 0.0, 1.0]])
 
 
 class Pilot:

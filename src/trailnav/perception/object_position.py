@@ -12,7 +12,9 @@ Two estimates of the object's lateral offset (metres to the side of the drone's 
   the object) or the ground slopes between drone and object.
 
 Both err toward "farther out" when part of the object is hidden, so ``lateral_offset_m`` takes the one nearer
-the axis: an object either estimate puts on the path counts as on it.
+the axis: an object either estimate puts on the path counts as on it. ``distance_ahead_m`` does the same for how
+far ahead the object stands (its feet on the ground, or the class height over the box height times the focal
+length), for a stop that holds for anything close whatever its offset.
 """
 
 from __future__ import annotations
@@ -79,6 +81,21 @@ def level_camera_rotation(attitude_wxyz, camera_pitch_rad: float) -> np.ndarray:
     c, s = math.cos(yaw), math.sin(yaw)
     R_level = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]]) @ R  # the yaw taken out
     return body_camera_rotation(R_level, camera_pitch_rad)
+
+
+def distance_ahead_m(box: Detection, K: np.ndarray, R_level_cam: np.ndarray | None = None,
+                     camera_height_m: float | None = None) -> float | None:
+    """How far ahead the object stands (m): the nearer of the class-height estimate (typical height x focal
+    length / box height) and, given the attitude and height, its feet on the ground plane; None when neither."""
+    estimates = []
+    height = TYPICAL_HEIGHT_M.get(box.name)
+    if height is not None and box.h > 0:
+        estimates.append(height * float(K[1, 1]) / box.h)
+    if R_level_cam is not None and camera_height_m is not None:
+        p = ground_point(box, K, R_level_cam, camera_height_m)
+        if p is not None:
+            estimates.append(p[0])
+    return min(estimates) if estimates else None
 
 
 def lateral_offset_m(box: Detection, image_width: int, K: np.ndarray | None = None,
