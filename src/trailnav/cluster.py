@@ -114,6 +114,17 @@ def maybe_crash_for_test(task: str) -> None:
             os._exit(139)
 
 
+def maybe_hang_for_test(task: str) -> None:
+    """Test hook: TRAILNAV_TEST_HANG="<task>[,<task>...]" blocks the worker forever when it starts that task (as
+    a worker that deadlocks at start-up does)."""
+    spec = os.environ.get("TRAILNAV_TEST_HANG")
+    if spec and task in spec.split(","):
+        import time
+
+        while True:
+            time.sleep(3600)
+
+
 @contextlib.contextmanager
 def session():
     """Around a command that may run on Ray: whatever Ray it starts or joins ends with it, even on an error."""

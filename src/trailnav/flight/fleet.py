@@ -25,6 +25,10 @@ from .simflight import FlightConfig, SimFlight
 
 # summary fields that measure this machine's speed, not the flight: the only ones two runs may differ in
 TIMING_KEYS = ("realtime_factor", "wall_s", "modules")
+# A local pool in which no flight lands for this long has a blocked worker (a flight flies at 0.2x real time or
+# better, 1 m/s at most): its workers are killed and what is missing is reported, rather than waiting forever.
+STALL_MIN_S = 1800.0
+STALL_S_PER_M = 20.0
 
 
 @dataclass(frozen=True)
@@ -88,11 +92,13 @@ def check_workers(workers: int, ray: str | None) -> None:
 
 def run_flights(fn: Callable, jobs: list[FlightJob], *, workers: int = 1, ray: str | None = None,
                 progress_ctx: Callable | None = None, on_done: Callable | None = None,
-                progress: bool = True) -> list:
+                progress: bool = True, stall_s: float | None = None) -> list:
     """``fn(job, progress)`` for every job; returns the results in the order of ``jobs``. ``on_done(job,
     result)`` as each lands (in the order they finish when parallel). One process: ``progress_ctx(label, goal_m)``
     gives each flight its bar (``flight.progress``); parallel: one bar of flights. A flight that raises is
-    reported after the others finish (one line; a rerun flies only what is missing)."""
+    reported after the others finish (one line; a rerun flies only what is missing). Local processes: when no
+    flight lands for ``stall_s`` (default: ``STALL_MIN_S`` or ``STALL_S_PER_M`` per metre of the longest
+    flight), the workers are killed and the flights not landed are reported the same way."""
     check_workers(workers, ray)
     if not jobs:
         return []
@@ -118,7 +124,9 @@ def run_flights(fn: Callable, jobs: list[FlightJob], *, workers: int = 1, ray: s
             cluster.run_tasks(ray, _ray_flight, [(fn, job, k) for k, job in enumerate(jobs)],
                               on_done=lambda r: landed(r[0], r[1]))
         else:
-            errors = _pool(fn, jobs, workers, landed)
+            if stall_s is None:
+                stall_s = max(STALL_MIN_S, STALL_S_PER_M * max(job.goal_m for job in jobs))
+            errors = _pool(fn, jobs, workers, landed, stall_s)
     finally:
         bar.close()
     if errors:
@@ -148,30 +156,41 @@ def _setup_worker() -> None:
 
 def _pool_flight(fn: Callable, job: FlightJob, k: int):
     cluster.maybe_crash_for_test(f"flight-{k}")
+    cluster.maybe_hang_for_test(f"flight-{k}")
     try:
         return k, fn(job, None), None
     except Exception as e:  # reported by the parent after the other flights finish
         return k, None, f"{job.label}: {type(e).__name__}: {e}".splitlines()[0]
 
 
-def _pool(fn: Callable, jobs: list[FlightJob], workers: int, landed: Callable) -> list[str]:
+def _pool(fn: Callable, jobs: list[FlightJob], workers: int, landed: Callable, stall_s: float) -> list[str]:
     """The jobs in ``workers`` local processes (spawned: a forked MuJoCo / OpenVINO state is not safe)."""
     import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
 
     errors: list[str] = []
     ctx = mp.get_context("spawn")
     with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=ctx, initializer=_setup_worker) as pool:
-        futures = [pool.submit(_pool_flight, fn, job, k) for k, job in enumerate(jobs)]
-        for f in as_completed(futures):
-            try:
-                k, result, err = f.result()
-            except BrokenProcessPool:
-                errors.append("a worker process died")
-                continue
-            if err:
-                errors.append(err)
-            else:
-                landed(k, result)
+        pending = {pool.submit(_pool_flight, fn, job, k) for k, job in enumerate(jobs)}
+        while pending:
+            done, pending = wait(pending, timeout=stall_s, return_when=FIRST_COMPLETED)
+            if not done:
+                # the executor has no public way to stop a blocked worker: end its processes, which breaks
+                # the pool, so every flight still pending fails at once and the pool shuts down
+                for proc in list(getattr(pool, "_processes", {}).values()):
+                    proc.terminate()
+                errors.append(f"{len(pending)} flight(s) never landed: no flight finished in {stall_s:.0f} s "
+                              f"(a blocked worker); its processes were stopped")
+                break
+            for f in done:
+                try:
+                    k, result, err = f.result()
+                except BrokenProcessPool:
+                    errors.append("a worker process died")
+                    continue
+                if err:
+                    errors.append(err)
+                else:
+                    landed(k, result)
     return errors
