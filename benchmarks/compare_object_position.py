@@ -96,19 +96,14 @@ def _detector():
     return lambda path: run(CameraFrame(0.0, read_image(path)))[0].boxes
 
 
-def _iou(a: Detection, b: Detection) -> float:
-    ix = max(0.0, min(a.x + a.w, b.x + b.w) - max(a.x, b.x))
-    iy = max(0.0, min(a.y + a.h, b.y + b.h) - max(a.y, b.y))
-    inter = ix * iy
-    return inter / max(a.w * a.h + b.w * b.h - inter, 1e-9)
-
-
 def _match(gt: Detection, boxes) -> Detection | None:
-    from trailnav.perception.detect import STOP_CLASSES
+    from trailnav.perception.detect import STOP_CLASSES, iou
 
-    best = max((b for b in boxes if b.name in STOP_CLASSES and b.prob >= 0.3), key=lambda b: _iou(gt, b),
-               default=None)
-    return best if best is not None and _iou(gt, best) >= 0.3 else None
+    def overlap(b: Detection) -> float:
+        return iou((gt.x, gt.y, gt.w, gt.h), (b.x, b.y, b.w, b.h))
+
+    best = max((b for b in boxes if b.name in STOP_CLASSES and b.prob >= 0.3), key=overlap, default=None)
+    return best if best is not None and overlap(best) >= 0.3 else None
 
 
 def _report(rows, limit):

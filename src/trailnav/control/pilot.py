@@ -27,7 +27,8 @@ from ..errors import BadInputError
 from ..messages import Detections, Obstacles, Setpoint, TeleopCommand, TrailEstimate, VehicleState
 from ..perception.detect import STOP_CLASSES
 from ..perception.object_position import distance_ahead_m, lateral_offset_m, level_camera_rotation
-from .frames import wrap_angle
+from ..perception.odometry import pinhole_K
+from .frames import quat_to_matrix, wrap_angle
 from .steering import AngleFilter, SteeringConfig, body_command, turn_angle, waypoint_from_command
 
 IDLE, ARMING, TAKEOFF, NAVIGATE, HOVER, LAND, LANDED = "idle", "arming", "takeoff", "navigate", "hover", "land", \
@@ -122,10 +123,12 @@ class PilotConfig:
             raise ValueError("object_stop_near_m must be >= 0")
         if not (math.isfinite(self.object_stop_release_s) and self.object_stop_release_s >= 0):
             raise ValueError("object_stop_release_s must be >= 0")
-        for name in ("camera_hfov_deg", "camera_pitch_deg"):
-            v = getattr(self, name)
-            if v is not None and not (math.isfinite(v) and (0 < v < 180 if name == "camera_hfov_deg" else -90 < v < 90)):
-                raise ValueError(f"{name} out of range: {v}")
+        if self.camera_hfov_deg is not None and not (math.isfinite(self.camera_hfov_deg)
+                                                     and 20 <= self.camera_hfov_deg <= 160):
+            raise ValueError(f"camera_hfov_deg must be between 20 and 160, got {self.camera_hfov_deg}")
+        if self.camera_pitch_deg is not None and not (math.isfinite(self.camera_pitch_deg)
+                                                      and -90 < self.camera_pitch_deg < 90):
+            raise ValueError(f"camera_pitch_deg must be between -90 and 90, got {self.camera_pitch_deg}")
 
 
 MAX_ALTITUDE_M = 30.0  # a trail follower flies below the canopy; more is a typo, not a plan
@@ -152,14 +155,16 @@ def object_stop_boxes(det: Detections, cfg: "PilotConfig", state: VehicleState |
     if det.image_height <= 0:
         return []
     half_band = cfg.object_stop_centre_fraction / 2
-    ground = _ground_model(det, cfg, state) if cfg.object_stop_lateral_m is not None else None
     out = []
     for b in det.boxes:
         centre = (b.x + b.w / 2) / det.image_width if det.image_width > 0 else 0.5
         if b.name in cfg.object_stop_classes and b.h / det.image_height > cfg.object_stop_height_fraction \
-                and abs(centre - 0.5) <= half_band and _in_path(b, det, cfg, ground):
+                and abs(centre - 0.5) <= half_band:
             out.append(b)
-    return out
+    if not out or cfg.object_stop_lateral_m is None:
+        return out
+    ground = _ground_model(det, cfg, state)  # only when a box needs placing: this runs every pilot step
+    return [b for b in out if _in_path(b, det, cfg, ground)]
 
 
 def _ground_model(det: Detections, cfg: "PilotConfig", state: VehicleState | None):
@@ -167,35 +172,27 @@ def _ground_model(det: Detections, cfg: "PilotConfig", state: VehicleState | Non
     if cfg.camera_hfov_deg is None or cfg.camera_pitch_deg is None or state is None or state.range_m is None \
             or det.image_width <= 0:
         return None
-    R_level = level_camera_rotation(state.attitude, math.radians(cfg.camera_pitch_deg))
     # the beam points along the body's -z: its vertical share turns the slant range into height
-    w, x, y, z = (float(v) for v in state.attitude)
-    cos_tilt = 1 - 2 * (x * x + y * y)
+    cos_tilt = float(quat_to_matrix(state.attitude)[2, 2])
     if not cos_tilt > 0.5:
         return None
-    return _intrinsics(cfg, det.image_width, det.image_height), R_level, float(state.range_m) * cos_tilt
+    R_level = level_camera_rotation(state.attitude, math.radians(cfg.camera_pitch_deg))
+    return pinhole_K(det.image_width, det.image_height, cfg.camera_hfov_deg), R_level, float(state.range_m) * cos_tilt
 
 
 def _in_path(box, det: Detections, cfg: "PilotConfig", ground) -> bool:
     """Within the lateral limit of the heading, or near enough ahead to stop for anyway."""
-    if cfg.object_stop_lateral_m is None:
-        return True
     offset = lateral_offset_m(box, det.image_width, *(ground or ()))
     if offset is None or abs(offset) <= cfg.object_stop_lateral_m:
         return True
-    K = ground[0] if ground else _intrinsics(cfg, det.image_width, det.image_height)
-    if K is None:
+    if ground:
+        K = ground[0]
+    elif cfg.camera_hfov_deg is not None and det.image_width > 0:
+        K = pinhole_K(det.image_width, det.image_height, cfg.camera_hfov_deg)
+    else:
         return False
     ahead = distance_ahead_m(box, K, *(ground[1:] if ground else ()))
     return ahead is not None and ahead <= cfg.object_stop_near_m
-
-
-def _intrinsics(cfg: "PilotConfig", image_width: int, image_height: int) -> np.ndarray | None:
-    """The camera matrix of ``camera_hfov_deg`` (square pixels, centred principal point), None if unknown."""
-    if cfg.camera_hfov_deg is None or image_width <= 0:
-        return None
-    f = (image_width / 2) / math.tan(math.radians(cfg.camera_hfov_deg) / 2)
-    return np.array([[f, 0.0, image_width / 2], [0.0, f, image_height / 2], [0.0, 0.0, 1.0]])
 
 
 class Pilot:
