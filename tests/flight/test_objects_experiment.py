@@ -32,7 +32,9 @@ def test_a_detector_that_always_sees_a_person_stops_in_front_of_one_and_stops_fa
     # the stop's most confident box, whatever the threshold: the fixed person's probability (conf x class, ~0.99)
     assert person["max_candidate_prob"] == pytest.approx(0.99, abs=0.02) and none["max_candidate_prob"] > 0.9
     summary = json.loads((out / "person" / f"seed-{person['seed']}" / "summary.json").read_text())
-    assert summary["object_stop_candidates"] and all(p > 0.9 for _, p in summary["object_stop_candidates"])
+    assert summary["object_stop_candidates"] and all(p > 0.9 and name == "person"
+                                                     for _, p, name in summary["object_stop_candidates"])
+    assert set(person["max_candidate_prob_by_class"]) == {"person"}
     assert summary["overrides"] == 0  # the safety pilot accepts a hold with a person ahead on the trail
     assert summary["end_reason"] == "object stop held 2 s"
     assert table["scenarios"]["person"]["passed"] == 1 and table["scenarios"]["none"]["false_stops"] >= 1

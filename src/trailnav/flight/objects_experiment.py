@@ -137,7 +137,8 @@ def flight_metrics(scenario: str, summary: dict, arrays: dict, placed_xy, cfg: O
            "distance_m": summary.get("distance_m"),
            # the most confident box the stop looked at (any probability): how high a stop threshold could go
            # before this flight would (not) have stopped; choose the threshold on validation flights
-           "max_candidate_prob": max((p for _, p in summary.get("object_stop_candidates") or []), default=None)}
+           "max_candidate_prob": max((c[1] for c in summary.get("object_stop_candidates") or []), default=None),
+           "max_candidate_prob_by_class": _max_by_class(summary.get("object_stop_candidates") or [])}
     if scenario == "leaves":
         ev = events or []
         off = next((e["t"] for e in ev if e["kind"] == "object_off_trail"), None)
@@ -155,6 +156,15 @@ def flight_metrics(scenario: str, summary: dict, arrays: dict, placed_xy, cfg: O
     else:
         row["passed"] = bool(summary.get("completed") and not stops and not hits)
     return row
+
+
+def _max_by_class(candidates: list) -> dict:
+    """The most confident candidate box per class (``{class: prob}``), for per-class stop thresholds."""
+    out: dict[str, float] = {}
+    for c in candidates:
+        if len(c) > 2:
+            out[c[2]] = max(out.get(c[2], 0.0), c[1])
+    return out
 
 
 def _stopped_at(events: list, t: float) -> bool:

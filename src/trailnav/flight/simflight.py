@@ -365,9 +365,10 @@ class SimFlight:
             if cfg.placed_motion != "none" else None
         self._object_stop = ""  # the pilot's object-stop reason while one holds
         self.object_stops: list[dict] = []
-        # (t, probability) of each delivered detection with a box the object stop looks at (class, height, centre),
-        # whatever its probability: where a stop threshold would have stopped the drone (choose it on val flights)
-        self.stop_candidates: list[tuple[float, float]] = []
+        # (t, probability, class) of each delivered detection's most probable box the object stop looks at (class,
+        # height, place), whatever its probability: where a stop threshold would have stopped the drone (choose it
+        # on val flights)
+        self.stop_candidates: list[tuple[float, float, str]] = []
         self.video: OnboardVideo | None = None
 
     # ------------------------------------------------------------------ ground truth
@@ -431,7 +432,8 @@ class SimFlight:
                                                                     latency_s=done - item.t))
                 boxes = object_stop_boxes(det, self.pilot.config, self.link.last_state)
                 if boxes and len(self.stop_candidates) < MAX_STOP_CANDIDATES:
-                    self.stop_candidates.append((round(done, 3), round(max(b.prob for b in boxes), 4)))
+                    best = max(boxes, key=lambda b: b.prob)
+                    self.stop_candidates.append((round(done, 3), round(best.prob, 4), best.name))
         if self.odometer is not None:
             for done, item, out in self.odometer.poll(t):
                 self._aware = out
