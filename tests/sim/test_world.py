@@ -171,6 +171,24 @@ def test_people_crouch_or_stand_and_a_crouching_person_is_lower():
     assert 1.5 < h_stand < 2.0 and 0.45 * h_stand < h_crouch < 0.8 * h_stand
 
 
+def test_animals_on_the_trail_stand_along_it_or_across_it():
+    w = generate_world(8, WorldConfig.preset("tiny", animals=60))
+    angles = []
+    for o in w.objects_of("animal"):
+        tp = w.trail.nearest(o.position[:2])
+        if abs(tp.lateral_offset) > w.trail.width_at(tp.s) / 3 + 1e-6:
+            continue  # beside the trail: any heading
+        q = o.prims[0].quat  # the body capsule: its axis (local z) turned to the animal's heading
+        w_, x, y, z = q
+        axis = np.array([2 * (x * z + w_ * y), 2 * (y * z - w_ * x)])
+        rel = math.atan2(axis[1], axis[0]) - tp.tangent_yaw
+        angles.append(abs(math.degrees(math.atan2(math.sin(rel), math.cos(rel)))) % 180)
+    folded = [min(a, 180 - a) for a in angles]  # 0: along the trail, 90: across
+    assert len(folded) >= 15
+    assert sum(a < 25 for a in folded) >= 0.25 * len(folded)  # some face along the trail, as before
+    assert sum(a > 45 for a in folded) >= 0.15 * len(folded)  # and some stand across it (deer cross trails)
+
+
 def test_bad_config_is_a_clear_error():
     with pytest.raises(BadInputError):
         generate_world(1, WorldConfig(trail_kind="spiral"))

@@ -38,8 +38,10 @@ FACING = {"away": 0.0, "towards": math.pi, "across": math.pi / 2}  # heading rel
 # Bumped when the same seed and config give a different world, so cached flights are flown again
 # (2: the trail's curvature noise scaled by its filter's gain, not each sample's spread;
 # 3: trails on hills benched level across their width; flat worlds are unchanged;
-# 4: a fifth of the people scattered along a trail crouch; worlds without people are unchanged).
-WORLD_REVISION = 4
+# 4: a fifth of the people scattered along a trail crouch; worlds without people are unchanged;
+# 5: half the animals on a trail stand at any angle to it (deer cross trails), not only along it; worlds without
+# animals are unchanged).
+WORLD_REVISION = 5
 MAX_LENGTH_M = 20000.0  # longest trail a world may have
 
 
@@ -677,7 +679,9 @@ def generate_world(seed: int, config: WorldConfig | None = None) -> World:
             on_trail = r.random() < (0.6 if cls_name != "vehicle" else 0.3)
             off = r.uniform(-w / 3, w / 3) if on_trail else r.choice([-1, 1]) * r.uniform(w / 2 + 0.8, w / 2 + 4.0)
             x, y = p[0] - math.sin(yaw) * off, p[1] + math.cos(yaw) * off
-            heading = yaw + (r.choice([0.0, math.pi]) if on_trail else r.uniform(-math.pi, math.pi)) + r.normal(0, 0.3)
+            # on the trail people and vehicles face along it; an animal as often stands across it as along it
+            along = on_trail and (cls_name != "animal" or r.random() < 0.5)
+            heading = yaw + (r.choice([0.0, math.pi]) if along else r.uniform(-math.pi, math.pi)) + r.normal(0, 0.3)
             getattr(b, cls_name)(x, y, heading)
     for cls_name, s, off, facing in cfg.placed:
         p, yaw = trail.pose_at(float(s))
