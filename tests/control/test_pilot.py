@@ -219,6 +219,17 @@ def test_object_stop_rule(det, stops):
     assert (sp.source == "hover") == stops
 
 
+@pytest.mark.parametrize("name, prob, by_class, stops", [
+    ("dog", 0.4, None, False),  # under the one threshold (0.5)
+    ("dog", 0.4, {"dog": 0.35}, True),  # the dog's own threshold
+    ("person", 0.4, {"dog": 0.35}, False),  # other classes keep the one threshold
+    ("person", 0.55, {"person": 0.6}, False),  # a class's own threshold may be higher too
+])
+def test_object_stop_per_class_threshold(name, prob, by_class, stops):
+    p = flying(PilotConfig(object_stop_min_prob=0.5, object_stop_class_min_prob=by_class))
+    assert (p.step(0.1, S(0.1), trail(0.1), person(0.1, 300, prob=prob, name=name)).source == "hover") == stops
+
+
 def test_object_stop_classes_configurable_and_unlatched():
     p = flying(PilotConfig(object_stop_classes=("car",), object_stop_latch=False))
     assert p.step(0.1, S(0.1), trail(0.1), person(0.1, 300)).source == "trail"

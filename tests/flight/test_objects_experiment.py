@@ -38,6 +38,7 @@ def test_a_detector_that_always_sees_a_person_stops_in_front_of_one_and_stops_fa
     assert summary["overrides"] == 0  # the safety pilot accepts a hold with a person ahead on the trail
     assert summary["end_reason"] == "object stop held 2 s"
     assert table["scenarios"]["person"]["passed"] == 1 and table["scenarios"]["none"]["false_stops"] >= 1
+    assert table["scenarios"]["none"]["false_stop_flights"] == 1 and table["scenarios"]["person"]["false_stop_flights"] == 0
     assert (out / "objects.png").stat().st_size > 0 and "| person | 1 | 1 | 1 |" in (out / "objects.md").read_text()
     stamp = (out / "person" / f"seed-{person['seed']}" / "summary.json").stat().st_mtime_ns
     again = run_objects(_cfg(det), out)  # cached: nothing flown again
@@ -123,3 +124,16 @@ def test_a_walking_person_walks_along_the_trail_from_the_start_of_navigation():
     assert f.actor.s == pytest.approx(15.0, abs=0.01)  # 2 s at 0.5 m/s
     assert f.trail.nearest(obj.position[:2]).s == pytest.approx(15.0, abs=0.05)
     assert f.actor.position_at([0.0, 3.0]).tolist()[1] == pytest.approx(list(obj.position[:2]))
+
+
+def test_a_per_class_threshold_reaches_the_pilot(tmp_path):
+    det = fixed_detector(tmp_path / "person.safetensors", True)  # a person at ~0.99 everywhere
+    out = tmp_path / "objects"
+    table = run_objects(_cfg(det, scenarios=("person",), class_min_prob={"person": 1.0}), out)
+    row = table["rows"][0]
+    assert not row["stopped"] and row["max_candidate_prob_by_class"]["person"] > 0.9  # seen, but under its own 1.0
+    summary = json.loads((out / "person" / f"seed-{row['seed']}" / "summary.json").read_text())
+    assert summary["object_stop_class_min_prob"] == {"person": 1.0}
+    assert "(person 1)" in (out / "objects.md").read_text()
+    with pytest.raises(BadInputError, match="not a VOC class"):
+        _cfg(det, class_min_prob={"deer": 0.3}).validate()

@@ -40,6 +40,9 @@ def objects(
     stop_threshold: Optional[float] = typer.Option(None, "--stop-threshold", help="Only boxes at least this "
                                                    "probable stop the drone (default: the detector's own, from "
                                                    "its weights; redtail: 0.2)."),
+    class_threshold: list[str] = typer.Option([], "--class-threshold", help="CLASS=P: boxes of that VOC class "
+                                              "stop the drone at probability P or more (repeatable; default: "
+                                              "the detector's own per-class thresholds, if it has any)."),
     workers: int = FLIGHT_WORKERS,
     ray: Optional[str] = FLIGHT_RAY,
 ):
@@ -47,16 +50,19 @@ def objects(
     drone stop, how far from the object, did it touch it, and did it stop where there was nothing to stop for."""
     from .. import cluster
     from ..flight.command import parse_latency_option, resolve_model
+    from ..flight.detection import parse_class_thresholds
     from ..flight.objects_experiment import SCENARIOS, ObjectsConfig, markdown, run_objects
     from ..flight.progress import flight_progress
 
     latency_ms = parse_latency_option(latency)
+    class_min_prob = parse_class_thresholds(class_threshold) if class_threshold else None
     model_path, _ = resolve_model(model, backend)
     kw = {} if first_seed is None else {"first_seed": first_seed}
     cfg = ObjectsConfig(scenarios=tuple(scenario) or tuple(SCENARIOS), flights=flights, object_at_m=object_at,
                         distance_m=distance, detector=detector, detector_backend=detector_backend,
                         backend=backend, model=model_path, latency_ms=latency_ms, centre_fraction=centre_band,
-                        lateral_m=stop_lateral or None, stop_min_prob=stop_threshold, **kw)
+                        lateral_m=stop_lateral or None, stop_min_prob=stop_threshold,
+                        class_min_prob=class_min_prob, **kw)
     cfg.validate()  # before the first progress bar
     with cluster.session():
         table = run_objects(cfg, out, progress_ctx=lambda label, goal: flight_progress(label[:28], goal),

@@ -75,6 +75,9 @@ class PilotConfig:
     object_stop: bool = True
     object_stop_classes: tuple[str, ...] = DEFAULT_STOP_CLASSES
     object_stop_min_prob: float | None = None  # None: as the detector's weights say ("stop"), else redtail's 0.2
+    # per class (VOC names, {"dog": 0.35}): the threshold for that class instead of object_stop_min_prob (a
+    # detector less sure of animals than of people); None: as the detector's weights say, else none
+    object_stop_class_min_prob: dict | None = None
     object_stop_height_fraction: float = 0.25
     object_stop_latch: bool = True  # redtail: the network stays off until A is pressed
     # only boxes whose centre lies in the middle this share of the frame's width stop the drone (1.0: any box,
@@ -553,8 +556,9 @@ class Pilot:
         reason = ""
         if cfg.object_stop and det is not None and t - det.t <= cfg.detections_max_age_s and det.image_height > 0:
             min_prob = REDTAIL_STOP_MIN_PROB if cfg.object_stop_min_prob is None else cfg.object_stop_min_prob
+            by_class = cfg.object_stop_class_min_prob or {}
             for b in object_stop_boxes(det, cfg, self._state):
-                if b.prob >= min_prob:
+                if b.prob >= by_class.get(b.name, min_prob):
                     if cfg.object_stop_latch:
                         self._object_latched = True
                         self.dnn_enabled = False

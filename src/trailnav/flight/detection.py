@@ -16,6 +16,7 @@ physics, the render and TrailNet go on.
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from pathlib import Path
@@ -89,6 +90,50 @@ def stop_threshold(path, given: float | None = None) -> float:
         return REDTAIL_STOP_MIN_PROB
     _, meta = read_header(path)
     return float((meta.get("stop") or {}).get("min_prob", REDTAIL_STOP_MIN_PROB))
+
+
+def stop_class_thresholds(path, given: dict | None = None) -> dict | None:
+    """Per-class stop thresholds (``{VOC name: probability}``): ``given`` when set, else the detector's own (its
+    weights' "stop" metadata, "class_min_prob"), else None (one threshold for every class)."""
+    from ..deploy.weights import read_header
+
+    if given is not None:
+        return check_class_thresholds(given)
+    if path is None:
+        return None
+    _, meta = read_header(path)
+    found = (meta.get("stop") or {}).get("class_min_prob")
+    return check_class_thresholds(found) if found else None
+
+
+def parse_class_thresholds(items: list[str]) -> dict:
+    """``["dog=0.35", "horse=0.4"]`` -> ``{"dog": 0.35, "horse": 0.4}`` (checked)."""
+    out = {}
+    for item in items:
+        name, sep, p = item.partition("=")
+        try:
+            out[name.strip()] = float(p)
+        except ValueError:
+            raise BadInputError(f"per-class stop threshold {item!r}: write CLASS=PROBABILITY, e.g. dog=0.35") from None
+        if not sep:
+            raise BadInputError(f"per-class stop threshold {item!r}: write CLASS=PROBABILITY, e.g. dog=0.35")
+    return check_class_thresholds(out)
+
+
+def check_class_thresholds(value) -> dict:
+    """``{VOC class name: probability in [0, 1]}`` or a one-line error."""
+    from ..perception.detect import VOC_CLASSES
+
+    if not isinstance(value, dict):
+        raise BadInputError(f"per-class stop thresholds must be {{class: probability}}, got {value!r}")
+    out = {}
+    for name, p in value.items():
+        if name not in VOC_CLASSES:
+            raise BadInputError(f"per-class stop threshold for {name!r}: not a VOC class ({', '.join(VOC_CLASSES)})")
+        if isinstance(p, bool) or not isinstance(p, (int, float)) or not (math.isfinite(p) and 0.0 <= p <= 1.0):
+            raise BadInputError(f"per-class stop threshold for {name!r} must be in [0, 1], got {p!r}")
+        out[str(name)] = float(p)
+    return out
 
 
 def detection_rows(det: Detections | None) -> np.ndarray:

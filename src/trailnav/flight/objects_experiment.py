@@ -72,6 +72,7 @@ class ObjectsConfig:
     centre_fraction: float = 1.0  # the pilot's object_stop_centre_fraction (1.0: redtail's whole-frame rule)
     lateral_m: float | None = DEFAULT_STOP_LATERAL_M  # the pilot's object_stop_lateral_m (None: any, redtail's rule)
     stop_min_prob: float | None = None  # the pilot's object_stop_min_prob (None: the detector's own)
+    class_min_prob: dict | None = None  # the pilot's object_stop_class_min_prob (None: the detector's own)
     extra: dict = field(default_factory=dict)  # further FlightConfig settings
 
     def validate(self) -> "ObjectsConfig":
@@ -105,7 +106,8 @@ class ObjectsConfig:
                             object_stop_latch=scenario != "leaves", placed_motion=motion, placed_speed_mps=speed,
                             object_stop_centre_fraction=self.centre_fraction,
                             object_stop_lateral_m=self.lateral_m,
-                            object_stop_min_prob=self.stop_min_prob, video=False, mcap=False, **self.extra)
+                            object_stop_min_prob=self.stop_min_prob,
+                            object_stop_class_min_prob=self.class_min_prob, video=False, mcap=False, **self.extra)
 
 
 def flight_metrics(scenario: str, summary: dict, arrays: dict, placed_xy, cfg: ObjectsConfig,
@@ -271,6 +273,8 @@ def aggregate(rows: list[dict]) -> dict:
                          "max_candidate_prob": {"min": min(probs), "max": max(probs),
                                                 "flights": len(probs)} if probs else None,
                          "stopped": sum(r["stopped"] for r in rs), "false_stops": sum(r["false_stops"] for r in rs),
+                         # a latched stop re-held after each safety-pilot takeover counts again in false_stops
+                         "false_stop_flights": sum(bool(r["false_stops"]) for r in rs),
                          "collisions": sum(r["collisions"] for r in rs),
                          "distance_at_stop_m": {"min": min(dists), "median": float(np.median(dists)),
                                                 "max": max(dists)} if dists else None}
@@ -278,12 +282,16 @@ def aggregate(rows: list[dict]) -> dict:
 
 
 def _threshold_text(c: dict) -> str:
-    p = c.get("stop_min_prob", 0.2)
-    if p is not None:
-        return f"{p:g}"
-    from .detection import detector_path, stop_threshold
+    from .detection import detector_path, stop_class_thresholds, stop_threshold
 
-    return f"{stop_threshold(detector_path(c['detector'])):g} (the detector's own)"
+    p = c.get("stop_min_prob", 0.2)
+    text = f"{p:g}" if p is not None else f"{stop_threshold(detector_path(c['detector'])):g} (the detector's own)"
+    given = c.get("class_min_prob")
+    by_class = given if given is not None else stop_class_thresholds(detector_path(c["detector"]))
+    if by_class:
+        text += " (" + ", ".join(f"{k} {v:g}" for k, v in sorted(by_class.items())) \
+            + ("" if given is not None else ": the detector's own") + ")"
+    return text
 
 
 def markdown(table: dict) -> str:
@@ -300,7 +308,7 @@ def markdown(table: dict) -> str:
              f"{c.get('centre_fraction', 1.0):g} of the frame's width"
              + (f", standing within {c['lateral_m']:g} m of the drone's heading" if c.get("lateral_m") else "")
              + f", at probability {_threshold_text(c)} or more", "",
-             "| scenario | flights | passed | stopped | distance at stop (min / median / max) | false stops | "
+             "| scenario | flights | passed | stopped | distance at stop (min / median / max) | false stops (flights) | "
              "collisions | time to resume (median / max) | most confident stop box (min / max of flights) |",
              "|---|---|---|---|---|---|---|---|---|"]
     for name, a in table["scenarios"].items():
@@ -309,7 +317,7 @@ def markdown(table: dict) -> str:
         rs = f"{r['median']:.1f} / {r['max']:.1f} s ({r['resumed']} resumed)" if r else "-"
         p = a.get("max_candidate_prob")
         ps = f"{p['min']:.2f} / {p['max']:.2f} ({p['flights']} of {a['flights']} saw one)" if p else "none seen"
-        lines.append(f"| {name} | {a['flights']} | {a['passed']} | {a['stopped']} | {ds} | {a['false_stops']} | "
+        lines.append(f"| {name} | {a['flights']} | {a['passed']} | {a['stopped']} | {ds} | {a['false_stops']} ({a.get('false_stop_flights', '?')}) | "
                      f"{a['collisions']} | {rs} | {ps} |")
     return "\n".join(lines) + "\n"
 

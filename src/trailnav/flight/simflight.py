@@ -47,7 +47,7 @@ from .actors import PlacedObjectMotion, check_motion
 from ..perception.awareness import Awareness, AwarenessInput, AwarenessOutput
 from .compute import DelayedCompute, LatencyConfig
 from .detection import (DEFAULT_DETECTOR_BACKEND, DEFAULT_DETECTOR_THREADS, box_summary, detection_rows,
-                        make_detector, stop_threshold)
+                        make_detector, stop_class_thresholds, stop_threshold)
 from .interrupt import graceful_stop
 from .mcaplog import McapLog
 from .oracle import OracleConfig, oracle_estimate
@@ -133,6 +133,7 @@ class FlightConfig:
     object_stop_lateral_m: float | None = DEFAULT_STOP_LATERAL_M  # only objects this near the axis stop it (None: any)
     # only boxes at least this probable stop it; None: the detector's weights say (flight.detection.stop_threshold)
     object_stop_min_prob: float | None = None
+    object_stop_class_min_prob: dict | None = None  # per class ({"dog": 0.35}); None: the detector's own, if any
     # the world's last placed object moves (flight.actors): none | walk (along the trail) | leave (off it)
     placed_motion: str = "none"
     placed_speed_mps: float = 0.7
@@ -194,6 +195,10 @@ class FlightConfig:
         if self.object_stop_min_prob is not None and not (math.isfinite(self.object_stop_min_prob)
                                                           and 0.0 <= self.object_stop_min_prob <= 1.0):
             raise BadInputError(f"object_stop_min_prob must be in [0, 1], got {self.object_stop_min_prob}")
+        if self.object_stop_class_min_prob is not None:
+            from .detection import check_class_thresholds
+
+            check_class_thresholds(self.object_stop_class_min_prob)
         for name in ("end_after_object_stop_s", "end_after_obstacle_stop_s"):
             if getattr(self, name) is not None and not getattr(self, name) > 0:
                 raise BadInputError(f"{name} must be > 0, got {getattr(self, name)}")
@@ -308,8 +313,11 @@ class SimFlight:
         self.link.settle(1.0)
         self.stop_min_prob = stop_threshold(self.detector_info["detector"] if self.detect is not None else None,
                                             cfg.object_stop_min_prob)
+        self.stop_class_min_prob = stop_class_thresholds(
+            self.detector_info["detector"] if self.detect is not None else None, cfg.object_stop_class_min_prob)
         self.pilot = simlink.make_pilot(cfg, climb_m=max(0.3, cfg.altitude_m - self.link.height_above_ground()),
-                                        stop_min_prob=self.stop_min_prob, camera=self.link.sim.camera_config)
+                                        stop_min_prob=self.stop_min_prob, camera=self.link.sim.camera_config,
+                                        stop_class_min_prob=self.stop_class_min_prob)
         from ..control.loop import PilotLoop
 
         self.pilot_loop = PilotLoop(self.pilot, self.link, request_interval_s=0.25)
@@ -705,6 +713,7 @@ class SimFlight:
                         **({"odometry": cfg.latency.describe("odometry")} if self.odometer is not None else {})},
             **self.detector_info, "object_stops": self.object_stops,
             **({"object_stop_candidates": self.stop_candidates, "object_stop_min_prob": self.stop_min_prob,
+                 "object_stop_class_min_prob": self.stop_class_min_prob,
                 "object_stop_lateral_m": cfg.object_stop_lateral_m} if self.detector is not None else {}),
             "odometry": self.awareness.stats() if self.awareness is not None else "off",
             "obstacle_stops": self.obstacle_stops,

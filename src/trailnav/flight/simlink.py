@@ -44,7 +44,8 @@ def make_world(seed: int, trail: str, length_m: float, *, width_m: float | None 
     return generate_world(int(seed), cfg.validate())
 
 
-def make_pilot(cfg, climb_m: float | None = None, stop_min_prob: float | None = None, camera=None):
+def make_pilot(cfg, climb_m: float | None = None, stop_min_prob: float | None = None, camera=None,
+               stop_class_min_prob: dict | None = None):
     """The pilot of a simulated flight; ``camera`` (a ``sim.camera.CameraConfig``) tells it the forward camera's
     field of view and tilt."""
     from ..control.pilot import DEFAULT_STOP_LATERAL_M, Pilot, PilotConfig
@@ -57,7 +58,7 @@ def make_pilot(cfg, climb_m: float | None = None, stop_min_prob: float | None = 
                              object_stop_latch=getattr(cfg, "object_stop_latch", True),
                              object_stop_centre_fraction=getattr(cfg, "object_stop_centre_fraction", 1.0),
                              object_stop_lateral_m=getattr(cfg, "object_stop_lateral_m", DEFAULT_STOP_LATERAL_M),
-                             object_stop_min_prob=stop_min_prob,
+                             object_stop_min_prob=stop_min_prob, object_stop_class_min_prob=stop_class_min_prob,
                              camera_hfov_deg=None if camera is None else camera.hfov_deg,
                              camera_pitch_deg=None if camera is None else camera.pitch_deg))
 
