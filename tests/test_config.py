@@ -102,3 +102,12 @@ def test_infinity_is_spelt_as_python_prints_it_where_a_setting_allows_it():
     for spelling in ("inf", "-inf", "Infinity", "+INF"):
         with pytest.raises(BadInputError, match="expected a finite number"):
             override(WorldConfig(), [f"length_m={spelling}"])
+
+
+def test_named_numbers_option():
+    from trailnav.config import parse_named_numbers
+
+    assert parse_named_numbers(["squeezenet=1e-4", " dog = 0.35"], "--lr", "a=1") == {"squeezenet": 1e-4, "dog": 0.35}
+    for bad in (["dog"], ["=0.3"], ["dog=x"]):
+        with pytest.raises(BadInputError, match="--lr .*expected NAME=NUMBER, e.g. a=1"):
+            parse_named_numbers(bad, "--lr", "a=1")

@@ -85,6 +85,21 @@ def override(cfg: C, assignments: list[str] | dict) -> C:
     return cfg
 
 
+def parse_named_numbers(items: list[str], option: str, example: str) -> dict[str, float]:
+    """``["a=1", "b=0.5"]`` (a repeatable ``NAME=NUMBER`` option) -> ``{"a": 1.0, "b": 0.5}``, or a one-line
+    error naming ``option`` and showing ``example``."""
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        try:
+            if not sep or not name.strip():
+                raise ValueError
+            out[name.strip()] = float(value)
+        except ValueError:
+            raise BadInputError(f"{option} {item!r}: expected NAME=NUMBER, e.g. {example}") from None
+    return out
+
+
 def _set(cfg, path: list[str], value, key: str):
     name = path[0]
     if not dataclasses.is_dataclass(cfg) or name not in {f.name for f in dataclasses.fields(cfg)}:

@@ -170,6 +170,7 @@ def table1(
 ):
     """The paper's Table I on this machine: parameters, run time per frame per backend, held-out accuracy and
     autonomy on held-out 250 m zigzags (--flights seeds), for each network; --budget bounds training."""
+    from ..config import parse_named_numbers
     from ..errors import BadInputError
     from ..flight.progress import flight_progress
     from ..flight.table1 import TABLE_I_ARCHS, Table1Config, run_table1
@@ -180,13 +181,7 @@ def table1(
             raise BadInputError(f"--net {n!r}: expected ARCH=WEIGHTS")
         a, p = n.split("=", 1)
         nets[a.strip()] = p.strip()
-    lrs = {}
-    for item in lr:
-        a, _, v = item.partition("=")
-        try:
-            lrs[a.strip()] = float(v)
-        except ValueError:
-            raise BadInputError(f"--lr {item!r}: expected ARCH=LR, e.g. squeezenet=1e-4") from None
+    lrs = parse_named_numbers(lr, "--lr", "squeezenet=1e-4")
     cfg = Table1Config(archs=tuple(arch) or TABLE_I_ARCHS, budget_steps=budget, nets=nets, lr=lrs,
                        train_data=tuple(str(d) for d in data), heldout_data=tuple(str(d) for d in heldout),
                        train_trails=trails, frames_per_trail=frames, flight_distance_m=distance, flights=flights,

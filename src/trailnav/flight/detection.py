@@ -107,17 +107,10 @@ def stop_class_thresholds(path, given: dict | None = None) -> dict | None:
 
 
 def parse_class_thresholds(items: list[str]) -> dict:
-    """``["dog=0.35", "horse=0.4"]`` -> ``{"dog": 0.35, "horse": 0.4}`` (checked)."""
-    out = {}
-    for item in items:
-        name, sep, p = item.partition("=")
-        try:
-            out[name.strip()] = float(p)
-        except ValueError:
-            raise BadInputError(f"per-class stop threshold {item!r}: write CLASS=PROBABILITY, e.g. dog=0.35") from None
-        if not sep:
-            raise BadInputError(f"per-class stop threshold {item!r}: write CLASS=PROBABILITY, e.g. dog=0.35")
-    return check_class_thresholds(out)
+    """``["dog=0.35", "horse=0.4"]`` (``--class-threshold``) -> ``{"dog": 0.35, "horse": 0.4}`` (checked)."""
+    from ..config import parse_named_numbers
+
+    return check_class_thresholds(parse_named_numbers(items, "--class-threshold", "dog=0.35"))
 
 
 def check_class_thresholds(value) -> dict:
