@@ -103,7 +103,10 @@ def stop_class_thresholds(path, given: dict | None = None) -> dict | None:
         return None
     _, meta = read_header(path)
     found = (meta.get("stop") or {}).get("class_min_prob")
-    return check_class_thresholds(found) if found else None
+    try:
+        return check_class_thresholds(found) if found else None
+    except BadInputError as e:
+        raise BadInputError(f"{path}: its stop metadata: {e}") from None
 
 
 def parse_class_thresholds(items: list[str]) -> dict:
