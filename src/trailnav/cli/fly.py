@@ -6,7 +6,6 @@ can be called from there.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import sys
@@ -57,12 +56,10 @@ def fly_connected(connect: str, camera: str, backend: str = "openvino-bf16", mod
     if duration is not None and not (math.isfinite(duration) and duration > 0):
         raise TrailnavError(f"--duration must be > 0 s, got {duration}")
     pilot_cfg = _pilot_config(vehicle_type, altitude, auto_start, rover_preset, settings or [])
-    if detector_file is not None:  # the detector's own stop thresholds unless --set object_stop_min_prob=P
-        from ..flight.detection import stop_class_thresholds, stop_threshold
+    from ..flight.detection import with_detector_thresholds
 
-        pilot_cfg = dataclasses.replace(pilot_cfg, object_stop_min_prob=stop_threshold(
-            detector_file, pilot_cfg.object_stop_min_prob), object_stop_class_min_prob=stop_class_thresholds(
-            detector_file, pilot_cfg.object_stop_class_min_prob))
+    # the detector's own stop thresholds unless --set object_stop_min_prob=P / object_stop_class_min_prob=...
+    pilot_cfg = with_detector_thresholds(pilot_cfg, detector_file)
     auto_start = pilot_cfg.dnn_enabled_at_start
     if keyboard is None:
         keyboard = _stdin_for_keys()

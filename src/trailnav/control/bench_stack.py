@@ -144,7 +144,11 @@ def bench_stack(seconds: float = 60.0, camera: str | None = None, backend: str =
                                         f"({w.error})")
         usage0, wall0 = resource.getrusage(resource.RUSAGE_SELF), time.monotonic()
         base = {n: (len(w.latencies_ms), w.skipped, w.cpu_s) for n, w in workers.items()}
-        pilot = Pilot(PilotConfig(takeoff_altitude_m=1.0, trail_timeout_s=0.5, dnn_enabled_at_start=True))
+        from ..flight.detection import with_detector_thresholds
+
+        # the detector's stop thresholds, as fly --connect's pilot has them (redtail's 0.2 would stop on noise)
+        pilot = Pilot(with_detector_thresholds(PilotConfig(takeoff_altitude_m=1.0, trail_timeout_s=0.5,
+                                                           dnn_enabled_at_start=True), det_file))
         pilot.start()
         loop = PilotLoop(pilot, veh)
         timer = RateTimer(pilot.config.rate_hz)

@@ -92,6 +92,18 @@ def stop_threshold(path, given: float | None = None) -> float:
     return float((meta.get("stop") or {}).get("min_prob", REDTAIL_STOP_MIN_PROB))
 
 
+def with_detector_thresholds(pilot_cfg, path):
+    """``pilot_cfg`` with the stop thresholds of detector ``path`` where the config leaves them unset (as
+    ``fly --connect`` runs it); unchanged without a detector."""
+    import dataclasses
+
+    if path is None:
+        return pilot_cfg
+    return dataclasses.replace(pilot_cfg, object_stop_min_prob=stop_threshold(path, pilot_cfg.object_stop_min_prob),
+                               object_stop_class_min_prob=stop_class_thresholds(
+                                   path, pilot_cfg.object_stop_class_min_prob))
+
+
 def stop_class_thresholds(path, given: dict | None = None) -> dict | None:
     """Per-class stop thresholds (``{VOC name: probability}``): ``given`` when set, else the detector's own (its
     weights' "stop" metadata, "class_min_prob"), else None (one threshold for every class)."""
