@@ -111,3 +111,11 @@ def test_named_numbers_option():
     for bad in (["dog"], ["=0.3"], ["dog=x"]):
         with pytest.raises(BadInputError, match="--lr .*expected NAME=NUMBER, e.g. a=1"):
             parse_named_numbers(bad, "--lr", "a=1")
+
+
+def test_per_class_stop_thresholds_are_checked_in_the_pilot_config():
+    cfg = override(PilotConfig(), ['object_stop_class_min_prob={"dog": 0.35}'])
+    assert cfg.object_stop_class_min_prob == {"dog": 0.35}
+    for bad in ('{"deer": 0.3}', '{"dog": 1.5}', '{"dog": "x"}'):
+        with pytest.raises(BadInputError, match="object_stop_class_min_prob=.*per-class stop threshold"):
+            override(PilotConfig(), [f"object_stop_class_min_prob={bad}"])

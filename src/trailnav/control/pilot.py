@@ -25,7 +25,7 @@ import numpy as np
 
 from ..errors import BadInputError
 from ..messages import Detections, Obstacles, Setpoint, TeleopCommand, TrailEstimate, VehicleState
-from ..perception.detect import STOP_CLASSES
+from ..perception.detect import STOP_CLASSES, check_class_thresholds
 from ..perception.object_position import distance_ahead_m, lateral_offset_m, level_camera_rotation
 from ..perception.odometry import pinhole_K
 from .frames import quat_to_matrix, wrap_angle
@@ -126,6 +126,11 @@ class PilotConfig:
             raise ValueError("object_stop_near_m must be >= 0")
         if not (math.isfinite(self.object_stop_release_s) and self.object_stop_release_s >= 0):
             raise ValueError("object_stop_release_s must be >= 0")
+        if self.object_stop_class_min_prob is not None:
+            try:
+                check_class_thresholds(self.object_stop_class_min_prob)
+            except BadInputError as e:
+                raise ValueError(str(e)) from None
         if self.camera_hfov_deg is not None and not (math.isfinite(self.camera_hfov_deg)
                                                      and 20 <= self.camera_hfov_deg <= 160):
             raise ValueError(f"camera_hfov_deg must be between 20 and 160, got {self.camera_hfov_deg}")

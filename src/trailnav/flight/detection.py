@@ -16,7 +16,6 @@ physics, the render and TrailNet go on.
 
 from __future__ import annotations
 
-import math
 import os
 import time
 from pathlib import Path
@@ -26,6 +25,7 @@ import numpy as np
 
 from ..errors import BadInputError
 from ..messages import CameraFrame, Detections
+from ..perception.detect import check_class_thresholds
 
 DETECTOR_OFF = ("none", "off")
 # The detector's backend in a flight: openvino-bf16 runs bf16 where the CPU has it natively and f32 elsewhere,
@@ -126,22 +126,6 @@ def parse_class_thresholds(items: list[str]) -> dict:
     from ..config import parse_named_numbers
 
     return check_class_thresholds(parse_named_numbers(items, "--class-threshold", "dog=0.35"))
-
-
-def check_class_thresholds(value) -> dict:
-    """``{VOC class name: probability in [0, 1]}`` or a one-line error."""
-    from ..perception.detect import VOC_CLASSES
-
-    if not isinstance(value, dict):
-        raise BadInputError(f"per-class stop thresholds must be {{class: probability}}, got {value!r}")
-    out = {}
-    for name, p in value.items():
-        if name not in VOC_CLASSES:
-            raise BadInputError(f"per-class stop threshold for {name!r}: not a VOC class ({', '.join(VOC_CLASSES)})")
-        if isinstance(p, bool) or not isinstance(p, (int, float)) or not (math.isfinite(p) and 0.0 <= p <= 1.0):
-            raise BadInputError(f"per-class stop threshold for {name!r} must be in [0, 1], got {p!r}")
-        out[str(name)] = float(p)
-    return out
 
 
 def detection_rows(det: Detections | None) -> np.ndarray:

@@ -163,9 +163,8 @@ def flight_metrics(scenario: str, summary: dict, arrays: dict, placed_xy, cfg: O
 def _max_by_class(candidates: list) -> dict:
     """The most confident candidate box per class (``{class: prob}``), for per-class stop thresholds."""
     out: dict[str, float] = {}
-    for c in candidates:
-        if len(c) > 2:
-            out[c[2]] = max(out.get(c[2], 0.0), c[1])
+    for _, prob, name in candidates:
+        out[name] = max(out.get(name, 0.0), prob)
     return out
 
 
@@ -317,7 +316,7 @@ def markdown(table: dict) -> str:
         rs = f"{r['median']:.1f} / {r['max']:.1f} s ({r['resumed']} resumed)" if r else "-"
         p = a.get("max_candidate_prob")
         ps = f"{p['min']:.2f} / {p['max']:.2f} ({p['flights']} of {a['flights']} saw one)" if p else "none seen"
-        lines.append(f"| {name} | {a['flights']} | {a['passed']} | {a['stopped']} | {ds} | {a['false_stops']} ({a.get('false_stop_flights', '?')}) | "
+        lines.append(f"| {name} | {a['flights']} | {a['passed']} | {a['stopped']} | {ds} | {a['false_stops']} ({a['false_stop_flights']}) | "
                      f"{a['collisions']} | {rs} | {ps} |")
     return "\n".join(lines) + "\n"
 

@@ -45,9 +45,10 @@ from ..sim.world import MAX_LENGTH_M, WORLD_REVISION, check_seed
 from .bus import Bus
 from .actors import PlacedObjectMotion, check_motion
 from ..perception.awareness import Awareness, AwarenessInput, AwarenessOutput
+from ..perception.detect import check_class_thresholds
 from .compute import DelayedCompute, LatencyConfig
 from .detection import (DEFAULT_DETECTOR_BACKEND, DEFAULT_DETECTOR_THREADS, box_summary, detection_rows,
-                        make_detector, stop_class_thresholds, stop_threshold)
+                        make_detector)
 from .interrupt import graceful_stop
 from .mcaplog import McapLog
 from .oracle import OracleConfig, oracle_estimate
@@ -196,8 +197,6 @@ class FlightConfig:
                                                           and 0.0 <= self.object_stop_min_prob <= 1.0):
             raise BadInputError(f"object_stop_min_prob must be in [0, 1], got {self.object_stop_min_prob}")
         if self.object_stop_class_min_prob is not None:
-            from .detection import check_class_thresholds
-
             check_class_thresholds(self.object_stop_class_min_prob)
         for name in ("end_after_object_stop_s", "end_after_obstacle_stop_s"):
             if getattr(self, name) is not None and not getattr(self, name) > 0:
@@ -311,13 +310,9 @@ class SimFlight:
         self.s_goal = cfg.start_s + self.distance
         # Let the vehicle settle on the ground (disarmed) so the climb is measured from where it really sits.
         self.link.settle(1.0)
-        self.stop_min_prob = stop_threshold(self.detector_info["detector"] if self.detect is not None else None,
-                                            cfg.object_stop_min_prob)
-        self.stop_class_min_prob = stop_class_thresholds(
-            self.detector_info["detector"] if self.detect is not None else None, cfg.object_stop_class_min_prob)
         self.pilot = simlink.make_pilot(cfg, climb_m=max(0.3, cfg.altitude_m - self.link.height_above_ground()),
-                                        stop_min_prob=self.stop_min_prob, camera=self.link.sim.camera_config,
-                                        stop_class_min_prob=self.stop_class_min_prob)
+                                        camera=self.link.sim.camera_config,
+                                        detector=self.detector_info["detector"] if self.detect is not None else None)
         from ..control.loop import PilotLoop
 
         self.pilot_loop = PilotLoop(self.pilot, self.link, request_interval_s=0.25)
@@ -712,8 +707,9 @@ class SimFlight:
                         **({"detector": cfg.latency.describe("detector")} if self.detector is not None else {}),
                         **({"odometry": cfg.latency.describe("odometry")} if self.odometer is not None else {})},
             **self.detector_info, "object_stops": self.object_stops,
-            **({"object_stop_candidates": self.stop_candidates, "object_stop_min_prob": self.stop_min_prob,
-                 "object_stop_class_min_prob": self.stop_class_min_prob,
+            **({"object_stop_candidates": self.stop_candidates,
+                "object_stop_min_prob": self.pilot.config.object_stop_min_prob,
+                "object_stop_class_min_prob": self.pilot.config.object_stop_class_min_prob,
                 "object_stop_lateral_m": cfg.object_stop_lateral_m} if self.detector is not None else {}),
             "odometry": self.awareness.stats() if self.awareness is not None else "off",
             "obstacle_stops": self.obstacle_stops,

@@ -44,23 +44,24 @@ def make_world(seed: int, trail: str, length_m: float, *, width_m: float | None 
     return generate_world(int(seed), cfg.validate())
 
 
-def make_pilot(cfg, climb_m: float | None = None, stop_min_prob: float | None = None, camera=None,
-               stop_class_min_prob: dict | None = None):
+def make_pilot(cfg, climb_m: float | None = None, camera=None, detector=None):
     """The pilot of a simulated flight; ``camera`` (a ``sim.camera.CameraConfig``) tells it the forward camera's
-    field of view and tilt."""
+    field of view and tilt; ``detector`` (weights path) its stop thresholds where ``cfg`` leaves them unset."""
+    from .detection import with_detector_thresholds
     from ..control.pilot import DEFAULT_STOP_LATERAL_M, Pilot, PilotConfig
     from ..control.steering import SteeringConfig
 
     steering = SteeringConfig(beta1_deg=cfg.beta1_deg, beta2_deg=cfg.beta2_deg,
                               waypoint_distance_m=cfg.waypoint_distance_m, use_lateral=cfg.beta2_deg > 0)
-    return Pilot(PilotConfig(rate_hz=cfg.pilot_hz, steering=steering,
+    return Pilot(with_detector_thresholds(PilotConfig(rate_hz=cfg.pilot_hz, steering=steering,
                              takeoff_altitude_m=cfg.altitude_m if climb_m is None else climb_m,
                              object_stop_latch=getattr(cfg, "object_stop_latch", True),
                              object_stop_centre_fraction=getattr(cfg, "object_stop_centre_fraction", 1.0),
                              object_stop_lateral_m=getattr(cfg, "object_stop_lateral_m", DEFAULT_STOP_LATERAL_M),
-                             object_stop_min_prob=stop_min_prob, object_stop_class_min_prob=stop_class_min_prob,
+                             object_stop_min_prob=getattr(cfg, "object_stop_min_prob", None),
+                             object_stop_class_min_prob=getattr(cfg, "object_stop_class_min_prob", None),
                              camera_hfov_deg=None if camera is None else camera.hfov_deg,
-                             camera_pitch_deg=None if camera is None else camera.pitch_deg))
+                             camera_pitch_deg=None if camera is None else camera.pitch_deg), detector))
 
 
 class SimLink:

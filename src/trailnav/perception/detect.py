@@ -22,6 +22,7 @@ their ``GridLayout`` (``layout_of(model)``).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -157,6 +158,20 @@ def filter_by_iou(rows: np.ndarray, iou_threshold: float = IOU_THRESHOLD) -> np.
                     i2 += 1
             i1 += 1
     return rows[kept]
+
+
+def check_class_thresholds(value) -> dict:
+    """``{VOC class name: probability in [0, 1]}`` or a one-line error."""
+    if not isinstance(value, dict):
+        raise BadInputError(f"per-class stop thresholds must be {{class: probability}}, got {value!r}")
+    out = {}
+    for name, p in value.items():
+        if name not in VOC_CLASSES:
+            raise BadInputError(f"per-class stop threshold for {name!r}: not a VOC class ({', '.join(VOC_CLASSES)})")
+        if isinstance(p, bool) or not isinstance(p, (int, float)) or not (math.isfinite(p) and 0.0 <= p <= 1.0):
+            raise BadInputError(f"per-class stop threshold for {name!r} must be in [0, 1], got {p!r}")
+        out[str(name)] = float(p)
+    return out
 
 
 def iou(a, b) -> float:
