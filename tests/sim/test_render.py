@@ -215,3 +215,24 @@ def test_a_renderer_dropped_in_another_thread_is_freed_by_its_own(tiny_world):
     other.render(pos, R)  # this thread's next renderer frees it
     assert me not in render._orphans
     other.close()
+
+
+@pytest.mark.parametrize("kind", ["trunk", "crate"])
+def test_a_placed_obstacle_is_one_segmented_object_with_texture_to_track(kind):
+    """A fallen trunk (bark) and stacked crates (planks) show grain, not flat paint: the odometry needs corners on
+    them; each is still one object of class obstacle."""
+    import cv2
+
+    w = generate_world(8, WorldConfig.preset("tiny", tree_density=0.0, undergrowth_density=0.0, rock_density=0.0,
+                                             branch_density=0.0, placed=((kind, 12.0, 0.0, "across"),)))
+    obstacle = w.objects_of("obstacle")[-1]
+    cam = CameraConfig(width=320, height=180)
+    pos, R = _pose(w, 8.0, pitch_deg=0.0 if kind == "trunk" else 10.0)
+    out = WorldRenderer(w, cam).render(pos, R, segmentation=True)
+    mask = out["seg_object"] == obstacle.id
+    assert mask.sum() > 2000
+    assert (out["seg_class"][mask] == CLASS_ID["obstacle"]).all()
+    grey = cv2.cvtColor(out["rgb"], cv2.COLOR_RGB2GRAY)
+    inner = cv2.erode(mask.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+    corners = cv2.goodFeaturesToTrack(grey, 400, 0.005, 5, mask=inner.astype(np.uint8))
+    assert corners is not None and len(corners) >= 20  # a flat-coloured primitive gives next to none

@@ -202,3 +202,33 @@ def grid_mesh(x0: float, y0: float, size: float, n: int, height_fn) -> tuple[np.
     a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
     f = np.concatenate([np.column_stack([a, b, d]), np.column_stack([a, d, c])])
     return v, f, uv
+
+
+def box_mesh(pos, half_sizes, quat, texture_m: float = 0.9):
+    """A closed box (MuJoCo's box: half sizes) with its own texture coordinates on each face (one texture width
+    per ``texture_m``, the texture's rows along the face's longer horizontal edge), so planks run level."""
+    hx, hy, hz = (float(s) for s in half_sizes)
+    verts, faces, uvs = [], [], []
+    # (normal axis, sign): the face's two in-plane axes, the first horizontal
+    for axis, sign in ((0, 1), (0, -1), (1, 1), (1, -1), (2, 1), (2, -1)):
+        a, b = [(1, 2), (1, 2), (0, 2), (0, 2), (0, 1), (0, 1)][axis * 2 + (sign < 0)]
+        h = np.array([hx, hy, hz])
+        corners = []
+        for da, db in ((-1, -1), (1, -1), (1, 1), (-1, 1)):
+            c = np.zeros(3)
+            c[axis] = sign * h[axis]
+            c[a], c[b] = da * h[a], db * h[b]
+            corners.append(c)
+        corners = np.array(corners)
+        n0 = len(verts) * 4
+        u = (corners[:, a] + h[a]) / texture_m
+        v = (corners[:, b] + h[b]) / texture_m
+        verts.append(corners)
+        uvs.append(np.column_stack([u, v]))
+        # wind counter-clockwise seen from outside (the normal along +sign on axis)
+        outward = np.cross(corners[1] - corners[0], corners[2] - corners[0])
+        quad = [[0, 1, 2], [0, 2, 3]] if outward[axis] * sign > 0 else [[0, 2, 1], [0, 3, 2]]
+        faces.append(np.array(quad) + n0)
+    R = quat_to_rot(quat)
+    v = np.concatenate(verts) @ R.T + np.asarray(pos, float)
+    return v, np.concatenate(faces).astype(np.int64), np.concatenate(uvs).astype(np.float32)

@@ -18,8 +18,8 @@ import mujoco
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .meshes import MeshMerger, grid_mesh, trunk_mesh
-from .textures import GroundTexturer, bark_texture, palette_texture
+from .meshes import MeshMerger, box_mesh, grid_mesh, trunk_mesh
+from .textures import GroundTexturer, bark_texture, palette_texture, plank_texture
 from .world import CLASS_ID, CLASSES, MERGEABLE, World
 
 TILE_M = 16.0
@@ -99,7 +99,7 @@ def _material(spec, name, texture=None, rgba=(1, 1, 1, 1), specular=0.02):
     return m
 
 
-def _add_mesh_geom(spec, name, v, f, uv, material, cls, classes, objects, bounds):
+def _add_mesh_geom(spec, name, v, f, uv, material, cls, classes, objects, bounds, object_id: int = 0):
     mesh = spec.add_mesh(name=name)
     mesh.uservert = v.astype(np.float32).ravel().tolist()
     mesh.userface = f.astype(np.int32).ravel().tolist()
@@ -109,7 +109,7 @@ def _add_mesh_geom(spec, name, v, f, uv, material, cls, classes, objects, bounds
     spec.worldbody.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_MESH, meshname=name, material=material,
                             contype=0, conaffinity=0, group=0)
     classes.append(CLASS_ID[cls])
-    objects.append(0)
+    objects.append(object_id)
     c = (v.min(0) + v.max(0)) / 2
     bounds.append((c, float(np.linalg.norm(v.max(0) - c))))
 
@@ -262,6 +262,8 @@ def _sort_prims(spec, objs: list, classes, objects, bounds) -> tuple[dict, list,
                 pending.append((cls, p, key, _merge_cell(obj)))
         else:
             for k, p in enumerate(obj.prims):
+                if obj.cls == "obstacle" and _textured_obstacle(spec, obj, k, p, classes, objects, bounds):
+                    continue
                 spec.worldbody.add_geom(name=f"{obj.name}_{k}", type=NATIVE[p.kind], pos=list(p.pos),
                                         quat=list(p.quat), size=list(p.size), rgba=list(p.rgba), contype=0,
                                         conaffinity=0)
@@ -269,6 +271,43 @@ def _sort_prims(spec, objs: list, classes, objects, bounds) -> tuple[dict, list,
                 objects.append(obj.id)
                 bounds.append((obj.position + [0, 0, 1.0], obj.radius + 2.0))
     return trunks, pending, colours
+
+
+# A textured obstacle's wood hides a plain primitive this much thinner, which shows only as the rounded ends
+# of a capsule (the trunk's sawn or broken ends).
+OBSTACLE_CORE = 0.97
+
+
+def _textured_obstacle(spec, obj, k: int, p, classes, objects, bounds) -> bool:
+    """Draw an obstacle's wooden part as it looks: a trunk, stump or branch (capsule, cylinder) in bark, a crate
+    (box) in weathered planks, tinted by its colour, as one geom of its own (segmentation keeps the object).
+    Leaves and other kinds: False (a plain primitive). Real obstacles have bark and board edges to track; a
+    flat-coloured one had almost no corners for the odometry (docs/odometry.md)."""
+    tint = (*np.clip(np.asarray(p.rgba[:3]) / 0.8, 0, 1), 1.0)
+    name = f"{obj.name}_{k}"
+    if p.kind in ("capsule", "cylinder"):
+        if "obstacle_bark" not in [t.name for t in spec.textures]:
+            _texture(spec, "obstacle_bark", bark_texture(obj.id % 100003 + 7))
+        half = p.size[1] + (p.size[0] if p.kind == "capsule" else 0.0) * 0.5
+        v, f, uv = trunk_mesh(p.pos, p.size[0], half, p.quat, sides=12)
+        _material(spec, f"{name}_mat", "obstacle_bark", rgba=tint)
+        _add_mesh_geom(spec, name, v, f, uv, f"{name}_mat", "obstacle", classes, objects, bounds, obj.id)
+        core = np.array(p.size, float)
+        core[0] *= OBSTACLE_CORE
+        spec.worldbody.add_geom(name=f"{name}_core", type=NATIVE[p.kind], pos=list(p.pos), quat=list(p.quat),
+                                size=list(core), rgba=list(p.rgba), contype=0, conaffinity=0)
+        classes.append(CLASS_ID[obj.cls])
+        objects.append(obj.id)
+        bounds.append((obj.position + [0, 0, 1.0], obj.radius + 2.0))
+        return True
+    if p.kind == "box":
+        if "planks" not in [t.name for t in spec.textures]:
+            _texture(spec, "planks", plank_texture(obj.id % 100003 + 11))
+        v, f, uv = box_mesh(p.pos, p.size, p.quat)
+        _material(spec, f"{name}_mat", "planks", rgba=tint)
+        _add_mesh_geom(spec, name, v, f, uv, f"{name}_mat", "obstacle", classes, objects, bounds, obj.id)
+        return True
+    return False
 
 
 def _bark_trunks(spec, world: World, trunks: dict, classes, objects, bounds) -> None:

@@ -229,6 +229,29 @@ def bark_texture(seed: int, px: int = 128) -> np.ndarray:
     return (np.clip(img, 0, 1) * 255).astype(np.uint8)
 
 
+def plank_texture(seed: int, px: int = 128) -> np.ndarray:
+    """A neutral (grey, mean ~0.8) pattern of weathered boards: five level planks a texture high, each its own
+    shade, with wood grain along them, dark gaps between them and a few knots; tiles in both directions. Crate
+    materials tint it with their colour (a real crate has edges, grain and shadows to track, not flat paint)."""
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    rows = np.arange(px)
+    boards = 5
+    board = (rows * boards) // px
+    shade = rng.uniform(-0.12, 0.12, boards)[board]
+    grain = cv2.resize(rng.random((px, 6)).astype(np.float32), (px, px), interpolation=cv2.INTER_CUBIC)  # streaks along u
+    fine = cv2.resize(rng.random((48, 64)).astype(np.float32), (px, px), interpolation=cv2.INTER_LINEAR)
+    g = 0.82 + shade[:, None] + 0.16 * (grain - 0.5) + 0.08 * (fine - 0.5)
+    gap = (rows * boards) % px < 2 * boards  # the first two rows of each board
+    g[gap] = 0.3
+    for _ in range(6):  # knots
+        cy, cx = rng.integers(0, px, 2)
+        cv2.circle(g, (int(cx), int(cy)), int(rng.integers(2, 5)), 0.45, -1)
+    img = np.repeat(np.clip(g, 0, 1)[..., None], 3, axis=2)
+    return (img * 255).astype(np.uint8)
+
+
 def palette_texture(colours: np.ndarray, cell: int = 4) -> tuple[np.ndarray, np.ndarray]:
     """A texture holding each colour as a cell x cell block, and the (u, v) centre of each colour's block.
 

@@ -40,8 +40,9 @@ FACING = {"away": 0.0, "towards": math.pi, "across": math.pi / 2}  # heading rel
 # 3: trails on hills benched level across their width; flat worlds are unchanged;
 # 4: a fifth of the people scattered along a trail crouch; worlds without people are unchanged;
 # 5: half the animals on a trail stand at any angle to it (deer cross trails), not only along it; worlds without
-# animals are unchanged).
-WORLD_REVISION = 5
+# animals are unchanged; 6: placed obstacles (fallen trunks, branches, stumps, crates) drawn in bark and weathered
+# planks instead of flat colour; worlds without them are unchanged).
+WORLD_REVISION = 6
 MAX_LENGTH_M = 20000.0  # longest trail a world may have
 
 
