@@ -319,6 +319,43 @@ def test_an_object_near_ahead_stops_the_drone_wherever_it_stands():
         assert (p.step(0.1, dataclasses.replace(S(0.1), range_m=1.5), trail(0.1), det).source == "hover") == stops
 
 
+def test_the_lateral_limit_is_measured_from_the_line_the_pilot_is_turning_onto():
+    """A person 9 m ahead and 1.5 m left of the heading stops a drone flying straight; a drone turning right
+    (ROT_L: a zigzag corner, the trail bends away from them) steers past them, so the same box does not stop it."""
+    import dataclasses
+
+    from trailnav.sim.camera import CameraConfig, camera_rotation, project
+
+    cam = CameraConfig(640, 360, 60.0)
+    R = camera_rotation(0.0, math.radians(15.0))
+    corners = np.array([[9.0, 1.5 + dy, z] for dy in (-0.25, 0.25) for z in (0.0, 1.7)])
+    uv, _ = project(cam.K, R, np.array([0.0, 0.0, 1.5]), corners)
+    (x0, y0), (x1, y1) = uv.min(axis=0), uv.max(axis=0)
+    cfg = PilotConfig(camera_hfov_deg=60.0, camera_pitch_deg=15.0, object_stop_height_fraction=0.05)
+    for estimate, stops in ((STRAIGHT, True), (ROT_L, False)):
+        p = flying(cfg)
+        for k in range(1, 6):  # the filtered turn angle settles
+            p.step(0.1 * k, S(0.1 * k), trail(0.1 * k, estimate))
+        assert (p.turn_angle < -math.radians(5)) == (estimate is ROT_L)
+        det = Detections(t=0.6, boxes=(Detection(14, "person", 0.6, x0, y0, x1 - x0, y1 - y0),), image_width=640,
+                         image_height=360)
+        state = dataclasses.replace(S(0.6), range_m=1.5)
+        assert (p.step(0.6, state, trail(0.6, estimate), det).source == "hover") == stops
+    # a swing of the turn angle toward a person 3.5 m beside a straight trail does not bring them into the path
+    corners = np.array([[10.0, 3.5 + dy, z] for dy in (-0.25, 0.25) for z in (0.0, 1.7)])
+    uv, _ = project(cam.K, R, np.array([0.0, 0.0, 1.5]), corners)
+    (x0, y0), (x1, y1) = uv.min(axis=0), uv.max(axis=0)
+    p = flying(cfg)
+    rot_r = list(reversed(ROT_L[:3])) + list(reversed(ROT_L[3:]))  # the mirror image: turn left
+    for k in range(1, 6):
+        p.step(0.1 * k, S(0.1 * k), trail(0.1 * k, rot_r))
+    steer_offset = 10.0 * math.sin(p.turn_angle) - 3.5 * math.cos(p.turn_angle)
+    assert p.turn_angle > math.radians(5) and abs(steer_offset) < 2.0  # the steering line alone would stop
+    det = Detections(t=0.6, boxes=(Detection(14, "person", 0.6, x0, y0, x1 - x0, y1 - y0),), image_width=640,
+                     image_height=360)
+    assert p.step(0.6, dataclasses.replace(S(0.6), range_m=1.5), trail(0.6, rot_r), det).source == "trail"
+
+
 def test_an_unlatched_object_stop_holds_until_no_box_for_the_release_time():
     p = flying(PilotConfig(object_stop_latch=False, object_stop_release_s=1.0))
     assert p.step(0.1, S(0.1), trail(0.1), person(0.1, 300)).source == "hover"
@@ -330,8 +367,27 @@ def test_an_unlatched_object_stop_holds_until_no_box_for_the_release_time():
     assert p.step(0.2, S(0.2), trail(0.2), person(0.2, 300, prob=0.1)).source == "trail"
 
 
-def test_obstacle_stop_with_hysteresis():
+def test_an_obstacle_stop_ends_only_after_the_corridor_reads_clear_for_the_release_time():
+    """The odometry's points on an obstacle come and go: one clear frame does not end the stop, a second of
+    clear ones does; stale obstacles stop nothing (the stale-input rule)."""
+    assert PilotConfig().obstacle_release_s == 1.0
     p = flying(PilotConfig(obstacle_stop_m=1.5, obstacle_resume_m=2.0))
+    assert p.step(0.1, S(0.1), trail(0.1), obstacles=Obstacles(0.1, 1.4)).source == "hover"
+    sp = p.step(0.15, S(0.15), trail(0.15), obstacles=Obstacles(0.15, math.inf))  # the points gone for a frame
+    assert sp.source == "hover" and sp.reason == "obstacle at 1.40 m (held: clear for 0.0 s)"
+    assert p.step(0.5, S(0.5), trail(0.5), obstacles=Obstacles(0.5, 1.7)).source == "hover"  # back: timer reset
+    assert p.step(1.0, S(1.0), trail(1.0), obstacles=Obstacles(1.0, 2.5)).source == "hover"
+    assert p.step(1.9, S(1.9), trail(1.9), obstacles=Obstacles(1.9, 2.5)).source == "hover"  # clear 0.9 s
+    assert p.step(2.05, S(2.05), trail(2.05), obstacles=Obstacles(2.05, 2.5)).source == "trail"  # clear 1.05 s
+    p = flying(PilotConfig(obstacle_stop_m=1.5))
+    assert p.step(0.1, S(0.1), trail(0.1), obstacles=Obstacles(0.1, 1.4)).source == "hover"
+    assert p.step(1.2, S(1.2), trail(1.2)).source == "trail"  # the last message 1.1 s old: stale, no stop
+    with pytest.raises(ValueError, match="obstacle_release_s"):
+        PilotConfig(obstacle_release_s=-1.0)
+
+
+def test_obstacle_stop_with_hysteresis():
+    p = flying(PilotConfig(obstacle_stop_m=1.5, obstacle_resume_m=2.0, obstacle_release_s=0.0))
     assert p.step(0.1, S(0.1), trail(0.1), obstacles=Obstacles(0.1, 1.6)).source == "trail"
     sp = p.step(0.15, S(0.15), trail(0.15), obstacles=Obstacles(0.15, 1.4))
     assert sp.source == "hover" and sp.reason == "obstacle at 1.40 m" and p.mode == HOVER
@@ -551,7 +607,7 @@ def test_replan_option_carries_the_carrot_on_the_last_turn_angle():
 
 
 def test_a_stop_without_a_new_estimate_still_stops():
-    p = flying()
+    p = flying(PilotConfig(obstacle_release_s=0.0))
     p.step(0.1, S(0.1), trail(0.1))
     sp = p.step(0.15, S(0.15, pos=(0.3, 0, 1.5)), trail(0.1), obstacles=Obstacles(0.15, 1.0))
     assert sp.source == "hover" and sp.position == pytest.approx([0.3, 0, 1.5]) and p.command == (0.0, 0.0)

@@ -61,3 +61,21 @@ def test_level_rotation_takes_the_yaw_out():
     R_level = level_camera_rotation(q, math.radians(8))
     q0 = quat_from_euler(math.radians(2), math.radians(-5), 0.0)
     assert R_level == pytest.approx(body_camera_rotation(quat_to_matrix(q0), math.radians(8)), abs=1e-9)
+
+
+@pytest.mark.parametrize("ahead, right, steer_deg, expected", [
+    # a zigzag corner: the heading points 1 m from a person 9 m ahead, the path bends 17 deg right, away from them
+    (9.0, -1.0, -17.0, 9.0 * math.sin(math.radians(-17)) - 1.0 * math.cos(math.radians(17))),
+    # a person standing on the line the drone is turning onto, 2.9 m right of its heading
+    (8.0, 8.0 * math.tan(math.radians(20)), -20.0, 0.0),
+    (8.0, 1.0, 0.0, 1.0),  # no turn: the heading's offset
+])
+def test_offset_from_the_line_the_drone_is_steering_along(ahead, right, steer_deg, expected):
+    R = camera_rotation(0.0, math.radians(8), 0.0)
+    box = box_of_person(ahead, right, 1.5, R)
+    steer = math.radians(steer_deg)
+    assert lateral_offset_m(box, CAM.width, CAM.K, R, 1.5, steer_rad=steer) == pytest.approx(expected, abs=0.25)
+    # the class height alone (no range reading) gives the same answer on an upright person
+    assert lateral_offset_m(box, CAM.width, CAM.K, steer_rad=steer) == pytest.approx(expected, abs=0.35)
+    # without a camera model the distance ahead is unknown: the heading's offset
+    assert lateral_offset_m(box, CAM.width, steer_rad=steer) == height_offset_m(box, CAM.width)

@@ -103,6 +103,10 @@ class PilotConfig:
     obstacle_stop: bool = True
     obstacle_stop_m: float = 1.5
     obstacle_resume_m: float = 2.0
+    # a stop ends only once the corridor has read clear (beyond obstacle_resume_m) for this long: the odometry's
+    # points on an obstacle come and go from frame to frame, and a stop that ended on the first frame without
+    # them flew the drone on into the obstacle (docs/odometry.md)
+    obstacle_release_s: float = 1.0
     obstacles_max_age_s: float = 1.0
     # landing
     land_descent_mps: float = 0.5
@@ -122,6 +126,8 @@ class PilotConfig:
                              f"got {self.takeoff_altitude_m}")
         if self.obstacle_resume_m < self.obstacle_stop_m:
             raise ValueError("obstacle_resume_m must be >= obstacle_stop_m")
+        if not (math.isfinite(self.obstacle_release_s) and self.obstacle_release_s >= 0):
+            raise ValueError("obstacle_release_s must be >= 0")
         if not (math.isfinite(self.object_stop_near_m) and self.object_stop_near_m >= 0):
             raise ValueError("object_stop_near_m must be >= 0")
         if not (math.isfinite(self.object_stop_release_s) and self.object_stop_release_s >= 0):
@@ -154,12 +160,14 @@ def _finite(*arrays) -> bool:
     return all(bool(np.all(np.isfinite(np.asarray(a, dtype=np.float64)))) for a in arrays)
 
 
-def object_stop_boxes(det: Detections, cfg: "PilotConfig", state: VehicleState | None = None) -> list:
+def object_stop_boxes(det: Detections, cfg: "PilotConfig", state: VehicleState | None = None,
+                      steer_rad: float = 0.0) -> list:
     """The boxes the object stop looks at, whatever their probability: a stop class, taller than
     ``object_stop_height_fraction`` of the frame, centred within ``object_stop_centre_fraction`` of its width
-    and, with ``object_stop_lateral_m``, standing within that many metres of the drone's heading (a class without
-    a typical height always counts: unknown is not clear of the path). ``state`` (attitude, range finder) lets
-    the lateral limit place a box's feet on the ground."""
+    and, with ``object_stop_lateral_m``, standing within that many metres of both the drone's heading and the
+    line it is steering along (the heading turned by ``steer_rad``, CCW: the pilot's filtered turn angle; a class
+    without a typical height always counts: unknown is not clear of the path). ``state`` (attitude, range finder) lets the
+    lateral limit place a box's feet on the ground."""
     if det.image_height <= 0:
         return []
     half_band = cfg.object_stop_centre_fraction / 2
@@ -172,7 +180,7 @@ def object_stop_boxes(det: Detections, cfg: "PilotConfig", state: VehicleState |
     if not out or cfg.object_stop_lateral_m is None:
         return out
     ground = _ground_model(det, cfg, state)  # only when a box needs placing: this runs every pilot step
-    return [b for b in out if _in_path(b, det, cfg, ground)]
+    return [b for b in out if _in_path(b, det, cfg, ground, steer_rad)]
 
 
 def _ground_model(det: Detections, cfg: "PilotConfig", state: VehicleState | None):
@@ -188,18 +196,25 @@ def _ground_model(det: Detections, cfg: "PilotConfig", state: VehicleState | Non
     return pinhole_K(det.image_width, det.image_height, cfg.camera_hfov_deg), R_level, float(state.range_m) * cos_tilt
 
 
-def _in_path(box, det: Detections, cfg: "PilotConfig", ground) -> bool:
-    """Within the lateral limit of the heading, or near enough ahead to stop for anyway."""
-    offset = lateral_offset_m(box, det.image_width, *(ground or ()))
-    if offset is None or abs(offset) <= cfg.object_stop_lateral_m:
-        return True
+def _in_path(box, det: Detections, cfg: "PilotConfig", ground, steer_rad: float = 0.0) -> bool:
+    """Within the lateral limit of both the heading and the line the drone is turning onto, or near enough
+    ahead to stop for anyway. Both: at a zigzag corner the heading can point at a person beside the trail while
+    the path bends away from them; on a straight trail the turn angle swings by 10 degrees either way (1.7 m at
+    10 m), and a swing alone must not bring a person beside the trail into the path (validation flights)."""
     if ground:
-        K = ground[0]
+        K, placed = ground[0], ground[1:]
     elif cfg.camera_hfov_deg is not None and det.image_width > 0:
-        K = pinhole_K(det.image_width, det.image_height, cfg.camera_hfov_deg)
+        K, placed = pinhole_K(det.image_width, det.image_height, cfg.camera_hfov_deg), ()
     else:
+        K, placed = None, ()
+    lines = (0.0, steer_rad) if steer_rad else (0.0,)
+    offsets = [lateral_offset_m(box, det.image_width, K, *(placed or (None, None)), steer_rad=s) for s in lines]
+    known = [o for o in offsets if o is not None]
+    if not known or max(abs(o) for o in known) <= cfg.object_stop_lateral_m:
+        return True
+    if K is None:
         return False
-    ahead = distance_ahead_m(box, K, *(ground[1:] if ground else ()))
+    ahead = distance_ahead_m(box, K, *placed)
     return ahead is not None and ahead <= cfg.object_stop_near_m
 
 
@@ -235,6 +250,9 @@ class Pilot:
         self._object_latched = False
         self._object_seen: tuple[float, str] | None = None  # (last time a box stopped the drone, why)
         self._obstacle_hold = False
+        self._obstacle_clear_since: float | None = None
+        self._obstacle_reason = ""
+        self._obstacle_seen_m = math.inf
         self._arming_since: float | None = None
         self._takeoff_target: np.ndarray | None = None
         self._land_xy: np.ndarray | None = None
@@ -562,7 +580,7 @@ class Pilot:
         if cfg.object_stop and det is not None and t - det.t <= cfg.detections_max_age_s and det.image_height > 0:
             min_prob = REDTAIL_STOP_MIN_PROB if cfg.object_stop_min_prob is None else cfg.object_stop_min_prob
             by_class = cfg.object_stop_class_min_prob or {}
-            for b in object_stop_boxes(det, cfg, self._state):
+            for b in object_stop_boxes(det, cfg, self._state, self.turn_angle):
                 if b.prob >= by_class.get(b.name, min_prob):
                     if cfg.object_stop_latch:
                         self._object_latched = True
@@ -578,12 +596,28 @@ class Pilot:
         return ""
 
     def _obstacle_stop(self, t) -> bool:
+        """Hover for an obstacle nearer than ``obstacle_stop_m``; go on once the corridor has read clear beyond
+        ``obstacle_resume_m`` for ``obstacle_release_s``. Stale obstacles stop nothing (the stale-input rule: a
+        hovering monocular odometry cannot start again without motion, so waiting on it could hover for good)."""
         cfg = self.config
         obs = self._obstacles
         if not cfg.obstacle_stop or obs is None or t - obs.t > cfg.obstacles_max_age_s:
             self._obstacle_hold = False
             return False
-        limit = cfg.obstacle_resume_m if self._obstacle_hold else cfg.obstacle_stop_m
-        self._obstacle_hold = obs.nearest_m < limit
-        self._obstacle_reason = f"obstacle at {obs.nearest_m:.2f} m"
+        if not self._obstacle_hold:
+            self._obstacle_hold = obs.nearest_m < cfg.obstacle_stop_m
+            self._obstacle_clear_since = None
+        elif obs.nearest_m < cfg.obstacle_resume_m:
+            self._obstacle_clear_since = None
+        else:
+            if self._obstacle_clear_since is None:
+                self._obstacle_clear_since = t
+            if t - self._obstacle_clear_since >= cfg.obstacle_release_s:
+                self._obstacle_hold = False
+        if self._obstacle_hold and obs.nearest_m < cfg.obstacle_resume_m:
+            self._obstacle_seen_m = obs.nearest_m
+            self._obstacle_reason = f"obstacle at {obs.nearest_m:.2f} m"
+        elif self._obstacle_hold:  # the same stop (its reason still starts "obstacle at"), waiting to release
+            self._obstacle_reason = (f"obstacle at {self._obstacle_seen_m:.2f} m (held: clear for "
+                                     f"{t - self._obstacle_clear_since:.1f} s)")
         return self._obstacle_hold

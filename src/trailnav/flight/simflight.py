@@ -433,7 +433,7 @@ class SimFlight:
             for done, item, det in self.detector.poll(t):
                 self.bus.publish("/detections", dataclasses.replace(det, t=item.t, frame_t=item.t,
                                                                     latency_s=done - item.t))
-                boxes = object_stop_boxes(det, self.pilot.config, self.link.last_state)
+                boxes = object_stop_boxes(det, self.pilot.config, self.link.last_state, self.pilot.turn_angle)
                 if boxes and len(self.stop_candidates) < MAX_STOP_CANDIDATES:
                     best = max(boxes, key=lambda b: b.prob)
                     self.stop_candidates.append((round(done, 3), round(best.prob, 4), best.name))

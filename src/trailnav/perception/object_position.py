@@ -99,11 +99,28 @@ def distance_ahead_m(box: Detection, K: np.ndarray, R_level_cam: np.ndarray | No
 
 
 def lateral_offset_m(box: Detection, image_width: int, K: np.ndarray | None = None,
-                     R_level_cam: np.ndarray | None = None, camera_height_m: float | None = None) -> float | None:
+                     R_level_cam: np.ndarray | None = None, camera_height_m: float | None = None,
+                     steer_rad: float = 0.0) -> float | None:
     """The object's lateral offset: of the estimates that can be made, the one nearest the axis (see the module
-    doc); None when neither can."""
-    estimates = [height_offset_m(box, image_width)]
-    if K is not None and R_level_cam is not None and camera_height_m is not None:
-        estimates.append(ground_offset_m(box, K, R_level_cam, camera_height_m))
+    doc); None when neither can.
+
+    ``steer_rad`` (CCW from the heading, as the pilot's turn angle) measures the offset from the line the drone
+    is turning onto instead of its heading: at a zigzag corner the heading can point at a person beside the
+    trail while the path bends away from them. It needs how far ahead the object stands, so without ``K`` the
+    offset stays the heading's."""
+    if K is None or steer_rad == 0.0:
+        estimates = [height_offset_m(box, image_width)]
+        if K is not None and R_level_cam is not None and camera_height_m is not None:
+            estimates.append(ground_offset_m(box, K, R_level_cam, camera_height_m))
+    else:
+        points = []
+        height = TYPICAL_HEIGHT_M.get(box.name)
+        if height is not None and box.h > 0:
+            points.append((height * float(K[1, 1]) / box.h, height_offset_m(box, image_width)))
+        if R_level_cam is not None and camera_height_m is not None:
+            points.append(ground_point(box, K, R_level_cam, camera_height_m))
+        # (ahead, right) to the right of the steering line: its unit vector is (cos s, -sin s)
+        estimates = [None if p is None else p[0] * math.sin(steer_rad) + p[1] * math.cos(steer_rad)
+                     for p in points]
     known = [e for e in estimates if e is not None]
     return min(known, key=abs) if known else None
