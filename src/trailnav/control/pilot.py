@@ -166,8 +166,8 @@ def object_stop_boxes(det: Detections, cfg: "PilotConfig", state: VehicleState |
     ``object_stop_height_fraction`` of the frame, centred within ``object_stop_centre_fraction`` of its width
     and, with ``object_stop_lateral_m``, standing within that many metres of both the drone's heading and the
     line it is steering along (the heading turned by ``steer_rad``, CCW: the pilot's filtered turn angle; a class
-    without a typical height always counts: unknown is not clear of the path). ``state`` (attitude, range finder) lets the
-    lateral limit place a box's feet on the ground."""
+    without a typical height always counts: unknown is not clear of the path). ``state`` (attitude, range
+    finder) lets the lateral limit place a box's feet on the ground."""
     if det.image_height <= 0:
         return []
     half_band = cfg.object_stop_centre_fraction / 2
@@ -200,7 +200,7 @@ def _in_path(box, det: Detections, cfg: "PilotConfig", ground, steer_rad: float 
     """Within the lateral limit of both the heading and the line the drone is turning onto, or near enough
     ahead to stop for anyway. Both: at a zigzag corner the heading can point at a person beside the trail while
     the path bends away from them; on a straight trail the turn angle swings by 10 degrees either way (1.7 m at
-    10 m), and a swing alone must not bring a person beside the trail into the path (validation flights)."""
+    10 m), and a swing alone must not bring a person beside the trail into the path."""
     if ground:
         K, placed = ground[0], ground[1:]
     elif cfg.camera_hfov_deg is not None and det.image_width > 0:

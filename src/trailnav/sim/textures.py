@@ -240,7 +240,8 @@ def plank_texture(seed: int, px: int = 128) -> np.ndarray:
     boards = 5
     board = (rows * boards) // px
     shade = rng.uniform(-0.12, 0.12, boards)[board]
-    grain = cv2.resize(rng.random((px, 6)).astype(np.float32), (px, px), interpolation=cv2.INTER_CUBIC)  # streaks along u
+    # streaks along u: fine across the boards (rows), long along them (columns)
+    grain = cv2.resize(rng.random((px, 6)).astype(np.float32), (px, px), interpolation=cv2.INTER_CUBIC)
     fine = cv2.resize(rng.random((48, 64)).astype(np.float32), (px, px), interpolation=cv2.INTER_LINEAR)
     g = 0.82 + shade[:, None] + 0.16 * (grain - 0.5) + 0.08 * (fine - 0.5)
     gap = (rows * boards) % px < 2 * boards  # the first two rows of each board
