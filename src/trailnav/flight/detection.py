@@ -16,6 +16,7 @@ physics, the render and TrailNet go on.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 from pathlib import Path
@@ -95,8 +96,6 @@ def stop_threshold(path, given: float | None = None) -> float:
 def with_detector_thresholds(pilot_cfg, path):
     """``pilot_cfg`` with the stop thresholds of detector ``path`` where the config leaves them unset (as
     ``fly --connect`` runs it); unchanged without a detector."""
-    import dataclasses
-
     if path is None:
         return pilot_cfg
     return dataclasses.replace(pilot_cfg, object_stop_min_prob=stop_threshold(path, pilot_cfg.object_stop_min_prob),

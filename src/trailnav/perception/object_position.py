@@ -108,19 +108,15 @@ def lateral_offset_m(box: Detection, image_width: int, K: np.ndarray | None = No
     is turning onto instead of its heading: at a zigzag corner the heading can point at a person beside the
     trail while the path bends away from them. It needs how far ahead the object stands, so without ``K`` the
     offset stays the heading's."""
-    if K is None or steer_rad == 0.0:
-        estimates = [height_offset_m(box, image_width)]
-        if K is not None and R_level_cam is not None and camera_height_m is not None:
-            estimates.append(ground_offset_m(box, K, R_level_cam, camera_height_m))
-    else:
-        points = []
-        height = TYPICAL_HEIGHT_M.get(box.name)
-        if height is not None and box.h > 0:
-            points.append((height * float(K[1, 1]) / box.h, height_offset_m(box, image_width)))
-        if R_level_cam is not None and camera_height_m is not None:
-            points.append(ground_point(box, K, R_level_cam, camera_height_m))
-        # (ahead, right) to the right of the steering line: its unit vector is (cos s, -sin s)
-        estimates = [None if p is None else p[0] * math.sin(steer_rad) + p[1] * math.cos(steer_rad)
-                     for p in points]
+    if K is None:  # the class height alone, which needs no focal length: the heading's offset
+        return height_offset_m(box, image_width)
+    points = []  # (ahead, right) of each estimate that can be made
+    height = TYPICAL_HEIGHT_M.get(box.name)
+    if height is not None and box.h > 0:
+        points.append((height * float(K[1, 1]) / box.h, height_offset_m(box, image_width)))
+    if R_level_cam is not None and camera_height_m is not None:
+        points.append(ground_point(box, K, R_level_cam, camera_height_m))
+    # to the right of the steering line, whose unit vector in (ahead, right) is (cos s, -sin s)
+    estimates = [None if p is None else p[0] * math.sin(steer_rad) + p[1] * math.cos(steer_rad) for p in points]
     known = [e for e in estimates if e is not None]
     return min(known, key=abs) if known else None

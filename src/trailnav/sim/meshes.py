@@ -206,13 +206,11 @@ def grid_mesh(x0: float, y0: float, size: float, n: int, height_fn) -> tuple[np.
 
 def box_mesh(pos, half_sizes, quat, texture_m: float = 0.9):
     """A closed box (MuJoCo's box: half sizes) with its own texture coordinates on each face (one texture width
-    per ``texture_m``, the texture's rows along the face's longer horizontal edge), so planks run level."""
-    hx, hy, hz = (float(s) for s in half_sizes)
+    per ``texture_m``; on the sides u runs along the horizontal edge and v up), so planks run level."""
+    h = np.array([float(s) for s in half_sizes])
     verts, faces, uvs = [], [], []
-    # (normal axis, sign): the face's two in-plane axes, the first horizontal
-    for axis, sign in ((0, 1), (0, -1), (1, 1), (1, -1), (2, 1), (2, -1)):
-        a, b = [(1, 2), (1, 2), (0, 2), (0, 2), (0, 1), (0, 1)][axis * 2 + (sign < 0)]
-        h = np.array([hx, hy, hz])
+    for axis, sign in ((0, 1), (0, -1), (1, 1), (1, -1), (2, 1), (2, -1)):  # each face's normal
+        a, b = (i for i in range(3) if i != axis)  # its in-plane axes, in order: the first is horizontal
         corners = []
         for da, db in ((-1, -1), (1, -1), (1, 1), (-1, 1)):
             c = np.zeros(3)

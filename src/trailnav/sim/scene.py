@@ -262,10 +262,12 @@ def _sort_prims(spec, objs: list, classes, objects, bounds) -> tuple[dict, list,
                 pending.append((cls, p, key, _merge_cell(obj)))
         else:
             for k, p in enumerate(obj.prims):
-                if obj.cls == "obstacle" and _textured_obstacle(spec, obj, k, p, classes, objects, bounds):
+                size = _textured_obstacle(spec, obj, k, p, classes, objects, bounds) if obj.cls == "obstacle" \
+                    else p.size
+                if size is None:
                     continue
                 spec.worldbody.add_geom(name=f"{obj.name}_{k}", type=NATIVE[p.kind], pos=list(p.pos),
-                                        quat=list(p.quat), size=list(p.size), rgba=list(p.rgba), contype=0,
+                                        quat=list(p.quat), size=list(size), rgba=list(p.rgba), contype=0,
                                         conaffinity=0)
                 classes.append(CLASS_ID[obj.cls])
                 objects.append(obj.id)
@@ -278,36 +280,31 @@ def _sort_prims(spec, objs: list, classes, objects, bounds) -> tuple[dict, list,
 OBSTACLE_CORE = 0.97
 
 
-def _textured_obstacle(spec, obj, k: int, p, classes, objects, bounds) -> bool:
+def _textured_obstacle(spec, obj, k: int, p, classes, objects, bounds):
     """Draw an obstacle's wooden part as it looks: a trunk, stump or branch (capsule, cylinder) in bark, a crate
-    (box) in weathered planks, tinted by its colour, as one geom of its own (segmentation keeps the object).
-    Leaves and other kinds: False (a plain primitive). Real obstacles have bark and board edges to track; a
-    flat-coloured one had almost no corners for the odometry (docs/odometry.md)."""
+    (box) in weathered planks, tinted by its colour, as a geom of its own (segmentation keeps the object). Returns
+    the size of the plain primitive still to draw: the capsule's or cylinder's a little thinner (its rounded ends
+    show beyond the bark), none for a box, the prim's own for leaves and other kinds. Real obstacles have bark and
+    board edges to track; a flat-coloured one had almost no corners for the odometry (docs/odometry.md)."""
     tint = (*np.clip(np.asarray(p.rgba[:3]) / 0.8, 0, 1), 1.0)
-    name = f"{obj.name}_{k}"
+    name = f"{obj.name}_{k}_wood"
+    have = {t.name for t in spec.textures}
     if p.kind in ("capsule", "cylinder"):
-        if "obstacle_bark" not in [t.name for t in spec.textures]:
+        if "obstacle_bark" not in have:
             _texture(spec, "obstacle_bark", bark_texture(obj.id % 100003 + 7))
         half = p.size[1] + (p.size[0] if p.kind == "capsule" else 0.0) * 0.5
         v, f, uv = trunk_mesh(p.pos, p.size[0], half, p.quat, sides=12)
-        _material(spec, f"{name}_mat", "obstacle_bark", rgba=tint)
-        _add_mesh_geom(spec, name, v, f, uv, f"{name}_mat", "obstacle", classes, objects, bounds, obj.id)
-        core = np.array(p.size, float)
-        core[0] *= OBSTACLE_CORE
-        spec.worldbody.add_geom(name=f"{name}_core", type=NATIVE[p.kind], pos=list(p.pos), quat=list(p.quat),
-                                size=list(core), rgba=list(p.rgba), contype=0, conaffinity=0)
-        classes.append(CLASS_ID[obj.cls])
-        objects.append(obj.id)
-        bounds.append((obj.position + [0, 0, 1.0], obj.radius + 2.0))
-        return True
-    if p.kind == "box":
-        if "planks" not in [t.name for t in spec.textures]:
+        texture, core = "obstacle_bark", np.array(p.size, float) * [OBSTACLE_CORE, 1.0, 1.0]
+    elif p.kind == "box":
+        if "planks" not in have:
             _texture(spec, "planks", plank_texture(obj.id % 100003 + 11))
         v, f, uv = box_mesh(p.pos, p.size, p.quat)
-        _material(spec, f"{name}_mat", "planks", rgba=tint)
-        _add_mesh_geom(spec, name, v, f, uv, f"{name}_mat", "obstacle", classes, objects, bounds, obj.id)
-        return True
-    return False
+        texture, core = "planks", None
+    else:
+        return p.size
+    _material(spec, f"{name}_mat", texture, rgba=tint)
+    _add_mesh_geom(spec, name, v, f, uv, f"{name}_mat", "obstacle", classes, objects, bounds, obj.id)
+    return core
 
 
 def _bark_trunks(spec, world: World, trunks: dict, classes, objects, bounds) -> None:
