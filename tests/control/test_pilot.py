@@ -321,7 +321,8 @@ def test_an_object_near_ahead_stops_the_drone_wherever_it_stands():
 
 def test_the_lateral_limit_is_measured_from_the_line_the_pilot_is_turning_onto():
     """A person 9 m ahead and 1.5 m left of the heading stops a drone flying straight; a drone turning right
-    (ROT_L: a zigzag corner, the trail bends away from them) steers past them, so the same box does not stop it."""
+    (ROT_L: a zigzag corner, the trail bends away from them) steers past them, so the same box does not stop it
+    (the far limit off, which alone would pass them both)."""
     import dataclasses
 
     from trailnav.sim.camera import CameraConfig, camera_rotation, project
@@ -331,7 +332,8 @@ def test_the_lateral_limit_is_measured_from_the_line_the_pilot_is_turning_onto()
     corners = np.array([[9.0, 1.5 + dy, z] for dy in (-0.25, 0.25) for z in (0.0, 1.7)])
     uv, _ = project(cam.K, R, np.array([0.0, 0.0, 1.5]), corners)
     (x0, y0), (x1, y1) = uv.min(axis=0), uv.max(axis=0)
-    cfg = PilotConfig(camera_hfov_deg=60.0, camera_pitch_deg=15.0, object_stop_height_fraction=0.05)
+    cfg = PilotConfig(camera_hfov_deg=60.0, camera_pitch_deg=15.0, object_stop_height_fraction=0.05,
+                      object_stop_far_m=None)
     for estimate, stops in ((STRAIGHT, True), (ROT_L, False)):
         p = flying(cfg)
         for k in range(1, 6):  # the filtered turn angle settles
@@ -356,6 +358,30 @@ def test_the_lateral_limit_is_measured_from_the_line_the_pilot_is_turning_onto()
     assert p.step(0.6, dataclasses.replace(S(0.6), range_m=1.5), trail(0.6, rot_r), det).source == "trail"
 
 
+def test_beyond_the_far_distance_only_objects_near_the_heading_stop_the_drone():
+    """Farther ahead than object_stop_far_m (7 m) a person must stand within object_stop_far_lateral_m (1 m) of
+    the heading: 9.5 m ahead, 1.5 m off (a person beside the trail before a corner) does not stop the drone, 0.5 m
+    off does; 5 m ahead, 1.5 m off, the 2 m limit holds and it stops; with the far limit off, 9.5 m / 1.5 m stops."""
+    import dataclasses
+
+    from trailnav.sim.camera import CameraConfig, camera_rotation, project
+
+    cam = CameraConfig(640, 360, 60.0)
+    R = camera_rotation(0.0, math.radians(15.0))
+    for ahead, side, far_m, stops in ((9.5, 1.5, 7.0, False), (9.5, 0.5, 7.0, True), (5.0, 1.5, 7.0, True),
+                                      (9.5, 1.5, None, True)):
+        corners = np.array([[ahead, side + dy, z] for dy in (-0.25, 0.25) for z in (0.0, 1.7)])
+        uv, _ = project(cam.K, R, np.array([0.0, 0.0, 1.5]), corners)
+        (x0, y0), (x1, y1) = uv.min(axis=0), uv.max(axis=0)
+        cfg = PilotConfig(camera_hfov_deg=60.0, camera_pitch_deg=15.0, object_stop_height_fraction=0.05,
+                          object_stop_far_m=far_m)
+        det = Detections(t=0.1, boxes=(Detection(14, "person", 0.6, x0, y0, x1 - x0, y1 - y0),), image_width=640,
+                         image_height=360)
+        p = flying(cfg)
+        assert (p.step(0.1, dataclasses.replace(S(0.1), range_m=1.5), trail(0.1), det).source == "hover") == stops, \
+            (ahead, side, far_m)
+
+
 def test_an_unlatched_object_stop_holds_until_no_box_for_the_release_time():
     p = flying(PilotConfig(object_stop_latch=False, object_stop_release_s=1.0))
     assert p.step(0.1, S(0.1), trail(0.1), person(0.1, 300)).source == "hover"
@@ -369,9 +395,9 @@ def test_an_unlatched_object_stop_holds_until_no_box_for_the_release_time():
 
 def test_an_obstacle_stop_ends_only_after_the_corridor_reads_clear_for_the_release_time():
     """The odometry's points on an obstacle come and go: one clear frame does not end the stop, a second of
-    clear ones does; stale obstacles stop nothing (the stale-input rule)."""
+    clear ones does (unlatched); stale obstacles start no stop (the stale-input rule)."""
     assert PilotConfig().obstacle_release_s == 1.0
-    p = flying(PilotConfig(obstacle_stop_m=1.5, obstacle_resume_m=2.0))
+    p = flying(PilotConfig(obstacle_stop_m=1.5, obstacle_resume_m=2.0, obstacle_stop_latch=False))
     assert p.step(0.1, S(0.1), trail(0.1), obstacles=Obstacles(0.1, 1.4)).source == "hover"
     sp = p.step(0.15, S(0.15), trail(0.15), obstacles=Obstacles(0.15, math.inf))  # the points gone for a frame
     assert sp.source == "hover" and sp.reason == "obstacle at 1.40 m (held: clear for 0.0 s)"
@@ -379,15 +405,44 @@ def test_an_obstacle_stop_ends_only_after_the_corridor_reads_clear_for_the_relea
     assert p.step(1.0, S(1.0), trail(1.0), obstacles=Obstacles(1.0, 2.5)).source == "hover"
     assert p.step(1.9, S(1.9), trail(1.9), obstacles=Obstacles(1.9, 2.5)).source == "hover"  # clear 0.9 s
     assert p.step(2.05, S(2.05), trail(2.05), obstacles=Obstacles(2.05, 2.5)).source == "trail"  # clear 1.05 s
-    p = flying(PilotConfig(obstacle_stop_m=1.5))
-    assert p.step(0.1, S(0.1), trail(0.1), obstacles=Obstacles(0.1, 1.4)).source == "hover"
-    assert p.step(1.2, S(1.2), trail(1.2)).source == "trail"  # the last message 1.1 s old: stale, no stop
+    p = flying(PilotConfig(obstacle_stop_m=1.5, obstacle_stop_latch=False))
+    assert p.step(1.2, S(1.2), trail(1.2), obstacles=Obstacles(0.1, 1.4)).source == "trail"  # 1.1 s old: stale
     with pytest.raises(ValueError, match="obstacle_release_s"):
         PilotConfig(obstacle_release_s=-1.0)
 
 
+def test_an_obstacle_stop_latches_until_a():
+    """A hovering monocular odometry cannot tell whether the obstacle is still there: by default the stop holds
+    whatever the corridor reads next (clear, unknown) until A is pressed; the sticks fly the drone meanwhile."""
+    assert PilotConfig().obstacle_stop_latch
+    p = flying(PilotConfig(obstacle_stop_m=1.5))
+    assert p.step(0.1, S(0.1), trail(0.1), obstacles=Obstacles(0.1, 1.4)).source == "hover"
+    for t in (1.0, 3.0, 30.0):
+        sp = p.step(t, S(t), trail(t), obstacles=Obstacles(t, math.inf) if t < 5 else None)
+        assert sp.source == "hover" and sp.reason == "obstacle at 1.40 m (latched: A goes on)"
+    assert p.step(30.05, S(30.05), trail(30.05), teleop=TeleopCommand(30.05, linear=0.5)).source == "teleop"
+    assert p.step(30.1, S(30.1), trail(30.1)).source == "hover"
+    assert p.step(30.15, S(30.15), trail(30.15), teleop=TeleopCommand(30.15, enable_dnn=True)).source == "trail"
+    assert p.step(30.2, S(30.2), trail(30.2), obstacles=Obstacles(30.2, 2.5)).source == "trail"
+
+
+def test_an_unlatched_obstacle_stop_holds_while_the_corridor_is_unknown():
+    """Stale obstacles keep an unlatched stop that holds (unknown is not clear), never start one; the stop ends once
+    the corridor reads clear for the release time."""
+    p = flying(PilotConfig(obstacle_stop_m=1.5, obstacle_resume_m=2.0, obstacle_release_s=1.0,
+                           obstacle_stop_latch=False))
+    assert p.step(0.1, S(0.1), trail(0.1), obstacles=Obstacles(0.1, 1.4)).source == "hover"
+    for t in (1.2, 5.0, 30.0):  # the odometry lost: nothing new, the last message ever older
+        sp = p.step(t, S(t), trail(t))
+        assert sp.source == "hover" and sp.reason == "obstacle at 1.40 m (held: the corridor is unknown)"
+    assert p.step(30.1, S(30.1), trail(30.1), obstacles=Obstacles(30.1, math.inf)).source == "hover"
+    assert p.step(31.2, S(31.2), trail(31.2), obstacles=Obstacles(31.2, math.inf)).source == "trail"  # clear 1.1 s
+    assert p.step(33.0, S(33.0), trail(33.0)).source == "trail"  # stale: starts no stop
+
+
 def test_obstacle_stop_with_hysteresis():
-    p = flying(PilotConfig(obstacle_stop_m=1.5, obstacle_resume_m=2.0, obstacle_release_s=0.0))
+    p = flying(PilotConfig(obstacle_stop_m=1.5, obstacle_resume_m=2.0, obstacle_release_s=0.0,
+                           obstacle_stop_latch=False))
     assert p.step(0.1, S(0.1), trail(0.1), obstacles=Obstacles(0.1, 1.6)).source == "trail"
     sp = p.step(0.15, S(0.15), trail(0.15), obstacles=Obstacles(0.15, 1.4))
     assert sp.source == "hover" and sp.reason == "obstacle at 1.40 m" and p.mode == HOVER
@@ -607,7 +662,7 @@ def test_replan_option_carries_the_carrot_on_the_last_turn_angle():
 
 
 def test_a_stop_without_a_new_estimate_still_stops():
-    p = flying(PilotConfig(obstacle_release_s=0.0))
+    p = flying(PilotConfig(obstacle_release_s=0.0, obstacle_stop_latch=False))
     p.step(0.1, S(0.1), trail(0.1))
     sp = p.step(0.15, S(0.15, pos=(0.3, 0, 1.5)), trail(0.1), obstacles=Obstacles(0.15, 1.0))
     assert sp.source == "hover" and sp.position == pytest.approx([0.3, 0, 1.5]) and p.command == (0.0, 0.0)

@@ -24,6 +24,9 @@ def obstacles(
     model: Optional[Path] = typer.Option(None, help="TrailNet weights (default: the shipped model)."),
     backend: str = typer.Option("openvino-bf16", help="TrailNet's inference backend."),
     latency: str = typer.Option("80", help="TrailNet's latency in ms, or 'measured'."),
+    odometry_latency: str = typer.Option("40", "--odometry-latency",
+                                         help="The odometry's latency in ms (40: the 25 Hz the live stack gives it "
+                                              "beside every other module on a 2-vCPU Zen 5), or 'measured'."),
     workers: int = FLIGHT_WORKERS,
     ray: Optional[str] = FLIGHT_RAY,
 ):
@@ -36,10 +39,12 @@ def obstacles(
     from ..flight.progress import flight_progress
 
     latency_ms = parse_latency_option(latency)
+    odometry_ms = parse_latency_option(odometry_latency, "--odometry-latency")
     model_path, _ = resolve_model(model, backend)
     kw = {} if first_seed is None else {"first_seed": first_seed}
     cfg = ObstaclesConfig(scenarios=tuple(scenario) or tuple(SCENARIOS), flights=flights, object_at_m=object_at,
-                          distance_m=distance, backend=backend, model=model_path, latency_ms=latency_ms, **kw)
+                          distance_m=distance, backend=backend, model=model_path, latency_ms=latency_ms,
+                          odometry_latency_ms=odometry_ms, **kw)
     cfg.validate()
     with cluster.session():
         table = run_obstacles(cfg, out, progress_ctx=lambda label, goal: flight_progress(label[:28], goal),

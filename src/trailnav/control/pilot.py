@@ -48,6 +48,11 @@ DEFAULT_STOP_LATERAL_M = 2.0
 # People 3.5 m beside the trail leave the camera's view 5.8 m ahead or farther (validation flights): 4 m stops for
 # anything close without stopping for them.
 DEFAULT_STOP_NEAR_M = 4.0
+# Beyond 7 m ahead only objects within 1 m count: a person 3.5 m beside the trail, met on a straight stretch just
+# before a corner, reads 1.5 m off the heading 9.5 m ahead, while one on the trail reads within 1 m there
+# (validation flights: docs/flight.md); nearer, where a stop is due, the 2 m limit holds.
+DEFAULT_STOP_FAR_M = 7.0
+DEFAULT_STOP_FAR_LATERAL_M = 1.0
 
 
 @dataclass(frozen=True)
@@ -91,6 +96,10 @@ class PilotConfig:
     # ... but an object estimated this near ahead (perception.object_position.distance_ahead_m) stops the drone
     # wherever it stands in the frame: a turn can bring it into the path before the drone can stop
     object_stop_near_m: float = DEFAULT_STOP_NEAR_M
+    # ... and one estimated farther ahead than object_stop_far_m must stand within object_stop_far_lateral_m
+    # (needs the camera model below for its distance; None: the one limit at every distance)
+    object_stop_far_m: float | None = DEFAULT_STOP_FAR_M
+    object_stop_far_lateral_m: float = DEFAULT_STOP_FAR_LATERAL_M
     # an unlatched stop ends only after this long without a box to stop for (no stop-go-stop while a box's
     # probability hovers about the threshold)
     object_stop_release_s: float = 1.0
@@ -108,6 +117,12 @@ class PilotConfig:
     # them flew the drone on into the obstacle (docs/odometry.md)
     obstacle_release_s: float = 1.0
     obstacles_max_age_s: float = 1.0
+    # an obstacle stop latches, as the object stop does: the drone hovers until A is pressed. A hovering monocular
+    # odometry cannot tell whether the obstacle is still there (no motion, no parallax: its points on it fade and
+    # its track is lost), and a stop that ended on its "clear" flew the drone on into the obstacle
+    # (docs/odometry.md). False: the stop ends once the corridor has read clear for obstacle_release_s, and holds
+    # while the corridor is unknown (no or stale obstacles: unknown is not clear)
+    obstacle_stop_latch: bool = True
     # landing
     land_descent_mps: float = 0.5
     # After a link loss PX4's failsafe owns the vehicle (it holds position or returns). True: ask for OFFBOARD
@@ -130,6 +145,11 @@ class PilotConfig:
             raise ValueError("obstacle_release_s must be >= 0")
         if not (math.isfinite(self.object_stop_near_m) and self.object_stop_near_m >= 0):
             raise ValueError("object_stop_near_m must be >= 0")
+        if self.object_stop_far_m is not None and not (math.isfinite(self.object_stop_far_m)
+                                                       and self.object_stop_far_m >= 0):
+            raise ValueError("object_stop_far_m must be >= 0 (or null)")
+        if not (math.isfinite(self.object_stop_far_lateral_m) and self.object_stop_far_lateral_m >= 0):
+            raise ValueError("object_stop_far_lateral_m must be >= 0")
         if not (math.isfinite(self.object_stop_release_s) and self.object_stop_release_s >= 0):
             raise ValueError("object_stop_release_s must be >= 0")
         if self.object_stop_class_min_prob is not None:
@@ -210,11 +230,14 @@ def _in_path(box, det: Detections, cfg: "PilotConfig", ground, steer_rad: float 
     lines = (0.0, steer_rad) if steer_rad else (0.0,)
     offsets = [lateral_offset_m(box, det.image_width, K, *(placed or (None, None)), steer_rad=s) for s in lines]
     known = [o for o in offsets if o is not None]
-    if not known or max(abs(o) for o in known) <= cfg.object_stop_lateral_m:
+    if not known:
         return True
-    if K is None:
-        return False
-    ahead = distance_ahead_m(box, K, *placed)
+    ahead = None if K is None else distance_ahead_m(box, K, *placed)
+    limit = cfg.object_stop_lateral_m
+    if cfg.object_stop_far_m is not None and ahead is not None and ahead > cfg.object_stop_far_m:
+        limit = min(limit, cfg.object_stop_far_lateral_m)
+    if max(abs(o) for o in known) <= limit:
+        return True
     return ahead is not None and ahead <= cfg.object_stop_near_m
 
 
@@ -566,6 +589,7 @@ class Pilot:
             self.dnn_enabled = True
             self._object_latched = False
             self._object_seen = None
+            self._obstacle_hold = False  # the operator says go: a stop for an obstacle still seen starts again
             self.filter.reset()
         if teleop.disable_dnn:
             self.dnn_enabled = False
@@ -596,14 +620,24 @@ class Pilot:
         return ""
 
     def _obstacle_stop(self, t) -> bool:
-        """Hover for an obstacle nearer than ``obstacle_stop_m``; go on once the corridor has read clear beyond
-        ``obstacle_resume_m`` for ``obstacle_release_s``. Stale obstacles stop nothing (the stale-input rule: a
-        hovering monocular odometry cannot start again without motion, so waiting on it could hover for good)."""
+        """Hover for an obstacle nearer than ``obstacle_stop_m``: latched until A (``obstacle_stop_latch``), or
+        until the corridor has read clear beyond ``obstacle_resume_m`` for ``obstacle_release_s``. Stale obstacles
+        never start a stop (the stale-input rule: an odometry that cannot see must not stop every flight), but a
+        stop that holds goes on holding while they are stale: a hovering monocular odometry cannot start again
+        without motion, so the operator's A ends such a stop (the sticks fly the drone meanwhile)."""
         cfg = self.config
         obs = self._obstacles
-        if not cfg.obstacle_stop or obs is None or t - obs.t > cfg.obstacles_max_age_s:
+        if not cfg.obstacle_stop:
             self._obstacle_hold = False
             return False
+        if self._obstacle_hold and cfg.obstacle_stop_latch:
+            self._obstacle_reason = f"obstacle at {self._obstacle_seen_m:.2f} m (latched: A goes on)"
+            return True
+        if obs is None or t - obs.t > cfg.obstacles_max_age_s:
+            if self._obstacle_hold:
+                self._obstacle_clear_since = None
+                self._obstacle_reason = f"obstacle at {self._obstacle_seen_m:.2f} m (held: the corridor is unknown)"
+            return self._obstacle_hold
         if not self._obstacle_hold:
             self._obstacle_hold = obs.nearest_m < cfg.obstacle_stop_m
             self._obstacle_clear_since = None

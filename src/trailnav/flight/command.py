@@ -17,7 +17,7 @@ HEADLINE = ("distance_m", "mean_speed_mps", "autonomy_pct", "overrides", "mean_a
             "collisions", "realtime_factor")
 
 
-def parse_latency_option(text: str) -> float | None:
+def parse_latency_option(text: str, option: str = "--latency") -> float | None:
     """An experiment's ``--latency``: a number of ms, or 'measured' (None: each output's measured compute time)."""
     from ..errors import BadInputError
 
@@ -26,7 +26,7 @@ def parse_latency_option(text: str) -> float | None:
     try:
         return float(text)
     except ValueError:
-        raise BadInputError(f"--latency must be a number of ms or 'measured', got {text!r}") from None
+        raise BadInputError(f"{option} must be a number of ms or 'measured', got {text!r}") from None
 
 
 def check_scenario_flights(scenarios, known, flights: int, object_at_m: float, distance_m: float) -> None:

@@ -41,7 +41,7 @@ from .. import splits
 from ..errors import BadInputError
 from ..runs import read_json, start_run, write_bytes_atomic, write_json
 from .compute import DEFAULT_LATENCY_MS, DETECTOR_LATENCY_MS, LatencyConfig
-from ..control.pilot import DEFAULT_STOP_LATERAL_M
+from ..control.pilot import DEFAULT_STOP_FAR_LATERAL_M, DEFAULT_STOP_FAR_M, DEFAULT_STOP_LATERAL_M
 from .simflight import FlightConfig, SimFlight, flown_under_current_revisions
 
 OBJECTS_K = 3000  # test worlds #3000, #3001, ...
@@ -305,7 +305,8 @@ def markdown(table: dict) -> str:
              f"{det_latency}); "
              f"TrailNet {trailnet} ({c['backend']}, latency {latency}); object stop for boxes centred in the middle "
              f"{c.get('centre_fraction', 1.0):g} of the frame's width"
-             + (f", standing within {c['lateral_m']:g} m of the drone's heading" if c.get("lateral_m") else "")
+             + (f", standing within {c['lateral_m']:g} m of the drone's heading and turning line ("
+                f"{DEFAULT_STOP_FAR_LATERAL_M:g} m beyond {DEFAULT_STOP_FAR_M:g} m ahead)" if c.get("lateral_m") else "")
              + f", at probability {_threshold_text(c)} or more", "",
              "| scenario | flights | passed | stopped | distance at stop (min / median / max) | false stops (flights) | "
              "collisions | time to resume (median / max) | most confident stop box (min / max of flights) |",

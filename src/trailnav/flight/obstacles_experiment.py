@@ -37,6 +37,7 @@ from .compute import LatencyConfig
 from .simflight import FlightConfig, SimFlight, flown_under_current_revisions
 
 OBSTACLES_K = 5000
+ODOMETRY_LATENCY_MS = 40.0
 SCENARIOS = {"trunk": "trunk", "branch": "branch", "crate": "crate", "vehicle": "vehicle", "none": None}
 
 
@@ -51,6 +52,9 @@ class ObstaclesConfig:
     backend: str = "openvino-bf16"
     model: str | None = None
     latency_ms: float | None = 80.0
+    # the odometry's, fixed too: the 25 Hz (40 ms a frame) the live stack gives it beside every other module on a
+    # 2-vCPU Zen 5 (docs/pilot.md); measured (None) it depends on how loaded the machine that flies is
+    odometry_latency_ms: float | None = ODOMETRY_LATENCY_MS
 
     def validate(self) -> "ObstaclesConfig":
         from .command import check_scenario_flights
@@ -67,7 +71,9 @@ class ObstaclesConfig:
         kind = SCENARIOS[scenario]
         overrides = {"placed": ((kind, FlightConfig.start_s + self.object_at_m, 0.0, "across"),)} if kind else {}
         return FlightConfig(seed=seed, trail="zigzag", distance_m=self.distance_m, backend=self.backend,
-                            model=self.model, latency=LatencyConfig(trailnet_ms=self.latency_ms), odometry=True,
+                            model=self.model, latency=LatencyConfig(trailnet_ms=self.latency_ms,
+                                                                  odometry_ms=self.odometry_latency_ms),
+                            odometry=True,
                             end_after_obstacle_stop_s=self.hold_s if kind else None, world_overrides=overrides,
                             video=False, mcap=False)
 
@@ -195,7 +201,8 @@ def aggregate(rows: list[dict]) -> dict:
 def markdown(table: dict) -> str:
     c = table["config"]
     lines = [f"# Obstacle stop ({c['flights']} {splits.split_of(c['first_seed'])} zigzags per scenario, object "
-             f"{c['object_at_m']:g} m along, TrailNet {c['backend']} at {c['latency_ms']} ms)", "",
+             f"{c['object_at_m']:g} m along, TrailNet {c['backend']} at {c['latency_ms']} ms, odometry at "
+             f"{c.get('odometry_latency_ms')} ms)", "",
              "| scenario | passed | obstacle stop fired | held in a hover | distance at stop (m) | collisions | "
              "takeovers | false stops | obstacles known (% of frames) |", "|---|---|---|---|---|---|---|---|---|"]
     for s, a in table["aggregate"].items():
