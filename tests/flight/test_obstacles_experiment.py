@@ -32,6 +32,23 @@ def test_refuses_training_worlds_and_unknown_scenarios():
         ObstaclesConfig(scenarios=("piano",)).validate()
 
 
+def test_the_odometry_flies_at_a_fixed_latency_unless_measured_is_asked_for():
+    """Measured, the odometry's latency follows the machine's load (frames dropped when two flights share it):
+    the experiment fixes it (40 ms) as it does TrailNet's, and the table says so."""
+    from trailnav.errors import BadInputError
+    from trailnav.flight.command import parse_latency_option
+
+    fc = ObstaclesConfig().flight_config("trunk", splits.world_seed("test", 5000))
+    assert fc.odometry and fc.latency.odometry_ms == 40.0 and fc.latency.trailnet_ms == 80.0
+    assert ObstaclesConfig(odometry_latency_ms=None).flight_config("none", SEED).latency.odometry_ms is None
+    assert parse_latency_option("measured", "--odometry-latency") is None
+    with pytest.raises(BadInputError, match="--odometry-latency must be"):
+        parse_latency_option("fast", "--odometry-latency")
+    from dataclasses import asdict
+    table = {"config": asdict(ObstaclesConfig(flights=1)), "aggregate": {}}
+    assert "odometry at 40.0 ms" in markdown(table)
+
+
 @pytest.mark.slow
 def test_one_obstacle_flight_is_scored(tmp_path):
     cfg = ObstaclesConfig(scenarios=("crate",), flights=1, first_seed=SEED, object_at_m=12.0, distance_m=20.0,
