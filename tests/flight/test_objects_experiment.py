@@ -137,3 +137,17 @@ def test_a_per_class_threshold_reaches_the_pilot(tmp_path):
     assert "(person 1)" in (out / "objects.md").read_text()
     with pytest.raises(BadInputError, match="not a VOC class"):
         _cfg(det, class_min_prob={"deer": 0.3}).validate()
+
+
+def test_the_table_says_which_lateral_rule_the_flights_flew_under():
+    """The header names the pilot's far limit only where it is tighter than the lateral limit asked for."""
+    from dataclasses import asdict
+
+    from trailnav.flight.objects_experiment import markdown
+
+    def header(lateral_m):
+        return markdown({"config": asdict(ObjectsConfig(lateral_m=lateral_m)), "scenarios": {}}).splitlines()[0]
+
+    assert "within 2 m of the drone's heading and turning line (1 m beyond 7 m ahead)" in header(2.0)
+    assert "within 0.5 m of the drone's heading and turning line," in header(0.5)
+    assert "within" not in header(None)

@@ -8,6 +8,7 @@ from typing import Optional
 
 import typer
 
+from ..flight.compute import ODOMETRY_LATENCY_MS
 from ._app import FLIGHT_RAY, FLIGHT_WORKERS, experiment_app
 
 
@@ -24,8 +25,8 @@ def obstacles(
     model: Optional[Path] = typer.Option(None, help="TrailNet weights (default: the shipped model)."),
     backend: str = typer.Option("openvino-bf16", help="TrailNet's inference backend."),
     latency: str = typer.Option("80", help="TrailNet's latency in ms, or 'measured'."),
-    odometry_latency: str = typer.Option("40", "--odometry-latency",
-                                         help="The odometry's latency in ms (40: the 25 Hz the live stack gives it "
+    odometry_latency: str = typer.Option(f"{ODOMETRY_LATENCY_MS:g}", "--odometry-latency",
+                                         help="The odometry's latency in ms (the 25 Hz the live stack gives it "
                                               "beside every other module on a 2-vCPU Zen 5), or 'measured'."),
     workers: int = FLIGHT_WORKERS,
     ray: Optional[str] = FLIGHT_RAY,

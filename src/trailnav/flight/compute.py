@@ -34,6 +34,9 @@ DEFAULT_LATENCY_MS = 80.0
 # the object detector's, fixed too (its measured time inside a flight, p50 9.3 ms on a loaded Zen 5): where a
 # detection lands then depends on the flight alone, not on the machine that flies it
 DETECTOR_LATENCY_MS = 10.0
+# the odometry's in the obstacle experiment, fixed too: the 25 Hz (40 ms a frame) the live stack gives it beside
+# every other module on a 2-vCPU Zen 5 (docs/pilot.md); measured, it follows how loaded the flying machine is
+ODOMETRY_LATENCY_MS = 40.0
 
 
 @dataclass

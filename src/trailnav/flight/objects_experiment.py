@@ -293,6 +293,15 @@ def _threshold_text(c: dict) -> str:
     return text
 
 
+def _lateral_text(lateral_m: float | None) -> str:
+    """The lateral rule the flights flew under (the pilot's far limit is its default)."""
+    if not lateral_m:
+        return ""
+    far = f" ({DEFAULT_STOP_FAR_LATERAL_M:g} m beyond {DEFAULT_STOP_FAR_M:g} m ahead)" \
+        if DEFAULT_STOP_FAR_LATERAL_M < lateral_m else ""
+    return f", standing within {lateral_m:g} m of the drone's heading and turning line{far}"
+
+
 def markdown(table: dict) -> str:
     c = table["config"]
     latency = "measured" if c["latency_ms"] is None else f"fixed {c['latency_ms']:g} ms"
@@ -305,8 +314,7 @@ def markdown(table: dict) -> str:
              f"{det_latency}); "
              f"TrailNet {trailnet} ({c['backend']}, latency {latency}); object stop for boxes centred in the middle "
              f"{c.get('centre_fraction', 1.0):g} of the frame's width"
-             + (f", standing within {c['lateral_m']:g} m of the drone's heading and turning line ("
-                f"{DEFAULT_STOP_FAR_LATERAL_M:g} m beyond {DEFAULT_STOP_FAR_M:g} m ahead)" if c.get("lateral_m") else "")
+             + _lateral_text(c.get("lateral_m"))
              + f", at probability {_threshold_text(c)} or more", "",
              "| scenario | flights | passed | stopped | distance at stop (min / median / max) | false stops (flights) | "
              "collisions | time to resume (median / max) | most confident stop box (min / max of flights) |",

@@ -33,11 +33,10 @@ import numpy as np
 
 from .. import splits
 from ..runs import read_json, write_json
-from .compute import LatencyConfig
+from .compute import ODOMETRY_LATENCY_MS, LatencyConfig
 from .simflight import FlightConfig, SimFlight, flown_under_current_revisions
 
 OBSTACLES_K = 5000
-ODOMETRY_LATENCY_MS = 40.0
 SCENARIOS = {"trunk": "trunk", "branch": "branch", "crate": "crate", "vehicle": "vehicle", "none": None}
 
 
@@ -52,8 +51,6 @@ class ObstaclesConfig:
     backend: str = "openvino-bf16"
     model: str | None = None
     latency_ms: float | None = 80.0
-    # the odometry's, fixed too: the 25 Hz (40 ms a frame) the live stack gives it beside every other module on a
-    # 2-vCPU Zen 5 (docs/pilot.md); measured (None) it depends on how loaded the machine that flies is
     odometry_latency_ms: float | None = ODOMETRY_LATENCY_MS
 
     def validate(self) -> "ObstaclesConfig":
